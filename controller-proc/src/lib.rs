@@ -1,0 +1,382 @@
+//! The motion controller: RMAC-PD and RMAC-PID (paper eqs. 3–5) and the Kanayama et al.
+//! (1990) tracking law as a baseline, each followed by the inverse of the nominal
+//! inertia (eq. 10) and, optionally, active force control (eq. 6). Pure and
+//! deterministic; [`Controller::step`] does not allocate.
+
+#![warn(missing_docs)]
+
+pub mod afc;
+
+pub use afc::Afc;
+
+use shared_types::messages::SensorSample;
+use shared_types::metrics::tracking_error;
+use shared_types::model::{self, Derived};
+use shared_types::params::{ControllerParams, WmrParams};
+use shared_types::trajectory::RefSample;
+use std::fmt;
+use std::str::FromStr;
+
+/// The tracking law.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Law {
+    /// Resolved motion acceleration control with PD action, eq. (3).
+    RmacPd,
+    /// Resolved motion acceleration control with PID action, eq. (4).
+    RmacPid,
+    /// Kanayama et al. (1990), with an acceleration loop to the wheels.
+    Kanayama,
+}
+
+impl Law {
+    /// Every law, in table order.
+    pub const ALL: [Law; 3] = [Law::RmacPd, Law::RmacPid, Law::Kanayama];
+
+    /// The CLI name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Law::RmacPd => "rmac-pd",
+            Law::RmacPid => "rmac-pid",
+            Law::Kanayama => "kanayama",
+        }
+    }
+}
+
+impl fmt::Display for Law {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for Law {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Law::ALL.into_iter().find(|l| l.name() == s).ok_or_else(|| {
+            format!("unknown controller '{s}' (expected rmac-pd, rmac-pid or kanayama)")
+        })
+    }
+}
+
+/// Everything a controller needs to be built.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ControllerConfig {
+    /// The tracking law.
+    pub law: Law,
+    /// Active force control on or off.
+    pub afc: bool,
+    /// Robot parameters (the nominal model the controller assumes).
+    pub robot: WmrParams,
+    /// Gains and settings.
+    pub gains: ControllerParams,
+    /// Cycle period (s).
+    pub dt: f64,
+}
+
+/// One cycle's output.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ControlOutput {
+    /// Commanded torques `[τ_r, τ_l]`, saturated to ±τ_max (N m).
+    pub torque: [f64; 2],
+    /// Whether either torque hit the limit this cycle.
+    pub saturated: bool,
+    /// The AFC estimate τ*_d of eq. (6) (zero with AFC off). With the disturbance added
+    /// at the wheels, it converges to `−τ_dist` plus the unmodelled dynamics.
+    pub afc_estimate: [f64; 2],
+    /// Commanded wheel accelerations `θ̈_c` (rad/s²).
+    pub wheel_accel_cmd: [f64; 2],
+    /// Tracking error `reference − measured` at Pc, φ wrapped (m, m, rad).
+    pub error: [f64; 3],
+}
+
+/// The controller for one run.
+#[derive(Debug, Clone)]
+pub struct Controller {
+    cfg: ControllerConfig,
+    afc: Afc,
+    inertia: [f64; 2],
+    integral: [f64; 3],
+    prev_cmd_vel: Option<(f64, f64)>,
+}
+
+impl Controller {
+    /// A controller in its initial state; `cfg` must have passed validation.
+    pub fn new(cfg: ControllerConfig) -> Self {
+        let model = Derived::new(&cfg.robot);
+        let afc = Afc::new(
+            &model,
+            cfg.gains.alpha,
+            cfg.gains.afc_filter_time_constant,
+            cfg.dt,
+        );
+        Self {
+            inertia: afc.inertia(),
+            afc,
+            cfg,
+            integral: [0.0; 3],
+            prev_cmd_vel: None,
+        }
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &ControllerConfig {
+        &self.cfg
+    }
+
+    /// Back to the initial state (integrals, filters and estimates cleared).
+    pub fn reset(&mut self) {
+        *self = Self::new(self.cfg);
+    }
+
+    /// One control cycle: the reference and the measurement of cycle k give τ_cmd(k).
+    pub fn step(&mut self, r: &RefSample, m: &SensorSample) -> ControlOutput {
+        let (vdot, wdot) = match self.cfg.law {
+            Law::RmacPd => self.rmac(r, m, false),
+            Law::RmacPid => self.rmac(r, m, true),
+            Law::Kanayama => self.kanayama(r, m),
+        };
+        // θ̈_c = [(v̇ + b ω̇)/r ; (v̇ − b ω̇)/r]
+        let acc = model::wheels_from_body(&self.cfg.robot, vdot, wdot);
+        let mut torque = [self.inertia[0] * acc[0], self.inertia[1] * acc[1]];
+        let afc_estimate = if self.cfg.afc {
+            // τ_cmd(k) = IN θ̈_c(k) + F[τ_meas(k) − IN θ̈_meas(k)], eq. (6)
+            let est = self.afc.update(m.motor_torque, m.wheel_accel);
+            torque[0] += est[0];
+            torque[1] += est[1];
+            est
+        } else {
+            [0.0; 2]
+        };
+        let limit = self.cfg.robot.torque_max;
+        let mut saturated = false;
+        for t in &mut torque {
+            if t.abs() > limit || !t.is_finite() {
+                saturated = true;
+                *t = if t.is_nan() {
+                    0.0
+                } else {
+                    t.clamp(-limit, limit)
+                };
+            }
+        }
+        ControlOutput {
+            torque,
+            saturated,
+            afc_estimate,
+            wheel_accel_cmd: acc,
+            error: tracking_error(r.pose, m.pose),
+        }
+    }
+
+    /// RMAC (eqs. 3–5): world-frame acceleration commands, rotated to the local frame,
+    /// then the converter with virtual radius ξ. Returns `(v̇, ω̇)`.
+    fn rmac(&mut self, r: &RefSample, m: &SensorSample, integral: bool) -> (f64, f64) {
+        let g = &self.cfg.gains;
+        let dt = self.cfg.dt;
+        let e = [
+            r.pose[0] - m.pose[0],
+            r.pose[1] - m.pose[1],
+            (r.pose[2] - m.pose[2]).sin(),
+        ];
+        let mut acc = [0.0; 3];
+        for i in 0..3 {
+            acc[i] = r.acc[i] + g.kd[i] * (r.vel[i] - m.velocity[i]) + g.kp[i] * e[i];
+            if integral {
+                // Σ_{j≤k} e(j) dt, the current error included.
+                self.integral[i] += e[i] * dt;
+                acc[i] += g.ki[i] * self.integral[i];
+            }
+        }
+        let (s, c) = m.pose[2].sin_cos();
+        let x_l = c * acc[0] + s * acc[1];
+        let y_l = -s * acc[0] + c * acc[1];
+        (x_l, g.virtual_radius * y_l + acc[2])
+    }
+
+    /// Kanayama et al. (1990) on P0, then `v̇ = dv_c/dt + Kv (v_c − v)` and the same for ω.
+    fn kanayama(&mut self, r: &RefSample, m: &SensorSample) -> (f64, f64) {
+        let g = &self.cfg.gains;
+        let p = &self.cfg.robot;
+        let d = p.cg_offset;
+        let (sd, cd) = r.pose[2].sin_cos();
+        // Reference for P0 and its forward and yaw rates.
+        let xr = r.pose[0] - d * cd;
+        let yr = r.pose[1] - d * sd;
+        let xr_dot = r.vel[0] + d * sd * r.vel[2];
+        let yr_dot = r.vel[1] - d * cd * r.vel[2];
+        let v_r = xr_dot * cd + yr_dot * sd;
+        let w_r = r.vel[2];
+        // Measured P0 and body velocities.
+        let p0 = model::p0_from_pc(p, m.pose);
+        let (v, w) = model::body_from_wheels(p, m.wheel_speed);
+        let (s, c) = p0[2].sin_cos();
+        let ex = c * (xr - p0[0]) + s * (yr - p0[1]);
+        let ey = -s * (xr - p0[0]) + c * (yr - p0[1]);
+        let ephi = model::wrap_angle(r.pose[2] - p0[2]);
+        let v_c = v_r * ephi.cos() + g.kanayama_kx * ex;
+        let w_c = w_r + v_r * (g.kanayama_ky * ey + g.kanayama_kphi * ephi.sin());
+        let (dv, dw) = match self.prev_cmd_vel {
+            Some((pv, pw)) => ((v_c - pv) / self.cfg.dt, (w_c - pw) / self.cfg.dt),
+            None => (0.0, 0.0),
+        };
+        self.prev_cmd_vel = Some((v_c, w_c));
+        (
+            dv + g.kanayama_kv * (v_c - v),
+            dw + g.kanayama_kv * (w_c - w),
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cfg(law: Law, afc: bool) -> ControllerConfig {
+        ControllerConfig {
+            law,
+            afc,
+            robot: WmrParams::default(),
+            gains: ControllerParams::default(),
+            dt: 0.001,
+        }
+    }
+
+    fn on_reference(r: &RefSample) -> SensorSample {
+        SensorSample {
+            pose: r.pose,
+            velocity: r.vel,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn rmac_on_the_reference_commands_the_feedforward_acceleration() {
+        // Straight line along x with acceleration 0.2 m/s²: v̇ = 0.2, ω̇ = 0.
+        let r = RefSample {
+            t: 0.0,
+            pose: [1.0, 0.0, 0.0],
+            vel: [0.5, 0.0, 0.0],
+            acc: [0.2, 0.0, 0.0],
+        };
+        let mut c = Controller::new(cfg(Law::RmacPd, false));
+        let out = c.step(&r, &on_reference(&r));
+        let p = WmrParams::default();
+        let m = Derived::new(&p);
+        let expect = m.mbar[(0, 0)] * 0.2 / p.wheel_radius;
+        assert!((out.torque[0] - expect).abs() < 1e-12, "{:?}", out.torque);
+        assert!((out.torque[1] - expect).abs() < 1e-12);
+        assert_eq!(out.error, [0.0; 3]);
+    }
+
+    #[test]
+    fn lateral_error_turns_the_robot_through_the_virtual_radius() {
+        // Reference 0.1 m to the left of a robot heading +x: ÿ_L = Kp·0.1 > 0, so
+        // ω̇ = ξ ÿ_L > 0 and the right wheel is driven harder than the left.
+        let r = RefSample {
+            pose: [0.0, 0.1, 0.0],
+            ..Default::default()
+        };
+        let m = SensorSample::default();
+        let mut c = Controller::new(cfg(Law::RmacPd, false));
+        let out = c.step(&r, &m);
+        assert!(
+            out.torque[0] > 0.0 && out.torque[1] < 0.0,
+            "{:?}",
+            out.torque
+        );
+        let p = WmrParams::default();
+        let wdot = 70.0 * 0.1;
+        let expect = model::wheels_from_body(&p, 0.0, wdot);
+        assert!((out.wheel_accel_cmd[0] - expect[0]).abs() < 1e-12);
+    }
+
+    #[test]
+    fn pid_integral_includes_the_current_error() {
+        let r = RefSample {
+            pose: [0.01, 0.0, 0.0],
+            ..Default::default()
+        };
+        let m = SensorSample::default();
+        let mut pd = Controller::new(cfg(Law::RmacPd, false));
+        let mut pid = Controller::new(cfg(Law::RmacPid, false));
+        let a = pd.step(&r, &m).wheel_accel_cmd[0];
+        let b = pid.step(&r, &m).wheel_accel_cmd[0];
+        let expect = 25.0 * 0.01 * 0.001 / WmrParams::default().wheel_radius;
+        assert!((b - a - expect).abs() < 1e-12, "{} vs {expect}", b - a);
+    }
+
+    #[test]
+    fn heading_error_uses_the_sine_of_the_difference() {
+        let r = RefSample {
+            pose: [0.0, 0.0, std::f64::consts::PI - 0.1],
+            ..Default::default()
+        };
+        let m = SensorSample {
+            pose: [0.0, 0.0, -std::f64::consts::PI + 0.1],
+            ..Default::default()
+        };
+        let mut c = Controller::new(cfg(Law::RmacPd, false));
+        let out = c.step(&r, &m);
+        // sin(2π − 0.2) = −sin(0.2): turn clockwise, the short way.
+        assert!(out.wheel_accel_cmd[0] < 0.0, "{:?}", out.wheel_accel_cmd);
+        assert!((out.error[2] + 0.2).abs() < 1e-12);
+    }
+
+    #[test]
+    fn torques_saturate_at_the_limit() {
+        let r = RefSample {
+            pose: [100.0, 0.0, 0.0],
+            ..Default::default()
+        };
+        let mut c = Controller::new(cfg(Law::RmacPd, true));
+        let out = c.step(&r, &SensorSample::default());
+        assert!(out.saturated);
+        assert_eq!(out.torque, [20.0, 20.0]);
+    }
+
+    #[test]
+    fn afc_adds_the_measured_disturbance_estimate() {
+        let r = RefSample::default();
+        let m = SensorSample {
+            motor_torque: [2.0, 2.0],
+            wheel_accel: [1.0, 1.0],
+            ..Default::default()
+        };
+        let mut with = Controller::new(cfg(Law::RmacPd, true));
+        let mut without = Controller::new(cfg(Law::RmacPd, false));
+        let a = with.step(&r, &m);
+        let b = without.step(&r, &m);
+        let inn = Derived::new(&WmrParams::default()).mbar[(0, 0)];
+        assert!((a.torque[0] - b.torque[0] - (2.0 - inn)).abs() < 1e-12);
+        assert_eq!(a.afc_estimate[0], 2.0 - inn);
+    }
+
+    #[test]
+    fn kanayama_on_the_reference_holds_speed() {
+        let r = RefSample {
+            pose: [0.0, 0.0, 0.0],
+            vel: [0.5, 0.0, 0.0],
+            ..Default::default()
+        };
+        let p = WmrParams::default();
+        let w = model::wheels_from_body(&p, 0.5, 0.0);
+        let m = SensorSample {
+            pose: r.pose,
+            velocity: r.vel,
+            wheel_speed: w,
+            ..Default::default()
+        };
+        let mut c = Controller::new(cfg(Law::Kanayama, false));
+        for _ in 0..3 {
+            let out = c.step(&r, &m);
+            assert!(out.torque[0].abs() < 1e-12 && out.torque[1].abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn law_names_round_trip() {
+        for l in Law::ALL {
+            assert_eq!(l.name().parse::<Law>().unwrap(), l);
+        }
+        assert!("pid".parse::<Law>().is_err());
+    }
+}

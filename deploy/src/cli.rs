@@ -1,0 +1,314 @@
+//! The `wmr` command line: clap-derived arguments, then a validated [`Scenario`].
+
+use crate::sim::Scenario;
+use anyhow::{Context, Result, bail};
+use clap::error::{ContextKind, ContextValue, ErrorKind};
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use controller_proc::Law;
+use plant_proc::DisturbancePreset;
+use shared_types::params::Params;
+use shared_types::trajectory::{self, Circle, Figure8, Trajectory};
+use std::path::{Path, PathBuf};
+
+/// Largest run accepted (s).
+pub const MAX_DURATION: f64 = 3600.0;
+/// Largest parameter file read (bytes).
+pub const MAX_PARAMS_BYTES: u64 = 1 << 20;
+/// Largest trajectory file read (bytes): 1 200 s at 1 kHz with long numbers.
+pub const MAX_TRAJECTORY_BYTES: u64 = 512 << 20;
+
+/// Real-time control stack for a differential-drive mobile robot: RMAC-PD/PID with
+/// active force control.
+#[derive(Debug, Parser)]
+#[command(name = "wmr", version, about, max_term_width = 100)]
+pub struct Cli {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Run one scenario in process at 1 kHz and write summary.json and samples.csv.
+    Sim(SimArgs),
+    /// Run RMAC-PD and RMAC-PID, with and without AFC, under every disturbance, and
+    /// write table.md and table.json (the paper's Table 1, widened).
+    Table(TableArgs),
+    /// Measure one controller step and a 60 s in-process simulation, and print both.
+    BenchCore(BenchCoreArgs),
+}
+
+/// The tracking law.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum LawArg {
+    /// RMAC with PD action (paper eq. 3).
+    RmacPd,
+    /// RMAC with PID action (paper eq. 4).
+    RmacPid,
+    /// Kanayama et al. (1990) baseline.
+    Kanayama,
+}
+
+impl From<LawArg> for Law {
+    fn from(l: LawArg) -> Self {
+        match l {
+            LawArg::RmacPd => Law::RmacPd,
+            LawArg::RmacPid => Law::RmacPid,
+            LawArg::Kanayama => Law::Kanayama,
+        }
+    }
+}
+
+/// On or off.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum OnOff {
+    /// On.
+    On,
+    /// Off.
+    Off,
+}
+
+/// The disturbance.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum DisturbanceArg {
+    /// None.
+    None,
+    /// `[5; 5] N m` from 35 s.
+    Step,
+    /// `[3 sin(0.4t) + 3; 3 sin(0.4t + π) + 3] N m`.
+    Harmonic,
+    /// Step plus harmonic.
+    Both,
+}
+
+impl From<DisturbanceArg> for DisturbancePreset {
+    fn from(d: DisturbanceArg) -> Self {
+        match d {
+            DisturbanceArg::None => DisturbancePreset::None,
+            DisturbanceArg::Step => DisturbancePreset::Step,
+            DisturbanceArg::Harmonic => DisturbancePreset::Harmonic,
+            DisturbanceArg::Both => DisturbancePreset::Both,
+        }
+    }
+}
+
+/// What every scenario-running command shares.
+#[derive(Debug, Clone, Args)]
+pub struct CommonArgs {
+    /// Reference for Pc: figure8, circle, or a trajectory CSV file.
+    #[arg(
+        long,
+        default_value = "figure8",
+        value_name = "figure8|circle|FILE.csv"
+    )]
+    pub trajectory: String,
+    /// Run length in seconds [default: the trajectory's end, 60 s for figure8 and circle].
+    #[arg(long, value_name = "SECONDS")]
+    pub duration: Option<f64>,
+    /// Start pose offset from the reference's first sample (m, m, rad).
+    #[arg(long, value_name = "DX,DY,DPHI", value_parser = parse_offset, allow_hyphen_values = true)]
+    pub start_offset: Option<[f64; 3]>,
+    /// α = IN / M̄ of the AFC, in (0, 1.9] (overrides the params file).
+    #[arg(long, value_name = "A")]
+    pub alpha: Option<f64>,
+    /// TOML file of robot, controller, loop and sensor parameters (keys in CONTRACT.md).
+    #[arg(long, value_name = "FILE.toml")]
+    pub params: Option<PathBuf>,
+    /// Output directory (created if missing).
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+}
+
+/// `wmr sim`.
+#[derive(Debug, Clone, Args)]
+pub struct SimArgs {
+    /// Tracking law.
+    #[arg(long, value_enum, default_value = "rmac-pid")]
+    pub controller: LawArg,
+    /// Active force control.
+    #[arg(long, value_enum, default_value = "on")]
+    pub afc: OnOff,
+    /// Disturbance torques at the wheels.
+    #[arg(long, value_enum, default_value = "both")]
+    pub disturbance: DisturbanceArg,
+    /// Trajectory, duration, parameters and output.
+    #[command(flatten)]
+    pub common: CommonArgs,
+}
+
+/// `wmr table`.
+#[derive(Debug, Clone, Args)]
+pub struct TableArgs {
+    /// Trajectory, duration, parameters and output.
+    #[command(flatten)]
+    pub common: CommonArgs,
+}
+
+/// `wmr bench-core`.
+#[derive(Debug, Clone, Args)]
+pub struct BenchCoreArgs {
+    /// Repetitions of the 60 s simulation (the median is reported).
+    #[arg(long, default_value_t = 11, value_parser = clap::value_parser!(u32).range(1..=1000))]
+    pub sim_runs: u32,
+}
+
+fn parse_offset(s: &str) -> Result<[f64; 3], String> {
+    let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+    if parts.len() != 3 {
+        return Err("expected three comma-separated numbers DX,DY,DPHI".into());
+    }
+    let mut out = [0.0; 3];
+    for (o, p) in out.iter_mut().zip(&parts) {
+        *o = p
+            .parse::<f64>()
+            .ok()
+            .filter(|v| v.is_finite())
+            .ok_or_else(|| format!("'{p}' is not a finite number"))?;
+    }
+    Ok(out)
+}
+
+/// Parses the command line; on a usage error prints one line naming the flag and the
+/// problem and exits with code 2 (help and version print as usual).
+pub fn parse() -> Cli {
+    match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) => match e.kind() {
+            ErrorKind::DisplayHelp
+            | ErrorKind::DisplayVersion
+            | ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand => e.exit(),
+            _ => {
+                eprintln!("wmr: {}", one_line(&e));
+                std::process::exit(2);
+            }
+        },
+    }
+}
+
+/// clap's message for `e` on one line, with the accepted values where clap knows them.
+pub fn one_line(e: &clap::Error) -> String {
+    let rendered = e.render().to_string();
+    let mut msg = rendered
+        .lines()
+        .next()
+        .unwrap_or("invalid arguments")
+        .trim_start_matches("error: ")
+        .to_string();
+    if let Some(ContextValue::Strings(values)) = e.get(ContextKind::ValidValue) {
+        msg.push_str(&format!(" (expected one of: {})", values.join(", ")));
+    }
+    msg
+}
+
+fn read_limited(path: &Path, limit: u64) -> Result<String> {
+    let meta = std::fs::metadata(path).with_context(|| "cannot read".to_string())?;
+    if !meta.is_file() {
+        bail!("not a regular file");
+    }
+    if meta.len() > limit {
+        bail!(
+            "file is {} bytes, larger than the limit of {limit}",
+            meta.len()
+        );
+    }
+    let bytes = std::fs::read(path).context("cannot read")?;
+    String::from_utf8(bytes).map_err(|_| anyhow::anyhow!("not UTF-8 text"))
+}
+
+/// Reads and validates the parameters: the file (if any), then the flag overrides.
+pub fn load_params(common: &CommonArgs) -> Result<Params> {
+    let mut params = match &common.params {
+        None => Params::default(),
+        Some(path) => {
+            let text = read_limited(path, MAX_PARAMS_BYTES)
+                .with_context(|| format!("--params {}", path.display()))?;
+            Params::from_toml(&text).with_context(|| format!("--params {}", path.display()))?
+        }
+    };
+    if let Some(alpha) = common.alpha {
+        params.controller.alpha = alpha;
+        params.validate().context("--alpha")?;
+    }
+    Ok(params)
+}
+
+/// Resolves `--trajectory`: `figure8`, `circle`, or a CSV file.
+pub fn load_trajectory(name: &str) -> Result<Trajectory> {
+    match name {
+        "figure8" => Ok(Trajectory::Figure8(Figure8::default())),
+        "circle" => Ok(Trajectory::Circle(Circle::default())),
+        file => {
+            let path = Path::new(file);
+            let text = read_limited(path, MAX_TRAJECTORY_BYTES)
+                .with_context(|| format!("--trajectory {file}"))?;
+            let tab =
+                trajectory::parse_csv(&text).with_context(|| format!("--trajectory {file}"))?;
+            Ok(Trajectory::Tabulated(tab))
+        }
+    }
+}
+
+/// Builds the validated scenario of `wmr sim` (or one cell of `wmr table`).
+pub fn scenario(
+    common: &CommonArgs,
+    law: Law,
+    afc: bool,
+    disturbance: DisturbancePreset,
+) -> Result<Scenario> {
+    let params = load_params(common)?;
+    let trajectory = load_trajectory(&common.trajectory)?;
+    let duration = common
+        .duration
+        .unwrap_or_else(|| trajectory.default_duration());
+    let dt = params.loop_.dt;
+    if !duration.is_finite() || duration < dt || duration > MAX_DURATION {
+        bail!(
+            "--duration {duration}: out of range (expected {dt} to {MAX_DURATION} s{})",
+            if common.duration.is_none() {
+                ", the trajectory's end"
+            } else {
+                ""
+            }
+        );
+    }
+    Ok(Scenario {
+        law,
+        afc,
+        disturbance,
+        trajectory,
+        trajectory_name: common.trajectory.clone(),
+        duration,
+        start_offset: common.start_offset.unwrap_or([0.0; 3]),
+        params,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn offsets_parse_and_reject_garbage() {
+        assert_eq!(parse_offset("0.1,-0.2,0.3").unwrap(), [0.1, -0.2, 0.3]);
+        assert!(parse_offset("1,2").is_err());
+        assert!(parse_offset("1,2,x").is_err());
+        assert!(parse_offset("1,2,nan").is_err());
+    }
+
+    #[test]
+    fn cli_definition_is_consistent() {
+        use clap::CommandFactory;
+        Cli::command().debug_assert();
+    }
+
+    #[test]
+    fn bad_flag_value_gives_one_line_with_the_choices() {
+        let e =
+            Cli::try_parse_from(["wmr", "sim", "--controller", "pid", "--out", "x"]).unwrap_err();
+        let msg = one_line(&e);
+        assert!(msg.contains("--controller"), "{msg}");
+        assert!(msg.contains("rmac-pd"), "{msg}");
+        assert!(!msg.contains('\n'));
+    }
+}

@@ -1,0 +1,75 @@
+//! The `wmr` launcher and CLI: the in-process simulation, the comparison table, the
+//! core benchmark, and what they write.
+
+pub mod bench;
+pub mod cli;
+pub mod output;
+pub mod sim;
+
+use anyhow::Result;
+use cli::{Cli, Command, OnOff};
+use controller_proc::Law;
+use plant_proc::DisturbancePreset;
+use std::process::ExitCode;
+
+/// Runs one `wmr` command; errors are reported by the caller as one line, exit code 2.
+pub fn run(cli: Cli) -> Result<ExitCode> {
+    match cli.command {
+        Command::Sim(args) => {
+            let scenario = cli::scenario(
+                &args.common,
+                args.controller.into(),
+                args.afc == OnOff::On,
+                args.disturbance.into(),
+            )?;
+            let result = sim::simulate(&scenario, true);
+            output::write_run(&args.common.out, &scenario, &result)?;
+            print_result(&scenario, &result);
+            println!("wrote {}", args.common.out.join("summary.json").display());
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Table(args) => {
+            let mut entries = Vec::new();
+            for disturbance in DisturbancePreset::ALL {
+                for law in [Law::RmacPd, Law::RmacPid] {
+                    for afc in [false, true] {
+                        let scenario = cli::scenario(&args.common, law, afc, disturbance)?;
+                        let result = sim::simulate(&scenario, false);
+                        entries.push(output::TableEntry { scenario, result });
+                    }
+                }
+            }
+            let md = output::table_markdown(&entries);
+            output::create_out_dir(&args.common.out)?;
+            output::write_atomic(&args.common.out.join("table.md"), md.as_bytes())?;
+            let json = serde_json::to_string_pretty(&output::table_json(&entries))?;
+            output::write_atomic(&args.common.out.join("table.json"), json.as_bytes())?;
+            print!("{md}");
+            println!("\nwrote {}", args.common.out.join("table.md").display());
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::BenchCore(args) => {
+            bench::bench_core(args.sim_runs);
+            Ok(ExitCode::SUCCESS)
+        }
+    }
+}
+
+fn print_result(s: &sim::Scenario, r: &sim::SimResult) {
+    let m = &r.metrics;
+    println!(
+        "{} afc={} disturbance={} trajectory={} cycles={}",
+        s.law.name(),
+        if s.afc { "on" } else { "off" },
+        s.disturbance.name(),
+        s.trajectory_name,
+        r.cycles
+    );
+    println!("state      RMS        max        IAE    pct_dev");
+    for (name, st) in [("x [m]", m.x), ("y [m]", m.y), ("phi [rad]", m.phi)] {
+        println!(
+            "{name:<9} {:>9.5} {:>10.5} {:>10.5} {:>9.3}",
+            st.rms, st.max, st.iae, st.pct_dev
+        );
+    }
+}

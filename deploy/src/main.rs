@@ -1,0 +1,11 @@
+use std::process::ExitCode;
+
+fn main() -> ExitCode {
+    match wmr::run(wmr::cli::parse()) {
+        Ok(code) => code,
+        Err(err) => {
+            eprintln!("wmr: {err:#}");
+            ExitCode::from(2)
+        }
+    }
+}

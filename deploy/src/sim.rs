@@ -1,0 +1,194 @@
+//! The in-process simulation: plant, sensor and controller wired at the controller's
+//! rate with the discrete timing of `model.md` ("Discrete timing of one simulated cycle"):
+//!
+//! at `t_k = k dt` the sensor reads the plant state, the controller computes τ_cmd(k)
+//! from it and the reference at `t_k`, and the plant holds τ_cmd(k) over `[t_k, t_{k+1}]`.
+//! The metrics are taken at `t_k`, before the command of cycle k is applied.
+
+use controller_proc::{Controller, ControllerConfig, Law};
+use plant_proc::{Disturbance, DisturbancePreset, DisturbanceTerm, Plant};
+use sensor_proc::Sensor;
+use shared_types::metrics::{MetricsAccumulator, TrackingMetrics};
+use shared_types::params::Params;
+use shared_types::trajectory::Trajectory;
+
+/// Everything that defines one run.
+#[derive(Debug, Clone)]
+pub struct Scenario {
+    /// The tracking law.
+    pub law: Law,
+    /// Active force control on or off.
+    pub afc: bool,
+    /// The disturbance preset; `params.disturbance` terms are added on top.
+    pub disturbance: DisturbancePreset,
+    /// The reference.
+    pub trajectory: Trajectory,
+    /// How the reference was named on the command line (for the summary).
+    pub trajectory_name: String,
+    /// Run length (s); the run has `round(duration / dt)` cycles.
+    pub duration: f64,
+    /// Offset `[dx, dy, dφ]` of the robot's start pose from the start rule (m, m, rad).
+    pub start_offset: [f64; 3],
+    /// Robot, controller, loop and sensor parameters (validated).
+    pub params: Params,
+}
+
+impl Scenario {
+    /// Cycles in the run.
+    pub fn cycles(&self) -> u64 {
+        (self.duration / self.params.loop_.dt).round() as u64
+    }
+
+    /// The disturbance applied in this scenario.
+    pub fn disturbance_model(&self) -> Disturbance {
+        Disturbance::new(
+            self.disturbance,
+            self.params
+                .disturbance
+                .iter()
+                .map(|&s| DisturbanceTerm::from(s)),
+        )
+    }
+
+    /// The controller configuration of this scenario.
+    pub fn controller_config(&self) -> ControllerConfig {
+        ControllerConfig {
+            law: self.law,
+            afc: self.afc,
+            robot: self.params.robot,
+            gains: self.params.controller,
+            dt: self.params.loop_.dt,
+        }
+    }
+
+    /// The robot's start: Pc pose by the start rule plus the offset, and `(v, ω)`.
+    pub fn start_state(&self) -> ([f64; 3], f64, f64) {
+        let (mut pose, v, w) = self.trajectory.start_state();
+        for (p, o) in pose.iter_mut().zip(self.start_offset) {
+            *p += o;
+        }
+        (pose, v, w)
+    }
+}
+
+/// One recorded cycle.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Row {
+    /// `t_k` (s).
+    pub t: f64,
+    /// Reference pose of Pc.
+    pub reference: [f64; 3],
+    /// True pose of Pc at `t_k`.
+    pub actual: [f64; 3],
+    /// `reference − actual`, φ wrapped.
+    pub error: [f64; 3],
+    /// Commanded torques (N m).
+    pub torque: [f64; 2],
+    /// AFC estimate τ*_d (N m).
+    pub afc_estimate: [f64; 2],
+    /// True disturbance torque at `t_k` (N m).
+    pub disturbance: [f64; 2],
+    /// True body velocities `[v, ω]`.
+    pub body_velocity: [f64; 2],
+}
+
+/// The samples.csv header; columns in [`Row`] order.
+pub const SAMPLES_HEADER: &str = "t,x_ref,y_ref,phi_ref,x,y,phi,e_x,e_y,e_phi,tau_r,tau_l,\
+afc_est_r,afc_est_l,dist_r,dist_l,v,omega";
+
+/// The result of a run.
+#[derive(Debug, Clone)]
+pub struct SimResult {
+    /// Per-state metrics over all cycles.
+    pub metrics: TrackingMetrics,
+    /// Cycles run.
+    pub cycles: u64,
+    /// Cycles in which a torque hit τ_max.
+    pub saturated_cycles: u64,
+    /// Largest |τ_cmd| (N m).
+    pub max_abs_torque: f64,
+    /// Every cycle, when recorded.
+    pub rows: Vec<Row>,
+}
+
+/// Runs a scenario in process. With `record`, every cycle is kept in
+/// [`SimResult::rows`] (allocated once, before the loop).
+pub fn simulate(s: &Scenario, record: bool) -> SimResult {
+    let dt = s.params.loop_.dt;
+    let n = s.cycles();
+    let (pose, v, w) = s.start_state();
+    let mut plant = Plant::new(
+        s.params.robot,
+        s.params.loop_.plant_substeps,
+        s.disturbance_model(),
+        pose,
+        v,
+        w,
+    );
+    let mut sensor = Sensor::new(s.params.robot, s.params.sensor, pose);
+    let mut controller = Controller::new(s.controller_config());
+    let mut metrics = MetricsAccumulator::new(dt);
+    let mut rows = Vec::with_capacity(if record { n as usize } else { 0 });
+    let mut saturated_cycles = 0;
+    let mut max_abs_torque: f64 = 0.0;
+    for k in 0..n {
+        let t = k as f64 * dt;
+        let stamp = (t * 1e9).round() as u64;
+        let report = plant.driver_state(stamp);
+        let truth = plant.truth(stamp);
+        let sample = sensor.measure(&report, k, stamp, dt);
+        let reference_sample = s.trajectory.sample(t);
+        let out = controller.step(&reference_sample, &sample);
+        let reference = reference_sample.pose;
+        let error = metrics.add(reference, truth.pose_pc);
+        saturated_cycles += u64::from(out.saturated);
+        max_abs_torque = max_abs_torque
+            .max(out.torque[0].abs())
+            .max(out.torque[1].abs());
+        plant.set_command_seq(sample.seq);
+        plant.advance(out.torque, (k + 1) as f64 * dt);
+        if record {
+            rows.push(Row {
+                t,
+                reference,
+                actual: truth.pose_pc,
+                error,
+                torque: out.torque,
+                afc_estimate: out.afc_estimate,
+                disturbance: truth.disturbance,
+                body_velocity: truth.body_velocity,
+            });
+        }
+    }
+    SimResult {
+        metrics: metrics.finish(),
+        cycles: n,
+        saturated_cycles,
+        max_abs_torque,
+        rows,
+    }
+}
+
+/// Writes rows as samples.csv text (floats in shortest round-trip form).
+pub fn write_samples_csv(rows: &[Row], out: &mut impl std::io::Write) -> std::io::Result<()> {
+    writeln!(out, "{SAMPLES_HEADER}")?;
+    for r in rows {
+        let [a, b, c] = r.reference;
+        let [d, e, f] = r.actual;
+        let [g, h, i] = r.error;
+        writeln!(
+            out,
+            "{},{a},{b},{c},{d},{e},{f},{g},{h},{i},{},{},{},{},{},{},{},{}",
+            r.t,
+            r.torque[0],
+            r.torque[1],
+            r.afc_estimate[0],
+            r.afc_estimate[1],
+            r.disturbance[0],
+            r.disturbance[1],
+            r.body_velocity[0],
+            r.body_velocity[1],
+        )?;
+    }
+    Ok(())
+}

@@ -1,0 +1,33 @@
+//! The trajectory planner: turns a reference into the samples that travel to the
+//! controller and plant. Layout planning (path search, smoothing, time
+//! parametrisation) builds on this.
+
+#![warn(missing_docs)]
+
+use shared_types::trajectory::{RefSample, Trajectory};
+
+/// Samples `trajectory` every `dt` seconds from 0 to `duration` inclusive
+/// (`round(duration / dt) + 1` samples), as the planner publishes it.
+pub fn sample_trajectory(trajectory: &Trajectory, dt: f64, duration: f64) -> Vec<RefSample> {
+    let n = (duration / dt).round().max(0.0) as u64;
+    (0..=n).map(|k| trajectory.sample(k as f64 * dt)).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use shared_types::trajectory::{Figure8, Tabulated};
+
+    #[test]
+    fn sampled_analytic_trajectory_reads_back_as_the_same_reference() {
+        let tr = Trajectory::Figure8(Figure8::default());
+        let samples = sample_trajectory(&tr, 0.001, 2.0);
+        assert_eq!(samples.len(), 2001);
+        assert_eq!(samples[1000], tr.sample(1.0));
+        let tab = Trajectory::Tabulated(Tabulated::new(samples).unwrap());
+        for k in 0..2000 {
+            let t = k as f64 * 0.001;
+            assert_eq!(tab.sample(t).pose[..2], tr.sample(t).pose[..2], "t = {t}");
+        }
+    }
+}

@@ -1,0 +1,356 @@
+//! Every message that crosses a process boundary. Each is `#[repr(C)]`, fixed-size,
+//! built only from `u32`/`u64`/`f64` and fixed arrays (no padding the compiler chooses,
+//! no `bool`), with a versioned iceoryx2 type name, so a C++ or Python client can
+//! declare the same layout. `CONTRACT.md` lists every field with its offset and unit;
+//! a test checks it against these definitions.
+//!
+//! Conventions: wheel pairs are `[right, left]`; poses are `[x, y, φ]` in the world frame
+//! (m, m, rad); `*_ns` fields are `CLOCK_MONOTONIC` nanoseconds.
+
+use iceoryx2::prelude::ZeroCopySend;
+
+/// `SensorSample::flags` bit: the measurement fields are those of the previous tick
+/// (the emulator's one-sample delay is on).
+pub const SENSOR_FLAG_DELAYED: u32 = 1;
+
+/// What the controller may read: produced by sensor-proc once per cycle.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("WmrSensorSampleV1")]
+pub struct SensorSample {
+    /// Cycle number k, contiguous from 0 (a skipped tick leaves a gap).
+    pub seq: u64,
+    /// Monotonic time the measurement was taken (ns).
+    pub stamp_ns: u64,
+    /// Scenario time of the measurement, `t_k` (s).
+    pub t: f64,
+    /// Pose of Pc `[x, y, φ]` (m, m, rad).
+    pub pose: [f64; 3],
+    /// Velocity of Pc `[ẋ, ẏ, φ̇]` (m/s, m/s, rad/s).
+    pub velocity: [f64; 3],
+    /// Wheel speeds `[θ̇_r, θ̇_l]` (rad/s).
+    pub wheel_speed: [f64; 2],
+    /// Mean wheel accelerations over the last interval `[θ̈_r, θ̈_l]` (rad/s²).
+    pub wheel_accel: [f64; 2],
+    /// Motor torque applied over the last interval, from current × Kt (N m).
+    pub motor_torque: [f64; 2],
+    /// Bit set of `SENSOR_FLAG_*`.
+    pub flags: u32,
+    /// Zero.
+    pub reserved: u32,
+}
+
+/// `TorqueCommand::mode`: tracking the reference.
+pub const MODE_TRACKING: u32 = 0;
+/// `TorqueCommand::mode`: braking to rest after a fault.
+pub const MODE_SAFE_STOP: u32 = 1;
+/// `TorqueCommand::mode`: emergency stop latched.
+pub const MODE_ESTOP: u32 = 2;
+
+/// The wheel torque command: produced by controller-proc for each sensor sample.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("WmrTorqueCommandV1")]
+pub struct TorqueCommand {
+    /// The `seq` of the sensor sample this command answers.
+    pub seq: u64,
+    /// The `stamp_ns` of that sensor sample, echoed for end-to-end latency (ns).
+    pub sensor_stamp_ns: u64,
+    /// Monotonic time the command was published (ns).
+    pub sent_ns: u64,
+    /// Commanded torques `[τ_r, τ_l]`, saturated to ±τ_max (N m).
+    pub torque: [f64; 2],
+    /// One of `MODE_*`.
+    pub mode: u32,
+    /// Zero.
+    pub reserved: u32,
+}
+
+/// What a real motor driver can report: produced by plant-proc (or a driver) each tick.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("WmrDriverStateV1")]
+pub struct DriverState {
+    /// Report number, contiguous from 0.
+    pub seq: u64,
+    /// Monotonic time of the report (ns).
+    pub stamp_ns: u64,
+    /// `seq` of the command applied over the last interval (`u64::MAX` before the first).
+    pub cmd_seq: u64,
+    /// Scenario time of the report (s).
+    pub t: f64,
+    /// Wheel angles `[θ_r, θ_l]` (rad).
+    pub wheel_angle: [f64; 2],
+    /// Wheel speeds `[θ̇_r, θ̇_l]` (rad/s).
+    pub wheel_speed: [f64; 2],
+    /// Motor currents over the last interval `[I_r, I_l]` (A).
+    pub motor_current: [f64; 2],
+    /// Bit set, reserved for driver faults (0 = none).
+    pub flags: u32,
+    /// Zero.
+    pub reserved: u32,
+}
+
+/// The simulation's ground truth: produced by plant-proc only, never read by the
+/// controller or sensor, so a real driver can replace the plant.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("WmrPlantTruthV1")]
+pub struct PlantTruth {
+    /// Report number, matching the `DriverState` published with it.
+    pub seq: u64,
+    /// Monotonic time (ns).
+    pub stamp_ns: u64,
+    /// Scenario time (s).
+    pub t: f64,
+    /// True pose of P0 `[x, y, φ]` (m, m, rad).
+    pub pose_p0: [f64; 3],
+    /// True pose of Pc `[x, y, φ]` (m, m, rad).
+    pub pose_pc: [f64; 3],
+    /// True velocity of Pc `[ẋ, ẏ, φ̇]` (m/s, m/s, rad/s).
+    pub velocity_pc: [f64; 3],
+    /// Body velocities `[v, ω]` (m/s, rad/s).
+    pub body_velocity: [f64; 2],
+    /// Disturbance torque applied at the wheels at `t` `[τ_d,r, τ_d,l]` (N m).
+    pub disturbance: [f64; 2],
+    /// Motor torque applied over the last interval `[τ_r, τ_l]` (N m).
+    pub motor_torque: [f64; 2],
+}
+
+/// `ControllerStatus::state`: waiting for the first sample or the trajectory.
+pub const STATE_STARTING: u32 = 0;
+/// `ControllerStatus::state`: tracking.
+pub const STATE_TRACKING: u32 = 1;
+/// `ControllerStatus::state`: safe stop (see `reason`).
+pub const STATE_SAFE_STOP: u32 = 2;
+/// `ControllerStatus::state`: emergency stop latched.
+pub const STATE_ESTOP: u32 = 3;
+
+/// Controller telemetry for monitors, recorders and other-language clients; one per cycle.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("WmrControllerStatusV1")]
+pub struct ControllerStatus {
+    /// The `seq` of the sensor sample of this cycle.
+    pub seq: u64,
+    /// Monotonic time of publication (ns).
+    pub stamp_ns: u64,
+    /// Scenario time of the cycle (s).
+    pub t: f64,
+    /// One of `STATE_*`.
+    pub state: u32,
+    /// Why the controller is not tracking (0 = no fault).
+    pub reason: u32,
+    /// Reference pose of Pc `[x_d, y_d, φ_d]` (m, m, rad).
+    pub reference: [f64; 3],
+    /// Tracking error `reference − measured` `[e_x, e_y, e_φ]`, φ wrapped to (−π, π] (m, m, rad).
+    pub error: [f64; 3],
+    /// AFC disturbance estimate `[τ*_d,r, τ*_d,l]` (N m), eq. (6).
+    pub afc_estimate: [f64; 2],
+    /// Commanded torques `[τ_r, τ_l]` (N m).
+    pub torque: [f64; 2],
+    /// Compute time of this cycle (ns).
+    pub compute_ns: u64,
+    /// Wake-to-wake period ending at this cycle (ns; 0 for the first).
+    pub period_ns: u64,
+    /// Deadline misses so far.
+    pub deadline_misses: u64,
+    /// Sensor samples missed so far (gaps in `seq`).
+    pub samples_missed: u64,
+}
+
+/// Samples per [`TrajectoryChunk`].
+pub const TRAJECTORY_CHUNK_SAMPLES: usize = 256;
+/// Largest trajectory a plan may carry, in samples (1 200 s at 1 kHz).
+pub const TRAJECTORY_MAX_SAMPLES: u64 = 1_200_000;
+
+/// One reference sample in a trajectory chunk: the ten CSV columns in header order
+/// (`t, x, y, φ, ẋ, ẏ, φ̇, ẍ, ÿ, φ̈`; s, m, rad and their rates).
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("WmrTrajectoryPointV1")]
+pub struct TrajectoryPoint {
+    /// `[t, x, y, φ, ẋ, ẏ, φ̇, ẍ, ÿ, φ̈]`.
+    pub v: [f64; 10],
+}
+
+/// A part of a plan: plans travel as `chunk_count` chunks of up to
+/// [`TRAJECTORY_CHUNK_SAMPLES`] samples, all with the same `plan_id`.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("WmrTrajectoryChunkV1")]
+pub struct TrajectoryChunk {
+    /// Identifies the plan; a new plan has a new id.
+    pub plan_id: u64,
+    /// Samples in the whole plan (≤ [`TRAJECTORY_MAX_SAMPLES`]).
+    pub total_samples: u64,
+    /// Index of this chunk, from 0.
+    pub chunk_index: u32,
+    /// Chunks in the plan.
+    pub chunk_count: u32,
+    /// Valid entries of `samples` in this chunk.
+    pub sample_count: u32,
+    /// Zero.
+    pub reserved: u32,
+    /// The samples; entries past `sample_count` are zero.
+    pub samples: [TrajectoryPoint; TRAJECTORY_CHUNK_SAMPLES],
+}
+
+impl Default for TrajectoryChunk {
+    fn default() -> Self {
+        Self {
+            plan_id: 0,
+            total_samples: 0,
+            chunk_index: 0,
+            chunk_count: 0,
+            sample_count: 0,
+            reserved: 0,
+            samples: [TrajectoryPoint::default(); TRAJECTORY_CHUNK_SAMPLES],
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use iceoryx2::prelude::ZeroCopySend;
+    use std::mem::{offset_of, size_of};
+
+    /// `(type name, size, [(field, offset)])` of every message, from the Rust definitions.
+    type Layout = (&'static str, usize, Vec<(&'static str, usize)>);
+
+    fn layouts() -> Vec<Layout> {
+        macro_rules! layout {
+            ($t:ty, $($f:ident),*) => {
+                // SAFETY: type_name only returns the static name given in the derive.
+                (unsafe { <$t as ZeroCopySend>::type_name() }, size_of::<$t>(),
+                 vec![$((stringify!($f), offset_of!($t, $f))),*])
+            };
+        }
+        vec![
+            layout!(
+                SensorSample,
+                seq,
+                stamp_ns,
+                t,
+                pose,
+                velocity,
+                wheel_speed,
+                wheel_accel,
+                motor_torque,
+                flags,
+                reserved
+            ),
+            layout!(
+                TorqueCommand,
+                seq,
+                sensor_stamp_ns,
+                sent_ns,
+                torque,
+                mode,
+                reserved
+            ),
+            layout!(
+                DriverState,
+                seq,
+                stamp_ns,
+                cmd_seq,
+                t,
+                wheel_angle,
+                wheel_speed,
+                motor_current,
+                flags,
+                reserved
+            ),
+            layout!(
+                PlantTruth,
+                seq,
+                stamp_ns,
+                t,
+                pose_p0,
+                pose_pc,
+                velocity_pc,
+                body_velocity,
+                disturbance,
+                motor_torque
+            ),
+            layout!(
+                ControllerStatus,
+                seq,
+                stamp_ns,
+                t,
+                state,
+                reason,
+                reference,
+                error,
+                afc_estimate,
+                torque,
+                compute_ns,
+                period_ns,
+                deadline_misses,
+                samples_missed
+            ),
+            layout!(TrajectoryPoint, v),
+            layout!(
+                TrajectoryChunk,
+                plan_id,
+                total_samples,
+                chunk_index,
+                chunk_count,
+                sample_count,
+                reserved,
+                samples
+            ),
+        ]
+    }
+
+    /// Reads CONTRACT.md's section for `type_name`: its stated size and `| offset | field |` rows.
+    fn contract_section(doc: &str, type_name: &str) -> (usize, Vec<(String, usize)>) {
+        let start = doc
+            .find(&format!("### `{type_name}`"))
+            .unwrap_or_else(|| panic!("CONTRACT.md has no section for {type_name}"));
+        let rest = &doc[start..];
+        let end = rest[1..].find("\n#").map_or(rest.len(), |e| e + 1);
+        let section = &rest[..end];
+        let size = section
+            .lines()
+            .find_map(|l| l.split_once("Size: ").map(|(_, rest)| rest))
+            .and_then(|s| s.split_whitespace().next()?.parse().ok())
+            .unwrap_or_else(|| panic!("{type_name}: no 'Size: N bytes' line"));
+        let rows = section
+            .lines()
+            .filter_map(|l| {
+                let cells: Vec<&str> = l.split('|').map(str::trim).collect();
+                let offset = cells.get(1)?.parse().ok()?;
+                Some((cells.get(2)?.trim_matches('`').to_string(), offset))
+            })
+            .collect();
+        (size, rows)
+    }
+
+    #[test]
+    fn contract_md_matches_the_message_layouts() {
+        let doc = include_str!("../CONTRACT.md");
+        for (name, size, fields) in layouts() {
+            let (doc_size, doc_fields) = contract_section(doc, name);
+            assert_eq!(doc_size, size, "{name}: size in CONTRACT.md");
+            let ours: Vec<(String, usize)> =
+                fields.iter().map(|(f, o)| (f.to_string(), *o)).collect();
+            assert_eq!(
+                doc_fields, ours,
+                "{name}: fields and offsets in CONTRACT.md"
+            );
+        }
+    }
+
+    #[test]
+    fn messages_have_no_implicit_padding() {
+        // Every field is 8-byte aligned or a u32 pair, so the size is the sum of the fields.
+        assert_eq!(size_of::<SensorSample>(), 8 * 15 + 8);
+        assert_eq!(size_of::<TorqueCommand>(), 8 * 5 + 8);
+        assert_eq!(
+            size_of::<TrajectoryChunk>(),
+            32 + 80 * TRAJECTORY_CHUNK_SAMPLES
+        );
+    }
+}

@@ -1,0 +1,490 @@
+//! Robot, controller, plant and sensor parameters, and the `--params` TOML file.
+//!
+//! Defaults are the paper's values where it states them and the design notes'
+//! (`model.md`) values where it does not. Every struct here is plain data;
+//! [`Params::validate`] is the one place where ranges are checked, so code past
+//! that boundary may trust its inputs.
+
+use serde::{Deserialize, Serialize};
+use std::fmt;
+
+/// Physical parameters of the differential-drive robot (SI units).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct WmrParams {
+    /// Wheel radius `r` (m).
+    pub wheel_radius: f64,
+    /// Half of the wheel track `b` (m); the wheels are `2b` apart.
+    pub half_track: f64,
+    /// Distance `d` from the axle midpoint P0 to the chassis centre of mass Pc (m).
+    pub cg_offset: f64,
+    /// Chassis mass `m_c` (kg).
+    pub chassis_mass: f64,
+    /// Mass of one wheel with its motor `m_w` (kg).
+    pub wheel_mass: f64,
+    /// Chassis yaw inertia about Pc, `I_c` (kg m²).
+    pub chassis_inertia: f64,
+    /// Wheel inertia about its axle, `I_w` (kg m²).
+    pub wheel_inertia: f64,
+    /// Wheel inertia about a diameter, `I_m` (kg m²).
+    pub wheel_inertia_diameter: f64,
+    /// Motor torque constant `Kt` (N m/A).
+    pub torque_constant: f64,
+    /// Nominal torque constant `Ktn` the controller assumes (N m/A); β = Kt/Ktn.
+    pub torque_constant_nominal: f64,
+    /// Motor torque limit per wheel `τ_max` (N m).
+    pub torque_max: f64,
+    /// Chassis footprint length along the heading, centred on P0 (m).
+    pub body_length: f64,
+    /// Chassis footprint width across the heading, centred on P0 (m).
+    pub body_width: f64,
+}
+
+impl Default for WmrParams {
+    fn default() -> Self {
+        Self {
+            wheel_radius: 0.15,
+            half_track: 0.75,
+            cg_offset: 0.10,
+            chassis_mass: 30.0,
+            wheel_mass: 1.0,
+            chassis_inertia: 15.625,
+            wheel_inertia: 0.005,
+            wheel_inertia_diameter: 0.0025,
+            torque_constant: 0.5,
+            torque_constant_nominal: 0.5,
+            torque_max: 20.0,
+            body_length: 1.2,
+            body_width: 1.6,
+        }
+    }
+}
+
+impl WmrParams {
+    /// β = Kt / Ktn: the ratio of applied to commanded torque.
+    pub fn beta(&self) -> f64 {
+        self.torque_constant / self.torque_constant_nominal
+    }
+}
+
+/// Controller gains and settings (paper Section 4 and the design notes).
+///
+/// Per-axis arrays are ordered `[x, y, φ]`.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ControllerParams {
+    /// Proportional gains `Kp` (s⁻²), eq. (3).
+    pub kp: [f64; 3],
+    /// Derivative gains `Kd` (s⁻¹), eq. (3).
+    pub kd: [f64; 3],
+    /// Integral gains `Ki` (s⁻³), eq. (4); used by RMAC-PID only.
+    pub ki: [f64; 3],
+    /// Virtual radius `ξ` of the converter, eq. (5) (multiplying form, m⁻¹).
+    pub virtual_radius: f64,
+    /// α = IN / M̄, eq. (10); accepted in (0, 1.9].
+    pub alpha: f64,
+    /// Time constant of the optional first-order filter on the AFC estimate (s); 0 = off.
+    pub afc_filter_time_constant: f64,
+    /// Kanayama gain `Kx` (s⁻¹).
+    pub kanayama_kx: f64,
+    /// Kanayama gain `Ky` (m⁻²).
+    pub kanayama_ky: f64,
+    /// Kanayama gain `Kφ` (m⁻¹).
+    pub kanayama_kphi: f64,
+    /// Gain `Kv` of the velocity-to-acceleration loop under Kanayama (s⁻¹).
+    pub kanayama_kv: f64,
+}
+
+impl Default for ControllerParams {
+    fn default() -> Self {
+        Self {
+            kp: [70.0; 3],
+            kd: [15.0; 3],
+            ki: [25.0; 3],
+            virtual_radius: 1.0,
+            alpha: 1.0,
+            afc_filter_time_constant: 0.0,
+            kanayama_kx: 10.0,
+            kanayama_ky: 64.0,
+            kanayama_kphi: 16.0,
+            kanayama_kv: 50.0,
+        }
+    }
+}
+
+/// Loop timing and integration settings.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LoopParams {
+    /// Controller period `dt` (s); 1 ms is the product's rate.
+    pub dt: f64,
+    /// RK4 sub-steps of the plant per controller period.
+    pub plant_substeps: u32,
+}
+
+impl Default for LoopParams {
+    fn default() -> Self {
+        Self {
+            dt: 0.001,
+            plant_substeps: 2,
+        }
+    }
+}
+
+/// Measurement imperfections of the sensor emulator; all off by default (the paper's
+/// perfect measurements).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SensorParams {
+    /// Encoder counts per wheel revolution; 0 = ideal (unquantised) wheel angles.
+    pub encoder_counts_per_rev: u32,
+    /// Seed of the Gaussian noise generator (runs with the same seed are identical).
+    pub noise_seed: u64,
+    /// Standard deviation of the noise on the reported x and y of Pc (m).
+    pub noise_position: f64,
+    /// Standard deviation of the noise on the reported heading (rad).
+    pub noise_heading: f64,
+    /// Standard deviation of the noise on the reported wheel speeds (rad/s).
+    pub noise_wheel_speed: f64,
+    /// Standard deviation of the noise on the reported wheel accelerations (rad/s²).
+    pub noise_wheel_accel: f64,
+    /// Standard deviation of the noise on the reported motor torques (N m).
+    pub noise_torque: f64,
+    /// Delay every measurement by one sample.
+    pub one_sample_delay: bool,
+}
+
+impl Default for SensorParams {
+    fn default() -> Self {
+        Self {
+            encoder_counts_per_rev: 0,
+            noise_seed: 1,
+            noise_position: 0.0,
+            noise_heading: 0.0,
+            noise_wheel_speed: 0.0,
+            noise_wheel_accel: 0.0,
+            noise_torque: 0.0,
+            one_sample_delay: false,
+        }
+    }
+}
+
+/// Shape of a user-defined disturbance term (torque added at the wheels).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, rename_all = "snake_case", tag = "kind")]
+pub enum DisturbanceTermSpec {
+    /// `torque` for `t >= onset`.
+    Step {
+        /// Onset time (s).
+        onset: f64,
+        /// `[right, left]` torque (N m).
+        torque: [f64; 2],
+    },
+    /// `amplitude · sin(omega t + phase) + offset` for `t >= onset`.
+    Harmonic {
+        /// Onset time (s); 0 = from the start.
+        #[serde(default)]
+        onset: f64,
+        /// `[right, left]` amplitude (N m).
+        amplitude: [f64; 2],
+        /// Angular frequency (rad/s).
+        omega: f64,
+        /// `[right, left]` phase (rad).
+        #[serde(default)]
+        phase: [f64; 2],
+        /// `[right, left]` offset (N m).
+        #[serde(default)]
+        offset: [f64; 2],
+    },
+    /// `torque` for `start <= t < end`.
+    Pulse {
+        /// Start (s).
+        start: f64,
+        /// End (s).
+        end: f64,
+        /// `[right, left]` torque (N m).
+        torque: [f64; 2],
+    },
+}
+
+/// Everything a `--params` TOML file may set. Every section and key is optional;
+/// unknown keys are errors.
+#[derive(Debug, Clone, PartialEq, Default, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Params {
+    /// `[robot]`
+    pub robot: WmrParams,
+    /// `[controller]`
+    pub controller: ControllerParams,
+    /// `[loop]`
+    #[serde(rename = "loop")]
+    pub loop_: LoopParams,
+    /// `[sensor]`
+    pub sensor: SensorParams,
+    /// `[[disturbance]]`: extra terms added on top of the scenario's disturbance.
+    pub disturbance: Vec<DisturbanceTermSpec>,
+}
+
+/// A parameter outside its valid range, or a file that could not be read as parameters.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ParamError {
+    /// The TOML text does not parse or has an unknown key / wrong type.
+    Syntax(String),
+    /// `key` has a value outside its range.
+    Range {
+        /// Dotted key, e.g. `robot.chassis_mass`.
+        key: String,
+        /// The offending value, as text.
+        value: String,
+        /// What the key accepts.
+        expected: &'static str,
+    },
+}
+
+impl fmt::Display for ParamError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            ParamError::Syntax(msg) => write!(f, "{msg}"),
+            ParamError::Range {
+                key,
+                value,
+                expected,
+            } => write!(f, "{key} = {value} is out of range (expected {expected})"),
+        }
+    }
+}
+
+impl std::error::Error for ParamError {}
+
+/// Largest period accepted for the control loop (s).
+pub const MAX_DT: f64 = 0.1;
+/// Smallest period accepted for the control loop (s).
+pub const MIN_DT: f64 = 1e-5;
+/// Largest α = IN/M̄ accepted (the AFC loop is unstable past ≈ 1.95, see `model.md`).
+pub const MAX_ALPHA: f64 = 1.9;
+
+struct Checker {
+    errors: Option<ParamError>,
+}
+
+impl Checker {
+    fn check(&mut self, key: &str, value: f64, ok: bool, expected: &'static str) {
+        if self.errors.is_none() && (!value.is_finite() || !ok) {
+            self.errors = Some(ParamError::Range {
+                key: key.to_string(),
+                value: format!("{value}"),
+                expected,
+            });
+        }
+    }
+    fn positive(&mut self, key: &str, v: f64) {
+        self.check(key, v, v > 0.0, "a finite value > 0");
+    }
+    fn non_negative(&mut self, key: &str, v: f64) {
+        self.check(key, v, v >= 0.0, "a finite value >= 0");
+    }
+    fn finite(&mut self, key: &str, v: f64) {
+        self.check(key, v, true, "a finite value");
+    }
+}
+
+impl Params {
+    /// Parses a TOML parameter file; unknown keys and wrong types are errors.
+    /// The result is validated.
+    pub fn from_toml(text: &str) -> Result<Self, ParamError> {
+        let params: Params = toml::from_str(text).map_err(|e| {
+            // toml's message spans several lines (it quotes the source); keep the first
+            // and the line number so the error stays one line.
+            let msg = e.message().trim().to_string();
+            match e.span() {
+                Some(span) => {
+                    let line = text.as_bytes()[..span.start.min(text.len())]
+                        .iter()
+                        .filter(|&&b| b == b'\n')
+                        .count()
+                        + 1;
+                    ParamError::Syntax(format!("line {line}: {msg}"))
+                }
+                None => ParamError::Syntax(msg),
+            }
+        })?;
+        params.validate()?;
+        Ok(params)
+    }
+
+    /// Checks every value against its range; returns the first violation.
+    pub fn validate(&self) -> Result<(), ParamError> {
+        let mut c = Checker { errors: None };
+        let r = &self.robot;
+        c.positive("robot.wheel_radius", r.wheel_radius);
+        c.positive("robot.half_track", r.half_track);
+        c.finite("robot.cg_offset", r.cg_offset);
+        c.positive("robot.chassis_mass", r.chassis_mass);
+        c.non_negative("robot.wheel_mass", r.wheel_mass);
+        c.positive("robot.chassis_inertia", r.chassis_inertia);
+        c.positive("robot.wheel_inertia", r.wheel_inertia);
+        c.non_negative("robot.wheel_inertia_diameter", r.wheel_inertia_diameter);
+        c.positive("robot.torque_constant", r.torque_constant);
+        c.positive("robot.torque_constant_nominal", r.torque_constant_nominal);
+        c.positive("robot.torque_max", r.torque_max);
+        c.positive("robot.body_length", r.body_length);
+        c.positive("robot.body_width", r.body_width);
+
+        let k = &self.controller;
+        for (name, gains) in [
+            ("controller.kp", k.kp),
+            ("controller.kd", k.kd),
+            ("controller.ki", k.ki),
+        ] {
+            for (axis, g) in ["x", "y", "phi"].iter().zip(gains) {
+                c.non_negative(&format!("{name}[{axis}]"), g);
+            }
+        }
+        c.positive("controller.virtual_radius", k.virtual_radius);
+        c.check(
+            "controller.alpha",
+            k.alpha,
+            k.alpha > 0.0 && k.alpha <= MAX_ALPHA,
+            "a value in (0, 1.9]",
+        );
+        c.non_negative(
+            "controller.afc_filter_time_constant",
+            k.afc_filter_time_constant,
+        );
+        c.non_negative("controller.kanayama_kx", k.kanayama_kx);
+        c.non_negative("controller.kanayama_ky", k.kanayama_ky);
+        c.non_negative("controller.kanayama_kphi", k.kanayama_kphi);
+        c.non_negative("controller.kanayama_kv", k.kanayama_kv);
+
+        let l = &self.loop_;
+        c.check(
+            "loop.dt",
+            l.dt,
+            (MIN_DT..=MAX_DT).contains(&l.dt),
+            "a period in [1e-5, 0.1] s",
+        );
+        c.check(
+            "loop.plant_substeps",
+            f64::from(l.plant_substeps),
+            (1..=1000).contains(&l.plant_substeps),
+            "an integer in [1, 1000]",
+        );
+
+        let s = &self.sensor;
+        c.non_negative("sensor.noise_position", s.noise_position);
+        c.non_negative("sensor.noise_heading", s.noise_heading);
+        c.non_negative("sensor.noise_wheel_speed", s.noise_wheel_speed);
+        c.non_negative("sensor.noise_wheel_accel", s.noise_wheel_accel);
+        c.non_negative("sensor.noise_torque", s.noise_torque);
+
+        for (i, term) in self.disturbance.iter().enumerate() {
+            let key = |f: &str| format!("disturbance[{i}].{f}");
+            match *term {
+                DisturbanceTermSpec::Step { onset, torque } => {
+                    c.finite(&key("onset"), onset);
+                    torque.iter().for_each(|&t| c.finite(&key("torque"), t));
+                }
+                DisturbanceTermSpec::Harmonic {
+                    onset,
+                    amplitude,
+                    omega,
+                    phase,
+                    offset,
+                } => {
+                    c.finite(&key("onset"), onset);
+                    c.finite(&key("omega"), omega);
+                    for v in amplitude.iter().chain(&phase).chain(&offset) {
+                        c.finite(&key("amplitude/phase/offset"), *v);
+                    }
+                }
+                DisturbanceTermSpec::Pulse { start, end, torque } => {
+                    c.finite(&key("start"), start);
+                    c.check(&key("end"), end, end >= start, "a finite value >= start");
+                    torque.iter().for_each(|&t| c.finite(&key("torque"), t));
+                }
+            }
+        }
+        match c.errors {
+            Some(e) => Err(e),
+            None => Ok(()),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_are_the_papers_values_and_valid() {
+        let p = Params::default();
+        assert_eq!(p.robot.wheel_radius, 0.15);
+        assert_eq!(p.robot.half_track, 0.75);
+        assert_eq!(p.robot.cg_offset, 0.10);
+        assert_eq!(p.robot.chassis_mass, 30.0);
+        assert_eq!(p.controller.kp, [70.0; 3]);
+        assert_eq!(p.controller.kd, [15.0; 3]);
+        assert_eq!(p.controller.ki, [25.0; 3]);
+        assert_eq!(p.robot.beta(), 1.0);
+        p.validate().unwrap();
+    }
+
+    #[test]
+    fn toml_overrides_only_the_keys_it_names() {
+        let p =
+            Params::from_toml("[robot]\nchassis_mass = 40.0\n[controller]\nalpha = 0.8\n").unwrap();
+        assert_eq!(p.robot.chassis_mass, 40.0);
+        assert_eq!(p.robot.wheel_radius, 0.15);
+        assert_eq!(p.controller.alpha, 0.8);
+    }
+
+    #[test]
+    fn unknown_key_is_rejected_with_its_line() {
+        let err = Params::from_toml("[robot]\nwheel_radius = 0.2\nmass = 3\n").unwrap_err();
+        let msg = err.to_string();
+        assert!(msg.contains("line 3"), "{msg}");
+        assert!(msg.contains("mass"), "{msg}");
+        assert!(!msg.contains('\n'), "{msg}");
+    }
+
+    #[test]
+    fn wrong_type_is_rejected() {
+        let err = Params::from_toml("[robot]\nwheel_radius = \"big\"\n").unwrap_err();
+        assert!(matches!(err, ParamError::Syntax(_)), "{err}");
+    }
+
+    #[test]
+    fn out_of_range_values_name_their_key() {
+        for (text, key) in [
+            ("[robot]\nchassis_mass = -1.0", "robot.chassis_mass"),
+            ("[robot]\nwheel_inertia = 0.0", "robot.wheel_inertia"),
+            ("[controller]\nalpha = 2.0", "controller.alpha"),
+            ("[controller]\nalpha = 0.0", "controller.alpha"),
+            ("[loop]\ndt = 0.0", "loop.dt"),
+            ("[loop]\nplant_substeps = 0", "loop.plant_substeps"),
+            ("[robot]\nchassis_inertia = nan", "robot.chassis_inertia"),
+            ("[robot]\nhalf_track = inf", "robot.half_track"),
+        ] {
+            match Params::from_toml(text) {
+                Err(ParamError::Range { key: k, .. }) => assert_eq!(k, key, "{text}"),
+                other => panic!("{text}: expected a range error, got {other:?}"),
+            }
+        }
+    }
+
+    #[test]
+    fn user_disturbance_terms_parse() {
+        let p = Params::from_toml(
+            "[[disturbance]]\nkind = \"pulse\"\nstart = 1.0\nend = 2.0\ntorque = [1.0, -1.0]\n",
+        )
+        .unwrap();
+        assert_eq!(
+            p.disturbance,
+            vec![DisturbanceTermSpec::Pulse {
+                start: 1.0,
+                end: 2.0,
+                torque: [1.0, -1.0]
+            }]
+        );
+    }
+}

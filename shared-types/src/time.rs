@@ -1,0 +1,64 @@
+//! Monotonic nanosecond time, the one clock every process stamps with.
+
+use std::fmt;
+
+/// A point on (or a span of) the monotonic clock, in nanoseconds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Default)]
+pub struct Nanos(pub u64);
+
+impl Nanos {
+    /// One millisecond.
+    pub const MILLI: Nanos = Nanos(1_000_000);
+
+    /// From seconds (rounded to the nearest nanosecond; negative → 0).
+    pub fn from_secs_f64(s: f64) -> Self {
+        Nanos((s * 1e9).round().max(0.0) as u64)
+    }
+
+    /// As seconds.
+    pub fn as_secs_f64(self) -> f64 {
+        self.0 as f64 * 1e-9
+    }
+
+    /// `self − earlier`, or 0 if `earlier` is later.
+    pub fn saturating_sub(self, earlier: Nanos) -> Nanos {
+        Nanos(self.0.saturating_sub(earlier.0))
+    }
+}
+
+impl fmt::Display for Nanos {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{} ns", self.0)
+    }
+}
+
+/// Now on `CLOCK_MONOTONIC`, the clock shared by every process of a stack.
+pub fn monotonic_now() -> Nanos {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid, writable timespec; CLOCK_MONOTONIC always exists on Linux.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    Nanos(ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn monotonic_clock_never_goes_back() {
+        let a = monotonic_now();
+        let b = monotonic_now();
+        assert!(b >= a);
+        assert!(a.0 > 0);
+    }
+
+    #[test]
+    fn seconds_round_trip() {
+        assert_eq!(Nanos::from_secs_f64(0.001), Nanos::MILLI);
+        assert_eq!(Nanos(1_500_000_000).as_secs_f64(), 1.5);
+        assert_eq!(Nanos::from_secs_f64(-1.0), Nanos(0));
+    }
+}
