@@ -104,13 +104,13 @@ pub struct CommonArgs {
     )]
     pub trajectory: String,
     /// Run length in seconds [default: the trajectory's end, 60 s for figure8 and circle].
-    #[arg(long, value_name = "SECONDS")]
+    #[arg(long, value_name = "SECONDS", allow_negative_numbers = true)]
     pub duration: Option<f64>,
     /// Start pose offset from the reference's first sample (m, m, rad).
     #[arg(long, value_name = "DX,DY,DPHI", value_parser = parse_offset, allow_hyphen_values = true)]
     pub start_offset: Option<[f64; 3]>,
     /// α = IN / M̄ of the AFC, in (0, 1.9] (overrides the params file).
-    #[arg(long, value_name = "A")]
+    #[arg(long, value_name = "A", allow_negative_numbers = true)]
     pub alpha: Option<f64>,
     /// TOML file of robot, controller, loop and sensor parameters (keys in CONTRACT.md).
     #[arg(long, value_name = "FILE.toml")]
