@@ -57,6 +57,28 @@ impl FromStr for Law {
     }
 }
 
+/// Time constant of the braking speed loop (s).
+pub const BRAKE_TIME_CONSTANT: f64 = 0.1;
+
+/// Default braking deceleration at the wheel rim (m/s²).
+pub const DEFAULT_BRAKE_DECEL: f64 = 1.0;
+
+/// Clamps both torques to ±`limit` (a NaN becomes 0); returns whether any was clamped.
+fn saturate(torque: &mut [f64; 2], limit: f64) -> bool {
+    let mut saturated = false;
+    for t in torque.iter_mut() {
+        if t.abs() > limit || !t.is_finite() {
+            saturated = true;
+            *t = if t.is_nan() {
+                0.0
+            } else {
+                t.clamp(-limit, limit)
+            };
+        }
+    }
+    saturated
+}
+
 /// Everything a controller needs to be built.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ControllerConfig {
@@ -164,6 +186,31 @@ impl Controller {
             afc_estimate,
             wheel_accel_cmd: acc,
             error: tracking_error(r.pose, m.pose),
+        }
+    }
+
+    /// Safe-stop braking: drives each wheel to rest through a first-order speed loop
+    /// (time constant `BRAKE_TIME_CONSTANT`) whose deceleration is limited to `decel`
+    /// (m/s² at the rim), then holds it there. The AFC estimate is always added, so a
+    /// disturbance cannot push the stopped robot away; torques saturate at τ_max.
+    pub fn brake(&mut self, m: &SensorSample, decel: f64) -> ControlOutput {
+        let max_acc = decel / self.cfg.robot.wheel_radius;
+        let acc = [
+            (-m.wheel_speed[0] / BRAKE_TIME_CONSTANT).clamp(-max_acc, max_acc),
+            (-m.wheel_speed[1] / BRAKE_TIME_CONSTANT).clamp(-max_acc, max_acc),
+        ];
+        let est = self.afc.update(m.motor_torque, m.wheel_accel);
+        let mut torque = [
+            self.inertia[0] * acc[0] + est[0],
+            self.inertia[1] * acc[1] + est[1],
+        ];
+        let saturated = saturate(&mut torque, self.cfg.robot.torque_max);
+        ControlOutput {
+            torque,
+            saturated,
+            afc_estimate: est,
+            wheel_accel_cmd: acc,
+            error: [0.0; 3],
         }
     }
 
@@ -370,6 +417,25 @@ mod tests {
             let out = c.step(&r, &m);
             assert!(out.torque[0].abs() < 1e-12 && out.torque[1].abs() < 1e-12);
         }
+    }
+
+    #[test]
+    fn brake_decelerates_within_the_limit_and_holds_at_rest() {
+        let mut c = Controller::new(cfg(Law::RmacPd, false));
+        let fast = SensorSample {
+            wheel_speed: [10.0, 8.0],
+            ..Default::default()
+        };
+        let out = c.brake(&fast, 1.0);
+        let lim = 1.0 / WmrParams::default().wheel_radius;
+        assert!(
+            (out.wheel_accel_cmd[0] + lim).abs() < 1e-12,
+            "{:?}",
+            out.wheel_accel_cmd
+        );
+        let still = SensorSample::default();
+        let out = c.brake(&still, 1.0);
+        assert_eq!(out.wheel_accel_cmd, [0.0, 0.0]);
     }
 
     #[test]

@@ -1,11 +1,16 @@
-//! The controller-proc process. Its iceoryx2 wiring arrives with the multi-process stack; until
-//! then the library runs inside `wmr sim`.
+//! controller-proc: the 1 kHz RMAC/Kanayama + AFC control process.
 
+mod node;
+
+use clap::Parser;
 use std::process::ExitCode;
 
 fn main() -> ExitCode {
-    eprintln!(
-        "controller-proc: the standalone process is not available in this build; use 'wmr sim'"
-    );
-    ExitCode::from(2)
+    match node::run(node::Cli::parse()) {
+        Ok(code) => code,
+        Err(err) => {
+            eprintln!("controller-proc: {err}");
+            ExitCode::from(2)
+        }
+    }
 }

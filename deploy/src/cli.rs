@@ -35,12 +35,15 @@ pub enum Command {
     /// Run RMAC-PD and RMAC-PID, with and without AFC, under every disturbance, and
     /// write table.md and table.json (the paper's Table 1, widened).
     Table(TableArgs),
+    /// Launch the four-process stack (planner, controller, plant, sensor) over iceoryx2.
+    Run(crate::launch::RunArgs),
     /// Measure one controller step and a 60 s in-process simulation, and print both.
     BenchCore(BenchCoreArgs),
 }
 
 /// The tracking law.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
 pub enum LawArg {
     /// RMAC with PD action (paper eq. 3).
     RmacPd,
@@ -61,7 +64,8 @@ impl From<LawArg> for Law {
 }
 
 /// On or off.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum OnOff {
     /// On.
     On,
@@ -70,7 +74,8 @@ pub enum OnOff {
 }
 
 /// The disturbance.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum DisturbanceArg {
     /// None.
     None,
@@ -153,7 +158,8 @@ pub struct BenchCoreArgs {
     pub sim_runs: u32,
 }
 
-fn parse_offset(s: &str) -> Result<[f64; 3], String> {
+/// Parses `DX,DY,DPHI`.
+pub fn parse_offset(s: &str) -> Result<[f64; 3], String> {
     let parts: Vec<&str> = s.split(',').map(str::trim).collect();
     if parts.len() != 3 {
         return Err("expected three comma-separated numbers DX,DY,DPHI".into());

@@ -1,8 +1,10 @@
 //! The `wmr` launcher and CLI: the in-process simulation, the comparison table, the
 //! core benchmark, and what they write.
 
+pub mod baseline;
 pub mod bench;
 pub mod cli;
+pub mod launch;
 pub mod output;
 pub mod sim;
 
@@ -48,6 +50,7 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
             println!("\nwrote {}", args.common.out.join("table.md").display());
             Ok(ExitCode::SUCCESS)
         }
+        Command::Run(args) => launch::run(&args),
         Command::BenchCore(args) => {
             bench::bench_core(args.sim_runs);
             Ok(ExitCode::SUCCESS)

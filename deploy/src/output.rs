@@ -51,6 +51,7 @@ pub fn summary_json(s: &Scenario, r: &SimResult) -> Value {
         "pct_dev_definition": PCT_DEV_DEFINITION,
         "saturated_cycles": r.saturated_cycles,
         "max_abs_torque": r.max_abs_torque,
+        "command_digest": r.command_digest.hex(),
         "params": to_value(&s.params),
     })
 }

@@ -8,7 +8,7 @@
 use controller_proc::{Controller, ControllerConfig, Law};
 use plant_proc::{Disturbance, DisturbancePreset, DisturbanceTerm, Plant};
 use sensor_proc::Sensor;
-use shared_types::metrics::{MetricsAccumulator, TrackingMetrics};
+use shared_types::metrics::{CommandDigest, MetricsAccumulator, TrackingMetrics};
 use shared_types::params::Params;
 use shared_types::trajectory::Trajectory;
 
@@ -107,6 +107,8 @@ pub struct SimResult {
     pub saturated_cycles: u64,
     /// Largest |τ_cmd| (N m).
     pub max_abs_torque: f64,
+    /// Digest of every command, bit for bit.
+    pub command_digest: CommandDigest,
     /// Every cycle, when recorded.
     pub rows: Vec<Row>,
 }
@@ -131,6 +133,7 @@ pub fn simulate(s: &Scenario, record: bool) -> SimResult {
     let mut rows = Vec::with_capacity(if record { n as usize } else { 0 });
     let mut saturated_cycles = 0;
     let mut max_abs_torque: f64 = 0.0;
+    let mut command_digest = CommandDigest::default();
     for k in 0..n {
         let t = k as f64 * dt;
         let stamp = (t * 1e9).round() as u64;
@@ -142,6 +145,7 @@ pub fn simulate(s: &Scenario, record: bool) -> SimResult {
         let reference = reference_sample.pose;
         let error = metrics.add(reference, truth.pose_pc);
         saturated_cycles += u64::from(out.saturated);
+        command_digest.add(out.torque);
         max_abs_torque = max_abs_torque
             .max(out.torque[0].abs())
             .max(out.torque[1].abs());
@@ -165,6 +169,7 @@ pub fn simulate(s: &Scenario, record: bool) -> SimResult {
         cycles: n,
         saturated_cycles,
         max_abs_torque,
+        command_digest,
         rows,
     }
 }

@@ -1,9 +1,16 @@
-//! The planner-proc process. Its iceoryx2 wiring arrives with the multi-process stack; until
-//! then the library runs inside `wmr sim`.
+//! planner-proc: publishes the plan the controller tracks.
 
+mod node;
+
+use clap::Parser;
 use std::process::ExitCode;
 
 fn main() -> ExitCode {
-    eprintln!("planner-proc: the standalone process is not available in this build; use 'wmr sim'");
-    ExitCode::from(2)
+    match node::run(node::Cli::parse()) {
+        Ok(code) => code,
+        Err(err) => {
+            eprintln!("planner-proc: {err}");
+            ExitCode::from(2)
+        }
+    }
 }

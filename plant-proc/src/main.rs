@@ -1,9 +1,16 @@
-//! The plant-proc process. Its iceoryx2 wiring arrives with the multi-process stack; until
-//! then the library runs inside `wmr sim`.
+//! plant-proc: the simulated robot (the seam where a real motor driver goes).
 
+mod node;
+
+use clap::Parser;
 use std::process::ExitCode;
 
 fn main() -> ExitCode {
-    eprintln!("plant-proc: the standalone process is not available in this build; use 'wmr sim'");
-    ExitCode::from(2)
+    match node::run(node::Cli::parse()) {
+        Ok(code) => code,
+        Err(err) => {
+            eprintln!("plant-proc: {err}");
+            ExitCode::from(2)
+        }
+    }
 }

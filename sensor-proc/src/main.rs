@@ -1,9 +1,16 @@
-//! The sensor-proc process. Its iceoryx2 wiring arrives with the multi-process stack; until
-//! then the library runs inside `wmr sim`.
+//! sensor-proc: the sensor emulator; owns the 1 kHz tick in realtime mode.
 
+mod node;
+
+use clap::Parser;
 use std::process::ExitCode;
 
 fn main() -> ExitCode {
-    eprintln!("sensor-proc: the standalone process is not available in this build; use 'wmr sim'");
-    ExitCode::from(2)
+    match node::run(node::Cli::parse()) {
+        Ok(code) => code,
+        Err(err) => {
+            eprintln!("sensor-proc: {err}");
+            ExitCode::from(2)
+        }
+    }
 }

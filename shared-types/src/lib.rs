@@ -6,10 +6,14 @@
 
 #![warn(missing_docs)]
 
+pub mod ipc;
+pub mod latency;
 pub mod messages;
 pub mod metrics;
 pub mod model;
 pub mod params;
+pub mod process;
+pub mod rt;
 pub mod services;
 pub mod time;
 pub mod trajectory;

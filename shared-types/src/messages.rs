@@ -12,6 +12,9 @@ use iceoryx2::prelude::ZeroCopySend;
 /// `SensorSample::flags` bit: the measurement fields are those of the previous tick
 /// (the emulator's one-sample delay is on).
 pub const SENSOR_FLAG_DELAYED: u32 = 1;
+/// `SensorSample::flags` bit: no new driver report came for this tick; the sample
+/// repeats the previous measurement (realtime mode).
+pub const SENSOR_FLAG_STALE: u32 = 2;
 
 /// What the controller may read: produced by sensor-proc once per cycle.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
@@ -159,12 +162,10 @@ pub struct ControllerStatus {
     pub samples_missed: u64,
 }
 
-/// Samples per [`TrajectoryChunk`].
-pub const TRAJECTORY_CHUNK_SAMPLES: usize = 256;
-/// Largest trajectory a plan may carry, in samples (1 200 s at 1 kHz).
+/// Largest plan the trajectory topic carries, in samples (1 200 s at 1 kHz).
 pub const TRAJECTORY_MAX_SAMPLES: u64 = 1_200_000;
 
-/// One reference sample in a trajectory chunk: the ten CSV columns in header order
+/// One reference sample of a plan: the ten CSV columns in header order
 /// (`t, x, y, φ, ẋ, ẏ, φ̇, ẍ, ÿ, φ̈`; s, m, rad and their rates).
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[repr(C)]
@@ -174,40 +175,49 @@ pub struct TrajectoryPoint {
     pub v: [f64; 10],
 }
 
-/// A part of a plan: plans travel as `chunk_count` chunks of up to
-/// [`TRAJECTORY_CHUNK_SAMPLES`] samples, all with the same `plan_id`.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+/// The user header of a plan on the trajectory topic; the payload is a slice of
+/// `sample_count` [`TrajectoryPoint`]s.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[repr(C)]
-#[type_name("WmrTrajectoryChunkV1")]
-pub struct TrajectoryChunk {
+#[type_name("WmrTrajectoryHeaderV1")]
+pub struct TrajectoryHeader {
     /// Identifies the plan; a new plan has a new id.
     pub plan_id: u64,
-    /// Samples in the whole plan (≤ [`TRAJECTORY_MAX_SAMPLES`]).
-    pub total_samples: u64,
-    /// Index of this chunk, from 0.
-    pub chunk_index: u32,
-    /// Chunks in the plan.
-    pub chunk_count: u32,
-    /// Valid entries of `samples` in this chunk.
-    pub sample_count: u32,
-    /// Zero.
-    pub reserved: u32,
-    /// The samples; entries past `sample_count` are zero.
-    pub samples: [TrajectoryPoint; TRAJECTORY_CHUNK_SAMPLES],
+    /// Samples in the plan (≤ [`TRAJECTORY_MAX_SAMPLES`]).
+    pub sample_count: u64,
+    /// Monotonic time the plan was published (ns).
+    pub stamp_ns: u64,
 }
 
-impl Default for TrajectoryChunk {
-    fn default() -> Self {
-        Self {
-            plan_id: 0,
-            total_samples: 0,
-            chunk_index: 0,
-            chunk_count: 0,
-            sample_count: 0,
-            reserved: 0,
-            samples: [TrajectoryPoint::default(); TRAJECTORY_CHUNK_SAMPLES],
-        }
-    }
+/// `RunControl::state`: processes connect and wait.
+pub const RUN_WAIT: u32 = 0;
+/// `RunControl::state`: run from `epoch_ns`.
+pub const RUN_GO: u32 = 1;
+/// `RunControl::state`: stop tracking and brake the robot to rest.
+pub const RUN_BRAKE: u32 = 2;
+
+/// `RunControl::mode`: the sensor ticks on the clock.
+pub const MODE_REALTIME: u32 = 0;
+/// `RunControl::mode`: the cycle is a token ring driven by the plant, no clocks.
+pub const MODE_LOCKSTEP: u32 = 1;
+
+/// The launcher's orders to every process of a stack (latest value wins).
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("WmrRunControlV1")]
+pub struct RunControl {
+    /// Changes every time the launcher publishes.
+    pub seq: u64,
+    /// The run's epoch: scenario time 0 on the monotonic clock (ns).
+    pub epoch_ns: u64,
+    /// Tracking cycles of the run (0 = until stopped).
+    pub cycles: u64,
+    /// Controller period (ns).
+    pub period_ns: u64,
+    /// One of `RUN_*`.
+    pub state: u32,
+    /// One of `MODE_REALTIME`, `MODE_LOCKSTEP`.
+    pub mode: u32,
 }
 
 #[cfg(test)]
@@ -291,16 +301,8 @@ mod tests {
                 samples_missed
             ),
             layout!(TrajectoryPoint, v),
-            layout!(
-                TrajectoryChunk,
-                plan_id,
-                total_samples,
-                chunk_index,
-                chunk_count,
-                sample_count,
-                reserved,
-                samples
-            ),
+            layout!(TrajectoryHeader, plan_id, sample_count, stamp_ns),
+            layout!(RunControl, seq, epoch_ns, cycles, period_ns, state, mode),
         ]
     }
 
@@ -348,9 +350,6 @@ mod tests {
         // Every field is 8-byte aligned or a u32 pair, so the size is the sum of the fields.
         assert_eq!(size_of::<SensorSample>(), 8 * 15 + 8);
         assert_eq!(size_of::<TorqueCommand>(), 8 * 5 + 8);
-        assert_eq!(
-            size_of::<TrajectoryChunk>(),
-            32 + 80 * TRAJECTORY_CHUNK_SAMPLES
-        );
+        assert_eq!(size_of::<RunControl>(), 8 * 4 + 8);
     }
 }

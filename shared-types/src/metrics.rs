@@ -125,6 +125,34 @@ pub fn tracking_error(reference: [f64; 3], actual: [f64; 3]) -> [f64; 3] {
     ]
 }
 
+/// A digest of every command of a run (FNV-1a over the torques' bit patterns): two
+/// runs with equal digests commanded the same torques bit for bit.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct CommandDigest(u64);
+
+impl Default for CommandDigest {
+    fn default() -> Self {
+        Self(0xcbf2_9ce4_8422_2325)
+    }
+}
+
+impl CommandDigest {
+    /// Adds one command.
+    pub fn add(&mut self, torque: [f64; 2]) {
+        for v in torque {
+            for b in v.to_bits().to_le_bytes() {
+                self.0 ^= u64::from(b);
+                self.0 = self.0.wrapping_mul(0x0000_0100_0000_01b3);
+            }
+        }
+    }
+
+    /// The digest as 16 hex digits.
+    pub fn hex(&self) -> String {
+        format!("{:016x}", self.0)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -160,6 +188,18 @@ mod tests {
             "{}",
             m.phi.pct_dev
         );
+    }
+
+    #[test]
+    fn digest_tells_commands_apart_bit_for_bit() {
+        let mut a = CommandDigest::default();
+        let mut b = CommandDigest::default();
+        a.add([1.0, 2.0]);
+        b.add([1.0, 2.0]);
+        assert_eq!(a, b);
+        b.add([0.0, -0.0]);
+        a.add([0.0, 0.0]);
+        assert_ne!(a.hex(), b.hex());
     }
 
     #[test]

@@ -4,7 +4,7 @@
 /// The topics of a stack and the message each carries (see `CONTRACT.md`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Topic {
-    /// `TrajectoryChunk`, planner → controller and plant.
+    /// A plan (`[TrajectoryPoint]` with a `TrajectoryHeader`), planner → controller, plant, sensor.
     Trajectory,
     /// `SensorSample`, sensor → controller.
     Sensor,
@@ -16,17 +16,20 @@ pub enum Topic {
     Truth,
     /// `ControllerStatus`, controller → monitors.
     ControllerStatus,
+    /// `RunControl`, launcher → every process.
+    RunControl,
 }
 
 impl Topic {
     /// Every topic.
-    pub const ALL: [Topic; 6] = [
+    pub const ALL: [Topic; 7] = [
         Topic::Trajectory,
         Topic::Sensor,
         Topic::Command,
         Topic::DriverState,
         Topic::Truth,
         Topic::ControllerStatus,
+        Topic::RunControl,
     ];
 
     /// The last component of the service name.
@@ -38,6 +41,7 @@ impl Topic {
             Topic::DriverState => "driver_state",
             Topic::Truth => "truth",
             Topic::ControllerStatus => "controller_status",
+            Topic::RunControl => "run_control",
         }
     }
 

@@ -253,3 +253,76 @@ fn simulation_is_deterministic() {
     assert_eq!(a.rows, b.rows);
     assert_eq!(a.cycles, 5000);
 }
+
+#[test]
+fn braking_brings_the_robot_to_rest_and_holds_it_under_the_disturbances() {
+    // Track for 10 s, then brake with 1 m/s² at the rim: from the figure8 speeds
+    // (≤ 0.5 m/s, so wheel rim speeds ≤ 0.5 + b·|ω|) the robot must be at rest within
+    // v/a plus a few time constants of the speed loop, and stay there while the step
+    // (at 35 s) and the harmonic keep pushing.
+    use plant_proc::{Disturbance, Plant};
+    use sensor_proc::Sensor;
+    let s = scenario(Law::RmacPid, true, DisturbancePreset::Both, figure8(), 60.0);
+    let (pose, v, w) = s.start_state();
+    let p = s.params.clone();
+    let mut plant = Plant::new(
+        p.robot,
+        p.loop_.plant_substeps,
+        Disturbance::new(DisturbancePreset::Both, []),
+        pose,
+        v,
+        w,
+    );
+    let mut sensor = Sensor::new(p.robot, p.sensor, pose);
+    let mut ctl = controller_proc::Controller::new(s.controller_config());
+    let dt = p.loop_.dt;
+    let mut max_rim_speed_at_brake = 0.0f64;
+    let mut speed_after = Vec::new();
+    let mut pose_at = Vec::new();
+    for k in 0..60_000u64 {
+        let t = k as f64 * dt;
+        let sample = sensor.measure(&plant.driver_state(0), k, 0, dt);
+        let out = if t < 10.0 {
+            ctl.step(&s.trajectory.sample(t), &sample)
+        } else {
+            if k == 10_000 {
+                max_rim_speed_at_brake = sample
+                    .wheel_speed
+                    .iter()
+                    .map(|w| w.abs() * p.robot.wheel_radius)
+                    .fold(0.0, f64::max);
+            }
+            ctl.brake(&sample, 1.0)
+        };
+        plant.advance(out.torque, (k + 1) as f64 * dt);
+        let wr = plant.wheel_rates();
+        speed_after.push((t, wr[0].abs().max(wr[1].abs()) * p.robot.wheel_radius));
+        pose_at.push(plant.pose_pc());
+    }
+    let tau = controller_proc::BRAKE_TIME_CONSTANT;
+    let stop_time = max_rim_speed_at_brake / 1.0 + 5.0 * tau;
+    let worst = |from: f64, to: f64| {
+        speed_after
+            .iter()
+            .filter(|(t, _)| *t >= from && *t < to)
+            .map(|(_, v)| *v)
+            .fold(0.0, f64::max)
+    };
+    // At rest before the step arrives, and again once its transient has decayed.
+    assert!(
+        worst(10.0 + stop_time, 35.0) < 1e-3,
+        "{}",
+        worst(10.0 + stop_time, 35.0)
+    );
+    assert!(
+        worst(35.0 + 5.0 * tau, 60.0) < 1e-3,
+        "{}",
+        worst(35.0 + 5.0 * tau, 60.0)
+    );
+    // The step's kick (the one-sample AFC lag lets ≈ 5 N m · 1 ms through, ≈ 2 mm/s at
+    // the rim, decaying with τ = 0.1 s) moves the stopped robot by well under 5 mm.
+    let k0 = ((10.0 + stop_time) / dt) as usize;
+    let (a, b) = (pose_at[k0], pose_at[59_999]);
+    let moved = (a[0] - b[0]).hypot(a[1] - b[1]);
+    assert!(moved < 5e-3, "the stopped robot moved {moved} m");
+}

@@ -1,0 +1,264 @@
+//! The process wrapper of the simulated robot. Realtime: on its own absolute timer it
+//! integrates up to each tick time `t_j` with the newest command held (zero-order
+//! hold; a command takes effect when it arrives) and publishes the driver report and
+//! the ground truth just before the sensor's tick. Lockstep: each command steps the
+//! plant by one period and the next report goes out at once.
+
+use plant_proc::{Disturbance, DisturbancePreset, DisturbanceTerm, Plant};
+use serde_json::json;
+use shared_types::ipc::{Receiver, Sender};
+use shared_types::latency::LatencyHistogram;
+use shared_types::messages::*;
+use shared_types::metrics::{CommandDigest, MetricsAccumulator};
+use shared_types::process::{self, ProcArgs};
+use shared_types::rt;
+use shared_types::time::monotonic_now;
+use shared_types::trajectory::Trajectory;
+use std::process::ExitCode;
+use std::time::Duration;
+
+/// The simulated robot of a WMR stack: applies torque commands, publishes what a motor
+/// driver reports and, separately, the ground truth; see shared-types/CONTRACT.md.
+#[derive(Debug, clap::Parser)]
+#[command(name = "plant-proc", version, about)]
+pub struct Cli {
+    #[command(flatten)]
+    common: ProcArgs,
+    /// Disturbance torques at the wheels (the params file's [[disturbance]] terms add to it).
+    #[arg(long, default_value = "both", value_parser = ["none", "step", "harmonic", "both"])]
+    disturbance: String,
+    /// Offset of the start pose from the plan's first sample (m, m, rad).
+    #[arg(long, value_name = "DX,DY,DPHI", value_parser = parse_offset, allow_hyphen_values = true)]
+    start_offset: Option<[f64; 3]>,
+    /// How long before each sensor tick the state is published (µs).
+    #[arg(long, default_value_t = 100, value_parser = clap::value_parser!(u64).range(0..=500))]
+    lead_us: u64,
+}
+
+fn parse_offset(s: &str) -> Result<[f64; 3], String> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|p| p.trim().parse::<f64>().ok().filter(|v| v.is_finite()))
+        .collect::<Option<_>>()
+        .ok_or("expected three finite numbers DX,DY,DPHI")?;
+    <[f64; 3]>::try_from(v).map_err(|_| "expected three numbers DX,DY,DPHI".to_string())
+}
+
+fn preset(name: &str) -> DisturbancePreset {
+    match name {
+        "step" => DisturbancePreset::Step,
+        "harmonic" => DisturbancePreset::Harmonic,
+        "both" => DisturbancePreset::Both,
+        _ => DisturbancePreset::None,
+    }
+}
+
+struct Ports {
+    commands: Receiver<TorqueCommand>,
+    reports: Sender<DriverState>,
+    truth: Sender<PlantTruth>,
+}
+
+struct Run<'a> {
+    plant: Plant,
+    trajectory: &'a Trajectory,
+    metrics: MetricsAccumulator,
+    digest: CommandDigest,
+    e2e: LatencyHistogram,
+    cycles: u64,
+    dt: f64,
+    tracked: u64,
+    commands: u64,
+    deadline_misses: u64,
+    late_ticks: u64,
+    out_of_order: u64,
+}
+
+impl Run<'_> {
+    /// Publishes the state at tick j (stamped `stamp`) and adds it to the metrics while
+    /// the run is tracking.
+    fn publish(&mut self, ports: &Ports, j: u64, stamp: u64) -> Result<(), String> {
+        let report = self.plant.driver_state(stamp);
+        let truth = self.plant.truth(stamp);
+        ports.reports.send(report).map_err(|e| e.to_string())?;
+        let _ = ports.truth.publish(truth);
+        if self.cycles == 0 || j < self.cycles {
+            let t = j as f64 * self.dt;
+            self.metrics
+                .add(self.trajectory.sample(t).pose, truth.pose_pc);
+            self.tracked += 1;
+        }
+        Ok(())
+    }
+}
+
+pub fn run(cli: Cli) -> Result<ExitCode, String> {
+    let args = &cli.common;
+    process::start("plant-proc", args)?;
+    let params = process::load_params(args.params.as_deref())?;
+    let stack = process::join(args, "plant")?;
+    let ports = Ports {
+        commands: stack.receiver().map_err(|e| e.to_string())?,
+        reports: stack.sender().map_err(|e| e.to_string())?,
+        truth: stack.sender().map_err(|e| e.to_string())?,
+    };
+    let run_control: Receiver<RunControl> = stack.receiver().map_err(|e| e.to_string())?;
+    let plans = stack.trajectory_subscriber().map_err(|e| e.to_string())?;
+    let Some(trajectory) = process::wait_for_plan(&plans, args)? else {
+        return Ok(ExitCode::SUCCESS);
+    };
+    let (mut start, v, w) = trajectory.start_state();
+    for (s, o) in start.iter_mut().zip(cli.start_offset.unwrap_or([0.0; 3])) {
+        *s += o;
+    }
+    let disturbance = Disturbance::new(
+        preset(&cli.disturbance),
+        params.disturbance.iter().map(|&t| DisturbanceTerm::from(t)),
+    );
+    let plant = Plant::new(
+        params.robot,
+        params.loop_.plant_substeps,
+        disturbance,
+        start,
+        v,
+        w,
+    );
+    process::announce(process::READY_LINE);
+    let Some(rc) = process::wait_for_go(&run_control, args)? else {
+        return Ok(ExitCode::SUCCESS);
+    };
+    let mut run = Run {
+        plant,
+        trajectory: &trajectory,
+        metrics: MetricsAccumulator::new(params.loop_.dt),
+        digest: CommandDigest::default(),
+        e2e: LatencyHistogram::new(),
+        cycles: rc.cycles,
+        dt: params.loop_.dt,
+        tracked: 0,
+        commands: 0,
+        deadline_misses: 0,
+        late_ticks: 0,
+        out_of_order: 0,
+    };
+    let result = if rc.mode == MODE_LOCKSTEP {
+        lockstep(&mut run, &ports, args.spin())
+    } else {
+        realtime(&mut run, &ports, rc, cli.lead_us * 1000)
+    };
+    let m = run.metrics.finish();
+    let state = |s: shared_types::StateMetrics| json!({"rms": s.rms, "max": s.max, "iae": s.iae, "pct_dev": s.pct_dev});
+    let truth = run.plant.truth(0);
+    let report = json!({
+        "role": "plant",
+        "mode": if rc.mode == MODE_LOCKSTEP { "lockstep" } else { "realtime" },
+        "cycles": run.tracked,
+        "tracking": {"x": state(m.x), "y": state(m.y), "phi": state(m.phi)},
+        "command_digest": run.digest.hex(),
+        "commands": run.commands,
+        "deadline_misses": run.deadline_misses,
+        "late_ticks": run.late_ticks,
+        "out_of_order_commands": run.out_of_order,
+        "final": {
+            "t": run.plant.time(),
+            "wheel_speed": run.plant.wheel_rates(),
+            "body_velocity": truth.body_velocity,
+            "pose_pc": truth.pose_pc,
+        },
+        "latency_ns": {"e2e": run.e2e.summary()},
+    });
+    process::write_figures(args, "plant", &report, &[("e2e", &run.e2e)])?;
+    result.map(|_| ExitCode::SUCCESS)
+}
+
+fn lockstep(run: &mut Run, ports: &Ports, spin: Duration) -> Result<(), String> {
+    let mut k = 0u64;
+    run.publish(ports, 0, monotonic_now().0)?;
+    let mut done = false;
+    while !rt::stop_requested() {
+        while let Some(cmd) = ports.commands.receive().map_err(|e| e.to_string())? {
+            if done {
+                continue;
+            }
+            if cmd.seq != k {
+                run.out_of_order += 1;
+                continue;
+            }
+            run.commands += 1;
+            run.e2e
+                .record(monotonic_now().0.saturating_sub(cmd.sensor_stamp_ns));
+            if run.cycles == 0 || k < run.cycles {
+                run.digest.add(cmd.torque);
+            }
+            run.plant.set_command_seq(cmd.seq);
+            let t_next = (k + 1) as f64 * run.dt;
+            run.plant.advance(cmd.torque, t_next);
+            k += 1;
+            if run.cycles != 0 && k >= run.cycles {
+                done = true;
+                process::announce(process::DONE_LINE);
+            } else {
+                run.publish(ports, k, monotonic_now().0)?;
+            }
+        }
+        ports
+            .commands
+            .wait_spinning(spin, Duration::from_millis(50))
+            .map_err(|e| e.to_string())?;
+    }
+    Ok(())
+}
+
+fn realtime(run: &mut Run, ports: &Ports, rc: RunControl, lead_ns: u64) -> Result<(), String> {
+    let period = rc.period_ns.max(1);
+    let lead = lead_ns.min(period / 2);
+    let epoch = rc.epoch_ns;
+    let mut torque = [0.0; 2];
+    let mut last_cmd: Option<u64> = None;
+    let mut j = 0u64;
+    while !rt::stop_requested() {
+        let due = (epoch + j * period).saturating_sub(lead);
+        // Until the tick's publication time, apply commands as they arrive.
+        loop {
+            let now = monotonic_now().0;
+            if now >= due || rt::stop_requested() {
+                break;
+            }
+            ports
+                .commands
+                .wait(Duration::from_nanos(due - now))
+                .map_err(|e| e.to_string())?;
+            while let Some(cmd) = ports.commands.receive().map_err(|e| e.to_string())? {
+                let arrival = monotonic_now().0;
+                run.e2e.record(arrival.saturating_sub(cmd.sensor_stamp_ns));
+                run.commands += 1;
+                if last_cmd.is_some_and(|s| cmd.seq <= s) {
+                    run.out_of_order += 1;
+                    continue;
+                }
+                // The old torque acts until the new one arrives.
+                let t_arrival = arrival.saturating_sub(epoch) as f64 * 1e-9;
+                run.plant.advance(torque, t_arrival);
+                torque = cmd.torque;
+                last_cmd = Some(cmd.seq);
+                run.plant.set_command_seq(cmd.seq);
+            }
+        }
+        let now = monotonic_now().0;
+        if now > due + period {
+            // Woke a period or more late: publish for the current tick, count the rest.
+            let current = (now + lead - epoch) / period;
+            run.late_ticks += current - j;
+            j = current;
+        }
+        // The command answering sample j−1 must have come before the state at t_j.
+        if j > 0 && last_cmd.is_none_or(|s| s + 1 < j) {
+            run.deadline_misses += 1;
+        }
+        let t_j = j as f64 * run.dt;
+        run.plant.advance(torque, t_j);
+        run.publish(ports, j, epoch + j * period)?;
+        j += 1;
+    }
+    Ok(())
+}

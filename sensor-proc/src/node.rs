@@ -1,0 +1,199 @@
+//! The process wrapper: in realtime mode it owns the 1 kHz tick (absolute deadlines,
+//! a missed tick is skipped and counted, never made up by a burst) and turns the
+//! newest driver report into a sensor sample; in lockstep mode it answers each driver
+//! report with one sample.
+
+use sensor_proc::Sensor;
+use serde_json::json;
+use shared_types::ipc::{Receiver, Sender};
+use shared_types::messages::*;
+use shared_types::process::{self, ProcArgs};
+use shared_types::rt;
+use shared_types::time::{Nanos, monotonic_now};
+use std::process::ExitCode;
+use std::time::Duration;
+
+/// The sensor emulator of a WMR stack: reads the driver's reports and publishes what
+/// the controller may read; see shared-types/CONTRACT.md.
+#[derive(Debug, clap::Parser)]
+#[command(name = "sensor-proc", version, about)]
+pub struct Cli {
+    #[command(flatten)]
+    common: ProcArgs,
+    /// Offset of the start pose from the plan's first sample (m, m, rad); must match the plant's.
+    #[arg(long, value_name = "DX,DY,DPHI", value_parser = parse_offset, allow_hyphen_values = true)]
+    start_offset: Option<[f64; 3]>,
+}
+
+fn parse_offset(s: &str) -> Result<[f64; 3], String> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|p| p.trim().parse::<f64>().ok().filter(|v| v.is_finite()))
+        .collect::<Option<_>>()
+        .ok_or("expected three finite numbers DX,DY,DPHI")?;
+    <[f64; 3]>::try_from(v).map_err(|_| "expected three numbers DX,DY,DPHI".to_string())
+}
+
+/// How long past its tick the sensor waits for the driver's report of that tick (ns).
+const REPORT_WAIT_NS: u64 = 300_000;
+
+#[derive(Default)]
+struct Counters {
+    published: u64,
+    skipped_ticks: u64,
+    stale_reports: u64,
+    first_tick_ns: u64,
+    last_tick: u64,
+}
+
+pub fn run(cli: Cli) -> Result<ExitCode, String> {
+    let args = &cli.common;
+    process::start("sensor-proc", args)?;
+    let params = process::load_params(args.params.as_deref())?;
+    let stack = process::join(args, "sensor")?;
+    let reports: Receiver<DriverState> = stack.receiver().map_err(|e| e.to_string())?;
+    let samples: Sender<SensorSample> = stack.sender().map_err(|e| e.to_string())?;
+    let run_control: Receiver<RunControl> = stack.receiver().map_err(|e| e.to_string())?;
+    let plans = stack.trajectory_subscriber().map_err(|e| e.to_string())?;
+    let Some(trajectory) = process::wait_for_plan(&plans, args)? else {
+        return Ok(ExitCode::SUCCESS);
+    };
+    let (mut start, _, _) = trajectory.start_state();
+    for (s, o) in start.iter_mut().zip(cli.start_offset.unwrap_or([0.0; 3])) {
+        *s += o;
+    }
+    let mut sensor = Sensor::new(params.robot, params.sensor, start);
+    process::announce(process::READY_LINE);
+    let Some(rc) = process::wait_for_go(&run_control, args)? else {
+        return Ok(ExitCode::SUCCESS);
+    };
+    let dt = params.loop_.dt;
+    let mut c = Counters::default();
+    let result = if rc.mode == MODE_LOCKSTEP {
+        lockstep(&mut sensor, &reports, &samples, dt, args.spin(), &mut c)
+    } else {
+        realtime(&mut sensor, &reports, &samples, rc, dt, &mut c)
+    };
+    let elapsed_ticks = if rc.mode == MODE_LOCKSTEP {
+        c.published
+    } else {
+        c.last_tick + u64::from(c.published > 0)
+    };
+    let report = json!({
+        "role": "sensor",
+        "mode": if rc.mode == MODE_LOCKSTEP { "lockstep" } else { "realtime" },
+        "published": c.published,
+        "skipped_ticks": c.skipped_ticks,
+        "stale_reports": c.stale_reports,
+        "ticks": elapsed_ticks,
+        "first_tick_late_ns": c.first_tick_ns,
+    });
+    process::write_figures(args, "sensor", &report, &[])?;
+    result.map(|_| ExitCode::SUCCESS)
+}
+
+fn realtime(
+    sensor: &mut Sensor,
+    reports: &Receiver<DriverState>,
+    samples: &Sender<SensorSample>,
+    rc: RunControl,
+    dt: f64,
+    c: &mut Counters,
+) -> Result<(), String> {
+    let period = rc.period_ns.max(1);
+    let mut k: u64 = 0;
+    let mut last: Option<DriverState> = None;
+    let mut last_sample: Option<SensorSample> = None;
+    while !rt::stop_requested() {
+        let due = Nanos(rc.epoch_ns + k * period);
+        rt::sleep_until(due);
+        let now = monotonic_now();
+        if now.0 >= due.0 + period {
+            // Woke more than a period late: skip to the current tick, count the rest.
+            let current = (now.0 - rc.epoch_ns) / period;
+            c.skipped_ticks += current - k;
+            k = current;
+        }
+        if k == 0 {
+            c.first_tick_ns = now.0.saturating_sub(due.0);
+        }
+        let tick_t = k as f64 * dt;
+        let fresh = |r: &Option<DriverState>| r.is_some_and(|r| r.t > tick_t - dt / 2.0);
+        let (mut newest, _) = reports.receive_latest().map_err(|e| e.to_string())?;
+        if !fresh(&newest) {
+            // The driver's report for this tick is late: give it a bounded moment.
+            let until = now.0 + REPORT_WAIT_NS;
+            loop {
+                let t = monotonic_now().0;
+                if t >= until {
+                    break;
+                }
+                reports
+                    .wait(Duration::from_nanos(until - t))
+                    .map_err(|e| e.to_string())?;
+                if let (Some(r), _) = reports.receive_latest().map_err(|e| e.to_string())? {
+                    newest = Some(r);
+                }
+                if fresh(&newest) {
+                    break;
+                }
+            }
+        }
+        reports.clear_notifications();
+        let report = match (newest, last) {
+            (Some(r), Some(prev)) if r.t <= prev.t => None,
+            (Some(r), _) => Some(r),
+            (None, _) => None,
+        };
+        let Some(report) = report else {
+            // No new report: repeat the previous measurement, flagged, so the
+            // controller still answers this tick and every gap stays visible.
+            c.stale_reports += 1;
+            if let Some(mut prev) = last_sample {
+                prev.seq = k;
+                prev.stamp_ns = now.0;
+                prev.flags |= SENSOR_FLAG_STALE;
+                samples.send(prev).map_err(|e| e.to_string())?;
+                c.published += 1;
+                c.last_tick = k;
+            }
+            k += 1;
+            continue;
+        };
+        let interval = match last {
+            Some(prev) => report.t - prev.t,
+            None => dt,
+        };
+        last = Some(report);
+        let sample = sensor.measure(&report, k, now.0, interval);
+        samples.send(sample).map_err(|e| e.to_string())?;
+        last_sample = Some(sample);
+        c.published += 1;
+        c.last_tick = k;
+        k += 1;
+    }
+    Ok(())
+}
+
+fn lockstep(
+    sensor: &mut Sensor,
+    reports: &Receiver<DriverState>,
+    samples: &Sender<SensorSample>,
+    dt: f64,
+    spin: Duration,
+    c: &mut Counters,
+) -> Result<(), String> {
+    // One sample per report, with the nominal interval: the same arithmetic as the
+    // in-process simulation, so the run is bit for bit the same.
+    while !rt::stop_requested() {
+        while let Some(report) = reports.receive().map_err(|e| e.to_string())? {
+            let sample = sensor.measure(&report, report.seq, report.stamp_ns, dt);
+            samples.send(sample).map_err(|e| e.to_string())?;
+            c.published += 1;
+        }
+        reports
+            .wait_spinning(spin, Duration::from_millis(50))
+            .map_err(|e| e.to_string())?;
+    }
+    Ok(())
+}

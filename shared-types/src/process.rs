@@ -1,0 +1,199 @@
+//! What the four process binaries share around their libraries: the common command
+//! line, logging, reading the parameter file, joining the stack, waiting for the plan
+//! and the launcher's go, and writing their figures on exit.
+
+use crate::ipc::{IpcError, Receiver, Stack, TrajectorySubscriber};
+use crate::messages::{RUN_WAIT, RunControl, TrajectoryPoint};
+use crate::params::Params;
+use crate::rt::{self, RtSettings};
+use crate::trajectory::{RefSample, Tabulated, Trajectory};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+/// The line a process prints on stdout once it is connected and ready to run.
+pub const READY_LINE: &str = "ready";
+/// The line the plant prints when a lockstep run has completed its cycles.
+pub const DONE_LINE: &str = "done";
+
+/// Options every process of the stack takes.
+#[derive(Debug, Clone, clap::Args)]
+pub struct ProcArgs {
+    /// Stack id: prefixes every service name and the iceoryx2 config, so stacks never mix.
+    #[arg(long, default_value = "main", value_name = "ID")]
+    pub stack: String,
+    /// TOML parameter file (robot, controller, loop, sensor; keys in CONTRACT.md).
+    #[arg(long, value_name = "FILE.toml")]
+    pub params: Option<PathBuf>,
+    /// Directory for this process's figures on exit (JSON report and .hgrm histograms).
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// SCHED_FIFO priority 1-99 (refusal is logged and ignored).
+    #[arg(long, value_name = "PRIO", value_parser = clap::value_parser!(u8).range(1..=99))]
+    pub rt_priority: Option<u8>,
+    /// Lock memory with mlockall (refusal is logged and ignored).
+    #[arg(long)]
+    pub mlockall: bool,
+    /// Pin to this CPU (refusal is logged and ignored).
+    #[arg(long, value_name = "N")]
+    pub cpu: Option<usize>,
+    /// Stop when the parent process dies (set by the launcher).
+    #[arg(long, hide = true)]
+    pub with_parent: bool,
+    /// Poll this long (yielding) before blocking on each input (µs); for lockstep runs,
+    /// where the next input comes within microseconds. 0 = always block.
+    #[arg(long, default_value_t = 0, value_name = "US", value_parser = clap::value_parser!(u64).range(0..=1000))]
+    pub spin_us: u64,
+    /// Give up if the plan or the launcher's go has not come within this many seconds (0 = wait forever).
+    #[arg(long, default_value_t = 30.0, value_name = "SECONDS")]
+    pub connect_timeout: f64,
+}
+
+impl ProcArgs {
+    /// The real-time settings asked for.
+    pub fn rt_settings(&self) -> RtSettings {
+        RtSettings {
+            fifo_priority: self.rt_priority,
+            mlockall: self.mlockall,
+            cpu: self.cpu,
+        }
+    }
+
+    /// The bounded spin before blocking.
+    pub fn spin(&self) -> Duration {
+        Duration::from_micros(self.spin_us)
+    }
+
+    fn deadline(&self) -> Option<Instant> {
+        (self.connect_timeout > 0.0)
+            .then(|| Instant::now() + Duration::from_secs_f64(self.connect_timeout))
+    }
+}
+
+/// Sets up a process: logging (to stderr, `RUST_LOG` or `info`), the SIGINT/SIGTERM
+/// flag, the parent-death signal when launched, and the real-time settings.
+/// Returns an error if the parent is already gone.
+pub fn start(role: &str, args: &ProcArgs) -> Result<(), String> {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .try_init();
+    rt::install_stop_handler();
+    if args.with_parent && rt::terminate_with_parent() {
+        return Err("the launcher is gone".into());
+    }
+    for refusal in rt::apply(&args.rt_settings()) {
+        tracing::warn!("{role}: {refusal}; carrying on without it");
+    }
+    Ok(())
+}
+
+/// Reads and validates the parameter file, or the defaults without one.
+pub fn load_params(path: Option<&Path>) -> Result<Params, String> {
+    let Some(path) = path else {
+        return Ok(Params::default());
+    };
+    let meta = std::fs::metadata(path)
+        .map_err(|e| format!("--params {}: cannot read: {e}", path.display()))?;
+    if meta.len() > 1 << 20 {
+        return Err(format!("--params {}: larger than 1 MiB", path.display()));
+    }
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| format!("--params {}: cannot read: {e}", path.display()))?;
+    Params::from_toml(&text).map_err(|e| format!("--params {}: {e}", path.display()))
+}
+
+/// Tells the launcher this process is connected.
+pub fn announce(line: &str) {
+    let mut out = std::io::stdout().lock();
+    let _ = writeln!(out, "{line}");
+    let _ = out.flush();
+}
+
+fn timed_out(deadline: Option<Instant>) -> bool {
+    deadline.is_some_and(|d| Instant::now() > d)
+}
+
+/// Waits for the first plan on the trajectory topic.
+pub fn wait_for_plan(
+    sub: &TrajectorySubscriber,
+    args: &ProcArgs,
+) -> Result<Option<Trajectory>, String> {
+    let deadline = args.deadline();
+    loop {
+        if rt::stop_requested() {
+            return Ok(None);
+        }
+        if let Some((_, points)) = sub.receive().map_err(|e| e.to_string())? {
+            return plan_to_trajectory(&points).map(Some);
+        }
+        if timed_out(deadline) {
+            return Err("no plan on the trajectory topic (is planner-proc running?)".into());
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+/// A plan's points as a tabulated reference.
+pub fn plan_to_trajectory(points: &[TrajectoryPoint]) -> Result<Trajectory, String> {
+    let samples = points.iter().map(|p| RefSample::from_row(p.v)).collect();
+    Tabulated::new(samples)
+        .map(Trajectory::Tabulated)
+        .map_err(|e| format!("invalid plan: {e}"))
+}
+
+/// Waits until the launcher says something other than "wait"; `None` on a stop signal.
+pub fn wait_for_go(
+    rx: &Receiver<RunControl>,
+    args: &ProcArgs,
+) -> Result<Option<RunControl>, String> {
+    let deadline = args.deadline();
+    loop {
+        if rt::stop_requested() {
+            return Ok(None);
+        }
+        let (latest, _) = rx.receive_latest().map_err(|e| e.to_string())?;
+        if let Some(rc) = latest.filter(|rc| rc.state != RUN_WAIT) {
+            return Ok(Some(rc));
+        }
+        if timed_out(deadline) {
+            return Err("no go from the launcher on the run_control topic".into());
+        }
+        rx.wait(Duration::from_millis(20))
+            .map_err(|e| e.to_string())?;
+    }
+}
+
+/// Joins the stack with a readable error.
+pub fn join(args: &ProcArgs, role: &str) -> Result<Stack, String> {
+    Stack::join(&args.stack, role).map_err(|e: IpcError| e.to_string())
+}
+
+/// Writes a process's figures into `--out` (if given): `<role>.json` and one
+/// `<name>.hgrm` per histogram; each file via a temporary name, so none is half-written.
+pub fn write_figures(
+    args: &ProcArgs,
+    role: &str,
+    report: &serde_json::Value,
+    histograms: &[(&str, &crate::latency::LatencyHistogram)],
+) -> Result<(), String> {
+    let Some(dir) = &args.out else {
+        return Ok(());
+    };
+    std::fs::create_dir_all(dir).map_err(|e| format!("--out {}: {e}", dir.display()))?;
+    let write = |name: String, bytes: &[u8]| -> Result<(), String> {
+        let path = dir.join(&name);
+        let tmp = dir.join(format!(".{name}.tmp"));
+        std::fs::write(&tmp, bytes)
+            .and_then(|_| std::fs::rename(&tmp, &path))
+            .map_err(|e| format!("{}: {e}", path.display()))
+    };
+    for (name, h) in histograms {
+        write(format!("{name}.hgrm"), h.to_hgrm().as_bytes())?;
+    }
+    let text = serde_json::to_string_pretty(report).map_err(|e| e.to_string())?;
+    write(format!("{role}.json"), text.as_bytes())
+}

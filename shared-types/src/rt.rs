@@ -1,0 +1,135 @@
+//! Process-level real-time plumbing: optional SCHED_FIFO, `mlockall` and CPU affinity
+//! (each refused request is reported, never fatal), the 1 ns timer slack, parent-death
+//! signal, absolute-deadline sleep, and a SIGINT/SIGTERM flag.
+
+use crate::time::Nanos;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// Real-time settings of one process; all off by default.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct RtSettings {
+    /// SCHED_FIFO priority 1–99; `None` = the normal scheduler.
+    pub fifo_priority: Option<u8>,
+    /// Lock all current and future pages in memory.
+    pub mlockall: bool,
+    /// Pin the process to this CPU.
+    pub cpu: Option<usize>,
+}
+
+fn os_error() -> String {
+    std::io::Error::last_os_error().to_string()
+}
+
+/// Applies the settings and the 1 ns timer slack (the default 50 µs delays every
+/// wake-up). Returns one message per request the OS refused, for the caller to log
+/// once; the process carries on without it.
+pub fn apply(settings: &RtSettings) -> Vec<String> {
+    let mut refused = Vec::new();
+    // SAFETY: plain prctl/sched calls with valid arguments; no memory is shared.
+    unsafe {
+        if libc::prctl(libc::PR_SET_TIMERSLACK, 1u64, 0u64, 0u64, 0u64) != 0 {
+            refused.push(format!("timer slack 1 ns refused: {}", os_error()));
+        }
+        if let Some(cpu) = settings.cpu {
+            let mut set: libc::cpu_set_t = std::mem::zeroed();
+            libc::CPU_SET(cpu, &mut set);
+            if libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) != 0 {
+                refused.push(format!("CPU affinity {cpu} refused: {}", os_error()));
+            }
+        }
+        if settings.mlockall && libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) != 0 {
+            refused.push(format!("mlockall refused: {}", os_error()));
+        }
+        if let Some(prio) = settings.fifo_priority {
+            let param = libc::sched_param {
+                sched_priority: i32::from(prio),
+            };
+            if libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) != 0 {
+                refused.push(format!(
+                    "SCHED_FIFO priority {prio} refused: {}",
+                    os_error()
+                ));
+            }
+        }
+    }
+    refused
+}
+
+/// Asks the kernel to send SIGTERM to this process when its parent dies, so children
+/// of a killed launcher stop safely instead of running on. Returns whether the parent
+/// had already gone (then the caller should stop at once).
+pub fn terminate_with_parent() -> bool {
+    // SAFETY: prctl with an integer signal number; getppid has no preconditions.
+    unsafe {
+        let parent = libc::getppid();
+        libc::prctl(
+            libc::PR_SET_PDEATHSIG,
+            libc::SIGTERM as u64,
+            0u64,
+            0u64,
+            0u64,
+        );
+        libc::getppid() != parent
+    }
+}
+
+static STOP: AtomicBool = AtomicBool::new(false);
+
+extern "C" fn on_stop_signal(_: libc::c_int) {
+    STOP.store(true, Ordering::SeqCst);
+}
+
+/// Installs handlers that turn SIGINT and SIGTERM into [`stop_requested`]. Blocking
+/// waits in the stack use timeouts, so the flag is seen within one timeout.
+pub fn install_stop_handler() {
+    // SAFETY: the handler only stores to an atomic, which is async-signal-safe.
+    unsafe {
+        let mut sa: libc::sigaction = std::mem::zeroed();
+        sa.sa_sigaction = on_stop_signal as *const () as usize;
+        libc::sigemptyset(&mut sa.sa_mask);
+        libc::sigaction(libc::SIGINT, &sa, std::ptr::null_mut());
+        libc::sigaction(libc::SIGTERM, &sa, std::ptr::null_mut());
+    }
+}
+
+/// Whether SIGINT or SIGTERM has arrived since [`install_stop_handler`].
+pub fn stop_requested() -> bool {
+    STOP.load(Ordering::Relaxed)
+}
+
+/// Sleeps until the monotonic clock reaches `deadline` (absolute, so periods do not
+/// drift). Returns early if a signal interrupts the sleep.
+pub fn sleep_until(deadline: Nanos) {
+    let ts = libc::timespec {
+        tv_sec: (deadline.0 / 1_000_000_000) as libc::time_t,
+        tv_nsec: (deadline.0 % 1_000_000_000) as libc::c_long,
+    };
+    // SAFETY: valid timespec; a null remainder is allowed with TIMER_ABSTIME.
+    unsafe {
+        libc::clock_nanosleep(
+            libc::CLOCK_MONOTONIC,
+            libc::TIMER_ABSTIME,
+            &ts,
+            std::ptr::null_mut(),
+        );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::time::monotonic_now;
+
+    #[test]
+    fn sleep_until_reaches_the_deadline() {
+        let start = monotonic_now();
+        let deadline = Nanos(start.0 + 2_000_000);
+        sleep_until(deadline);
+        assert!(monotonic_now() >= deadline);
+    }
+
+    #[test]
+    fn default_settings_request_nothing_that_can_be_refused() {
+        assert!(apply(&RtSettings::default()).is_empty());
+    }
+}
