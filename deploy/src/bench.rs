@@ -90,3 +90,230 @@ pub fn bench_core(sim_runs: u32) {
     );
     black_box(checksum);
 }
+
+/// One measured path of `wmr bench`: percentiles of one run (ns).
+#[derive(Debug, Clone, Copy, Default)]
+struct PathRun {
+    p50: u64,
+    p99: u64,
+    p999: u64,
+    max: u64,
+    deadline_misses: u64,
+    skipped: u64,
+}
+
+/// The variants `wmr bench` compares.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Variant {
+    /// Our stack, sensor stamp → plant receipt.
+    Stack,
+    /// Our stack with SCHED_FIFO and mlockall on sensor, controller and plant.
+    StackRt,
+    /// Bare iceoryx2 publish + event, two hops.
+    Iceoryx2,
+    /// UDP over loopback, two hops.
+    Udp,
+}
+
+impl Variant {
+    fn name(self) -> &'static str {
+        match self {
+            Variant::Stack => "stack e2e",
+            Variant::StackRt => "stack e2e (SCHED_FIFO)",
+            Variant::Iceoryx2 => "bare iceoryx2 2-hop",
+            Variant::Udp => "UDP loopback 2-hop",
+        }
+    }
+    fn key(self) -> &'static str {
+        match self {
+            Variant::Stack => "stack",
+            Variant::StackRt => "stack_rt",
+            Variant::Iceoryx2 => "iceoryx2",
+            Variant::Udp => "udp",
+        }
+    }
+}
+
+/// The stack configuration of the SCHED_FIFO variant.
+const RT_CONFIG: &str = "[process.sensor]\nrt_priority = 80\nmlockall = true\n\
+[process.controller]\nrt_priority = 79\nmlockall = true\n\
+[process.plant]\nrt_priority = 78\nmlockall = true\n";
+
+fn run_stack(
+    exe: &std::path::Path,
+    stack: &str,
+    duration: f64,
+    out: &std::path::Path,
+    config: Option<&std::path::Path>,
+) -> anyhow::Result<PathRun> {
+    use anyhow::Context;
+    let mut cmd = std::process::Command::new(exe);
+    cmd.args(["run", "--quiet", "--stack", stack, "--duration"])
+        .arg(format!("{duration}"))
+        .arg("--out")
+        .arg(out)
+        .stdout(std::process::Stdio::null());
+    if let Some(c) = config {
+        cmd.arg("--config").arg(c);
+    }
+    let status = cmd.status().context("cannot start wmr run")?;
+    let text = std::fs::read_to_string(out.join("summary.json"))
+        .with_context(|| format!("{}: no summary", out.display()))?;
+    let v: serde_json::Value = serde_json::from_str(&text)?;
+    if !status.success() {
+        anyhow::bail!("wmr run failed ({status}): {}", v["failure"]);
+    }
+    let e2e = &v["latency_ns"]["e2e"];
+    let get = |k: &str| e2e[k].as_u64().unwrap_or(0);
+    Ok(PathRun {
+        p50: get("p50"),
+        p99: get("p99"),
+        p999: get("p999"),
+        max: get("max"),
+        deadline_misses: v["deadline_misses"].as_u64().unwrap_or(0),
+        skipped: v["samples"]["skipped_ticks"].as_u64().unwrap_or(0),
+    })
+}
+
+fn median_u64(mut v: Vec<u64>) -> u64 {
+    v.sort_unstable();
+    v[v.len() / 2]
+}
+
+/// `wmr bench`: the stack in realtime mode against bare iceoryx2 and UDP two-hop chains
+/// at the same rate and message sizes, interleaved `runs` times; prints one table and
+/// the ratios, and writes `DIR/bench.json`.
+pub fn bench_stack(
+    stack: &str,
+    duration: f64,
+    runs: u32,
+    with_rt: bool,
+    out: &std::path::Path,
+) -> anyhow::Result<()> {
+    use crate::baseline::{Transport, run_baseline};
+    use anyhow::Context;
+    let exe = std::env::current_exe().context("cannot locate the wmr binary")?;
+    crate::output::create_out_dir(out)?;
+    let rt_config = out.join("stack-rt.toml");
+    crate::output::write_atomic(&rt_config, RT_CONFIG.as_bytes())?;
+    let mut variants = vec![Variant::Stack, Variant::Iceoryx2, Variant::Udp];
+    if with_rt {
+        variants.insert(1, Variant::StackRt);
+    }
+    let mut results: Vec<(Variant, Vec<PathRun>)> =
+        variants.iter().map(|&v| (v, Vec::new())).collect();
+    for round in 0..runs {
+        // Rotate the order each round so slow drift of the machine hits all alike.
+        let n = variants.len();
+        for i in 0..n {
+            let v = variants[(i + round as usize) % n];
+            let tag = format!("{stack}-{}-{round}", v.key());
+            eprintln!("wmr bench: round {}/{runs}: {}", round + 1, v.name());
+            let r = match v {
+                Variant::Stack => run_stack(&exe, &tag, duration, &out.join(&tag), None)?,
+                Variant::StackRt => {
+                    run_stack(&exe, &tag, duration, &out.join(&tag), Some(&rt_config))?
+                }
+                Variant::Iceoryx2 | Variant::Udp => {
+                    let t = if v == Variant::Udp {
+                        Transport::Udp
+                    } else {
+                        Transport::Iceoryx2
+                    };
+                    let b =
+                        run_baseline(&exe, t, std::time::Duration::from_secs_f64(duration), &tag)?;
+                    PathRun {
+                        p50: b.p50_ns,
+                        p99: b.p99_ns,
+                        p999: b.p999_ns,
+                        max: b.max_ns,
+                        deadline_misses: b.gaps,
+                        skipped: b.skipped_ticks,
+                    }
+                }
+            };
+            if let Some(entry) = results.iter_mut().find(|(k, _)| *k == v) {
+                entry.1.push(r);
+            }
+        }
+    }
+    let summarise = |runs: &[PathRun], f: fn(&PathRun) -> u64| {
+        let vals: Vec<u64> = runs.iter().map(f).collect();
+        let (lo, hi) = (
+            *vals.iter().min().unwrap_or(&0),
+            *vals.iter().max().unwrap_or(&0),
+        );
+        (median_u64(vals), lo, hi)
+    };
+    let us = |ns: u64| ns as f64 / 1000.0;
+    println!(
+        "\nmedian over {runs} interleaved runs of {duration} s each (µs; [min-max] over runs)"
+    );
+    println!(
+        "{:<24} {:>22} {:>22} {:>22} {:>24} {:>8} {:>8}",
+        "path", "p50", "p99", "p99.9", "max", "misses", "skipped"
+    );
+    let mut json_paths = serde_json::Map::new();
+    let mut p99_of = std::collections::HashMap::new();
+    for (v, rs) in &results {
+        let cells: Vec<(u64, u64, u64)> = [
+            summarise(rs, |r| r.p50),
+            summarise(rs, |r| r.p99),
+            summarise(rs, |r| r.p999),
+            summarise(rs, |r| r.max),
+        ]
+        .to_vec();
+        let fmt = |c: (u64, u64, u64)| format!("{:.1} [{:.1}-{:.1}]", us(c.0), us(c.1), us(c.2));
+        let misses: u64 = rs.iter().map(|r| r.deadline_misses).sum();
+        let skipped: u64 = rs.iter().map(|r| r.skipped).sum();
+        println!(
+            "{:<24} {:>22} {:>22} {:>22} {:>24} {:>8} {:>8}",
+            v.name(),
+            fmt(cells[0]),
+            fmt(cells[1]),
+            fmt(cells[2]),
+            fmt(cells[3]),
+            misses,
+            skipped
+        );
+        p99_of.insert(v.key(), cells[1].0);
+        let triple =
+            |c: (u64, u64, u64)| serde_json::json!({"median": c.0, "min": c.1, "max": c.2});
+        json_paths.insert(
+            v.key().into(),
+            serde_json::json!({
+                "name": v.name(),
+                "p50_ns": triple(cells[0]),
+                "p99_ns": triple(cells[1]),
+                "p999_ns": triple(cells[2]),
+                "max_ns": triple(cells[3]),
+                "deadline_misses_or_gaps": misses,
+                "skipped_ticks": skipped,
+                "runs": rs.iter().map(|r| serde_json::json!({"p50": r.p50, "p99": r.p99, "p999": r.p999, "max": r.max, "misses": r.deadline_misses, "skipped": r.skipped})).collect::<Vec<_>>(),
+            }),
+        );
+    }
+    let ratio = |a: &str, b: &str| match (p99_of.get(a), p99_of.get(b)) {
+        (Some(&x), Some(&y)) if y > 0 => x as f64 / y as f64,
+        _ => f64::NAN,
+    };
+    let r_iox = ratio("stack", "iceoryx2");
+    let r_udp = ratio("stack", "udp");
+    println!("\np99 ratio, stack e2e / bare iceoryx2 2-hop: {r_iox:.2} (goal ≤ 1.5)");
+    println!("p99 ratio, stack e2e / UDP loopback 2-hop: {r_udp:.2}");
+    let doc = serde_json::json!({
+        "duration_s": duration,
+        "runs": runs,
+        "rate_hz": 1000,
+        "message_bytes": {"hop1": 128, "hop2": 48},
+        "paths": json_paths,
+        "p99_ratio_stack_over_iceoryx2": r_iox,
+        "p99_ratio_stack_over_udp": r_udp,
+    });
+    crate::output::write_atomic(
+        &out.join("bench.json"),
+        serde_json::to_string_pretty(&doc)?.as_bytes(),
+    )?;
+    println!("wrote {}", out.join("bench.json").display());
+    Ok(())
+}

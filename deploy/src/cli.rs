@@ -39,6 +39,16 @@ pub enum Command {
     Run(crate::launch::RunArgs),
     /// Measure one controller step and a 60 s in-process simulation, and print both.
     BenchCore(BenchCoreArgs),
+    /// Measure the realtime stack's end-to-end latency against bare iceoryx2 and UDP
+    /// two-hop chains at the same rate and sizes, interleaved; write DIR/bench.json.
+    Bench(BenchArgs),
+    /// One hop of a baseline chain (started by `wmr bench`).
+    #[command(hide = true)]
+    BenchHop {
+        /// Arguments of the hop.
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<String>,
+    },
 }
 
 /// The tracking law.
@@ -156,6 +166,26 @@ pub struct BenchCoreArgs {
     /// Repetitions of the 60 s simulation (the median is reported).
     #[arg(long, default_value_t = 11, value_parser = clap::value_parser!(u32).range(1..=1000))]
     pub sim_runs: u32,
+}
+
+/// `wmr bench`.
+#[derive(Debug, Clone, Args)]
+pub struct BenchArgs {
+    /// Prefix of the stack ids the runs use.
+    #[arg(long, default_value = "bench", value_name = "ID")]
+    pub stack: String,
+    /// Length of each run (s).
+    #[arg(long, default_value_t = 10.0, value_name = "S")]
+    pub duration: f64,
+    /// Runs of each variant (interleaved).
+    #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u32).range(1..=100))]
+    pub runs: u32,
+    /// Also run the stack with SCHED_FIFO and mlockall on sensor, controller and plant.
+    #[arg(long)]
+    pub with_rt: bool,
+    /// Output directory.
+    #[arg(long, default_value = "runs/bench", value_name = "DIR")]
+    pub out: PathBuf,
 }
 
 /// Parses `DX,DY,DPHI`.

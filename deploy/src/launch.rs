@@ -126,7 +126,7 @@ impl Default for TimingSection {
             brake_timeout_s: 10.0,
             brake_decel: 1.0,
             stop_grace_ms: 2000,
-            until_stopped_plan_s: 600.0,
+            until_stopped_plan_s: 120.0,
             lockstep_spin_us: 50,
         }
     }
@@ -305,7 +305,8 @@ fn proc_args(p: &Plan, rt: ProcessSection, params: &Path) -> Vec<String> {
         params.display().to_string(),
         "--out".into(),
         p.out.display().to_string(),
-        "--with-parent".into(),
+        "--parent-pid".into(),
+        std::process::id().to_string(),
         "--connect-timeout".into(),
         format!("{}", p.cfg.timing.connect_timeout_s + 5.0),
     ];

@@ -51,6 +51,29 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Run(args) => launch::run(&args),
+        Command::Bench(args) => {
+            if !(args.duration.is_finite() && (1.0..=3600.0).contains(&args.duration)) {
+                anyhow::bail!(
+                    "--duration {}: out of range (expected 1 to 3600 s)",
+                    args.duration
+                );
+            }
+            if !shared_types::services::valid_stack_id(&args.stack) || args.stack.len() > 16 {
+                anyhow::bail!(
+                    "--stack {}: must be 1-16 characters of [A-Za-z0-9_-]",
+                    args.stack
+                );
+            }
+            bench::bench_stack(
+                &args.stack,
+                args.duration,
+                args.runs,
+                args.with_rt,
+                &args.out,
+            )?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::BenchHop { args } => Ok(baseline::hop_main(&args)),
         Command::BenchCore(args) => {
             bench::bench_core(args.sim_runs);
             Ok(ExitCode::SUCCESS)

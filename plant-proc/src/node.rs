@@ -53,6 +53,9 @@ fn preset(name: &str) -> DisturbancePreset {
     }
 }
 
+/// How many missed ticks the report lists.
+const FIRST_MISSES: usize = 16;
+
 struct Ports {
     commands: Receiver<TorqueCommand>,
     reports: Sender<DriverState>,
@@ -72,6 +75,8 @@ struct Run<'a> {
     deadline_misses: u64,
     late_ticks: u64,
     out_of_order: u64,
+    /// Ticks of the first deadline misses (capacity fixed up front).
+    first_misses: Vec<u64>,
 }
 
 impl Run<'_> {
@@ -82,13 +87,18 @@ impl Run<'_> {
         let truth = self.plant.truth(stamp);
         ports.reports.send(report).map_err(|e| e.to_string())?;
         let _ = ports.truth.publish(truth);
+        self.track(j);
+        Ok(())
+    }
+
+    /// Adds the state at tick j to the metrics while the run is tracking.
+    fn track(&mut self, j: u64) {
         if self.cycles == 0 || j < self.cycles {
             let t = j as f64 * self.dt;
             self.metrics
-                .add(self.trajectory.sample(t).pose, truth.pose_pc);
+                .add(self.trajectory.sample(t).pose, self.plant.pose_pc());
             self.tracked += 1;
         }
-        Ok(())
     }
 }
 
@@ -140,6 +150,7 @@ pub fn run(cli: Cli) -> Result<ExitCode, String> {
         deadline_misses: 0,
         late_ticks: 0,
         out_of_order: 0,
+        first_misses: Vec::with_capacity(FIRST_MISSES),
     };
     let result = if rc.mode == MODE_LOCKSTEP {
         lockstep(&mut run, &ports, args.spin())
@@ -157,6 +168,7 @@ pub fn run(cli: Cli) -> Result<ExitCode, String> {
         "command_digest": run.digest.hex(),
         "commands": run.commands,
         "deadline_misses": run.deadline_misses,
+        "first_missed_ticks": run.first_misses,
         "late_ticks": run.late_ticks,
         "out_of_order_commands": run.out_of_order,
         "final": {
@@ -246,14 +258,22 @@ fn realtime(run: &mut Run, ports: &Ports, rc: RunControl, lead_ns: u64) -> Resul
         }
         let now = monotonic_now().0;
         if now > due + period {
-            // Woke a period or more late: publish for the current tick, count the rest.
+            // Woke a period or more late: step through the ticks missed (so the physics
+            // and the metrics still see every period), publish only the current one.
             let current = (now + lead - epoch) / period;
             run.late_ticks += current - j;
-            j = current;
+            while j < current {
+                run.plant.advance(torque, j as f64 * run.dt);
+                run.track(j);
+                j += 1;
+            }
         }
         // The command answering sample j−1 must have come before the state at t_j.
         if j > 0 && last_cmd.is_none_or(|s| s + 1 < j) {
             run.deadline_misses += 1;
+            if run.first_misses.len() < FIRST_MISSES {
+                run.first_misses.push(j);
+            }
         }
         let t_j = j as f64 * run.dt;
         run.plant.advance(torque, t_j);

@@ -149,14 +149,18 @@ fn realtime(
             // No new report: repeat the previous measurement, flagged, so the
             // controller still answers this tick and every gap stays visible.
             c.stale_reports += 1;
-            if let Some(mut prev) = last_sample {
-                prev.seq = k;
-                prev.stamp_ns = now.0;
-                prev.flags |= SENSOR_FLAG_STALE;
-                samples.send(prev).map_err(|e| e.to_string())?;
-                c.published += 1;
-                c.last_tick = k;
+            match last_sample {
+                Some(mut prev) => {
+                    prev.seq = k;
+                    prev.stamp_ns = now.0;
+                    prev.flags |= SENSOR_FLAG_STALE;
+                    samples.send(prev).map_err(|e| e.to_string())?;
+                    c.published += 1;
+                }
+                // Nothing measured yet: this tick has no sample.
+                None => c.skipped_ticks += 1,
             }
+            c.last_tick = k;
             k += 1;
             continue;
         };

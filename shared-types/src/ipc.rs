@@ -80,11 +80,13 @@ pub struct TopicSettings {
 /// samples show up as gaps in `seq`, which every receiver counts.
 pub fn topic_settings(topic: Topic) -> TopicSettings {
     match topic {
+        // A plan is large (80 bytes a sample), and iceoryx2 reserves room for one per
+        // history slot, subscriber buffer and borrow: keep these small.
         Topic::Trajectory => TopicSettings {
             history: 1,
             buffer: 1,
             max_publishers: 1,
-            max_subscribers: 8,
+            max_subscribers: 4,
         },
         Topic::RunControl => TopicSettings {
             history: 1,

@@ -37,9 +37,9 @@ pub struct ProcArgs {
     /// Pin to this CPU (refusal is logged and ignored).
     #[arg(long, value_name = "N")]
     pub cpu: Option<usize>,
-    /// Stop when the parent process dies (set by the launcher).
-    #[arg(long, hide = true)]
-    pub with_parent: bool,
+    /// Stop when this parent process dies (set by the launcher to its own PID).
+    #[arg(long, hide = true, value_name = "PID")]
+    pub parent_pid: Option<i32>,
     /// Poll this long (yielding) before blocking on each input (µs); for lockstep runs,
     /// where the next input comes within microseconds. 0 = always block.
     #[arg(long, default_value_t = 0, value_name = "US", value_parser = clap::value_parser!(u64).range(0..=1000))]
@@ -82,7 +82,9 @@ pub fn start(role: &str, args: &ProcArgs) -> Result<(), String> {
         .with_target(false)
         .try_init();
     rt::install_stop_handler();
-    if args.with_parent && rt::terminate_with_parent() {
+    if let Some(parent) = args.parent_pid
+        && !rt::terminate_with_parent(parent)
+    {
         return Err("the launcher is gone".into());
     }
     for refusal in rt::apply(&args.rt_settings()) {

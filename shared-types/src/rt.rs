@@ -56,12 +56,12 @@ pub fn apply(settings: &RtSettings) -> Vec<String> {
 }
 
 /// Asks the kernel to send SIGTERM to this process when its parent dies, so children
-/// of a killed launcher stop safely instead of running on. Returns whether the parent
-/// had already gone (then the caller should stop at once).
-pub fn terminate_with_parent() -> bool {
+/// of a killed launcher stop safely instead of running on. Returns false if the parent
+/// (`parent`, its PID) had already gone before the request took effect; then the
+/// caller should stop at once.
+pub fn terminate_with_parent(parent: i32) -> bool {
     // SAFETY: prctl with an integer signal number; getppid has no preconditions.
     unsafe {
-        let parent = libc::getppid();
         libc::prctl(
             libc::PR_SET_PDEATHSIG,
             libc::SIGTERM as u64,
@@ -69,7 +69,7 @@ pub fn terminate_with_parent() -> bool {
             0u64,
             0u64,
         );
-        libc::getppid() != parent
+        libc::getppid() == parent
     }
 }
 

@@ -1,0 +1,421 @@
+//! The four-process stack with the real binaries: lockstep equals the in-process
+//! simulation bit for bit, realtime runs complete with every figure, stops are
+//! orderly, stacks are isolated, and nothing is left behind.
+//!
+//! No test asserts on a latency figure: this machine is shared and noisy.
+
+use serde_json::Value;
+use std::path::Path;
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+use wmr_tests::{TempDir, bin};
+
+/// A stack id unique to this test process and test.
+fn stack_id(name: &str) -> String {
+    format!("t{}-{name}", std::process::id() % 100_000)
+}
+
+fn wmr(args: &[&str]) -> Output {
+    Command::new(bin("wmr"))
+        .args(args)
+        .stdin(Stdio::null())
+        .output()
+        .expect("run wmr")
+}
+
+fn summary(dir: &Path) -> Value {
+    let text = std::fs::read_to_string(dir.join("summary.json"))
+        .unwrap_or_else(|e| panic!("{}: {e}", dir.join("summary.json").display()));
+    serde_json::from_str(&text).expect("summary.json parses")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// Every iceoryx2 file of a stack (prefix `wmr_<stack>_`) in /dev/shm and iceoryx2's directories.
+fn leftovers(stack: &str) -> Vec<String> {
+    let prefix = format!("wmr_{stack}_");
+    let mut dirs = vec![std::path::PathBuf::from("/dev/shm")];
+    if let Ok(entries) = std::fs::read_dir(std::env::temp_dir()) {
+        dirs.extend(
+            entries
+                .flatten()
+                .filter(|e| e.file_name().to_string_lossy().starts_with("iceoryx2"))
+                .map(|e| e.path()),
+        );
+    }
+    let mut found = Vec::new();
+    while let Some(dir) = dirs.pop() {
+        let Ok(entries) = std::fs::read_dir(&dir) else {
+            continue;
+        };
+        for e in entries.flatten() {
+            let path = e.path();
+            if path.is_dir() {
+                dirs.push(path.clone());
+            }
+            if e.file_name().to_string_lossy().contains(&prefix) {
+                found.push(path.display().to_string());
+            }
+        }
+    }
+    found
+}
+
+/// PIDs of live (non-zombie) processes whose command line names `--stack <stack>`.
+fn stack_processes(stack: &str) -> Vec<u32> {
+    let mut pids = Vec::new();
+    let Ok(entries) = std::fs::read_dir("/proc") else {
+        return pids;
+    };
+    for e in entries.flatten() {
+        let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else {
+            continue;
+        };
+        let Ok(cmdline) = std::fs::read(e.path().join("cmdline")) else {
+            continue;
+        };
+        let args: Vec<&[u8]> = cmdline.split(|&b| b == 0).collect();
+        let named = args
+            .windows(2)
+            .any(|w| w[0] == b"--stack" && w[1] == stack.as_bytes());
+        let zombie = std::fs::read_to_string(e.path().join("stat"))
+            .ok()
+            .and_then(|s| {
+                s.rsplit(')')
+                    .next()
+                    .map(|r| r.trim_start().starts_with('Z'))
+            })
+            .unwrap_or(true);
+        if named && !zombie {
+            pids.push(pid);
+        }
+    }
+    pids
+}
+
+fn wait_until(timeout: Duration, mut cond: impl FnMut() -> bool) -> bool {
+    let start = Instant::now();
+    while start.elapsed() < timeout {
+        if cond() {
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    cond()
+}
+
+fn assert_clean(stack: &str) {
+    assert!(
+        wait_until(Duration::from_secs(10), || stack_processes(stack)
+            .is_empty()),
+        "processes of stack {stack} still running: {:?}",
+        stack_processes(stack)
+    );
+    let left = leftovers(stack);
+    assert!(
+        left.is_empty(),
+        "iceoryx2 resources of stack {stack} left behind: {left:?}"
+    );
+}
+
+fn run_lockstep_and_sim(stack: &str, scenario: &[&str], dir: &TempDir) -> (Value, Value) {
+    let run_dir = dir.join(&format!("run-{stack}"));
+    let sim_dir = dir.join(&format!("sim-{stack}"));
+    let mut run_args = vec![
+        "run",
+        "--mode",
+        "lockstep",
+        "--quiet",
+        "--stack",
+        stack,
+        "--out",
+        run_dir.to_str().unwrap(),
+    ];
+    run_args.extend_from_slice(scenario);
+    let o = wmr(&run_args);
+    assert!(o.status.success(), "wmr run failed: {}", stderr(&o));
+    let mut sim_args = vec!["sim", "--out", sim_dir.to_str().unwrap()];
+    sim_args.extend_from_slice(scenario);
+    let o = wmr(&sim_args);
+    assert!(o.status.success(), "wmr sim failed: {}", stderr(&o));
+    (summary(&run_dir), summary(&sim_dir))
+}
+
+fn assert_bit_for_bit(run: &Value, sim: &Value) {
+    assert_eq!(run["cycles"], sim["cycles"]);
+    // Every float is written in shortest round-trip form: equal text is equal bits.
+    assert_eq!(run["tracking"], sim["tracking"], "tracking differs");
+    assert_eq!(
+        run["command_digest"], sim["command_digest"],
+        "commands differ"
+    );
+}
+
+#[test]
+fn lockstep_run_equals_wmr_sim_bit_for_bit() {
+    let dir = TempDir::new("lockstep");
+    let stack = stack_id("ls");
+    let (run, sim) = run_lockstep_and_sim(&stack, &["--duration", "3"], &dir);
+    assert_bit_for_bit(&run, &sim);
+    assert_eq!(run["cycles"], 3000);
+    assert_eq!(run["samples"]["published"], 3000);
+    for k in ["period", "compute", "sensor_to_controller", "e2e"] {
+        assert!(
+            run["latency_ns"][k]["count"].as_u64().unwrap() > 0,
+            "{k} histogram empty"
+        );
+    }
+    assert_clean(&stack);
+}
+
+#[test]
+fn lockstep_equals_sim_for_other_scenarios_and_two_stacks_do_not_interfere() {
+    // Two lockstep stacks at once: a sample from one reaching the other would break
+    // its token ring or its digest, so equality with the simulation proves isolation.
+    let dir = TempDir::new("two");
+    let a = stack_id("a");
+    let b = stack_id("b");
+    let sa: Vec<&str> = vec![
+        "--controller",
+        "rmac-pd",
+        "--afc",
+        "off",
+        "--disturbance",
+        "step",
+        "--trajectory",
+        "circle",
+        "--duration",
+        "2",
+        "--start-offset",
+        "0.1,-0.05,0.02",
+    ];
+    let sb: Vec<&str> = vec![
+        "--controller",
+        "kanayama",
+        "--afc",
+        "on",
+        "--disturbance",
+        "harmonic",
+        "--duration",
+        "2",
+    ];
+    let (ra, rb) = std::thread::scope(|s| {
+        let ha = s.spawn(|| run_lockstep_and_sim(&a, &sa, &dir));
+        let hb = s.spawn(|| run_lockstep_and_sim(&b, &sb, &dir));
+        (ha.join().unwrap(), hb.join().unwrap())
+    });
+    assert_bit_for_bit(&ra.0, &ra.1);
+    assert_bit_for_bit(&rb.0, &rb.1);
+    assert_ne!(ra.0["command_digest"], rb.0["command_digest"]);
+    assert_clean(&a);
+    assert_clean(&b);
+}
+
+#[test]
+fn realtime_run_completes_with_every_figure() {
+    let dir = TempDir::new("rt");
+    let stack = stack_id("rt");
+    let out = dir.join("run");
+    let o = wmr(&[
+        "run",
+        "--quiet",
+        "--stack",
+        &stack,
+        "--duration",
+        "3",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "wmr run failed: {}", stderr(&o));
+    let s = summary(&out);
+    assert_eq!(s["mode"], "realtime");
+    for k in ["period", "compute", "sensor_to_controller", "e2e"] {
+        let h = &s["latency_ns"][k];
+        assert!(h["count"].as_u64().unwrap() > 1000, "{k}: {h}");
+        for p in ["p50", "p90", "p99", "p999", "p9999", "max"] {
+            assert!(h[p].as_u64().is_some(), "{k}.{p} missing");
+        }
+        assert!(h["p50"].as_u64() <= h["max"].as_u64());
+        let hgrm = std::fs::read_to_string(out.join(format!("{k}.hgrm"))).unwrap();
+        assert!(
+            hgrm.contains("Percentile") && hgrm.contains("#[Max"),
+            "{k}.hgrm"
+        );
+    }
+    assert!(s["deadline_misses"].as_u64().is_some());
+    // Every tick is accounted for: published + skipped = ticks due (±1).
+    let published = s["samples"]["published"].as_u64().unwrap();
+    let skipped = s["samples"]["skipped_ticks"].as_u64().unwrap();
+    let ticks = s["samples"]["ticks"].as_u64().unwrap();
+    assert!(
+        (published + skipped).abs_diff(ticks) <= 1,
+        "{published} + {skipped} vs {ticks}"
+    );
+    // 3 s of tracking plus the braking phase.
+    assert!(ticks >= 3000, "{ticks}");
+    // The plant tracks every tick of the 3 s, late wake-ups included.
+    assert_eq!(s["cycles"], 3000);
+    // The robot was braked to rest at the end.
+    assert_eq!(s["brake"]["at_rest"], true, "{}", s["brake"]);
+    // Tracking in the same range as the in-process simulation of the same scenario.
+    let sim_dir = dir.join("sim");
+    let o = wmr(&["sim", "--duration", "3", "--out", sim_dir.to_str().unwrap()]);
+    assert!(o.status.success());
+    let sim = summary(&sim_dir);
+    for k in ["x", "y", "phi"] {
+        let rt = s["tracking"][k]["rms"].as_f64().unwrap();
+        let reference = sim["tracking"][k]["rms"].as_f64().unwrap();
+        assert!(
+            rt < 2.0 * reference + 0.005 && rt > 0.5 * reference - 0.005,
+            "{k}: realtime RMS {rt} vs sim {reference}"
+        );
+    }
+    assert_clean(&stack);
+}
+
+fn spawn_until_stopped(stack: &str, out: &Path) -> Child {
+    Command::new(bin("wmr"))
+        .args([
+            "run",
+            "--quiet",
+            "--until-stopped",
+            "--stack",
+            stack,
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn wmr run")
+}
+
+/// Waits until the launcher has its four children running and a moment of the run has passed.
+fn wait_for_children(launcher: u32, stack: &str) -> Vec<u32> {
+    let ok = wait_until(Duration::from_secs(30), || {
+        stack_processes(stack)
+            .iter()
+            .filter(|&&p| p != launcher)
+            .count()
+            == 4
+    });
+    assert!(
+        ok,
+        "the stack did not come up: {:?}",
+        stack_processes(stack)
+    );
+    stack_processes(stack)
+        .into_iter()
+        .filter(|&p| p != launcher)
+        .collect()
+}
+
+#[test]
+fn sigint_to_until_stopped_brakes_the_robot_and_writes_the_figures() {
+    let dir = TempDir::new("sigint");
+    let stack = stack_id("int");
+    let out = dir.join("run");
+    let mut child = spawn_until_stopped(&stack, &out);
+    wait_for_children(child.id(), &stack);
+    // Let it track for a while, then interrupt as a terminal's Ctrl-C would.
+    assert!(wait_until(Duration::from_secs(30), || out
+        .join("params.toml")
+        .exists()));
+    std::thread::sleep(Duration::from_secs(3));
+    // SAFETY: signalling a child we spawned.
+    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+    let ok = wait_until(Duration::from_secs(60), || {
+        child.try_wait().ok().flatten().is_some()
+    });
+    assert!(ok, "wmr run did not stop after SIGINT");
+    let status = child.wait().unwrap();
+    let mut err = String::new();
+    use std::io::Read;
+    child
+        .stderr
+        .take()
+        .unwrap()
+        .read_to_string(&mut err)
+        .unwrap();
+    assert!(status.success(), "exit {status}: {err}");
+    let s = summary(&out);
+    assert_eq!(s["brake"]["at_rest"], true, "{}", s["brake"]);
+    assert!(s["cycles"].as_u64().unwrap() > 1000, "{}", s["cycles"]);
+    assert!(s["latency_ns"]["e2e"]["count"].as_u64().unwrap() > 1000);
+    assert!(out.join("e2e.hgrm").exists() && out.join("period.hgrm").exists());
+    for p in s["processes"].as_array().unwrap() {
+        assert_eq!(p["exit"], "exit code 0", "{p}");
+    }
+    assert_clean(&stack);
+}
+
+#[test]
+fn killing_the_launcher_stops_its_children() {
+    let dir = TempDir::new("kill");
+    let stack = stack_id("kill");
+    let out = dir.join("run");
+    let mut child = spawn_until_stopped(&stack, &out);
+    let children = wait_for_children(child.id(), &stack);
+    assert_eq!(children.len(), 4);
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(
+        wait_until(Duration::from_secs(15), || stack_processes(&stack)
+            .is_empty()),
+        "children outlived the launcher: {:?}",
+        stack_processes(&stack)
+    );
+    // The launcher died without cleaning up; the next run of the stack removes what
+    // its dead node left, runs, and leaves nothing.
+    let o = wmr(&[
+        "run",
+        "--quiet",
+        "--mode",
+        "lockstep",
+        "--duration",
+        "0.5",
+        "--stack",
+        &stack,
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "restart failed: {}", stderr(&o));
+    assert_clean(&stack);
+}
+
+#[test]
+fn a_stack_in_use_is_refused() {
+    let dir = TempDir::new("busy");
+    let stack = stack_id("busy");
+    let mut first = spawn_until_stopped(&stack, &dir.join("a"));
+    wait_for_children(first.id(), &stack);
+    let o = wmr(&[
+        "run",
+        "--quiet",
+        "--mode",
+        "lockstep",
+        "--duration",
+        "1",
+        "--stack",
+        &stack,
+        "--out",
+        dir.join("b").to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("already use this stack"),
+        "{}",
+        stderr(&o)
+    );
+    // SAFETY: signalling a child we spawned.
+    unsafe { libc::kill(first.id() as i32, libc::SIGTERM) };
+    assert!(wait_until(Duration::from_secs(60), || first
+        .try_wait()
+        .ok()
+        .flatten()
+        .is_some()));
+    assert_clean(&stack);
+}
