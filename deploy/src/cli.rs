@@ -7,15 +7,12 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
 use controller_proc::Law;
 use plant_proc::DisturbancePreset;
 use shared_types::params::Params;
-use shared_types::trajectory::{self, Circle, Figure8, Trajectory};
-use std::path::{Path, PathBuf};
+use shared_types::trajectory::Trajectory;
+use std::path::PathBuf;
 
 /// Largest run accepted (s).
 pub const MAX_DURATION: f64 = 3600.0;
-/// Largest parameter file read (bytes).
-pub const MAX_PARAMS_BYTES: u64 = 1 << 20;
-/// Largest trajectory file read (bytes): 1 200 s at 1 kHz with long numbers.
-pub const MAX_TRAJECTORY_BYTES: u64 = 512 << 20;
+use shared_types::process::{self, MAX_PARAMS_BYTES};
 
 /// Real-time control stack for a differential-drive mobile robot: RMAC-PD/PID with
 /// active force control.
@@ -190,19 +187,7 @@ pub struct BenchArgs {
 
 /// Parses `DX,DY,DPHI`.
 pub fn parse_offset(s: &str) -> Result<[f64; 3], String> {
-    let parts: Vec<&str> = s.split(',').map(str::trim).collect();
-    if parts.len() != 3 {
-        return Err("expected three comma-separated numbers DX,DY,DPHI".into());
-    }
-    let mut out = [0.0; 3];
-    for (o, p) in out.iter_mut().zip(&parts) {
-        *o = p
-            .parse::<f64>()
-            .ok()
-            .filter(|v| v.is_finite())
-            .ok_or_else(|| format!("'{p}' is not a finite number"))?;
-    }
-    Ok(out)
+    shared_types::process::parse_offset(s)
 }
 
 /// Parses the command line; on a usage error prints one line naming the flag and the
@@ -237,28 +222,13 @@ pub fn one_line(e: &clap::Error) -> String {
     msg
 }
 
-fn read_limited(path: &Path, limit: u64) -> Result<String> {
-    let meta = std::fs::metadata(path).with_context(|| "cannot read".to_string())?;
-    if !meta.is_file() {
-        bail!("not a regular file");
-    }
-    if meta.len() > limit {
-        bail!(
-            "file is {} bytes, larger than the limit of {limit}",
-            meta.len()
-        );
-    }
-    let bytes = std::fs::read(path).context("cannot read")?;
-    String::from_utf8(bytes).map_err(|_| anyhow::anyhow!("not UTF-8 text"))
-}
-
 /// Reads and validates the parameters: the file (if any), then the flag overrides.
 pub fn load_params(common: &CommonArgs) -> Result<Params> {
     let mut params = match &common.params {
         None => Params::default(),
         Some(path) => {
-            let text = read_limited(path, MAX_PARAMS_BYTES)
-                .with_context(|| format!("--params {}", path.display()))?;
+            let text = process::read_text(path, MAX_PARAMS_BYTES)
+                .map_err(|e| anyhow::anyhow!("--params {}: {e}", path.display()))?;
             Params::from_toml(&text).with_context(|| format!("--params {}", path.display()))?
         }
     };
@@ -271,18 +241,7 @@ pub fn load_params(common: &CommonArgs) -> Result<Params> {
 
 /// Resolves `--trajectory`: `figure8`, `circle`, or a CSV file.
 pub fn load_trajectory(name: &str) -> Result<Trajectory> {
-    match name {
-        "figure8" => Ok(Trajectory::Figure8(Figure8::default())),
-        "circle" => Ok(Trajectory::Circle(Circle::default())),
-        file => {
-            let path = Path::new(file);
-            let text = read_limited(path, MAX_TRAJECTORY_BYTES)
-                .with_context(|| format!("--trajectory {file}"))?;
-            let tab =
-                trajectory::parse_csv(&text).with_context(|| format!("--trajectory {file}"))?;
-            Ok(Trajectory::Tabulated(tab))
-        }
-    }
+    process::load_trajectory(name).map_err(anyhow::Error::msg)
 }
 
 /// Builds the validated scenario of `wmr sim` (or one cell of `wmr table`).

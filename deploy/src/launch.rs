@@ -768,6 +768,7 @@ fn merge_figures(
             "compute": controller["latency_ns"]["compute"],
             "sensor_to_controller": controller["latency_ns"]["sensor_to_controller"],
             "e2e": plant["latency_ns"]["e2e"],
+            "sensor_tick_lag": sensor["latency_ns"]["tick_lag"],
         },
         "deadline_misses": plant["deadline_misses"],
         "samples": {
@@ -805,8 +806,17 @@ fn print_summary(v: &Value) {
     }
     println!();
     println!("latency [us]            count      p50      p90      p99    p99.9   p99.99      max");
-    for k in ["period", "compute", "sensor_to_controller", "e2e"] {
+    for k in [
+        "period",
+        "compute",
+        "sensor_to_controller",
+        "e2e",
+        "sensor_tick_lag",
+    ] {
         let h = &v["latency_ns"][k];
+        if h["count"].as_u64().unwrap_or(0) == 0 {
+            continue;
+        }
         let us = |f: &str| h[f].as_f64().map_or(f64::NAN, |x| x / 1000.0);
         println!(
             "  {:<20} {:>8} {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>8.1}",

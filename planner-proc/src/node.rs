@@ -6,7 +6,6 @@ use shared_types::messages::{TRAJECTORY_MAX_SAMPLES, TrajectoryHeader, Trajector
 use shared_types::process::{self, ProcArgs};
 use shared_types::rt;
 use shared_types::time::monotonic_now;
-use shared_types::trajectory::{self, Circle, Figure8, Trajectory};
 use std::process::ExitCode;
 use std::time::Duration;
 
@@ -29,30 +28,11 @@ pub struct Cli {
     duration: Option<f64>,
 }
 
-fn load(name: &str) -> Result<Trajectory, String> {
-    match name {
-        "figure8" => Ok(Trajectory::Figure8(Figure8::default())),
-        "circle" => Ok(Trajectory::Circle(Circle::default())),
-        file => {
-            let meta = std::fs::metadata(file)
-                .map_err(|e| format!("--trajectory {file}: cannot read: {e}"))?;
-            if meta.len() > 512 << 20 {
-                return Err(format!("--trajectory {file}: larger than 512 MiB"));
-            }
-            let text = std::fs::read_to_string(file)
-                .map_err(|e| format!("--trajectory {file}: cannot read: {e}"))?;
-            trajectory::parse_csv(&text)
-                .map(Trajectory::Tabulated)
-                .map_err(|e| format!("--trajectory {file}: {e}"))
-        }
-    }
-}
-
 pub fn run(cli: Cli) -> Result<ExitCode, String> {
     let args = &cli.common;
     process::start("planner-proc", args)?;
     let params = process::load_params(args.params.as_deref())?;
-    let reference = load(&cli.trajectory)?;
+    let reference = process::load_trajectory(&cli.trajectory)?;
     let dt = params.loop_.dt;
     let duration = cli.duration.unwrap_or_else(|| reference.default_duration());
     let max = TRAJECTORY_MAX_SAMPLES as f64 * dt;

@@ -28,20 +28,11 @@ pub struct Cli {
     #[arg(long, default_value = "both", value_parser = ["none", "step", "harmonic", "both"])]
     disturbance: String,
     /// Offset of the start pose from the plan's first sample (m, m, rad).
-    #[arg(long, value_name = "DX,DY,DPHI", value_parser = parse_offset, allow_hyphen_values = true)]
+    #[arg(long, value_name = "DX,DY,DPHI", value_parser = process::parse_offset, allow_hyphen_values = true)]
     start_offset: Option<[f64; 3]>,
     /// How long before each sensor tick the state is published (µs).
     #[arg(long, default_value_t = 100, value_parser = clap::value_parser!(u64).range(0..=500))]
     lead_us: u64,
-}
-
-fn parse_offset(s: &str) -> Result<[f64; 3], String> {
-    let v: Vec<f64> = s
-        .split(',')
-        .map(|p| p.trim().parse::<f64>().ok().filter(|v| v.is_finite()))
-        .collect::<Option<_>>()
-        .ok_or("expected three finite numbers DX,DY,DPHI")?;
-    <[f64; 3]>::try_from(v).map_err(|_| "expected three numbers DX,DY,DPHI".to_string())
 }
 
 fn preset(name: &str) -> DisturbancePreset {

@@ -6,6 +6,7 @@
 use sensor_proc::Sensor;
 use serde_json::json;
 use shared_types::ipc::{Receiver, Sender};
+use shared_types::latency::LatencyHistogram;
 use shared_types::messages::*;
 use shared_types::process::{self, ProcArgs};
 use shared_types::rt;
@@ -21,24 +22,16 @@ pub struct Cli {
     #[command(flatten)]
     common: ProcArgs,
     /// Offset of the start pose from the plan's first sample (m, m, rad); must match the plant's.
-    #[arg(long, value_name = "DX,DY,DPHI", value_parser = parse_offset, allow_hyphen_values = true)]
+    #[arg(long, value_name = "DX,DY,DPHI", value_parser = process::parse_offset, allow_hyphen_values = true)]
     start_offset: Option<[f64; 3]>,
-}
-
-fn parse_offset(s: &str) -> Result<[f64; 3], String> {
-    let v: Vec<f64> = s
-        .split(',')
-        .map(|p| p.trim().parse::<f64>().ok().filter(|v| v.is_finite()))
-        .collect::<Option<_>>()
-        .ok_or("expected three finite numbers DX,DY,DPHI")?;
-    <[f64; 3]>::try_from(v).map_err(|_| "expected three numbers DX,DY,DPHI".to_string())
 }
 
 /// How long past its tick the sensor waits for the driver's report of that tick (ns).
 const REPORT_WAIT_NS: u64 = 300_000;
 
-#[derive(Default)]
 struct Counters {
+    /// Tick deadline → sample stamp: wake-up lateness plus any wait for the report.
+    tick_lag: LatencyHistogram,
     published: u64,
     skipped_ticks: u64,
     stale_reports: u64,
@@ -68,7 +61,14 @@ pub fn run(cli: Cli) -> Result<ExitCode, String> {
         return Ok(ExitCode::SUCCESS);
     };
     let dt = params.loop_.dt;
-    let mut c = Counters::default();
+    let mut c = Counters {
+        tick_lag: LatencyHistogram::new(),
+        published: 0,
+        skipped_ticks: 0,
+        stale_reports: 0,
+        first_tick_ns: 0,
+        last_tick: 0,
+    };
     let result = if rc.mode == MODE_LOCKSTEP {
         lockstep(&mut sensor, &reports, &samples, dt, args.spin(), &mut c)
     } else {
@@ -87,8 +87,9 @@ pub fn run(cli: Cli) -> Result<ExitCode, String> {
         "stale_reports": c.stale_reports,
         "ticks": elapsed_ticks,
         "first_tick_late_ns": c.first_tick_ns,
+        "latency_ns": {"tick_lag": c.tick_lag.summary()},
     });
-    process::write_figures(args, "sensor", &report, &[])?;
+    process::write_figures(args, "sensor", &report, &[("tick_lag", &c.tick_lag)])?;
     result.map(|_| ExitCode::SUCCESS)
 }
 
@@ -169,7 +170,10 @@ fn realtime(
             None => dt,
         };
         last = Some(report);
-        let sample = sensor.measure(&report, k, now.0, interval);
+        // Stamped when the measurement is made, after any wait for the report.
+        let stamp = monotonic_now().0;
+        c.tick_lag.record(stamp.saturating_sub(due.0));
+        let sample = sensor.measure(&report, k, stamp, interval);
         samples.send(sample).map_err(|e| e.to_string())?;
         last_sample = Some(sample);
         c.published += 1;

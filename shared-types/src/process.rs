@@ -59,8 +59,13 @@ impl ProcArgs {
         }
     }
 
-    /// The bounded spin before blocking.
+    /// The bounded spin before blocking. Zero under SCHED_FIFO without a pinned CPU:
+    /// on two cores a spinning real-time process starves the peer it waits for until
+    /// the kernel's RT throttling cuts in.
     pub fn spin(&self) -> Duration {
+        if self.rt_priority.is_some() && self.cpu.is_none() {
+            return Duration::ZERO;
+        }
         Duration::from_micros(self.spin_us)
     }
 
@@ -87,10 +92,35 @@ pub fn start(role: &str, args: &ProcArgs) -> Result<(), String> {
     {
         return Err("the launcher is gone".into());
     }
+    if args.spin_us > 0 && args.rt_priority.is_some() && args.cpu.is_none() {
+        tracing::warn!("{role}: --spin-us ignored: no spinning under SCHED_FIFO without --cpu");
+    }
     for refusal in rt::apply(&args.rt_settings()) {
         tracing::warn!("{role}: {refusal}; carrying on without it");
     }
     Ok(())
+}
+
+/// Largest parameter or config file read (bytes).
+pub const MAX_PARAMS_BYTES: u64 = 1 << 20;
+/// Largest trajectory file read (bytes): 1 200 s at 1 kHz with long numbers.
+pub const MAX_TRAJECTORY_BYTES: u64 = 512 << 20;
+
+/// Reads a UTF-8 text file of at most `limit` bytes; the error says what is wrong
+/// (the caller names the source).
+pub fn read_text(path: &Path, limit: u64) -> Result<String, String> {
+    let meta = std::fs::metadata(path).map_err(|e| format!("cannot read: {e}"))?;
+    if !meta.is_file() {
+        return Err("not a regular file".into());
+    }
+    if meta.len() > limit {
+        return Err(format!(
+            "file is {} bytes, larger than the limit of {limit}",
+            meta.len()
+        ));
+    }
+    let bytes = std::fs::read(path).map_err(|e| format!("cannot read: {e}"))?;
+    String::from_utf8(bytes).map_err(|_| "not UTF-8 text".to_string())
 }
 
 /// Reads and validates the parameter file, or the defaults without one.
@@ -98,14 +128,42 @@ pub fn load_params(path: Option<&Path>) -> Result<Params, String> {
     let Some(path) = path else {
         return Ok(Params::default());
     };
-    let meta = std::fs::metadata(path)
-        .map_err(|e| format!("--params {}: cannot read: {e}", path.display()))?;
-    if meta.len() > 1 << 20 {
-        return Err(format!("--params {}: larger than 1 MiB", path.display()));
-    }
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| format!("--params {}: cannot read: {e}", path.display()))?;
+    let text = read_text(path, MAX_PARAMS_BYTES)
+        .map_err(|e| format!("--params {}: {e}", path.display()))?;
     Params::from_toml(&text).map_err(|e| format!("--params {}: {e}", path.display()))
+}
+
+/// Resolves a `--trajectory` value: `figure8`, `circle`, or a trajectory CSV file.
+pub fn load_trajectory(name: &str) -> Result<Trajectory, String> {
+    use crate::trajectory::{Circle, Figure8, parse_csv};
+    match name {
+        "figure8" => Ok(Trajectory::Figure8(Figure8::default())),
+        "circle" => Ok(Trajectory::Circle(Circle::default())),
+        file => {
+            let text = read_text(Path::new(file), MAX_TRAJECTORY_BYTES)
+                .map_err(|e| format!("--trajectory {file}: {e}"))?;
+            parse_csv(&text)
+                .map(Trajectory::Tabulated)
+                .map_err(|e| format!("--trajectory {file}: {e}"))
+        }
+    }
+}
+
+/// Parses a start offset `DX,DY,DPHI` (three finite numbers).
+pub fn parse_offset(s: &str) -> Result<[f64; 3], String> {
+    let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+    if parts.len() != 3 {
+        return Err("expected three comma-separated numbers DX,DY,DPHI".into());
+    }
+    let mut out = [0.0; 3];
+    for (o, p) in out.iter_mut().zip(&parts) {
+        *o = p
+            .parse::<f64>()
+            .ok()
+            .filter(|v| v.is_finite())
+            .ok_or_else(|| format!("'{p}' is not a finite number"))?;
+    }
+    Ok(out)
 }
 
 /// Tells the launcher this process is connected.
