@@ -500,7 +500,6 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
     // Wait until every process is connected.
     let connect_deadline = Instant::now() + Duration::from_secs_f64(timing.connect_timeout_s);
     let mut failure: Option<String> = None;
-    let mut done = false;
     while procs.iter().any(|p| !p.ready) {
         if let Some(msg) = reap(&mut procs) {
             failure = Some(msg);
@@ -579,12 +578,10 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
                 && procs[i].name == "plant-proc"
                 && line == DONE_LINE
             {
-                done = true;
                 break;
             }
         }
         progress.finish();
-        let _ = done;
     }
 
     // Brake to rest (realtime), then stop in order: controller, sensor, planner, plant.
