@@ -2,11 +2,12 @@
 
 mod node;
 
-use clap::Parser;
 use std::process::ExitCode;
 
 fn main() -> ExitCode {
-    match node::run(node::Cli::parse()) {
+    match node::run(shared_types::process::parse_args::<node::Cli>(
+        "controller-proc",
+    )) {
         Ok(code) => code,
         Err(err) => {
             eprintln!("controller-proc: {err}");

@@ -2,7 +2,6 @@
 
 use crate::sim::Scenario;
 use anyhow::{Context, Result, bail};
-use clap::error::{ContextKind, ContextValue, ErrorKind};
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use controller_proc::Law;
 use plant_proc::DisturbancePreset;
@@ -193,33 +192,12 @@ pub fn parse_offset(s: &str) -> Result<[f64; 3], String> {
 /// Parses the command line; on a usage error prints one line naming the flag and the
 /// problem and exits with code 2 (help and version print as usual).
 pub fn parse() -> Cli {
-    match Cli::try_parse() {
-        Ok(cli) => cli,
-        Err(e) => match e.kind() {
-            ErrorKind::DisplayHelp
-            | ErrorKind::DisplayVersion
-            | ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand => e.exit(),
-            _ => {
-                eprintln!("wmr: {}", one_line(&e));
-                std::process::exit(2);
-            }
-        },
-    }
+    process::parse_args("wmr")
 }
 
 /// clap's message for `e` on one line, with the accepted values where clap knows them.
 pub fn one_line(e: &clap::Error) -> String {
-    let rendered = e.render().to_string();
-    let mut msg = rendered
-        .lines()
-        .next()
-        .unwrap_or("invalid arguments")
-        .trim_start_matches("error: ")
-        .to_string();
-    if let Some(ContextValue::Strings(values)) = e.get(ContextKind::ValidValue) {
-        msg.push_str(&format!(" (expected one of: {})", values.join(", ")));
-    }
-    msg
+    process::one_line(e)
 }
 
 /// Reads and validates the parameters: the file (if any), then the flag overrides.

@@ -2,11 +2,10 @@
 
 mod node;
 
-use clap::Parser;
 use std::process::ExitCode;
 
 fn main() -> ExitCode {
-    match node::run(node::Cli::parse()) {
+    match node::run(shared_types::process::parse_args::<node::Cli>("plant-proc")) {
         Ok(code) => code,
         Err(err) => {
             eprintln!("plant-proc: {err}");

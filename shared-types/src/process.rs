@@ -75,6 +75,41 @@ impl ProcArgs {
     }
 }
 
+/// Parses the command line of a stack binary; a usage error prints one line naming the
+/// flag and the problem (`<name>: …`) and exits with code 2; help and version print
+/// as usual.
+pub fn parse_args<C: clap::Parser>(name: &str) -> C {
+    use clap::error::ErrorKind;
+    match C::try_parse() {
+        Ok(c) => c,
+        Err(e) => match e.kind() {
+            ErrorKind::DisplayHelp
+            | ErrorKind::DisplayVersion
+            | ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand => e.exit(),
+            _ => {
+                eprintln!("{name}: {}", one_line(&e));
+                std::process::exit(2);
+            }
+        },
+    }
+}
+
+/// clap's message for `e` on one line, with the accepted values where clap knows them.
+pub fn one_line(e: &clap::Error) -> String {
+    use clap::error::{ContextKind, ContextValue};
+    let rendered = e.render().to_string();
+    let mut msg = rendered
+        .lines()
+        .next()
+        .unwrap_or("invalid arguments")
+        .trim_start_matches("error: ")
+        .to_string();
+    if let Some(ContextValue::Strings(values)) = e.get(ContextKind::ValidValue) {
+        msg.push_str(&format!(" (expected one of: {})", values.join(", ")));
+    }
+    msg
+}
+
 /// Sets up a process: logging (to stderr, `RUST_LOG` or `info`), the SIGINT/SIGTERM
 /// flag, the parent-death signal when launched, and the real-time settings.
 /// Returns an error if the parent is already gone.

@@ -264,3 +264,46 @@ fn bad_input_is_rejected_with_one_line_and_exit_code_2() {
     assert_rejected(&o, "nan.csv", "not finite", &out);
     assert!(!out.join("table.md").exists());
 }
+
+#[test]
+fn process_binaries_reject_bad_flags_with_one_line() {
+    for (binary, args, needle) in [
+        ("plant-proc", vec!["--disturbance", "wind"], "--disturbance"),
+        (
+            "controller-proc",
+            vec!["--controller", "pid"],
+            "--controller",
+        ),
+        (
+            "controller-proc",
+            vec!["--rt-priority", "200"],
+            "--rt-priority",
+        ),
+        (
+            "sensor-proc",
+            vec!["--start-offset", "1,2"],
+            "--start-offset",
+        ),
+        ("planner-proc", vec!["--bogus"], "--bogus"),
+    ] {
+        let o = Command::new(bin(binary)).args(&args).output().expect("run");
+        let err = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{binary}: {err}");
+        assert_eq!(err.trim_end().lines().count(), 1, "{binary}: {err}");
+        assert!(
+            err.starts_with(binary) && err.contains(needle),
+            "{binary}: {err}"
+        );
+    }
+    // A bad parameter file is refused before the process joins any stack.
+    let dir = TempDir::new("procparams");
+    let p = dir.join("bad.toml");
+    std::fs::write(&p, "[robot]\nchassis_mass = 0\n").unwrap();
+    let o = Command::new(bin("controller-proc"))
+        .args(["--stack", "never-used", "--params", p.to_str().unwrap()])
+        .output()
+        .expect("run");
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("robot.chassis_mass"), "{err}");
+}
