@@ -31,6 +31,8 @@ pub enum Command {
     /// Run RMAC-PD and RMAC-PID, with and without AFC, under every disturbance, and
     /// write table.md and table.json (the paper's Table 1, widened).
     Table(TableArgs),
+    /// Plan a collision-free trajectory through a layout and write it as CSV (and a picture).
+    Plan(PlanArgs),
     /// Launch the four-process stack (planner, controller, plant, sensor) over iceoryx2.
     Run(crate::launch::RunArgs),
     /// Measure one controller step and a 60 s in-process simulation, and print both.
@@ -107,13 +109,16 @@ impl From<DisturbanceArg> for DisturbancePreset {
 /// What every scenario-running command shares.
 #[derive(Debug, Clone, Args)]
 pub struct CommonArgs {
-    /// Reference for Pc: figure8, circle, or a trajectory CSV file.
+    /// Reference for Pc: figure8, circle, a trajectory CSV file, or layout:FILE.toml (planned).
     #[arg(
         long,
         default_value = "figure8",
-        value_name = "figure8|circle|FILE.csv"
+        value_name = "figure8|circle|FILE.csv|layout:FILE"
     )]
     pub trajectory: String,
+    /// Path style of a planned layout: smooth (curvature-continuous) or crisp (the paper's).
+    #[arg(long, value_enum, default_value = "smooth")]
+    pub style: StyleArg,
     /// Run length in seconds [default: the trajectory's end, 60 s for figure8 and circle].
     #[arg(long, value_name = "SECONDS", allow_negative_numbers = true)]
     pub duration: Option<f64>,
@@ -129,6 +134,45 @@ pub struct CommonArgs {
     /// Output directory (created if missing).
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
+}
+
+/// Path style of a planned layout.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum StyleArg {
+    /// Curvature-continuous corners.
+    Smooth,
+    /// Straight segments with turns in place, like the paper's planner.
+    Crisp,
+}
+
+impl From<StyleArg> for planner_proc::Style {
+    fn from(s: StyleArg) -> Self {
+        match s {
+            StyleArg::Smooth => planner_proc::Style::Smooth,
+            StyleArg::Crisp => planner_proc::Style::Crisp,
+        }
+    }
+}
+
+/// `wmr plan`.
+#[derive(Debug, Clone, Args)]
+pub struct PlanArgs {
+    /// Layout file (TOML).
+    #[arg(long, value_name = "FILE.toml")]
+    pub layout: PathBuf,
+    /// Path style.
+    #[arg(long, value_enum, default_value = "smooth")]
+    pub style: StyleArg,
+    /// Robot parameters (TOML; the footprint and wheel limits come from [robot]).
+    #[arg(long, value_name = "FILE.toml")]
+    pub params: Option<PathBuf>,
+    /// Trajectory CSV to write.
+    #[arg(long, value_name = "traj.csv")]
+    pub out: PathBuf,
+    /// Floor-plan picture to write (PNG).
+    #[arg(long, value_name = "plan.png")]
+    pub plot: Option<PathBuf>,
 }
 
 /// `wmr sim`.
@@ -230,7 +274,8 @@ pub fn scenario(
     disturbance: DisturbancePreset,
 ) -> Result<Scenario> {
     let params = load_params(common)?;
-    let trajectory = load_trajectory(&common.trajectory)?;
+    let trajectory =
+        crate::plan_cmd::resolve_trajectory(&common.trajectory, common.style.into(), &params)?;
     let duration = common
         .duration
         .unwrap_or_else(|| trajectory.default_duration());

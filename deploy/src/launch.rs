@@ -64,9 +64,12 @@ pub struct RunArgs {
     /// Disturbance [default: both].
     #[arg(long, value_enum)]
     pub disturbance: Option<DisturbanceArg>,
-    /// figure8, circle or a trajectory CSV [default: figure8].
-    #[arg(long, value_name = "figure8|circle|FILE.csv")]
+    /// figure8, circle, a trajectory CSV or layout:FILE.toml [default: figure8].
+    #[arg(long, value_name = "figure8|circle|FILE.csv|layout:FILE")]
     pub trajectory: Option<String>,
+    /// Path style of a planned layout [default: smooth].
+    #[arg(long, value_enum)]
+    pub style: Option<crate::cli::StyleArg>,
     /// Start pose offset (m, m, rad).
     #[arg(long, value_name = "DX,DY,DPHI", value_parser = cli::parse_offset, allow_hyphen_values = true)]
     pub start_offset: Option<[f64; 3]>,
@@ -99,6 +102,7 @@ struct ScenarioSection {
     afc: Option<OnOff>,
     disturbance: Option<DisturbanceArg>,
     trajectory: Option<String>,
+    style: Option<crate::cli::StyleArg>,
     duration: Option<f64>,
     until_stopped: Option<bool>,
     start_offset: Option<[f64; 3]>,
@@ -270,6 +274,10 @@ fn merge(args: &RunArgs) -> Result<Plan> {
             .clone()
             .or(sc.trajectory.clone())
             .unwrap_or_else(|| "figure8".into()),
+        style: args
+            .style
+            .or(sc.style)
+            .unwrap_or(crate::cli::StyleArg::Smooth),
         duration: args.duration.or(sc.duration),
         start_offset: args.start_offset.or(sc.start_offset),
         alpha: args.alpha.or(sc.alpha),
@@ -418,6 +426,11 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
             vec![
                 "--trajectory".into(),
                 plan.common.trajectory.clone(),
+                "--style".into(),
+                match plan.common.style {
+                    crate::cli::StyleArg::Smooth => "smooth".into(),
+                    crate::cli::StyleArg::Crisp => "crisp".into(),
+                },
                 "--duration".into(),
                 format!("{}", s.duration),
             ],

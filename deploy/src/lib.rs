@@ -6,6 +6,7 @@ pub mod bench;
 pub mod cli;
 pub mod launch;
 pub mod output;
+pub mod plan_cmd;
 pub mod sim;
 
 use anyhow::Result;
@@ -51,6 +52,22 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Run(args) => launch::run(&args),
+        Command::Plan(args) => {
+            let params = match &args.params {
+                None => shared_types::params::Params::default(),
+                Some(p) => {
+                    shared_types::process::load_params(Some(p)).map_err(anyhow::Error::msg)?
+                }
+            };
+            plan_cmd::run_plan(
+                &args.layout,
+                args.style.into(),
+                &params,
+                &args.out,
+                args.plot.as_deref(),
+            )?;
+            Ok(ExitCode::SUCCESS)
+        }
         Command::Bench(args) => {
             if !(args.duration.is_finite() && (1.0..=3600.0).contains(&args.duration)) {
                 anyhow::bail!(

@@ -1,8 +1,25 @@
 //! The trajectory planner: turns a reference into the samples that travel to the
-//! controller and plant. Layout planning (path search, smoothing, time
-//! parametrisation) builds on this.
+//! controller and plant, and plans references on a shop-floor layout:
+//! [`layout`] (TOML format) → [`grid`] (inflated occupancy grid) → [`search`] (A* and
+//! string pulling) → [`smooth`] (clothoid corners or stop-and-turn) → [`timing`]
+//! (speed profile and sampling of Pc), checked independently by [`validate`](mod@validate);
+//! [`plan()`](fn@plan) runs the chain.
 
 #![warn(missing_docs)]
+
+pub mod geom;
+pub mod grid;
+pub mod layout;
+pub mod plan;
+pub mod search;
+pub mod smooth;
+pub mod timing;
+pub mod validate;
+
+pub use layout::{Layout, LayoutError};
+pub use plan::{Plan, PlanError, plan};
+pub use smooth::Style;
+pub use validate::{Report, Violation, validate};
 
 use shared_types::trajectory::{RefSample, Trajectory};
 

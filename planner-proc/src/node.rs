@@ -6,6 +6,7 @@ use shared_types::messages::{TRAJECTORY_MAX_SAMPLES, TrajectoryHeader, Trajector
 use shared_types::process::{self, ProcArgs};
 use shared_types::rt;
 use shared_types::time::monotonic_now;
+use shared_types::trajectory::{Tabulated, Trajectory};
 use std::process::ExitCode;
 use std::time::Duration;
 
@@ -16,23 +17,53 @@ use std::time::Duration;
 pub struct Cli {
     #[command(flatten)]
     common: ProcArgs,
-    /// Reference: figure8, circle, or a trajectory CSV file.
+    /// Reference: figure8, circle, a trajectory CSV file, or layout:FILE.toml (planned here).
     #[arg(
         long,
         default_value = "figure8",
-        value_name = "figure8|circle|FILE.csv"
+        value_name = "figure8|circle|FILE.csv|layout:FILE"
     )]
     trajectory: String,
+    /// Path style of a planned layout.
+    #[arg(long, default_value = "smooth", value_parser = ["smooth", "crisp"])]
+    style: String,
     /// Length of the plan (s) [default: the trajectory's end, 60 s for figure8 and circle].
     #[arg(long, value_name = "SECONDS")]
     duration: Option<f64>,
+}
+
+/// Plans a layout file and checks the result before anything is published.
+fn plan_layout(
+    file: &str,
+    style: &str,
+    params: &shared_types::params::Params,
+) -> Result<Trajectory, String> {
+    let source = format!("--trajectory layout:{file}");
+    let text = process::read_text(std::path::Path::new(file), process::MAX_PARAMS_BYTES)
+        .map_err(|e| format!("{source}: {e}"))?;
+    let layout = planner_proc::Layout::from_toml(&text).map_err(|e| format!("{source}: {e}"))?;
+    let style = if style == "crisp" {
+        planner_proc::Style::Crisp
+    } else {
+        planner_proc::Style::Smooth
+    };
+    let planned = planner_proc::plan(&layout, &params.robot, style, params.loop_.dt)
+        .map_err(|e| format!("{source}: {e}"))?;
+    planner_proc::validate(&planned.samples, &layout, &params.robot)
+        .map_err(|v| format!("{source}: the planned trajectory fails its check: {v}"))?;
+    Tabulated::new(planned.samples)
+        .map(Trajectory::Tabulated)
+        .map_err(|e| format!("{source}: {e}"))
 }
 
 pub fn run(cli: Cli) -> Result<ExitCode, String> {
     let args = &cli.common;
     process::start("planner-proc", args)?;
     let params = process::load_params(args.params.as_deref())?;
-    let reference = process::load_trajectory(&cli.trajectory)?;
+    let reference = match cli.trajectory.strip_prefix("layout:") {
+        Some(file) => plan_layout(file, &cli.style, &params)?,
+        None => process::load_trajectory(&cli.trajectory)?,
+    };
     let dt = params.loop_.dt;
     let duration = cli.duration.unwrap_or_else(|| reference.default_duration());
     let max = TRAJECTORY_MAX_SAMPLES as f64 * dt;

@@ -1,0 +1,478 @@
+//! From a waypoint polyline to a path of P0: drives along curvature-continuous (G2)
+//! curves and turns in place.
+//!
+//! Smooth style: each corner of the polyline becomes a symmetric pair of clothoids
+//! (curvature growing linearly from 0 to κ_max and back to 0), joined by straight
+//! lines, so κ(s) is continuous along a drive. Clothoid positions are Fresnel
+//! integrals, evaluated by numeric integration (Simpson's rule). A corner whose
+//! clothoids would collide (checked every resolution / 4 against the inflated grid)
+//! is shrunk until it fits; a corner that cannot be fitted (too small, or sharper than
+//! [`MAX_DEFLECTION`]) becomes a stop with a turn in place.
+//! Crisp style (the paper's): straight segments, stopping and turning in place at
+//! every corner.
+//! Every leg starts by turning in place from the rest heading to the first segment's
+//! direction and ends by turning in place to the target's heading.
+
+use crate::geom::Point;
+use crate::grid::Grid;
+use shared_types::wrap_angle;
+
+/// Corners turning more than this (rad) are always taken by stopping and turning in place.
+pub const MAX_DEFLECTION: f64 = 2.6;
+/// Smallest tangent length (m) of a smoothed corner before it becomes a turn in place.
+pub const MIN_CORNER: f64 = 0.05;
+/// Spacing of the stored clothoid positions (m).
+const TABLE_DS: f64 = 0.01;
+
+/// The path style.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Style {
+    /// Curvature-continuous corners (clothoid pairs).
+    Smooth,
+    /// Straight segments with stop-and-turn-in-place at corners (the paper's path).
+    Crisp,
+}
+
+/// One G2 element of a drive: `κ(s) = kappa0 + sharpness · s` (a line has both zero).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Segment {
+    /// Start point.
+    pub start: Point,
+    /// Heading at the start (rad, unwrapped).
+    pub heading: f64,
+    /// Curvature at the start (1/m).
+    pub kappa0: f64,
+    /// dκ/ds (1/m²).
+    pub sharpness: f64,
+    /// Arc length (m).
+    pub length: f64,
+    /// Positions every `TABLE_DS` from the start (clothoids only).
+    table: Vec<Point>,
+}
+
+fn integrate(p: Point, h0: f64, k0: f64, c: f64, s0: f64, s1: f64, n: usize) -> Point {
+    // Simpson's rule on (cos θ(s), sin θ(s)), θ(s) = h0 + k0 s + c s²/2.
+    let n = n.max(1) * 2;
+    let h = (s1 - s0) / n as f64;
+    let mut acc = [0.0; 2];
+    for k in 0..=n {
+        let s = s0 + k as f64 * h;
+        let w = if k == 0 || k == n {
+            1.0
+        } else if k % 2 == 1 {
+            4.0
+        } else {
+            2.0
+        };
+        let th = h0 + k0 * s + 0.5 * c * s * s;
+        acc[0] += w * th.cos();
+        acc[1] += w * th.sin();
+    }
+    [p[0] + acc[0] * h / 3.0, p[1] + acc[1] * h / 3.0]
+}
+
+impl Segment {
+    /// A straight line.
+    pub fn line(start: Point, heading: f64, length: f64) -> Self {
+        Self {
+            start,
+            heading,
+            kappa0: 0.0,
+            sharpness: 0.0,
+            length,
+            table: Vec::new(),
+        }
+    }
+
+    /// A clothoid arc (a line when `kappa0 = sharpness = 0`).
+    pub fn clothoid(start: Point, heading: f64, kappa0: f64, sharpness: f64, length: f64) -> Self {
+        let mut seg = Self::line(start, heading, length);
+        if kappa0 == 0.0 && sharpness == 0.0 {
+            return seg;
+        }
+        seg.kappa0 = kappa0;
+        seg.sharpness = sharpness;
+        let n = (length / TABLE_DS).floor() as usize;
+        let mut table = Vec::with_capacity(n + 1);
+        let mut p = start;
+        table.push(p);
+        for k in 0..n {
+            let s0 = k as f64 * TABLE_DS;
+            p = integrate(p, heading, kappa0, sharpness, s0, s0 + TABLE_DS, 2);
+            table.push(p);
+        }
+        seg.table = table;
+        seg
+    }
+
+    /// Curvature at arc length `s` from the segment's start.
+    pub fn kappa(&self, s: f64) -> f64 {
+        self.kappa0 + self.sharpness * s
+    }
+
+    /// Heading at `s`.
+    pub fn heading_at(&self, s: f64) -> f64 {
+        self.heading + self.kappa0 * s + 0.5 * self.sharpness * s * s
+    }
+
+    /// Position at `s` (0 ≤ s ≤ length).
+    pub fn point(&self, s: f64) -> Point {
+        if self.table.is_empty() {
+            let (sn, cs) = self.heading.sin_cos();
+            return [self.start[0] + s * cs, self.start[1] + s * sn];
+        }
+        let k = ((s / TABLE_DS).floor().max(0.0) as usize).min(self.table.len() - 1);
+        let s0 = k as f64 * TABLE_DS;
+        integrate(
+            self.table[k],
+            self.heading,
+            self.kappa0,
+            self.sharpness,
+            s0,
+            s,
+            2,
+        )
+    }
+}
+
+/// A G2 curve: segments joined with equal position, heading and curvature.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Curve {
+    segments: Vec<Segment>,
+    offsets: Vec<f64>,
+}
+
+/// Pose and curvature of a curve at one arc length.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CurvePoint {
+    /// Position.
+    pub p: Point,
+    /// Heading (rad, unwrapped).
+    pub heading: f64,
+    /// Curvature κ (1/m).
+    pub kappa: f64,
+    /// dκ/ds (1/m²).
+    pub dkappa: f64,
+}
+
+impl Curve {
+    /// A curve from consecutive segments.
+    pub fn new(segments: Vec<Segment>) -> Self {
+        let mut offsets = Vec::with_capacity(segments.len());
+        let mut s = 0.0;
+        for seg in &segments {
+            offsets.push(s);
+            s += seg.length;
+        }
+        Self { segments, offsets }
+    }
+
+    /// The segments.
+    pub fn segments(&self) -> &[Segment] {
+        &self.segments
+    }
+
+    /// Total arc length (m).
+    pub fn length(&self) -> f64 {
+        self.segments.iter().map(|s| s.length).sum()
+    }
+
+    fn locate(&self, s: f64) -> (usize, f64) {
+        let i = self.offsets.partition_point(|&o| o <= s).max(1) - 1;
+        let i = i.min(self.segments.len().saturating_sub(1));
+        (i, (s - self.offsets[i]).clamp(0.0, self.segments[i].length))
+    }
+
+    /// The curve at arc length `s` (clamped to the curve).
+    pub fn eval(&self, s: f64) -> CurvePoint {
+        let (i, u) = self.locate(s);
+        let seg = &self.segments[i];
+        CurvePoint {
+            p: seg.point(u),
+            heading: seg.heading_at(u),
+            kappa: seg.kappa(u),
+            dkappa: seg.sharpness,
+        }
+    }
+
+    /// Largest |κ| over `[a, b]` (κ is linear on each segment, so its ends suffice).
+    pub fn max_abs_kappa(&self, a: f64, b: f64) -> f64 {
+        let mut m: f64 = 0.0;
+        for (seg, &o) in self.segments.iter().zip(&self.offsets) {
+            let (lo, hi) = (a.max(o), b.min(o + seg.length));
+            if lo <= hi {
+                m = m.max(seg.kappa(lo - o).abs()).max(seg.kappa(hi - o).abs());
+            }
+        }
+        m
+    }
+
+    /// Largest |dκ/ds| over `[a, b]`.
+    pub fn max_abs_sharpness(&self, a: f64, b: f64) -> f64 {
+        self.segments
+            .iter()
+            .zip(&self.offsets)
+            .filter(|(seg, o)| a.max(**o) <= b.min(**o + seg.length))
+            .map(|(seg, _)| seg.sharpness.abs())
+            .fold(0.0, f64::max)
+    }
+
+    /// Points every `step` metres (and the end), for plotting and checks.
+    pub fn polyline(&self, step: f64) -> Vec<Point> {
+        let len = self.length();
+        let n = (len / step).ceil().max(1.0) as usize;
+        (0..=n)
+            .map(|k| self.eval(len * k as f64 / n as f64).p)
+            .collect()
+    }
+}
+
+/// One piece of a P0 path; the robot is at rest between pieces.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Piece {
+    /// Turn in place at `at` from heading `from` by `delta` (rad, signed).
+    Turn {
+        /// Where.
+        at: Point,
+        /// Heading before the turn (rad, unwrapped).
+        from: f64,
+        /// Signed rotation (rad).
+        delta: f64,
+    },
+    /// Drive along a G2 curve from rest to rest.
+    Drive(Curve),
+}
+
+/// Tangent length of a unit-length symmetric clothoid pair turning by |θ|:
+/// each half has length 1, so the corner's tangent length is `L · corner_factor(θ)`.
+fn corner_factor(theta: f64) -> f64 {
+    let th = theta.abs();
+    // One clothoid of length 1 from κ = 0 with sharpness c = θ turns by θ/2.
+    let end = integrate([0.0, 0.0], 0.0, 0.0, th, 0.0, 1.0, 200);
+    end[0] + end[1] * (th / 2.0).tan()
+}
+
+fn dir(a: Point, b: Point) -> f64 {
+    (b[1] - a[1]).atan2(b[0] - a[0])
+}
+
+fn dist(a: Point, b: Point) -> f64 {
+    (b[0] - a[0]).hypot(b[1] - a[1])
+}
+
+fn along(p: Point, heading: f64, t: f64) -> Point {
+    [p[0] + t * heading.cos(), p[1] + t * heading.sin()]
+}
+
+fn curve_free(grid: &Grid, segs: &[Segment]) -> bool {
+    let step = grid.resolution() / 4.0;
+    segs.iter().all(|seg| {
+        let n = (seg.length / step).ceil().max(1.0) as usize;
+        (0..=n).all(|k| grid.point_free(seg.point(seg.length * k as f64 / n as f64), 0.0))
+    })
+}
+
+/// The clothoid pair of a corner at `v` with incoming heading `h_in`, deflection
+/// `theta` and tangent length `t`.
+fn corner(v: Point, h_in: f64, theta: f64, t: f64) -> [Segment; 2] {
+    let l = t / corner_factor(theta);
+    let c = theta / (l * l);
+    let first = Segment::clothoid(along(v, h_in + std::f64::consts::PI, t), h_in, 0.0, c, l);
+    let mid = first.point(l);
+    let second = Segment::clothoid(mid, h_in + theta / 2.0, theta / l, -c, l);
+    [first, second]
+}
+
+/// Builds the pieces of one leg: from `points[0]` at heading `phi_start` along the
+/// polyline to its last point, ending at heading `phi_end` (all at rest).
+/// `phi_start` is the unwrapped heading the robot has; the returned headings continue
+/// it. Returns the pieces and the unwrapped heading at the end.
+pub fn leg_pieces(
+    grid: &Grid,
+    points: &[Point],
+    phi_start: f64,
+    phi_end: f64,
+    style: Style,
+) -> (Vec<Piece>, f64) {
+    let mut pieces = Vec::new();
+    let mut heading = phi_start;
+    let turn = |pieces: &mut Vec<Piece>, at: Point, heading: &mut f64, target: f64| {
+        let delta = wrap_angle(target - *heading);
+        if delta.abs() > 1e-9 {
+            pieces.push(Piece::Turn {
+                at,
+                from: *heading,
+                delta,
+            });
+        }
+        *heading += delta;
+    };
+    let n = points.len();
+    if n >= 2 {
+        // Unwrapped headings of the segments.
+        let mut hs = Vec::with_capacity(n - 1);
+        let mut h = heading;
+        for w in points.windows(2) {
+            h += wrap_angle(dir(w[0], w[1]) - h);
+            hs.push(h);
+        }
+        let lens: Vec<f64> = points.windows(2).map(|w| dist(w[0], w[1])).collect();
+        // Tangent length of each interior corner (None = stop and turn).
+        let mut tangent: Vec<Option<f64>> = vec![None; n];
+        let mut pairs: Vec<Option<[Segment; 2]>> = vec![None; n];
+        if style == Style::Smooth {
+            for k in 1..n - 1 {
+                let theta = hs[k] - hs[k - 1];
+                if theta.abs() < 1e-9 {
+                    tangent[k] = Some(0.0);
+                    continue;
+                }
+                if theta.abs() > MAX_DEFLECTION {
+                    continue;
+                }
+                let share = |i: usize, at_end: bool| if at_end { lens[i] } else { lens[i] / 2.0 };
+                let mut t = share(k - 1, k == 1).min(share(k, k == n - 2));
+                while t >= MIN_CORNER {
+                    let pair = corner(points[k], hs[k - 1], theta, t);
+                    if curve_free(grid, &pair) {
+                        tangent[k] = Some(t);
+                        pairs[k] = Some(pair);
+                        break;
+                    }
+                    t *= 0.7;
+                }
+            }
+        }
+        let mut segs: Vec<Segment> = Vec::new();
+        let mut cursor = points[0];
+        turn(&mut pieces, cursor, &mut heading, hs[0]);
+        for k in 1..n {
+            let h_in = hs[k - 1];
+            let t_here = if k < n - 1 {
+                tangent[k].unwrap_or(0.0)
+            } else {
+                0.0
+            };
+            let line_end = along(points[k], h_in + std::f64::consts::PI, t_here);
+            let len = dist(cursor, line_end);
+            if len > 1e-12 {
+                segs.push(Segment::line(cursor, h_in, len));
+            }
+            if k == n - 1 {
+                break;
+            }
+            match (tangent[k], pairs[k].take()) {
+                (Some(t), Some(pair)) => {
+                    segs.extend(pair);
+                    cursor = along(points[k], hs[k], t);
+                }
+                (Some(_), None) => {
+                    cursor = points[k];
+                }
+                (None, _) => {
+                    if !segs.is_empty() {
+                        pieces.push(Piece::Drive(Curve::new(std::mem::take(&mut segs))));
+                    }
+                    heading = h_in;
+                    cursor = points[k];
+                    turn(&mut pieces, cursor, &mut heading, hs[k]);
+                }
+            }
+        }
+        if !segs.is_empty() {
+            pieces.push(Piece::Drive(Curve::new(segs)));
+        }
+        heading = hs[n - 2];
+    }
+    let last = points[n - 1];
+    turn(&mut pieces, last, &mut heading, phi_end);
+    (pieces, heading)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::layout::Layout;
+    use shared_types::WmrParams;
+
+    fn open_grid() -> Grid {
+        let l = Layout::from_toml(
+            "[floor]\nwidth = 20.0\nheight = 20.0\n[start]\nx = 2.0\ny = 2.0\nphi = 0.0\n\
+             [goal]\nx = 8.0\ny = 6.0\nphi = 0.0\n",
+        )
+        .unwrap();
+        Grid::new(&l, &WmrParams::default())
+    }
+
+    #[test]
+    fn numeric_fresnel_integral_matches_a_reference_value() {
+        // C(1) = ∫0^1 cos(π s²/2) ds = 0.7798934003768228, S(1) = 0.4382591473903548.
+        let p = integrate([0.0, 0.0], 0.0, 0.0, std::f64::consts::PI, 0.0, 1.0, 200);
+        assert!((p[0] - 0.779_893_400_376_822_8).abs() < 1e-10, "{p:?}");
+        assert!((p[1] - 0.438_259_147_390_354_8).abs() < 1e-10, "{p:?}");
+    }
+
+    #[test]
+    fn clothoid_corner_joins_both_lines_with_matching_heading_and_zero_curvature() {
+        let v = [5.0, 5.0];
+        for theta in [0.3, -1.0, std::f64::consts::FRAC_PI_2, 2.5] {
+            let [a, b] = corner(v, 0.2, theta, 1.0);
+            let end = b.point(b.length);
+            let expect = along(v, 0.2 + theta, 1.0);
+            assert!(
+                dist(end, expect) < 1e-9,
+                "θ = {theta}: {end:?} vs {expect:?}"
+            );
+            assert!((b.heading_at(b.length) - (0.2 + theta)).abs() < 1e-12);
+            assert!(b.kappa(b.length).abs() < 1e-12);
+            assert!((a.kappa(a.length) - b.kappa0).abs() < 1e-12);
+            assert!(dist(a.point(a.length), b.start) < 1e-15);
+        }
+    }
+
+    #[test]
+    fn smooth_leg_is_one_drive_with_continuous_curvature() {
+        let g = open_grid();
+        let pts = [[3.0, 3.0], [10.0, 3.0], [10.0, 10.0], [15.0, 15.0]];
+        let (pieces, end) = leg_pieces(&g, &pts, 0.0, 1.0, Style::Smooth);
+        assert!((end - 1.0).abs() < 1e-12);
+        let drives: Vec<&Curve> = pieces
+            .iter()
+            .filter_map(|p| match p {
+                Piece::Drive(c) => Some(c),
+                Piece::Turn { .. } => None,
+            })
+            .collect();
+        assert_eq!(drives.len(), 1, "{pieces:?}");
+        let c = drives[0];
+        let segs = c.segments();
+        for w in segs.windows(2) {
+            let (a, b) = (&w[0], &w[1]);
+            assert!(dist(a.point(a.length), b.start) < 1e-9);
+            assert!((a.heading_at(a.length) - b.heading).abs() < 1e-9);
+            assert!((a.kappa(a.length) - b.kappa0).abs() < 1e-9);
+        }
+        let end = c.eval(c.length()).p;
+        assert!(dist(end, [15.0, 15.0]) < 1e-9, "{end:?}");
+        // Ends with a turn to the goal heading 1.0 from π/4.
+        match pieces.last() {
+            Some(Piece::Turn { from, delta, .. }) => assert!((from + delta - 1.0).abs() < 1e-12),
+            other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
+    fn crisp_leg_stops_and_turns_at_every_corner() {
+        let g = open_grid();
+        let pts = [[3.0, 3.0], [10.0, 3.0], [10.0, 10.0]];
+        let (pieces, _) = leg_pieces(&g, &pts, 0.0, 0.0, Style::Crisp);
+        let kinds: Vec<char> = pieces
+            .iter()
+            .map(|p| match p {
+                Piece::Drive(_) => 'D',
+                Piece::Turn { .. } => 'T',
+            })
+            .collect();
+        assert_eq!(kinds, vec!['D', 'T', 'D', 'T']);
+    }
+}

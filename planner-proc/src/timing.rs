@@ -1,0 +1,375 @@
+//! Time parametrisation of a P0 path and sampling of the Pc reference.
+//!
+//! Drives: arc length is cut into intervals of about [`PROFILE_DS`]; each node gets a
+//! speed bound from v_max, the lateral limit `|κ| v² ≤ a_lat` and the wheel-speed
+//! limit `(|v| + b |ω|)/r ≤ w_max` with `ω = κ v`, i.e. `v ≤ r w_max / (1 + b |κ|)`,
+//! and, on clothoids, the yaw-acceleration bound `|κ'| v² ≤ a_max / b` (the part of
+//! `ω̇ = κ' v² + κ a` that the curvature change causes, kept within the turn-in-place
+//! limit), using the largest |κ| and |κ'| within one interval of the node (so the
+//! bounds hold between nodes too). Forward and backward passes then bound `v²` by `2 a_max` per metre,
+//! starting and ending at rest. Between nodes the tangential acceleration is constant,
+//! so the sampled state is exact.
+//! Turns in place: a trapezoidal (or triangular) angular-speed profile with
+//! `ω ≤ r w_max / b` (wheel-speed limit at v = 0) and `|ω̇| ≤ a_max / b` (the wheel
+//! rims accelerate at most a_max, as they do when driving straight).
+//! P0 moves with heading φ along its direction of motion; the reference is for
+//! Pc = P0 + d (cos φ, sin φ), with exact derivatives:
+//! `ẋc = v cos φ − d ω sin φ`, `ẏc = v sin φ + d ω cos φ`,
+//! `ẍc = a cos φ − v ω sin φ − d ω̇ sin φ − d ω² cos φ`,
+//! `ÿc = a sin φ + v ω cos φ + d ω̇ cos φ − d ω² sin φ`, with `ω̇ = κ' v² + κ a`.
+//! φ is continuous (unwrapped) over the whole trajectory.
+
+use crate::layout::PlannerLimits;
+use crate::smooth::{Curve, Piece};
+use shared_types::{RefSample, WmrParams};
+
+/// Target spacing of the speed-profile nodes along a drive (m).
+pub const PROFILE_DS: f64 = 0.01;
+
+/// The kinematic limits the profile respects.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Limits {
+    /// Speed of P0 (m/s).
+    pub v_max: f64,
+    /// Tangential acceleration of P0 (m/s²).
+    pub a_max: f64,
+    /// Lateral acceleration of P0 (m/s²).
+    pub a_lat_max: f64,
+    /// Speed of each wheel (rad/s).
+    pub wheel_speed_max: f64,
+    /// Wheel radius r (m).
+    pub wheel_radius: f64,
+    /// Half-track b (m).
+    pub half_track: f64,
+}
+
+impl Limits {
+    /// The limits of a layout's `[planner]` section for a robot.
+    pub fn new(p: &PlannerLimits, robot: &WmrParams) -> Self {
+        Self {
+            v_max: p.v_max,
+            a_max: p.a_max,
+            a_lat_max: p.a_lat_max,
+            wheel_speed_max: p.wheel_speed_max,
+            wheel_radius: robot.wheel_radius,
+            half_track: robot.half_track,
+        }
+    }
+
+    /// Angular speed limit of a turn in place: `r w_max / b` (rad/s).
+    pub fn omega_max(&self) -> f64 {
+        self.wheel_radius * self.wheel_speed_max / self.half_track
+    }
+
+    /// Angular acceleration limit of a turn in place: `a_max / b` (rad/s²).
+    pub fn alpha_max(&self) -> f64 {
+        self.a_max / self.half_track
+    }
+
+    /// Speed bound on a stretch whose largest |κ| is `kappa`.
+    pub fn speed_bound(&self, kappa: f64) -> f64 {
+        let k = kappa.abs();
+        let mut v = self
+            .v_max
+            .min(self.wheel_radius * self.wheel_speed_max / (1.0 + self.half_track * k));
+        if k > 0.0 {
+            v = v.min((self.a_lat_max / k).sqrt());
+        }
+        v
+    }
+}
+
+/// State of P0 at one instant.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+struct State {
+    p: [f64; 2],
+    phi: f64,
+    v: f64,
+    a: f64,
+    omega: f64,
+    omega_dot: f64,
+}
+
+struct DriveProfile<'a> {
+    curve: &'a Curve,
+    ds: f64,
+    v: Vec<f64>,
+    t: Vec<f64>,
+}
+
+impl DriveProfile<'_> {
+    fn duration(&self) -> f64 {
+        self.t[self.t.len() - 1]
+    }
+
+    fn state(&self, tau: f64, cursor: &mut usize) -> State {
+        let n = self.v.len() - 1;
+        while *cursor + 1 < n && self.t[*cursor + 1] <= tau {
+            *cursor += 1;
+        }
+        let i = *cursor;
+        let (v0, v1) = (self.v[i], self.v[i + 1]);
+        let a = (v1 * v1 - v0 * v0) / (2.0 * self.ds);
+        let dt = (tau - self.t[i]).clamp(0.0, self.t[i + 1] - self.t[i]);
+        let (s, v) = if tau >= self.duration() {
+            (self.curve.length(), 0.0)
+        } else {
+            (
+                (i as f64 * self.ds + v0 * dt + 0.5 * a * dt * dt).min(self.curve.length()),
+                (v0 + a * dt).max(0.0),
+            )
+        };
+        let a = if tau >= self.duration() { 0.0 } else { a };
+        let c = self.curve.eval(s);
+        State {
+            p: c.p,
+            phi: c.heading,
+            v,
+            a,
+            omega: c.kappa * v,
+            omega_dot: c.dkappa * v * v + c.kappa * a,
+        }
+    }
+}
+
+fn drive_profile<'a>(curve: &'a Curve, lim: &Limits) -> DriveProfile<'a> {
+    let len = curve.length();
+    let n = ((len / PROFILE_DS).ceil() as usize).max(2);
+    let ds = len / n as f64;
+    let a = lim.a_max * (1.0 - 1e-9);
+    let mut v: Vec<f64> = (0..=n)
+        .map(|i| {
+            let s = i as f64 * ds;
+            let sharp = curve.max_abs_sharpness(s - ds, s + ds);
+            let mut bound = lim.speed_bound(curve.max_abs_kappa(s - ds, s + ds));
+            if sharp > 0.0 {
+                bound = bound.min((lim.alpha_max() / sharp).sqrt());
+            }
+            bound
+        })
+        .collect();
+    v[0] = 0.0;
+    v[n] = 0.0;
+    for i in 0..n {
+        v[i + 1] = v[i + 1].min((v[i] * v[i] + 2.0 * a * ds).sqrt());
+    }
+    for i in (0..n).rev() {
+        v[i] = v[i].min((v[i + 1] * v[i + 1] + 2.0 * a * ds).sqrt());
+    }
+    let mut t = vec![0.0; n + 1];
+    for i in 0..n {
+        t[i + 1] = t[i] + 2.0 * ds / (v[i] + v[i + 1]);
+    }
+    DriveProfile { curve, ds, v, t }
+}
+
+struct TurnProfile {
+    at: [f64; 2],
+    from: f64,
+    sign: f64,
+    angle: f64,
+    w: f64,
+    alpha: f64,
+    t_acc: f64,
+    t_cruise: f64,
+}
+
+impl TurnProfile {
+    fn new(at: [f64; 2], from: f64, delta: f64, lim: &Limits) -> Self {
+        let angle = delta.abs();
+        let alpha = lim.alpha_max() * (1.0 - 1e-9);
+        let w = lim.omega_max().min((angle * alpha).sqrt());
+        let t_acc = w / alpha;
+        let t_cruise = ((angle - w * w / alpha) / w).max(0.0);
+        Self {
+            at,
+            from,
+            sign: delta.signum(),
+            angle,
+            w,
+            alpha,
+            t_acc,
+            t_cruise,
+        }
+    }
+
+    fn duration(&self) -> f64 {
+        2.0 * self.t_acc + self.t_cruise
+    }
+
+    fn state(&self, tau: f64) -> State {
+        let (ta, tc, w, al) = (self.t_acc, self.t_cruise, self.w, self.alpha);
+        let (th, om, od) = if tau <= 0.0 {
+            (0.0, 0.0, 0.0)
+        } else if tau < ta {
+            (0.5 * al * tau * tau, al * tau, al)
+        } else if tau < ta + tc {
+            (0.5 * w * ta + w * (tau - ta), w, 0.0)
+        } else if tau < self.duration() {
+            let r = self.duration() - tau;
+            (self.angle - 0.5 * al * r * r, al * r, -al)
+        } else {
+            (self.angle, 0.0, 0.0)
+        };
+        State {
+            p: self.at,
+            phi: self.from + self.sign * th,
+            v: 0.0,
+            a: 0.0,
+            omega: self.sign * om,
+            omega_dot: self.sign * od,
+        }
+    }
+}
+
+enum Profile<'a> {
+    Drive(DriveProfile<'a>),
+    Turn(TurnProfile),
+}
+
+impl Profile<'_> {
+    fn duration(&self) -> f64 {
+        match self {
+            Profile::Drive(d) => d.duration(),
+            Profile::Turn(t) => t.duration(),
+        }
+    }
+}
+
+fn pc_sample(t: f64, s: &State, d: f64) -> RefSample {
+    let (sn, cs) = s.phi.sin_cos();
+    let (v, a, w, wd) = (s.v, s.a, s.omega, s.omega_dot);
+    RefSample {
+        t,
+        pose: [s.p[0] + d * cs, s.p[1] + d * sn, s.phi],
+        vel: [v * cs - d * w * sn, v * sn + d * w * cs, w],
+        acc: [
+            a * cs - v * w * sn - d * wd * sn - d * w * w * cs,
+            a * sn + v * w * cs + d * wd * cs - d * w * w * sn,
+            wd,
+        ],
+    }
+}
+
+/// Samples the path `pieces`, starting at `start` (P0 position) with heading
+/// `phi_start`, every `dt` seconds from 0 until the robot is at rest at the end
+/// (the last sample at `ceil(T / dt) dt`, T the motion's duration). Returns the Pc
+/// reference (`d` = P0 → Pc offset) and T.
+pub fn sample_pieces(
+    pieces: &[Piece],
+    start: [f64; 2],
+    phi_start: f64,
+    lim: &Limits,
+    d: f64,
+    dt: f64,
+) -> (Vec<RefSample>, f64) {
+    let profiles: Vec<Profile> = pieces
+        .iter()
+        .map(|p| match p {
+            Piece::Drive(c) => Profile::Drive(drive_profile(c, lim)),
+            Piece::Turn { at, from, delta } => {
+                Profile::Turn(TurnProfile::new(*at, *from, *delta, lim))
+            }
+        })
+        .collect();
+    let mut starts = Vec::with_capacity(profiles.len());
+    let mut total = 0.0;
+    for p in &profiles {
+        starts.push(total);
+        total += p.duration();
+    }
+    let n = (total / dt - 1e-9).ceil().max(0.0) as usize;
+    let mut out = Vec::with_capacity(n + 1);
+    let (mut piece, mut cursor) = (0usize, 0usize);
+    let rest = State {
+        p: start,
+        phi: phi_start,
+        ..State::default()
+    };
+    for k in 0..=n {
+        let t = k as f64 * dt;
+        while piece + 1 < profiles.len() && t >= starts[piece + 1] {
+            piece += 1;
+            cursor = 0;
+        }
+        let state = match profiles.get(piece) {
+            None => rest,
+            Some(Profile::Drive(d)) => d.state(t - starts[piece], &mut cursor),
+            Some(Profile::Turn(tp)) => tp.state(t - starts[piece]),
+        };
+        out.push(pc_sample(t, &state, d));
+    }
+    (out, total)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::smooth::Segment;
+
+    fn limits() -> Limits {
+        Limits::new(&PlannerLimits::default(), &WmrParams::default())
+    }
+
+    #[test]
+    fn derived_turn_limits_follow_the_wheels() {
+        let l = limits();
+        assert!((l.omega_max() - 1.0).abs() < 1e-12);
+        assert!((l.alpha_max() - 0.4).abs() < 1e-12);
+        assert_eq!(l.speed_bound(0.0), 0.5);
+        // κ = 1: lateral bound sqrt(0.3) and wheel bound 0.75 / 1.75.
+        assert!((l.speed_bound(1.0) - 0.75 / 1.75).abs() < 1e-12);
+    }
+
+    #[test]
+    fn long_straight_reaches_v_max_and_takes_the_trapezoid_time() {
+        let c = Curve::new(vec![Segment::line([0.0, 0.0], 0.0, 10.0)]);
+        let (s, total) = sample_pieces(&[Piece::Drive(c)], [0.0, 0.0], 0.0, &limits(), 0.1, 0.001);
+        // 10 m at 0.5 m/s with 0.3 m/s² ramps: 10/0.5 + 0.5/0.3 s.
+        let expect = 20.0 + 0.5 / 0.3;
+        assert!((total - expect).abs() < 1e-3, "{total}");
+        let vmax = s.iter().map(|r| r.vel[0]).fold(0.0, f64::max);
+        assert!((vmax - 0.5).abs() < 1e-9);
+        let last = s[s.len() - 1];
+        assert!((last.pose[0] - 10.1).abs() < 1e-9 && last.vel[0] == 0.0);
+    }
+
+    #[test]
+    fn sampled_derivatives_match_finite_differences() {
+        let first = Segment::clothoid([1.0, 0.0], 0.0, 0.0, 0.5, 1.0);
+        let end = first.point(1.0);
+        let segs = vec![
+            Segment::line([0.0, 0.0], 0.0, 1.0),
+            first,
+            Segment::clothoid(end, 0.25, 0.5, -0.5, 1.0),
+        ];
+        let pieces = vec![
+            Piece::Turn {
+                at: [0.0, 0.0],
+                from: 1.0,
+                delta: -1.0,
+            },
+            Piece::Drive(Curve::new(segs)),
+        ];
+        let dt = 0.001;
+        let (s, _) = sample_pieces(&pieces, [0.0, 0.0], 1.0, &limits(), 0.1, dt);
+        for k in (1..s.len() - 1).step_by(97) {
+            for i in 0..3 {
+                // Accelerations are piecewise continuous; skip samples next to a jump.
+                let smooth = (s[k + 1].acc[i] - s[k - 1].acc[i]).abs() < 1e-3;
+                let dv = (s[k + 1].vel[i] - s[k - 1].vel[i]) / (2.0 * dt);
+                assert!(
+                    !smooth || (dv - s[k].acc[i]).abs() < 2e-3,
+                    "k {k} axis {i}: {dv} vs {}",
+                    s[k].acc[i]
+                );
+                let dp = (s[k + 1].pose[i] - s[k - 1].pose[i]) / (2.0 * dt);
+                assert!(
+                    (dp - s[k].vel[i]).abs() < 2e-3,
+                    "k {k} axis {i}: {dp} vs {}",
+                    s[k].vel[i]
+                );
+            }
+        }
+    }
+}

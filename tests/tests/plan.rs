@@ -1,0 +1,107 @@
+//! `wmr plan` and layout-driven runs as a user runs them.
+
+use std::process::Command;
+use wmr_tests::{TempDir, bin};
+
+fn layout_path() -> String {
+    // Tests run in the package directory; the layouts ship in deploy/.
+    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/layouts/factory.toml");
+    p.to_str().unwrap().to_string()
+}
+
+#[test]
+fn plan_writes_a_trajectory_that_starts_and_ends_at_rest_and_a_picture() {
+    let dir = TempDir::new("plan");
+    let csv = dir.join("traj.csv");
+    let png = dir.join("plan.png");
+    let o = Command::new(bin("wmr"))
+        .args([
+            "plan",
+            "--layout",
+            &layout_path(),
+            "--out",
+            csv.to_str().unwrap(),
+            "--plot",
+            png.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let tab = shared_types::trajectory::parse_csv(&text)
+        .expect("the planner writes the trajectory format");
+    let s = tab.samples();
+    assert!(s.len() > 10_000);
+    for end in [s[0], s[s.len() - 1]] {
+        assert!(
+            end.vel.iter().all(|v| v.abs() < 1e-9),
+            "not at rest: {end:?}"
+        );
+    }
+    // Sampled at the controller's rate.
+    assert!((s[1].t - 0.001).abs() < 1e-12);
+    // A PNG of the floor's aspect, 1200 px wide.
+    let bytes = std::fs::read(&png).unwrap();
+    assert_eq!(&bytes[1..4], b"PNG");
+    let width = u32::from_be_bytes(bytes[16..20].try_into().unwrap());
+    assert_eq!(width, 1200);
+}
+
+#[test]
+fn layout_trajectories_run_in_sim_and_follow_the_nonholonomic_reference() {
+    let dir = TempDir::new("laysim");
+    let out = dir.join("run");
+    let traj = format!("layout:{}", layout_path());
+    let o = Command::new(bin("wmr"))
+        .args(["sim", "--trajectory", &traj, "--out", out.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    // The planned reference satisfies the constraint exactly, so even RMAC-PID with
+    // both disturbances stays within a centimetre (figure8's tangent heading does not).
+    for k in ["x", "y"] {
+        let max = s["tracking"][k]["max"].as_f64().unwrap();
+        assert!(max < 0.01, "{k}: {max}");
+    }
+    // Default duration: the plan's end.
+    assert!(s["cycles"].as_u64().unwrap() > 40_000);
+}
+
+#[test]
+fn bad_layouts_are_refused_with_one_line() {
+    let dir = TempDir::new("badlayout");
+    let cases = [
+        (
+            "unknown.toml",
+            "[floor]\nwidth = 10.0\nheight = 10.0\nbogus = 1\n[start]\nx = 1.0\ny = 1.0\nphi = 0.0\n[goal]\nx = 8.0\ny = 8.0\nphi = 0.0\n",
+            "bogus",
+        ),
+        (
+            "blocked.toml",
+            "[floor]\nwidth = 10.0\nheight = 10.0\n[[obstacle]]\nkind = \"rect\"\nx = 3.0\ny = 3.0\nwidth = 4.0\nheight = 4.0\n[start]\nx = 5.0\ny = 5.0\nphi = 0.0\n[goal]\nx = 8.5\ny = 8.5\nphi = 0.0\n",
+            "start",
+        ),
+    ];
+    for (name, text, needle) in cases {
+        let p = dir.join(name);
+        std::fs::write(&p, text).unwrap();
+        let out = dir.join("x.csv");
+        let o = Command::new(bin("wmr"))
+            .args([
+                "plan",
+                "--layout",
+                p.to_str().unwrap(),
+                "--out",
+                out.to_str().unwrap(),
+            ])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{name}: {err}");
+        assert_eq!(err.trim_end().lines().count(), 1, "{name}: {err}");
+        assert!(err.contains(name) && err.contains(needle), "{name}: {err}");
+        assert!(!out.exists(), "{name}: output written despite the error");
+    }
+}
