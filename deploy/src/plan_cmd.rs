@@ -2,7 +2,7 @@
 //! picture (the paper's Figure 4: floor, obstacles, inflated obstacles, path, stations).
 
 use anyhow::{Context, Result, anyhow};
-use planner_proc::{Layout, Plan, Style, plan, validate};
+use planner_proc::{Layout, Plan, Style};
 use shared_types::params::Params;
 use shared_types::process::{self, MAX_PARAMS_BYTES};
 use shared_types::trajectory::{Tabulated, Trajectory};
@@ -11,21 +11,24 @@ use std::path::Path;
 /// The `--trajectory` prefix that names a layout file.
 pub const LAYOUT_PREFIX: &str = "layout:";
 
-/// Reads, plans and validates a layout; errors name `source` (the flag and file).
+/// Reads, plans and validates a layout or map request; errors name `source` (the flag
+/// and file).
 pub fn plan_layout(
     file: &str,
     style: Style,
     params: &Params,
     source: &str,
 ) -> Result<(Layout, Plan)> {
-    let text = process::read_text(Path::new(file), MAX_PARAMS_BYTES)
-        .map_err(|e| anyhow!("{source}: {e}"))?;
-    let layout = Layout::from_toml(&text).map_err(|e| anyhow!("{source}: {e}"))?;
-    let planned = plan(&layout, &params.robot, style, params.loop_.dt)
-        .map_err(|e| anyhow!("{source}: {e}"))?;
-    validate(&planned.samples, &layout, &params.robot)
-        .map_err(|v| anyhow!("{source}: the planned trajectory fails its check: {v}"))?;
-    Ok((layout, planned))
+    let path = Path::new(file);
+    let text = process::read_text(path, MAX_PARAMS_BYTES).map_err(|e| anyhow!("{source}: {e}"))?;
+    planner_proc::plan_request(
+        &text,
+        process::request_loader(path),
+        &params.robot,
+        style,
+        params.loop_.dt,
+    )
+    .map_err(|e| anyhow!("{source}: {e}"))
 }
 
 /// Resolves `--trajectory`: `layout:FILE` plans the layout, anything else as `wmr sim`.

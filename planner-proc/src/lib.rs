@@ -3,13 +3,15 @@
 //! [`layout`] (TOML format) → [`grid`] (inflated occupancy grid) → [`search`] (A* and
 //! string pulling) → [`smooth`] (clothoid corners or stop-and-turn) → [`timing`]
 //! (speed profile and sampling of Pc), checked independently by [`validate`](mod@validate);
-//! [`plan()`](fn@plan) runs the chain.
+//! [`plan()`](fn@plan) runs the chain. [`mapserver`] turns a ROS map_server map
+//! (YAML + PGM/PNG) into a [`Layout`].
 
 #![warn(missing_docs)]
 
 pub mod geom;
 pub mod grid;
 pub mod layout;
+pub mod mapserver;
 pub mod plan;
 pub mod search;
 pub mod smooth;
@@ -17,11 +19,44 @@ pub mod timing;
 pub mod validate;
 
 pub use layout::{Layout, LayoutError};
+pub use mapserver::{MapError, MapJob, MapRoute};
 pub use plan::{Plan, PlanError, plan};
 pub use smooth::Style;
 pub use validate::{Report, Violation, validate};
 
+use shared_types::params::WmrParams;
 use shared_types::trajectory::{RefSample, Trajectory};
+
+/// Reads a layout request: a layout (TOML), or a map request (TOML with a top-level
+/// `map` key naming a map_server YAML; see [`mapserver`]). `load(path)` returns the
+/// bytes of a file the request names; the library does no I/O itself.
+pub fn layout_from_request(
+    text: &str,
+    load: impl FnMut(&str) -> Result<Vec<u8>, String>,
+) -> Result<Layout, String> {
+    let is_map = toml::from_str::<toml::Table>(text).is_ok_and(|t| t.contains_key("map"));
+    if is_map {
+        Layout::from_map_request(text, load).map_err(|e| e.to_string())
+    } else {
+        Layout::from_toml(text).map_err(|e| e.to_string())
+    }
+}
+
+/// Plans a layout request and checks the result with [`validate()`] before anyone
+/// may use it: what `wmr plan`, `--trajectory layout:FILE` and planner-proc run.
+pub fn plan_request(
+    text: &str,
+    load: impl FnMut(&str) -> Result<Vec<u8>, String>,
+    robot: &WmrParams,
+    style: Style,
+    dt: f64,
+) -> Result<(Layout, Plan), String> {
+    let layout = layout_from_request(text, load)?;
+    let planned = plan(&layout, robot, style, dt).map_err(|e| e.to_string())?;
+    validate(&planned.samples, &layout, robot)
+        .map_err(|v| format!("the planned trajectory fails its check: {v}"))?;
+    Ok((layout, planned))
+}
 
 /// Samples `trajectory` every `dt` seconds from 0 to `duration` inclusive
 /// (`round(duration / dt) + 1` samples), as the planner publishes it.

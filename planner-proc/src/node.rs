@@ -32,25 +32,29 @@ pub struct Cli {
     duration: Option<f64>,
 }
 
-/// Plans a layout file and checks the result before anything is published.
+/// Plans a layout (or map) request and checks the result before anything is published.
 fn plan_layout(
     file: &str,
     style: &str,
     params: &shared_types::params::Params,
 ) -> Result<Trajectory, String> {
     let source = format!("--trajectory layout:{file}");
-    let text = process::read_text(std::path::Path::new(file), process::MAX_PARAMS_BYTES)
+    let path = std::path::Path::new(file);
+    let text = process::read_text(path, process::MAX_PARAMS_BYTES)
         .map_err(|e| format!("{source}: {e}"))?;
-    let layout = planner_proc::Layout::from_toml(&text).map_err(|e| format!("{source}: {e}"))?;
     let style = if style == "crisp" {
         planner_proc::Style::Crisp
     } else {
         planner_proc::Style::Smooth
     };
-    let planned = planner_proc::plan(&layout, &params.robot, style, params.loop_.dt)
-        .map_err(|e| format!("{source}: {e}"))?;
-    planner_proc::validate(&planned.samples, &layout, &params.robot)
-        .map_err(|v| format!("{source}: the planned trajectory fails its check: {v}"))?;
+    let (_, planned) = planner_proc::plan_request(
+        &text,
+        process::request_loader(path),
+        &params.robot,
+        style,
+        params.loop_.dt,
+    )
+    .map_err(|e| format!("{source}: {e}"))?;
     Tabulated::new(planned.samples)
         .map(Trajectory::Tabulated)
         .map_err(|e| format!("{source}: {e}"))

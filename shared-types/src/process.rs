@@ -141,9 +141,9 @@ pub const MAX_PARAMS_BYTES: u64 = 1 << 20;
 /// Largest trajectory file read (bytes): 1 200 s at 1 kHz with long numbers.
 pub const MAX_TRAJECTORY_BYTES: u64 = 512 << 20;
 
-/// Reads a UTF-8 text file of at most `limit` bytes; the error says what is wrong
-/// (the caller names the source).
-pub fn read_text(path: &Path, limit: u64) -> Result<String, String> {
+/// Reads a file of at most `limit` bytes; the error says what is wrong (the caller
+/// names the source).
+pub fn read_bytes(path: &Path, limit: u64) -> Result<Vec<u8>, String> {
     let meta = std::fs::metadata(path).map_err(|e| format!("cannot read: {e}"))?;
     if !meta.is_file() {
         return Err("not a regular file".into());
@@ -154,8 +154,22 @@ pub fn read_text(path: &Path, limit: u64) -> Result<String, String> {
             meta.len()
         ));
     }
-    let bytes = std::fs::read(path).map_err(|e| format!("cannot read: {e}"))?;
-    String::from_utf8(bytes).map_err(|_| "not UTF-8 text".to_string())
+    std::fs::read(path).map_err(|e| format!("cannot read: {e}"))
+}
+
+/// Reads a UTF-8 text file of at most `limit` bytes (see [`read_bytes`]).
+pub fn read_text(path: &Path, limit: u64) -> Result<String, String> {
+    String::from_utf8(read_bytes(path, limit)?).map_err(|_| "not UTF-8 text".to_string())
+}
+
+/// Largest map image or map YAML a layout request may name (bytes).
+pub const MAX_MAP_BYTES: u64 = 64 << 20;
+
+/// A loader for the files a layout request names: paths relative to `request`'s
+/// directory, at most [`MAX_MAP_BYTES`] each.
+pub fn request_loader(request: &Path) -> impl FnMut(&str) -> Result<Vec<u8>, String> + use<> {
+    let dir = request.parent().map(Path::to_path_buf).unwrap_or_default();
+    move |name: &str| read_bytes(&dir.join(name), MAX_MAP_BYTES)
 }
 
 /// Reads and validates the parameter file, or the defaults without one.

@@ -105,3 +105,41 @@ fn bad_layouts_are_refused_with_one_line() {
         assert!(!out.exists(), "{name}: output written despite the error");
     }
 }
+
+#[test]
+fn a_map_server_map_plans_like_the_equivalent_layout() {
+    let dir = TempDir::new("mapplan");
+    let layouts = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/layouts");
+    let mut lengths = Vec::new();
+    for request in ["factory.toml", "factory-map-job.toml"] {
+        let out = dir.join(&format!("{request}.csv"));
+        let o = Command::new(bin("wmr"))
+            .args([
+                "plan",
+                "--layout",
+                layouts.join(request).to_str().unwrap(),
+                "--out",
+                out.to_str().unwrap(),
+            ])
+            .output()
+            .unwrap();
+        assert!(
+            o.status.success(),
+            "{request}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        let stdout = String::from_utf8_lossy(&o.stdout).into_owned();
+        let length: f64 = stdout
+            .split("path ")
+            .nth(1)
+            .and_then(|s| s.split(" m").next())
+            .and_then(|s| s.parse().ok())
+            .unwrap_or_else(|| panic!("no path length in {stdout}"));
+        lengths.push(length);
+    }
+    // Two grid cells (0.05 m) per corner of the route; the factory route has 5.
+    assert!(
+        (lengths[0] - lengths[1]).abs() <= 2.0 * 0.05 * 6.0,
+        "{lengths:?}"
+    );
+}

@@ -1,0 +1,321 @@
+//! Planning-time benchmark.
+//!
+//! ```text
+//! cargo run --release -p planner-proc --example plan_bench
+//! ```
+//!
+//! Prints (a) the time to plan `deploy/layouts/factory.toml` in both styles, (b) a
+//! 100 m × 100 m floor at 0.05 m with 200 random rectangles, and (c) how planning time
+//! grows with area and with obstacle count, split into grid building, search and
+//! smoothing + timing, as markdown tables. Times are medians; the random layouts are
+//! deterministic (fixed seeds, a tiny inline RNG).
+
+use planner_proc::grid::Grid;
+use planner_proc::layout::{Floor, Obstacle, PlannerLimits, Pose, Route};
+use planner_proc::search::find_leg;
+use planner_proc::smooth::{Piece, leg_pieces};
+use planner_proc::timing::{Limits, sample_pieces};
+use planner_proc::{Layout, Style, plan};
+use shared_types::WmrParams;
+use std::time::{Duration, Instant};
+
+const FACTORY: &str = include_str!("../../deploy/layouts/factory.toml");
+/// Sampling period used throughout (the control loop's).
+const DT: f64 = 0.001;
+/// Runs per measurement for the headline figures (a) and (b).
+const RUNS: usize = 11;
+/// Runs per row of the scaling tables.
+const TABLE_RUNS: usize = 5;
+
+/// SplitMix64: tiny, deterministic, good enough for layouts.
+struct SplitMix(u64);
+
+impl SplitMix {
+    fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+
+    /// Uniform in `[lo, hi)`.
+    fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
+        let u = (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
+        lo + u * (hi - lo)
+    }
+}
+
+/// Distance from `p` to the axis-aligned box `[lo, hi]` (0 inside).
+fn box_dist(p: [f64; 2], lo: [f64; 2], hi: [f64; 2]) -> f64 {
+    let dx = (lo[0] - p[0]).max(p[0] - hi[0]).max(0.0);
+    let dy = (lo[1] - p[1]).max(p[1] - hi[1]).max(0.0);
+    dx.hypot(dy)
+}
+
+/// A `size × size` m floor at 0.05 m with `n` random rectangles (0.5–3 m sides, any
+/// angle), start near the lower-left corner and goal near the upper-right one, both
+/// kept 2.5 m clear of every obstacle.
+fn random_layout(size: f64, n: usize, seed: u64) -> Layout {
+    let mut rng = SplitMix(seed);
+    let start = Pose {
+        x: 3.0,
+        y: 3.0,
+        phi: 0.0,
+    };
+    let goal = Pose {
+        x: size - 3.0,
+        y: size - 3.0,
+        phi: std::f64::consts::FRAC_PI_2,
+    };
+    let mut obstacles = Vec::with_capacity(n);
+    while obstacles.len() < n {
+        let (width, height) = (rng.uniform(0.5, 3.0), rng.uniform(0.5, 3.0));
+        let o = Obstacle::Rect {
+            x: rng.uniform(0.0, size - width),
+            y: rng.uniform(0.0, size - height),
+            width,
+            height,
+            angle: rng.uniform(0.0, std::f64::consts::PI),
+        };
+        let outline = o.outline();
+        let lo = [0, 1].map(|k| outline.iter().map(|p| p[k]).fold(f64::INFINITY, f64::min));
+        let hi = [0, 1].map(|k| {
+            outline
+                .iter()
+                .map(|p| p[k])
+                .fold(f64::NEG_INFINITY, f64::max)
+        });
+        if [start, goal]
+            .iter()
+            .all(|p| box_dist([p.x, p.y], lo, hi) > 2.5)
+        {
+            obstacles.push(o);
+        }
+    }
+    let layout = Layout {
+        floor: Floor {
+            width: size,
+            height: size,
+        },
+        obstacles,
+        stations: Vec::new(),
+        start,
+        route: Route::Goal(goal),
+        planner: PlannerLimits::default(),
+    };
+    layout.validate().expect("generated layout is valid");
+    layout
+}
+
+/// The first seed from `base` whose random layout has a path; returns it and its layout.
+fn solvable_layout(size: f64, n: usize, base: u64, robot: &WmrParams) -> (u64, Layout) {
+    for seed in base..base + 50 {
+        let l = random_layout(size, n, seed);
+        let g = Grid::new(&l, robot);
+        let ok = l
+            .targets()
+            .iter()
+            .try_fold([l.start.x, l.start.y], |from, (name, t)| {
+                find_leg(&g, from, [t.x, t.y], name).map(|_| [t.x, t.y])
+            })
+            .is_ok();
+        if ok {
+            return (seed, l);
+        }
+    }
+    panic!("no solvable layout for {size} m, {n} obstacles in 50 seeds");
+}
+
+fn median(mut v: Vec<Duration>) -> Duration {
+    v.sort();
+    v[v.len() / 2]
+}
+
+fn ms(d: Duration) -> f64 {
+    d.as_secs_f64() * 1e3
+}
+
+/// One measurement: medians of the whole `plan()` and of its three stages (timed
+/// separately, by running the same public pieces `plan()` chains).
+#[derive(Clone)]
+struct Timing {
+    total: Duration,
+    grid: Duration,
+    search: Duration,
+    smooth_timing: Duration,
+    path_length: f64,
+    cells: usize,
+}
+
+fn measure(layout: &Layout, robot: &WmrParams, style: Style, runs: usize) -> Timing {
+    let mut total = Vec::with_capacity(runs);
+    let (mut grid_t, mut search_t, mut rest_t) = (Vec::new(), Vec::new(), Vec::new());
+    let mut path_length = 0.0;
+    let mut cells = 0;
+    for _ in 0..runs {
+        let t0 = Instant::now();
+        let p = plan(layout, robot, style, DT).expect("layout plans");
+        total.push(t0.elapsed());
+        path_length = p.path_length;
+        cells = p.grid.cols() * p.grid.rows();
+
+        // The same chain, stage by stage.
+        let t0 = Instant::now();
+        let grid = Grid::new(layout, robot);
+        let t1 = Instant::now();
+        let mut legs = Vec::new();
+        let mut from = [layout.start.x, layout.start.y];
+        for (name, target) in layout.targets() {
+            let to = [target.x, target.y];
+            legs.push((find_leg(&grid, from, to, &name).expect("leg"), target.phi));
+            from = to;
+        }
+        let t2 = Instant::now();
+        let mut phi = layout.start.phi;
+        let mut pieces = Vec::new();
+        for (line, phi_end) in &legs {
+            let (leg, end) = leg_pieces(&grid, line, phi, *phi_end, style);
+            phi = end;
+            pieces.extend(leg);
+        }
+        let lim = Limits::new(&layout.planner, robot);
+        let (samples, _) = sample_pieces(
+            &pieces,
+            [layout.start.x, layout.start.y],
+            layout.start.phi,
+            &lim,
+            robot.cg_offset,
+            DT,
+        );
+        let len: f64 = pieces
+            .iter()
+            .map(|p| match p {
+                Piece::Drive(c) => c.length(),
+                _ => 0.0,
+            })
+            .sum();
+        let t3 = Instant::now();
+        assert_eq!(len.to_bits(), path_length.to_bits());
+        assert_eq!(samples.len(), p.samples.len());
+        grid_t.push(t1 - t0);
+        search_t.push(t2 - t1);
+        rest_t.push(t3 - t2);
+    }
+    Timing {
+        total: median(total),
+        grid: median(grid_t),
+        search: median(search_t),
+        smooth_timing: median(rest_t),
+        path_length,
+        cells,
+    }
+}
+
+const HEADER: &str = "| layout | obstacles | cells | style | plan (ms) | grid (ms) | search (ms) | smooth + timing (ms) | path (m) |\n\
+                      |---|---:|---:|---|---:|---:|---:|---:|---:|";
+
+fn row(name: &str, obstacles: usize, style: Style, t: &Timing) -> String {
+    format!(
+        "| {name} | {obstacles} | {} | {style:?} | {:.1} | {:.1} | {:.1} | {:.1} | {:.3} |",
+        t.cells,
+        ms(t.total),
+        ms(t.grid),
+        ms(t.search),
+        ms(t.smooth_timing),
+        t.path_length
+    )
+}
+
+fn main() {
+    let robot = WmrParams::default();
+    if cfg!(debug_assertions) {
+        eprintln!("warning: debug build; run with --release for meaningful figures");
+    }
+
+    println!("## (a) factory.toml, median of {RUNS} runs, dt = {DT} s\n");
+    println!("{HEADER}");
+    let factory = Layout::from_toml(FACTORY).expect("factory.toml parses");
+    let mut worst_factory = Duration::ZERO;
+    for style in [Style::Smooth, Style::Crisp] {
+        let t = measure(&factory, &robot, style, RUNS);
+        worst_factory = worst_factory.max(t.total);
+        println!(
+            "{}",
+            row("factory 18×13 m", factory.obstacles.len(), style, &t)
+        );
+    }
+    println!(
+        "\ngoal < 50 ms: {}\n",
+        if worst_factory < Duration::from_millis(50) {
+            "met"
+        } else {
+            "MISSED"
+        }
+    );
+
+    println!("## (b) 100 m × 100 m, 0.05 m, 200 random rectangles, median of {RUNS} runs\n");
+    println!("{HEADER}");
+    let (seed, big) = solvable_layout(100.0, 200, 1, &robot);
+    let big_t = measure(&big, &robot, Style::Smooth, RUNS);
+    println!(
+        "{}",
+        row(
+            &format!("random 100×100 m (seed {seed})"),
+            200,
+            Style::Smooth,
+            &big_t
+        )
+    );
+    println!(
+        "\ngoal < 1 s: {}\n",
+        if big_t.total < Duration::from_secs(1) {
+            "met"
+        } else {
+            "MISSED"
+        }
+    );
+
+    println!(
+        "## (c) scaling (smooth style, 0.05 m, median of {TABLE_RUNS} runs; 100×100 m / 200 from (b))\n"
+    );
+    println!("### with area (2 obstacles per 100 m²)\n");
+    println!("{HEADER}");
+    for size in [25.0, 50.0, 100.0] {
+        let n = (200.0 * size * size / 1.0e4) as usize;
+        let (seed, t) = if size == 100.0 {
+            (seed, big_t.clone())
+        } else {
+            let (seed, l) = solvable_layout(size, n, 1, &robot);
+            (seed, measure(&l, &robot, Style::Smooth, TABLE_RUNS))
+        };
+        println!(
+            "{}",
+            row(
+                &format!("random {size}×{size} m (seed {seed})"),
+                n,
+                Style::Smooth,
+                &t
+            )
+        );
+    }
+    println!("\n### with obstacle count (100 m × 100 m)\n");
+    println!("{HEADER}");
+    for n in [50, 100, 200, 400] {
+        let (seed, t) = if n == 200 {
+            (seed, big_t.clone())
+        } else {
+            let (seed, l) = solvable_layout(100.0, n, 1, &robot);
+            (seed, measure(&l, &robot, Style::Smooth, TABLE_RUNS))
+        };
+        println!(
+            "{}",
+            row(
+                &format!("random 100×100 m (seed {seed})"),
+                n,
+                Style::Smooth,
+                &t
+            )
+        );
+    }
+}
