@@ -268,11 +268,30 @@ fn merge(args: &RunArgs) -> Result<Plan> {
         .clone()
         .or(cfg.stack.out.clone())
         .unwrap_or_else(|| PathBuf::from("runs/latest"));
+    // Input files named in a config resolve against the config's directory (the
+    // built-in config's is deploy/), so the defaults work from any directory.
+    let cfg_dir = match &args.config {
+        Some(p) => p.parent().map(Path::to_path_buf).unwrap_or_default(),
+        None => PathBuf::from(env!("CARGO_MANIFEST_DIR")),
+    };
+    let from_config = |name: &str| -> String {
+        match name {
+            "figure8" | "circle" => name.to_string(),
+            _ => match name.strip_prefix(crate::plan_cmd::LAYOUT_PREFIX) {
+                Some(file) => format!(
+                    "{}{}",
+                    crate::plan_cmd::LAYOUT_PREFIX,
+                    cfg_dir.join(file).display()
+                ),
+                None => cfg_dir.join(name).display().to_string(),
+            },
+        }
+    };
     let common = CommonArgs {
         trajectory: args
             .trajectory
             .clone()
-            .or(sc.trajectory.clone())
+            .or(sc.trajectory.as_deref().map(from_config))
             .unwrap_or_else(|| "figure8".into()),
         style: args
             .style
@@ -281,7 +300,10 @@ fn merge(args: &RunArgs) -> Result<Plan> {
         duration: args.duration.or(sc.duration),
         start_offset: args.start_offset.or(sc.start_offset),
         alpha: args.alpha.or(sc.alpha),
-        params: args.params.clone().or(sc.params.clone()),
+        params: args
+            .params
+            .clone()
+            .or(sc.params.as_ref().map(|p| cfg_dir.join(p))),
         out: out.clone(),
     };
     let law = args.controller.or(sc.controller).unwrap_or(LawArg::RmacPid);

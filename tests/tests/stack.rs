@@ -157,7 +157,11 @@ fn assert_bit_for_bit(run: &Value, sim: &Value) {
 fn lockstep_run_equals_wmr_sim_bit_for_bit() {
     let dir = TempDir::new("lockstep");
     let stack = stack_id("ls");
-    let (run, sim) = run_lockstep_and_sim(&stack, &["--duration", "3"], &dir);
+    let (run, sim) = run_lockstep_and_sim(
+        &stack,
+        &["--duration", "3", "--trajectory", "figure8"],
+        &dir,
+    );
     assert_bit_for_bit(&run, &sim);
     assert_eq!(run["cycles"], 3000);
     assert_eq!(run["samples"]["published"], 3000);
@@ -200,6 +204,8 @@ fn lockstep_equals_sim_for_other_scenarios_and_two_stacks_do_not_interfere() {
         "harmonic",
         "--duration",
         "2",
+        "--trajectory",
+        "figure8",
     ];
     let (ra, rb) = std::thread::scope(|s| {
         let ha = s.spawn(|| run_lockstep_and_sim(&a, &sa, &dir));
@@ -221,6 +227,8 @@ fn realtime_run_completes_with_every_figure() {
     let o = wmr(&[
         "run",
         "--quiet",
+        "--trajectory",
+        "figure8",
         "--stack",
         &stack,
         "--duration",
@@ -280,6 +288,8 @@ fn spawn_until_stopped(stack: &str, out: &Path) -> Child {
         .args([
             "run",
             "--quiet",
+            "--trajectory",
+            "figure8",
             "--until-stopped",
             "--stack",
             stack,
@@ -373,6 +383,8 @@ fn killing_the_launcher_stops_its_children() {
     let o = wmr(&[
         "run",
         "--quiet",
+        "--trajectory",
+        "figure8",
         "--mode",
         "lockstep",
         "--duration",
@@ -395,6 +407,8 @@ fn a_stack_in_use_is_refused() {
     let o = wmr(&[
         "run",
         "--quiet",
+        "--trajectory",
+        "figure8",
         "--mode",
         "lockstep",
         "--duration",
