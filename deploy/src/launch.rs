@@ -184,17 +184,10 @@ fn load_config(path: Option<&Path>) -> Result<StackConfig> {
         }
     };
     let cfg: StackConfig = toml::from_str(&text).map_err(|e| {
-        let line = e
-            .span()
-            .map(|s| {
-                text.as_bytes()[..s.start.min(text.len())]
-                    .iter()
-                    .filter(|&&b| b == b'\n')
-                    .count()
-                    + 1
-            })
-            .unwrap_or(0);
-        anyhow::anyhow!("{source}: line {line}: {}", e.message().trim())
+        match shared_types::params::toml_error_parts(&text, &e) {
+            (Some(line), msg) => anyhow::anyhow!("{source}: line {line}: {msg}"),
+            (None, msg) => anyhow::anyhow!("{source}: {msg}"),
+        }
     })?;
     let t = &cfg.timing;
     let positive = |v: f64| v.is_finite() && v > 0.0;

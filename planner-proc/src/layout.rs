@@ -278,20 +278,7 @@ impl Layout {
     /// Parses and validates a layout from TOML text (see the module documentation).
     pub fn from_toml(text: &str) -> Result<Self, LayoutError> {
         let raw: RawLayout = toml::from_str(text).map_err(|e| {
-            let message = e
-                .message()
-                .lines()
-                .next()
-                .unwrap_or("invalid TOML")
-                .trim()
-                .to_string();
-            let line = e.span().map(|span| {
-                text.as_bytes()[..span.start.min(text.len())]
-                    .iter()
-                    .filter(|&&b| b == b'\n')
-                    .count()
-                    + 1
-            });
+            let (line, message) = shared_types::params::toml_error_parts(text, &e);
             LayoutError::Syntax { line, message }
         })?;
         let route = match (raw.goal, raw.visit) {

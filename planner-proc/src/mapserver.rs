@@ -665,22 +665,8 @@ impl Layout {
         mut load: impl FnMut(&str) -> Result<Vec<u8>, String>,
     ) -> Result<Layout, MapError> {
         let raw: RawRequest = toml::from_str(request_toml).map_err(|e| {
-            let line = e.span().map(|s| {
-                request_toml.as_bytes()[..s.start.min(request_toml.len())]
-                    .iter()
-                    .filter(|&&b| b == b'\n')
-                    .count()
-                    + 1
-            });
-            MapError::Layout(LayoutError::Syntax {
-                line,
-                message: e
-                    .message()
-                    .lines()
-                    .next()
-                    .unwrap_or("invalid TOML")
-                    .to_string(),
-            })
+            let (line, message) = shared_types::params::toml_error_parts(request_toml, &e);
+            MapError::Layout(LayoutError::Syntax { line, message })
         })?;
         let mut get = |path: &str| {
             load(path).map_err(|message| MapError::Load {

@@ -256,6 +256,27 @@ impl fmt::Display for ParamError {
 
 impl std::error::Error for ParamError {}
 
+/// A TOML error as one line: the 1-based line it occurred on (when toml knows its
+/// span) and the first line of its message (toml's full message quotes the source
+/// over several lines).
+pub fn toml_error_parts(text: &str, e: &toml::de::Error) -> (Option<usize>, String) {
+    let line = e.span().map(|span| {
+        text.as_bytes()[..span.start.min(text.len())]
+            .iter()
+            .filter(|&&b| b == b'\n')
+            .count()
+            + 1
+    });
+    let message = e
+        .message()
+        .lines()
+        .next()
+        .unwrap_or("invalid TOML")
+        .trim()
+        .to_string();
+    (line, message)
+}
+
 /// Largest period accepted for the control loop (s).
 pub const MAX_DT: f64 = 0.1;
 /// Smallest period accepted for the control loop (s).
@@ -292,22 +313,11 @@ impl Params {
     /// Parses a TOML parameter file; unknown keys and wrong types are errors.
     /// The result is validated.
     pub fn from_toml(text: &str) -> Result<Self, ParamError> {
-        let params: Params = toml::from_str(text).map_err(|e| {
-            // toml's message spans several lines (it quotes the source); keep the first
-            // and the line number so the error stays one line.
-            let msg = e.message().trim().to_string();
-            match e.span() {
-                Some(span) => {
-                    let line = text.as_bytes()[..span.start.min(text.len())]
-                        .iter()
-                        .filter(|&&b| b == b'\n')
-                        .count()
-                        + 1;
-                    ParamError::Syntax(format!("line {line}: {msg}"))
-                }
-                None => ParamError::Syntax(msg),
-            }
-        })?;
+        let params: Params =
+            toml::from_str(text).map_err(|e| match toml_error_parts(text, &e) {
+                (Some(line), msg) => ParamError::Syntax(format!("line {line}: {msg}")),
+                (None, msg) => ParamError::Syntax(msg),
+            })?;
         params.validate()?;
         Ok(params)
     }
