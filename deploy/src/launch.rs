@@ -442,10 +442,7 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
                 "--trajectory".into(),
                 plan.common.trajectory.clone(),
                 "--style".into(),
-                match plan.common.style {
-                    crate::cli::StyleArg::Smooth => "smooth".into(),
-                    crate::cli::StyleArg::Crisp => "crisp".into(),
-                },
+                planner_proc::Style::from(plan.common.style).name().into(),
                 "--duration".into(),
                 format!("{}", s.duration),
             ],

@@ -150,10 +150,7 @@ pub fn run_plan(
     }
     println!(
         "planned {file} ({}): path {:.2} m, {:.2} s, {} samples",
-        match style {
-            Style::Smooth => "smooth",
-            Style::Crisp => "crisp",
-        },
+        style.name(),
         planned.path_length,
         planned.duration,
         planned.samples.len()

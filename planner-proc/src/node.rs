@@ -25,28 +25,27 @@ pub struct Cli {
     )]
     trajectory: String,
     /// Path style of a planned layout.
-    #[arg(long, default_value = "smooth", value_parser = ["smooth", "crisp"])]
-    style: String,
+    #[arg(long, default_value = "smooth", value_parser = parse_style)]
+    style: planner_proc::Style,
     /// Length of the plan (s) [default: the trajectory's end, 60 s for figure8 and circle].
     #[arg(long, value_name = "SECONDS")]
     duration: Option<f64>,
 }
 
 /// Plans a layout (or map) request and checks the result before anything is published.
+fn parse_style(s: &str) -> Result<planner_proc::Style, String> {
+    s.parse()
+}
+
 fn plan_layout(
     file: &str,
-    style: &str,
+    style: planner_proc::Style,
     params: &shared_types::params::Params,
 ) -> Result<Trajectory, String> {
     let source = format!("--trajectory layout:{file}");
     let path = std::path::Path::new(file);
     let text = process::read_text(path, process::MAX_PARAMS_BYTES)
         .map_err(|e| format!("{source}: {e}"))?;
-    let style = if style == "crisp" {
-        planner_proc::Style::Crisp
-    } else {
-        planner_proc::Style::Smooth
-    };
     let (_, planned) = planner_proc::plan_request(
         &text,
         process::request_loader(path),
@@ -65,7 +64,7 @@ pub fn run(cli: Cli) -> Result<ExitCode, String> {
     process::start("planner-proc", args)?;
     let params = process::load_params(args.params.as_deref())?;
     let reference = match cli.trajectory.strip_prefix("layout:") {
-        Some(file) => plan_layout(file, &cli.style, &params)?,
+        Some(file) => plan_layout(file, cli.style, &params)?,
         None => process::load_trajectory(&cli.trajectory)?,
     };
     let dt = params.loop_.dt;

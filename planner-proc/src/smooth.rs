@@ -33,6 +33,33 @@ pub enum Style {
     Crisp,
 }
 
+impl Style {
+    /// Every style, in the order the CLIs list them.
+    pub const ALL: [Style; 2] = [Style::Smooth, Style::Crisp];
+
+    /// The style's name on the command line and in reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            Style::Smooth => "smooth",
+            Style::Crisp => "crisp",
+        }
+    }
+}
+
+impl std::str::FromStr for Style {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        Style::ALL
+            .into_iter()
+            .find(|st| st.name() == s)
+            .ok_or_else(|| {
+                let names: Vec<&str> = Style::ALL.iter().map(|st| st.name()).collect();
+                format!("unknown style '{s}' (expected {})", names.join(", "))
+            })
+    }
+}
+
 /// One G2 element of a drive: `κ(s) = kappa0 + sharpness · s` (a line has both zero).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Segment {
