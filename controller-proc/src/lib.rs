@@ -6,8 +6,10 @@
 #![warn(missing_docs)]
 
 pub mod afc;
+pub mod watchdog;
 
 pub use afc::Afc;
+pub use watchdog::{Verdict, Watchdog, WatchdogConfig};
 
 use shared_types::messages::SensorSample;
 use shared_types::metrics::tracking_error;

@@ -1,14 +1,18 @@
 //! The process wrapper: waits on each sensor sample's event, runs one controller step,
 //! publishes the command (and telemetry), and keeps the cycle figures.
 
-use controller_proc::{Controller, ControllerConfig, DEFAULT_BRAKE_DECEL, Law};
+use controller_proc::watchdog::DEFAULT_TIMEOUT_PERIODS;
+use controller_proc::{
+    Controller, ControllerConfig, DEFAULT_BRAKE_DECEL, Law, Verdict, Watchdog, WatchdogConfig,
+};
 use serde_json::json;
 use shared_types::ipc::{Receiver, Sender};
 use shared_types::latency::LatencyHistogram;
 use shared_types::messages::*;
+use shared_types::plans::{ActivePlan, PlanFollower, Switch};
 use shared_types::process::{self, ProcArgs};
+use shared_types::rt;
 use shared_types::time::monotonic_now;
-use shared_types::{rt, trajectory::Trajectory};
 use std::process::ExitCode;
 use std::time::Duration;
 
@@ -28,6 +32,14 @@ pub struct Cli {
     /// Braking deceleration at the wheel rim in safe stop (m/s²).
     #[arg(long, default_value_t = DEFAULT_BRAKE_DECEL)]
     brake_decel: f64,
+    /// After a sensor timeout, tracking resumes only if the robot is within this of its
+    /// reference (m for position, rad for heading); otherwise the safe stop latches.
+    #[arg(long, default_value_t = 0.05, value_name = "M_OR_RAD")]
+    resume_error: f64,
+    /// Periods without a fresh sensor sample before the safe stop.
+    #[arg(long, default_value_t = DEFAULT_TIMEOUT_PERIODS,
+          value_parser = clap::value_parser!(u32).range(1..=1000))]
+    watchdog_periods: u32,
 }
 
 fn parse_law(s: &str) -> Result<Law, String> {
@@ -44,6 +56,18 @@ struct Figures {
     samples_late: u64,
     saturated: u64,
     deadline_misses: u64,
+    plans_adopted: u64,
+    plans_late: u64,
+    /// Samples the watchdog refused (never commanded from).
+    rejected: u64,
+    /// Stale samples skipped.
+    skipped: u64,
+    /// Cycles in safe stop or e-stop.
+    safe_stop_cycles: u64,
+    /// Sensor timeouts after which tracking resumed.
+    resumed: u64,
+    /// The first reason for not tracking, and when.
+    first_fault: Option<(u32, f64)>,
 }
 
 /// The ports of the controller.
@@ -52,11 +76,18 @@ struct Ports {
     commands: Sender<TorqueCommand>,
     status: Sender<ControllerStatus>,
     run_control: Receiver<RunControl>,
+    estop: Receiver<EStop>,
 }
 
 pub fn run(cli: Cli) -> Result<ExitCode, String> {
     let args = &cli.common;
     process::start("controller-proc", args)?;
+    if !(cli.resume_error.is_finite() && cli.resume_error >= 0.0) {
+        return Err(format!(
+            "--resume-error {}: must be a finite value >= 0",
+            cli.resume_error
+        ));
+    }
     if !(cli.brake_decel.is_finite() && cli.brake_decel > 0.0) {
         return Err(format!(
             "--brake-decel {}: must be a finite value > 0",
@@ -70,11 +101,15 @@ pub fn run(cli: Cli) -> Result<ExitCode, String> {
         commands: stack.sender().map_err(|e| e.to_string())?,
         status: stack.sender().map_err(|e| e.to_string())?,
         run_control: stack.receiver().map_err(|e| e.to_string())?,
+        estop: stack.receiver().map_err(|e| e.to_string())?,
     };
     let plans = stack.trajectory_subscriber().map_err(|e| e.to_string())?;
-    let Some(trajectory) = process::wait_for_plan(&plans, args)? else {
+    let Some(plan) = process::wait_for_plan(&plans, args)? else {
         return Ok(ExitCode::SUCCESS);
     };
+    drop(plans);
+    let follower = PlanFollower::spawn(&args.stack, "controller-plans", plan.plan_id)?;
+    let mut plan = Box::new(plan);
     let mut controller = Controller::new(ControllerConfig {
         law: cli.controller,
         afc: cli.afc == "on",
@@ -87,7 +122,7 @@ pub fn run(cli: Cli) -> Result<ExitCode, String> {
         args.stack,
         cli.controller,
         cli.afc,
-        trajectory.default_duration()
+        plan.trajectory.default_duration()
     );
     process::announce(process::READY_LINE);
 
@@ -100,11 +135,19 @@ pub fn run(cli: Cli) -> Result<ExitCode, String> {
         samples_late: 0,
         saturated: 0,
         deadline_misses: 0,
+        plans_adopted: 0,
+        plans_late: 0,
+        rejected: 0,
+        skipped: 0,
+        safe_stop_cycles: 0,
+        resumed: 0,
+        first_fault: None,
     };
     let period_ns = (params.loop_.dt * 1e9).round() as u64;
     let result = control_loop(
         &cli,
-        &trajectory,
+        &mut plan,
+        &follower,
         &mut controller,
         &ports,
         period_ns,
@@ -119,6 +162,17 @@ pub fn run(cli: Cli) -> Result<ExitCode, String> {
         "samples_late": fig.samples_late,
         "saturated_cycles": fig.saturated,
         "late_commands": fig.deadline_misses,
+        "plan_id": plan.plan_id,
+        "plans_adopted": fig.plans_adopted,
+        "plans_late": fig.plans_late,
+        "plans_invalid": follower.invalid_plans(),
+        "samples_rejected": fig.rejected,
+        "samples_stale_skipped": fig.skipped,
+        "safe_stop_cycles": fig.safe_stop_cycles,
+        "timeouts_resumed": fig.resumed,
+        "first_stop": fig.first_fault.map(|(r, t)| json!({
+            "reason": reason_text(r), "code": r, "t": t
+        })),
         "latency_ns": {
             "period": fig.period.summary(),
             "compute": fig.compute.summary(),
@@ -138,39 +192,127 @@ pub fn run(cli: Cli) -> Result<ExitCode, String> {
     result.map(|_| ExitCode::SUCCESS)
 }
 
-fn control_loop(
-    cli: &Cli,
-    trajectory: &Trajectory,
-    controller: &mut Controller,
-    ports: &Ports,
-    period_ns: u64,
-    fig: &mut Figures,
-) -> Result<(), String> {
-    let mut braking = false;
-    let mut last_seq: Option<u64> = None;
-    let mut last_wake = None;
-    // The per-cycle path: one blocking wait, shared-memory reads and writes, one notify.
-    while !rt::stop_requested() {
-        if !ports
-            .sensor
-            .wait_spinning(cli.common.spin(), Duration::from_millis(50))
-            .map_err(|e| e.to_string())?
-        {
-            continue;
-        }
-        let wake = monotonic_now();
-        let (latest, read) = ports.sensor.receive_latest().map_err(|e| e.to_string())?;
-        let Some(sample) = latest else { continue };
+/// Why the controller is not tracking, from the stack's orders and the watchdog.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Mode {
+    state: u32,
+    reason: u32,
+}
+
+/// The safety state the loop keeps between cycles.
+struct Safety {
+    dog: Watchdog,
+    estop: bool,
+    /// The e-stop was released: hold until a new plan (a goal) is adopted.
+    released: bool,
+    run_brake: bool,
+    lockstep: bool,
+}
+
+impl Safety {
+    fn mode(&self) -> Mode {
+        let (state, reason) = if self.estop {
+            (STATE_ESTOP, REASON_ESTOP)
+        } else if self.dog.reason() != REASON_NONE {
+            (STATE_SAFE_STOP, self.dog.reason())
+        } else if self.run_brake {
+            (STATE_SAFE_STOP, REASON_RUN_BRAKE)
+        } else if self.released {
+            (STATE_SAFE_STOP, REASON_ESTOP_RELEASED)
+        } else {
+            (STATE_TRACKING, REASON_NONE)
+        };
+        Mode { state, reason }
+    }
+
+    /// Reads the launcher's and the operators' orders (shared memory only, no syscall).
+    fn read_orders(&mut self, ports: &Ports) -> Result<(), String> {
         if let (Some(rc), _) = ports
             .run_control
             .receive_latest()
             .map_err(|e| e.to_string())?
         {
-            braking |= rc.state == RUN_BRAKE;
+            self.run_brake |= rc.state == RUN_BRAKE;
+            self.lockstep = rc.mode == MODE_LOCKSTEP;
         }
+        if let (Some(e), _) = ports.estop.receive_latest().map_err(|e| e.to_string())? {
+            let engaged = e.state == ESTOP_ENGAGED;
+            if self.estop && !engaged {
+                self.released = true;
+            }
+            self.estop = engaged;
+        }
+        Ok(())
+    }
+}
+
+fn control_loop(
+    cli: &Cli,
+    plan: &mut Box<ActivePlan>,
+    follower: &PlanFollower,
+    controller: &mut Controller,
+    ports: &Ports,
+    period_ns: u64,
+    fig: &mut Figures,
+) -> Result<(), String> {
+    let mut safety = Safety {
+        dog: Watchdog::new(WatchdogConfig {
+            timeout_periods: cli.watchdog_periods,
+            ..WatchdogConfig::for_robot(controller.config().robot.torque_max)
+        }),
+        estop: false,
+        released: false,
+        run_brake: false,
+        lockstep: false,
+    };
+    let mut last_seq: Option<u64> = None;
+    let mut last_wake = None;
+    let mut last_fresh = 0u64;
+    let mut mode = safety.mode();
+    let mut last = ControllerStatus::default();
+    let timeout_ns = period_ns * u64::from(cli.watchdog_periods);
+    // The per-cycle path: one blocking wait, shared-memory reads and writes, one notify.
+    while !rt::stop_requested() {
+        let now = monotonic_now().0;
+        // Armed, the wait ends at the watchdog's deadline; in lockstep there is no clock.
+        let wait = if safety.dog.armed() && !safety.lockstep {
+            Duration::from_nanos((last_fresh + timeout_ns).saturating_sub(now).max(1))
+        } else {
+            Duration::from_millis(50)
+        };
+        let got = ports
+            .sensor
+            .wait_spinning(cli.common.spin(), wait)
+            .map_err(|e| e.to_string())?;
+        safety.read_orders(ports)?;
+        if !got || !ports.sensor.has_samples() {
+            let now = monotonic_now().0;
+            if safety.dog.armed() && !safety.lockstep && now >= last_fresh + timeout_ns {
+                safety.dog.time_out();
+                last_fresh = now;
+            }
+            // Tell monitors the state changed even though no cycle ran.
+            let m = safety.mode();
+            if m != mode {
+                mode = m;
+                let _ = ports.status.publish(ControllerStatus {
+                    stamp_ns: now,
+                    state: m.state,
+                    reason: m.reason,
+                    plan_id: plan.plan_id,
+                    ..last
+                });
+            }
+            continue;
+        }
+        let wake = monotonic_now();
+        let (latest, read) = ports.sensor.receive_latest().map_err(|e| e.to_string())?;
+        let Some(sample) = latest else { continue };
         // Older samples read in the same wake-up were late: only the newest is acted on.
         fig.samples_late += u64::from(read.saturating_sub(1));
-        if let Some(prev) = last_seq {
+        if let Some(prev) = last_seq
+            && sample.seq > prev
+        {
             fig.samples_missed += sample
                 .seq
                 .saturating_sub(prev + 1)
@@ -185,49 +327,107 @@ fn control_loop(
         }
         last_wake = Some(wake.0);
 
-        let reference = trajectory.sample(sample.t);
-        let (out, mode) = if braking {
-            (controller.brake(&sample, cli.brake_decel), MODE_SAFE_STOP)
-        } else {
-            (controller.step(&reference, &sample), MODE_TRACKING)
+        let armed = safety.dog.armed();
+        let verdict = safety.dog.check(&sample);
+        // The timeout runs from the first sample on, and from each fresh one.
+        if verdict != Verdict::Skip || !armed {
+            last_fresh = wake.0;
+        }
+        match follower.poll(sample.t, plan) {
+            Switch::Adopted { .. } => {
+                fig.plans_adopted += 1;
+                // A goal after an e-stop's release starts from rest: track again, afresh.
+                if safety.released && !safety.estop {
+                    safety.released = false;
+                    controller.reset();
+                }
+            }
+            Switch::Late { .. } => fig.plans_late += 1,
+            Switch::None => {}
+        }
+        let reference = plan.trajectory.sample(sample.t);
+        if verdict == Verdict::Use && safety.dog.timed_out() {
+            // Back from an outage: track on only if the robot is still near its reference
+            // (when it is held anyway, by an e-stop or the brake order, just carry on).
+            let e = shared_types::metrics::tracking_error(reference.pose, sample.pose);
+            let holding = safety.estop || safety.released || safety.run_brake;
+            if holding || (e[0].hypot(e[1]) <= cli.resume_error && e[2].abs() <= cli.resume_error) {
+                safety.dog.resume();
+                fig.resumed += 1;
+            } else {
+                safety.dog.latch(REASON_SENSOR_TIMEOUT);
+            }
+        }
+        mode = safety.mode();
+        let out = match verdict {
+            // Bad data never reaches the law; the plant's own timeout brakes meanwhile.
+            Verdict::Reject(_) => {
+                fig.rejected += 1;
+                None
+            }
+            Verdict::Skip => {
+                fig.skipped += 1;
+                None
+            }
+            Verdict::Use if mode.state == STATE_TRACKING => {
+                Some((controller.step(&reference, &sample), MODE_TRACKING))
+            }
+            Verdict::Use => Some((
+                controller.brake(&sample, cli.brake_decel),
+                if mode.state == STATE_ESTOP {
+                    MODE_ESTOP
+                } else {
+                    MODE_SAFE_STOP
+                },
+            )),
         };
         let sent = monotonic_now();
-        ports
-            .commands
-            .send(TorqueCommand {
-                seq: sample.seq,
-                sensor_stamp_ns: sample.stamp_ns,
-                sent_ns: sent.0,
-                torque: out.torque,
-                mode,
-                reserved: 0,
-            })
-            .map_err(|e| e.to_string())?;
+        if let Some((out, cmd_mode)) = out {
+            ports
+                .commands
+                .send(TorqueCommand {
+                    seq: sample.seq,
+                    sensor_stamp_ns: sample.stamp_ns,
+                    sent_ns: sent.0,
+                    torque: out.torque,
+                    mode: cmd_mode,
+                    reserved: 0,
+                })
+                .map_err(|e| e.to_string())?;
+            fig.saturated += u64::from(out.saturated);
+            // The command must be out before the next sample is due.
+            fig.deadline_misses += u64::from(sent.0 > sample.stamp_ns + period_ns);
+            last.error = out.error;
+            last.afc_estimate = out.afc_estimate;
+            last.torque = out.torque;
+        }
         let compute = monotonic_now().0.saturating_sub(wake.0);
         fig.compute.record(compute);
         fig.cycles += 1;
-        fig.saturated += u64::from(out.saturated);
-        // The command must be out before the next sample is due.
-        fig.deadline_misses += u64::from(sent.0 > sample.stamp_ns + period_ns);
-        let _ = ports.status.publish(ControllerStatus {
+        if mode.state != STATE_TRACKING {
+            fig.safe_stop_cycles += 1;
+            // A timeout that tracking resumes from is counted, not reported as the stop.
+            let transient = mode.reason == REASON_SENSOR_TIMEOUT && safety.dog.latched() == 0;
+            if fig.first_fault.is_none() && !transient {
+                fig.first_fault = Some((mode.reason, sample.t));
+            }
+        }
+        last = ControllerStatus {
             seq: sample.seq,
             stamp_ns: sent.0,
             t: sample.t,
-            state: if braking {
-                STATE_SAFE_STOP
-            } else {
-                STATE_TRACKING
-            },
-            reason: 0,
+            state: mode.state,
+            reason: mode.reason,
             reference: reference.pose,
-            error: out.error,
-            afc_estimate: out.afc_estimate,
-            torque: out.torque,
             compute_ns: compute,
             period_ns: period,
             deadline_misses: fig.deadline_misses,
             samples_missed: fig.samples_missed,
-        });
+            plan_id: plan.plan_id,
+            measured: sample.pose,
+            ..last
+        };
+        let _ = ports.status.publish(last);
     }
     Ok(())
 }

@@ -35,6 +35,12 @@ pub enum Command {
     Plan(PlanArgs),
     /// Launch the four-process stack (planner, controller, plant, sensor) over iceoryx2.
     Run(crate::launch::RunArgs),
+    /// Send a new goal (a pose, or stations to visit) to a running stack's planner; the
+    /// robot takes the new plan without stopping. Exit 1 if the goal is refused.
+    Goal(crate::goal::GoalArgs),
+    /// Engage a running stack's emergency stop: every process brakes and holds the
+    /// robot until `wmr estop --reset`; after the reset it stays stopped until a new goal.
+    Estop(crate::estop::EStopArgs),
     /// Measure one controller step and a 60 s in-process simulation, and print both.
     BenchCore(BenchCoreArgs),
     /// Measure the realtime stack's end-to-end latency against bare iceoryx2 and UDP
@@ -116,7 +122,7 @@ pub struct CommonArgs {
         value_name = "figure8|circle|FILE.csv|layout:FILE"
     )]
     pub trajectory: String,
-    /// Path style of a planned layout: smooth (curvature-continuous) or crisp (the paper's).
+    /// Path style of a planned layout: smooth (clothoid corners), crisp (turn in place) or arcs (circular corners taken at speed).
     #[arg(long, value_enum, default_value = "smooth")]
     pub style: StyleArg,
     /// Run length in seconds [default: the trajectory's end, 60 s for figure8 and circle].
@@ -142,8 +148,10 @@ pub struct CommonArgs {
 pub enum StyleArg {
     /// Curvature-continuous corners.
     Smooth,
-    /// Straight segments with turns in place, like the paper's planner.
+    /// Straight segments with turns in place (piecewise linear).
     Crisp,
+    /// Straight lines joined by circular arcs taken at speed (curvature steps, G1).
+    Arcs,
 }
 
 impl From<StyleArg> for planner_proc::Style {
@@ -151,6 +159,7 @@ impl From<StyleArg> for planner_proc::Style {
         match s {
             StyleArg::Smooth => planner_proc::Style::Smooth,
             StyleArg::Crisp => planner_proc::Style::Crisp,
+            StyleArg::Arcs => planner_proc::Style::Arcs,
         }
     }
 }

@@ -120,6 +120,7 @@ struct TimingSection {
     stop_grace_ms: u64,
     until_stopped_plan_s: f64,
     lockstep_spin_us: u64,
+    rest_confirm_ms: u64,
 }
 
 impl Default for TimingSection {
@@ -132,11 +133,29 @@ impl Default for TimingSection {
             stop_grace_ms: 2000,
             until_stopped_plan_s: 120.0,
             lockstep_spin_us: 50,
+            rest_confirm_ms: 300,
         }
     }
 }
 
 /// Real-time settings of one process in the stack config.
+/// Watchdogs: `[safety]` of the stack config.
+#[derive(Debug, Clone, Copy, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+struct SafetySection {
+    watchdog_periods: u32,
+    command_timeout_ms: u64,
+}
+
+impl Default for SafetySection {
+    fn default() -> Self {
+        Self {
+            watchdog_periods: 3,
+            command_timeout_ms: 20,
+        }
+    }
+}
+
 #[derive(Debug, Clone, Copy, Default, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ProcessSection {
@@ -161,6 +180,7 @@ struct StackConfig {
     stack: StackSection,
     scenario: ScenarioSection,
     timing: TimingSection,
+    safety: SafetySection,
     process: ProcessesSection,
 }
 
@@ -199,6 +219,11 @@ fn load_config(path: Option<&Path>) -> Result<StackConfig> {
     if !ok {
         bail!("{source}: [timing] values must be finite and > 0, plant_lead_us at most 500");
     }
+    let sf = &cfg.safety;
+    if !(1..=1000).contains(&sf.watchdog_periods) || !(1..=10_000).contains(&sf.command_timeout_ms)
+    {
+        bail!("{source}: [safety] watchdog_periods must be 1-1000 and command_timeout_ms 1-10000");
+    }
     for (name, p) in [
         ("sensor", cfg.process.sensor),
         ("controller", cfg.process.controller),
@@ -223,8 +248,24 @@ struct Proc {
 fn describe(status: ExitStatus) -> String {
     match (status.code(), status.signal()) {
         (Some(c), _) => format!("exit code {c}"),
-        (None, Some(s)) => format!("signal {s}"),
+        (None, Some(s)) => format!("signal {s} ({})", signal_name(s)),
         _ => "unknown".into(),
+    }
+}
+
+fn signal_name(sig: i32) -> &'static str {
+    match sig {
+        libc::SIGKILL => "SIGKILL",
+        libc::SIGTERM => "SIGTERM",
+        libc::SIGINT => "SIGINT",
+        libc::SIGSEGV => "SIGSEGV",
+        libc::SIGABRT => "SIGABRT",
+        libc::SIGBUS => "SIGBUS",
+        libc::SIGFPE => "SIGFPE",
+        libc::SIGILL => "SIGILL",
+        libc::SIGHUP => "SIGHUP",
+        libc::SIGPIPE => "SIGPIPE",
+        _ => "other",
     }
 }
 
@@ -457,6 +498,10 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
                 offset_arg(s.start_offset),
                 "--lead-us".into(),
                 timing.plant_lead_us.to_string(),
+                "--command-timeout-ms".into(),
+                plan.cfg.safety.command_timeout_ms.to_string(),
+                "--brake-decel".into(),
+                format!("{}", timing.brake_decel),
             ],
             plan.cfg.process.plant,
         ),
@@ -474,6 +519,8 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
                 if s.afc { "on" } else { "off" }.into(),
                 "--brake-decel".into(),
                 format!("{}", timing.brake_decel),
+                "--watchdog-periods".into(),
+                plan.cfg.safety.watchdog_periods.to_string(),
             ],
             plan.cfg.process.controller,
         ),
@@ -610,17 +657,37 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
     }
 
     // Brake to rest (realtime), then stop in order: controller, sensor, planner, plant.
+    // After a failure too: the processes still running bring the robot to a stop (the
+    // plant brakes on its own if the controller is gone) and the plant goes last, once
+    // it reports the robot at rest.
     let mut braked = json!(null);
-    if failure.is_none() && plan.mode == Mode::Realtime {
+    let failed_at = failure.as_ref().map(|_| monotonic_now().0);
+    let plant_alive = procs
+        .iter()
+        .any(|p| p.name == "plant-proc" && p.status.is_none());
+    if plan.mode == Mode::Realtime && plant_alive && rc.state == RUN_GO {
         rc.seq += 1;
         rc.state = RUN_BRAKE;
         let _ = control.send(rc);
+        let mut later = None;
         braked = wait_for_rest(
             &truth,
             Duration::from_secs_f64(timing.brake_timeout_s),
+            Duration::from_millis(timing.rest_confirm_ms),
             &mut procs,
-            &mut failure,
+            &mut later,
         );
+        if let Some(msg) = later {
+            if failure.is_none() {
+                failure = Some(msg);
+            } else {
+                say(format!("wmr run: while braking: {msg}"));
+            }
+        }
+        if let Some(t0) = failed_at {
+            let t = t0.saturating_sub(rc.epoch_ns) as f64 * 1e-9;
+            braked["failure_t"] = json!(t);
+        }
     }
     let elapsed = started.elapsed();
     let stop_report = stop_all(&mut procs, pgid, grace);
@@ -630,6 +697,11 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
     let _ = ipc::remove_stack_leftovers(&plan.stack);
 
     let summary = merge_figures(&plan, &procs, braked, elapsed, failure.as_deref())?;
+    if failure.is_some() {
+        for line in failure_story(&summary) {
+            eprintln!("wmr run: {line}");
+        }
+    }
     let text = serde_json::to_string_pretty(&summary).context("summary.json")?;
     output::write_atomic(&plan.out.join("summary.json"), text.as_bytes())?;
     print_summary(&summary);
@@ -672,10 +744,11 @@ fn reap(procs: &mut [Proc]) -> Option<String> {
     msg
 }
 
-/// Waits until the true wheel speeds are near zero for 100 ms; returns what was seen.
+/// Waits until the true body velocity is near zero for `confirm`; returns what was seen.
 fn wait_for_rest(
     truth: &Receiver<PlantTruth>,
     timeout: Duration,
+    confirm: Duration,
     procs: &mut [Proc],
     failure: &mut Option<String>,
 ) -> Value {
@@ -692,15 +765,13 @@ fn wait_for_rest(
             let moving = t.body_velocity[0].abs() > 1e-3 || t.body_velocity[1].abs() > 1e-3;
             if moving {
                 still_since = None;
-            } else if still_since.get_or_insert_with(Instant::now).elapsed()
-                > Duration::from_millis(100)
-            {
+            } else if still_since.get_or_insert_with(Instant::now).elapsed() > confirm {
                 break;
             }
         }
         std::thread::sleep(Duration::from_millis(5));
     }
-    let at_rest = still_since.is_some_and(|s| s.elapsed() >= Duration::from_millis(100));
+    let at_rest = still_since.is_some_and(|s| s.elapsed() >= confirm);
     json!({
         "at_rest": at_rest,
         "brake_time_s": start.elapsed().as_secs_f64(),
@@ -748,6 +819,52 @@ fn stop_all(procs: &mut [Proc], pgid: i32, grace: Duration) -> Vec<String> {
         unsafe { libc::killpg(pgid, libc::SIGKILL) };
     }
     notes
+}
+
+/// What every process did after a failure, from the summary: one line each.
+fn failure_story(summary: &Value) -> Vec<String> {
+    let mut lines = Vec::new();
+    if let Some(first) = summary["safety"]["controller_stop"].as_object() {
+        lines.push(format!(
+            "the controller stopped tracking at t = {:.3} s: {}",
+            first.get("t").and_then(Value::as_f64).unwrap_or(f64::NAN),
+            first.get("reason").and_then(Value::as_str).unwrap_or("?")
+        ));
+    }
+    if let Some(trs) = summary["safety"]["plant_transitions"].as_array() {
+        for tr in trs.iter().take(8) {
+            lines.push(format!(
+                "the plant went from {} to {} at t = {:.3} s ({})",
+                tr["from"].as_str().unwrap_or("?"),
+                tr["to"].as_str().unwrap_or("?"),
+                tr["t"].as_f64().unwrap_or(f64::NAN),
+                tr["cause"].as_str().unwrap_or("?")
+            ));
+        }
+    }
+    let b = &summary["brake"];
+    match b["at_rest"].as_bool() {
+        Some(true) => lines.push(format!(
+            "the robot was at rest {:.2} s after the brake order",
+            b["brake_time_s"].as_f64().unwrap_or(f64::NAN)
+        )),
+        Some(false) => lines.push("the robot was NOT seen at rest before the plant stopped".into()),
+        None => lines.push("no plant was left to brake the robot".into()),
+    }
+    if let Some(ps) = summary["processes"].as_array() {
+        let others: Vec<String> = ps
+            .iter()
+            .map(|p| {
+                format!(
+                    "{} {}",
+                    p["name"].as_str().unwrap_or("?"),
+                    p["exit"].as_str().unwrap_or("still running")
+                )
+            })
+            .collect();
+        lines.push(format!("processes: {}", others.join(", ")));
+    }
+    lines
 }
 
 fn read_report(out: &Path, role: &str) -> Value {
@@ -806,6 +923,14 @@ fn merge_figures(
         },
         "command_digest": plant["command_digest"],
         "brake": braked,
+        "safety": {
+            "controller_stop": controller["first_stop"],
+            "controller_safe_stop_cycles": controller["safe_stop_cycles"],
+            "samples_rejected": controller["samples_rejected"],
+            "plant_state": plant["safety"]["state"],
+            "plant_transitions": plant["safety"]["transitions"],
+            "plant_command_timeouts": plant["safety"]["timeouts"],
+        },
         "final": plant["final"],
         "processes": processes,
         "failure": failure,

@@ -4,6 +4,8 @@
 pub mod baseline;
 pub mod bench;
 pub mod cli;
+pub mod estop;
+pub mod goal;
 pub mod launch;
 pub mod output;
 pub mod plan_cmd;
@@ -52,6 +54,8 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Run(args) => launch::run(&args),
+        Command::Goal(args) => goal::run(&args),
+        Command::Estop(args) => estop::run(&args),
         Command::Plan(args) => {
             let params = match &args.params {
                 None => shared_types::params::Params::default(),

@@ -57,6 +57,7 @@
 //! in `visit` defined; exactly one of `[goal]` and `visit`, and `visit` not empty.
 
 use serde::Deserialize;
+use shared_types::params::escape_controls;
 use std::fmt;
 
 /// A pose `(x, y, φ)` of P0 in the floor frame (m, m, rad).
@@ -292,7 +293,10 @@ impl Layout {
                     match raw.station.iter().position(|s| &s.name == name) {
                         Some(i) => idx.push(i),
                         None => {
-                            return Err(invalid("visit", format!("unknown station '{name}'")));
+                            return Err(invalid(
+                                "visit",
+                                format!("unknown station '{}'", escape_controls(name)),
+                            ));
                         }
                     }
                 }
@@ -353,11 +357,12 @@ impl Layout {
             inside("goal", g)?;
         }
         for (i, s) in self.stations.iter().enumerate() {
-            inside(&format!("station[{i}] '{}'", s.name), &s.pose())?;
+            let name = escape_controls(&s.name);
+            inside(&format!("station[{i}] '{name}'"), &s.pose())?;
             if self.stations[..i].iter().any(|o| o.name == s.name) {
                 return Err(invalid(
                     format!("station[{i}]"),
-                    format!("duplicate name '{}'", s.name),
+                    format!("duplicate name '{name}'"),
                 ));
             }
         }
@@ -419,7 +424,7 @@ impl Layout {
                 .iter()
                 .map(|&i| {
                     let s = &self.stations[i];
-                    (format!("station '{}'", s.name), s.pose())
+                    (format!("station '{}'", escape_controls(&s.name)), s.pose())
                 })
                 .collect(),
         }
@@ -508,6 +513,13 @@ mod tests {
         );
         let msg = err(&text).to_string();
         assert_eq!(msg, "layout: visit: unknown station 'dock'");
+    }
+
+    #[test]
+    fn station_names_with_line_breaks_are_escaped_in_messages() {
+        let text = MINIMAL.replace("[goal]\nx = 8.0\ny = 6.0\nphi = 1.0\n", "");
+        let msg = err(&format!("visit = [\"dock\\nbay\"]\n{text}")).to_string();
+        assert_eq!(msg, "layout: visit: unknown station 'dock\\nbay'");
     }
 
     #[test]

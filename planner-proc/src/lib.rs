@@ -13,6 +13,7 @@ pub mod grid;
 pub mod layout;
 pub mod mapserver;
 pub mod plan;
+pub mod replan;
 pub mod search;
 pub mod smooth;
 pub mod timing;
@@ -21,6 +22,7 @@ pub mod validate;
 pub use layout::{Layout, LayoutError};
 pub use mapserver::{MapError, MapJob, MapRoute};
 pub use plan::{Plan, PlanError, plan};
+pub use replan::{Replan, ReplanError, replan, replan_from_rest};
 pub use smooth::Style;
 pub use validate::{Report, Violation, validate};
 

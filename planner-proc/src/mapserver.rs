@@ -60,10 +60,14 @@
 //! [planner]                     # optional, as in layouts (resolution is the planner's
 //! clearance = 0.2               # grid cell, independent of the map's resolution)
 //! ```
+//!
+//! An error in the YAML or the image is reported after the file's path as the request
+//! (or the YAML) gives it, e.g. `factory-map.yaml: map yaml line 3: ...`.
 
 use crate::geom::{Point, point_in_polygon};
 use crate::layout::{Floor, Layout, LayoutError, Obstacle, PlannerLimits, Pose, Route, Station};
 use serde::Deserialize;
+use shared_types::params::escape_controls;
 use std::fmt;
 
 /// Largest accepted image width and height (pixels).
@@ -142,6 +146,13 @@ pub enum MapError {
         /// The loader's message.
         message: String,
     },
+    /// A file a map request names (its YAML or image) is invalid.
+    InFile {
+        /// The path as the request (or its YAML) gives it.
+        path: String,
+        /// What is wrong with the file.
+        error: Box<MapError>,
+    },
 }
 
 impl fmt::Display for MapError {
@@ -151,7 +162,11 @@ impl fmt::Display for MapError {
             MapError::Missing(key) => write!(f, "map yaml: missing key '{key}'"),
             MapError::Image(m) => write!(f, "map image: {m}"),
             MapError::Layout(e) => write!(f, "{e}"),
-            MapError::Load { path, message } => write!(f, "cannot load '{path}': {message}"),
+            MapError::Load { path, message } => {
+                let (path, message) = (escape_controls(path), escape_controls(message));
+                write!(f, "cannot load '{path}': {message}")
+            }
+            MapError::InFile { path, error } => write!(f, "{}: {error}", escape_controls(path)),
         }
     }
 }
@@ -200,7 +215,12 @@ impl MapMeta {
         let mut seen = [0usize; 7];
         for (n, raw) in text.lines().enumerate() {
             let line = n + 1;
-            let err = |message: String| MapError::Yaml { line, message };
+            // Everything echoed from the line goes through `escape_controls`: a lone
+            // `\r` or an escape code must not break the one-line message.
+            let err = |message: String| MapError::Yaml {
+                line,
+                message: escape_controls(&message),
+            };
             let s = strip_comment(raw).trim();
             if s.is_empty() || (s == "---" && seen.iter().all(|&l| l == 0)) {
                 continue;
@@ -679,7 +699,14 @@ impl Layout {
             path: raw.map.clone(),
             message: "not UTF-8".into(),
         })?;
-        let meta = MapMeta::parse(&yaml)?;
+        let in_file = |path: &str| {
+            let path = path.to_string();
+            move |e| MapError::InFile {
+                path,
+                error: Box::new(e),
+            }
+        };
+        let meta = MapMeta::parse(&yaml).map_err(in_file(&raw.map))?;
         let image_path = if meta.image.starts_with('/') {
             meta.image.clone()
         } else {
@@ -688,7 +715,7 @@ impl Layout {
                 None => meta.image.clone(),
             }
         };
-        let img = decode_image(&get(&image_path)?)?;
+        let img = decode_image(&get(&image_path)?).map_err(in_file(&image_path))?;
         let route = match (raw.goal, raw.visit) {
             (Some(g), None) => MapRoute::Goal(g),
             (None, Some(v)) => MapRoute::Visit(v),
@@ -743,7 +770,12 @@ pub fn layout_from_map(meta: &MapMeta, img: &GrayImage, job: MapJob) -> Result<L
             for name in &names {
                 match stations.iter().position(|s| &s.name == name) {
                     Some(i) => idx.push(i),
-                    None => return Err(invalid("visit", format!("unknown station '{name}'"))),
+                    None => {
+                        return Err(invalid(
+                            "visit",
+                            format!("unknown station '{}'", escape_controls(name)),
+                        ));
+                    }
                 }
             }
             Route::Visit(idx)
@@ -968,6 +1000,32 @@ mod tests {
         assert!(l.obstacles.is_empty());
         let e = Layout::from_map_request(req, |_| Err("gone".into())).unwrap_err();
         assert_eq!(e.to_string(), "cannot load 'maps/tiny.yaml': gone");
+        // A bad YAML or image is named as the request names it.
+        let e = Layout::from_map_request(req, |path| match path {
+            "maps/tiny.yaml" => Ok(YAML.replace("0.5", "nan").into_bytes()),
+            _ => Ok(img.clone()),
+        })
+        .unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "maps/tiny.yaml: map yaml line 2: resolution: NaN is not finite"
+        );
+        let e = Layout::from_map_request(req, |path| match path {
+            "maps/tiny.yaml" => Ok(YAML.as_bytes().to_vec()),
+            _ => Ok(b"P5 3 2 255\n\0".to_vec()),
+        })
+        .unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "maps/tiny.pgm: map image: PGM: truncated, expected 6 pixel bytes, found 1"
+        );
+        let e = MapMeta::parse("spe\u{1b}[2Jed: 1\r5\n")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.starts_with("map yaml line 1: unknown key 'spe\\u{1b}[2Jed'"),
+            "{e}"
+        );
         let e =
             Layout::from_map_request(&format!("{req}[floor]\nwidth = 1.0\n"), |_| Ok(Vec::new()))
                 .unwrap_err();

@@ -1,17 +1,24 @@
 //! The process wrapper: samples the reference at the controller's rate, publishes it
 //! as one plan on the trajectory topic, and stays up so late subscribers receive it.
+//! While the stack runs it answers goals (`wmr goal`): it plans from the reference the
+//! robot is tracking, publishes a plan that joins the current one without a jump, and
+//! reports each answer (or why a goal was refused) on the planner-status topic.
 
-use serde_json::json;
-use shared_types::messages::{TRAJECTORY_MAX_SAMPLES, TrajectoryHeader, TrajectoryPoint};
+use planner_proc::layout::{Layout, Pose, Route};
+use planner_proc::{Style, replan, replan_from_rest};
+use serde_json::{Value, json};
+use shared_types::ipc::{Receiver, Sender, TrajectoryPublisher};
+use shared_types::messages::*;
+use shared_types::params::Params;
 use shared_types::process::{self, ProcArgs};
 use shared_types::rt;
 use shared_types::time::monotonic_now;
-use shared_types::trajectory::{Tabulated, Trajectory};
+use shared_types::trajectory::{RefSample, Tabulated, Trajectory};
 use std::process::ExitCode;
 use std::time::Duration;
 
-/// The planner of a WMR stack: publishes the reference trajectory for Pc; see
-/// shared-types/CONTRACT.md.
+/// The planner of a WMR stack: publishes the reference trajectory for Pc and answers
+/// goals; see shared-types/CONTRACT.md.
 #[derive(Debug, clap::Parser)]
 #[command(name = "planner-proc", version, about)]
 pub struct Cli {
@@ -24,29 +31,28 @@ pub struct Cli {
         value_name = "figure8|circle|FILE.csv|layout:FILE"
     )]
     trajectory: String,
-    /// Path style of a planned layout.
+    /// Path style of a planned layout (and of the plans answering goals).
     #[arg(long, default_value = "smooth", value_parser = parse_style)]
-    style: planner_proc::Style,
+    style: Style,
     /// Length of the plan (s) [default: the trajectory's end, 60 s for figure8 and circle].
     #[arg(long, value_name = "SECONDS")]
     duration: Option<f64>,
+    /// How far ahead of the robot a new plan takes over (s): time to plan and deliver it.
+    #[arg(long, default_value_t = 0.5, value_name = "SECONDS")]
+    handover_lead: f64,
 }
 
-/// Plans a layout (or map) request and checks the result before anything is published.
-fn parse_style(s: &str) -> Result<planner_proc::Style, String> {
+fn parse_style(s: &str) -> Result<Style, String> {
     s.parse()
 }
 
-fn plan_layout(
-    file: &str,
-    style: planner_proc::Style,
-    params: &shared_types::params::Params,
-) -> Result<Trajectory, String> {
+/// Plans a layout (or map) request and checks the result before anything is published.
+fn plan_layout(file: &str, style: Style, params: &Params) -> Result<(Layout, Trajectory), String> {
     let source = format!("--trajectory layout:{file}");
     let path = std::path::Path::new(file);
     let text = process::read_text(path, process::MAX_PARAMS_BYTES)
         .map_err(|e| format!("{source}: {e}"))?;
-    let (_, planned) = planner_proc::plan_request(
+    let (layout, planned) = planner_proc::plan_request(
         &text,
         process::request_loader(path),
         &params.robot,
@@ -54,18 +60,206 @@ fn plan_layout(
         params.loop_.dt,
     )
     .map_err(|e| format!("{source}: {e}"))?;
-    Tabulated::new(planned.samples)
+    let tr = Tabulated::new(planned.samples)
         .map(Trajectory::Tabulated)
-        .map_err(|e| format!("{source}: {e}"))
+        .map_err(|e| format!("{source}: {e}"))?;
+    Ok((layout, tr))
+}
+
+/// What the planner keeps between goals.
+struct Planner {
+    layout: Option<Layout>,
+    style: Style,
+    params: Params,
+    /// The samples of the plan on the topic.
+    current: Vec<RefSample>,
+    plan_id: u64,
+    lead: f64,
+    /// The newest controller status seen (its time, state and measured pose).
+    robot: Option<ControllerStatus>,
+    events: Vec<Value>,
+}
+
+fn points(samples: &[RefSample]) -> Vec<TrajectoryPoint> {
+    samples
+        .iter()
+        .map(|s| TrajectoryPoint { v: s.to_row() })
+        .collect()
+}
+
+fn refused(goal_id: u64, plan_id: u64, reason: &str) -> PlannerStatus {
+    PlannerStatus {
+        goal_id,
+        stamp_ns: monotonic_now().0,
+        plan_id,
+        state: PLANNER_REFUSED,
+        reason: put_text(reason),
+        ..PlannerStatus::default()
+    }
+}
+
+impl Planner {
+    /// The route a goal asks for, or why it cannot be one.
+    fn route(&self, layout: &Layout, goal: &GoalRequest) -> Result<Route, String> {
+        match goal.kind {
+            GOAL_POSE => {
+                let [x, y, phi] = goal.pose;
+                if !goal.pose.iter().all(|v| v.is_finite()) {
+                    return Err(format!("goal pose ({x}, {y}, {phi}) is not finite"));
+                }
+                Ok(Route::Goal(Pose { x, y, phi }))
+            }
+            GOAL_STATIONS => {
+                let n = goal.station_count as usize;
+                if !(1..=GOAL_MAX_STATIONS).contains(&n) {
+                    return Err(format!(
+                        "station count {n} out of range (1 to {GOAL_MAX_STATIONS})"
+                    ));
+                }
+                let mut idx = Vec::with_capacity(n);
+                for raw in &goal.stations[..n] {
+                    let name = get_text(raw);
+                    match layout.stations.iter().position(|s| s.name == name) {
+                        Some(i) => idx.push(i),
+                        None => {
+                            let known: Vec<&str> =
+                                layout.stations.iter().map(|s| s.name.as_str()).collect();
+                            return Err(format!(
+                                "unknown station '{name}' (the layout has: {})",
+                                if known.is_empty() {
+                                    "none".to_string()
+                                } else {
+                                    known.join(", ")
+                                }
+                            ));
+                        }
+                    }
+                }
+                Ok(Route::Visit(idx))
+            }
+            k => Err(format!("unknown goal kind {k}")),
+        }
+    }
+
+    /// Answers one goal: a new plan on the topic and `Accepted`, or `Refused` and no change.
+    fn answer(&mut self, goal: &GoalRequest, publisher: &TrajectoryPublisher) -> PlannerStatus {
+        let Some(layout) = self.layout.as_ref() else {
+            return refused(
+                goal.id,
+                self.plan_id,
+                "this stack follows a fixed reference, not a layout: goals need --trajectory layout:FILE",
+            );
+        };
+        if goal.id == 0 {
+            return refused(goal.id, self.plan_id, "goal id 0 is reserved");
+        }
+        let route = match self.route(layout, goal) {
+            Ok(r) => r,
+            Err(why) => return refused(goal.id, self.plan_id, &why),
+        };
+        let robot = self.robot;
+        let t_robot = robot.map_or(0.0, |s| s.t);
+        let earliest = t_robot + self.lead;
+        let dt = self.params.loop_.dt;
+        let (state, reason) = robot.map_or((STATE_TRACKING, REASON_NONE), |s| (s.state, s.reason));
+        let planned = match (state, reason) {
+            (STATE_TRACKING, _) | (STATE_STARTING, _) => replan(
+                layout,
+                &self.params.robot,
+                self.style,
+                dt,
+                &self.current,
+                earliest,
+                &route,
+            ),
+            (STATE_ESTOP, _) => {
+                return refused(
+                    goal.id,
+                    self.plan_id,
+                    "the emergency stop is engaged (release it with wmr estop --reset first)",
+                );
+            }
+            (STATE_SAFE_STOP, REASON_ESTOP_RELEASED) => {
+                // Held at rest off the reference: start where the robot stands.
+                let m = robot.map_or([0.0; 3], |s| s.measured);
+                let d = self.params.robot.cg_offset;
+                let start = Pose {
+                    x: m[0] - d * m[2].cos(),
+                    y: m[1] - d * m[2].sin(),
+                    phi: m[2],
+                };
+                replan_from_rest(
+                    layout,
+                    &self.params.robot,
+                    self.style,
+                    dt,
+                    start,
+                    earliest,
+                    &route,
+                )
+            }
+            (_, r) => {
+                return refused(
+                    goal.id,
+                    self.plan_id,
+                    &format!("the controller is in safe stop: {}", reason_text(r)),
+                );
+            }
+        };
+        let r = match planned {
+            Ok(r) => r,
+            Err(e) => return refused(goal.id, self.plan_id, &e.to_string()),
+        };
+        if r.samples.len() as u64 > TRAJECTORY_MAX_SAMPLES {
+            return refused(
+                goal.id,
+                self.plan_id,
+                &format!(
+                    "the new plan would hold {} samples (at most {TRAJECTORY_MAX_SAMPLES})",
+                    r.samples.len()
+                ),
+            );
+        }
+        let header = TrajectoryHeader {
+            plan_id: self.plan_id + 1,
+            sample_count: r.samples.len() as u64,
+            stamp_ns: monotonic_now().0,
+            join_t: r.join_t,
+            goal_id: goal.id,
+        };
+        if let Err(e) = publisher.publish(header, &points(&r.samples)) {
+            return refused(goal.id, self.plan_id, &format!("publishing the plan: {e}"));
+        }
+        self.plan_id += 1;
+        self.current = r.samples;
+        PlannerStatus {
+            goal_id: goal.id,
+            stamp_ns: monotonic_now().0,
+            plan_id: self.plan_id,
+            state: PLANNER_ACCEPTED,
+            join_t: r.join_t,
+            end_t: r.end_t,
+            ..PlannerStatus::default()
+        }
+    }
 }
 
 pub fn run(cli: Cli) -> Result<ExitCode, String> {
     let args = &cli.common;
     process::start("planner-proc", args)?;
+    if !(cli.handover_lead.is_finite() && (0.0..=60.0).contains(&cli.handover_lead)) {
+        return Err(format!(
+            "--handover-lead {}: out of range (expected 0 to 60 s)",
+            cli.handover_lead
+        ));
+    }
     let params = process::load_params(args.params.as_deref())?;
-    let reference = match cli.trajectory.strip_prefix("layout:") {
-        Some(file) => plan_layout(file, cli.style, &params)?,
-        None => process::load_trajectory(&cli.trajectory)?,
+    let (layout, reference) = match cli.trajectory.strip_prefix("layout:") {
+        Some(file) => {
+            let (l, tr) = plan_layout(file, cli.style, &params)?;
+            (Some(l), tr)
+        }
+        None => (None, process::load_trajectory(&cli.trajectory)?),
     };
     let dt = params.loop_.dt;
     let duration = cli.duration.unwrap_or_else(|| reference.default_duration());
@@ -75,36 +269,97 @@ pub fn run(cli: Cli) -> Result<ExitCode, String> {
             "--duration {duration}: out of range (expected 0 to {max} s)"
         ));
     }
-    let points: Vec<TrajectoryPoint> = planner_proc::sample_trajectory(&reference, dt, duration)
-        .iter()
-        .map(|s| TrajectoryPoint { v: s.to_row() })
-        .collect();
+    let samples = planner_proc::sample_trajectory(&reference, dt, duration);
     let stack = process::join(args, "planner")?;
     let publisher = stack
-        .trajectory_publisher(points.len())
+        .trajectory_publisher(samples.len())
         .map_err(|e| e.to_string())?;
+    let goals: Receiver<GoalRequest> = stack.receiver().map_err(|e| e.to_string())?;
+    let status: Sender<PlannerStatus> = stack.sender().map_err(|e| e.to_string())?;
+    let robot: Receiver<ControllerStatus> = stack.receiver().map_err(|e| e.to_string())?;
     let header = TrajectoryHeader {
         plan_id: 1,
-        sample_count: points.len() as u64,
+        sample_count: samples.len() as u64,
         stamp_ns: monotonic_now().0,
+        join_t: 0.0,
+        goal_id: 0,
     };
     publisher
-        .publish(header, &points)
+        .publish(header, &points(&samples))
+        .map_err(|e| e.to_string())?;
+    status
+        .send(PlannerStatus {
+            plan_id: 1,
+            stamp_ns: monotonic_now().0,
+            end_t: reference.default_duration(),
+            ..PlannerStatus::default()
+        })
         .map_err(|e| e.to_string())?;
     tracing::info!(
         "planner-proc: stack '{}', published {} ({} samples, {duration} s)",
         args.stack,
         cli.trajectory,
-        points.len()
+        samples.len()
     );
+    let mut planner = Planner {
+        layout,
+        style: cli.style,
+        params,
+        current: samples,
+        plan_id: 1,
+        lead: cli.handover_lead,
+        robot: None,
+        events: Vec::new(),
+    };
     process::announce(process::READY_LINE);
-    // iceoryx2 hands the plan to late subscribers only when the publisher updates its
-    // connections, so the planner stays up and does that every 10 ms.
+    // iceoryx2 hands the plan (and the last answer) to late subscribers only when the
+    // publisher updates its connections, so the planner stays up and does that every 10 ms.
     while !rt::stop_requested() {
         publisher.update_connections();
+        status.update_connections();
+        if let (Some(s), _) = robot.receive_latest().map_err(|e| e.to_string())? {
+            planner.robot = Some(s);
+        }
+        while let Some(goal) = goals.receive().map_err(|e| e.to_string())? {
+            // The robot's state at the moment of the request, not of the last poll.
+            if let (Some(s), _) = robot.receive_latest().map_err(|e| e.to_string())? {
+                planner.robot = Some(s);
+            }
+            let started = std::time::Instant::now();
+            let answer = planner.answer(&goal, &publisher);
+            let reason = get_text(&answer.reason);
+            if answer.state == PLANNER_ACCEPTED {
+                tracing::info!(
+                    "planner-proc: goal {} → plan {} joining at t = {:.3} s, ends at {:.3} s",
+                    goal.id,
+                    answer.plan_id,
+                    answer.join_t,
+                    answer.end_t
+                );
+            } else {
+                tracing::warn!("planner-proc: goal {} refused: {reason}", goal.id);
+            }
+            planner.events.push(json!({
+                "goal_id": goal.id,
+                "t_robot": planner.robot.map_or(0.0, |s| s.t),
+                "accepted": answer.state == PLANNER_ACCEPTED,
+                "plan_id": answer.plan_id,
+                "join_t": answer.join_t,
+                "end_t": answer.end_t,
+                "reason": reason,
+                "planning_ms": started.elapsed().as_secs_f64() * 1e3,
+            }));
+            status.send(answer).map_err(|e| e.to_string())?;
+        }
         std::thread::sleep(Duration::from_millis(10));
     }
-    let report = json!({"role": "planner", "trajectory": cli.trajectory, "samples": points.len()});
+    let report = json!({
+        "role": "planner",
+        "trajectory": cli.trajectory,
+        "samples": planner.current.len(),
+        "plan_id": planner.plan_id,
+        "goals": planner.events,
+    });
     process::write_figures(args, "planner", &report, &[])?;
     Ok(ExitCode::SUCCESS)
 }

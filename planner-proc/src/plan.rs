@@ -136,3 +136,87 @@ pub fn plan(layout: &Layout, robot: &WmrParams, style: Style, dt: f64) -> Result
         grid,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geom::point_polygon_dist;
+    use crate::grid::inflation_radius;
+    use crate::validate::validate;
+
+    const FACTORY: &str = include_str!("../../deploy/layouts/factory.toml");
+    const DT: f64 = 0.001;
+
+    /// P0's position, forward speed and ω at a Pc sample.
+    fn p0(s: &RefSample, d: f64) -> (Point, f64, f64) {
+        let (sn, cs) = s.pose[2].sin_cos();
+        let w = s.vel[2];
+        let v = (s.vel[0] + d * w * sn) * cs + (s.vel[1] - d * w * cs) * sn;
+        ([s.pose[0] - d * cs, s.pose[1] - d * sn], v, w)
+    }
+
+    fn turns(p: &Plan) -> usize {
+        p.pieces
+            .iter()
+            .filter(|q| matches!(q, Piece::Turn { .. }))
+            .count()
+    }
+
+    /// Largest step of ω between two samples while driving at ≥ 0.1 m/s.
+    fn omega_step_at_speed(p: &Plan, d: f64) -> f64 {
+        p.samples
+            .windows(2)
+            .filter(|w| p0(&w[0], d).1 >= 0.1 && p0(&w[1], d).1 >= 0.1)
+            .map(|w| (w[1].vel[2] - w[0].vel[2]).abs())
+            .fold(0.0, f64::max)
+    }
+
+    #[test]
+    fn arcs_plan_of_the_factory_validates_and_stays_clear_of_every_obstacle() {
+        let layout = Layout::from_toml(FACTORY).unwrap();
+        let robot = WmrParams::default();
+        let p = plan(&layout, &robot, Style::Arcs, DT).unwrap();
+        let report = validate(&p.samples, &layout, &robot).unwrap();
+        assert!(report.min_clearance >= layout.planner.clearance - 1e-9);
+        // P0 outside the inflated obstacles and walls at every sample, measured
+        // against the outlines rather than the grid the corners were checked on.
+        let r = inflation_radius(&robot, layout.planner.clearance);
+        let (fw, fh) = (layout.floor.width, layout.floor.height);
+        for (k, s) in p.samples.iter().enumerate() {
+            let (q, _, _) = p0(s, robot.cg_offset);
+            let mut c = q[0].min(fw - q[0]).min(q[1]).min(fh - q[1]);
+            for o in &layout.obstacles {
+                c = c.min(point_polygon_dist(q, &o.outline()));
+            }
+            assert!(c >= r, "sample {k}: P0 {q:?} is {c} m from an obstacle");
+        }
+        // Corners are circular arcs (no clothoid anywhere) ...
+        let segs: Vec<_> = p
+            .pieces
+            .iter()
+            .filter_map(|q| match q {
+                Piece::Drive(c) => Some(c.segments()),
+                Piece::Turn { .. } => None,
+            })
+            .flatten()
+            .collect();
+        assert!(segs.iter().all(|s| s.sharpness == 0.0));
+        assert!(segs.iter().any(|s| s.kappa0 != 0.0));
+        // ... taken at speed: fewer stops than crisp, and ω steps while driving where
+        // the smooth plan's ω only changes by its bounded ω̇ per sample.
+        let crisp = plan(&layout, &robot, Style::Crisp, DT).unwrap();
+        assert!(
+            turns(&p) < turns(&crisp),
+            "{} vs {}",
+            turns(&p),
+            turns(&crisp)
+        );
+        let smooth = plan(&layout, &robot, Style::Smooth, DT).unwrap();
+        let (arcs_step, smooth_step) = (
+            omega_step_at_speed(&p, robot.cg_offset),
+            omega_step_at_speed(&smooth, robot.cg_offset),
+        );
+        assert!(arcs_step > 0.1, "{arcs_step}");
+        assert!(smooth_step < 1e-3, "{smooth_step}");
+    }
+}

@@ -1,5 +1,5 @@
-//! From a waypoint polyline to a path of P0: drives along curvature-continuous (G2)
-//! curves and turns in place.
+//! From a waypoint polyline to a path of P0: drives along curves (curvature-continuous,
+//! G2, in the smooth style) and turns in place.
 //!
 //! Smooth style: each corner of the polyline becomes a symmetric pair of clothoids
 //! (curvature growing linearly from 0 to κ_max and back to 0), joined by straight
@@ -8,8 +8,12 @@
 //! clothoids would collide (checked every resolution / 4 against the inflated grid)
 //! is shrunk until it fits; a corner that cannot be fitted (too small, or sharper than
 //! [`MAX_DEFLECTION`]) becomes a stop with a turn in place.
-//! Crisp style (the paper's): straight segments, stopping and turning in place at
-//! every corner.
+//! Crisp style: straight segments, stopping and turning in place at every corner.
+//! Arcs style (most likely the paper's "crisp" trajectory: it turns at speed, yet its
+//! orientation error spikes at every turn): each corner becomes a circular arc tangent
+//! to both lines, so the heading is continuous but κ steps from 0 to ±1/R at the arc's
+//! ends (G1). Its radius comes from the tangent length as for the clothoid corners, and
+//! it is shrunk, or falls back to a turn in place, by the same rules.
 //! Every leg starts by turning in place from the rest heading to the first segment's
 //! direction and ends by turning in place to the target's heading.
 
@@ -29,19 +33,23 @@ const TABLE_DS: f64 = 0.01;
 pub enum Style {
     /// Curvature-continuous corners (clothoid pairs).
     Smooth,
-    /// Straight segments with stop-and-turn-in-place at corners (the paper's path).
+    /// Straight segments with stop-and-turn-in-place at corners.
     Crisp,
+    /// Straight segments joined by circular arcs taken at speed (curvature steps, G1):
+    /// the paper's "crisp" trajectory as its orientation errors describe it.
+    Arcs,
 }
 
 impl Style {
     /// Every style, in the order the CLIs list them.
-    pub const ALL: [Style; 2] = [Style::Smooth, Style::Crisp];
+    pub const ALL: [Style; 3] = [Style::Smooth, Style::Crisp, Style::Arcs];
 
     /// The style's name on the command line and in reports.
     pub fn name(self) -> &'static str {
         match self {
             Style::Smooth => "smooth",
             Style::Crisp => "crisp",
+            Style::Arcs => "arcs",
         }
     }
 }
@@ -60,7 +68,8 @@ impl std::str::FromStr for Style {
     }
 }
 
-/// One G2 element of a drive: `κ(s) = kappa0 + sharpness · s` (a line has both zero).
+/// One element of a drive: `κ(s) = kappa0 + sharpness · s` (a line has both zero, a
+/// circular arc zero sharpness).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Segment {
     /// Start point.
@@ -162,7 +171,8 @@ impl Segment {
     }
 }
 
-/// A G2 curve: segments joined with equal position, heading and curvature.
+/// A curve: segments joined with equal position and heading, and in the smooth style
+/// equal curvature (G2); the arcs style's curvature steps at its arcs' ends (G1).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Curve {
     segments: Vec<Segment>,
@@ -266,7 +276,7 @@ pub enum Piece {
         /// Signed rotation (rad).
         delta: f64,
     },
-    /// Drive along a G2 curve from rest to rest.
+    /// Drive along a curve from rest to rest.
     Drive(Curve),
 }
 
@@ -310,6 +320,19 @@ fn corner(v: Point, h_in: f64, theta: f64, t: f64) -> [Segment; 2] {
     [first, second]
 }
 
+/// The circular arc of a corner at `v` with incoming heading `h_in`, deflection
+/// `theta` and tangent length `t`: radius `t / tan(|θ| / 2)`, tangent to both lines.
+fn arc_corner(v: Point, h_in: f64, theta: f64, t: f64) -> Segment {
+    let radius = t / (theta.abs() / 2.0).tan();
+    Segment::clothoid(
+        along(v, h_in + std::f64::consts::PI, t),
+        h_in,
+        theta.signum() / radius,
+        0.0,
+        radius * theta.abs(),
+    )
+}
+
 /// Builds the pieces of one leg: from `points[0]` at heading `phi_start` along the
 /// polyline to its last point, ending at heading `phi_end` (all at rest).
 /// `phi_start` is the unwrapped heading the robot has; the returned headings continue
@@ -346,8 +369,9 @@ pub fn leg_pieces(
         let lens: Vec<f64> = points.windows(2).map(|w| dist(w[0], w[1])).collect();
         // Tangent length of each interior corner (None = stop and turn).
         let mut tangent: Vec<Option<f64>> = vec![None; n];
-        let mut pairs: Vec<Option<[Segment; 2]>> = vec![None; n];
-        if style == Style::Smooth {
+        // The corner's curve: a clothoid pair (smooth) or one circular arc (arcs).
+        let mut corners: Vec<Option<Vec<Segment>>> = vec![None; n];
+        if matches!(style, Style::Smooth | Style::Arcs) {
             for k in 1..n - 1 {
                 let theta = hs[k] - hs[k - 1];
                 if theta.abs() < 1e-9 {
@@ -360,10 +384,14 @@ pub fn leg_pieces(
                 let share = |i: usize, at_end: bool| if at_end { lens[i] } else { lens[i] / 2.0 };
                 let mut t = share(k - 1, k == 1).min(share(k, k == n - 2));
                 while t >= MIN_CORNER {
-                    let pair = corner(points[k], hs[k - 1], theta, t);
-                    if curve_free(grid, &pair) {
+                    let curve = if style == Style::Arcs {
+                        vec![arc_corner(points[k], hs[k - 1], theta, t)]
+                    } else {
+                        corner(points[k], hs[k - 1], theta, t).to_vec()
+                    };
+                    if curve_free(grid, &curve) {
                         tangent[k] = Some(t);
-                        pairs[k] = Some(pair);
+                        corners[k] = Some(curve);
                         break;
                     }
                     t *= 0.7;
@@ -388,9 +416,9 @@ pub fn leg_pieces(
             if k == n - 1 {
                 break;
             }
-            match (tangent[k], pairs[k].take()) {
-                (Some(t), Some(pair)) => {
-                    segs.extend(pair);
+            match (tangent[k], corners[k].take()) {
+                (Some(t), Some(curve)) => {
+                    segs.extend(curve);
                     cursor = along(points[k], hs[k], t);
                 }
                 (Some(_), None) => {
@@ -486,6 +514,92 @@ mod tests {
             Some(Piece::Turn { from, delta, .. }) => assert!((from + delta - 1.0).abs() < 1e-12),
             other => panic!("{other:?}"),
         }
+    }
+
+    #[test]
+    fn arc_corner_is_tangent_to_both_lines_with_constant_curvature() {
+        let v = [5.0, 5.0];
+        for theta in [0.3, -1.0, std::f64::consts::FRAC_PI_2, 2.5] {
+            let a = arc_corner(v, 0.2, theta, 1.0);
+            assert!(dist(a.start, along(v, 0.2 + std::f64::consts::PI, 1.0)) < 1e-12);
+            assert_eq!(a.heading, 0.2);
+            let end = a.point(a.length);
+            let expect = along(v, 0.2 + theta, 1.0);
+            assert!(
+                dist(end, expect) < 1e-9,
+                "θ = {theta}: {end:?} vs {expect:?}"
+            );
+            assert!((a.heading_at(a.length) - (0.2 + theta)).abs() < 1e-12);
+            // A circle of radius t / tan(|θ|/2), turning the corner's way.
+            let radius = 1.0 / (theta.abs() / 2.0).tan();
+            assert_eq!(a.sharpness, 0.0);
+            assert!((a.kappa(0.0) * radius - theta.signum()).abs() < 1e-12);
+            assert!((a.kappa(a.length) - a.kappa(0.0)).abs() < 1e-15);
+            // Every point is on that circle.
+            let n = along(
+                a.start,
+                0.2 + theta.signum() * std::f64::consts::FRAC_PI_2,
+                radius,
+            );
+            for k in 0..=10 {
+                let p = a.point(a.length * k as f64 / 10.0);
+                assert!((dist(p, n) - radius).abs() < 1e-9, "θ = {theta}, k = {k}");
+            }
+        }
+    }
+
+    #[test]
+    fn arcs_leg_is_one_drive_with_continuous_heading_and_curvature_steps() {
+        let g = open_grid();
+        let pts = [[3.0, 3.0], [10.0, 3.0], [10.0, 10.0], [15.0, 15.0]];
+        let (pieces, end) = leg_pieces(&g, &pts, 0.0, 1.0, Style::Arcs);
+        assert!((end - 1.0).abs() < 1e-12);
+        let drives: Vec<&Curve> = pieces
+            .iter()
+            .filter_map(|p| match p {
+                Piece::Drive(c) => Some(c),
+                Piece::Turn { .. } => None,
+            })
+            .collect();
+        assert_eq!(drives.len(), 1, "{pieces:?}");
+        let segs = drives[0].segments();
+        // Lines and two arcs (the left turn's radius 3.5 m, the right turn's
+        // 3.5 / tan(π/8) m; they meet without a line between), no clothoids.
+        assert!(segs.iter().all(|s| s.sharpness == 0.0), "{segs:?}");
+        let arcs: Vec<f64> = segs
+            .iter()
+            .filter(|s| s.kappa0 != 0.0)
+            .map(|s| s.kappa0)
+            .collect();
+        assert_eq!(arcs.len(), 2, "{segs:?}");
+        assert!((arcs[0] - 1.0 / 3.5).abs() < 1e-12, "{arcs:?}");
+        let right = -(std::f64::consts::FRAC_PI_8).tan() / 3.5;
+        assert!((arcs[1] - right).abs() < 1e-12, "{arcs:?}");
+        for w in segs.windows(2) {
+            let (a, b) = (&w[0], &w[1]);
+            // G1: position and heading continuous, κ steps at every joint.
+            assert!(dist(a.point(a.length), b.start) < 1e-9);
+            assert!((a.heading_at(a.length) - b.heading).abs() < 1e-9);
+            assert!((b.kappa0 - a.kappa(a.length)).abs() > 0.1, "{a:?} → {b:?}");
+        }
+        let c = drives[0];
+        assert!(dist(c.eval(c.length()).p, [15.0, 15.0]) < 1e-9);
+    }
+
+    #[test]
+    fn arcs_corners_too_sharp_stop_and_turn_in_place() {
+        let g = open_grid();
+        // A deflection of 2.8 rad, above MAX_DEFLECTION.
+        let pts = [[3.0, 3.0], [10.0, 3.0], along([10.0, 3.0], 2.8, 5.0)];
+        let (pieces, _) = leg_pieces(&g, &pts, 0.0, 0.0, Style::Arcs);
+        let kinds: Vec<char> = pieces
+            .iter()
+            .map(|p| match p {
+                Piece::Drive(_) => 'D',
+                Piece::Turn { .. } => 'T',
+            })
+            .collect();
+        assert_eq!(kinds, vec!['D', 'T', 'D', 'T']);
     }
 
     #[test]

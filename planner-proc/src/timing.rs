@@ -6,7 +6,10 @@
 //! and, on clothoids, the yaw-acceleration bound `|κ'| v² ≤ a_max / b` (the part of
 //! `ω̇ = κ' v² + κ a` that the curvature change causes, kept within the turn-in-place
 //! limit), using the largest |κ| and |κ'| within one interval of the node (so the
-//! bounds hold between nodes too). Forward and backward passes then bound `v²` by `2 a_max` per metre,
+//! bounds hold between nodes too). A circular arc of the arcs style has κ' = 0, so its
+//! curvature step (0 to ±1/R at its ends) is taken at speed, bounded only by the
+//! lateral and wheel-speed limits of the arc's κ: ω = κ v steps there, which is the
+//! point of that style. Forward and backward passes then bound `v²` by `2 a_max` per metre,
 //! starting and ending at rest. Between nodes the tangential acceleration is constant,
 //! so the sampled state is exact.
 //! Turns in place: a trapezoidal (or triangular) angular-speed profile with
@@ -132,7 +135,9 @@ impl DriveProfile<'_> {
     }
 }
 
-fn drive_profile<'a>(curve: &'a Curve, lim: &Limits) -> DriveProfile<'a> {
+/// The profile of a drive entered at speed `v_start` (0 from rest). If the drive is
+/// too short or too curved to be entered that fast, the profile's first speed is lower.
+fn drive_profile_from<'a>(curve: &'a Curve, lim: &Limits, v_start: f64) -> DriveProfile<'a> {
     let len = curve.length();
     let n = ((len / PROFILE_DS).ceil() as usize).max(2);
     let ds = len / n as f64;
@@ -148,7 +153,7 @@ fn drive_profile<'a>(curve: &'a Curve, lim: &Limits) -> DriveProfile<'a> {
             bound
         })
         .collect();
-    v[0] = 0.0;
+    v[0] = v_start;
     v[n] = 0.0;
     for i in 0..n {
         v[i + 1] = v[i + 1].min((v[i] * v[i] + 2.0 * a * ds).sqrt());
@@ -263,15 +268,40 @@ pub fn sample_pieces(
     d: f64,
     dt: f64,
 ) -> (Vec<RefSample>, f64) {
-    let profiles: Vec<Profile> = pieces
-        .iter()
-        .map(|p| match p {
-            Piece::Drive(c) => Profile::Drive(drive_profile(c, lim)),
+    sample_pieces_from(pieces, start, phi_start, 0.0, lim, d, dt)
+        .unwrap_or_else(|_| unreachable!("every path can be driven from rest"))
+}
+
+/// [`sample_pieces`] for a robot already moving at `v_start` (m/s) along the first
+/// piece, which must then be a drive starting in the robot's heading with zero
+/// curvature. Errs with the highest entry speed the first drive allows if that is
+/// below `v_start` (it is too short or too curved to take the robot at that speed).
+pub fn sample_pieces_from(
+    pieces: &[Piece],
+    start: [f64; 2],
+    phi_start: f64,
+    v_start: f64,
+    lim: &Limits,
+    d: f64,
+    dt: f64,
+) -> Result<(Vec<RefSample>, f64), f64> {
+    let mut profiles: Vec<Profile> = Vec::with_capacity(pieces.len());
+    for (i, p) in pieces.iter().enumerate() {
+        let v0 = if i == 0 { v_start } else { 0.0 };
+        profiles.push(match p {
+            Piece::Drive(c) => {
+                let prof = drive_profile_from(c, lim, v0);
+                if prof.v[0] < v0 * (1.0 - 1e-9) {
+                    return Err(prof.v[0]);
+                }
+                Profile::Drive(prof)
+            }
+            Piece::Turn { .. } if v0 > 0.0 => return Err(0.0),
             Piece::Turn { at, from, delta } => {
                 Profile::Turn(TurnProfile::new(*at, *from, *delta, lim))
             }
-        })
-        .collect();
+        });
+    }
     let mut starts = Vec::with_capacity(profiles.len());
     let mut total = 0.0;
     for p in &profiles {
@@ -299,7 +329,7 @@ pub fn sample_pieces(
         };
         out.push(pc_sample(t, &state, d));
     }
-    (out, total)
+    Ok((out, total))
 }
 
 #[cfg(test)]

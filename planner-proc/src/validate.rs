@@ -7,7 +7,12 @@
 //! `p̈0 = p̈c − d (ω̇ (−sin φ, cos φ) − ω² (cos φ, sin φ))`, and checks:
 //! time starts at 0 and strictly increases; positions agree with the sampled
 //! velocities and velocities with accelerations (trapezoidal rule per step, allowing
-//! for jumps of the tangential or angular acceleration between samples);
+//! for jumps of the tangential or angular acceleration between samples, and, while
+//! driving, for a step of ω: a G1 path's curvature steps at speed, so ω = κ v does —
+//! the arcs style's arc ends; the step must then move Pc's velocity by exactly
+//! `d Δω (−sin φ, cos φ)`, and P0's speed stays continuous; in a turn in place ω must
+//! integrate ω̇; curvature continuity is a property of the smooth style, not a rule
+//! here);
 //! lateral velocity of P0 ≈ 0 (the nonholonomic constraint: φ is the direction of
 //! motion) and forward speed ≥ 0; `v ≤ v_max`, each wheel `|v ± b ω|/r ≤ w_max`,
 //! `|a_t| ≤ a_max`, lateral acceleration `|v ω| ≤ a_lat`, and `|ω̇| ≤ a_max / b` while
@@ -98,6 +103,7 @@ pub fn validate(
     let mut last_checked: Option<(Point, f64)> = None;
     let mut prev_p0: Option<Point> = None;
     let mut prev_at = 0.0;
+    let mut prev_v = 0.0;
     for (k, s) in samples.iter().enumerate() {
         let phi = s.pose[2];
         let (sn, cs) = phi.sin_cos();
@@ -183,18 +189,35 @@ pub fn validate(
                     format!("t does not increase ({} after {})", s.t, p.t),
                 ));
             }
-            for i in 0..3 {
+            // The part of ω's change that ω̇ does not explain: a curvature step taken at
+            // speed (zero but for the trapezoidal error when ω is continuous). Only
+            // while driving; at rest or turning in place ω must integrate ω̇.
+            let w_step = if v > 1e-9 && prev_v > 1e-9 {
+                w - p.vel[2] - 0.5 * h * (wd + p.acc[2])
+            } else {
+                0.0
+            };
+            // Pc's velocity steps with it along the normal at the step's heading.
+            let mid = 0.5 * (phi + p.pose[2]);
+            let pc_step = [-d * w_step * mid.sin(), d * w_step * mid.cos(), w_step];
+            for (i, step) in pc_step.into_iter().enumerate() {
                 // Trapezoidal residuals; accelerations may jump between samples (a G2
                 // path has piecewise-continuous ω̇), which the jump terms allow for.
                 let jump = (s.acc[i] - p.acc[i]).abs()
                     + if i < 2 {
-                        (a_t - prev_at).abs() + d.abs() * (wd - p.acc[2]).abs()
+                        // The last term: the normal of an ω step turns by up to h |ω|
+                        // within the interval.
+                        (a_t - prev_at).abs()
+                            + d.abs() * (wd - p.acc[2]).abs()
+                            + d.abs() * w_step.abs() * w.abs().max(p.vel[2].abs())
                     } else {
                         0.0
                     };
                 let dp = s.pose[i] - p.pose[i] - 0.5 * h * (s.vel[i] + p.vel[i]);
-                let dv = s.vel[i] - p.vel[i] - 0.5 * h * (s.acc[i] + p.acc[i]);
-                if dp.abs() > 1e-5 + h * h * jump || dv.abs() > 1e-6 + h * jump {
+                let dv = s.vel[i] - p.vel[i] - 0.5 * h * (s.acc[i] + p.acc[i]) - step;
+                // Within the interval the step moves the position by at most h/2 · step.
+                let dp_step = h * step.abs();
+                if dp.abs() > 1e-5 + h * h * jump + dp_step || dv.abs() > 1e-6 + h * jump {
                     return Err(fail(
                         k,
                         format!(
@@ -205,6 +228,7 @@ pub fn validate(
             }
         }
         prev_at = a_t;
+        prev_v = v;
         if let Some(q) = prev_p0 {
             report.path_length += (p0[0] - q[0]).hypot(p0[1] - q[1]);
         }
@@ -253,4 +277,106 @@ pub fn validate(
         }
     }
     Ok(report)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::smooth::{Curve, Piece, Segment};
+    use crate::timing::{Limits, sample_pieces};
+
+    const DT: f64 = 0.001;
+
+    fn open_layout() -> Layout {
+        Layout::from_toml(
+            "[floor]\nwidth = 20.0\nheight = 20.0\n[start]\nx = 3.0\ny = 3.0\nphi = 0.0\n\
+             [goal]\nx = 10.0\ny = 10.0\nphi = 0.0\n",
+        )
+        .unwrap()
+    }
+
+    /// A turn in place by 0.5 rad, then 3 m straight, a quarter circle of radius 2 m
+    /// entered and left at speed (κ steps), and 3 m straight.
+    fn g1_reference(robot: &WmrParams, layout: &Layout) -> Vec<RefSample> {
+        let line = Segment::line([3.0, 3.0], 0.0, 3.0);
+        let arc = Segment::clothoid([6.0, 3.0], 0.0, 0.5, 0.0, std::f64::consts::PI);
+        let out = Segment::line([8.0, 5.0], std::f64::consts::FRAC_PI_2, 3.0);
+        let pieces = vec![
+            Piece::Turn {
+                at: [3.0, 3.0],
+                from: -0.5,
+                delta: 0.5,
+            },
+            Piece::Drive(Curve::new(vec![line, arc, out])),
+        ];
+        let lim = Limits::new(&layout.planner, robot);
+        sample_pieces(&pieces, [3.0, 3.0], -0.5, &lim, robot.cg_offset, DT).0
+    }
+
+    /// Index of the first sample whose ω differs from the previous one by more than `dw`.
+    fn first_omega_step(s: &[RefSample], dw: f64) -> Option<usize> {
+        (1..s.len()).find(|&k| (s[k].vel[2] - s[k - 1].vel[2]).abs() > dw)
+    }
+
+    /// Adds `dw` to ω on samples `range`, moving Pc's velocity with it (each sample stays
+    /// consistent with the nonholonomic constraint).
+    fn add_omega(s: &mut [RefSample], range: std::ops::Range<usize>, dw: f64, d: f64) {
+        for r in &mut s[range] {
+            let (sn, cs) = r.pose[2].sin_cos();
+            r.vel[0] -= d * dw * sn;
+            r.vel[1] += d * dw * cs;
+            r.vel[2] += dw;
+        }
+    }
+
+    #[test]
+    fn curvature_steps_taken_at_speed_pass() {
+        let (layout, robot) = (open_layout(), WmrParams::default());
+        let s = g1_reference(&robot, &layout);
+        // ω steps by κ v at the arc's ends, at speed.
+        let k = first_omega_step(&s, 0.05).expect("the arc's entry steps ω");
+        assert!(s[k].vel[2] > 0.2, "{:?}", s[k]);
+        validate(&s, &layout, &robot).unwrap();
+    }
+
+    #[test]
+    fn an_omega_step_in_a_turn_in_place_is_refused() {
+        let (layout, robot) = (open_layout(), WmrParams::default());
+        let mut s = g1_reference(&robot, &layout);
+        // Mid-turn (the turn of 0.5 rad lasts about 2.2 s).
+        add_omega(&mut s, 500..700, 0.05, robot.cg_offset);
+        let e = validate(&s, &layout, &robot).unwrap_err();
+        assert_eq!(e.index, 500, "{e}");
+        assert!(e.what.contains("do not integrate"), "{e}");
+    }
+
+    #[test]
+    fn a_speed_step_while_driving_is_refused() {
+        let (layout, robot) = (open_layout(), WmrParams::default());
+        let mut s = g1_reference(&robot, &layout);
+        // On the first line, at speed: the arc's ω steps are allowed, a step of v is not.
+        let k = first_omega_step(&s, 0.05).unwrap() - 1000;
+        for r in &mut s[k..k + 100] {
+            let (sn, cs) = r.pose[2].sin_cos();
+            r.vel[0] -= 0.01 * cs;
+            r.vel[1] -= 0.01 * sn;
+        }
+        let e = validate(&s, &layout, &robot).unwrap_err();
+        assert_eq!(e.index, k, "{e}");
+        assert!(e.what.contains("do not integrate"), "{e}");
+    }
+
+    #[test]
+    fn an_omega_step_while_driving_must_move_pc_with_it() {
+        let (layout, robot) = (open_layout(), WmrParams::default());
+        let mut s = g1_reference(&robot, &layout);
+        let k = first_omega_step(&s, 0.05).unwrap() - 1000;
+        // ω steps but Pc's velocity does not: P0 would slip sideways.
+        for r in &mut s[k..k + 100] {
+            r.vel[2] += 0.05;
+        }
+        let e = validate(&s, &layout, &robot).unwrap_err();
+        assert_eq!(e.index, k, "{e}");
+        assert!(e.what.contains("lateral velocity"), "{e}");
+    }
 }

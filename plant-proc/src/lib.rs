@@ -1,11 +1,16 @@
 //! The simulated robot: the reduced wheel-coordinate model
 //! `M̄ θ̈ + V̄(θ̇) = τ_motor + τ_dist` (paper eq. 9, `model.md`), integrated with
 //! fixed-step RK4, with the motor model `τ_motor = β τ_cmd` (β = Kt/Ktn) and the paper's
-//! disturbances. Pure and deterministic: no clocks, no I/O.
+//! disturbances, and a holding brake on each wheel. Pure and deterministic: no clocks,
+//! no I/O.
+//!
+//! [`safety`] holds the driver-side command watchdog (timeout → braking → holding →
+//! recovery) that decides the torque and the brake a driver applies.
 
 #![warn(missing_docs)]
 
 pub mod disturbance;
+pub mod safety;
 
 pub use disturbance::{Disturbance, DisturbancePreset, DisturbanceTerm};
 
@@ -31,6 +36,17 @@ pub struct Plant {
     current: [f64; 2],
     cmd_seq: u64,
     seq: u64,
+    brake: HoldingBrake,
+}
+
+/// The holding brake: one friction brake per wheel, applied or released as a pair.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct HoldingBrake {
+    engaged: bool,
+    /// Largest torque each wheel's brake can resist (N m).
+    capacity: f64,
+    /// Brake torque of the last sub-step `[right, left]` (N m).
+    torque: [f64; 2],
 }
 
 impl Plant {
@@ -56,6 +72,11 @@ impl Plant {
             current: [0.0; 2],
             cmd_seq: NO_COMMAND,
             seq: 0,
+            brake: HoldingBrake {
+                engaged: false,
+                capacity: params.torque_max,
+                torque: [0.0; 2],
+            },
         }
     }
 
@@ -106,6 +127,52 @@ impl Plant {
         self.cmd_seq = seq;
     }
 
+    /// Applies (`true`) or releases (`false`) the holding brake from the next
+    /// [`advance`](Self::advance) on; the plant starts with it released.
+    ///
+    /// The brake is a friction brake on each wheel with capacity
+    /// [`brake_capacity`](Self::brake_capacity) (τ_max by default). A wheel at rest
+    /// (θ̇ = 0 exactly) stays at rest, θ̇ = θ̈ = 0, while the brake torque needed to hold
+    /// it, `V̄ − τ_motor − τ_dist` (with the other wheel's motion), stays within the
+    /// capacity; past it the wheel slips, the brake pulling against the slip with its
+    /// full capacity. A moving wheel is braked by kinetic friction, `−capacity·sign θ̇`,
+    /// until its speed crosses zero, where it sticks. The brake only dissipates energy.
+    /// With the paper's disturbances (≤ 11 N m per wheel) and the motor idle, the default
+    /// capacity holds a stopped robot exactly: its pose does not change.
+    ///
+    /// Released, the dynamics are exactly (bit for bit) those without a brake.
+    pub fn set_holding_brake(&mut self, engaged: bool) {
+        self.brake.engaged = engaged;
+        if !engaged {
+            self.brake.torque = [0.0; 2];
+        }
+    }
+
+    /// Whether the holding brake is applied.
+    pub fn holding_brake(&self) -> bool {
+        self.brake.engaged
+    }
+
+    /// Sets the torque each wheel's holding brake can resist (N m, ≥ 0; τ_max by default).
+    pub fn set_brake_capacity(&mut self, capacity: f64) {
+        self.brake.capacity = if capacity.is_finite() {
+            capacity.max(0.0)
+        } else {
+            0.0
+        };
+    }
+
+    /// The torque each wheel's holding brake can resist (N m).
+    pub fn brake_capacity(&self) -> f64 {
+        self.brake.capacity
+    }
+
+    /// Torque the holding brake exerted at the start of the last sub-step `[right, left]`
+    /// (N m; zero while released).
+    pub fn brake_torque(&self) -> [f64; 2] {
+        self.brake.torque
+    }
+
     /// Holds the commanded torque `tau_cmd` `[right, left]` (N m) from the current time
     /// up to `t_end` (s) and integrates with RK4 in `substeps` equal sub-steps; the
     /// time afterwards is exactly `t_end`. A `t_end` not after the current time only
@@ -131,8 +198,14 @@ impl Plant {
         }
         let t0 = self.t;
         let h = (t_end - t0) / f64::from(self.substeps);
-        for i in 0..self.substeps {
-            self.state = self.rk4(self.state, t0 + f64::from(i) * h, h, motor);
+        if self.brake.engaged {
+            for i in 0..self.substeps {
+                self.braked_substep(t0 + f64::from(i) * h, h, motor);
+            }
+        } else {
+            for i in 0..self.substeps {
+                self.state = self.rk4(self.state, t0 + f64::from(i) * h, h, motor);
+            }
         }
         self.t = t_end;
         self.seq += 1;
@@ -168,6 +241,100 @@ impl Plant {
         out
     }
 
+    /// Wheel accelerations and brake torques with the brake applied, for wheels whose
+    /// `stuck` flag is set held at rest and the others under the friction torque
+    /// `friction` (N m). `external` is motor plus disturbance torque.
+    fn braked_accel(
+        &self,
+        wheel: [f64; 2],
+        omega: f64,
+        external: [f64; 2],
+        stuck: [bool; 2],
+        friction: [f64; 2],
+    ) -> ([f64; 2], [f64; 2]) {
+        let vbar = self.model.vbar(wheel, omega);
+        let tot = [external[0] + friction[0], external[1] + friction[1]];
+        let m = &self.model.mbar;
+        match stuck {
+            // M̄·0 + V̄ = τ + τ_brake.
+            [true, true] => ([0.0; 2], [vbar[0] - tot[0], vbar[1] - tot[1]]),
+            [false, false] => (self.model.wheel_accel(wheel, omega, tot), friction),
+            _ => {
+                // One wheel j held (θ̈_j = 0): the free wheel i sees only its own inertia,
+                // the held one's brake takes the coupling.
+                let (i, j) = if stuck[0] { (1, 0) } else { (0, 1) };
+                let mut acc = [0.0; 2];
+                acc[i] = (tot[i] - vbar[i]) / m[(i, i)];
+                let mut brake = friction;
+                brake[j] = m[(j, i)] * acc[i] + vbar[j] - tot[j];
+                (acc, brake)
+            }
+        }
+    }
+
+    /// One sub-step with the holding brake applied (see
+    /// [`set_holding_brake`](Self::set_holding_brake)). Stick or slip is decided at the
+    /// start of the sub-step and held over it; a free wheel whose speed crosses zero
+    /// sticks at its end.
+    fn braked_substep(&mut self, t: f64, h: f64, motor: [f64; 2]) {
+        let cap = self.brake.capacity;
+        let dist = self.disturbance.torque(t);
+        let external = [motor[0] + dist[0], motor[1] + dist[1]];
+        let wheel = [self.state[5], self.state[6]];
+        let mut stuck = [wheel[0] == 0.0, wheel[1] == 0.0];
+        // Direction of each free wheel's motion over the sub-step; friction opposes it.
+        let mut dir = [0.0; 2];
+        let mut friction = [0.0; 2];
+        for i in 0..2 {
+            if !stuck[i] {
+                dir[i] = wheel[i].signum();
+                friction[i] = -cap * dir[i];
+            }
+        }
+        // A held wheel whose holding torque exceeds the capacity breaks free (pulled back
+        // by the full capacity); freeing one changes the other's holding torque, so look
+        // twice.
+        let (_, omega) = model::body_from_wheels(&self.params, wheel);
+        for _ in 0..2 {
+            let (_, brake) = self.braked_accel(wheel, omega, external, stuck, friction);
+            let mut changed = false;
+            for i in 0..2 {
+                if stuck[i] && brake[i].abs() > cap {
+                    stuck[i] = false;
+                    dir[i] = -brake[i].signum();
+                    friction[i] = -cap * dir[i];
+                    changed = true;
+                }
+            }
+            if !changed {
+                break;
+            }
+        }
+        let (_, brake) = self.braked_accel(wheel, omega, external, stuck, friction);
+        self.brake.torque = brake;
+        if stuck == [true, true] {
+            // Held exactly: nothing moves.
+            return;
+        }
+        let f = |y: &State, ts: f64| -> State {
+            let w = [y[5], y[6]];
+            let (v, om) = model::body_from_wheels(&self.params, w);
+            let d = self.disturbance.torque(ts);
+            let ext = [motor[0] + d[0], motor[1] + d[1]];
+            let (acc, _) = self.braked_accel(w, om, ext, stuck, friction);
+            let (s, c) = y[2].sin_cos();
+            [v * c, v * s, om, w[0], w[1], acc[0], acc[1]]
+        };
+        let mut out = rk4_step(&self.state, t, h, f);
+        for i in 0..2 {
+            // The motion runs against the friction; reaching zero speed, the wheel sticks.
+            if !stuck[i] && out[5 + i] * dir[i] <= 0.0 {
+                out[5 + i] = 0.0;
+            }
+        }
+        self.state = out;
+    }
+
     /// What a real motor driver could report now.
     pub fn driver_state(&self, stamp_ns: u64) -> DriverState {
         DriverState {
@@ -201,9 +368,30 @@ impl Plant {
     }
 }
 
+/// One classical RK4 step of `ẏ = f(y, t)` from `(y, t)` over `h`.
+fn rk4_step(y: &State, t: f64, h: f64, f: impl Fn(&State, f64) -> State) -> State {
+    let add = |a: &State, k: &State, c: f64| -> State {
+        let mut out = *a;
+        for i in 0..7 {
+            out[i] += c * k[i];
+        }
+        out
+    };
+    let k1 = f(y, t);
+    let k2 = f(&add(y, &k1, h / 2.0), t + h / 2.0);
+    let k3 = f(&add(y, &k2, h / 2.0), t + h / 2.0);
+    let k4 = f(&add(y, &k3, h), t + h);
+    let mut out = *y;
+    for i in 0..7 {
+        out[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+    use shared_types::model::Derived;
 
     fn plant(v: f64, omega: f64) -> Plant {
         Plant::new(
@@ -280,5 +468,123 @@ mod tests {
         let t = p.truth(0);
         assert!((t.body_velocity[0] - 0.3).abs() < 1e-12);
         assert!((t.body_velocity[1] - 0.1).abs() < 1e-12);
+    }
+
+    /// Every number the plant exposes, as bits.
+    fn bits(p: &Plant) -> Vec<u64> {
+        p.pose_p0()
+            .iter()
+            .chain(&p.wheel_angles())
+            .chain(&p.wheel_rates())
+            .chain(&p.motor_torque())
+            .chain(&[p.time()])
+            .map(|x| x.to_bits())
+            .collect()
+    }
+
+    #[test]
+    fn a_released_brake_leaves_the_dynamics_bit_for_bit_unchanged() {
+        let make = || {
+            Plant::new(
+                WmrParams::default(),
+                2,
+                Disturbance::new(DisturbancePreset::Both, []),
+                [0.3, -0.2, 0.4],
+                0.5,
+                0.2,
+            )
+        };
+        let (mut a, mut b) = (make(), make());
+        for k in 1..=3000 {
+            let tau = [
+                (k as f64 * 0.01).sin() * 8.0,
+                (k as f64 * 0.007).cos() * 5.0,
+            ];
+            b.set_holding_brake(false);
+            a.advance(tau, k as f64 * 0.001);
+            b.advance(tau, k as f64 * 0.001);
+            assert_eq!(bits(&a), bits(&b), "step {k}");
+        }
+        assert!(!b.holding_brake());
+        assert_eq!(b.brake_torque(), [0.0; 2]);
+    }
+
+    #[test]
+    fn the_holding_brake_holds_a_stopped_robot_exactly_against_torques_within_its_capacity() {
+        // The paper's step and harmonic (up to 11 N m on a wheel) plus 3 N m of motor
+        // torque, across the step at 35 s; the capacity is τ_max = 20 N m.
+        let mut p = Plant::new(
+            WmrParams::default(),
+            2,
+            Disturbance::new(DisturbancePreset::Both, []),
+            [1.0, 2.0, 0.5],
+            0.0,
+            0.0,
+        );
+        assert_eq!(p.brake_capacity(), 20.0);
+        p.set_holding_brake(true);
+        let before = (p.pose_p0(), p.wheel_angles());
+        let mut worst: f64 = 0.0;
+        for k in 1..=40_000 {
+            let t = k as f64 * 0.001;
+            p.advance([3.0, -3.0], t);
+            assert_eq!((p.pose_p0(), p.wheel_angles()), before, "t = {t}");
+            assert_eq!(p.wheel_rates(), [0.0; 2]);
+            worst = worst.max(p.brake_torque()[0].abs());
+        }
+        // The brake takes what the motor and the disturbance put on the wheels.
+        let d = p.disturbance.torque(40.0 - 0.0005);
+        let b = p.brake_torque();
+        assert!((b[0] + 3.0 + d[0]).abs() < 1e-12 && (b[1] - 3.0 + d[1]).abs() < 1e-12);
+        assert!(worst > 13.0 && worst <= 14.0, "{worst}");
+        assert_eq!(p.kinetic_energy(), 0.0);
+    }
+
+    #[test]
+    fn the_holding_brake_slips_past_its_capacity_and_sticks_again() {
+        let pr = WmrParams::default();
+        let mut p = plant(0.0, 0.0);
+        p.set_brake_capacity(5.0);
+        p.set_holding_brake(true);
+        // 12 N m against a 5 N m brake: the right wheel slips at (12 − 5)/M̄11 while the
+        // left one, its coupling torque well within the capacity, stays put.
+        for k in 1..=100 {
+            p.advance([12.0, 0.0], k as f64 * 0.001);
+        }
+        let m11 = Derived::new(&pr).mbar[(0, 0)];
+        let w = p.wheel_rates();
+        assert!((w[0] - 7.0 / m11 * 0.1).abs() < 1e-9, "{w:?}");
+        assert_eq!(w[1], 0.0);
+        assert_eq!(p.brake_torque()[0], -5.0);
+        // Torque off: kinetic friction stops the wheel in w/(5/M̄11) ≈ 0.14 s, and it
+        // sticks there.
+        let e0 = p.kinetic_energy();
+        for k in 101..=400 {
+            p.advance([0.0, 0.0], k as f64 * 0.001);
+            assert!(p.kinetic_energy() <= e0);
+        }
+        assert_eq!(p.wheel_rates(), [0.0; 2]);
+        let held = p.pose_p0();
+        p.advance([4.0, -4.0], 0.5);
+        assert_eq!(p.pose_p0(), held);
+    }
+
+    #[test]
+    fn engaging_the_brake_on_a_moving_robot_stops_it_by_friction() {
+        let mut p = plant(0.5, 0.3);
+        p.set_holding_brake(true);
+        let mut e = p.kinetic_energy();
+        for k in 1..=200 {
+            p.advance([0.0, 0.0], k as f64 * 0.001);
+            let e1 = p.kinetic_energy();
+            assert!(e1 <= e, "energy rose at step {k}: {e} → {e1}");
+            e = e1;
+        }
+        // 20 N m on ≈ 0.36 kg m² stops ≈ 3.8 rad/s in ≈ 0.07 s.
+        assert_eq!(p.wheel_rates(), [0.0; 2]);
+        // Released, it is free again.
+        p.set_holding_brake(false);
+        p.advance([1.0, 1.0], 0.3);
+        assert!(p.wheel_rates().iter().all(|&w| w > 0.0));
     }
 }

@@ -4,16 +4,18 @@
 //! the ground truth just before the sensor's tick. Lockstep: each command steps the
 //! plant by one period and the next report goes out at once.
 
+use plant_proc::safety::{self, CommandWatch, Phase, WatchConfig, WatchInput, WatchOutput};
 use plant_proc::{Disturbance, DisturbancePreset, DisturbanceTerm, Plant};
 use serde_json::json;
 use shared_types::ipc::{Receiver, Sender};
 use shared_types::latency::LatencyHistogram;
 use shared_types::messages::*;
 use shared_types::metrics::{CommandDigest, MetricsAccumulator};
+use shared_types::plans::{ActivePlan, PlanFollower, Switch};
 use shared_types::process::{self, ProcArgs};
 use shared_types::rt;
+use shared_types::time::Nanos;
 use shared_types::time::monotonic_now;
-use shared_types::trajectory::Trajectory;
 use std::process::ExitCode;
 use std::time::Duration;
 
@@ -33,6 +35,12 @@ pub struct Cli {
     /// How long before each sensor tick the state is published (µs).
     #[arg(long, default_value_t = 100, value_parser = clap::value_parser!(u64).range(0..=500))]
     lead_us: u64,
+    /// Brake on its own when no valid command comes for this long (ms).
+    #[arg(long, default_value_t = 20, value_parser = clap::value_parser!(u64).range(1..=10_000))]
+    command_timeout_ms: u64,
+    /// Deceleration of its own braking at the wheel rim (m/s²).
+    #[arg(long, default_value_t = safety::DEFAULT_BRAKE_DECEL)]
+    brake_decel: f64,
 }
 
 fn preset(name: &str) -> DisturbancePreset {
@@ -51,11 +59,28 @@ struct Ports {
     commands: Receiver<TorqueCommand>,
     reports: Sender<DriverState>,
     truth: Sender<PlantTruth>,
+    run_control: Receiver<RunControl>,
+    estop: Receiver<EStop>,
 }
 
-struct Run<'a> {
+/// How many safety transitions the report lists.
+const TRANSITIONS: usize = 64;
+
+struct Run {
     plant: Plant,
-    trajectory: &'a Trajectory,
+    /// The driver's command watchdog: it brakes and holds on its own.
+    watch: CommandWatch,
+    estop: bool,
+    /// `(t, from, to, cause)` of the watch's transitions (capacity fixed up front).
+    transitions: Vec<(f64, u32, u32, u32)>,
+    transitions_seen: u64,
+    /// The plan the metrics compare with; it follows the controller's plan changes.
+    plan: Box<ActivePlan>,
+    follower: PlanFollower,
+    plans_adopted: u64,
+    plans_late: u64,
+    /// The launcher ordered the brake: the metrics cover the tracking only.
+    braking: bool,
     metrics: MetricsAccumulator,
     digest: CommandDigest,
     e2e: LatencyHistogram,
@@ -70,7 +95,37 @@ struct Run<'a> {
     first_misses: Vec<u64>,
 }
 
-impl Run<'_> {
+impl Run {
+    /// Runs the watch at monotonic time `now` (with a command that just arrived) and
+    /// applies what it says; returns the torque to hold until the next step.
+    fn watch(&mut self, now: u64, epoch: u64, command: Option<TorqueCommand>) -> [f64; 2] {
+        let out: WatchOutput = self.watch.step(WatchInput {
+            now: Nanos(now),
+            command,
+            wheel_speed: self.plant.wheel_rates(),
+            estop: self.estop,
+        });
+        self.plant.set_holding_brake(out.brake);
+        if out.transitions > self.transitions_seen {
+            self.transitions_seen = out.transitions;
+            if let Some(tr) = out.last_transition
+                && self.transitions.len() < TRANSITIONS
+            {
+                let t = tr.at.0.saturating_sub(epoch) as f64 * 1e-9;
+                self.transitions
+                    .push((t, tr.from.code(), tr.to.code(), tr.cause.code()));
+            }
+        }
+        out.torque
+    }
+
+    /// Reads the e-stop topic (shared memory only).
+    fn read_estop(&mut self, ports: &Ports) {
+        if let Ok((Some(e), _)) = ports.estop.receive_latest() {
+            self.estop = e.state == ESTOP_ENGAGED;
+        }
+    }
+
     /// Publishes the state at tick j (stamped `stamp`) and adds it to the metrics while
     /// the run is tracking.
     fn publish(&mut self, ports: &Ports, j: u64, stamp: u64) -> Result<(), String> {
@@ -78,16 +133,25 @@ impl Run<'_> {
         let truth = self.plant.truth(stamp);
         ports.reports.send(report).map_err(|e| e.to_string())?;
         let _ = ports.truth.publish(truth);
+        if let Ok((Some(rc), _)) = ports.run_control.receive_latest() {
+            self.braking |= rc.state == RUN_BRAKE;
+        }
         self.track(j);
         Ok(())
     }
 
     /// Adds the state at tick j to the metrics while the run is tracking.
     fn track(&mut self, j: u64) {
-        if self.cycles == 0 || j < self.cycles {
+        if !self.braking && (self.cycles == 0 || j < self.cycles) {
             let t = j as f64 * self.dt;
+            // The same rule as the controller's: switch at a tick not past the join time.
+            match self.follower.poll(t, &mut self.plan) {
+                Switch::Adopted { .. } => self.plans_adopted += 1,
+                Switch::Late { .. } => self.plans_late += 1,
+                Switch::None => {}
+            }
             self.metrics
-                .add(self.trajectory.sample(t).pose, self.plant.pose_pc());
+                .add(self.plan.trajectory.sample(t).pose, self.plant.pose_pc());
             self.tracked += 1;
         }
     }
@@ -96,19 +160,28 @@ impl Run<'_> {
 pub fn run(cli: Cli) -> Result<ExitCode, String> {
     let args = &cli.common;
     process::start("plant-proc", args)?;
+    if !(cli.brake_decel.is_finite() && cli.brake_decel > 0.0) {
+        return Err(format!(
+            "--brake-decel {}: must be a finite value > 0",
+            cli.brake_decel
+        ));
+    }
     let params = process::load_params(args.params.as_deref())?;
     let stack = process::join(args, "plant")?;
     let ports = Ports {
         commands: stack.receiver().map_err(|e| e.to_string())?,
         reports: stack.sender().map_err(|e| e.to_string())?,
         truth: stack.sender().map_err(|e| e.to_string())?,
+        run_control: stack.receiver().map_err(|e| e.to_string())?,
+        estop: stack.receiver().map_err(|e| e.to_string())?,
     };
-    let run_control: Receiver<RunControl> = stack.receiver().map_err(|e| e.to_string())?;
     let plans = stack.trajectory_subscriber().map_err(|e| e.to_string())?;
-    let Some(trajectory) = process::wait_for_plan(&plans, args)? else {
+    let Some(plan) = process::wait_for_plan(&plans, args)? else {
         return Ok(ExitCode::SUCCESS);
     };
-    let (mut start, v, w) = trajectory.start_state();
+    drop(plans);
+    let follower = PlanFollower::spawn(&args.stack, "plant-plans", plan.plan_id)?;
+    let (mut start, v, w) = plan.trajectory.start_state();
     for (s, o) in start.iter_mut().zip(cli.start_offset.unwrap_or([0.0; 3])) {
         *s += o;
     }
@@ -125,12 +198,27 @@ pub fn run(cli: Cli) -> Result<ExitCode, String> {
         w,
     );
     process::announce(process::READY_LINE);
-    let Some(rc) = process::wait_for_go(&run_control, args)? else {
+    let Some(rc) = process::wait_for_go(&ports.run_control, args)? else {
         return Ok(ExitCode::SUCCESS);
     };
+    let watch_cfg = WatchConfig {
+        timeout: Nanos(cli.command_timeout_ms * 1_000_000),
+        brake_decel: cli.brake_decel,
+        ..WatchConfig::default()
+    };
+    let watch =
+        CommandWatch::new(watch_cfg, &params.robot).map_err(|e| format!("--brake-decel: {e}"))?;
     let mut run = Run {
         plant,
-        trajectory: &trajectory,
+        watch,
+        estop: false,
+        transitions: Vec::with_capacity(TRANSITIONS),
+        transitions_seen: 0,
+        plan: Box::new(plan),
+        follower,
+        plans_adopted: 0,
+        plans_late: 0,
+        braking: false,
         metrics: MetricsAccumulator::new(params.loop_.dt),
         digest: CommandDigest::default(),
         e2e: LatencyHistogram::new(),
@@ -162,6 +250,9 @@ pub fn run(cli: Cli) -> Result<ExitCode, String> {
         "first_missed_ticks": run.first_misses,
         "late_ticks": run.late_ticks,
         "out_of_order_commands": run.out_of_order,
+        "plan_id": run.plan.plan_id,
+        "plans_adopted": run.plans_adopted,
+        "plans_late": run.plans_late,
         "final": {
             "t": run.plant.time(),
             "wheel_speed": run.plant.wheel_rates(),
@@ -169,9 +260,42 @@ pub fn run(cli: Cli) -> Result<ExitCode, String> {
             "pose_pc": truth.pose_pc,
         },
         "latency_ns": {"e2e": run.e2e.summary()},
+        "safety": {
+            "state": match run.watch.state().phase() {
+                Phase::Tracking => "tracking",
+                Phase::Braking => "braking",
+                Phase::Holding => "holding",
+            },
+            "reason": run.watch.state().reason().map(|f| f.name()),
+            "command_timeout_ms": cli.command_timeout_ms,
+            "timeouts": run.watch.counters().timeouts,
+            "transitions": run.transitions.iter().map(|&(t, from, to, cause)| json!({
+                "t": t, "from": phase_name(from), "to": phase_name(to), "cause": cause_name(cause)
+            })).collect::<Vec<_>>(),
+        },
     });
     process::write_figures(args, "plant", &report, &[("e2e", &run.e2e)])?;
     result.map(|_| ExitCode::SUCCESS)
+}
+
+fn phase_name(code: u32) -> &'static str {
+    match code {
+        0 => "tracking",
+        1 => "braking",
+        _ => "holding",
+    }
+}
+
+fn cause_name(code: u32) -> &'static str {
+    match code {
+        1 => "command timeout",
+        2 => "non-finite command",
+        3 => "unknown command mode",
+        4 => "emergency stop",
+        5 => "at rest",
+        6 => "commands resumed",
+        _ => "unknown",
+    }
 }
 
 fn lockstep(run: &mut Run, ports: &Ports, spin: Duration) -> Result<(), String> {
@@ -194,8 +318,12 @@ fn lockstep(run: &mut Run, ports: &Ports, spin: Duration) -> Result<(), String> 
                 run.digest.add(cmd.torque);
             }
             run.plant.set_command_seq(cmd.seq);
+            // No clocks in lockstep: the watch runs on scenario time, one command a tick.
+            run.read_estop(ports);
+            let now = (k as f64 * run.dt * 1e9).round() as u64;
+            let torque = run.watch(now, 0, Some(cmd));
             let t_next = (k + 1) as f64 * run.dt;
-            run.plant.advance(cmd.torque, t_next);
+            run.plant.advance(torque, t_next);
             k += 1;
             if run.cycles != 0 && k >= run.cycles {
                 done = true;
@@ -242,7 +370,7 @@ fn realtime(run: &mut Run, ports: &Ports, rc: RunControl, lead_ns: u64) -> Resul
                 // The old torque acts until the new one arrives.
                 let t_arrival = arrival.saturating_sub(epoch) as f64 * 1e-9;
                 run.plant.advance(torque, t_arrival);
-                torque = cmd.torque;
+                torque = run.watch(arrival, epoch, Some(cmd));
                 last_cmd = Some(cmd.seq);
                 run.plant.set_command_seq(cmd.seq);
             }
@@ -268,6 +396,9 @@ fn realtime(run: &mut Run, ports: &Ports, rc: RunControl, lead_ns: u64) -> Resul
         }
         let t_j = j as f64 * run.dt;
         run.plant.advance(torque, t_j);
+        // The watch decides at every tick too: its timeout, braking law and rest check.
+        run.read_estop(ports);
+        torque = run.watch(epoch + j * period, epoch, None);
         run.publish(ports, j, epoch + j * period)?;
         j += 1;
     }

@@ -48,10 +48,11 @@ pub fn run(cli: Cli) -> Result<ExitCode, String> {
     let samples: Sender<SensorSample> = stack.sender().map_err(|e| e.to_string())?;
     let run_control: Receiver<RunControl> = stack.receiver().map_err(|e| e.to_string())?;
     let plans = stack.trajectory_subscriber().map_err(|e| e.to_string())?;
-    let Some(trajectory) = process::wait_for_plan(&plans, args)? else {
+    let Some(plan) = process::wait_for_plan(&plans, args)? else {
         return Ok(ExitCode::SUCCESS);
     };
-    let (mut start, _, _) = trajectory.start_state();
+    drop(plans);
+    let (mut start, _, _) = plan.trajectory.start_state();
     for (s, o) in start.iter_mut().zip(cli.start_offset.unwrap_or([0.0; 3])) {
         *s += o;
     }

@@ -60,6 +60,15 @@ impl Message for ControllerStatus {
 impl Message for RunControl {
     const TOPIC: Topic = Topic::RunControl;
 }
+impl Message for GoalRequest {
+    const TOPIC: Topic = Topic::Goal;
+}
+impl Message for PlannerStatus {
+    const TOPIC: Topic = Topic::PlannerStatus;
+}
+impl Message for EStop {
+    const TOPIC: Topic = Topic::EStop;
+}
 
 /// Settings of a topic's service. They are fixed by whoever creates the service and
 /// checked by whoever opens it, so they live here and nowhere else.
@@ -86,7 +95,27 @@ pub fn topic_settings(topic: Topic) -> TopicSettings {
             history: 1,
             buffer: 1,
             max_publishers: 1,
-            max_subscribers: 4,
+            max_subscribers: 8,
+        },
+        // Operators send goals now and then; several may be connected at once.
+        Topic::Goal => TopicSettings {
+            history: 0,
+            buffer: 8,
+            max_publishers: 4,
+            max_subscribers: 2,
+        },
+        // The newest value counts, for late joiners too.
+        Topic::EStop => TopicSettings {
+            history: 1,
+            buffer: 4,
+            max_publishers: 4,
+            max_subscribers: 16,
+        },
+        Topic::PlannerStatus => TopicSettings {
+            history: 1,
+            buffer: 8,
+            max_publishers: 1,
+            max_subscribers: 8,
         },
         Topic::RunControl => TopicSettings {
             history: 1,

@@ -12,6 +12,7 @@ pub mod messages;
 pub mod metrics;
 pub mod model;
 pub mod params;
+pub mod plans;
 pub mod process;
 pub mod rt;
 pub mod services;

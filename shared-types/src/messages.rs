@@ -129,10 +129,42 @@ pub const STATE_SAFE_STOP: u32 = 2;
 /// `ControllerStatus::state`: emergency stop latched.
 pub const STATE_ESTOP: u32 = 3;
 
+/// `ControllerStatus::reason`: no fault.
+pub const REASON_NONE: u32 = 0;
+/// `ControllerStatus::reason`: no fresh sensor sample within the watchdog's periods.
+pub const REASON_SENSOR_TIMEOUT: u32 = 1;
+/// `ControllerStatus::reason`: a sample's sequence number did not increase.
+pub const REASON_OUT_OF_ORDER: u32 = 2;
+/// `ControllerStatus::reason`: a sample held a NaN or infinite value.
+pub const REASON_NON_FINITE: u32 = 3;
+/// `ControllerStatus::reason`: a sample held a value outside its plausible range.
+pub const REASON_OUT_OF_RANGE: u32 = 4;
+/// `ControllerStatus::reason`: the emergency stop is engaged.
+pub const REASON_ESTOP: u32 = 5;
+/// `ControllerStatus::reason`: the launcher ordered the robot to brake (end of run).
+pub const REASON_RUN_BRAKE: u32 = 6;
+/// `ControllerStatus::reason`: the emergency stop was released; waiting for a new goal.
+pub const REASON_ESTOP_RELEASED: u32 = 7;
+
+/// What a `ControllerStatus::reason` code means.
+pub fn reason_text(code: u32) -> &'static str {
+    match code {
+        REASON_NONE => "no fault",
+        REASON_SENSOR_TIMEOUT => "no fresh sensor sample within the watchdog timeout",
+        REASON_OUT_OF_ORDER => "a sensor sample arrived out of order",
+        REASON_NON_FINITE => "a sensor sample held a non-finite value",
+        REASON_OUT_OF_RANGE => "a sensor sample held an out-of-range value",
+        REASON_ESTOP => "emergency stop engaged",
+        REASON_RUN_BRAKE => "the launcher ordered the robot to brake",
+        REASON_ESTOP_RELEASED => "emergency stop released; waiting for a new goal",
+        _ => "unknown reason",
+    }
+}
+
 /// Controller telemetry for monitors, recorders and other-language clients; one per cycle.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[repr(C)]
-#[type_name("WmrControllerStatusV1")]
+#[type_name("WmrControllerStatusV2")]
 pub struct ControllerStatus {
     /// The `seq` of the sensor sample of this cycle.
     pub seq: u64,
@@ -160,6 +192,10 @@ pub struct ControllerStatus {
     pub deadline_misses: u64,
     /// Sensor samples missed so far (gaps in `seq`).
     pub samples_missed: u64,
+    /// The `plan_id` of the plan the reference of this cycle comes from.
+    pub plan_id: u64,
+    /// Measured pose of Pc this cycle `[x, y, φ]` (m, m, rad).
+    pub measured: [f64; 3],
 }
 
 /// Largest plan the trajectory topic carries, in samples (1 200 s at 1 kHz).
@@ -179,14 +215,131 @@ pub struct TrajectoryPoint {
 /// `sample_count` [`TrajectoryPoint`]s.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[repr(C)]
-#[type_name("WmrTrajectoryHeaderV1")]
+#[type_name("WmrTrajectoryHeaderV2")]
 pub struct TrajectoryHeader {
-    /// Identifies the plan; a new plan has a new id.
+    /// Identifies the plan; a new plan has a larger id.
     pub plan_id: u64,
     /// Samples in the plan (≤ [`TRAJECTORY_MAX_SAMPLES`]).
     pub sample_count: u64,
     /// Monotonic time the plan was published (ns).
     pub stamp_ns: u64,
+    /// Scenario time (s) from which this plan differs from the one before: a follower
+    /// switches to it at a cycle with `t ≤ join_t` and refuses it later. 0 for the first.
+    pub join_t: f64,
+    /// The `id` of the goal this plan answers (0 for the plan of the launch).
+    pub goal_id: u64,
+}
+
+/// `GoalRequest::kind`: go to `pose`.
+pub const GOAL_POSE: u32 = 0;
+/// `GoalRequest::kind`: visit the named stations in order.
+pub const GOAL_STATIONS: u32 = 1;
+/// Most stations in one [`GoalRequest`].
+pub const GOAL_MAX_STATIONS: usize = 8;
+/// Bytes of one station name in a [`GoalRequest`] (UTF-8, NUL-padded).
+pub const GOAL_NAME_LEN: usize = 32;
+
+/// A new goal for the planner, sent while the stack runs (`wmr goal`).
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("WmrGoalRequestV1")]
+pub struct GoalRequest {
+    /// Chosen by the sender, non-zero; the planner's answer carries it.
+    pub id: u64,
+    /// Monotonic time of sending (ns).
+    pub stamp_ns: u64,
+    /// One of `GOAL_*`.
+    pub kind: u32,
+    /// Names used in `stations` (`GOAL_STATIONS`).
+    pub station_count: u32,
+    /// Goal pose of P0 `[x, y, φ]` (m, m, rad) for `GOAL_POSE`.
+    pub pose: [f64; 3],
+    /// Station names for `GOAL_STATIONS`.
+    pub stations: [[u8; GOAL_NAME_LEN]; GOAL_MAX_STATIONS],
+}
+
+/// `PlannerStatus::state`: the plan of the launch is published.
+pub const PLANNER_READY: u32 = 0;
+/// `PlannerStatus::state`: the goal was planned and its plan published.
+pub const PLANNER_ACCEPTED: u32 = 1;
+/// `PlannerStatus::state`: the goal was refused (see `reason`); the plan is unchanged.
+pub const PLANNER_REFUSED: u32 = 2;
+/// Bytes of `PlannerStatus::reason`.
+pub const PLANNER_REASON_LEN: usize = 192;
+
+/// The planner's answer to a goal (latest value: the topic keeps the last one).
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("WmrPlannerStatusV1")]
+pub struct PlannerStatus {
+    /// The goal answered (0 for the plan of the launch).
+    pub goal_id: u64,
+    /// Monotonic time of publication (ns).
+    pub stamp_ns: u64,
+    /// The plan now published.
+    pub plan_id: u64,
+    /// One of `PLANNER_*`.
+    pub state: u32,
+    /// Reserved, 0.
+    pub reserved: u32,
+    /// Scenario time the plan joins the previous one (s).
+    pub join_t: f64,
+    /// Scenario time the plan ends at rest (s).
+    pub end_t: f64,
+    /// Why a goal was refused: UTF-8, NUL-padded; empty otherwise.
+    pub reason: [u8; PLANNER_REASON_LEN],
+}
+
+impl Default for PlannerStatus {
+    fn default() -> Self {
+        Self {
+            goal_id: 0,
+            stamp_ns: 0,
+            plan_id: 0,
+            state: PLANNER_READY,
+            reserved: 0,
+            join_t: 0.0,
+            end_t: 0.0,
+            reason: [0; PLANNER_REASON_LEN],
+        }
+    }
+}
+
+/// Copies `text` into a NUL-padded field, cut at a character boundary if too long.
+pub fn put_text<const N: usize>(text: &str) -> [u8; N] {
+    let mut out = [0u8; N];
+    let mut end = text.len().min(N);
+    while !text.is_char_boundary(end) {
+        end -= 1;
+    }
+    out[..end].copy_from_slice(&text.as_bytes()[..end]);
+    out
+}
+
+/// The text of a NUL-padded field (invalid UTF-8 replaced).
+pub fn get_text(field: &[u8]) -> String {
+    let end = field.iter().position(|&b| b == 0).unwrap_or(field.len());
+    String::from_utf8_lossy(&field[..end]).into_owned()
+}
+
+/// `EStop::state`: released (normal operation).
+pub const ESTOP_RELEASED: u32 = 0;
+/// `EStop::state`: engaged: every process of the stack holds the robot in safe stop.
+pub const ESTOP_ENGAGED: u32 = 1;
+
+/// The emergency stop of a stack (latest value wins; `wmr estop`).
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("WmrEStopV1")]
+pub struct EStop {
+    /// Chosen by the sender; changes with every publication.
+    pub seq: u64,
+    /// Monotonic time of sending (ns).
+    pub stamp_ns: u64,
+    /// One of `ESTOP_*`.
+    pub state: u32,
+    /// The sender's process id.
+    pub sender_pid: u32,
 }
 
 /// `RunControl::state`: processes connect and wait.
@@ -298,11 +451,41 @@ mod tests {
                 compute_ns,
                 period_ns,
                 deadline_misses,
-                samples_missed
+                samples_missed,
+                plan_id,
+                measured
             ),
             layout!(TrajectoryPoint, v),
-            layout!(TrajectoryHeader, plan_id, sample_count, stamp_ns),
+            layout!(
+                TrajectoryHeader,
+                plan_id,
+                sample_count,
+                stamp_ns,
+                join_t,
+                goal_id
+            ),
+            layout!(
+                GoalRequest,
+                id,
+                stamp_ns,
+                kind,
+                station_count,
+                pose,
+                stations
+            ),
+            layout!(
+                PlannerStatus,
+                goal_id,
+                stamp_ns,
+                plan_id,
+                state,
+                reserved,
+                join_t,
+                end_t,
+                reason
+            ),
             layout!(RunControl, seq, epoch_ns, cycles, period_ns, state, mode),
+            layout!(EStop, seq, stamp_ns, state, sender_pid),
         ]
     }
 

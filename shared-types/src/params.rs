@@ -256,9 +256,25 @@ impl fmt::Display for ParamError {
 
 impl std::error::Error for ParamError {}
 
+/// `s` with its control characters (line breaks, tabs, terminal escapes) written as
+/// Rust escapes (`\n`, `\r`, `\u{1b}`), so input echoed into an error message cannot
+/// break its one line.
+pub fn escape_controls(s: &str) -> String {
+    let mut out = String::with_capacity(s.len());
+    for c in s.chars() {
+        if c.is_control() {
+            out.extend(c.escape_default());
+        } else {
+            out.push(c);
+        }
+    }
+    out
+}
+
 /// A TOML error as one line: the 1-based line it occurred on (when toml knows its
 /// span) and the first line of its message (toml's full message quotes the source
-/// over several lines).
+/// over several lines), with control characters escaped (toml echoes keys and values,
+/// which may hold a `\r` or an escape code).
 pub fn toml_error_parts(text: &str, e: &toml::de::Error) -> (Option<usize>, String) {
     let line = e.span().map(|span| {
         text.as_bytes()[..span.start.min(text.len())]
@@ -267,14 +283,8 @@ pub fn toml_error_parts(text: &str, e: &toml::de::Error) -> (Option<usize>, Stri
             .count()
             + 1
     });
-    let message = e
-        .message()
-        .lines()
-        .next()
-        .unwrap_or("invalid TOML")
-        .trim()
-        .to_string();
-    (line, message)
+    let message = e.message().lines().next().unwrap_or("invalid TOML").trim();
+    (line, escape_controls(message))
 }
 
 /// Largest period accepted for the control loop (s).
@@ -455,6 +465,15 @@ mod tests {
         assert!(msg.contains("line 3"), "{msg}");
         assert!(msg.contains("mass"), "{msg}");
         assert!(!msg.contains('\n'), "{msg}");
+    }
+
+    #[test]
+    fn control_characters_echoed_from_the_file_are_escaped() {
+        let msg = Params::from_toml("[robot]\n\"mass\\r\\u001b\" = 3\n")
+            .unwrap_err()
+            .to_string();
+        assert!(msg.contains("unknown field `mass\\r\\u{1b}`"), "{msg}");
+        assert!(!msg.contains(['\n', '\r', '\u{1b}']), "{msg:?}");
     }
 
     #[test]

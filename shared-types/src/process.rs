@@ -5,6 +5,7 @@
 use crate::ipc::{IpcError, Receiver, Stack, TrajectorySubscriber};
 use crate::messages::{RUN_WAIT, RunControl, TrajectoryPoint};
 use crate::params::Params;
+use crate::plans::ActivePlan;
 use crate::rt::{self, RtSettings};
 use crate::trajectory::{RefSample, Tabulated, Trajectory};
 use std::io::Write;
@@ -230,14 +231,14 @@ fn timed_out(deadline: Option<Instant>) -> bool {
 pub fn wait_for_plan(
     sub: &TrajectorySubscriber,
     args: &ProcArgs,
-) -> Result<Option<Trajectory>, String> {
+) -> Result<Option<ActivePlan>, String> {
     let deadline = args.deadline();
     loop {
         if rt::stop_requested() {
             return Ok(None);
         }
-        if let Some((_, points)) = sub.receive().map_err(|e| e.to_string())? {
-            return plan_to_trajectory(&points).map(Some);
+        if let Some((header, points)) = sub.receive().map_err(|e| e.to_string())? {
+            return plan_to_trajectory(&points).map(|tr| Some(ActivePlan::new(&header, tr)));
         }
         if timed_out(deadline) {
             return Err("no plan on the trajectory topic (is planner-proc running?)".into());

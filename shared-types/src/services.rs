@@ -18,11 +18,17 @@ pub enum Topic {
     ControllerStatus,
     /// `RunControl`, launcher → every process.
     RunControl,
+    /// `GoalRequest`, operators → planner.
+    Goal,
+    /// `PlannerStatus`, planner → operators.
+    PlannerStatus,
+    /// `EStop`, operators → every process.
+    EStop,
 }
 
 impl Topic {
     /// Every topic.
-    pub const ALL: [Topic; 7] = [
+    pub const ALL: [Topic; 10] = [
         Topic::Trajectory,
         Topic::Sensor,
         Topic::Command,
@@ -30,6 +36,9 @@ impl Topic {
         Topic::Truth,
         Topic::ControllerStatus,
         Topic::RunControl,
+        Topic::Goal,
+        Topic::PlannerStatus,
+        Topic::EStop,
     ];
 
     /// The last component of the service name.
@@ -42,6 +51,9 @@ impl Topic {
             Topic::Truth => "truth",
             Topic::ControllerStatus => "controller_status",
             Topic::RunControl => "run_control",
+            Topic::Goal => "goal",
+            Topic::PlannerStatus => "planner_status",
+            Topic::EStop => "estop",
         }
     }
 

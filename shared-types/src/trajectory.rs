@@ -294,7 +294,11 @@ pub fn parse_csv(text: &str) -> Result<Tabulated, TrajectoryError> {
             let field = field.trim();
             row[n] = field.parse::<f64>().map_err(|_| TrajectoryError {
                 line: i + 1,
-                message: format!("column '{}' is not a number: '{field}'", column_name(n)),
+                message: format!(
+                    "column '{}' is not a number: '{}'",
+                    column_name(n),
+                    crate::params::escape_controls(field)
+                ),
             })?;
             if !row[n].is_finite() {
                 return Err(TrajectoryError {
@@ -444,6 +448,12 @@ mod tests {
             (format!("{h}\n0,0,0,0,0,0,0,0,inf,0\n"), 2, "not finite"),
             (format!("{h}\n0,0,0,0,0,0,0,0,0\n"), 2, "10 columns"),
             (format!("{h}\n0,0,0,0,0,0,0,0,0,0,0\n"), 2, "more than 10"),
+            // A lone carriage return is echoed escaped: the message stays one line.
+            (
+                format!("{h}\n0,1\r2,0,0,0,0,0,0,0,0\n"),
+                2,
+                "not a number: '1\\r2'",
+            ),
         ] {
             let err = parse_csv(&text).unwrap_err();
             assert_eq!(err.line, line, "{text:?}: {err}");

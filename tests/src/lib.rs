@@ -2,6 +2,8 @@
 
 use std::path::PathBuf;
 
+pub mod stack;
+
 /// The directory cargo puts this build's binaries in (`target/debug` or `target/release`).
 pub fn bin_dir() -> PathBuf {
     let exe = std::env::current_exe().expect("test executable path");

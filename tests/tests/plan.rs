@@ -1,6 +1,10 @@
 //! `wmr plan` and layout-driven runs as a user runs them.
 
+use controller_proc::Law;
+use plant_proc::DisturbancePreset;
 use std::process::Command;
+use wmr::cli::{CommonArgs, StyleArg};
+use wmr::sim::{Scenario, simulate};
 use wmr_tests::{TempDir, bin};
 
 fn layout_path() -> String {
@@ -142,4 +146,64 @@ fn a_map_server_map_plans_like_the_equivalent_layout() {
         (lengths[0] - lengths[1]).abs() <= 2.0 * 0.05 * 6.0,
         "{lengths:?}"
     );
+}
+
+/// Peak |e_φ| (rad) of cells of `wmr table --trajectory layout:factory.toml --style S`,
+/// built the way the table builds them (`cli::scenario`, then `sim::simulate`).
+fn peak_phi_errors(style: StyleArg, cells: &[(DisturbancePreset, Law, bool)]) -> Vec<f64> {
+    let common = CommonArgs {
+        trajectory: format!("layout:{}", layout_path()),
+        style,
+        duration: None,
+        start_offset: None,
+        alpha: None,
+        params: None,
+        out: "unused".into(),
+    };
+    // Plan once: the cells differ only in law, AFC and disturbance.
+    let base = wmr::cli::scenario(&common, Law::RmacPd, false, DisturbancePreset::None)
+        .unwrap_or_else(|e| panic!("{style:?}: {e:#}"));
+    cells
+        .iter()
+        .map(|&(disturbance, law, afc)| {
+            let s = Scenario {
+                law,
+                afc,
+                disturbance,
+                ..base.clone()
+            };
+            simulate(&s, false).metrics.phi.max
+        })
+        .collect()
+}
+
+#[test]
+fn smooth_corners_give_smaller_peak_orientation_errors_than_arcs_taken_at_speed() {
+    use DisturbancePreset as D;
+    // The rows where the path, not the disturbance, sets the peak: no disturbance, and
+    // the AFC rows (AFC cancels the disturbance). Without AFC under a disturbance the
+    // disturbance's own response dominates and the styles do not order this way (the
+    // README's table): those rows are not asserted.
+    let cells = [
+        (D::None, Law::RmacPd, false),
+        (D::None, Law::RmacPd, true),
+        (D::None, Law::RmacPid, false),
+        (D::None, Law::RmacPid, true),
+        (D::Both, Law::RmacPd, true),
+        (D::Both, Law::RmacPid, true),
+    ];
+    let smooth = peak_phi_errors(StyleArg::Smooth, &cells);
+    let arcs = peak_phi_errors(StyleArg::Arcs, &cells);
+    for ((cell, s), a) in cells.iter().zip(&smooth).zip(&arcs) {
+        // The arcs' curvature steps make ω step at speed: the orientation error spikes
+        // at every arc end (measured: about 15 times the smooth peak).
+        assert!(s * 4.0 < *a, "{cell:?}: smooth {s} rad, arcs {a} rad");
+    }
+    // Why the comparison is with arcs: turning in place (the crisp style) with bounded
+    // angular acceleration is easier to track than either, so its peaks are the
+    // smallest of all three.
+    let crisp = peak_phi_errors(StyleArg::Crisp, &cells[..4]);
+    for ((cell, c), s) in cells.iter().zip(&crisp).zip(&smooth) {
+        assert!(c < s, "{cell:?}: crisp {c} rad, smooth {s} rad");
+    }
 }

@@ -6,119 +6,10 @@
 
 use serde_json::Value;
 use std::path::Path;
-use std::process::{Child, Command, Output, Stdio};
-use std::time::{Duration, Instant};
+use std::process::{Child, Command, Stdio};
+use std::time::Duration;
+use wmr_tests::stack::*;
 use wmr_tests::{TempDir, bin};
-
-/// A stack id unique to this test process and test.
-fn stack_id(name: &str) -> String {
-    format!("t{}-{name}", std::process::id() % 100_000)
-}
-
-fn wmr(args: &[&str]) -> Output {
-    Command::new(bin("wmr"))
-        .args(args)
-        .stdin(Stdio::null())
-        .output()
-        .expect("run wmr")
-}
-
-fn summary(dir: &Path) -> Value {
-    let text = std::fs::read_to_string(dir.join("summary.json"))
-        .unwrap_or_else(|e| panic!("{}: {e}", dir.join("summary.json").display()));
-    serde_json::from_str(&text).expect("summary.json parses")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
-
-/// Every iceoryx2 file of a stack (prefix `wmr_<stack>_`) in /dev/shm and iceoryx2's directories.
-fn leftovers(stack: &str) -> Vec<String> {
-    let prefix = format!("wmr_{stack}_");
-    let mut dirs = vec![std::path::PathBuf::from("/dev/shm")];
-    if let Ok(entries) = std::fs::read_dir(std::env::temp_dir()) {
-        dirs.extend(
-            entries
-                .flatten()
-                .filter(|e| e.file_name().to_string_lossy().starts_with("iceoryx2"))
-                .map(|e| e.path()),
-        );
-    }
-    let mut found = Vec::new();
-    while let Some(dir) = dirs.pop() {
-        let Ok(entries) = std::fs::read_dir(&dir) else {
-            continue;
-        };
-        for e in entries.flatten() {
-            let path = e.path();
-            if path.is_dir() {
-                dirs.push(path.clone());
-            }
-            if e.file_name().to_string_lossy().contains(&prefix) {
-                found.push(path.display().to_string());
-            }
-        }
-    }
-    found
-}
-
-/// PIDs of live (non-zombie) processes whose command line names `--stack <stack>`.
-fn stack_processes(stack: &str) -> Vec<u32> {
-    let mut pids = Vec::new();
-    let Ok(entries) = std::fs::read_dir("/proc") else {
-        return pids;
-    };
-    for e in entries.flatten() {
-        let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else {
-            continue;
-        };
-        let Ok(cmdline) = std::fs::read(e.path().join("cmdline")) else {
-            continue;
-        };
-        let args: Vec<&[u8]> = cmdline.split(|&b| b == 0).collect();
-        let named = args
-            .windows(2)
-            .any(|w| w[0] == b"--stack" && w[1] == stack.as_bytes());
-        let zombie = std::fs::read_to_string(e.path().join("stat"))
-            .ok()
-            .and_then(|s| {
-                s.rsplit(')')
-                    .next()
-                    .map(|r| r.trim_start().starts_with('Z'))
-            })
-            .unwrap_or(true);
-        if named && !zombie {
-            pids.push(pid);
-        }
-    }
-    pids
-}
-
-fn wait_until(timeout: Duration, mut cond: impl FnMut() -> bool) -> bool {
-    let start = Instant::now();
-    while start.elapsed() < timeout {
-        if cond() {
-            return true;
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    cond()
-}
-
-fn assert_clean(stack: &str) {
-    assert!(
-        wait_until(Duration::from_secs(10), || stack_processes(stack)
-            .is_empty()),
-        "processes of stack {stack} still running: {:?}",
-        stack_processes(stack)
-    );
-    let left = leftovers(stack);
-    assert!(
-        left.is_empty(),
-        "iceoryx2 resources of stack {stack} left behind: {left:?}"
-    );
-}
 
 fn run_lockstep_and_sim(stack: &str, scenario: &[&str], dir: &TempDir) -> (Value, Value) {
     let run_dir = dir.join(&format!("run-{stack}"));
@@ -301,26 +192,6 @@ fn spawn_until_stopped(stack: &str, out: &Path) -> Child {
         .stderr(Stdio::piped())
         .spawn()
         .expect("spawn wmr run")
-}
-
-/// Waits until the launcher has its four children running and a moment of the run has passed.
-fn wait_for_children(launcher: u32, stack: &str) -> Vec<u32> {
-    let ok = wait_until(Duration::from_secs(30), || {
-        stack_processes(stack)
-            .iter()
-            .filter(|&&p| p != launcher)
-            .count()
-            == 4
-    });
-    assert!(
-        ok,
-        "the stack did not come up: {:?}",
-        stack_processes(stack)
-    );
-    stack_processes(stack)
-        .into_iter()
-        .filter(|&p| p != launcher)
-        .collect()
 }
 
 #[test]

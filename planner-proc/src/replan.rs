@@ -1,0 +1,474 @@
+//! New goals while the robot moves: a plan that takes over from the current one at a
+//! hand-over time without a jump in position, velocity or heading.
+//!
+//! The hand-over is a sample of the current plan at or after the earliest time the new
+//! plan can be delivered, where P0 is at rest or driving straight (ω = 0); the new plan
+//! starts from that state of the reference, which the robot is tracking. At rest it is
+//! planned as from a start pose. Moving at speed v it first runs on straight ahead for
+//! at least the braking distance v²/(2 a_max) (so even a stop-and-turn corner can be
+//! reached), then follows the path searched from there; the speed profile starts at v.
+//! The samples before the hand-over are the current plan's, unchanged, and the whole
+//! trajectory is checked with [`validate()`](crate::validate()) like any plan.
+
+use crate::geom::Point;
+use crate::grid::Grid;
+use crate::layout::{Layout, Pose, Route};
+use crate::search::{SearchError, find_leg};
+use crate::smooth::{Piece, Style, leg_pieces};
+use crate::timing::{Limits, sample_pieces_from};
+use crate::validate::validate;
+use shared_types::{RefSample, WmrParams};
+use std::fmt;
+
+/// Hand-over candidates are this many samples apart.
+const CANDIDATE_STEP: usize = 10;
+/// Run-on lengths tried, in braking distances (plus two grid cells).
+const RUN_ON: [f64; 3] = [1.05, 2.0, 4.0];
+
+/// Why a goal could not be planned; the current plan stays.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ReplanError {
+    /// The current plan is empty or not sampled every `dt`.
+    BadCurrent(String),
+    /// The goal (or a station of the list) cannot be reached.
+    Search(SearchError),
+    /// No sample of the current plan from the earliest hand-over time on allows one.
+    NoHandover {
+        /// The earliest hand-over time asked for (s).
+        earliest: f64,
+    },
+    /// The new trajectory failed its check.
+    Invalid(String),
+}
+
+impl fmt::Display for ReplanError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            ReplanError::BadCurrent(why) => write!(f, "the current plan cannot be joined: {why}"),
+            ReplanError::Search(e) => write!(f, "{e}"),
+            ReplanError::NoHandover { earliest } => write!(
+                f,
+                "no point of the current trajectory after t = {earliest:.3} s to hand over from"
+            ),
+            ReplanError::Invalid(why) => write!(f, "the new trajectory fails its check: {why}"),
+        }
+    }
+}
+
+impl std::error::Error for ReplanError {}
+
+/// A plan taking over from the current one.
+#[derive(Debug, Clone)]
+pub struct Replan {
+    /// The whole new trajectory from t = 0: the current plan's samples before `join_t`,
+    /// the new motion from there, every `dt`.
+    pub samples: Vec<RefSample>,
+    /// Hand-over time (s): the first sample of the new motion.
+    pub join_t: f64,
+    /// When the new motion ends at rest (s).
+    pub end_t: f64,
+    /// Length of P0's new path (m).
+    pub path_length: f64,
+}
+
+/// Plans `route` for a robot standing still at P0 pose `start`, off its reference (after
+/// an emergency stop): the new trajectory holds `start` at rest until `join_t`, then
+/// moves. Planned and checked like a plan from a layout's start.
+pub fn replan_from_rest(
+    layout: &Layout,
+    robot: &WmrParams,
+    style: Style,
+    dt: f64,
+    start: Pose,
+    join_t: f64,
+    route: &Route,
+) -> Result<Replan, ReplanError> {
+    let mut from_here = layout.clone();
+    from_here.start = start;
+    from_here.route = route.clone();
+    let planned = crate::plan::plan(&from_here, robot, style, dt).map_err(|e| match e {
+        crate::plan::PlanError::Search(s) => ReplanError::Search(s),
+        other => ReplanError::Invalid(other.to_string()),
+    })?;
+    let i = ((join_t.max(0.0) / dt) - 1e-9).ceil() as usize;
+    let first = planned.samples[0];
+    let mut samples: Vec<RefSample> = (0..i)
+        .map(|k| RefSample {
+            t: k as f64 * dt,
+            ..first
+        })
+        .collect();
+    let join_t = i as f64 * dt;
+    samples.extend(planned.samples.iter().map(|m| RefSample {
+        t: join_t + m.t,
+        ..*m
+    }));
+    validate(&samples, &from_here, robot).map_err(|e| ReplanError::Invalid(e.to_string()))?;
+    Ok(Replan {
+        end_t: samples[samples.len() - 1].t,
+        samples,
+        join_t,
+        path_length: planned.path_length,
+    })
+}
+
+/// P0's state in a Pc reference sample: position, heading, forward speed, yaw rate.
+fn p0_state(s: &RefSample, d: f64) -> (Point, f64, f64, f64) {
+    let phi = s.pose[2];
+    let (sn, cs) = phi.sin_cos();
+    let p0 = [s.pose[0] - d * cs, s.pose[1] - d * sn];
+    let v = s.vel[0] * cs + s.vel[1] * sn;
+    (p0, phi, v, s.vel[2])
+}
+
+/// Plans `route` in `layout` taking over from `current` (sampled every `dt` from 0) at
+/// the first suitable sample at or after `earliest` seconds.
+pub fn replan(
+    layout: &Layout,
+    robot: &WmrParams,
+    style: Style,
+    dt: f64,
+    current: &[RefSample],
+    earliest: f64,
+    route: &Route,
+) -> Result<Replan, ReplanError> {
+    let last = current
+        .last()
+        .ok_or_else(|| ReplanError::BadCurrent("it has no samples".into()))?;
+    let expected_last = (current.len() - 1) as f64 * dt;
+    if current[0].t != 0.0 || (last.t - expected_last).abs() > 1e-6 * dt.max(1.0) {
+        return Err(ReplanError::BadCurrent(format!(
+            "it is not sampled every {dt} s from 0"
+        )));
+    }
+    let mut target_layout = layout.clone();
+    target_layout.route = route.clone();
+    let targets = target_layout.targets();
+    let grid = Grid::new(layout, robot);
+    let lim = Limits::new(&layout.planner, robot);
+    let d = robot.cg_offset;
+    // The goal must be reachable at all: check its cells once, whatever the hand-over.
+    for (name, t) in &targets {
+        let at = [t.x, t.y];
+        if grid.cell_of(at).is_none_or(|c| grid.is_blocked(c)) {
+            return Err(ReplanError::Search(SearchError::GoalBlocked {
+                name: name.clone(),
+                at,
+            }));
+        }
+    }
+    let first = ((earliest.max(0.0) / dt) - 1e-9).ceil() as usize;
+    let mut last_search_error = None;
+    let mut candidates: Vec<usize> = (first..current.len()).step_by(CANDIDATE_STEP).collect();
+    // At rest at the end, the current plan can always be continued.
+    candidates.push(first.max(current.len() - 1));
+    for i in candidates {
+        let s = current.get(i).copied().unwrap_or(RefSample {
+            t: i as f64 * dt,
+            ..*last
+        });
+        let (p0, phi, v, w) = p0_state(&s, d);
+        if w.abs() > 1e-12 || v.is_nan() || v < -1e-12 {
+            continue;
+        }
+        let v = v.max(0.0);
+        let run_ons: &[f64] = if v < 1e-9 { &[0.0] } else { &RUN_ON };
+        for &k in run_ons {
+            let run_on = if k == 0.0 {
+                0.0
+            } else {
+                k * v * v / (2.0 * lim.a_max) + 2.0 * grid.resolution()
+            };
+            match motion_from(&grid, &lim, style, p0, phi, v, run_on, &targets, d, dt) {
+                Ok((motion, length)) => {
+                    let join_t = i as f64 * dt;
+                    let mut samples = Vec::with_capacity(i + motion.len());
+                    samples.extend_from_slice(&current[..i.min(current.len())]);
+                    // Past the current plan's end the reference holds its last pose.
+                    for j in current.len()..i {
+                        samples.push(RefSample {
+                            t: j as f64 * dt,
+                            ..*last
+                        });
+                    }
+                    samples.extend(motion.iter().map(|m| RefSample {
+                        t: join_t + m.t,
+                        ..*m
+                    }));
+                    let end_t = samples[samples.len() - 1].t;
+                    validate(&samples, &target_layout, robot)
+                        .map_err(|e| ReplanError::Invalid(e.to_string()))?;
+                    return Ok(Replan {
+                        samples,
+                        join_t,
+                        end_t,
+                        path_length: length,
+                    });
+                }
+                Err(Some(e)) => last_search_error = Some(e),
+                Err(None) => {}
+            }
+        }
+    }
+    Err(match last_search_error {
+        Some(e @ (SearchError::GoalBlocked { .. } | SearchError::NoPath { .. })) => {
+            ReplanError::Search(e)
+        }
+        _ => ReplanError::NoHandover { earliest },
+    })
+}
+
+/// The motion from P0 at `p0`, heading `phi`, speed `v` through `targets`, sampled from
+/// 0. `Err(None)`: not from here (the run-on is blocked or too short); `Err(Some)`: the
+/// search failed.
+#[allow(clippy::too_many_arguments)]
+fn motion_from(
+    grid: &Grid,
+    lim: &Limits,
+    style: Style,
+    p0: Point,
+    phi: f64,
+    v: f64,
+    run_on: f64,
+    targets: &[(String, Pose)],
+    d: f64,
+    dt: f64,
+) -> Result<(Vec<RefSample>, f64), Option<SearchError>> {
+    let (sn, cs) = phi.sin_cos();
+    let q = [p0[0] + run_on * cs, p0[1] + run_on * sn];
+    if run_on > 0.0 && !(grid.point_free(q, 0.0) && grid.segment_free(p0, q, 0.0)) {
+        return Err(None);
+    }
+    let mut pieces: Vec<Piece> = Vec::new();
+    let mut from = q;
+    let mut heading = phi;
+    for (n, (name, t)) in targets.iter().enumerate() {
+        let to = [t.x, t.y];
+        let mut line = find_leg(grid, from, to, name).map_err(|e| match e {
+            SearchError::StartBlocked { .. } => None,
+            other => Some(other),
+        })?;
+        if n == 0 && run_on > 0.0 {
+            line.insert(0, p0);
+        }
+        let (leg, end) = leg_pieces(grid, &line, heading, t.phi, style);
+        heading = end;
+        pieces.extend(leg);
+        from = to;
+    }
+    if v > 0.0 && !matches!(pieces.first(), Some(Piece::Drive(_))) {
+        return Err(None);
+    }
+    let length = pieces
+        .iter()
+        .map(|p| match p {
+            Piece::Drive(c) => c.length(),
+            Piece::Turn { .. } => 0.0,
+        })
+        .sum();
+    let (samples, _) = sample_pieces_from(&pieces, p0, phi, v, lim, d, dt).map_err(|_| None)?;
+    Ok((samples, length))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::plan::plan;
+
+    const LAYOUT: &str = "[floor]\nwidth = 20.0\nheight = 12.0\n\
+        [[obstacle]]\nkind = \"rect\"\nx = 8.0\ny = 4.0\nwidth = 2.0\nheight = 4.0\n\
+        [[station]]\nname = \"dock\"\nx = 4.0\ny = 9.0\nphi = 3.14159\n\
+        [[station]]\nname = \"press\"\nx = 16.0\ny = 9.0\nphi = 0.0\n\
+        [start]\nx = 2.0\ny = 2.0\nphi = 0.0\n[goal]\nx = 17.0\ny = 2.0\nphi = 0.0\n";
+
+    fn setup(style: Style) -> (Layout, WmrParams, Vec<RefSample>) {
+        let layout = Layout::from_toml(LAYOUT).unwrap();
+        let robot = WmrParams::default();
+        let p = plan(&layout, &robot, style, 0.001).unwrap();
+        (layout, robot, p.samples)
+    }
+
+    /// Largest change between neighbouring samples of position, velocity and heading
+    /// in [from, to): what a continuous reference keeps at O(dt).
+    fn max_steps(s: &[RefSample], from: usize, to: usize) -> [f64; 3] {
+        let mut m = [0.0f64; 3];
+        for w in s[from..to].windows(2) {
+            let dp = (w[1].pose[0] - w[0].pose[0]).hypot(w[1].pose[1] - w[0].pose[1]);
+            let dv = (w[1].vel[0] - w[0].vel[0]).hypot(w[1].vel[1] - w[0].vel[1]);
+            let dphi = (w[1].pose[2] - w[0].pose[2]).abs();
+            m = [m[0].max(dp), m[1].max(dv), m[2].max(dphi)];
+        }
+        m
+    }
+
+    #[test]
+    fn goal_mid_run_hands_over_without_a_jump() {
+        for style in [Style::Smooth, Style::Crisp] {
+            let (layout, robot, current) = setup(style);
+            let station = Route::Visit(vec![1]);
+            let r = replan(&layout, &robot, style, 0.001, &current, 6.0, &station).unwrap();
+            let i = (r.join_t / 0.001).round() as usize;
+            assert!(r.join_t >= 6.0 - 1e-9, "{style:?}: join {}", r.join_t);
+            // Before the hand-over: the current plan, bit for bit.
+            assert_eq!(&r.samples[..i], &current[..i]);
+            // At the hand-over: the same pose, velocity and heading as the current plan.
+            let (a, b) = (&current[i], &r.samples[i]);
+            for k in 0..3 {
+                assert!((a.pose[k] - b.pose[k]).abs() < 1e-9, "{style:?} pose {k}");
+                assert!((a.vel[k] - b.vel[k]).abs() < 1e-9, "{style:?} vel {k}");
+            }
+            // Across the hand-over, steps stay as small as anywhere else in the plans.
+            let across = max_steps(&r.samples, i - 50, i + 50);
+            let elsewhere_cur = max_steps(&current, 0, current.len());
+            let elsewhere_new = max_steps(&r.samples, i, r.samples.len());
+            for k in 0..3 {
+                let bound = elsewhere_cur[k].max(elsewhere_new[k]) * 1.000001 + 1e-12;
+                assert!(across[k] <= bound, "{style:?} {k}: {} > {bound}", across[k]);
+            }
+            // The new plan goes to the station and stops there.
+            let end = r.samples.last().unwrap();
+            let (p0, _, v, w) = p0_state(end, robot.cg_offset);
+            assert!((p0[0] - 16.0).abs() < 1e-6 && (p0[1] - 9.0).abs() < 1e-6);
+            assert!(v.abs() < 1e-9 && w.abs() < 1e-9);
+            assert!(r.end_t > r.join_t);
+        }
+    }
+
+    #[test]
+    fn hand_over_while_driving_keeps_the_speed() {
+        let (layout, robot, current) = setup(Style::Smooth);
+        // Find a time the robot drives straight at speed, and ask for exactly it.
+        let k = (0..current.len())
+            .find(|&k| {
+                let (_, _, v, w) = p0_state(&current[k], robot.cg_offset);
+                v > 0.4 && w == 0.0
+            })
+            .expect("the plan drives straight at speed");
+        let goal = Route::Goal(Pose {
+            x: 16.0,
+            y: 9.0,
+            phi: 1.0,
+        });
+        let r = replan(
+            &layout,
+            &robot,
+            Style::Smooth,
+            0.001,
+            &current,
+            k as f64 * 0.001,
+            &goal,
+        )
+        .unwrap();
+        let i = (r.join_t / 0.001).round() as usize;
+        let (_, _, v_cur, _) = p0_state(&current[i], robot.cg_offset);
+        let (_, _, v_new, _) = p0_state(&r.samples[i + 1], robot.cg_offset);
+        assert!(v_cur > 0.3, "handed over at rest ({v_cur} m/s)");
+        assert!(
+            (v_new - v_cur).abs() < 0.3 * 0.001 * 1.01,
+            "{v_cur} → {v_new}"
+        );
+        assert!(i - k < 200, "handed over {} samples late", i - k);
+    }
+
+    #[test]
+    fn infeasible_goals_are_refused_with_the_reason() {
+        let (layout, robot, current) = setup(Style::Smooth);
+        let inside = Route::Goal(Pose {
+            x: 9.0,
+            y: 6.0,
+            phi: 0.0,
+        });
+        let e = replan(
+            &layout,
+            &robot,
+            Style::Smooth,
+            0.001,
+            &current,
+            1.0,
+            &inside,
+        )
+        .unwrap_err();
+        assert!(
+            matches!(e, ReplanError::Search(SearchError::GoalBlocked { .. })),
+            "{e}"
+        );
+        assert!(e.to_string().contains("too close to an obstacle"), "{e}");
+        let off = Route::Goal(Pose {
+            x: 30.0,
+            y: 6.0,
+            phi: 0.0,
+        });
+        assert!(replan(&layout, &robot, Style::Smooth, 0.001, &current, 1.0, &off).is_err());
+        let e = replan(&layout, &robot, Style::Smooth, 0.001, &[], 1.0, &off).unwrap_err();
+        assert!(matches!(e, ReplanError::BadCurrent(_)), "{e}");
+    }
+
+    #[test]
+    fn after_an_emergency_stop_the_plan_starts_where_the_robot_stands() {
+        let (layout, robot, _) = setup(Style::Smooth);
+        let here = Pose {
+            x: 5.0,
+            y: 2.5,
+            phi: 0.3,
+        };
+        let r = replan_from_rest(
+            &layout,
+            &robot,
+            Style::Smooth,
+            0.001,
+            here,
+            7.25,
+            &Route::Visit(vec![1]),
+        )
+        .unwrap();
+        assert!((r.join_t - 7.25).abs() < 1e-9);
+        let d = robot.cg_offset;
+        for s in &r.samples[..=7250] {
+            let (p0, phi, v, w) = p0_state(s, d);
+            assert!(
+                (p0[0] - 5.0).abs() < 1e-9
+                    && (p0[1] - 2.5).abs() < 1e-9
+                    && (phi - 0.3).abs() < 1e-9
+            );
+            assert!(v.abs() < 1e-12 && w.abs() < 1e-12);
+        }
+        let blocked = Pose {
+            x: 9.0,
+            y: 6.0,
+            phi: 0.0,
+        };
+        let e = replan_from_rest(
+            &layout,
+            &robot,
+            Style::Smooth,
+            0.001,
+            blocked,
+            1.0,
+            &Route::Visit(vec![1]),
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("start"), "{e}");
+    }
+
+    #[test]
+    fn goal_after_the_end_starts_from_rest_at_the_final_pose() {
+        let (layout, robot, current) = setup(Style::Smooth);
+        let t_end = current.last().unwrap().t;
+        let back = Route::Visit(vec![0]);
+        let r = replan(
+            &layout,
+            &robot,
+            Style::Smooth,
+            0.001,
+            &current,
+            t_end + 2.0,
+            &back,
+        )
+        .unwrap();
+        assert!((r.join_t - (t_end + 2.0)).abs() < 1e-6);
+        let i = (r.join_t / 0.001).round() as usize;
+        // Held at the last pose up to the hand-over.
+        assert_eq!(r.samples[i - 1].pose, current.last().unwrap().pose);
+        assert_eq!(r.samples[i].pose, current.last().unwrap().pose);
+    }
+}
