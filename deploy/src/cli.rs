@@ -53,6 +53,12 @@ pub enum Command {
         #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
         args: Vec<String>,
     },
+    /// Draw a run's pictures (floor plan and paths, errors, torques, latency) and write
+    /// DIR/report.md, from DIR/run.mcap, summary.json and *.hgrm (or a table's table.json).
+    Report(ReportArgs),
+    /// Feed a recording's sensor samples and plan to a fresh controller and check that it
+    /// reproduces every recorded command bit for bit: exit 0 if so, 1 at the first mismatch.
+    Replay(ReplayArgs),
 }
 
 /// The tracking law.
@@ -126,13 +132,15 @@ pub struct CommonArgs {
     #[arg(long, value_enum, default_value = "smooth")]
     pub style: StyleArg,
     /// Run length in seconds [default: the trajectory's end, 60 s for figure8 and circle].
-    #[arg(long, value_name = "SECONDS", allow_negative_numbers = true)]
+    // Hyphen values, not just negative numbers: clap's numbers have no signed exponent
+    // (-1e-9), and its error for one would not name the flag.
+    #[arg(long, value_name = "SECONDS", allow_hyphen_values = true)]
     pub duration: Option<f64>,
     /// Start pose offset from the reference's first sample (m, m, rad).
     #[arg(long, value_name = "DX,DY,DPHI", value_parser = parse_offset, allow_hyphen_values = true)]
     pub start_offset: Option<[f64; 3]>,
     /// α = IN / M̄ of the AFC, in (0, 1.9] (overrides the params file).
-    #[arg(long, value_name = "A", allow_negative_numbers = true)]
+    #[arg(long, value_name = "A", allow_hyphen_values = true)]
     pub alpha: Option<f64>,
     /// TOML file of robot, controller, loop and sensor parameters (keys in CONTRACT.md).
     #[arg(long, value_name = "FILE.toml")]
@@ -224,7 +232,12 @@ pub struct BenchArgs {
     #[arg(long, default_value = "bench", value_name = "ID")]
     pub stack: String,
     /// Length of each run (s).
-    #[arg(long, default_value_t = 10.0, value_name = "S")]
+    #[arg(
+        long,
+        default_value_t = 10.0,
+        value_name = "S",
+        allow_hyphen_values = true
+    )]
     pub duration: f64,
     /// Runs of each variant (interleaved).
     #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u32).range(1..=100))]
@@ -253,19 +266,51 @@ pub fn one_line(e: &clap::Error) -> String {
     process::one_line(e)
 }
 
+/// How messages name the settings of a scenario: as the flags, or (for `wmr run`) as
+/// the keys of the stack config a setting came from (`--config FILE: scenario.alpha`).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Sources {
+    /// The trajectory's name, before its value.
+    pub trajectory: String,
+    /// The run length's name, before its value.
+    pub duration: String,
+    /// α's name.
+    pub alpha: String,
+    /// The parameter file's name, before its path.
+    pub params: String,
+}
+
+impl Default for Sources {
+    /// The flags.
+    fn default() -> Self {
+        Self {
+            trajectory: "--trajectory".into(),
+            duration: "--duration".into(),
+            alpha: "--alpha".into(),
+            params: "--params".into(),
+        }
+    }
+}
+
 /// Reads and validates the parameters: the file (if any), then the flag overrides.
 pub fn load_params(common: &CommonArgs) -> Result<Params> {
+    load_params_from(common, &Sources::default())
+}
+
+/// [`load_params`], naming the settings as `sources` says.
+pub fn load_params_from(common: &CommonArgs, sources: &Sources) -> Result<Params> {
     let mut params = match &common.params {
         None => Params::default(),
         Some(path) => {
+            let source = format!("{} {}", sources.params, path.display());
             let text = process::read_text(path, MAX_PARAMS_BYTES)
-                .map_err(|e| anyhow::anyhow!("--params {}: {e}", path.display()))?;
-            Params::from_toml(&text).with_context(|| format!("--params {}", path.display()))?
+                .map_err(|e| anyhow::anyhow!("{source}: {e}"))?;
+            Params::from_toml(&text).context(source)?
         }
     };
     if let Some(alpha) = common.alpha {
         params.controller.alpha = alpha;
-        params.validate().context("--alpha")?;
+        params.validate().context(sources.alpha.clone())?;
     }
     Ok(params)
 }
@@ -282,16 +327,32 @@ pub fn scenario(
     afc: bool,
     disturbance: DisturbancePreset,
 ) -> Result<Scenario> {
-    let params = load_params(common)?;
-    let trajectory =
-        crate::plan_cmd::resolve_trajectory(&common.trajectory, common.style.into(), &params)?;
+    scenario_from(common, law, afc, disturbance, &Sources::default())
+}
+
+/// [`scenario`], naming the settings as `sources` says.
+pub fn scenario_from(
+    common: &CommonArgs,
+    law: Law,
+    afc: bool,
+    disturbance: DisturbancePreset,
+    sources: &Sources,
+) -> Result<Scenario> {
+    let params = load_params_from(common, sources)?;
+    let trajectory = crate::plan_cmd::resolve_trajectory_from(
+        &common.trajectory,
+        &sources.trajectory,
+        common.style.into(),
+        &params,
+    )?;
     let duration = common
         .duration
         .unwrap_or_else(|| trajectory.default_duration());
     let dt = params.loop_.dt;
     if !duration.is_finite() || duration < dt || duration > MAX_DURATION {
         bail!(
-            "--duration {duration}: out of range (expected {dt} to {MAX_DURATION} s{})",
+            "{} {duration}: out of range (expected {dt} to {MAX_DURATION} s{})",
+            sources.duration,
             if common.duration.is_none() {
                 ", the trajectory's end"
             } else {
@@ -309,6 +370,22 @@ pub fn scenario(
         start_offset: common.start_offset.unwrap_or([0.0; 3]),
         params,
     })
+}
+
+/// `wmr report`.
+#[derive(Debug, Clone, Args)]
+pub struct ReportArgs {
+    /// Run directory (of `wmr sim`, `wmr run` or `wmr table`).
+    #[arg(value_name = "DIR")]
+    pub dir: PathBuf,
+}
+
+/// `wmr replay`.
+#[derive(Debug, Clone, Args)]
+pub struct ReplayArgs {
+    /// A run's recording (DIR/run.mcap).
+    #[arg(value_name = "FILE")]
+    pub file: PathBuf,
 }
 
 #[cfg(test)]

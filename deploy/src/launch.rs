@@ -48,7 +48,7 @@ pub struct RunArgs {
     #[arg(
         long,
         value_name = "SECONDS",
-        allow_negative_numbers = true,
+        allow_hyphen_values = true,
         conflicts_with = "until_stopped"
     )]
     pub duration: Option<f64>,
@@ -74,7 +74,7 @@ pub struct RunArgs {
     #[arg(long, value_name = "DX,DY,DPHI", value_parser = cli::parse_offset, allow_hyphen_values = true)]
     pub start_offset: Option<[f64; 3]>,
     /// α = IN / M̄ of the AFC, in (0, 1.9].
-    #[arg(long, value_name = "A", allow_negative_numbers = true)]
+    #[arg(long, value_name = "A", allow_hyphen_values = true)]
     pub alpha: Option<f64>,
     /// Parameter file (TOML).
     #[arg(long, value_name = "FILE.toml")]
@@ -184,23 +184,22 @@ struct StackConfig {
     process: ProcessesSection,
 }
 
-fn load_config(path: Option<&Path>) -> Result<StackConfig> {
+/// Reads and checks the stack config; returns it with the name messages give it
+/// (`--config FILE`). Every value is checked here, even one a flag overrides, except
+/// those whose range depends on the parameters (checked in [`merge`]).
+fn load_config(path: Option<&Path>) -> Result<(StackConfig, String)> {
     let (text, source) = match path {
         None => (
             DEFAULT_CONFIG.to_string(),
             "the built-in stack config".to_string(),
         ),
         Some(p) => {
-            let meta = std::fs::metadata(p)
-                .with_context(|| format!("--config {}: cannot read", p.display()))?;
-            if meta.len() > 1 << 20 {
-                bail!("--config {}: larger than 1 MiB", p.display());
-            }
-            (
-                std::fs::read_to_string(p)
-                    .with_context(|| format!("--config {}: cannot read", p.display()))?,
-                format!("--config {}", p.display()),
-            )
+            let source = format!("--config {}", p.display());
+            // The shared reader refuses what is not a regular file (/dev/zero, a FIFO)
+            // before reading, and what is larger than the limit.
+            let text = shared_types::process::read_text(p, shared_types::process::MAX_PARAMS_BYTES)
+                .map_err(|e| anyhow::anyhow!("{source}: {e}"))?;
+            (text, source)
         }
     };
     let cfg: StackConfig = toml::from_str(&text).map_err(|e| {
@@ -209,15 +208,47 @@ fn load_config(path: Option<&Path>) -> Result<StackConfig> {
             (None, msg) => anyhow::anyhow!("{source}: {msg}"),
         }
     })?;
+    if let Some(id) = &cfg.stack.id
+        && !shared_types::services::valid_stack_id(id)
+    {
+        bail!("{source}: stack.id {id:?}: must be 1-32 characters of [A-Za-z0-9_-]");
+    }
+    if let Some(o) = cfg.scenario.start_offset
+        && !o.iter().all(|v| v.is_finite())
+    {
+        bail!("{source}: scenario.start_offset {o:?}: must be three finite numbers");
+    }
     let t = &cfg.timing;
-    let positive = |v: f64| v.is_finite() && v > 0.0;
-    let ok = positive(t.connect_timeout_s)
-        && positive(t.brake_timeout_s)
-        && positive(t.brake_decel)
-        && positive(t.until_stopped_plan_s)
-        && t.plant_lead_us <= 500;
-    if !ok {
-        bail!("{source}: [timing] values must be finite and > 0, plant_lead_us at most 500");
+    // A wait past MAX_WAIT_S overflows its deadline; NaN or a negative one never ends.
+    let max_wait = shared_types::process::MAX_WAIT_S;
+    for (key, v) in [
+        ("connect_timeout_s", t.connect_timeout_s),
+        ("brake_timeout_s", t.brake_timeout_s),
+    ] {
+        if !(v.is_finite() && v > 0.0 && v <= max_wait) {
+            bail!(
+                "{source}: timing.{key} {v:?}: out of range (expected more than 0, at most {max_wait} s)"
+            );
+        }
+    }
+    if !(t.brake_decel.is_finite() && t.brake_decel > 0.0) {
+        bail!(
+            "{source}: timing.brake_decel {:?}: must be finite and > 0 (m/s²)",
+            t.brake_decel
+        );
+    }
+    // Its upper bound, the trajectory limit, depends on dt: see merge.
+    if !(t.until_stopped_plan_s.is_finite() && t.until_stopped_plan_s > 0.0) {
+        bail!(
+            "{source}: timing.until_stopped_plan_s {:?}: out of range (expected more than 0 s)",
+            t.until_stopped_plan_s
+        );
+    }
+    if t.plant_lead_us > 500 {
+        bail!(
+            "{source}: timing.plant_lead_us {}: must be at most 500",
+            t.plant_lead_us
+        );
     }
     let sf = &cfg.safety;
     if !(1..=1000).contains(&sf.watchdog_periods) || !(1..=10_000).contains(&sf.command_timeout_ms)
@@ -233,8 +264,15 @@ fn load_config(path: Option<&Path>) -> Result<StackConfig> {
         if p.rt_priority.is_some_and(|v| !(1..=99).contains(&v)) {
             bail!("{source}: process.{name}.rt_priority must be 1-99");
         }
+        // CPU_SET would write past the CPU set (the processes refuse it too).
+        if let Some(cpu) = p.cpu.filter(|&c| c >= rt::CPU_SETSIZE) {
+            bail!(
+                "{source}: process.{name}.cpu {cpu}: must be 0-{}",
+                rt::CPU_SETSIZE - 1
+            );
+        }
     }
-    Ok(cfg)
+    Ok((cfg, source))
 }
 
 /// One child process of the stack.
@@ -281,21 +319,28 @@ struct Plan {
 }
 
 fn merge(args: &RunArgs) -> Result<Plan> {
-    let cfg = load_config(args.config.as_deref())?;
+    let (cfg, source) = load_config(args.config.as_deref())?;
     let sc = &cfg.scenario;
-    let stack = args
-        .stack
-        .clone()
-        .or(cfg.stack.id.clone())
-        .unwrap_or_else(|| "main".into());
-    if !shared_types::services::valid_stack_id(&stack) {
-        bail!("--stack {stack}: must be 1-32 characters of [A-Za-z0-9_-]");
-    }
+    // A setting from the config is named by its key there, one from a flag by the flag.
+    let key = |key: &str| format!("{source}: {key}");
+    let stack = match &args.stack {
+        Some(id) if !shared_types::services::valid_stack_id(id) => bail!(
+            "--stack {}: must be 1-32 characters of [A-Za-z0-9_-]",
+            id.escape_debug()
+        ),
+        Some(id) => id.clone(),
+        None => cfg.stack.id.clone().unwrap_or_else(|| "main".into()),
+    };
     let mode = args.mode.or(cfg.stack.mode).unwrap_or(Mode::Realtime);
     let until_stopped =
         args.until_stopped || (args.duration.is_none() && sc.until_stopped.unwrap_or(false));
     if until_stopped && mode == Mode::Lockstep {
-        bail!("--until-stopped: only in realtime mode (a lockstep run has a fixed length)");
+        let name = if args.until_stopped {
+            "--until-stopped".to_string()
+        } else {
+            key("scenario.until_stopped")
+        };
+        bail!("{name}: only in realtime mode (a lockstep run has a fixed length)");
     }
     let out = args
         .out
@@ -346,9 +391,62 @@ fn merge(args: &RunArgs) -> Result<Plan> {
         .disturbance
         .or(sc.disturbance)
         .unwrap_or(DisturbanceArg::Both);
-    let mut scenario = cli::scenario(&common, law.into(), afc, dist.into())?;
+    let defaults = cli::Sources::default();
+    let pick = |from_flag: bool, in_config: bool, flag: String, name: &str| {
+        if !from_flag && in_config {
+            key(name)
+        } else {
+            flag
+        }
+    };
+    let sources = cli::Sources {
+        trajectory: pick(
+            args.trajectory.is_some(),
+            sc.trajectory.is_some(),
+            defaults.trajectory,
+            "scenario.trajectory",
+        ),
+        duration: pick(
+            args.duration.is_some(),
+            sc.duration.is_some(),
+            defaults.duration,
+            "scenario.duration",
+        ),
+        alpha: pick(
+            args.alpha.is_some(),
+            sc.alpha.is_some(),
+            defaults.alpha,
+            "scenario.alpha",
+        ),
+        params: pick(
+            args.params.is_some(),
+            sc.params.is_some(),
+            defaults.params,
+            "scenario.params",
+        ),
+    };
+    let mut scenario = cli::scenario_from(&common, law.into(), afc, dist.into(), &sources)?;
+    // The planner publishes the whole plan as one trajectory (planner-proc refuses a
+    // longer one, but only once the stack has started).
+    let dt = scenario.params.loop_.dt;
+    let max = TRAJECTORY_MAX_SAMPLES as f64 * dt;
+    let limit =
+        format!("a trajectory holds {TRAJECTORY_MAX_SAMPLES} samples, {max} s at dt = {dt} s");
     if until_stopped {
-        scenario.duration = cfg.timing.until_stopped_plan_s;
+        let v = cfg.timing.until_stopped_plan_s;
+        if v >= max {
+            bail!(
+                "{} {v:?}: out of range (expected below {max} s: {limit})",
+                key("timing.until_stopped_plan_s")
+            );
+        }
+        scenario.duration = v;
+    } else if scenario.duration >= max {
+        bail!(
+            "{} {}: out of range for a stack (expected below {max} s: {limit})",
+            sources.duration,
+            scenario.duration
+        );
     }
     Ok(Plan {
         stack,

@@ -3,12 +3,16 @@
 
 pub mod baseline;
 pub mod bench;
+pub mod chart;
 pub mod cli;
 pub mod estop;
 pub mod goal;
 pub mod launch;
 pub mod output;
 pub mod plan_cmd;
+pub mod record;
+pub mod replay;
+pub mod report;
 pub mod sim;
 
 use anyhow::Result;
@@ -27,10 +31,26 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
                 args.afc == OnOff::On,
                 args.disturbance.into(),
             )?;
-            let result = sim::simulate(&scenario, true);
-            output::write_run(&args.common.out, &scenario, &result)?;
+            let out = &args.common.out;
+            let mut info = record::RunInfo::new(&scenario, record::RunMode::Sim, "sim", "wmr sim");
+            if let Some(file) = scenario
+                .trajectory_name
+                .strip_prefix(plan_cmd::LAYOUT_PREFIX)
+            {
+                // Planned again for its floor plan, which the report draws.
+                let source = format!("--trajectory {}", scenario.trajectory_name);
+                let style = planner_proc::Style::from(args.common.style);
+                let (layout, plan) = plan_cmd::plan_layout(file, style, &scenario.params, &source)?;
+                info.layout = Some(record::LayoutGeometry::from_plan(&layout, &plan));
+                info.style = Some(style.name().to_string());
+            }
+            output::create_out_dir(out)?;
+            let (result, _) = record::record_sim(&scenario, &info, &out.join(record::RUN_FILE))?;
+            output::write_run(out, &scenario, &result)?;
             print_result(&scenario, &result);
-            println!("wrote {}", args.common.out.join("summary.json").display());
+            println!("wrote {}", out.join("summary.json").display());
+            println!("wrote {}", out.join(record::RUN_FILE).display());
+            println!("wrote {}", report::write_report(out)?.display());
             Ok(ExitCode::SUCCESS)
         }
         Command::Table(args) => {
@@ -51,6 +71,10 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
             output::write_atomic(&args.common.out.join("table.json"), json.as_bytes())?;
             print!("{md}");
             println!("\nwrote {}", args.common.out.join("table.md").display());
+            println!(
+                "wrote {}",
+                report::write_report(&args.common.out)?.display()
+            );
             Ok(ExitCode::SUCCESS)
         }
         Command::Run(args) => launch::run(&args),
@@ -99,6 +123,11 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
             bench::bench_core(args.sim_runs);
             Ok(ExitCode::SUCCESS)
         }
+        Command::Report(args) => {
+            println!("wrote {}", report::write_report(&args.dir)?.display());
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Replay(args) => replay::run(&args.file),
     }
 }
 

@@ -3,17 +3,29 @@
 //! never sees half a file.
 
 use crate::sim::{Scenario, SimResult, write_samples_csv};
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, bail};
 use serde::Serialize;
 use serde_json::{Value, json};
 use shared_types::metrics::{PCT_DEV_DEFINITION, StateMetrics, TrackingMetrics};
 use std::path::Path;
 
-/// Writes `bytes` to `path` through a temporary file in the same directory.
+/// Writes `bytes` to `path` through a temporary file in the same directory; on failure
+/// the temporary file is removed again.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    // A directory in the way would only show at the rename, after the temporary write.
+    if path.is_dir() {
+        bail!("{}: is a directory", path.display());
+    }
     let tmp = path.with_extension("tmp-write");
-    std::fs::write(&tmp, bytes).with_context(|| format!("{}: cannot write", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("{}: cannot write", path.display()))
+    let written = std::fs::write(&tmp, bytes)
+        .with_context(|| format!("{}: cannot write", tmp.display()))
+        .and_then(|()| {
+            std::fs::rename(&tmp, path).with_context(|| format!("{}: cannot write", path.display()))
+        });
+    if written.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    written
 }
 
 /// Creates the output directory.
@@ -139,4 +151,25 @@ pub fn table_json(entries: &[TableEntry]) -> Value {
         "pct_dev_definition": PCT_DEV_DEFINITION,
         "runs": entries.iter().map(|e| summary_json(&e.scenario, &e.result)).collect::<Vec<_>>(),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_directory_in_the_way_is_refused_and_nothing_is_left_beside_it() {
+        let dir = std::env::temp_dir().join(format!("wmr-write-atomic-{}", std::process::id()));
+        let target = dir.join("traj.csv");
+        std::fs::create_dir_all(&target).unwrap();
+        let e = write_atomic(&target, b"x").unwrap_err();
+        assert!(format!("{e:#}").contains("is a directory"), "{e:#}");
+        let names: Vec<_> = std::fs::read_dir(&dir)
+            .unwrap()
+            .flatten()
+            .map(|e| e.file_name())
+            .collect();
+        assert_eq!(names, ["traj.csv"]);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }

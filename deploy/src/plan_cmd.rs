@@ -1,7 +1,7 @@
 //! Layout-driven references: `--trajectory layout:FILE`, `wmr plan`, and the floor-plan
 //! picture (the paper's Figure 4: floor, obstacles, inflated obstacles, path, stations).
 
-use anyhow::{Context, Result, anyhow};
+use anyhow::{Context, Result, anyhow, bail};
 use planner_proc::{Layout, Plan, Style};
 use shared_types::params::Params;
 use shared_types::process::{self, MAX_PARAMS_BYTES};
@@ -33,20 +33,32 @@ pub fn plan_layout(
 
 /// Resolves `--trajectory`: `layout:FILE` plans the layout, anything else as `wmr sim`.
 pub fn resolve_trajectory(name: &str, style: Style, params: &Params) -> Result<Trajectory> {
+    resolve_trajectory_from(name, "--trajectory", style, params)
+}
+
+/// [`resolve_trajectory`], naming the setting `label` (a flag or a config key) in errors.
+pub fn resolve_trajectory_from(
+    name: &str,
+    label: &str,
+    style: Style,
+    params: &Params,
+) -> Result<Trajectory> {
+    let source = format!("{label} {name}");
     match name.strip_prefix(LAYOUT_PREFIX) {
         Some(file) => {
-            let (_, planned) = plan_layout(file, style, params, &format!("--trajectory {name}"))?;
-            let tab =
-                Tabulated::new(planned.samples).map_err(|e| anyhow!("--trajectory {name}: {e}"))?;
+            let (_, planned) = plan_layout(file, style, params, &source)?;
+            let tab = Tabulated::new(planned.samples).map_err(|e| anyhow!("{source}: {e}"))?;
             Ok(Trajectory::Tabulated(tab))
         }
-        None => crate::cli::load_trajectory(name),
+        None => process::load_trajectory_as(name, label).map_err(anyhow::Error::msg),
     }
 }
 
 /// Draws the floor plan as a PNG: the floor (white), inflated obstacles (the cells the
 /// robot's centre may not enter, light red), obstacles (grey), P0's path (blue), the
 /// waypoints after string pulling (orange), stations (green) and the start (black).
+/// The error does not name `path`: the caller names the picture (it may draw to a
+/// temporary file).
 pub fn write_plot(layout: &Layout, planned: &Plan, path: &Path) -> Result<()> {
     use plotters::prelude::*;
     let (w, h) = (layout.floor.width, layout.floor.height);
@@ -123,7 +135,7 @@ pub fn write_plot(layout: &Layout, planned: &Plan, path: &Path) -> Result<()> {
         root.present()?;
         Ok(())
     };
-    draw().map_err(|e| anyhow!("{}: cannot draw: {e}", path.display()))
+    draw().map_err(|e| anyhow!("cannot draw: {e}"))
 }
 
 /// `wmr plan`: plans a layout, writes the trajectory CSV and optionally the picture.
@@ -138,16 +150,53 @@ pub fn run_plan(
         .to_str()
         .context("--layout: the path is not UTF-8")?;
     let (layout, planned) = plan_layout(file, style, params, &format!("--layout {file}"))?;
+    // A failure leaves nothing behind: the outputs are checked, the picture is drawn
+    // beside its place before the CSV is written, and renamed into place last.
+    for (flag, path) in [("--out", Some(out)), ("--plot", plot)] {
+        if let Some(p) = path.filter(|p| p.is_dir()) {
+            bail!("{flag} {}: is a directory", p.display());
+        }
+    }
+    // --out's directory is created, the picture's must exist.
+    if let Some(p) = plot
+        && let Some(dir) = p
+            .parent()
+            .filter(|d| !d.as_os_str().is_empty() && !d.is_dir())
+    {
+        bail!("--plot {}: no directory {}", p.display(), dir.display());
+    }
     let mut csv = String::with_capacity(planned.samples.len() * 120);
     shared_types::trajectory::write_csv(&planned.samples, &mut csv)
         .map_err(|e| anyhow!("--out: {e}"))?;
-    if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
-        crate::output::create_out_dir(dir)?;
+    let drawn = match plot {
+        None => None,
+        Some(p) => {
+            let name = p.file_name().context("--plot: names no file")?;
+            // The picture's format comes from the name's extension: keep it last.
+            let mut tmp_name = std::ffi::OsString::from(".tmp-write-");
+            tmp_name.push(name);
+            let tmp = p.with_file_name(tmp_name);
+            if let Err(e) = write_plot(&layout, &planned, &tmp) {
+                let _ = std::fs::remove_file(&tmp);
+                bail!("--plot {}: {e}", p.display());
+            }
+            Some((tmp, p))
+        }
+    };
+    let written = out
+        .parent()
+        .filter(|d| !d.as_os_str().is_empty())
+        .map_or(Ok(()), crate::output::create_out_dir)
+        .and_then(|()| crate::output::write_atomic(out, csv.as_bytes()))
+        .and_then(|()| match &drawn {
+            None => Ok(()),
+            Some((tmp, p)) => std::fs::rename(tmp, p)
+                .with_context(|| format!("--plot {}: cannot write", p.display())),
+        });
+    if let (Err(_), Some((tmp, _))) = (&written, &drawn) {
+        let _ = std::fs::remove_file(tmp);
     }
-    crate::output::write_atomic(out, csv.as_bytes())?;
-    if let Some(p) = plot {
-        write_plot(&layout, &planned, p)?;
-    }
+    written?;
     println!(
         "planned {file} ({}): path {:.2} m, {:.2} s, {} samples",
         style.name(),

@@ -8,6 +8,10 @@
 use controller_proc::{Controller, ControllerConfig, Law};
 use plant_proc::{Disturbance, DisturbancePreset, DisturbanceTerm, Plant};
 use sensor_proc::Sensor;
+use shared_types::messages::{
+    ControllerStatus, DriverState, MODE_TRACKING, PlantTruth, REASON_NONE, STATE_TRACKING,
+    SensorSample, TorqueCommand, TrajectoryHeader, TrajectoryPoint,
+};
 use shared_types::metrics::{CommandDigest, MetricsAccumulator, TrackingMetrics};
 use shared_types::params::Params;
 use shared_types::trajectory::Trajectory;
@@ -113,9 +117,54 @@ pub struct SimResult {
     pub rows: Vec<Row>,
 }
 
+/// What one cycle puts on the stack's topics: the messages the lockstep stack publishes
+/// for cycle k, field for field, with scenario time standing in for the monotonic clock
+/// (every stamp is `round(t_k · 1e9)` ns: the in-process cycle takes no time).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct CycleMessages {
+    /// The plant's driver report at `t_k` (what the sensor reads).
+    pub driver_state: DriverState,
+    /// The plant's ground truth at `t_k`.
+    pub truth: PlantTruth,
+    /// The sensor sample of cycle k.
+    pub sensor: SensorSample,
+    /// The controller's answer to it.
+    pub command: TorqueCommand,
+    /// The controller's telemetry of the cycle (compute time 0, period dt after the first).
+    pub status: ControllerStatus,
+}
+
+/// The plan the stack's planner publishes for this scenario: plan 1 of the launch, the
+/// reference sampled every `dt` over the run (`planner_proc::sample_trajectory`), which
+/// a follower interpolates back to the same reference at every cycle time.
+pub fn launch_plan(s: &Scenario) -> (TrajectoryHeader, Vec<TrajectoryPoint>) {
+    let samples = planner_proc::sample_trajectory(&s.trajectory, s.params.loop_.dt, s.duration);
+    let points: Vec<TrajectoryPoint> = samples
+        .iter()
+        .map(|r| TrajectoryPoint { v: r.to_row() })
+        .collect();
+    let header = TrajectoryHeader {
+        plan_id: 1,
+        sample_count: points.len() as u64,
+        stamp_ns: 0,
+        join_t: 0.0,
+        goal_id: 0,
+    };
+    (header, points)
+}
+
 /// Runs a scenario in process. With `record`, every cycle is kept in
 /// [`SimResult::rows`] (allocated once, before the loop).
 pub fn simulate(s: &Scenario, record: bool) -> SimResult {
+    simulate_observed(s, record, |_| {})
+}
+
+/// [`simulate`], handing each cycle's messages to `observe` as the cycle ends.
+pub fn simulate_observed(
+    s: &Scenario,
+    record: bool,
+    mut observe: impl FnMut(&CycleMessages),
+) -> SimResult {
     let dt = s.params.loop_.dt;
     let n = s.cycles();
     let (pose, v, w) = s.start_state();
@@ -134,6 +183,7 @@ pub fn simulate(s: &Scenario, record: bool) -> SimResult {
     let mut saturated_cycles = 0;
     let mut max_abs_torque: f64 = 0.0;
     let mut command_digest = CommandDigest::default();
+    let period_ns = (dt * 1e9).round() as u64;
     for k in 0..n {
         let t = k as f64 * dt;
         let stamp = (t * 1e9).round() as u64;
@@ -149,6 +199,36 @@ pub fn simulate(s: &Scenario, record: bool) -> SimResult {
         max_abs_torque = max_abs_torque
             .max(out.torque[0].abs())
             .max(out.torque[1].abs());
+        observe(&CycleMessages {
+            driver_state: report,
+            truth,
+            sensor: sample,
+            command: TorqueCommand {
+                seq: sample.seq,
+                sensor_stamp_ns: sample.stamp_ns,
+                sent_ns: stamp,
+                torque: out.torque,
+                mode: MODE_TRACKING,
+                reserved: 0,
+            },
+            status: ControllerStatus {
+                seq: sample.seq,
+                stamp_ns: stamp,
+                t: sample.t,
+                state: STATE_TRACKING,
+                reason: REASON_NONE,
+                reference,
+                error: out.error,
+                afc_estimate: out.afc_estimate,
+                torque: out.torque,
+                compute_ns: 0,
+                period_ns: if k == 0 { 0 } else { period_ns },
+                deadline_misses: 0,
+                samples_missed: 0,
+                plan_id: 1,
+                measured: sample.pose,
+            },
+        });
         plant.set_command_seq(sample.seq);
         plant.advance(out.torque, (k + 1) as f64 * dt);
         if record {

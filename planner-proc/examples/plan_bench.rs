@@ -187,7 +187,8 @@ fn measure(layout: &Layout, robot: &WmrParams, style: Style, runs: usize) -> Tim
             &lim,
             robot.cg_offset,
             DT,
-        );
+        )
+        .expect("the shipped layouts fit in a trajectory");
         let len: f64 = pieces
             .iter()
             .map(|p| match p {

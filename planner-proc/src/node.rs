@@ -35,10 +35,15 @@ pub struct Cli {
     #[arg(long, default_value = "smooth", value_parser = parse_style)]
     style: Style,
     /// Length of the plan (s) [default: the trajectory's end, 60 s for figure8 and circle].
-    #[arg(long, value_name = "SECONDS")]
+    #[arg(long, value_name = "SECONDS", allow_hyphen_values = true)]
     duration: Option<f64>,
     /// How far ahead of the robot a new plan takes over (s): time to plan and deliver it.
-    #[arg(long, default_value_t = 0.5, value_name = "SECONDS")]
+    #[arg(
+        long,
+        default_value_t = 0.5,
+        value_name = "SECONDS",
+        allow_hyphen_values = true
+    )]
     handover_lead: f64,
 }
 

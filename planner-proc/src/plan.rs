@@ -5,7 +5,7 @@ use crate::grid::Grid;
 use crate::layout::{Layout, Station};
 use crate::search::{SearchError, find_leg};
 use crate::smooth::{Piece, Style, leg_pieces};
-use crate::timing::{Limits, sample_pieces};
+use crate::timing::{Limits, SampleError, sample_pieces};
 use shared_types::{RefSample, WmrParams};
 use std::fmt;
 
@@ -21,6 +21,9 @@ pub enum PlanError {
     BadDt(f64),
     /// A robot dimension the planner needs is not positive and finite.
     BadRobot(&'static str),
+    /// The motion lasts longer than a trajectory may (limits so low that the robot
+    /// crawls); see [`SampleError::TooLong`].
+    TooLong(SampleError),
 }
 
 impl fmt::Display for PlanError {
@@ -34,6 +37,7 @@ impl fmt::Display for PlanError {
             PlanError::BadRobot(key) => {
                 write!(f, "robot.{key} must be positive and finite to plan")
             }
+            PlanError::TooLong(e) => write!(f, "{e}"),
         }
     }
 }
@@ -115,7 +119,8 @@ pub fn plan(layout: &Layout, robot: &WmrParams, style: Style, dt: f64) -> Result
         &lim,
         robot.cg_offset,
         dt,
-    );
+    )
+    .map_err(PlanError::TooLong)?;
     let mut path = Vec::new();
     let mut path_length = 0.0;
     for p in &pieces {
@@ -169,6 +174,17 @@ mod tests {
             .filter(|w| p0(&w[0], d).1 >= 0.1 && p0(&w[1], d).1 >= 0.1)
             .map(|w| (w[1].vel[2] - w[0].vel[2]).abs())
             .fold(0.0, f64::max)
+    }
+
+    #[test]
+    fn limits_too_low_to_arrive_within_a_trajectory_are_refused() {
+        let mut layout = Layout::from_toml(FACTORY).unwrap();
+        layout.planner.v_max = 1e-300;
+        let e = plan(&layout, &WmrParams::default(), Style::Smooth, DT).unwrap_err();
+        assert!(
+            matches!(e, PlanError::TooLong(SampleError::TooLong { .. })),
+            "{e}"
+        );
     }
 
     #[test]

@@ -15,7 +15,7 @@ use crate::grid::Grid;
 use crate::layout::{Layout, Pose, Route};
 use crate::search::{SearchError, find_leg};
 use crate::smooth::{Piece, Style, leg_pieces};
-use crate::timing::{Limits, sample_pieces_from};
+use crate::timing::{Limits, SampleError, sample_pieces_from};
 use crate::validate::validate;
 use shared_types::{RefSample, WmrParams};
 use std::fmt;
@@ -205,7 +205,8 @@ pub fn replan(
                         path_length: length,
                     });
                 }
-                Err(Some(e)) => last_search_error = Some(e),
+                Err(Some(ReplanError::Search(e))) => last_search_error = Some(e),
+                Err(Some(e)) => return Err(e),
                 Err(None) => {}
             }
         }
@@ -220,7 +221,7 @@ pub fn replan(
 
 /// The motion from P0 at `p0`, heading `phi`, speed `v` through `targets`, sampled from
 /// 0. `Err(None)`: not from here (the run-on is blocked or too short); `Err(Some)`: the
-/// search failed.
+/// search failed, or the motion is too long for a trajectory.
 #[allow(clippy::too_many_arguments)]
 fn motion_from(
     grid: &Grid,
@@ -233,7 +234,7 @@ fn motion_from(
     targets: &[(String, Pose)],
     d: f64,
     dt: f64,
-) -> Result<(Vec<RefSample>, f64), Option<SearchError>> {
+) -> Result<(Vec<RefSample>, f64), Option<ReplanError>> {
     let (sn, cs) = phi.sin_cos();
     let q = [p0[0] + run_on * cs, p0[1] + run_on * sn];
     if run_on > 0.0 && !(grid.point_free(q, 0.0) && grid.segment_free(p0, q, 0.0)) {
@@ -246,7 +247,7 @@ fn motion_from(
         let to = [t.x, t.y];
         let mut line = find_leg(grid, from, to, name).map_err(|e| match e {
             SearchError::StartBlocked { .. } => None,
-            other => Some(other),
+            other => Some(ReplanError::Search(other)),
         })?;
         if n == 0 && run_on > 0.0 {
             line.insert(0, p0);
@@ -266,7 +267,13 @@ fn motion_from(
             Piece::Turn { .. } => 0.0,
         })
         .sum();
-    let (samples, _) = sample_pieces_from(&pieces, p0, phi, v, lim, d, dt).map_err(|_| None)?;
+    let (samples, _) =
+        sample_pieces_from(&pieces, p0, phi, v, lim, d, dt).map_err(|e| match e {
+            SampleError::EntrySpeed(_) => None,
+            too_long @ SampleError::TooLong { .. } => {
+                Some(ReplanError::Invalid(too_long.to_string()))
+            }
+        })?;
     Ok((samples, length))
 }
 

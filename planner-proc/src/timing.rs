@@ -24,7 +24,9 @@
 
 use crate::layout::PlannerLimits;
 use crate::smooth::{Curve, Piece};
+use shared_types::messages::TRAJECTORY_MAX_SAMPLES;
 use shared_types::{RefSample, WmrParams};
+use std::fmt;
 
 /// Target spacing of the speed-profile nodes along a drive (m).
 pub const PROFILE_DS: f64 = 0.01;
@@ -256,10 +258,55 @@ fn pc_sample(t: f64, s: &State, d: f64) -> RefSample {
     }
 }
 
+/// Why a path could not be sampled.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum SampleError {
+    /// The first drive is too short or too curved to take the robot at its speed: the
+    /// highest entry speed it allows (m/s).
+    EntrySpeed(f64),
+    /// The motion would take `duration` s (infinite or NaN for limits that cannot move
+    /// the robot), more than the `max` s of a trajectory: [`TRAJECTORY_MAX_SAMPLES`]
+    /// samples at dt.
+    TooLong {
+        /// Duration of the motion (s).
+        duration: f64,
+        /// The longest motion that fits (s).
+        max: f64,
+    },
+}
+
+impl fmt::Display for SampleError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            SampleError::EntrySpeed(v) => write!(
+                f,
+                "the first drive cannot be entered faster than {v:.3} m/s"
+            ),
+            SampleError::TooLong { duration, max } => {
+                // A crawling limit gives some 1e300 s: printed in full that is 300 digits.
+                let d = if duration.abs() < 1e7 {
+                    format!("{duration:.1}")
+                } else {
+                    format!("{duration:.3e}")
+                };
+                write!(
+                    f,
+                    "the motion would take {d} s, longer than a trajectory holds \
+                     ({TRAJECTORY_MAX_SAMPLES} samples, {max:.1} s at this dt); check the \
+                     speed limits and the wheel radius"
+                )
+            }
+        }
+    }
+}
+
+impl std::error::Error for SampleError {}
+
 /// Samples the path `pieces`, starting at `start` (P0 position) with heading
 /// `phi_start`, every `dt` seconds from 0 until the robot is at rest at the end
 /// (the last sample at `ceil(T / dt) dt`, T the motion's duration). Returns the Pc
-/// reference (`d` = P0 → Pc offset) and T.
+/// reference (`d` = P0 → Pc offset) and T; errs if the motion needs more samples than
+/// a trajectory holds (see [`sample_pieces_from`]).
 pub fn sample_pieces(
     pieces: &[Piece],
     start: [f64; 2],
@@ -267,15 +314,17 @@ pub fn sample_pieces(
     lim: &Limits,
     d: f64,
     dt: f64,
-) -> (Vec<RefSample>, f64) {
+) -> Result<(Vec<RefSample>, f64), SampleError> {
     sample_pieces_from(pieces, start, phi_start, 0.0, lim, d, dt)
-        .unwrap_or_else(|_| unreachable!("every path can be driven from rest"))
 }
 
 /// [`sample_pieces`] for a robot already moving at `v_start` (m/s) along the first
 /// piece, which must then be a drive starting in the robot's heading with zero
 /// curvature. Errs with the highest entry speed the first drive allows if that is
-/// below `v_start` (it is too short or too curved to take the robot at that speed).
+/// below `v_start` (it is too short or too curved to take the robot at that speed),
+/// and, before a sample is taken, if the motion needs more than
+/// [`TRAJECTORY_MAX_SAMPLES`] samples (tiny limits make it last for ages; its sample
+/// count would overflow). `dt` must be positive and finite.
 pub fn sample_pieces_from(
     pieces: &[Piece],
     start: [f64; 2],
@@ -284,7 +333,7 @@ pub fn sample_pieces_from(
     lim: &Limits,
     d: f64,
     dt: f64,
-) -> Result<(Vec<RefSample>, f64), f64> {
+) -> Result<(Vec<RefSample>, f64), SampleError> {
     let mut profiles: Vec<Profile> = Vec::with_capacity(pieces.len());
     for (i, p) in pieces.iter().enumerate() {
         let v0 = if i == 0 { v_start } else { 0.0 };
@@ -292,11 +341,11 @@ pub fn sample_pieces_from(
             Piece::Drive(c) => {
                 let prof = drive_profile_from(c, lim, v0);
                 if prof.v[0] < v0 * (1.0 - 1e-9) {
-                    return Err(prof.v[0]);
+                    return Err(SampleError::EntrySpeed(prof.v[0]));
                 }
                 Profile::Drive(prof)
             }
-            Piece::Turn { .. } if v0 > 0.0 => return Err(0.0),
+            Piece::Turn { .. } if v0 > 0.0 => return Err(SampleError::EntrySpeed(0.0)),
             Piece::Turn { at, from, delta } => {
                 Profile::Turn(TurnProfile::new(*at, *from, *delta, lim))
             }
@@ -308,7 +357,16 @@ pub fn sample_pieces_from(
         starts.push(total);
         total += p.duration();
     }
-    let n = (total / dt - 1e-9).ceil().max(0.0) as usize;
+    // Checked as a float: the cast to usize saturates (or is NaN → 0) and the samples
+    // would fill the memory, or the loop below never end.
+    let steps = (total / dt - 1e-9).ceil().max(0.0);
+    if steps.is_nan() || steps >= TRAJECTORY_MAX_SAMPLES as f64 {
+        return Err(SampleError::TooLong {
+            duration: total,
+            max: (TRAJECTORY_MAX_SAMPLES - 1) as f64 * dt,
+        });
+    }
+    let n = steps as usize;
     let mut out = Vec::with_capacity(n + 1);
     let (mut piece, mut cursor) = (0usize, 0usize);
     let rest = State {
@@ -354,7 +412,8 @@ mod tests {
     #[test]
     fn long_straight_reaches_v_max_and_takes_the_trapezoid_time() {
         let c = Curve::new(vec![Segment::line([0.0, 0.0], 0.0, 10.0)]);
-        let (s, total) = sample_pieces(&[Piece::Drive(c)], [0.0, 0.0], 0.0, &limits(), 0.1, 0.001);
+        let (s, total) =
+            sample_pieces(&[Piece::Drive(c)], [0.0, 0.0], 0.0, &limits(), 0.1, 0.001).unwrap();
         // 10 m at 0.5 m/s with 0.3 m/s² ramps: 10/0.5 + 0.5/0.3 s.
         let expect = 20.0 + 0.5 / 0.3;
         assert!((total - expect).abs() < 1e-3, "{total}");
@@ -362,6 +421,50 @@ mod tests {
         assert!((vmax - 0.5).abs() < 1e-9);
         let last = s[s.len() - 1];
         assert!((last.pose[0] - 10.1).abs() < 1e-9 && last.vel[0] == 0.0);
+    }
+
+    #[test]
+    fn a_motion_longer_than_a_trajectory_is_refused_before_it_is_sampled() {
+        let line = || Curve::new(vec![Segment::line([0.0, 0.0], 0.0, 10.0)]);
+        let turn = Piece::Turn {
+            at: [0.0, 0.0],
+            from: 0.0,
+            delta: 1.0,
+        };
+        let crawl = Limits {
+            v_max: 1e-300,
+            ..limits()
+        };
+        let tiny_wheel = Limits {
+            wheel_radius: 1e-300,
+            ..limits()
+        };
+        // Speeds that underflow to 0 make the duration infinite.
+        let no_wheel = Limits {
+            wheel_radius: 1e-320,
+            ..limits()
+        };
+        for (lim, piece) in [
+            (crawl, Piece::Drive(line())),
+            (tiny_wheel, Piece::Drive(line())),
+            (tiny_wheel, turn.clone()),
+            (no_wheel, Piece::Drive(line())),
+            (no_wheel, turn),
+        ] {
+            let r = sample_pieces(&[piece], [0.0, 0.0], 0.0, &lim, 0.1, 0.001);
+            assert!(matches!(r, Err(SampleError::TooLong { .. })), "{r:?}");
+        }
+        // The limit is a sample count: 21.7 s fits at 1 kHz, not at 100 kHz.
+        let r = sample_pieces(&[Piece::Drive(line())], [0.0; 2], 0.0, &limits(), 0.1, 1e-5);
+        let Err(SampleError::TooLong { duration, max }) = r else {
+            panic!("{r:?}")
+        };
+        assert!((duration - (20.0 + 0.5 / 0.3)).abs() < 1e-3 && (max - 12.0).abs() < 1e-4);
+        assert!(
+            r.unwrap_err()
+                .to_string()
+                .contains("longer than a trajectory holds")
+        );
     }
 
     #[test]
@@ -382,7 +485,7 @@ mod tests {
             Piece::Drive(Curve::new(segs)),
         ];
         let dt = 0.001;
-        let (s, _) = sample_pieces(&pieces, [0.0, 0.0], 1.0, &limits(), 0.1, dt);
+        let (s, _) = sample_pieces(&pieces, [0.0, 0.0], 1.0, &limits(), 0.1, dt).unwrap();
         for k in (1..s.len() - 1).step_by(97) {
             for i in 0..3 {
                 // Accelerations are piecewise continuous; skip samples next to a jump.

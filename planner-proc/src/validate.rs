@@ -310,7 +310,9 @@ mod tests {
             Piece::Drive(Curve::new(vec![line, arc, out])),
         ];
         let lim = Limits::new(&layout.planner, robot);
-        sample_pieces(&pieces, [3.0, 3.0], -0.5, &lim, robot.cg_offset, DT).0
+        sample_pieces(&pieces, [3.0, 3.0], -0.5, &lim, robot.cg_offset, DT)
+            .unwrap()
+            .0
     }
 
     /// Index of the first sample whose ω differs from the previous one by more than `dw`.

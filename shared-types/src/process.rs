@@ -16,6 +16,12 @@ use std::time::{Duration, Instant};
 pub const READY_LINE: &str = "ready";
 /// The line the plant prints when a lockstep run has completed its cycles.
 pub const DONE_LINE: &str = "done";
+/// Longest wait a stack config may set (s): `[timing] connect_timeout_s` and
+/// `brake_timeout_s`.
+pub const MAX_WAIT_S: f64 = 3600.0;
+/// Longest `--connect-timeout` (s): [`MAX_WAIT_S`] and the margin the launcher gives
+/// its processes over its own wait.
+pub const MAX_CONNECT_TIMEOUT_S: f64 = MAX_WAIT_S + 60.0;
 
 /// Options every process of the stack takes.
 #[derive(Debug, Clone, clap::Args)]
@@ -30,24 +36,62 @@ pub struct ProcArgs {
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
     /// SCHED_FIFO priority 1-99 (refusal is logged and ignored).
-    #[arg(long, value_name = "PRIO", value_parser = clap::value_parser!(u8).range(1..=99))]
+    #[arg(
+        long,
+        value_name = "PRIO",
+        value_parser = clap::value_parser!(u8).range(1..=99),
+        allow_negative_numbers = true
+    )]
     pub rt_priority: Option<u8>,
     /// Lock memory with mlockall (refusal is logged and ignored).
     #[arg(long)]
     pub mlockall: bool,
-    /// Pin to this CPU (refusal is logged and ignored).
-    #[arg(long, value_name = "N")]
+    /// Pin to this CPU, 0-1023 (refusal is logged and ignored).
+    #[arg(
+        long,
+        value_name = "N",
+        value_parser = clap::builder::RangedI64ValueParser::<usize>::new()
+            .range(0..=rt::CPU_SETSIZE as i64 - 1),
+        allow_negative_numbers = true
+    )]
     pub cpu: Option<usize>,
     /// Stop when this parent process dies (set by the launcher to its own PID).
-    #[arg(long, hide = true, value_name = "PID")]
+    #[arg(long, hide = true, value_name = "PID", allow_negative_numbers = true)]
     pub parent_pid: Option<i32>,
     /// Poll this long (yielding) before blocking on each input (µs); for lockstep runs,
     /// where the next input comes within microseconds. 0 = always block.
-    #[arg(long, default_value_t = 0, value_name = "US", value_parser = clap::value_parser!(u64).range(0..=1000))]
+    #[arg(
+        long,
+        default_value_t = 0,
+        value_name = "US",
+        value_parser = clap::value_parser!(u64).range(0..=1000),
+        allow_negative_numbers = true
+    )]
     pub spin_us: u64,
-    /// Give up if the plan or the launcher's go has not come within this many seconds (0 = wait forever).
-    #[arg(long, default_value_t = 30.0, value_name = "SECONDS")]
+    /// Give up if the plan or the launcher's go has not come within this many seconds,
+    /// at most 3660 (0 = wait forever).
+    #[arg(
+        long,
+        default_value_t = 30.0,
+        value_name = "SECONDS",
+        value_parser = parse_connect_timeout,
+        allow_hyphen_values = true
+    )]
     pub connect_timeout: f64,
+}
+
+/// `--connect-timeout`: 0 to [`MAX_CONNECT_TIMEOUT_S`] s. NaN or a negative wait would
+/// never end, and a huge one overflows the deadline.
+fn parse_connect_timeout(s: &str) -> Result<f64, String> {
+    let v: f64 = s.trim().parse().map_err(|e| format!("{e}"))?;
+    if v.is_finite() && (0.0..=MAX_CONNECT_TIMEOUT_S).contains(&v) {
+        Ok(v)
+    } else {
+        Err(format!(
+            "{} is out of range (expected 0 to {MAX_CONNECT_TIMEOUT_S} s, 0 = wait forever)",
+            s.trim()
+        ))
+    }
 }
 
 impl ProcArgs {
@@ -105,7 +149,9 @@ pub fn one_line(e: &clap::Error) -> String {
         .unwrap_or("invalid arguments")
         .trim_start_matches("error: ")
         .to_string();
-    if let Some(ContextValue::Strings(values)) = e.get(ContextKind::ValidValue) {
+    if let Some(ContextValue::Strings(values)) = e.get(ContextKind::ValidValue)
+        && !values.is_empty()
+    {
         msg.push_str(&format!(" (expected one of: {})", values.join(", ")));
     }
     msg
@@ -113,8 +159,14 @@ pub fn one_line(e: &clap::Error) -> String {
 
 /// Sets up a process: logging (to stderr, `RUST_LOG` or `info`), the SIGINT/SIGTERM
 /// flag, the parent-death signal when launched, and the real-time settings.
-/// Returns an error if the parent is already gone.
+/// Returns an error if the stack id is not one or the parent is already gone.
 pub fn start(role: &str, args: &ProcArgs) -> Result<(), String> {
+    if !crate::services::valid_stack_id(&args.stack) {
+        return Err(format!(
+            "--stack {}: must be 1-32 characters of [A-Za-z0-9_-]",
+            args.stack.escape_debug()
+        ));
+    }
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
     let _ = tracing_subscriber::fmt()
@@ -185,16 +237,21 @@ pub fn load_params(path: Option<&Path>) -> Result<Params, String> {
 
 /// Resolves a `--trajectory` value: `figure8`, `circle`, or a trajectory CSV file.
 pub fn load_trajectory(name: &str) -> Result<Trajectory, String> {
+    load_trajectory_as(name, "--trajectory")
+}
+
+/// [`load_trajectory`], naming the value `label` (a flag or a config key) in errors.
+pub fn load_trajectory_as(name: &str, label: &str) -> Result<Trajectory, String> {
     use crate::trajectory::{Circle, Figure8, parse_csv};
     match name {
         "figure8" => Ok(Trajectory::Figure8(Figure8::default())),
         "circle" => Ok(Trajectory::Circle(Circle::default())),
         file => {
             let text = read_text(Path::new(file), MAX_TRAJECTORY_BYTES)
-                .map_err(|e| format!("--trajectory {file}: {e}"))?;
+                .map_err(|e| format!("{label} {file}: {e}"))?;
             parse_csv(&text)
                 .map(Trajectory::Tabulated)
-                .map_err(|e| format!("--trajectory {file}: {e}"))
+                .map_err(|e| format!("{label} {file}: {e}"))
         }
     }
 }
@@ -306,4 +363,71 @@ pub fn write_figures(
     }
     let text = serde_json::to_string_pretty(report).map_err(|e| e.to_string())?;
     write(format!("{role}.json"), text.as_bytes())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Debug, clap::Parser)]
+    struct Cli {
+        #[command(flatten)]
+        common: ProcArgs,
+    }
+
+    fn parse(args: &[&str]) -> Result<ProcArgs, String> {
+        let argv = std::iter::once("proc").chain(args.iter().copied());
+        Cli::try_parse_from(argv)
+            .map(|c| c.common)
+            .map_err(|e| one_line(&e))
+    }
+
+    #[test]
+    fn waits_that_never_end_or_overflow_their_deadline_are_refused_by_name() {
+        for bad in ["nan", "inf", "-1", "-1e-9", "1e300", "3661"] {
+            let e = parse(&["--connect-timeout", bad]).unwrap_err();
+            assert!(
+                e.contains("--connect-timeout") && e.contains("out of range"),
+                "{e}"
+            );
+        }
+        for good in ["0", "2.5", "3660"] {
+            let a = parse(&["--connect-timeout", good]).unwrap();
+            assert_eq!(a.deadline().is_none(), good == "0", "{good}");
+        }
+    }
+
+    #[test]
+    fn cpus_outside_the_cpu_set_and_negative_numbers_are_refused_by_name() {
+        assert_eq!(parse(&["--cpu", "1023"]).unwrap().cpu, Some(1023));
+        for (flag, bad) in [("--cpu", "1024"), ("--cpu", "-1"), ("--rt-priority", "-1")] {
+            let e = parse(&[flag, bad]).unwrap_err();
+            assert!(e.contains(flag) && e.contains("is not in"), "{e}");
+        }
+    }
+
+    #[test]
+    fn an_empty_value_gives_no_empty_list_of_choices() {
+        let e = parse(&["--params", ""]).unwrap_err();
+        assert!(
+            e.contains("--params") && !e.contains("expected one of"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn a_bad_stack_id_is_named_by_its_flag_on_one_line() {
+        let a = parse(&["--stack", "a\nb"]).unwrap();
+        let e = start("test", &a).unwrap_err();
+        assert_eq!(e, "--stack a\\nb: must be 1-32 characters of [A-Za-z0-9_-]");
+    }
+
+    #[test]
+    fn devices_and_fifos_are_refused_without_being_read() {
+        assert_eq!(
+            read_text(Path::new("/dev/zero"), MAX_PARAMS_BYTES).unwrap_err(),
+            "not a regular file"
+        );
+    }
 }

@@ -12,9 +12,13 @@ pub struct RtSettings {
     pub fifo_priority: Option<u8>,
     /// Lock all current and future pages in memory.
     pub mlockall: bool,
-    /// Pin the process to this CPU.
+    /// Pin the process to this CPU (below [`CPU_SETSIZE`]).
     pub cpu: Option<usize>,
 }
+
+/// CPUs a `cpu_set_t` can name: a larger index is outside the set (`CPU_SET` would
+/// write past it), so it is refused when the arguments are checked.
+pub const CPU_SETSIZE: usize = libc::CPU_SETSIZE as usize;
 
 fn os_error() -> String {
     std::io::Error::last_os_error().to_string()
@@ -30,7 +34,12 @@ pub fn apply(settings: &RtSettings) -> Vec<String> {
         if libc::prctl(libc::PR_SET_TIMERSLACK, 1u64, 0u64, 0u64, 0u64) != 0 {
             refused.push(format!("timer slack 1 ns refused: {}", os_error()));
         }
-        if let Some(cpu) = settings.cpu {
+        if let Some(cpu) = settings.cpu.filter(|&c| c >= CPU_SETSIZE) {
+            refused.push(format!(
+                "CPU affinity {cpu} refused: a CPU set holds CPUs 0 to {}",
+                CPU_SETSIZE - 1
+            ));
+        } else if let Some(cpu) = settings.cpu {
             let mut set: libc::cpu_set_t = std::mem::zeroed();
             libc::CPU_SET(cpu, &mut set);
             if libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) != 0 {
@@ -126,6 +135,17 @@ mod tests {
         let deadline = Nanos(start.0 + 2_000_000);
         sleep_until(deadline);
         assert!(monotonic_now() >= deadline);
+    }
+
+    #[test]
+    fn a_cpu_outside_the_cpu_set_is_refused_not_written_past_it() {
+        let refused = apply(&RtSettings {
+            cpu: Some(CPU_SETSIZE),
+            ..RtSettings::default()
+        });
+        assert_eq!(refused.len(), 1, "{refused:?}");
+        let wanted = format!("CPU affinity {CPU_SETSIZE} refused");
+        assert!(refused[0].contains(&wanted), "{refused:?}");
     }
 
     #[test]

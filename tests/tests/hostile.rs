@@ -1,10 +1,12 @@
 //! Hostile input ("Safety and faults", item 5). Every file and flag that `wmr sim`,
 //! `wmr table`, `wmr plan`, `wmr run --config` and the four process binaries read is
-//! given something broken: a file that is missing, a directory, unreadable or huge, not
-//! UTF-8, malformed, with unknown keys, wrong types, NaN, inf, negative or zero values,
-//! or an absurd duration. Each row of the tables must end with exit code 2 and exactly
-//! one line on stderr naming the source (file or flag) and the problem: no panic, no
-//! backtrace, nothing on stdout and nothing written to the output directory.
+//! given something broken: a file that is missing, a directory, a device or a FIFO,
+//! unreadable or huge, not UTF-8, malformed, with unknown keys, wrong types, NaN, inf,
+//! negative or zero values, an absurd duration or wait, limits so low that a plan would
+//! never end, a CPU outside the CPU set, or an output that cannot be written. Each row of
+//! the tables must end with exit code 2 and exactly one line on stderr naming the source
+//! (file or flag, or a config and its key) and the problem: no panic, no backtrace,
+//! nothing on stdout and nothing written to the output directory.
 //!
 //! Then the parsers are fuzzed through the library APIs, from a fixed seed: arbitrary
 //! bytes, and the shipped files (and a CSV the library writes) with bytes flipped,
@@ -155,7 +157,12 @@ fn judge(r: &Row, o: &Outcome, before: &Option<BTreeSet<OsString>>) -> Vec<Strin
     if !err.contains(&r.problem) {
         bad.push(format!("does not say {:?}", r.problem));
     }
-    for marker in ["panicked", "RUST_BACKTRACE", "stack backtrace"] {
+    for marker in [
+        "panicked",
+        "RUST_BACKTRACE",
+        "stack backtrace",
+        "(expected one of: )",
+    ] {
         if err.contains(marker) {
             bad.push(format!("stderr contains {marker:?}"));
         }
@@ -266,53 +273,46 @@ impl Files {
     fn out(&self, name: &str) -> PathBuf {
         self.dir.join(name)
     }
-}
 
-/// How a reader words its refusals: the shared size-limited reader of
-/// shared_types::process, or the launcher's reader of stack configs.
-#[derive(Clone, Copy, PartialEq)]
-enum Reader {
-    Shared,
-    Config,
+    /// A named pipe: opening it for reading blocks until a writer comes, so a reader
+    /// must refuse it from its metadata.
+    fn fifo(&self, name: &str) -> String {
+        let p = std::ffi::CString::new(self.at(name)).unwrap();
+        // SAFETY: a valid NUL-terminated path; mkfifo has no other preconditions.
+        assert_eq!(
+            unsafe { libc::mkfifo(p.as_ptr(), 0o600) },
+            0,
+            "mkfifo {name}"
+        );
+        self.at(name)
+    }
 }
 
 /// Paths that cannot be read as an `ext` file at all, each with the problem it must
 /// be refused for; the huge one is a sparse file above `limit` (and at least 200 MB).
-/// Tests run as root, who can read a file without read permission, so the rows that
-/// fail in the OS stand in for it (a symlink loop, a path through a regular file, and
-/// /proc/self/mem, which is a regular file whose first read fails with EIO); a
-/// mode-000 file is added when not root.
-fn unreadable(f: &Files, ext: &str, limit: u64, reader: Reader) -> Vec<(String, &'static str)> {
-    let config = reader == Reader::Config;
+/// Every reader is the shared size-limited one of shared_types::process, so each is
+/// refused in the same words. /dev/zero (size 0, endless) and a FIFO (blocks) must be
+/// refused without being read. Tests run as root, who can read a file without read
+/// permission, so the rows that fail in the OS stand in for it (a symlink loop, a path
+/// through a regular file, and /proc/self/mem, which is a regular file whose first
+/// read fails with EIO); a mode-000 file is added when not root.
+fn unreadable(f: &Files, ext: &str, limit: u64) -> Vec<(String, &'static str)> {
     let plain = f.write(&format!("plain-{ext}"), "not a directory\n");
     let mut v = vec![
         (f.at(&format!("absent.{ext}")), "cannot read"),
-        (
-            f.mkdir(&format!("dir.{ext}")),
-            if config {
-                "Is a directory"
-            } else {
-                "not a regular file"
-            },
-        ),
+        (f.mkdir(&format!("dir.{ext}")), "not a regular file"),
+        ("/dev/zero".to_string(), "not a regular file"),
+        (f.fifo(&format!("fifo.{ext}")), "not a regular file"),
         (f.symlink_loop(&format!("loop.{ext}")), "cannot read"),
         (format!("{plain}/child.{ext}"), "cannot read"),
         ("/proc/self/mem".to_string(), "cannot read"),
         (
             f.sparse(&format!("huge.{ext}"), (limit + 1).max(200_000_000)),
-            if config {
-                "larger than 1 MiB"
-            } else {
-                "larger than the limit"
-            },
+            "larger than the limit",
         ),
         (
             f.write(&format!("latin1.{ext}"), b"# caf\xe9\n"),
-            if config {
-                "did not contain valid UTF-8"
-            } else {
-                "not UTF-8"
-            },
+            "not UTF-8",
         ),
     ];
     // SAFETY: geteuid has no preconditions.
@@ -447,7 +447,7 @@ fn sim_and_table_refuse_hostile_files_and_flags_with_one_line_and_exit_code_2() 
         rows.push(row("wmr", &args, source, problem, &out));
     };
 
-    for (p, problem) in unreadable(&f, "toml", MAX_PARAMS_BYTES, Reader::Shared) {
+    for (p, problem) in unreadable(&f, "toml", MAX_PARAMS_BYTES) {
         add("sim", &["--params", &p], &format!("--params {p}"), problem);
         add(
             "table",
@@ -475,7 +475,7 @@ fn sim_and_table_refuse_hostile_files_and_flags_with_one_line_and_exit_code_2() 
         "controller.alpha = NaN",
     );
 
-    for (p, problem) in unreadable(&f, "csv", MAX_TRAJECTORY_BYTES, Reader::Shared) {
+    for (p, problem) in unreadable(&f, "csv", MAX_TRAJECTORY_BYTES) {
         add(
             "sim",
             &["--trajectory", &p],
@@ -561,6 +561,9 @@ fn sim_and_table_refuse_hostile_files_and_flags_with_one_line_and_exit_code_2() 
         ("sim", &["--duration", "inf"], "--duration inf", "out of range"),
         ("sim", &["--duration", "0"], "--duration 0", "out of range"),
         ("sim", &["--duration", "1e-9"], "--duration 0.000000001", "out of range"),
+        // A negative number with an exponent, which clap would not take as a value.
+        ("sim", &["--duration", "-1e-9"], "--duration -0.000000001", "out of range"),
+        ("table", &["--alpha", "-1e-3"], "--alpha", "controller.alpha = -0.001"),
         ("table", &["--duration", "1e12"], "--duration 1000000000000", "out of range"),
         ("table", &["--duration", "-1"], "--duration -1", "out of range"),
         ("table", &["--duration", "nan"], "--duration NaN", "out of range"),
@@ -677,7 +680,7 @@ fn plan_refuses_hostile_layouts_maps_and_flags_with_one_line_and_exit_code_2() {
         rows.push(row("wmr", &args, source, problem, &outdir));
     };
 
-    for (p, problem) in unreadable(&f, "toml", MAX_PARAMS_BYTES, Reader::Shared) {
+    for (p, problem) in unreadable(&f, "toml", MAX_PARAMS_BYTES) {
         add(&p, &[], &format!("--layout {p}"), problem);
         add(&good, &["--params", &p], &format!("--params {p}"), problem);
     }
@@ -767,6 +770,80 @@ fn plan_refuses_hostile_layouts_maps_and_flags_with_one_line_and_exit_code_2() {
     for (p, problem) in &maps {
         add(p, &[], &format!("--layout {p}"), problem);
     }
+    // Limits that crawl: the plan would last for ages (its sample count overflows), so
+    // it is refused before it is sampled.
+    let slow = f.write("slow.toml", format!("{MINIMAL}[planner]\nv_max = 1e-300\n"));
+    add(
+        &slow,
+        &[],
+        &format!("--layout {slow}"),
+        "longer than a trajectory holds",
+    );
+    let spin = f.write(
+        "spin.toml",
+        format!("{MINIMAL}[planner]\nwheel_speed_max = 1e-300\n"),
+    );
+    add(
+        &spin,
+        &[],
+        &format!("--layout {spin}"),
+        "longer than a trajectory holds",
+    );
+    let tiny = f.write("tiny-wheel.toml", "[robot]\nwheel_radius = 1e-300\n");
+    add(
+        &good,
+        &["--params", &tiny],
+        &format!("--layout {good}"),
+        "longer than a trajectory holds",
+    );
+
+    // Outputs that cannot be written leave nothing behind: not the CSV when the picture
+    // cannot be drawn, not the picture when the CSV cannot be written, and no temporary
+    // file beside an --out or a --plot that is a directory.
+    let nowhere = f.at("no-such-dir/plan.png");
+    let args = ["plan", "--layout", &good, "--out", &csv, "--plot", &nowhere];
+    rows.push(row(
+        "wmr",
+        &args,
+        &format!("--plot {nowhere}"),
+        "no directory",
+        &outdir,
+    ));
+    let holder = f.out("holder");
+    let dir_out = f.mkdir("holder/traj.csv");
+    let args = ["plan", "--layout", &good, "--out", &dir_out];
+    rows.push(row(
+        "wmr",
+        &args,
+        &format!("--out {dir_out}"),
+        "is a directory",
+        &holder,
+    ));
+    let dir_plot = f.mkdir("holder/plan.png");
+    let beside = holder.join("new.csv").display().to_string();
+    let args = [
+        "plan", "--layout", &good, "--out", &beside, "--plot", &dir_plot,
+    ];
+    rows.push(row(
+        "wmr",
+        &args,
+        &format!("--plot {dir_plot}"),
+        "is a directory",
+        &holder,
+    ));
+    let file = f.write("a-file", "x\n");
+    let blocked = format!("{file}/sub/traj.csv");
+    let drawn = holder.join("drawn.png").display().to_string();
+    let args = [
+        "plan", "--layout", &good, "--out", &blocked, "--plot", &drawn,
+    ];
+    rows.push(row(
+        "wmr",
+        &args,
+        &format!("--out {file}/sub"),
+        "cannot create",
+        &holder,
+    ));
     run_table("plan", rows, &f.dir.0);
 }
 
@@ -788,40 +865,55 @@ const BAD_CONFIGS: &[(&str, &str, &str)] = &[
     ("section.toml", "{S}[robot]\nmass = 1\n", "unknown field `robot`"),
     ("syntax.toml", "[timing\n", "line 1"),
     ("type.toml", "{S}[timing]\nconnect_timeout_s = \"soon\"\n", "invalid type"),
-    ("nan.toml", "{S}[timing]\nbrake_decel = nan\n", "[timing] values must be finite and > 0"),
-    ("inf.toml", "{S}[timing]\nconnect_timeout_s = inf\n", "[timing] values must be finite and > 0"),
-    ("zero.toml", "{S}[timing]\nbrake_timeout_s = 0.0\n", "[timing] values must be finite and > 0"),
-    ("neg.toml", "{S}[timing]\nuntil_stopped_plan_s = -1.0\n", "[timing] values must be finite and > 0"),
-    ("lead.toml", "{S}[timing]\nplant_lead_us = 1000\n", "plant_lead_us at most 500"),
+    ("nan.toml", "{S}[timing]\nbrake_decel = nan\n", "timing.brake_decel NaN: must be finite and > 0"),
+    ("inf.toml", "{S}[timing]\nconnect_timeout_s = inf\n", "timing.connect_timeout_s inf: out of range"),
+    ("zero.toml", "{S}[timing]\nbrake_timeout_s = 0.0\n", "timing.brake_timeout_s 0.0: out of range"),
+    ("neg.toml", "{S}[timing]\nuntil_stopped_plan_s = -1.0\n", "timing.until_stopped_plan_s -1.0: out of range"),
+    // Waits that would overflow their deadline or never end.
+    ("wait1e300.toml", "{S}[timing]\nconnect_timeout_s = 1e300\n", "timing.connect_timeout_s 1e300: out of range"),
+    ("hour.toml", "{S}[timing]\nbrake_timeout_s = 3601.0\n", "timing.brake_timeout_s 3601.0: out of range"),
+    ("waitnan.toml", "{S}[timing]\nconnect_timeout_s = nan\n", "timing.connect_timeout_s NaN: out of range"),
+    ("waitneg.toml", "{S}[timing]\nconnect_timeout_s = -1.0\n", "timing.connect_timeout_s -1.0: out of range"),
+    ("planinf.toml", "{S}[timing]\nuntil_stopped_plan_s = inf\n", "timing.until_stopped_plan_s inf: out of range"),
+    ("lead.toml", "{S}[timing]\nplant_lead_us = 1000\n", "timing.plant_lead_us 1000: must be at most 500"),
     ("leadneg.toml", "{S}[timing]\nplant_lead_us = -1\n", "invalid value"),
     ("grace.toml", "{S}[timing]\nstop_grace_ms = 1.5\n", "invalid type"),
     ("prio0.toml", "{S}[process.sensor]\nrt_priority = 0\n", "process.sensor.rt_priority must be 1-99"),
     ("prio100.toml", "{S}[process.plant]\nrt_priority = 100\n", "process.plant.rt_priority must be 1-99"),
     ("prio300.toml", "{S}[process.controller]\nrt_priority = 300\n", "invalid value"),
     ("cpu.toml", "{S}[process.planner]\ncpu = -1\n", "invalid value"),
+    // CPU_SET would write past the CPU set.
+    ("cpubig.toml", "{S}[process.planner]\ncpu = 5000\n", "process.planner.cpu 5000: must be 0-1023"),
+    ("cpuset.toml", "{S}[process.sensor]\ncpu = 1024\n", "process.sensor.cpu 1024: must be 0-1023"),
     ("proc.toml", "{S}[process.driver]\ncpu = 1\n", "unknown field `driver`"),
     ("mode.toml", "{S}[stack]\nmode = \"turbo\"\n", "unknown variant `turbo`"),
     ("outtype.toml", "{S}[stack]\nout = 5\n", "invalid type"),
     ("law.toml", "[scenario]\ncontroller = \"pid\"\n", "unknown variant `pid`"),
     ("style.toml", "[scenario]\nstyle = \"wavy\"\n", "unknown variant `wavy`"),
     ("offset.toml", "{S}start_offset = [0.0, 0.0]\n", "invalid length 2"),
+    ("offsetnan.toml", "{S}start_offset = [nan, 0.0, 0.0]\n", "scenario.start_offset [NaN, 0.0, 0.0]: must be three finite numbers"),
+    // Checked even when --stack overrides it.
+    ("id.toml", "{S}[stack]\nid = \"a/b\"\n", "stack.id \"a/b\": must be 1-32 characters"),
     ("stopped.toml", "{S}until_stopped = \"yes\"\n", "invalid type"),
     ("crkey.toml", "{S}\"x\\r\" = 1\n", "unknown field `x\\r`"),
 ];
 
 /// Stack configs that parse but whose merged scenario is refused: (file name, text,
-/// source, problem); the message names the setting as the flag it stands for, and a
+/// source, problem); the message names the config and the setting's key in it, and a
 /// file named in the config by its path (`DIR` is the config's directory).
 #[rustfmt::skip]
 const BAD_SCENARIOS: &[(&str, &str, &str, &str)] = &[
-    ("duration.toml", "{S}duration = 1e12\n", "--duration 1000000000000", "out of range"),
-    ("durnan.toml", "{S}duration = nan\n", "--duration NaN", "out of range"),
-    ("alpha.toml", "{S}alpha = 5.0\n", "--alpha", "controller.alpha = 5"),
-    ("params.toml", "{S}params = \"absent-params.toml\"\n", "--params DIR/absent-params.toml", "cannot read"),
-    ("badparams.toml", "{S}params = \"nanmass.toml\"\n", "--params DIR/nanmass.toml", "robot.chassis_mass = NaN"),
-    ("traj.toml", "[scenario]\ntrajectory = \"absent.csv\"\n", "--trajectory DIR/absent.csv", "cannot read"),
-    ("layout.toml", "[scenario]\ntrajectory = \"layout:absent-layout.toml\"\n", "--trajectory layout:DIR/absent-layout.toml", "cannot read"),
-    ("lockstop.toml", "{S}until_stopped = true\n[stack]\nmode = \"lockstep\"\n", "--until-stopped", "only in realtime mode"),
+    ("duration.toml", "{S}duration = 1e12\n", "--config DIR/duration.toml: scenario.duration 1000000000000", "out of range"),
+    ("durnan.toml", "{S}duration = nan\n", "--config DIR/durnan.toml: scenario.duration NaN", "out of range"),
+    ("alpha.toml", "{S}alpha = 5.0\n", "--config DIR/alpha.toml: scenario.alpha", "controller.alpha = 5"),
+    ("params.toml", "{S}params = \"absent-params.toml\"\n", "--config DIR/params.toml: scenario.params DIR/absent-params.toml", "cannot read"),
+    ("badparams.toml", "{S}params = \"nanmass.toml\"\n", "--config DIR/badparams.toml: scenario.params DIR/nanmass.toml", "robot.chassis_mass = NaN"),
+    ("traj.toml", "[scenario]\ntrajectory = \"absent.csv\"\n", "--config DIR/traj.toml: scenario.trajectory DIR/absent.csv", "cannot read"),
+    ("layout.toml", "[scenario]\ntrajectory = \"layout:absent-layout.toml\"\n", "--config DIR/layout.toml: scenario.trajectory layout:DIR/absent-layout.toml", "cannot read"),
+    ("lockstop.toml", "{S}until_stopped = true\n[stack]\nmode = \"lockstep\"\n", "--config DIR/lockstop.toml: scenario.until_stopped", "only in realtime mode"),
+    // Longer than the planner's one trajectory holds (1200 s at 1 kHz).
+    ("planlong.toml", "{S}until_stopped = true\n[timing]\nuntil_stopped_plan_s = 1e12\n", "--config DIR/planlong.toml: timing.until_stopped_plan_s 1000000000000.0", "out of range"),
+    ("durlong.toml", "{S}duration = 2000.0\n", "--config DIR/durlong.toml: scenario.duration 2000", "out of range for a stack"),
 ];
 
 fn config_text(template: &str) -> String {
@@ -849,7 +941,7 @@ fn run_refuses_hostile_stack_configs_and_flags_before_starting_any_process() {
         rows.push(row("wmr", &args, source, problem, &out));
     };
 
-    for (p, problem) in unreadable(&f, "toml", MAX_PARAMS_BYTES, Reader::Config) {
+    for (p, problem) in unreadable(&f, "toml", MAX_PARAMS_BYTES) {
         add(&["--config", &p], &format!("--config {p}"), problem);
     }
     for (name, template, problem) in BAD_CONFIGS {
@@ -891,10 +983,11 @@ fn run_refuses_hostile_stack_configs_and_flags_before_starting_any_process() {
     for (args, source, problem) in flags {
         add(args, source, problem);
     }
-    // The config's stack id (without --stack, which would override it).
+    // The config's stack id (without --stack, which would override it), named by its key.
     let p = f.write("stackid.toml", config_text("{S}[stack]\nid = \"a/b\"\n"));
     let args = ["run", "--quiet", "--out", &o, "--config", &p];
-    rows.push(row("wmr", &args, "a/b", "must be 1-32 characters", &out));
+    let source = format!("--config {p}: stack.id \"a/b\"");
+    rows.push(row("wmr", &args, &source, "must be 1-32 characters", &out));
     run_table("run", rows, &f.dir.0);
 }
 
@@ -908,18 +1001,30 @@ const BAD_PROC_FLAGS: &[(&[&str], &str, &str)] = &[
     (&["--rt-priority", "0"], "--rt-priority", "0 is not in 1..=99"),
     (&["--rt-priority", "100"], "--rt-priority", "100 is not in 1..=99"),
     (&["--rt-priority", "high"], "--rt-priority", "invalid value 'high'"),
-    // clap takes a negative number for a flag; its message names the value only.
-    (&["--rt-priority", "-1"], "'-1'", "unexpected argument"),
-    (&["--cpu", "-1"], "'-1'", "unexpected argument"),
+    // A negative number is taken as the flag's value, and refused as out of range.
+    (&["--rt-priority", "-1"], "--rt-priority", "-1 is not in 1..=99"),
+    (&["--cpu", "-1"], "--cpu", "-1 is not in 0..=1023"),
+    // CPU_SET would write past the CPU set.
+    (&["--cpu", "5000"], "--cpu", "5000 is not in 0..=1023"),
+    (&["--cpu", "1024"], "--cpu", "1024 is not in 0..=1023"),
     (&["--spin-us", "5000"], "--spin-us", "5000 is not in 0..=1000"),
+    (&["--spin-us", "-1"], "--spin-us", "invalid value '-1'"),
     (&["--connect-timeout", "soon"], "--connect-timeout", "invalid value 'soon'"),
+    // Waits that would overflow their deadline or never end.
+    (&["--connect-timeout", "1e300"], "--connect-timeout", "out of range"),
+    (&["--connect-timeout", "inf"], "--connect-timeout", "out of range"),
+    (&["--connect-timeout", "nan"], "--connect-timeout", "out of range"),
+    (&["--connect-timeout", "-1"], "--connect-timeout", "-1 is out of range"),
+    (&["--connect-timeout", "-1e-9"], "--connect-timeout", "out of range"),
     (&["--parent-pid", "x"], "--parent-pid", "invalid value 'x'"),
     (&["--params", ""], "--params", "a value is required"),
-    // The stack id is checked when joining, and named as such.
-    (&["--stack", "bad id!"], "stack id 'bad id!'", "is not 1-32 characters"),
-    (&["--stack", "../etc"], "stack id '../etc'", "is not 1-32 characters"),
-    (&["--stack", ""], "stack id ''", "is not 1-32 characters"),
-    (&["--stack", "sssssssssssssssssssssssssssssssss"], "stack id", "is not 1-32 characters"),
+    // The stack id is checked before anything else, and named by its flag.
+    (&["--stack", "bad id!"], "--stack bad id!", "must be 1-32 characters"),
+    (&["--stack", "../etc"], "--stack ../etc", "must be 1-32 characters"),
+    (&["--stack", ""], "--stack", "must be 1-32 characters"),
+    (&["--stack", "sssssssssssssssssssssssssssssssss"], "--stack sss", "must be 1-32 characters"),
+    // Echoed escaped: the line break must not break the line.
+    (&["--stack", "a\nb"], "--stack a\\nb", "must be 1-32 characters"),
 ];
 
 /// Flags one process binary refuses: (binary, args, source, problem).
@@ -938,7 +1043,9 @@ const BAD_OWN_FLAGS: &[(&str, &[&str], &str, &str)] = &[
     ("planner-proc", &["--duration", "1e12"], "--duration 1000000000000", "out of range"),
     ("planner-proc", &["--duration", "nan"], "--duration NaN", "out of range"),
     ("planner-proc", &["--duration", "inf"], "--duration inf", "out of range"),
-    ("planner-proc", &["--duration", "-1"], "'-1'", "unexpected argument"),
+    ("planner-proc", &["--duration", "-1"], "--duration -1", "out of range"),
+    ("planner-proc", &["--duration", "-1e-9"], "--duration -0.000000001", "out of range"),
+    ("planner-proc", &["--handover-lead", "-1"], "--handover-lead -1", "out of range"),
     ("planner-proc", &["--style", "wavy"], "--style", "invalid value 'wavy'"),
 ];
 
@@ -952,16 +1059,15 @@ fn process_binaries_refuse_hostile_files_and_flags_before_joining_a_stack() {
         "plant-proc",
         "sensor-proc",
     ];
-    let mut params = unreadable(&f, "toml", MAX_PARAMS_BYTES, Reader::Shared);
+    let mut params = unreadable(&f, "toml", MAX_PARAMS_BYTES);
     for (name, text, problem) in [BAD_PARAMS[1], BAD_PARAMS[3], BAD_PARAMS[5], BAD_PARAMS[16]] {
         params.push((f.write(name, text), problem));
     }
     // planner-proc reads the reference too.
-    let mut refs: Vec<(String, String)> =
-        unreadable(&f, "csv", MAX_TRAJECTORY_BYTES, Reader::Shared)
-            .into_iter()
-            .map(|(p, problem)| (p, problem.to_string()))
-            .collect();
+    let mut refs: Vec<(String, String)> = unreadable(&f, "csv", MAX_TRAJECTORY_BYTES)
+        .into_iter()
+        .map(|(p, problem)| (p, problem.to_string()))
+        .collect();
     let nan_csv = f.write(
         "nan.csv",
         format!("{CSV_HEADER}\n0,0,0,0,0,0,0,0,0,0\n0.1,0,0,nan,0,0,0,0,0,0\n"),
@@ -1292,7 +1398,3 @@ fn fuzzed_map_yaml_and_images_never_panic_and_fail_in_one_line() {
         check_image(&mutate(&seeds[i], &e))
     });
 }
-
-// ---------------------------------------------------------------------------------
-// Known gaps outside the parsers
-// ---------------------------------------------------------------------------------

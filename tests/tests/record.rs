@@ -1,0 +1,387 @@
+//! Recordings: `wmr sim` writes DIR/run.mcap that the mcap crate reads (one channel per
+//! topic, each with a JSON Schema, one sensor sample and one command per cycle);
+//! `wmr replay` reproduces a sim run bit for bit and catches a tampered one; `wmr
+//! report` draws its pictures; the stack recorder records a live stack and counts gaps.
+
+use serde_json::Value;
+use std::borrow::Cow;
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use wmr_tests::{TempDir, bin};
+
+fn wmr(args: &[&str]) -> Output {
+    Command::new(bin("wmr"))
+        .args(args)
+        .output()
+        .expect("run wmr")
+}
+
+fn text(b: &[u8]) -> String {
+    String::from_utf8_lossy(b).into_owned()
+}
+
+/// Runs `wmr sim --duration 5` (the default scenario) into `dir/run`.
+fn sim(dir: &TempDir) -> PathBuf {
+    let out = dir.join("run");
+    let o = wmr(&[
+        "sim",
+        "--duration",
+        "5",
+        "--out",
+        out.to_str().expect("utf-8 temp path"),
+    ]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let stdout = text(&o.stdout);
+    assert!(stdout.contains("run.mcap"), "{stdout}");
+    assert!(stdout.contains("report.md"), "{stdout}");
+    out
+}
+
+fn cycles(run: &Path) -> u64 {
+    let s: Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("summary.json")).unwrap()).unwrap();
+    s["cycles"].as_u64().unwrap()
+}
+
+#[test]
+fn sim_recording_has_one_channel_per_topic_and_a_sample_and_command_per_cycle() {
+    let dir = TempDir::new("rec-sim");
+    let run = sim(&dir);
+    let n = cycles(&run);
+    assert_eq!(n, 5000);
+    let bytes = std::fs::read(run.join("run.mcap")).unwrap();
+    let summary = mcap::read::Summary::read(&bytes)
+        .expect("summary reads")
+        .expect("the file has a summary");
+
+    // One channel per topic, each JSON with a JSON Schema named after its message.
+    let topics: BTreeMap<String, (String, String, String)> = summary
+        .channels
+        .values()
+        .map(|c| {
+            let schema = c.schema.as_ref().expect("every channel has a schema");
+            let parsed: Value = serde_json::from_slice(&schema.data).expect("schema is JSON");
+            assert_eq!(parsed["type"], "object", "{}", c.topic);
+            assert!(parsed["properties"].is_object(), "{}", c.topic);
+            (
+                c.topic.clone(),
+                (
+                    c.message_encoding.clone(),
+                    schema.encoding.clone(),
+                    schema.name.clone(),
+                ),
+            )
+        })
+        .collect();
+    assert_eq!(
+        summary.channels.len(),
+        topics.len(),
+        "a topic on two channels"
+    );
+    let expected = [
+        ("/command", "WmrTorqueCommandV1"),
+        ("/controller_status", "WmrControllerStatusV2"),
+        ("/driver_state", "WmrDriverStateV1"),
+        ("/sensor", "WmrSensorSampleV1"),
+        ("/trajectory", "WmrTrajectoryChunkV1"),
+        ("/truth", "WmrPlantTruthV1"),
+    ];
+    assert_eq!(
+        topics.keys().map(String::as_str).collect::<Vec<_>>(),
+        expected.map(|e| e.0)
+    );
+    for (topic, schema) in expected {
+        let (enc, schema_enc, name) = &topics[topic];
+        assert_eq!((enc.as_str(), schema_enc.as_str()), ("json", "jsonschema"));
+        assert_eq!(name, schema, "{topic}");
+    }
+
+    // One sensor sample and one command per cycle, in order, the command answering it.
+    let mut per_topic: BTreeMap<String, Vec<Value>> = BTreeMap::new();
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        let v: Value = serde_json::from_slice(&m.data).expect("message is JSON");
+        per_topic
+            .entry(m.channel.topic.clone())
+            .or_default()
+            .push(v);
+    }
+    let sensor = &per_topic["/sensor"];
+    let command = &per_topic["/command"];
+    assert_eq!(sensor.len() as u64, n);
+    assert_eq!(command.len() as u64, n);
+    for (k, (s, c)) in sensor.iter().zip(command).enumerate() {
+        assert_eq!(s["seq"].as_u64(), Some(k as u64));
+        assert_eq!(c["seq"], s["seq"]);
+        assert_eq!(c["sensor_stamp_ns"], s["stamp_ns"]);
+    }
+    for topic in ["/driver_state", "/truth", "/controller_status"] {
+        assert_eq!(per_topic[topic].len() as u64, n, "{topic}");
+    }
+    // The plan: 5001 points in chunks of 1000.
+    let chunks = &per_topic["/trajectory"];
+    assert_eq!(chunks.len(), 6);
+    let points: usize = chunks
+        .iter()
+        .map(|c| c["points"].as_array().unwrap().len())
+        .sum();
+    assert_eq!(points, 5001);
+    let stats = summary.stats.expect("statistics");
+    assert_eq!(stats.message_count, 5 * n + 6);
+
+    // The run is described in the metadata.
+    let run_meta = summary
+        .metadata_indexes
+        .iter()
+        .find(|i| i.name == "wmr.run")
+        .expect("wmr.run metadata");
+    let m = mcap::read::metadata(&bytes, run_meta).unwrap();
+    assert_eq!(m.metadata["controller"], "rmac-pid");
+    assert_eq!(m.metadata["mode"], "sim");
+    assert!(m.metadata["params"].contains("\"robot\""));
+}
+
+/// Copies an MCAP file with the recorded torque of command `index` changed by one bit.
+fn tamper(src: &Path, dst: &Path, index: usize) {
+    let bytes = std::fs::read(src).unwrap();
+    let summary = mcap::read::Summary::read(&bytes).unwrap().unwrap();
+    let file = std::io::BufWriter::new(std::fs::File::create(dst).unwrap());
+    let mut w = mcap::Writer::new(file).unwrap();
+    for idx in &summary.metadata_indexes {
+        w.write_metadata(&mcap::read::metadata(&bytes, idx).unwrap())
+            .unwrap();
+    }
+    let mut commands = 0;
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let mut m = m.unwrap();
+        if m.channel.topic == "/command" {
+            if commands == index {
+                let mut v: Value = serde_json::from_slice(&m.data).unwrap();
+                let tau = v["torque"][0].as_f64().unwrap();
+                v["torque"][0] = Value::from(f64::from_bits(tau.to_bits() ^ 1));
+                m.data = Cow::Owned(serde_json::to_vec(&v).unwrap());
+            }
+            commands += 1;
+        }
+        w.write(&m).unwrap();
+    }
+    w.finish().unwrap();
+}
+
+#[test]
+fn replay_reproduces_a_sim_run_and_catches_a_flipped_torque() {
+    let dir = TempDir::new("rec-replay");
+    let run = sim(&dir);
+    let file = run.join("run.mcap");
+    let o = wmr(&["replay", file.to_str().unwrap()]);
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}{}",
+        text(&o.stdout),
+        text(&o.stderr)
+    );
+    assert!(
+        text(&o.stdout).contains("5000 commands"),
+        "{}",
+        text(&o.stdout)
+    );
+
+    let tampered = dir.join("tampered.mcap");
+    tamper(&file, &tampered, 1234);
+    let o = wmr(&["replay", tampered.to_str().unwrap()]);
+    let out = text(&o.stdout);
+    assert_eq!(o.status.code(), Some(1), "{out}{}", text(&o.stderr));
+    assert!(
+        out.contains("mismatch") && out.contains("seq 1234"),
+        "{out}"
+    );
+
+    // Not a run at all: exit 2 with one line.
+    let o = wmr(&["replay", run.join("summary.json").to_str().unwrap()]);
+    let err = text(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+    assert!(err.contains("not a wmr run recording"), "{err}");
+}
+
+fn png_size(path: &Path) -> (u32, u32) {
+    let decoder = png::Decoder::new(std::fs::File::open(path).unwrap());
+    let reader = decoder.read_info().unwrap();
+    let info = reader.info();
+    (info.width, info.height)
+}
+
+#[test]
+fn report_draws_pictures_of_the_expected_size_and_refuses_a_directory_without_a_run() {
+    let dir = TempDir::new("rec-report");
+    let run = sim(&dir);
+    let pictures = [
+        ("path.png", wmr::report::PATH_SIZE),
+        ("errors.png", wmr::report::ERRORS_SIZE),
+        ("torques.png", wmr::report::TORQUES_SIZE),
+    ];
+    for (p, _) in &pictures {
+        std::fs::remove_file(run.join(p)).unwrap();
+    }
+    std::fs::remove_file(run.join("report.md")).unwrap();
+    let o = wmr(&["report", run.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    for (p, size) in pictures {
+        let path = run.join(p);
+        assert!(
+            std::fs::metadata(&path).unwrap().len() > 1000,
+            "{p} is empty"
+        );
+        assert_eq!(png_size(&path), size, "{p}");
+    }
+    assert!(
+        !run.join("latency.png").exists(),
+        "a sim run has no histograms"
+    );
+    let md = std::fs::read_to_string(run.join("report.md")).unwrap();
+    for needle in [
+        "](path.png)",
+        "](errors.png)",
+        "](torques.png)",
+        "RMAC-PID + AFC",
+        "φ_e %",
+    ] {
+        assert!(md.contains(needle), "report.md lacks {needle:?}");
+    }
+
+    let empty = dir.join("empty");
+    std::fs::create_dir_all(&empty).unwrap();
+    let o = wmr(&["report", empty.to_str().unwrap()]);
+    let err = text(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+    assert!(err.contains("not a run directory"), "{err}");
+    assert!(
+        std::fs::read_dir(&empty).unwrap().next().is_none(),
+        "wrote into it"
+    );
+}
+
+#[test]
+fn stack_recorder_records_every_topic_and_counts_the_gaps() {
+    use shared_types::ipc::{Sender, Stack};
+    use shared_types::messages::*;
+    use std::time::Duration;
+    use wmr::record::{RunInfo, RunMode, StackRecorder};
+
+    let id = format!("rec{}", std::process::id());
+    let dir = TempDir::new("rec-stack");
+    let path = dir.join("run.mcap");
+    let mut scenario = wmr::bench::paper_scenario();
+    scenario.duration = 0.2;
+    let info = RunInfo::new(&scenario, RunMode::Lockstep, &id, "test");
+    let recorder = StackRecorder::spawn(&id, "recorder", &path, &info).expect("recorder starts");
+
+    let node = Stack::join(&id, "publisher").unwrap();
+    let plans = node.trajectory_publisher(300).unwrap();
+    let sensor: Sender<SensorSample> = node.sender().unwrap();
+    let driver: Sender<DriverState> = node.sender().unwrap();
+    let truth: Sender<PlantTruth> = node.sender().unwrap();
+    let header = TrajectoryHeader {
+        plan_id: 1,
+        sample_count: 201,
+        stamp_ns: 1,
+        join_t: 0.0,
+        goal_id: 0,
+    };
+    let points: Vec<TrajectoryPoint> = (0..201)
+        .map(|k| TrajectoryPoint {
+            v: [
+                k as f64 * 1e-3,
+                0.1 * k as f64,
+                0.0,
+                0.0,
+                0.1,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+            ],
+        })
+        .collect();
+    plans.publish(header, &points).unwrap();
+    let odd_nan = f64::from_bits(0x7ff8_dead_beef_0001);
+    let skipped = 100..110u64;
+    for k in 0..200u64 {
+        let stamp = 1_000_000 * (k + 1);
+        driver
+            .send(DriverState {
+                seq: k,
+                stamp_ns: stamp,
+                t: k as f64 * 1e-3,
+                ..DriverState::default()
+            })
+            .unwrap();
+        truth
+            .send(PlantTruth {
+                seq: k,
+                stamp_ns: stamp,
+                ..PlantTruth::default()
+            })
+            .unwrap();
+        if !skipped.contains(&k) {
+            sensor
+                .send(SensorSample {
+                    seq: k,
+                    stamp_ns: stamp,
+                    t: k as f64 * 1e-3,
+                    pose: [k as f64, -0.0, if k == 5 { odd_nan } else { 0.5 }],
+                    ..SensorSample::default()
+                })
+                .unwrap();
+        }
+        if k % 4 == 3 {
+            // Well inside the 16-sample subscriber buffers between the recorder's drains.
+            std::thread::sleep(Duration::from_millis(4));
+        }
+    }
+    plans.update_connections();
+    std::thread::sleep(Duration::from_millis(50));
+    let stats = recorder.finish().expect("recording finishes");
+    drop((plans, sensor, driver, truth));
+    drop(node);
+    assert!(
+        shared_types::ipc::remove_stack_leftovers(&id).unwrap(),
+        "a node of the test stack is still registered"
+    );
+
+    // Every seq is either recorded or counted as a gap; the skipped ticks are gaps.
+    let s = &stats.topics["/sensor"];
+    assert_eq!(s.recorded + s.gaps, 200, "{s:?}");
+    assert!(s.gaps >= 10, "{s:?}");
+    for topic in ["/driver_state", "/truth"] {
+        let t = &stats.topics[topic];
+        assert_eq!(t.recorded + t.gaps, 200, "{topic}: {t:?}");
+        assert_eq!(t.out_of_order + t.queue_full, 0, "{topic}: {t:?}");
+    }
+    assert!(stats.bytes > 0 && path.exists());
+
+    // The file holds the typed messages back, bit for bit.
+    let rec = wmr::record::read(&path).expect("the recording reads");
+    assert_eq!(rec.info.stack, id);
+    assert_eq!(rec.plans.len(), 1);
+    assert_eq!(rec.plans[0].header, header);
+    assert_eq!(rec.plans[0].points, points);
+    let seqs: BTreeSet<u64> = rec.sensor.iter().map(|s| s.seq).collect();
+    assert_eq!(seqs.len() as u64, s.recorded);
+    assert!(seqs.iter().all(|k| !skipped.contains(k)));
+    for m in &rec.sensor {
+        assert_eq!(m.pose[0], m.seq as f64);
+        assert_eq!(m.pose[1].to_bits(), (-0.0f64).to_bits());
+        let expect = if m.seq == 5 { odd_nan } else { 0.5 };
+        assert_eq!(m.pose[2].to_bits(), expect.to_bits(), "seq {}", m.seq);
+        assert_eq!(m.stamp_ns, 1_000_000 * (m.seq + 1));
+    }
+    assert_eq!(
+        rec.driver_state.len() as u64,
+        stats.topics["/driver_state"].recorded
+    );
+}
