@@ -100,13 +100,17 @@ struct PathRun {
     max: u64,
     deadline_misses: u64,
     skipped: u64,
+    /// The controller's compute time p99 (0 for the baselines).
+    compute_p99: u64,
 }
 
 /// The variants `wmr bench` compares.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Variant {
-    /// Our stack, sensor stamp → plant receipt.
+    /// Our stack, sensor stamp → plant receipt, not recording.
     Stack,
+    /// Our stack recording every topic to run.mcap.
+    StackRecording,
     /// Our stack with SCHED_FIFO and mlockall on sensor, controller and plant.
     StackRt,
     /// Bare iceoryx2 publish + event, two hops.
@@ -119,6 +123,7 @@ impl Variant {
     fn name(self) -> &'static str {
         match self {
             Variant::Stack => "stack e2e",
+            Variant::StackRecording => "stack e2e (recording)",
             Variant::StackRt => "stack e2e (SCHED_FIFO)",
             Variant::Iceoryx2 => "bare iceoryx2 2-hop",
             Variant::Udp => "UDP loopback 2-hop",
@@ -127,6 +132,7 @@ impl Variant {
     fn key(self) -> &'static str {
         match self {
             Variant::Stack => "stack",
+            Variant::StackRecording => "stack_recording",
             Variant::StackRt => "stack_rt",
             Variant::Iceoryx2 => "iceoryx2",
             Variant::Udp => "udp",
@@ -145,11 +151,13 @@ fn run_stack(
     duration: f64,
     out: &std::path::Path,
     config: Option<&std::path::Path>,
+    record: bool,
 ) -> anyhow::Result<PathRun> {
     use anyhow::Context;
     let mut cmd = std::process::Command::new(exe);
     cmd.args(["run", "--quiet", "--stack", stack, "--duration"])
         .arg(format!("{duration}"))
+        .args(["--record", if record { "on" } else { "off" }])
         .arg("--out")
         .arg(out)
         .stdout(std::process::Stdio::null());
@@ -166,6 +174,7 @@ fn run_stack(
     let e2e = &v["latency_ns"]["e2e"];
     let get = |k: &str| e2e[k].as_u64().unwrap_or(0);
     Ok(PathRun {
+        compute_p99: v["latency_ns"]["compute"]["p99"].as_u64().unwrap_or(0),
         p50: get("p50"),
         p99: get("p99"),
         p999: get("p999"),
@@ -196,7 +205,12 @@ pub fn bench_stack(
     crate::output::create_out_dir(out)?;
     let rt_config = out.join("stack-rt.toml");
     crate::output::write_atomic(&rt_config, RT_CONFIG.as_bytes())?;
-    let mut variants = vec![Variant::Stack, Variant::Iceoryx2, Variant::Udp];
+    let mut variants = vec![
+        Variant::Stack,
+        Variant::StackRecording,
+        Variant::Iceoryx2,
+        Variant::Udp,
+    ];
     if with_rt {
         variants.insert(1, Variant::StackRt);
     }
@@ -210,10 +224,18 @@ pub fn bench_stack(
             let tag = format!("{stack}-{}-{round}", v.key());
             eprintln!("wmr bench: round {}/{runs}: {}", round + 1, v.name());
             let r = match v {
-                Variant::Stack => run_stack(&exe, &tag, duration, &out.join(&tag), None)?,
-                Variant::StackRt => {
-                    run_stack(&exe, &tag, duration, &out.join(&tag), Some(&rt_config))?
+                Variant::Stack => run_stack(&exe, &tag, duration, &out.join(&tag), None, false)?,
+                Variant::StackRecording => {
+                    run_stack(&exe, &tag, duration, &out.join(&tag), None, true)?
                 }
+                Variant::StackRt => run_stack(
+                    &exe,
+                    &tag,
+                    duration,
+                    &out.join(&tag),
+                    Some(&rt_config),
+                    false,
+                )?,
                 Variant::Iceoryx2 | Variant::Udp => {
                     let t = if v == Variant::Udp {
                         Transport::Udp
@@ -229,6 +251,7 @@ pub fn bench_stack(
                         max: b.max_ns,
                         deadline_misses: b.gaps,
                         skipped: b.skipped_ticks,
+                        compute_p99: 0,
                     }
                 }
             };
@@ -289,7 +312,8 @@ pub fn bench_stack(
                 "max_ns": triple(cells[3]),
                 "deadline_misses_or_gaps": misses,
                 "skipped_ticks": skipped,
-                "runs": rs.iter().map(|r| serde_json::json!({"p50": r.p50, "p99": r.p99, "p999": r.p999, "max": r.max, "misses": r.deadline_misses, "skipped": r.skipped})).collect::<Vec<_>>(),
+                "compute_p99_ns": triple(summarise(rs, |r| r.compute_p99)),
+                "runs": rs.iter().map(|r| serde_json::json!({"p50": r.p50, "p99": r.p99, "p999": r.p999, "max": r.max, "misses": r.deadline_misses, "skipped": r.skipped, "compute_p99": r.compute_p99})).collect::<Vec<_>>(),
             }),
         );
     }
@@ -299,8 +323,35 @@ pub fn bench_stack(
     };
     let r_iox = ratio("stack", "iceoryx2");
     let r_udp = ratio("stack", "udp");
+    let r_rec = ratio("stack_recording", "stack");
     println!("\np99 ratio, stack e2e / bare iceoryx2 2-hop: {r_iox:.2} (goal ≤ 1.5)");
     println!("p99 ratio, stack e2e / UDP loopback 2-hop: {r_udp:.2}");
+    println!("p99 ratio, stack e2e recording / not recording: {r_rec:.2} (goal ≤ 1.10)");
+    let compute_of = |v: Variant| {
+        results
+            .iter()
+            .find(|(k, _)| *k == v)
+            .map(|(_, rs)| summarise(rs, |r| r.compute_p99))
+    };
+    let r_compute = match (
+        compute_of(Variant::StackRecording),
+        compute_of(Variant::Stack),
+    ) {
+        (Some(a), Some(b)) => {
+            println!(
+                "controller compute p99 (µs), not recording {:.1} [{:.1}-{:.1}], recording {:.1} [{:.1}-{:.1}]: ratio {:.2} (goal ≤ 1.10)",
+                us(b.0),
+                us(b.1),
+                us(b.2),
+                us(a.0),
+                us(a.1),
+                us(a.2),
+                a.0 as f64 / b.0.max(1) as f64
+            );
+            a.0 as f64 / b.0.max(1) as f64
+        }
+        _ => f64::NAN,
+    };
     let doc = serde_json::json!({
         "duration_s": duration,
         "runs": runs,
@@ -309,6 +360,8 @@ pub fn bench_stack(
         "paths": json_paths,
         "p99_ratio_stack_over_iceoryx2": r_iox,
         "p99_ratio_stack_over_udp": r_udp,
+        "p99_ratio_recording_over_not": r_rec,
+        "compute_p99_ratio_recording_over_not": r_compute,
     });
     crate::output::write_atomic(
         &out.join("bench.json"),

@@ -85,6 +85,9 @@ pub struct RunArgs {
     /// Print no progress.
     #[arg(long)]
     pub quiet: bool,
+    /// Record every topic to DIR/run.mcap and write DIR/report.md at the end.
+    #[arg(long, value_enum)]
+    pub record: Option<OnOff>,
 }
 
 #[derive(Debug, Clone, Default, Deserialize)]
@@ -93,6 +96,7 @@ struct StackSection {
     id: Option<String>,
     mode: Option<Mode>,
     out: Option<PathBuf>,
+    record: Option<bool>,
 }
 
 #[derive(Debug, Clone, Default, Deserialize)]
@@ -309,6 +313,7 @@ fn signal_name(sig: i32) -> &'static str {
 
 /// The merged, validated settings of one `wmr run`.
 struct Plan {
+    record: bool,
     stack: String,
     mode: Mode,
     out: PathBuf,
@@ -448,7 +453,12 @@ fn merge(args: &RunArgs) -> Result<Plan> {
             scenario.duration
         );
     }
+    let record = match args.record {
+        Some(v) => v == OnOff::On,
+        None => cfg.stack.record.unwrap_or(true),
+    };
     Ok(Plan {
+        record,
         stack,
         mode,
         out,
@@ -695,6 +705,30 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
         }
     }
 
+    // The recorder subscribes to every topic before the epoch, on its own node and
+    // thread; it copies each sample out at once and drops rather than block.
+    let mut recorder = None;
+    if failure.is_none() && plan.record {
+        let mode = match plan.mode {
+            Mode::Realtime => crate::record::RunMode::Realtime,
+            Mode::Lockstep => crate::record::RunMode::Lockstep,
+        };
+        let started = crate::run_info(s, mode, &plan.stack, "wmr run", plan.common.style.into())
+            .and_then(|mut info| {
+                info.brake_decel = timing.brake_decel;
+                crate::record::StackRecorder::spawn(
+                    &plan.stack,
+                    "recorder",
+                    &plan.out.join(crate::record::RUN_FILE),
+                    &info,
+                )
+                .map_err(anyhow::Error::from)
+            });
+        match started {
+            Ok(r) => recorder = Some(r),
+            Err(e) => failure = Some(format!("the recorder did not start: {e:#}")),
+        }
+    }
     let started = Instant::now();
     if failure.is_none() {
         // The epoch: shortly after everyone is ready, so the first tick is not late.
@@ -789,12 +823,19 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
     }
     let elapsed = started.elapsed();
     let stop_report = stop_all(&mut procs, pgid, grace);
+    let recording = recorder.map(|r| match r.finish() {
+        Ok(stats) => stats.to_json(),
+        Err(e) => json!({"error": e.to_string()}),
+    });
     drop(control);
     drop(truth);
     drop(node);
     let _ = ipc::remove_stack_leftovers(&plan.stack);
 
-    let summary = merge_figures(&plan, &procs, braked, elapsed, failure.as_deref())?;
+    let mut summary = merge_figures(&plan, &procs, braked, elapsed, failure.as_deref())?;
+    if let Some(r) = recording {
+        summary["recording"] = r;
+    }
     if failure.is_some() {
         for line in failure_story(&summary) {
             eprintln!("wmr run: {line}");
@@ -807,17 +848,27 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
     for line in stop_report {
         eprintln!("wmr run: {line}");
     }
-    match failure {
+    let code = match failure {
         Some(msg) => {
             eprintln!("wmr run: {msg}");
-            Ok(ExitCode::from(1))
+            ExitCode::from(1)
         }
         None if procs.iter().any(|p| !p.status.is_some_and(|s| s.success())) => {
             eprintln!("wmr run: a process did not exit cleanly (see summary.json \"processes\")");
-            Ok(ExitCode::from(1))
+            ExitCode::from(1)
         }
-        None => Ok(ExitCode::SUCCESS),
+        None => ExitCode::SUCCESS,
+    };
+    // The console summary ends with the report.
+    let mcap = plan.out.join(crate::record::RUN_FILE);
+    if summary["recording"]["error"].is_null() && mcap.is_file() {
+        println!("wrote {}", mcap.display());
+        match crate::report::write_report(&plan.out) {
+            Ok(path) => println!("report: {}", path.display()),
+            Err(e) => eprintln!("wmr run: no report: {e:#}"),
+        }
     }
+    Ok(code)
 }
 
 /// Collects any exited child; returns a description of the first unexpected exit.

@@ -22,6 +22,28 @@ use plant_proc::DisturbancePreset;
 use std::process::ExitCode;
 
 /// Runs one `wmr` command; errors are reported by the caller as one line, exit code 2.
+/// The description of a run for its recording: on a layout, planned again for the floor
+/// plan the report draws.
+pub fn run_info(
+    scenario: &sim::Scenario,
+    mode: record::RunMode,
+    stack: &str,
+    source: &str,
+    style: planner_proc::Style,
+) -> Result<record::RunInfo> {
+    let mut info = record::RunInfo::new(scenario, mode, stack, source);
+    if let Some(file) = scenario
+        .trajectory_name
+        .strip_prefix(plan_cmd::LAYOUT_PREFIX)
+    {
+        let src = format!("--trajectory {}", scenario.trajectory_name);
+        let (layout, plan) = plan_cmd::plan_layout(file, style, &scenario.params, &src)?;
+        info.layout = Some(record::LayoutGeometry::from_plan(&layout, &plan));
+        info.style = Some(style.name().to_string());
+    }
+    Ok(info)
+}
+
 pub fn run(cli: Cli) -> Result<ExitCode> {
     match cli.command {
         Command::Sim(args) => {
@@ -32,18 +54,13 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
                 args.disturbance.into(),
             )?;
             let out = &args.common.out;
-            let mut info = record::RunInfo::new(&scenario, record::RunMode::Sim, "sim", "wmr sim");
-            if let Some(file) = scenario
-                .trajectory_name
-                .strip_prefix(plan_cmd::LAYOUT_PREFIX)
-            {
-                // Planned again for its floor plan, which the report draws.
-                let source = format!("--trajectory {}", scenario.trajectory_name);
-                let style = planner_proc::Style::from(args.common.style);
-                let (layout, plan) = plan_cmd::plan_layout(file, style, &scenario.params, &source)?;
-                info.layout = Some(record::LayoutGeometry::from_plan(&layout, &plan));
-                info.style = Some(style.name().to_string());
-            }
+            let info = run_info(
+                &scenario,
+                record::RunMode::Sim,
+                "sim",
+                "wmr sim",
+                args.common.style.into(),
+            )?;
             output::create_out_dir(out)?;
             let (result, _) = record::record_sim(&scenario, &info, &out.join(record::RUN_FILE))?;
             output::write_run(out, &scenario, &result)?;

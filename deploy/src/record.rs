@@ -929,6 +929,7 @@ pub struct Recorder {
     path: PathBuf,
     tmp: PathBuf,
     stack: String,
+    mode: RunMode,
     channels: [Option<u16>; CHANS.len()],
     sequence: [u32; CHANS.len()],
     buf: String,
@@ -969,6 +970,7 @@ impl Recorder {
             path: path.to_path_buf(),
             tmp,
             stack: info.stack.clone(),
+            mode: info.mode,
             channels: [None; CHANS.len()],
             sequence: [0; CHANS.len()],
             buf: String::with_capacity(4096),
@@ -1282,6 +1284,10 @@ struct Tap {
     /// Per channel, by `Chan` index.
     track: [SeqTrack; CHANS.len()],
     newest_plan: Option<u64>,
+    /// Lockstep: the ring waits for the recorder (acknowledged commands), so the
+    /// recorder waits for its writer instead of dropping.
+    ack: Option<shared_types::ipc::Sender<RecorderAck>>,
+    commands: u64,
 }
 
 fn ipc(e: impl fmt::Display) -> RecordError {
@@ -1289,8 +1295,17 @@ fn ipc(e: impl fmt::Display) -> RecordError {
 }
 
 impl Tap {
-    fn new(stack: &Stack) -> Result<Self, RecordError> {
+    fn new(stack: &Stack, lockstep: bool) -> Result<Self, RecordError> {
+        let ack = if lockstep {
+            let tx: shared_types::ipc::Sender<RecorderAck> = stack.sender().map_err(ipc)?;
+            tx.send(RecorderAck::default()).map_err(ipc)?;
+            Some(tx)
+        } else {
+            None
+        };
         Ok(Self {
+            ack,
+            commands: 0,
             sensor: stack.receiver().map_err(ipc)?,
             command: stack.receiver().map_err(ipc)?,
             driver: stack.receiver().map_err(ipc)?,
@@ -1312,7 +1327,13 @@ impl Tap {
             queue: &crossbeam::channel::Sender<Item>,
             stats: &mut TopicStats,
             item: Item,
+            wait: bool,
         ) -> Result<(), RecordError> {
+            if wait {
+                return queue
+                    .send(item)
+                    .map_err(|_| RecordError::Ipc("the recording's writer stopped".into()));
+            }
             match queue.try_send(item) {
                 Ok(()) => Ok(()),
                 Err(crossbeam::channel::TrySendError::Full(_)) => {
@@ -1330,6 +1351,7 @@ impl Tap {
             seq: fn(&T) -> Option<u64>,
             queue: &crossbeam::channel::Sender<Item>,
             wrap: impl Fn(T) -> Item,
+            wait: bool,
         ) -> Result<usize, RecordError> {
             let mut n = 0;
             // `receive` copies the sample out and releases it at once.
@@ -1337,11 +1359,12 @@ impl Tap {
                 if let Some(seq) = seq(&m) {
                     track.see(seq);
                 }
-                pass(queue, &mut track.stats, wrap(m))?;
+                pass(queue, &mut track.stats, wrap(m), wait)?;
                 n += 1;
             }
             Ok(n)
         }
+        let wait = self.ack.is_some();
         let t = &mut self.track;
         let mut n = 0;
         if let Some((header, points)) = self.plans.receive().map_err(ipc)?
@@ -1352,6 +1375,7 @@ impl Tap {
                 queue,
                 &mut t[Chan::Trajectory as usize].stats,
                 Item::Plan(header, points),
+                wait,
             )?;
             n += 1;
         }
@@ -1367,29 +1391,65 @@ impl Tap {
             estop,
         ] = t;
         // run_control and estop change `seq` arbitrarily, planner_status has none.
-        n += each(&self.sensor, sensor, |m| Some(m.seq), queue, Item::Sensor)?;
         n += each(
+            &self.sensor,
+            sensor,
+            |m| Some(m.seq),
+            queue,
+            Item::Sensor,
+            wait,
+        )?;
+        let commands = each(
             &self.command,
             command,
             |m| Some(m.seq),
             queue,
             Item::Command,
+            wait,
         )?;
+        n += commands;
+        self.commands += commands as u64;
+        if commands > 0
+            && let Some(ack) = &self.ack
+        {
+            ack.send(RecorderAck {
+                seq: self.commands,
+                stamp_ns: monotonic_now().0,
+                commands: self.commands,
+            })
+            .map_err(ipc)?;
+        }
         n += each(
             &self.driver,
             driver,
             |m| Some(m.seq),
             queue,
             Item::DriverState,
+            wait,
         )?;
-        n += each(&self.truth, truth, |m| Some(m.seq), queue, Item::Truth)?;
-        n += each(&self.status, status, |m| Some(m.seq), queue, Item::Status)?;
+        n += each(
+            &self.truth,
+            truth,
+            |m| Some(m.seq),
+            queue,
+            Item::Truth,
+            wait,
+        )?;
+        n += each(
+            &self.status,
+            status,
+            |m| Some(m.seq),
+            queue,
+            Item::Status,
+            wait,
+        )?;
         n += each(
             &self.run_control,
             run_control,
             |_| None,
             queue,
             |m| Item::RunControl(m, monotonic_now().0),
+            wait,
         )?;
         n += each(
             &self.planner_status,
@@ -1397,8 +1457,9 @@ impl Tap {
             |_| None,
             queue,
             |m| Item::PlannerStatus(Box::new(m)),
+            wait,
         )?;
-        n += each(&self.estop, estop, |_| None, queue, Item::EStop)?;
+        n += each(&self.estop, estop, |_| None, queue, Item::EStop, wait)?;
         Ok(n)
     }
 }
@@ -1433,7 +1494,8 @@ pub fn record_stack(
     stop: &AtomicBool,
     ready: impl FnOnce(),
 ) -> Result<RecordStats, RecordError> {
-    let mut tap = Tap::new(stack)?;
+    let lockstep = recorder.mode == RunMode::Lockstep;
+    let mut tap = Tap::new(stack, lockstep)?;
     let (queue, items) = crossbeam::channel::bounded::<Item>(QUEUE);
     let writer = std::thread::Builder::new()
         .name("recorder-writer".into())
@@ -1449,7 +1511,10 @@ pub fn record_stack(
     let mut drained = Ok(());
     while !stop.load(Ordering::Relaxed) {
         match tap.drain(&queue) {
-            Ok(0) => std::thread::sleep(DRAIN_PAUSE),
+            // Nothing unread: sleep until the next command (or at most the pause).
+            Ok(0) => {
+                let _ = tap.command.wait(DRAIN_PAUSE);
+            }
             Ok(_) => {}
             Err(e) => {
                 drained = Err(e);

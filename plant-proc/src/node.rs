@@ -61,6 +61,7 @@ struct Ports {
     truth: Sender<PlantTruth>,
     run_control: Receiver<RunControl>,
     estop: Receiver<EStop>,
+    recorder: Receiver<RecorderAck>,
 }
 
 /// How many safety transitions the report lists.
@@ -129,8 +130,15 @@ impl Run {
     /// Publishes the state at tick j (stamped `stamp`) and adds it to the metrics while
     /// the run is tracking.
     fn publish(&mut self, ports: &Ports, j: u64, stamp: u64) -> Result<(), String> {
-        let report = self.plant.driver_state(stamp);
-        let truth = self.plant.truth(stamp);
+        // Numbered by tick: a tick stepped through late, unpublished, leaves a gap.
+        let report = DriverState {
+            seq: j,
+            ..self.plant.driver_state(stamp)
+        };
+        let truth = PlantTruth {
+            seq: j,
+            ..self.plant.truth(stamp)
+        };
         ports.reports.send(report).map_err(|e| e.to_string())?;
         let _ = ports.truth.publish(truth);
         if let Ok((Some(rc), _)) = ports.run_control.receive_latest() {
@@ -174,6 +182,7 @@ pub fn run(cli: Cli) -> Result<ExitCode, String> {
         truth: stack.sender().map_err(|e| e.to_string())?,
         run_control: stack.receiver().map_err(|e| e.to_string())?,
         estop: stack.receiver().map_err(|e| e.to_string())?,
+        recorder: stack.receiver().map_err(|e| e.to_string())?,
     };
     let plans = stack.trajectory_subscriber().map_err(|e| e.to_string())?;
     let Some(plan) = process::wait_for_plan(&plans, args)? else {
@@ -298,8 +307,47 @@ fn cause_name(code: u32) -> &'static str {
     }
 }
 
+/// Cycles a lockstep ring may run ahead of a recorder (below the subscriber buffers).
+const RECORDER_WINDOW: u64 = 8;
+
+/// Lockstep only: waits until a recorder (if one started before the run) has taken the
+/// commands up to `k − RECORDER_WINDOW`. A recorder silent for 5 s is given up on.
+fn wait_for_recorder(ports: &Ports, recorded: &mut Option<u64>, k: u64) -> Result<(), String> {
+    let Some(mut done) = *recorded else {
+        return Ok(());
+    };
+    let mut since = std::time::Instant::now();
+    while done + RECORDER_WINDOW < k && !rt::stop_requested() {
+        if let (Some(a), _) = ports.recorder.receive_latest().map_err(|e| e.to_string())? {
+            if a.commands > done {
+                since = std::time::Instant::now();
+            }
+            done = a.commands;
+            continue;
+        }
+        if since.elapsed() > Duration::from_secs(5) {
+            tracing::warn!("plant-proc: the recorder stopped acknowledging; not waiting for it");
+            *recorded = None;
+            return Ok(());
+        }
+        ports
+            .recorder
+            .wait(Duration::from_millis(10))
+            .map_err(|e| e.to_string())?;
+    }
+    *recorded = Some(done);
+    Ok(())
+}
+
 fn lockstep(run: &mut Run, ports: &Ports, spin: Duration) -> Result<(), String> {
     let mut k = 0u64;
+    // A recorder that started before the run acknowledges what it took.
+    let mut recorded = ports
+        .recorder
+        .receive_latest()
+        .map_err(|e| e.to_string())?
+        .0
+        .map(|a| a.commands);
     run.publish(ports, 0, monotonic_now().0)?;
     let mut done = false;
     while !rt::stop_requested() {
@@ -329,6 +377,7 @@ fn lockstep(run: &mut Run, ports: &Ports, spin: Duration) -> Result<(), String> 
                 done = true;
                 process::announce(process::DONE_LINE);
             } else {
+                wait_for_recorder(ports, &mut recorded, k)?;
                 run.publish(ports, k, monotonic_now().0)?;
             }
         }

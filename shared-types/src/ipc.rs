@@ -69,6 +69,9 @@ impl Message for PlannerStatus {
 impl Message for EStop {
     const TOPIC: Topic = Topic::EStop;
 }
+impl Message for RecorderAck {
+    const TOPIC: Topic = Topic::RecorderAck;
+}
 
 /// Settings of a topic's service. They are fixed by whoever creates the service and
 /// checked by whoever opens it, so they live here and nowhere else.
@@ -103,6 +106,12 @@ pub fn topic_settings(topic: Topic) -> TopicSettings {
             buffer: 8,
             max_publishers: 4,
             max_subscribers: 2,
+        },
+        Topic::RecorderAck => TopicSettings {
+            history: 1,
+            buffer: 4,
+            max_publishers: 1,
+            max_subscribers: 4,
         },
         // The newest value counts, for late joiners too.
         Topic::EStop => TopicSettings {

@@ -74,7 +74,8 @@ pub struct TorqueCommand {
 #[repr(C)]
 #[type_name("WmrDriverStateV1")]
 pub struct DriverState {
-    /// Report number, contiguous from 0.
+    /// Report number: the tick it was published for (a tick stepped through late,
+    /// unpublished, leaves a gap).
     pub seq: u64,
     /// Monotonic time of the report (ns).
     pub stamp_ns: u64,
@@ -342,6 +343,20 @@ pub struct EStop {
     pub sender_pid: u32,
 }
 
+/// How far the recorder has got, so a lockstep ring can wait for it (no clocks there,
+/// so waiting costs nothing but speed, and the recording stays complete).
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("WmrRecorderAckV1")]
+pub struct RecorderAck {
+    /// Changes with every publication.
+    pub seq: u64,
+    /// Monotonic time of publication (ns).
+    pub stamp_ns: u64,
+    /// Torque commands the recorder has taken so far.
+    pub commands: u64,
+}
+
 /// `RunControl::state`: processes connect and wait.
 pub const RUN_WAIT: u32 = 0;
 /// `RunControl::state`: run from `epoch_ns`.
@@ -486,6 +501,7 @@ mod tests {
             ),
             layout!(RunControl, seq, epoch_ns, cycles, period_ns, state, mode),
             layout!(EStop, seq, stamp_ns, state, sender_pid),
+            layout!(RecorderAck, seq, stamp_ns, commands),
         ]
     }
 

@@ -24,11 +24,13 @@ pub enum Topic {
     PlannerStatus,
     /// `EStop`, operators → every process.
     EStop,
+    /// `RecorderAck`, recorder → plant (lockstep flow control).
+    RecorderAck,
 }
 
 impl Topic {
     /// Every topic.
-    pub const ALL: [Topic; 10] = [
+    pub const ALL: [Topic; 11] = [
         Topic::Trajectory,
         Topic::Sensor,
         Topic::Command,
@@ -39,6 +41,7 @@ impl Topic {
         Topic::Goal,
         Topic::PlannerStatus,
         Topic::EStop,
+        Topic::RecorderAck,
     ];
 
     /// The last component of the service name.
@@ -54,6 +57,7 @@ impl Topic {
             Topic::Goal => "goal",
             Topic::PlannerStatus => "planner_status",
             Topic::EStop => "estop",
+            Topic::RecorderAck => "recorder_ack",
         }
     }
 

@@ -385,3 +385,116 @@ fn stack_recorder_records_every_topic_and_counts_the_gaps() {
         stats.topics["/driver_state"].recorded
     );
 }
+
+/// A stack id unique to this test process and test.
+fn stack(name: &str) -> String {
+    format!("r{}-{name}", std::process::id() % 100_000)
+}
+
+#[test]
+fn a_lockstep_stack_run_is_recorded_and_replays_bit_for_bit() {
+    let dir = TempDir::new("rec-lockstep");
+    let out = dir.join("run");
+    let o = wmr(&[
+        "run",
+        "--quiet",
+        "--mode",
+        "lockstep",
+        "--trajectory",
+        "figure8",
+        "--duration",
+        "3",
+        "--stack",
+        &stack("lock"),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let said = text(&o.stdout);
+    assert!(
+        said.trim_end()
+            .ends_with(&format!("report: {}", out.join("report.md").display())),
+        "{said}"
+    );
+    let rec = wmr::record::read(&out.join("run.mcap")).unwrap();
+    // Lockstep: every cycle's sample and command, in order, none lost.
+    assert_eq!(rec.sensor.len(), 3000);
+    assert_eq!(rec.commands.len(), 3000);
+    assert!(
+        rec.commands
+            .iter()
+            .enumerate()
+            .all(|(k, c)| c.seq == k as u64)
+    );
+    let r = wmr(&["replay", out.join("run.mcap").to_str().unwrap()]);
+    assert_eq!(
+        r.status.code(),
+        Some(0),
+        "{}{}",
+        text(&r.stdout),
+        text(&r.stderr)
+    );
+}
+
+#[test]
+fn a_realtime_recording_has_no_unexplained_gap_in_the_commands() {
+    let dir = TempDir::new("rec-rt");
+    let out = dir.join("run");
+    let o = wmr(&[
+        "run",
+        "--quiet",
+        "--trajectory",
+        "figure8",
+        "--duration",
+        "3",
+        "--stack",
+        &stack("rt"),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let rec = wmr::record::read(&out.join("run.mcap")).unwrap();
+    let summary: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let stats = &summary["recording"]["topics"]["/command"];
+    // Every command seq from the first to the last is in the file, or counted as a gap
+    // (a tick the sensor skipped, a stale sample not commanded from, a sample the
+    // controller superseded), or as dropped by the recorder's full queue.
+    let seqs: Vec<u64> = rec.commands.iter().map(|c| c.seq).collect();
+    assert!(
+        seqs.windows(2).all(|w| w[0] < w[1]),
+        "commands out of order"
+    );
+    let missing: u64 = seqs.windows(2).map(|w| w[1] - w[0] - 1).sum::<u64>() + seqs[0];
+    assert_eq!(stats["recorded"].as_u64(), Some(seqs.len() as u64));
+    assert_eq!(
+        missing,
+        stats["gaps"].as_u64().unwrap(),
+        "gaps in the file do not match the recorder's count: {stats}"
+    );
+    assert_eq!(stats["queue_full"], 0);
+    // The plant received what was recorded: every recorded command (up to the end of
+    // tracking) is counted by the plant.
+    assert!(
+        summary["samples"]["commands_at_plant"].as_u64().unwrap() >= seqs.len() as u64 - 5,
+        "{}",
+        summary["samples"]
+    );
+    for png in [
+        "path.png",
+        "errors.png",
+        "torques.png",
+        "latency.png",
+        "period.png",
+    ] {
+        assert!(
+            std::fs::metadata(out.join(png)).unwrap().len() > 1000,
+            "{png}"
+        );
+    }
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(
+        md.contains("(latency.png)") && md.contains("Deadline misses"),
+        "{md}"
+    );
+}
