@@ -1303,17 +1303,24 @@ impl Tap {
         } else {
             None
         };
+        // Quiet receivers: no listener, so the publishers' notifications (a syscall per
+        // listener per sample) never include the recorder. Lockstep only listens on the
+        // commands, to take each at once while the ring waits for it.
         Ok(Self {
             ack,
             commands: 0,
-            sensor: stack.receiver().map_err(ipc)?,
-            command: stack.receiver().map_err(ipc)?,
-            driver: stack.receiver().map_err(ipc)?,
-            truth: stack.receiver().map_err(ipc)?,
-            status: stack.receiver().map_err(ipc)?,
-            run_control: stack.receiver().map_err(ipc)?,
-            planner_status: stack.receiver().map_err(ipc)?,
-            estop: stack.receiver().map_err(ipc)?,
+            sensor: stack.quiet_receiver().map_err(ipc)?,
+            command: if lockstep {
+                stack.receiver().map_err(ipc)?
+            } else {
+                stack.quiet_receiver().map_err(ipc)?
+            },
+            driver: stack.quiet_receiver().map_err(ipc)?,
+            truth: stack.quiet_receiver().map_err(ipc)?,
+            status: stack.quiet_receiver().map_err(ipc)?,
+            run_control: stack.quiet_receiver().map_err(ipc)?,
+            planner_status: stack.quiet_receiver().map_err(ipc)?,
+            estop: stack.quiet_receiver().map_err(ipc)?,
             plans: stack.trajectory_subscriber().map_err(ipc)?,
             track: Default::default(),
             newest_plan: None,
@@ -1478,6 +1485,20 @@ fn write_item(rec: &mut Recorder, item: Item) -> Result<(), RecordError> {
     }
 }
 
+/// Puts the calling thread in the background: `SCHED_IDLE` (it runs only when no other
+/// thread wants the CPU, so it never preempts the control loop), else the lowest nice
+/// value. On 2 cores the recorder's JSON and zstd work otherwise lands inside the
+/// controller's cycle (measured: compute p99 59.7 → 106.8 µs with recording).
+fn background_thread() {
+    let param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: pid 0 is the calling thread; `param` is a valid sched_param.
+    let idle = unsafe { libc::sched_setscheduler(0, libc::SCHED_IDLE, &param) } == 0;
+    if !idle {
+        // SAFETY: on Linux, PRIO_PROCESS with who = 0 names the calling thread.
+        let _ = unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, 19) };
+    }
+}
+
 /// Records every topic of `stack` into `recorder` until `stop` is set, then finishes
 /// the file. Call it on the thread that joined `stack` (iceoryx2 ports stay on the
 /// thread that made them); `ready` is called once every topic is subscribed.
@@ -1500,6 +1521,7 @@ pub fn record_stack(
     let writer = std::thread::Builder::new()
         .name("recorder-writer".into())
         .spawn(move || {
+            background_thread();
             let mut rec = recorder;
             for item in items {
                 write_item(&mut rec, item)?;
@@ -1573,6 +1595,7 @@ impl StackRecorder {
         let thread = std::thread::Builder::new()
             .name("recorder".into())
             .spawn(move || {
+                background_thread();
                 let stack = match Stack::join(&stack_id, &node) {
                     Ok(s) => s,
                     Err(e) => {

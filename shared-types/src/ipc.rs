@@ -314,6 +314,17 @@ impl Stack {
 
     /// The receiving end of `T`'s topic, with a listener to block on.
     pub fn receiver<T: Message>(&self) -> Result<Receiver<T>, IpcError> {
+        self.receiver_with(true)
+    }
+
+    /// A receiver without a listener, for readers that poll (a recorder): every
+    /// listener costs the publisher a notification per sample, so a poller that does
+    /// not wait on events should not have one. Its [`Receiver::wait`] just sleeps.
+    pub fn quiet_receiver<T: Message>(&self) -> Result<Receiver<T>, IpcError> {
+        self.receiver_with(false)
+    }
+
+    fn receiver_with<T: Message>(&self, listen: bool) -> Result<Receiver<T>, IpcError> {
         let subscriber = self
             .pubsub::<T>()?
             .subscriber_builder()
@@ -324,6 +335,13 @@ impl Stack {
                     e,
                 )
             })?;
+        if !listen {
+            return Ok(Receiver {
+                subscriber,
+                listener: None,
+                fd: -1,
+            });
+        }
         let listener = self
             .event(T::TOPIC)?
             .listener_builder()
@@ -331,6 +349,7 @@ impl Stack {
             .map_err(|e| err("listener", e))?;
         // SAFETY: the descriptor is only polled; the listener keeps owning it.
         let fd = unsafe { listener.file_descriptor().native_handle() };
+        let listener = Some(listener);
         Ok(Receiver {
             subscriber,
             listener,
@@ -428,7 +447,8 @@ impl<T: Message> Sender<T> {
 /// Subscriber plus listener of one topic.
 pub struct Receiver<T: Message> {
     subscriber: Subscriber<Ipc, T, ()>,
-    listener: Listener<Ipc>,
+    /// `None` for a quiet receiver: publishers' notifications never reach it.
+    listener: Option<Listener<Ipc>>,
     fd: i32,
 }
 
@@ -441,6 +461,10 @@ impl<T: Message> Receiver<T> {
     /// iceoryx2's own timed wait sets a socket receive timeout, which the kernel rounds
     /// to scheduler ticks (milliseconds), far too coarse for a 1 kHz loop.
     pub fn wait(&self, timeout: Duration) -> Result<bool, IpcError> {
+        if self.listener.is_none() {
+            std::thread::sleep(timeout);
+            return Ok(self.has_samples());
+        }
         let mut pfd = libc::pollfd {
             fd: self.fd,
             events: libc::POLLIN,
@@ -478,7 +502,9 @@ impl<T: Message> Receiver<T> {
 
     /// Consumes pending notifications without blocking.
     pub fn clear_notifications(&self) {
-        let _ = self.listener.try_wait(|_| {});
+        if let Some(l) = &self.listener {
+            let _ = l.try_wait(|_| {});
+        }
     }
 
     /// The oldest unread sample, copied out (the shared-memory sample is released at once).
