@@ -74,8 +74,21 @@ fn goals_mid_run_hand_over_continuously_and_infeasible_ones_are_refused() {
         poll(&mut received);
         !received.is_empty()
     }));
-    // Let the robot get going before sending the goal.
-    std::thread::sleep(Duration::from_secs(3));
+    // Let the robot get going before sending the goal (the run starts once every
+    // process and the recorder are connected: wait for the controller's cycles).
+    let status: shared_types::ipc::Receiver<shared_types::messages::ControllerStatus> =
+        observer.receiver().expect("subscribe");
+    assert!(
+        wait_until(Duration::from_secs(60), || {
+            let mut t = 0.0;
+            while let Some(s) = status.receive().expect("receive") {
+                t = s.t;
+            }
+            t >= 2.0
+        }),
+        "the run did not start"
+    );
+    drop(status);
 
     let sent = wmr(&["goal", "--stack", &stack, "--station", "press"]);
     let said = String::from_utf8_lossy(&sent.stdout).into_owned();

@@ -136,6 +136,20 @@ fn assert_stops_and_stays(samples: &[PlantTruth], from: f64, bound: f64, what: &
     }
 }
 
+/// Waits until the run has reached scenario time `t` (the truth topic says so); the
+/// run starts only once every process and the recorder are connected.
+fn wait_for_time(truth: &Receiver<PlantTruth>, t: f64) -> PlantTruth {
+    let mut last = PlantTruth::default();
+    let ok = wait_until(Duration::from_secs(60), || {
+        while let Ok(Some(s)) = truth.receive() {
+            last = s;
+        }
+        last.t >= t
+    });
+    assert!(ok, "the run did not reach t = {t} s (at {} s)", last.t);
+    last
+}
+
 /// Rim speed (m/s) of the faster wheel for body velocity `[v, ω]`.
 fn rim(v: [f64; 2]) -> f64 {
     v[0].abs() + WmrParams::default().half_track * v[1].abs()
@@ -149,9 +163,7 @@ fn kill_one(victim: &str, tag: &str) {
     let pid = pid_of(&stack, launcher.id(), victim);
     let observer = Stack::join(&stack, "test-observer").unwrap();
     let truth: Receiver<PlantTruth> = observer.receiver().unwrap();
-    std::thread::sleep(Duration::from_secs(2));
-    let before = collect_truth(&truth, || true);
-    let last = *before.last().expect("truth samples before the kill");
+    let last = wait_for_time(&truth, 2.0);
     // SAFETY: a PID of a child process of the stack this test started.
     unsafe { libc::kill(pid as i32, libc::SIGKILL) };
     let killed_at = monotonic_now().0;
@@ -530,8 +542,7 @@ fn the_emergency_stop_latches_every_process_until_reset_and_a_goal_resumes() {
     wait_for_children(launcher.id(), &stack);
     let observer = Stack::join(&stack, "test-observer").unwrap();
     let truth: Receiver<PlantTruth> = observer.receiver().unwrap();
-    std::thread::sleep(Duration::from_secs(4));
-    let last = *collect_truth(&truth, || true).last().unwrap();
+    let last = wait_for_time(&truth, 4.0);
     assert!(!at_rest(&last), "the robot should be moving");
 
     let on = wmr(&["estop", "--stack", &stack]);
