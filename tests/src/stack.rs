@@ -141,3 +141,36 @@ pub fn wait_for_children(launcher: u32, stack: &str) -> Vec<u32> {
         .filter(|&p| p != launcher)
         .collect()
 }
+
+/// A launcher (or any child) that is interrupted, then killed, by its PID when dropped:
+/// a test that fails half-way leaves no stack running.
+pub struct ChildGuard(pub std::process::Child);
+
+impl std::ops::Deref for ChildGuard {
+    type Target = std::process::Child;
+    fn deref(&self) -> &Self::Target {
+        &self.0
+    }
+}
+
+impl std::ops::DerefMut for ChildGuard {
+    fn deref_mut(&mut self) -> &mut Self::Target {
+        &mut self.0
+    }
+}
+
+impl Drop for ChildGuard {
+    fn drop(&mut self) {
+        if self.0.try_wait().ok().flatten().is_some() {
+            return;
+        }
+        // SAFETY: the PID of a child this test started and has not reaped.
+        unsafe { libc::kill(self.0.id() as i32, libc::SIGINT) };
+        if !wait_until(Duration::from_secs(20), || {
+            self.0.try_wait().ok().flatten().is_some()
+        }) {
+            let _ = self.0.kill();
+            let _ = self.0.wait();
+        }
+    }
+}

@@ -42,23 +42,25 @@ fn goals_mid_run_hand_over_continuously_and_infeasible_ones_are_refused() {
     let layout = dir.join("floor.toml");
     std::fs::write(&layout, LAYOUT).unwrap();
     let out = dir.join("run");
-    let mut launcher = Command::new(bin("wmr"))
-        .args([
-            "run",
-            "--quiet",
-            "--until-stopped",
-            "--stack",
-            &stack,
-            "--out",
-        ])
-        .arg(&out)
-        .arg("--trajectory")
-        .arg(format!("layout:{}", layout.display()))
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("spawn wmr run");
+    let mut launcher = ChildGuard(
+        Command::new(bin("wmr"))
+            .args([
+                "run",
+                "--quiet",
+                "--until-stopped",
+                "--stack",
+                &stack,
+                "--out",
+            ])
+            .arg(&out)
+            .arg("--trajectory")
+            .arg(format!("layout:{}", layout.display()))
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("spawn wmr run"),
+    );
     wait_for_children(launcher.id(), &stack);
 
     // Watch the plans as every follower does.

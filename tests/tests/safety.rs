@@ -34,23 +34,25 @@ fn read_json(path: &Path) -> Value {
     serde_json::from_str(&text).expect("json parses")
 }
 
-fn launch(stack: &str, out: &Path, extra: &[&str]) -> Child {
-    Command::new(bin("wmr"))
-        .args([
-            "run",
-            "--quiet",
-            "--until-stopped",
-            "--stack",
-            stack,
-            "--out",
-        ])
-        .arg(out)
-        .args(extra)
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("spawn wmr run")
+fn launch(stack: &str, out: &Path, extra: &[&str]) -> ChildGuard {
+    ChildGuard(
+        Command::new(bin("wmr"))
+            .args([
+                "run",
+                "--quiet",
+                "--until-stopped",
+                "--stack",
+                stack,
+                "--out",
+            ])
+            .arg(out)
+            .args(extra)
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("spawn wmr run"),
+    )
 }
 
 /// The PID of the stack's process running binary `name`.
