@@ -37,32 +37,44 @@ pub struct Scenario {
     pub params: Params,
 }
 
+/// Cycles of a run of `duration` seconds: `round(duration / dt)`.
+pub fn cycles(duration: f64, params: &Params) -> u64 {
+    (duration / params.loop_.dt).round() as u64
+}
+
+/// The disturbance of `preset` plus the `[[disturbance]]` terms of `params`.
+pub fn disturbance_model(preset: DisturbancePreset, params: &Params) -> Disturbance {
+    Disturbance::new(
+        preset,
+        params.disturbance.iter().map(|&s| DisturbanceTerm::from(s)),
+    )
+}
+
+/// The controller of `law` (with or without AFC) for `params`.
+pub fn controller_config(law: Law, afc: bool, params: &Params) -> ControllerConfig {
+    ControllerConfig {
+        law,
+        afc,
+        robot: params.robot,
+        gains: params.controller,
+        dt: params.loop_.dt,
+    }
+}
+
 impl Scenario {
     /// Cycles in the run.
     pub fn cycles(&self) -> u64 {
-        (self.duration / self.params.loop_.dt).round() as u64
+        cycles(self.duration, &self.params)
     }
 
     /// The disturbance applied in this scenario.
     pub fn disturbance_model(&self) -> Disturbance {
-        Disturbance::new(
-            self.disturbance,
-            self.params
-                .disturbance
-                .iter()
-                .map(|&s| DisturbanceTerm::from(s)),
-        )
+        disturbance_model(self.disturbance, &self.params)
     }
 
     /// The controller configuration of this scenario.
     pub fn controller_config(&self) -> ControllerConfig {
-        ControllerConfig {
-            law: self.law,
-            afc: self.afc,
-            robot: self.params.robot,
-            gains: self.params.controller,
-            dt: self.params.loop_.dt,
-        }
+        controller_config(self.law, self.afc, &self.params)
     }
 
     /// The robot's start: Pc pose by the start rule plus the offset, and `(v, ω)`.
