@@ -34,7 +34,7 @@
 
 use crate::sim::{CycleMessages, Scenario, SimResult};
 use controller_proc::{ControllerConfig, DEFAULT_BRAKE_DECEL, Law};
-use plant_proc::{Disturbance, DisturbancePreset, DisturbanceTerm};
+use plant_proc::{Disturbance, DisturbancePreset};
 use serde_json::{Map, Value, json};
 use shared_types::ipc::{Message, Receiver, Stack};
 use shared_types::messages::*;
@@ -768,29 +768,17 @@ impl RunInfo {
 
     /// The controller of the run, as it was built.
     pub fn controller_config(&self) -> ControllerConfig {
-        ControllerConfig {
-            law: self.law,
-            afc: self.afc,
-            robot: self.params.robot,
-            gains: self.params.controller,
-            dt: self.params.loop_.dt,
-        }
+        crate::sim::controller_config(self.law, self.afc, &self.params)
     }
 
     /// The disturbance applied in the run.
     pub fn disturbance_model(&self) -> Disturbance {
-        Disturbance::new(
-            self.disturbance,
-            self.params
-                .disturbance
-                .iter()
-                .map(|&s| DisturbanceTerm::from(s)),
-        )
+        crate::sim::disturbance_model(self.disturbance, &self.params)
     }
 
     /// The run's cycles, `round(duration / dt)`.
     pub fn cycles(&self) -> u64 {
-        (self.duration / self.params.loop_.dt).round() as u64
+        crate::sim::cycles(self.duration, &self.params)
     }
 
     fn to_metadata(&self) -> BTreeMap<String, String> {
@@ -1487,7 +1475,8 @@ fn write_item(rec: &mut Recorder, item: Item) -> Result<(), RecordError> {
 
 /// Puts the calling thread in the background: `SCHED_IDLE` (it runs only when no other
 /// thread wants the CPU, so it never preempts the control loop), else the lowest nice
-/// value. On 2 cores the recorder's JSON and zstd work otherwise lands inside the
+/// value. Realtime only: a lockstep ring waits for the recorder, and a starved
+/// recorder would stall it. On 2 cores the recorder's JSON and zstd work otherwise lands inside the
 /// controller's cycle (measured: compute p99 59.7 → 106.8 µs with recording).
 fn background_thread() {
     let param = libc::sched_param { sched_priority: 0 };
@@ -1521,7 +1510,9 @@ pub fn record_stack(
     let writer = std::thread::Builder::new()
         .name("recorder-writer".into())
         .spawn(move || {
-            background_thread();
+            if !lockstep {
+                background_thread();
+            }
             let mut rec = recorder;
             for item in items {
                 write_item(&mut rec, item)?;
@@ -1589,13 +1580,17 @@ impl StackRecorder {
         info: &RunInfo,
     ) -> Result<Self, RecordError> {
         let recorder = Recorder::create(path, info)?;
+        // A lockstep ring waits for the recorder, so there it must not be starved.
+        let lockstep = info.mode == RunMode::Lockstep;
         let stop = Arc::new(AtomicBool::new(false));
         let (ready_tx, ready_rx) = crossbeam::channel::bounded::<Result<(), RecordError>>(1);
         let (stack_id, node, stop_t) = (stack_id.to_string(), node.to_string(), stop.clone());
         let thread = std::thread::Builder::new()
             .name("recorder".into())
             .spawn(move || {
-                background_thread();
+                if !lockstep {
+                    background_thread();
+                }
                 let stack = match Stack::join(&stack_id, &node) {
                     Ok(s) => s,
                     Err(e) => {
