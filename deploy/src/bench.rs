@@ -102,6 +102,10 @@ struct PathRun {
     skipped: u64,
     /// The controller's compute time p99 (0 for the baselines).
     compute_p99: u64,
+    /// The recorder's CPU time and context switches (µs and count per second of run;
+    /// 0 when not recording).
+    recorder_cpu_us_per_s: u64,
+    recorder_switches_per_s: u64,
 }
 
 /// The variants `wmr bench` compares.
@@ -173,7 +177,11 @@ fn run_stack(
     }
     let e2e = &v["latency_ns"]["e2e"];
     let get = |k: &str| e2e[k].as_u64().unwrap_or(0);
+    let recorder = &v["recording"]["recorder"];
+    let per_s = |x: f64| (x / duration.max(1e-9)).round() as u64;
     Ok(PathRun {
+        recorder_cpu_us_per_s: per_s(recorder["cpu_ms"].as_f64().unwrap_or(0.0) * 1e3),
+        recorder_switches_per_s: per_s(recorder["context_switches"].as_f64().unwrap_or(0.0)),
         compute_p99: v["latency_ns"]["compute"]["p99"].as_u64().unwrap_or(0),
         p50: get("p50"),
         p99: get("p99"),
@@ -252,6 +260,8 @@ pub fn bench_stack(
                         deadline_misses: b.gaps,
                         skipped: b.skipped_ticks,
                         compute_p99: 0,
+                        recorder_cpu_us_per_s: 0,
+                        recorder_switches_per_s: 0,
                     }
                 }
             };
@@ -313,7 +323,9 @@ pub fn bench_stack(
                 "deadline_misses_or_gaps": misses,
                 "skipped_ticks": skipped,
                 "compute_p99_ns": triple(summarise(rs, |r| r.compute_p99)),
-                "runs": rs.iter().map(|r| serde_json::json!({"p50": r.p50, "p99": r.p99, "p999": r.p999, "max": r.max, "misses": r.deadline_misses, "skipped": r.skipped, "compute_p99": r.compute_p99})).collect::<Vec<_>>(),
+                "recorder_cpu_us_per_s": triple(summarise(rs, |r| r.recorder_cpu_us_per_s)),
+                "recorder_context_switches_per_s": triple(summarise(rs, |r| r.recorder_switches_per_s)),
+                "runs": rs.iter().map(|r| serde_json::json!({"p50": r.p50, "p99": r.p99, "p999": r.p999, "max": r.max, "misses": r.deadline_misses, "skipped": r.skipped, "compute_p99": r.compute_p99, "recorder_cpu_us_per_s": r.recorder_cpu_us_per_s, "recorder_context_switches_per_s": r.recorder_switches_per_s})).collect::<Vec<_>>(),
             }),
         );
     }
@@ -352,6 +364,53 @@ pub fn bench_stack(
         }
         _ => f64::NAN,
     };
+    // The same comparison round by round (each round runs both, one after the other):
+    // their spread shows how much of the ratio is the machine.
+    let runs_of = |v: Variant| results.iter().find(|(k, _)| *k == v).map(|(_, rs)| rs);
+    let mut paired = serde_json::Value::Null;
+    if let (Some(rec), Some(not)) = (runs_of(Variant::StackRecording), runs_of(Variant::Stack)) {
+        let ratios = |f: fn(&PathRun) -> u64| {
+            let mut v: Vec<f64> = rec
+                .iter()
+                .zip(not)
+                .map(|(a, b)| f(a) as f64 / f(b).max(1) as f64)
+                .collect();
+            v.sort_by(f64::total_cmp);
+            (v[v.len() / 2], v[0], v[v.len() - 1])
+        };
+        let (c, e) = (ratios(|r| r.compute_p99), ratios(|r| r.p99));
+        println!(
+            "recording / not, round by round: compute p99 {:.2} [{:.2}-{:.2}], e2e p99 {:.2} [{:.2}-{:.2}]",
+            c.0, c.1, c.2, e.0, e.1, e.2
+        );
+        let t = |x: (f64, f64, f64)| serde_json::json!({"median": x.0, "min": x.1, "max": x.2});
+        paired = serde_json::json!({"compute_p99": t(c), "e2e_p99": t(e)});
+        // The noise floor: the runs without recording, even rounds against odd ones.
+        if not.len() >= 4 {
+            let half = |f: fn(&PathRun) -> u64, k: usize| {
+                median_u64(not.iter().skip(k).step_by(2).map(f).collect()) as f64
+            };
+            let floor = |f: fn(&PathRun) -> u64| half(f, 0) / half(f, 1).max(1.0);
+            let (fc, fe) = (floor(|r| r.compute_p99), floor(|r| r.p99));
+            println!(
+                "noise floor (not recording, even rounds / odd rounds): compute p99 {fc:.2}, e2e p99 {fe:.2}"
+            );
+            paired["noise_floor"] = serde_json::json!({"compute_p99": fc, "e2e_p99": fe});
+        }
+    }
+    if let Some((_, rs)) = results.iter().find(|(k, _)| *k == Variant::StackRecording) {
+        let cpu = summarise(rs, |r| r.recorder_cpu_us_per_s);
+        let sw = summarise(rs, |r| r.recorder_switches_per_s);
+        println!(
+            "recorder: {:.1} ms CPU [{:.1}-{:.1}] and {} context switches [{}-{}] per second of run",
+            cpu.0 as f64 / 1e3,
+            cpu.1 as f64 / 1e3,
+            cpu.2 as f64 / 1e3,
+            sw.0,
+            sw.1,
+            sw.2
+        );
+    }
     let doc = serde_json::json!({
         "duration_s": duration,
         "runs": runs,
@@ -362,6 +421,7 @@ pub fn bench_stack(
         "p99_ratio_stack_over_udp": r_udp,
         "p99_ratio_recording_over_not": r_rec,
         "compute_p99_ratio_recording_over_not": r_compute,
+        "recording_over_not_by_round": paired,
     });
     crate::output::write_atomic(
         &out.join("bench.json"),
