@@ -750,7 +750,8 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
             if plan.until_stopped {
                 "until stopped".to_string()
             } else {
-                format!("{} s", s.duration)
+                // To the millisecond: a layout's duration is a sum of float steps.
+                format!("{} s", (s.duration * 1e3).round() / 1e3)
             }
         ));
         let progress = Progress::new(if plan.until_stopped { 0.0 } else { s.duration }, quiet);
