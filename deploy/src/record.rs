@@ -873,7 +873,8 @@ pub struct RecordStats {
     pub bytes: u64,
     /// Per MCAP topic (`/sensor`, ...): what was recorded and what was lost.
     pub topics: BTreeMap<String, TopicStats>,
-    /// CPU time the recorder's threads spent on the run (ns; 0 where not measured).
+    /// CPU time a stack recorder's threads spent on the run (ns; 0 where not measured,
+    /// as for `wmr sim`, which records on its own thread).
     pub cpu_ns: u64,
     /// Context switches of the recorder's threads (each wake-up is one).
     pub context_switches: u64,
@@ -908,12 +909,16 @@ impl RecordStats {
                 )
             })
             .collect();
-        json!({
+        let mut v = json!({
             "path": self.path.display().to_string(),
             "bytes": self.bytes,
             "topics": topics,
-            "recorder": {"cpu_ms": self.cpu_ns as f64 / 1e6, "context_switches": self.context_switches},
-        })
+        });
+        // Measured only for a stack's recorder, which runs beside the stack.
+        if self.context_switches > 0 || self.cpu_ns > 0 {
+            v["recorder"] = json!({"cpu_ms": self.cpu_ns as f64 / 1e6, "context_switches": self.context_switches});
+        }
+        v
     }
 }
 
