@@ -1472,6 +1472,19 @@ fn background_thread() {
     }
 }
 
+/// Undoes [`background_thread`] once the stack has stopped: what is left to write (the
+/// last samples, a long plan's remaining chunks, the file's index) then competes with
+/// other work on the machine as a normal thread would, instead of waiting for the
+/// machine to be idle. Best effort: a system that refuses keeps the thread idle, which
+/// only makes the end of the recording slower.
+fn foreground_thread() {
+    let param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: pid 0 is the calling thread; `param` is a valid sched_param.
+    let _ = unsafe { libc::sched_setscheduler(0, libc::SCHED_OTHER, &param) };
+    // SAFETY: on Linux, PRIO_PROCESS with who = 0 names the calling thread.
+    let _ = unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, 0) };
+}
+
 /// Where the drain loop puts what it read.
 enum Sink<'a> {
     /// Realtime: encoded and written at once, on the draining thread.
@@ -1635,7 +1648,8 @@ pub fn record_stack(
                 d.write_plans(1)?;
             }
         }
-        // What the publishers sent before the stop.
+        // What the publishers sent before the stop; the stack is gone by now.
+        foreground_thread();
         d.until = u64::MAX;
         tap.drain(&mut Sink::Direct(&mut d))?;
         d.write_plans(usize::MAX)?;
