@@ -3,6 +3,8 @@
 
 use crate::bin;
 use serde_json::Value;
+use shared_types::ipc::Receiver;
+use shared_types::messages::PlantTruth;
 use std::path::Path;
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
@@ -173,4 +175,18 @@ impl Drop for ChildGuard {
             let _ = self.0.wait();
         }
     }
+}
+
+/// Waits until the run has reached scenario time `t` (the truth topic says so); the
+/// run starts only once every process and the recorder are connected.
+pub fn wait_for_time(truth: &Receiver<PlantTruth>, t: f64) -> PlantTruth {
+    let mut last = PlantTruth::default();
+    let ok = wait_until(Duration::from_secs(60), || {
+        while let Ok(Some(s)) = truth.receive() {
+            last = s;
+        }
+        last.t >= t
+    });
+    assert!(ok, "the run did not reach t = {t} s (at {} s)", last.t);
+    last
 }

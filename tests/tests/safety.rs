@@ -138,20 +138,6 @@ fn assert_stops_and_stays(samples: &[PlantTruth], from: f64, bound: f64, what: &
     }
 }
 
-/// Waits until the run has reached scenario time `t` (the truth topic says so); the
-/// run starts only once every process and the recorder are connected.
-fn wait_for_time(truth: &Receiver<PlantTruth>, t: f64) -> PlantTruth {
-    let mut last = PlantTruth::default();
-    let ok = wait_until(Duration::from_secs(60), || {
-        while let Ok(Some(s)) = truth.receive() {
-            last = s;
-        }
-        last.t >= t
-    });
-    assert!(ok, "the run did not reach t = {t} s (at {} s)", last.t);
-    last
-}
-
 /// Rim speed (m/s) of the faster wheel for body velocity `[v, ω]`.
 fn rim(v: [f64; 2]) -> f64 {
     v[0].abs() + WmrParams::default().half_track * v[1].abs()
@@ -616,9 +602,12 @@ fn the_emergency_stop_latches_every_process_until_reset_and_a_goal_resumes() {
         .iter()
         .map(|t| t["cause"].as_str().unwrap())
         .collect();
+    // From the e-stop on (before it, a stall of the shared machine longer than the
+    // plant's command timeout is a brake and a recovery of its own, not this test's).
+    let engaged = causes.iter().position(|&c| c == "emergency stop");
     assert_eq!(
-        &causes[..3],
-        ["emergency stop", "at rest", "commands resumed"],
+        engaged.map(|i| &causes[i..(i + 3).min(causes.len())]),
+        Some(&["emergency stop", "at rest", "commands resumed"][..]),
         "{causes:?}"
     );
     assert_clean(&stack);

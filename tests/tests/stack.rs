@@ -5,6 +5,8 @@
 //! No test asserts on a latency figure: this machine is shared and noisy.
 
 use serde_json::Value;
+use shared_types::ipc::{Receiver, Stack};
+use shared_types::messages::PlantTruth;
 use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::Duration;
@@ -201,11 +203,13 @@ fn sigint_to_until_stopped_brakes_the_robot_and_writes_the_figures() {
     let out = dir.join("run");
     let mut child = spawn_until_stopped(&stack, &out);
     wait_for_children(child.id(), &stack);
-    // Let it track for a while, then interrupt as a terminal's Ctrl-C would.
-    assert!(wait_until(Duration::from_secs(30), || out
-        .join("params.toml")
-        .exists()));
-    std::thread::sleep(Duration::from_secs(3));
+    // Let it track for a while (the run starts once every process is connected, which
+    // takes a while on a busy machine), then interrupt as a terminal's Ctrl-C would.
+    let observer = Stack::join(&stack, "test-observer").unwrap();
+    let truth: Receiver<PlantTruth> = observer.receiver().unwrap();
+    wait_for_time(&truth, 2.0);
+    drop(truth);
+    drop(observer);
     // SAFETY: signalling a child we spawned.
     unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
     let ok = wait_until(Duration::from_secs(60), || {
