@@ -1,7 +1,10 @@
 //! The process wrapper of the simulated robot. Realtime: on its own absolute timer it
 //! integrates up to each tick time `t_j` with the newest command held (zero-order
 //! hold; a command takes effect when it arrives) and publishes the driver report and
-//! the ground truth just before the sensor's tick. Lockstep: each command steps the
+//! the ground truth just before the sensor's tick. After a late wake-up (the machine
+//! stalled it) every tick time passed is stepped through in order, before any command
+//! that was waiting, so the physics and the metrics see each tick at its own time; of
+//! those only the newest is published. Lockstep: each command steps the
 //! plant by one period and the next report goes out at once.
 
 use plant_proc::safety::{self, CommandWatch, Phase, WatchConfig, WatchInput, WatchOutput};
@@ -64,6 +67,85 @@ struct Ports {
     recorder: Receiver<RecorderAck>,
 }
 
+/// What the plant's loops need of the stack: a clock, the commands, and the outputs.
+/// The stack's ports in a run ([`Ports`]); a scripted world in the unit tests.
+trait Io {
+    /// Monotonic time (ns).
+    fn now(&self) -> u64;
+    /// Waits at most `timeout` for a command.
+    fn wait(&self, timeout: Duration) -> Result<(), String>;
+    /// The next command received, if any.
+    fn command(&self) -> Result<Option<TorqueCommand>, String>;
+    /// Publishes the driver report and the ground truth of a tick.
+    fn send(&self, report: DriverState, truth: PlantTruth) -> Result<(), String>;
+    /// Whether the launcher has ordered the brake (the run's tracking is over).
+    fn brake_ordered(&self) -> bool;
+    /// The e-stop's newest state, if one was published since the last call.
+    fn estop(&self) -> Option<bool>;
+    /// Whether the process was asked to stop.
+    fn stop_requested(&self) -> bool;
+}
+
+impl Io for Ports {
+    fn now(&self) -> u64 {
+        monotonic_now().0
+    }
+    fn wait(&self, timeout: Duration) -> Result<(), String> {
+        self.commands
+            .wait(timeout)
+            .map(|_| ())
+            .map_err(|e| e.to_string())
+    }
+    fn command(&self) -> Result<Option<TorqueCommand>, String> {
+        self.commands.receive().map_err(|e| e.to_string())
+    }
+    fn send(&self, report: DriverState, truth: PlantTruth) -> Result<(), String> {
+        self.reports.send(report).map_err(|e| e.to_string())?;
+        let _ = self.truth.publish(truth);
+        Ok(())
+    }
+    fn brake_ordered(&self) -> bool {
+        matches!(self.run_control.receive_latest(), Ok((Some(rc), _)) if rc.state == RUN_BRAKE)
+    }
+    fn estop(&self) -> Option<bool> {
+        match self.estop.receive_latest() {
+            Ok((Some(e), _)) => Some(e.state == ESTOP_ENGAGED),
+            _ => None,
+        }
+    }
+    fn stop_requested(&self) -> bool {
+        rt::stop_requested()
+    }
+}
+
+/// The realtime tick times of a run: tick `k` is at `epoch + k·period`, and its state
+/// goes out `lead` before.
+#[derive(Debug, Clone, Copy)]
+struct Clock {
+    epoch: u64,
+    period: u64,
+    lead: u64,
+}
+
+impl Clock {
+    fn new(rc: &RunControl, lead_ns: u64) -> Self {
+        let period = rc.period_ns.max(1);
+        Self {
+            epoch: rc.epoch_ns,
+            period,
+            lead: lead_ns.min(period / 2),
+        }
+    }
+    /// The time of tick `k` (monotonic ns).
+    fn time(&self, k: u64) -> u64 {
+        self.epoch + k * self.period
+    }
+    /// When the state of tick `k` is published (monotonic ns).
+    fn due(&self, k: u64) -> u64 {
+        self.time(k).saturating_sub(self.lead)
+    }
+}
+
 /// How many safety transitions the report lists.
 const TRANSITIONS: usize = 64;
 
@@ -77,7 +159,8 @@ struct Run {
     transitions_seen: u64,
     /// The plan the metrics compare with; it follows the controller's plan changes.
     plan: Box<ActivePlan>,
-    follower: PlanFollower,
+    /// New plans from the trajectory topic (none in the node's unit tests).
+    follower: Option<PlanFollower>,
     plans_adopted: u64,
     plans_late: u64,
     /// The launcher ordered the brake: the metrics cover the tracking only.
@@ -121,15 +204,15 @@ impl Run {
     }
 
     /// Reads the e-stop topic (shared memory only).
-    fn read_estop(&mut self, ports: &Ports) {
-        if let Ok((Some(e), _)) = ports.estop.receive_latest() {
-            self.estop = e.state == ESTOP_ENGAGED;
+    fn read_estop(&mut self, io: &impl Io) {
+        if let Some(engaged) = io.estop() {
+            self.estop = engaged;
         }
     }
 
     /// Publishes the state at tick j (stamped `stamp`) and adds it to the metrics while
     /// the run is tracking.
-    fn publish(&mut self, ports: &Ports, j: u64, stamp: u64) -> Result<(), String> {
+    fn publish(&mut self, io: &impl Io, j: u64, stamp: u64) -> Result<(), String> {
         // Numbered by tick: a tick stepped through late, unpublished, leaves a gap.
         let report = DriverState {
             seq: j,
@@ -139,13 +222,44 @@ impl Run {
             seq: j,
             ..self.plant.truth(stamp)
         };
-        ports.reports.send(report).map_err(|e| e.to_string())?;
-        let _ = ports.truth.publish(truth);
-        if let Ok((Some(rc), _)) = ports.run_control.receive_latest() {
-            self.braking |= rc.state == RUN_BRAKE;
-        }
+        io.send(report, truth)?;
+        self.braking |= io.brake_ordered();
         self.track(j);
         Ok(())
+    }
+
+    /// Finishes realtime tick `k` at monotonic time `now` (at or after its publication
+    /// time): integrates to `t_k` with `torque` held and publishes the state, unless the
+    /// next tick is already due as well (the plant woke late), in which case tick `k` is
+    /// only stepped through and tracked, so the physics and the metrics still see every
+    /// period at its own time. Returns the torque to hold from `t_k` on.
+    fn finish_tick(
+        &mut self,
+        io: &impl Io,
+        clock: &Clock,
+        torque: [f64; 2],
+        k: u64,
+        now: u64,
+        last_cmd: Option<u64>,
+    ) -> Result<[f64; 2], String> {
+        self.plant.advance(torque, k as f64 * self.dt);
+        if clock.due(k + 1) <= now {
+            self.late_ticks += 1;
+            self.track(k);
+            return Ok(torque);
+        }
+        // The command answering sample k−1 must have come before the state at t_k.
+        if k > 0 && last_cmd.is_none_or(|s| s + 1 < k) {
+            self.deadline_misses += 1;
+            if self.first_misses.len() < FIRST_MISSES {
+                self.first_misses.push(k);
+            }
+        }
+        // The watch decides at every tick too: its timeout, braking law and rest check.
+        self.read_estop(io);
+        let torque = self.watch(clock.time(k), clock.epoch, None);
+        self.publish(io, k, clock.time(k))?;
+        Ok(torque)
     }
 
     /// Adds the state at tick j to the metrics while the run is tracking.
@@ -153,10 +267,10 @@ impl Run {
         if !self.braking && (self.cycles == 0 || j < self.cycles) {
             let t = j as f64 * self.dt;
             // The same rule as the controller's: switch at a tick not past the join time.
-            match self.follower.poll(t, &mut self.plan) {
-                Switch::Adopted { .. } => self.plans_adopted += 1,
-                Switch::Late { .. } => self.plans_late += 1,
-                Switch::None => {}
+            match self.follower.as_ref().map(|f| f.poll(t, &mut self.plan)) {
+                Some(Switch::Adopted { .. }) => self.plans_adopted += 1,
+                Some(Switch::Late { .. }) => self.plans_late += 1,
+                Some(Switch::None) | None => {}
             }
             self.metrics
                 .add(self.plan.trajectory.sample(t).pose, self.plant.pose_pc());
@@ -224,7 +338,7 @@ pub fn run(cli: Cli) -> Result<ExitCode, String> {
         transitions: Vec::with_capacity(TRANSITIONS),
         transitions_seen: 0,
         plan: Box::new(plan),
-        follower,
+        follower: Some(follower),
         plans_adopted: 0,
         plans_late: 0,
         braking: false,
@@ -243,7 +357,7 @@ pub fn run(cli: Cli) -> Result<ExitCode, String> {
     let result = if rc.mode == MODE_LOCKSTEP {
         lockstep(&mut run, &ports, args.spin())
     } else {
-        realtime(&mut run, &ports, rc, cli.lead_us * 1000)
+        realtime(&mut run, &ports, Clock::new(&rc, cli.lead_us * 1000))
     };
     let m = run.metrics.finish();
     let state = |s: shared_types::StateMetrics| json!({"rms": s.rms, "max": s.max, "iae": s.iae, "pct_dev": s.pct_dev});
@@ -389,67 +503,247 @@ fn lockstep(run: &mut Run, ports: &Ports, spin: Duration) -> Result<(), String> 
     Ok(())
 }
 
-fn realtime(run: &mut Run, ports: &Ports, rc: RunControl, lead_ns: u64) -> Result<(), String> {
-    let period = rc.period_ns.max(1);
-    let lead = lead_ns.min(period / 2);
-    let epoch = rc.epoch_ns;
+fn realtime(run: &mut Run, io: &impl Io, clock: Clock) -> Result<(), String> {
     let mut torque = [0.0; 2];
     let mut last_cmd: Option<u64> = None;
     let mut j = 0u64;
-    while !rt::stop_requested() {
-        let due = (epoch + j * period).saturating_sub(lead);
-        // Until the tick's publication time, apply commands as they arrive.
+    while !io.stop_requested() {
+        // Until tick j's publication time, apply commands as they arrive.
         loop {
-            let now = monotonic_now().0;
-            if now >= due || rt::stop_requested() {
+            let now = io.now();
+            let due = clock.due(j);
+            if now >= due || io.stop_requested() {
                 break;
             }
-            ports
-                .commands
-                .wait(Duration::from_nanos(due - now))
-                .map_err(|e| e.to_string())?;
-            while let Some(cmd) = ports.commands.receive().map_err(|e| e.to_string())? {
-                let arrival = monotonic_now().0;
+            io.wait(Duration::from_nanos(due - now))?;
+            while let Some(cmd) = io.command()? {
+                let arrival = io.now();
                 run.e2e.record(arrival.saturating_sub(cmd.sensor_stamp_ns));
                 run.commands += 1;
                 if last_cmd.is_some_and(|s| cmd.seq <= s) {
                     run.out_of_order += 1;
                     continue;
                 }
+                // A wait that ended late (the machine stalled) can have passed tick
+                // times; the old torque acted through them, so they come first.
+                while clock.time(j) <= arrival {
+                    torque = run.finish_tick(io, &clock, torque, j, arrival, last_cmd)?;
+                    j += 1;
+                }
                 // The old torque acts until the new one arrives.
-                let t_arrival = arrival.saturating_sub(epoch) as f64 * 1e-9;
+                let t_arrival = arrival.saturating_sub(clock.epoch) as f64 * 1e-9;
                 run.plant.advance(torque, t_arrival);
-                torque = run.watch(arrival, epoch, Some(cmd));
+                torque = run.watch(arrival, clock.epoch, Some(cmd));
                 last_cmd = Some(cmd.seq);
                 run.plant.set_command_seq(cmd.seq);
             }
         }
-        let now = monotonic_now().0;
-        if now > due + period {
-            // Woke a period or more late: step through the ticks missed (so the physics
-            // and the metrics still see every period), publish only the current one.
-            let current = (now + lead - epoch) / period;
-            run.late_ticks += current - j;
-            while j < current {
-                run.plant.advance(torque, j as f64 * run.dt);
-                run.track(j);
-                j += 1;
+        // Tick j, and any after it already due (a late wake-up): only the newest of
+        // them is published, every one is stepped through.
+        let now = io.now();
+        loop {
+            torque = run.finish_tick(io, &clock, torque, j, now, last_cmd)?;
+            j += 1;
+            if clock.due(j) > now {
+                break;
             }
         }
-        // The command answering sample j−1 must have come before the state at t_j.
-        if j > 0 && last_cmd.is_none_or(|s| s + 1 < j) {
-            run.deadline_misses += 1;
-            if run.first_misses.len() < FIRST_MISSES {
-                run.first_misses.push(j);
-            }
-        }
-        let t_j = j as f64 * run.dt;
-        run.plant.advance(torque, t_j);
-        // The watch decides at every tick too: its timeout, braking law and rest check.
-        run.read_estop(ports);
-        torque = run.watch(epoch + j * period, epoch, None);
-        run.publish(ports, j, epoch + j * period)?;
-        j += 1;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    //! The realtime loop in a scripted world: a virtual clock that moves only while
+    //! the plant waits, commands that become available at set times, and stalls during
+    //! which the process does not run.
+
+    use super::*;
+    use shared_types::params::WmrParams;
+    use shared_types::trajectory::{Figure8, Trajectory};
+    use std::cell::{Cell, RefCell};
+    use std::collections::VecDeque;
+
+    const PERIOD: u64 = 1_000_000;
+    const EPOCH: u64 = 5_000_000_000;
+    const LEAD: u64 = 100_000;
+
+    struct World {
+        now: Cell<u64>,
+        /// Commands and the time each becomes available, in order.
+        script: RefCell<VecDeque<(u64, TorqueCommand)>>,
+        /// `(start, length)`: a wait still running at `start` ends at `start + length`
+        /// at the earliest (the process was not scheduled).
+        stalls: RefCell<VecDeque<(u64, u64)>>,
+        end: u64,
+        /// What the plant took, and when.
+        received: RefCell<Vec<(u64, TorqueCommand)>>,
+        /// `seq` of every published state.
+        published: RefCell<Vec<u64>>,
+    }
+
+    impl Io for World {
+        fn now(&self) -> u64 {
+            self.now.get()
+        }
+        fn wait(&self, timeout: Duration) -> Result<(), String> {
+            let now = self.now.get();
+            let mut until = now + timeout.as_nanos() as u64;
+            if let Some(&(at, _)) = self.script.borrow().front() {
+                until = until.min(at.max(now));
+            }
+            let mut stalls = self.stalls.borrow_mut();
+            if let Some(&(start, length)) = stalls.front()
+                && start <= until
+            {
+                stalls.pop_front();
+                until = until.max(start + length);
+            }
+            self.now.set(until);
+            Ok(())
+        }
+        fn command(&self) -> Result<Option<TorqueCommand>, String> {
+            let mut script = self.script.borrow_mut();
+            match script.front() {
+                Some(&(at, cmd)) if at <= self.now.get() => {
+                    script.pop_front();
+                    self.received.borrow_mut().push((self.now.get(), cmd));
+                    Ok(Some(cmd))
+                }
+                _ => Ok(None),
+            }
+        }
+        fn send(&self, report: DriverState, _truth: PlantTruth) -> Result<(), String> {
+            self.published.borrow_mut().push(report.seq);
+            Ok(())
+        }
+        fn brake_ordered(&self) -> bool {
+            false
+        }
+        fn estop(&self) -> Option<bool> {
+            None
+        }
+        fn stop_requested(&self) -> bool {
+            self.now.get() >= self.end
+        }
+    }
+
+    fn plant(robot: WmrParams, trajectory: &Trajectory) -> Plant {
+        let (start, v, w) = trajectory.start_state();
+        Plant::new(
+            robot,
+            2,
+            Disturbance::new(DisturbancePreset::Both, []),
+            start,
+            v,
+            w,
+        )
+    }
+
+    fn torque(k: u64) -> [f64; 2] {
+        let k = k as f64;
+        [0.8 + 0.3 * (0.01 * k).sin(), 0.8 - 0.2 * (0.013 * k).cos()]
+    }
+
+    #[test]
+    fn a_stalled_plant_tracks_every_tick_at_its_own_time_and_publishes_the_newest() {
+        let robot = WmrParams::default();
+        let trajectory = Trajectory::Figure8(Figure8::default());
+        let time = |k: u64| EPOCH + k * PERIOD;
+        // Two stalls: one the controller ran through (its commands wait for the plant),
+        // one of the whole machine (no commands were made meanwhile).
+        let plant_stall = (time(50) + 500_000, 4_300_000);
+        let machine_stall = (time(120) + 400_000, 3_500_000);
+        let script = (0..200u64)
+            .filter(|&k| {
+                let made = time(k) + 300_000;
+                !(machine_stall.0..machine_stall.0 + machine_stall.1).contains(&made)
+            })
+            .map(|k| {
+                let cmd = TorqueCommand {
+                    seq: k,
+                    sensor_stamp_ns: time(k),
+                    sent_ns: time(k) + 300_000,
+                    torque: torque(k),
+                    mode: MODE_TRACKING,
+                    reserved: 0,
+                };
+                (time(k) + 300_000, cmd)
+            })
+            .collect();
+        let cycles = 190;
+        let world = World {
+            now: Cell::new(EPOCH - 2 * PERIOD),
+            script: RefCell::new(script),
+            stalls: RefCell::new(VecDeque::from([plant_stall, machine_stall])),
+            end: time(cycles + 5),
+            received: RefCell::new(Vec::new()),
+            published: RefCell::new(Vec::new()),
+        };
+        let dt = 1e-3;
+        let mut run = Run {
+            plant: plant(robot, &trajectory),
+            watch: CommandWatch::new(WatchConfig::default(), &robot).unwrap(),
+            estop: false,
+            transitions: Vec::new(),
+            transitions_seen: 0,
+            plan: Box::new(ActivePlan::new(
+                &TrajectoryHeader::default(),
+                trajectory.clone(),
+            )),
+            follower: None,
+            plans_adopted: 0,
+            plans_late: 0,
+            braking: false,
+            metrics: MetricsAccumulator::new(dt),
+            digest: CommandDigest::default(),
+            e2e: LatencyHistogram::new(),
+            cycles,
+            dt,
+            tracked: 0,
+            commands: 0,
+            deadline_misses: 0,
+            late_ticks: 0,
+            out_of_order: 0,
+            first_misses: Vec::new(),
+        };
+        let clock = Clock {
+            epoch: EPOCH,
+            period: PERIOD,
+            lead: LEAD,
+        };
+        realtime(&mut run, &world, clock).unwrap();
+
+        // The same physics without a loop: every event in time order, a tick before a
+        // command arriving at the same time; the error sampled at every tick.
+        let mut reference = plant(robot, &trajectory);
+        let mut metrics = MetricsAccumulator::new(dt);
+        let mut held = [0.0; 2];
+        let received = world.received.borrow();
+        let mut arrivals = received.iter().peekable();
+        for k in 0..cycles {
+            while let Some(&&(at, cmd)) = arrivals.peek()
+                && at < time(k)
+            {
+                reference.advance(held, at.saturating_sub(EPOCH) as f64 * 1e-9);
+                held = cmd.torque;
+                arrivals.next();
+            }
+            reference.advance(held, k as f64 * dt);
+            metrics.add(trajectory.sample(k as f64 * dt).pose, reference.pose_pc());
+        }
+        let (got, want) = (run.metrics.finish(), metrics.finish());
+        assert_eq!(run.tracked, cycles);
+        assert_eq!((got.x, got.y, got.phi), (want.x, want.y, want.phi));
+
+        // Published: every tick but those passed while a later one was already due.
+        let published = world.published.borrow();
+        let skipped: Vec<u64> = (0..cycles).filter(|k| !published.contains(k)).collect();
+        // Woken at t_54 + 0.8 ms by the commands: 51–53 passed, 54 is the newest due.
+        // Woken at t_123 + 0.9 ms without any: 121–123 passed (t_124's state is due at
+        // t_124 − 0.1 ms).
+        assert_eq!(skipped, [51, 52, 53, 121, 122, 123]);
+        assert_eq!(run.late_ticks, skipped.len() as u64);
+        assert!(published.windows(2).all(|w| w[0] < w[1]));
+    }
 }
