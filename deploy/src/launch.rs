@@ -285,6 +285,19 @@ struct Proc {
     child: Child,
     status: Option<ExitStatus>,
     ready: bool,
+    /// Where its stderr goes.
+    log: PathBuf,
+}
+
+/// The last line a process wrote to its log (its error, when it failed), shortened.
+fn last_line(log: &Path) -> Option<String> {
+    let text = std::fs::read_to_string(log).ok()?;
+    let line = text.lines().rev().find(|l| !l.trim().is_empty())?.trim();
+    let mut short: String = line.chars().take(300).collect();
+    if short.len() < line.len() {
+        short.push('…');
+    }
+    Some(short)
 }
 
 fn describe(status: ExitStatus) -> String {
@@ -636,7 +649,8 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
     let mut procs: Vec<Proc> = Vec::new();
     let mut pgid: i32 = 0;
     for (i, (name, extra, rts)) in specs.into_iter().enumerate() {
-        let log = std::fs::File::create(plan.out.join(format!("{name}.log")))
+        let log_path = plan.out.join(format!("{name}.log"));
+        let log = std::fs::File::create(&log_path)
             .with_context(|| format!("{}: cannot write the log", plan.out.display()))?;
         let mut cmd = Command::new(dir.join(name));
         cmd.args(proc_args(&plan, rts, &params_abs))
@@ -672,6 +686,7 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
             child,
             status: None,
             ready: false,
+            log: log_path,
         });
     }
     drop(tx);
@@ -837,14 +852,16 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
     if let Some(r) = recording {
         summary["recording"] = r;
     }
+    // A failure before the epoch: the robot never moved, and there are no figures.
+    let ran = rc.epoch_ns > 0;
     if failure.is_some() {
-        for line in failure_story(&summary) {
+        for line in failure_story(&summary, ran) {
             eprintln!("wmr run: {line}");
         }
     }
     let text = serde_json::to_string_pretty(&summary).context("summary.json")?;
     output::write_atomic(&plan.out.join("summary.json"), text.as_bytes())?;
-    print_summary(&summary);
+    print_summary(&summary, ran);
     println!("wrote {}", plan.out.join("summary.json").display());
     for line in stop_report {
         eprintln!("wmr run: {line}");
@@ -882,8 +899,16 @@ fn reap(procs: &mut [Proc]) -> Option<String> {
         if let Ok(Some(st)) = p.child.try_wait() {
             p.status = Some(st);
             if msg.is_none() {
+                // A process that failed says why on its last line.
+                let why = if st.code().is_some_and(|c| c != 0) {
+                    last_line(&p.log)
+                        .map(|l| format!(": {l}"))
+                        .unwrap_or_default()
+                } else {
+                    String::new()
+                };
                 msg = Some(format!(
-                    "{} (pid {}) exited early with {}",
+                    "{} (pid {}) exited early with {}{why}",
                     p.name,
                     p.child.id(),
                     describe(st)
@@ -972,8 +997,11 @@ fn stop_all(procs: &mut [Proc], pgid: i32, grace: Duration) -> Vec<String> {
 }
 
 /// What every process did after a failure, from the summary: one line each.
-fn failure_story(summary: &Value) -> Vec<String> {
+fn failure_story(summary: &Value, ran: bool) -> Vec<String> {
     let mut lines = Vec::new();
+    if !ran {
+        lines.push("the stack failed before its run started; the robot was not moved".into());
+    }
     if let Some(first) = summary["safety"]["controller_stop"].as_object() {
         lines.push(format!(
             "the controller stopped tracking at t = {:.3} s: {}",
@@ -994,6 +1022,7 @@ fn failure_story(summary: &Value) -> Vec<String> {
     }
     let b = &summary["brake"];
     match b["at_rest"].as_bool() {
+        _ if !ran => {}
         Some(true) => lines.push(format!(
             "the robot was at rest {:.2} s after the brake order",
             b["brake_time_s"].as_f64().unwrap_or(f64::NAN)
@@ -1088,8 +1117,12 @@ fn merge_figures(
     }))
 }
 
-fn print_summary(v: &Value) {
+fn print_summary(v: &Value, ran: bool) {
     println!();
+    if !ran {
+        println!("no figures: the run did not start");
+        return;
+    }
     println!("tracking (reference - actual at Pc)     RMS        max    pct_dev");
     for (k, unit) in [("x", "m"), ("y", "m"), ("phi", "rad")] {
         let m = &v["tracking"][k];

@@ -238,6 +238,53 @@ fn sigint_to_until_stopped_brakes_the_robot_and_writes_the_figures() {
 }
 
 #[test]
+fn a_process_that_fails_is_named_with_its_own_error() {
+    // A driver standing in for the plant that cannot reach its hardware: the launcher
+    // finds the processes beside itself, so copy the stack and swap the plant.
+    let dir = TempDir::new("fail");
+    let bins = dir.join("bin");
+    std::fs::create_dir_all(&bins).unwrap();
+    for name in ["wmr", "planner-proc", "controller-proc", "sensor-proc"] {
+        std::fs::copy(bin(name), bins.join(name)).unwrap();
+    }
+    let driver = bins.join("plant-proc");
+    std::fs::write(
+        &driver,
+        "#!/bin/sh\necho 'plant-proc: /dev/ttyMOTOR0: No such device' >&2\nexit 2\n",
+    )
+    .unwrap();
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::set_permissions(&driver, std::fs::Permissions::from_mode(0o755)).unwrap();
+    let stack = stack_id("fail");
+    let out = dir.join("run");
+    let o = Command::new(bins.join("wmr"))
+        .args([
+            "run",
+            "--quiet",
+            "--duration",
+            "2",
+            "--stack",
+            &stack,
+            "--out",
+        ])
+        .arg(&out)
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(
+        err.lines().any(|l| l.contains("plant-proc (pid ")
+            && l.ends_with(
+                "exited early with exit code 2: plant-proc: /dev/ttyMOTOR0: No such device"
+            )),
+        "{err}"
+    );
+    assert!(err.contains("the robot was not moved"), "{err}");
+    assert_clean(&stack);
+}
+
+#[test]
 fn killing_the_launcher_stops_its_children() {
     let dir = TempDir::new("kill");
     let stack = stack_id("kill");
