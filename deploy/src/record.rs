@@ -1639,6 +1639,9 @@ pub fn record_stack(
             schedule: None,
         };
         ready();
+        // Subscribed (at normal priority, so a busy machine does not hold up the
+        // run's start): from here on the recorder only takes what the machine leaves.
+        background_thread();
         while !stop.load(Ordering::Relaxed) {
             let wake = next_window(d.schedule, monotonic_now().0);
             shared_types::rt::sleep_until(shared_types::time::Nanos(wake));
@@ -1743,17 +1746,12 @@ impl StackRecorder {
         info: &RunInfo,
     ) -> Result<Self, RecordError> {
         let recorder = Recorder::create(path, info)?;
-        // A lockstep ring waits for the recorder, so there it must not be starved.
-        let lockstep = info.mode == RunMode::Lockstep;
         let stop = Arc::new(AtomicBool::new(false));
         let (ready_tx, ready_rx) = crossbeam::channel::bounded::<Result<(), RecordError>>(1);
         let (stack_id, node, stop_t) = (stack_id.to_string(), node.to_string(), stop.clone());
         let thread = std::thread::Builder::new()
             .name("recorder".into())
             .spawn(move || {
-                if !lockstep {
-                    background_thread();
-                }
                 let stack = match Stack::join(&stack_id, &node) {
                     Ok(s) => s,
                     Err(e) => {
