@@ -892,7 +892,8 @@ pub struct TopicStats {
     /// `/driver_state` and `/truth` the ticks the plant stepped through late
     /// (`plant_late_ticks`). Beyond those it is the recorder's loss.
     pub gaps: u64,
-    /// Messages whose `seq` did not increase.
+    /// Messages whose `seq` did not increase. On `/controller_status` this includes the
+    /// status a watchdog timeout publishes between cycles, which repeats the last `seq`.
     pub out_of_order: u64,
 }
 

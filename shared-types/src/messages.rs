@@ -162,7 +162,8 @@ pub fn reason_text(code: u32) -> &'static str {
     }
 }
 
-/// Controller telemetry for monitors, recorders and other-language clients; one per cycle.
+/// Controller telemetry for monitors, recorders and other-language clients; one per cycle
+/// (and one when the state changes between cycles, repeating the last `seq`).
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[repr(C)]
 #[type_name("WmrControllerStatusV2")]
