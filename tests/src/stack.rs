@@ -190,3 +190,26 @@ pub fn wait_for_time(truth: &Receiver<PlantTruth>, t: f64) -> PlantTruth {
     assert!(ok, "the run did not reach t = {t} s (at {} s)", last.t);
     last
 }
+
+/// Starts `wmr run --quiet --until-stopped` on `stack`, writing to `out`, with `extra`
+/// arguments; stderr is kept for the test to read.
+pub fn launch_until_stopped(stack: &str, out: &Path, extra: &[&str]) -> ChildGuard {
+    ChildGuard(
+        Command::new(bin("wmr"))
+            .args([
+                "run",
+                "--quiet",
+                "--until-stopped",
+                "--stack",
+                stack,
+                "--out",
+            ])
+            .arg(out)
+            .args(extra)
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("spawn wmr run"),
+    )
+}

@@ -6,10 +6,9 @@
 use serde_json::Value;
 use shared_types::ipc::Stack;
 use shared_types::messages::{TrajectoryHeader, TrajectoryPoint};
-use std::process::{Command, Stdio};
 use std::time::Duration;
+use wmr_tests::TempDir;
 use wmr_tests::stack::*;
-use wmr_tests::{TempDir, bin};
 
 const LAYOUT: &str = "[floor]\nwidth = 20.0\nheight = 12.0\n\
     [[obstacle]]\nkind = \"rect\"\nx = 8.0\ny = 4.0\nwidth = 2.0\nheight = 4.0\n\
@@ -42,25 +41,8 @@ fn goals_mid_run_hand_over_continuously_and_infeasible_ones_are_refused() {
     let layout = dir.join("floor.toml");
     std::fs::write(&layout, LAYOUT).unwrap();
     let out = dir.join("run");
-    let mut launcher = ChildGuard(
-        Command::new(bin("wmr"))
-            .args([
-                "run",
-                "--quiet",
-                "--until-stopped",
-                "--stack",
-                &stack,
-                "--out",
-            ])
-            .arg(&out)
-            .arg("--trajectory")
-            .arg(format!("layout:{}", layout.display()))
-            .stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .expect("spawn wmr run"),
-    );
+    let trajectory = format!("layout:{}", layout.display());
+    let mut launcher = launch_until_stopped(&stack, &out, &["--trajectory", &trajectory]);
     wait_for_children(launcher.id(), &stack);
 
     // Watch the plans as every follower does.

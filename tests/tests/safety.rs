@@ -34,27 +34,6 @@ fn read_json(path: &Path) -> Value {
     serde_json::from_str(&text).expect("json parses")
 }
 
-fn launch(stack: &str, out: &Path, extra: &[&str]) -> ChildGuard {
-    ChildGuard(
-        Command::new(bin("wmr"))
-            .args([
-                "run",
-                "--quiet",
-                "--until-stopped",
-                "--stack",
-                stack,
-                "--out",
-            ])
-            .arg(out)
-            .args(extra)
-            .stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .expect("spawn wmr run"),
-    )
-}
-
 /// The PID of the stack's process running binary `name`.
 fn pid_of(stack: &str, launcher: u32, name: &str) -> u32 {
     wait_for_children(launcher, stack)
@@ -147,7 +126,7 @@ fn kill_one(victim: &str, tag: &str) {
     let dir = TempDir::new(tag);
     let stack = stack_id(tag);
     let out = dir.join("run");
-    let mut launcher = launch(&stack, &out, &["--trajectory", "figure8"]);
+    let mut launcher = launch_until_stopped(&stack, &out, &["--trajectory", "figure8"]);
     let pid = pid_of(&stack, launcher.id(), victim);
     let observer = Stack::join(&stack, "test-observer").unwrap();
     let truth: Receiver<PlantTruth> = observer.receiver().unwrap();
@@ -526,7 +505,7 @@ fn the_emergency_stop_latches_every_process_until_reset_and_a_goal_resumes() {
     std::fs::write(&layout, FLOOR).unwrap();
     let out = dir.join("run");
     let traj = format!("layout:{}", layout.display());
-    let mut launcher = launch(&stack, &out, &["--trajectory", &traj]);
+    let mut launcher = launch_until_stopped(&stack, &out, &["--trajectory", &traj]);
     wait_for_children(launcher.id(), &stack);
     let observer = Stack::join(&stack, "test-observer").unwrap();
     let truth: Receiver<PlantTruth> = observer.receiver().unwrap();
@@ -618,7 +597,7 @@ fn a_second_controller_and_a_process_of_another_user_cannot_join() {
     let dir = TempDir::new("iso");
     let stack = stack_id("iso");
     let out = dir.join("run");
-    let mut launcher = launch(&stack, &out, &["--trajectory", "figure8"]);
+    let mut launcher = launch_until_stopped(&stack, &out, &["--trajectory", "figure8"]);
     wait_for_children(launcher.id(), &stack);
     // Wait until the stack runs (the controller publishes its status every cycle).
     let observer = Stack::join(&stack, "test-observer").unwrap();
