@@ -873,10 +873,17 @@ pub struct RecordStats {
     pub bytes: u64,
     /// Per MCAP topic (`/sensor`, ...): what was recorded and what was lost.
     pub topics: BTreeMap<String, TopicStats>,
-    /// CPU time a stack recorder's threads spent on the run (ns; 0 where not measured,
-    /// as for `wmr sim`, which records on its own thread).
+    /// What a stack recorder's threads cost the run; `None` where not measured, as for
+    /// `wmr sim`, which records on its own thread.
+    pub recorder: Option<RecorderUsage>,
+}
+
+/// The CPU a stack recorder's threads used over a run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct RecorderUsage {
+    /// CPU time (ns).
     pub cpu_ns: u64,
-    /// Context switches of the recorder's threads (each wake-up is one).
+    /// Context switches (each wake-up is one).
     pub context_switches: u64,
 }
 
@@ -915,9 +922,9 @@ impl RecordStats {
             "bytes": self.bytes,
             "topics": topics,
         });
-        // Measured only for a stack's recorder, which runs beside the stack.
-        if self.context_switches > 0 || self.cpu_ns > 0 {
-            v["recorder"] = json!({"cpu_ms": self.cpu_ns as f64 / 1e6, "context_switches": self.context_switches});
+        if let Some(u) = self.recorder {
+            v["recorder"] =
+                json!({"cpu_ms": u.cpu_ns as f64 / 1e6, "context_switches": u.context_switches});
         }
         v
     }
@@ -1211,8 +1218,7 @@ impl Recorder {
             path: self.path.clone(),
             bytes,
             topics,
-            cpu_ns: 0,
-            context_switches: 0,
+            recorder: None,
         })
     }
 }
@@ -1660,8 +1666,10 @@ pub fn record_stack(
         let end = thread_usage();
         (d.rec.finish()?, (end.0 - start.0, end.1 - start.1))
     };
-    stats.cpu_ns = usage.0;
-    stats.context_switches = usage.1;
+    stats.recorder = Some(RecorderUsage {
+        cpu_ns: usage.0,
+        context_switches: usage.1,
+    });
     for chan in CHANS {
         let t = &tap.track[chan as usize].stats;
         if chan == Chan::Trajectory || t.gaps + t.out_of_order > 0 {
