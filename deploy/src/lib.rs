@@ -3,15 +3,11 @@
 
 pub mod baseline;
 pub mod bench;
-pub mod chart;
 pub mod cli;
-pub mod estop;
-pub mod goal;
+pub mod command;
 pub mod launch;
 pub mod output;
-pub mod plan_cmd;
 pub mod record;
-pub mod replay;
 pub mod report;
 pub mod sim;
 
@@ -34,10 +30,10 @@ pub fn run_info(
     let mut info = record::RunInfo::new(scenario, mode, stack, source);
     if let Some(file) = scenario
         .trajectory_name
-        .strip_prefix(plan_cmd::LAYOUT_PREFIX)
+        .strip_prefix(command::plan::LAYOUT_PREFIX)
     {
         let src = format!("--trajectory {}", scenario.trajectory_name);
-        let (layout, plan) = plan_cmd::plan_layout(file, style, &scenario.params, &src)?;
+        let (layout, plan) = command::plan::plan_layout(file, style, &scenario.params, &src)?;
         info.layout = Some(record::LayoutGeometry::from_plan(&layout, &plan));
         info.style = Some(style.name().to_string());
     }
@@ -95,8 +91,8 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Run(args) => launch::run(&args),
-        Command::Goal(args) => goal::run(&args),
-        Command::Estop(args) => estop::run(&args),
+        Command::Goal(args) => command::goal::run(&args),
+        Command::Estop(args) => command::estop::run(&args),
         Command::Plan(args) => {
             let params = match &args.params {
                 None => shared_types::params::Params::default(),
@@ -104,7 +100,7 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
                     shared_types::process::load_params(Some(p)).map_err(anyhow::Error::msg)?
                 }
             };
-            plan_cmd::run_plan(
+            command::plan::run_plan(
                 &args.layout,
                 args.style.into(),
                 &params,
@@ -144,7 +140,7 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
             println!("wrote {}", report::write_report(&args.dir)?.display());
             Ok(ExitCode::SUCCESS)
         }
-        Command::Replay(args) => replay::run(&args.file),
+        Command::Replay(args) => command::replay::run(&args.file),
     }
 }
 

@@ -11,7 +11,9 @@
 //! bars, one group per disturbance, one bar per controller. Every picture has a fixed
 //! size ([`PATH_SIZE`], ...), whatever the run.
 
-use crate::chart::{self, Area, Axis, DrawResult, Panel};
+pub mod chart;
+
+use self::chart::{Area, Axis, DrawResult, Panel};
 use crate::record::{self, Recording, RunMode};
 use anyhow::{Context, Result, anyhow, bail};
 use plotters::prelude::*;

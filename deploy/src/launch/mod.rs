@@ -20,7 +20,7 @@ use std::process::{Child, Command, ExitCode, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
 /// The default stack configuration, also shipped as `deploy/stack.toml`.
-pub const DEFAULT_CONFIG: &str = include_str!("../stack.toml");
+pub const DEFAULT_CONFIG: &str = include_str!("../../stack.toml");
 
 /// How a run is clocked.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Deserialize)]
@@ -374,10 +374,10 @@ fn merge(args: &RunArgs) -> Result<Plan> {
     let from_config = |name: &str| -> String {
         match name {
             "figure8" | "circle" => name.to_string(),
-            _ => match name.strip_prefix(crate::plan_cmd::LAYOUT_PREFIX) {
+            _ => match name.strip_prefix(crate::command::plan::LAYOUT_PREFIX) {
                 Some(file) => format!(
                     "{}{}",
-                    crate::plan_cmd::LAYOUT_PREFIX,
+                    crate::command::plan::LAYOUT_PREFIX,
                     cfg_dir.join(file).display()
                 ),
                 None => cfg_dir.join(name).display().to_string(),

@@ -25,8 +25,8 @@ pub struct EStopArgs {
 /// Publishes the e-stop state (it stays on the topic for processes that join later),
 /// then waits for the controller's status to show it; exit 0 once it does.
 pub fn run(args: &EStopArgs) -> Result<ExitCode> {
-    crate::goal::check_operator_args(&args.stack, args.timeout)?;
-    let stack = crate::goal::join_running(&args.stack, "wmr-estop")?;
+    crate::command::goal::check_operator_args(&args.stack, args.timeout)?;
+    let stack = crate::command::goal::join_running(&args.stack, "wmr-estop")?;
     let status: Receiver<ControllerStatus> = stack.receiver().map_err(|e| anyhow!("{e}"))?;
     let sender: Sender<EStop> = stack.sender().map_err(|e| anyhow!("{e}"))?;
     let stamp = monotonic_now().0;

@@ -37,10 +37,10 @@ pub enum Command {
     Run(crate::launch::RunArgs),
     /// Send a new goal (a pose, or stations to visit) to a running stack's planner; the
     /// robot takes the new plan without stopping. Exit 1 if the goal is refused.
-    Goal(crate::goal::GoalArgs),
+    Goal(crate::command::goal::GoalArgs),
     /// Engage a running stack's emergency stop: every process brakes and holds the
     /// robot until `wmr estop --reset`; after the reset it stays stopped until a new goal.
-    Estop(crate::estop::EStopArgs),
+    Estop(crate::command::estop::EStopArgs),
     /// Measure one controller step and a 60 s in-process simulation, and print both.
     BenchCore(BenchCoreArgs),
     /// Measure the realtime stack's end-to-end latency against bare iceoryx2 and UDP
@@ -339,7 +339,7 @@ pub fn scenario_from(
     sources: &Sources,
 ) -> Result<Scenario> {
     let params = load_params_from(common, sources)?;
-    let trajectory = crate::plan_cmd::resolve_trajectory_from(
+    let trajectory = crate::command::plan::resolve_trajectory_from(
         &common.trajectory,
         &sources.trajectory,
         common.style.into(),
