@@ -5,14 +5,15 @@ use controller_proc::watchdog::DEFAULT_TIMEOUT_PERIODS;
 use controller_proc::{
     Controller, ControllerConfig, DEFAULT_BRAKE_DECEL, Law, Verdict, Watchdog, WatchdogConfig,
 };
-use serde_json::json;
-use shared_types::ipc::{Receiver, Sender};
-use shared_types::latency::LatencyHistogram;
 use shared_types::messages::*;
-use shared_types::plans::{ActivePlan, PlanFollower, Switch};
-use shared_types::process::{self, ProcArgs};
-use shared_types::rt;
-use shared_types::time::monotonic_now;
+use shared_types::reports::{ControllerLatency, ControllerReport, StopEvent};
+use shared_types::runtime::boot::{self, ProcArgs};
+use shared_types::runtime::files::write_report;
+use shared_types::runtime::ipc::{IpcError, Receiver, Sender};
+use shared_types::runtime::latency::LatencyHistogram;
+use shared_types::runtime::plans::{ActivePlan, PlanFollower, Switch};
+use shared_types::runtime::{monotonic_now, rt};
+use shared_types::services::Role;
 use std::process::ExitCode;
 use std::time::Duration;
 
@@ -79,35 +80,33 @@ struct Ports {
     estop: Receiver<EStop>,
 }
 
-pub fn run(cli: Cli) -> Result<ExitCode, String> {
+pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     let args = &cli.common;
-    process::start("controller-proc", args)?;
     if !(cli.resume_error.is_finite() && cli.resume_error >= 0.0) {
-        return Err(format!(
+        anyhow::bail!(
             "--resume-error {}: must be a finite value >= 0",
             cli.resume_error
-        ));
+        );
     }
     if !(cli.brake_decel.is_finite() && cli.brake_decel > 0.0) {
-        return Err(format!(
+        anyhow::bail!(
             "--brake-decel {}: must be a finite value > 0",
             cli.brake_decel
-        ));
+        );
     }
-    let params = process::load_params(args.params.as_deref())?;
-    let stack = process::join(args, "controller")?;
+    let booted = boot::boot(Role::Controller, args)?;
+    let params = booted.params.clone();
+    let stack = &booted.stack;
     let ports = Ports {
-        sensor: stack.receiver().map_err(|e| e.to_string())?,
-        commands: stack.sender().map_err(|e| e.to_string())?,
-        status: stack.sender().map_err(|e| e.to_string())?,
-        run_control: stack.receiver().map_err(|e| e.to_string())?,
-        estop: stack.receiver().map_err(|e| e.to_string())?,
+        sensor: stack.receiver()?,
+        commands: stack.sender()?,
+        status: stack.sender()?,
+        run_control: stack.receiver()?,
+        estop: stack.receiver()?,
     };
-    let plans = stack.trajectory_subscriber().map_err(|e| e.to_string())?;
-    let Some(plan) = process::wait_for_plan(&plans, args)? else {
+    let Some(plan) = booted.first_plan(args)? else {
         return Ok(ExitCode::SUCCESS);
     };
-    drop(plans);
     let follower = PlanFollower::spawn(&args.stack, "controller-plans", plan.plan_id)?;
     let mut plan = Box::new(plan);
     let mut controller = Controller::new(ControllerConfig {
@@ -124,7 +123,7 @@ pub fn run(cli: Cli) -> Result<ExitCode, String> {
         cli.afc,
         plan.trajectory.default_duration()
     );
-    process::announce(process::READY_LINE);
+    boot::announce(boot::READY_LINE);
 
     let mut fig = Figures {
         period: LatencyHistogram::new(),
@@ -153,43 +152,48 @@ pub fn run(cli: Cli) -> Result<ExitCode, String> {
         period_ns,
         &mut fig,
     );
-    let report = json!({
-        "role": "controller",
-        "controller": cli.controller.name(),
-        "afc": cli.afc == "on",
-        "cycles": fig.cycles,
-        "samples_missed": fig.samples_missed,
-        "samples_late": fig.samples_late,
-        "saturated_cycles": fig.saturated,
-        "late_commands": fig.deadline_misses,
-        "plan_id": plan.plan_id,
-        "plans_adopted": fig.plans_adopted,
-        "plans_late": fig.plans_late,
-        "plans_invalid": follower.invalid_plans(),
-        "samples_rejected": fig.rejected,
-        "samples_stale_skipped": fig.skipped,
-        "safe_stop_cycles": fig.safe_stop_cycles,
-        "timeouts_resumed": fig.resumed,
-        "first_stop": fig.first_fault.map(|(r, t)| json!({
-            "reason": reason_text(r), "code": r, "t": t
-        })),
-        "latency_ns": {
-            "period": fig.period.summary(),
-            "compute": fig.compute.summary(),
-            "sensor_to_controller": fig.sensor_to_controller.summary(),
+    let report = ControllerReport {
+        role: Role::Controller,
+        controller: cli.controller.name().to_string(),
+        afc: cli.afc == "on",
+        cycles: fig.cycles,
+        samples_missed: fig.samples_missed,
+        samples_late: fig.samples_late,
+        saturated_cycles: fig.saturated,
+        late_commands: fig.deadline_misses,
+        plan_id: plan.plan_id,
+        plans_adopted: fig.plans_adopted,
+        plans_late: fig.plans_late,
+        plans_invalid: follower.invalid_plans(),
+        samples_rejected: fig.rejected,
+        samples_stale_skipped: fig.skipped,
+        safe_stop_cycles: fig.safe_stop_cycles,
+        timeouts_resumed: fig.resumed,
+        first_stop: fig.first_fault.map(|(code, t)| StopEvent {
+            reason: reason_text(code).to_string(),
+            code,
+            t,
+        }),
+        latency_ns: ControllerLatency {
+            period: fig.period.summary(),
+            compute: fig.compute.summary(),
+            sensor_to_controller: fig.sensor_to_controller.summary(),
         },
-    });
-    process::write_figures(
-        args,
-        "controller",
-        &report,
-        &[
-            ("period", &fig.period),
-            ("compute", &fig.compute),
-            ("sensor_to_controller", &fig.sensor_to_controller),
-        ],
-    )?;
-    result.map(|_| ExitCode::SUCCESS)
+    };
+    if let Some(dir) = &args.out {
+        write_report(
+            dir,
+            Role::Controller,
+            &report,
+            &[
+                ("period", &fig.period),
+                ("compute", &fig.compute),
+                ("sensor_to_controller", &fig.sensor_to_controller),
+            ],
+        )?;
+    }
+    result?;
+    Ok(ExitCode::SUCCESS)
 }
 
 /// Why the controller is not tracking, from the stack's orders and the watchdog.
@@ -226,16 +230,12 @@ impl Safety {
     }
 
     /// Reads the launcher's and the operators' orders (shared memory only, no syscall).
-    fn read_orders(&mut self, ports: &Ports) -> Result<(), String> {
-        if let (Some(rc), _) = ports
-            .run_control
-            .receive_latest()
-            .map_err(|e| e.to_string())?
-        {
+    fn read_orders(&mut self, ports: &Ports) -> Result<(), IpcError> {
+        if let (Some(rc), _) = ports.run_control.receive_latest()? {
             self.run_brake |= rc.state == RUN_BRAKE;
             self.lockstep = rc.mode == MODE_LOCKSTEP;
         }
-        if let (Some(e), _) = ports.estop.receive_latest().map_err(|e| e.to_string())? {
+        if let (Some(e), _) = ports.estop.receive_latest()? {
             let engaged = e.state == ESTOP_ENGAGED;
             if self.estop && !engaged {
                 self.released = true;
@@ -254,7 +254,7 @@ fn control_loop(
     ports: &Ports,
     period_ns: u64,
     fig: &mut Figures,
-) -> Result<(), String> {
+) -> Result<(), IpcError> {
     let mut safety = Safety {
         dog: Watchdog::new(WatchdogConfig {
             timeout_periods: cli.watchdog_periods,
@@ -280,10 +280,7 @@ fn control_loop(
         } else {
             Duration::from_millis(50)
         };
-        let got = ports
-            .sensor
-            .wait_spinning(cli.common.spin(), wait)
-            .map_err(|e| e.to_string())?;
+        let got = ports.sensor.wait_spinning(cli.common.spin(), wait)?;
         safety.read_orders(ports)?;
         if !got || !ports.sensor.has_samples() {
             let now = monotonic_now().0;
@@ -306,7 +303,7 @@ fn control_loop(
             continue;
         }
         let wake = monotonic_now();
-        let (latest, read) = ports.sensor.receive_latest().map_err(|e| e.to_string())?;
+        let (latest, read) = ports.sensor.receive_latest()?;
         let Some(sample) = latest else { continue };
         // Older samples read in the same wake-up were late: only the newest is acted on.
         fig.samples_late += u64::from(read.saturating_sub(1));
@@ -383,17 +380,14 @@ fn control_loop(
         };
         let sent = monotonic_now();
         if let Some((out, cmd_mode)) = out {
-            ports
-                .commands
-                .send(TorqueCommand {
-                    seq: sample.seq,
-                    sensor_stamp_ns: sample.stamp_ns,
-                    sent_ns: sent.0,
-                    torque: out.torque,
-                    mode: cmd_mode,
-                    reserved: 0,
-                })
-                .map_err(|e| e.to_string())?;
+            ports.commands.send(TorqueCommand {
+                seq: sample.seq,
+                sensor_stamp_ns: sample.stamp_ns,
+                sent_ns: sent.0,
+                torque: out.torque,
+                mode: cmd_mode,
+                reserved: 0,
+            })?;
             fig.saturated += u64::from(out.saturated);
             // The command must be out before the next sample is due.
             fig.deadline_misses += u64::from(sent.0 > sample.stamp_ns + period_ns);

@@ -96,9 +96,8 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
         Command::Plan(args) => {
             let params = match &args.params {
                 None => shared_types::params::Params::default(),
-                Some(p) => {
-                    shared_types::process::load_params(Some(p)).map_err(anyhow::Error::msg)?
-                }
+                Some(p) => shared_types::runtime::files::load_params(Some(p))
+                    .map_err(anyhow::Error::msg)?,
             };
             command::plan::run_plan(
                 &args.layout,

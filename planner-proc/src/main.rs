@@ -1,16 +1,16 @@
-//! planner-proc: publishes the plan the controller tracks.
+//! planner-proc: publishes the plan the controller tracks, and answers goals.
 
 mod node;
 
+use shared_types::runtime::boot::parse_args;
+use shared_types::services::Role;
 use std::process::ExitCode;
 
 fn main() -> ExitCode {
-    match node::run(shared_types::process::parse_args::<node::Cli>(
-        "planner-proc",
-    )) {
+    match node::run(parse_args::<node::Cli>(Role::Planner.binary())) {
         Ok(code) => code,
         Err(err) => {
-            eprintln!("planner-proc: {err}");
+            eprintln!("{}: {err:#}", Role::Planner.binary());
             ExitCode::from(2)
         }
     }

@@ -4,15 +4,17 @@
 //! robot is tracking, publishes a plan that joins the current one without a jump, and
 //! reports each answer (or why a goal was refused) on the planner-status topic.
 
+use anyhow::anyhow;
 use planner_proc::layout::{Layout, Pose, Route};
 use planner_proc::{Style, replan, replan_from_rest};
-use serde_json::{Value, json};
-use shared_types::ipc::{Receiver, Sender, TrajectoryPublisher};
 use shared_types::messages::*;
 use shared_types::params::Params;
-use shared_types::process::{self, ProcArgs};
-use shared_types::rt;
-use shared_types::time::monotonic_now;
+use shared_types::reports::{GoalEvent, PlannerReport};
+use shared_types::runtime::boot::{self, ProcArgs};
+use shared_types::runtime::files::{self, write_report};
+use shared_types::runtime::ipc::{Receiver, Sender, TrajectoryPublisher};
+use shared_types::runtime::{monotonic_now, rt};
+use shared_types::services::Role;
 use shared_types::trajectory::{RefSample, Tabulated, Trajectory};
 use std::process::ExitCode;
 use std::time::Duration;
@@ -52,22 +54,22 @@ fn parse_style(s: &str) -> Result<Style, String> {
 }
 
 /// Plans a layout (or map) request and checks the result before anything is published.
-fn plan_layout(file: &str, style: Style, params: &Params) -> Result<(Layout, Trajectory), String> {
+fn plan_layout(file: &str, style: Style, params: &Params) -> anyhow::Result<(Layout, Trajectory)> {
     let source = format!("--trajectory layout:{file}");
     let path = std::path::Path::new(file);
-    let text = process::read_text(path, process::MAX_PARAMS_BYTES)
-        .map_err(|e| format!("{source}: {e}"))?;
+    let text =
+        files::read_text(path, files::MAX_PARAMS_BYTES).map_err(|e| anyhow!("{source}: {e}"))?;
     let (layout, planned) = planner_proc::plan_request(
         &text,
-        process::request_loader(path),
+        files::request_loader(path),
         &params.robot,
         style,
         params.loop_.dt,
     )
-    .map_err(|e| format!("{source}: {e}"))?;
+    .map_err(|e| anyhow!("{source}: {e}"))?;
     let tr = Tabulated::new(planned.samples)
         .map(Trajectory::Tabulated)
-        .map_err(|e| format!("{source}: {e}"))?;
+        .map_err(|e| anyhow!("{source}: {e}"))?;
     Ok((layout, tr))
 }
 
@@ -82,7 +84,7 @@ struct Planner {
     lead: f64,
     /// The newest controller status seen (its time, state and measured pose).
     robot: Option<ControllerStatus>,
-    events: Vec<Value>,
+    events: Vec<GoalEvent>,
 }
 
 fn points(samples: &[RefSample]) -> Vec<TrajectoryPoint> {
@@ -249,39 +251,35 @@ impl Planner {
     }
 }
 
-pub fn run(cli: Cli) -> Result<ExitCode, String> {
+pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     let args = &cli.common;
-    process::start("planner-proc", args)?;
+    let params = boot::start(Role::Planner, args)?;
     if !(cli.handover_lead.is_finite() && (0.0..=60.0).contains(&cli.handover_lead)) {
-        return Err(format!(
+        anyhow::bail!(
             "--handover-lead {}: out of range (expected 0 to 60 s)",
             cli.handover_lead
-        ));
+        );
     }
-    let params = process::load_params(args.params.as_deref())?;
     let (layout, reference) = match cli.trajectory.strip_prefix("layout:") {
         Some(file) => {
             let (l, tr) = plan_layout(file, cli.style, &params)?;
             (Some(l), tr)
         }
-        None => (None, process::load_trajectory(&cli.trajectory)?),
+        None => (None, files::load_trajectory(&cli.trajectory)?),
     };
     let dt = params.loop_.dt;
     let duration = cli.duration.unwrap_or_else(|| reference.default_duration());
     let max = TRAJECTORY_MAX_SAMPLES as f64 * dt;
     if !(duration.is_finite() && duration >= 0.0 && duration < max) {
-        return Err(format!(
-            "--duration {duration}: out of range (expected 0 to {max} s)"
-        ));
+        anyhow::bail!("--duration {duration}: out of range (expected 0 to {max} s)");
     }
     let samples = planner_proc::sample_trajectory(&reference, dt, duration);
-    let stack = process::join(args, "planner")?;
-    let publisher = stack
-        .trajectory_publisher(samples.len())
-        .map_err(|e| e.to_string())?;
-    let goals: Receiver<GoalRequest> = stack.receiver().map_err(|e| e.to_string())?;
-    let status: Sender<PlannerStatus> = stack.sender().map_err(|e| e.to_string())?;
-    let robot: Receiver<ControllerStatus> = stack.receiver().map_err(|e| e.to_string())?;
+    let booted = boot::join(Role::Planner, args, params)?;
+    let (params, stack) = (booted.params, booted.stack);
+    let publisher = stack.trajectory_publisher(samples.len())?;
+    let goals: Receiver<GoalRequest> = stack.receiver()?;
+    let status: Sender<PlannerStatus> = stack.sender()?;
+    let robot: Receiver<ControllerStatus> = stack.receiver()?;
     let header = TrajectoryHeader {
         plan_id: 1,
         sample_count: samples.len() as u64,
@@ -289,17 +287,13 @@ pub fn run(cli: Cli) -> Result<ExitCode, String> {
         join_t: 0.0,
         goal_id: 0,
     };
-    publisher
-        .publish(header, &points(&samples))
-        .map_err(|e| e.to_string())?;
-    status
-        .send(PlannerStatus {
-            plan_id: 1,
-            stamp_ns: monotonic_now().0,
-            end_t: reference.default_duration(),
-            ..PlannerStatus::default()
-        })
-        .map_err(|e| e.to_string())?;
+    publisher.publish(header, &points(&samples))?;
+    status.send(PlannerStatus {
+        plan_id: 1,
+        stamp_ns: monotonic_now().0,
+        end_t: reference.default_duration(),
+        ..PlannerStatus::default()
+    })?;
     tracing::info!(
         "planner-proc: stack '{}', published {} ({} samples, {duration} s)",
         args.stack,
@@ -316,18 +310,18 @@ pub fn run(cli: Cli) -> Result<ExitCode, String> {
         robot: None,
         events: Vec::new(),
     };
-    process::announce(process::READY_LINE);
+    boot::announce(boot::READY_LINE);
     // iceoryx2 hands the plan (and the last answer) to late subscribers only when the
     // publisher updates its connections, so the planner stays up and does that every 10 ms.
     while !rt::stop_requested() {
         publisher.update_connections();
         status.update_connections();
-        if let (Some(s), _) = robot.receive_latest().map_err(|e| e.to_string())? {
+        if let (Some(s), _) = robot.receive_latest()? {
             planner.robot = Some(s);
         }
-        while let Some(goal) = goals.receive().map_err(|e| e.to_string())? {
+        while let Some(goal) = goals.receive()? {
             // The robot's state at the moment of the request, not of the last poll.
-            if let (Some(s), _) = robot.receive_latest().map_err(|e| e.to_string())? {
+            if let (Some(s), _) = robot.receive_latest()? {
                 planner.robot = Some(s);
             }
             let started = std::time::Instant::now();
@@ -344,27 +338,29 @@ pub fn run(cli: Cli) -> Result<ExitCode, String> {
             } else {
                 tracing::warn!("planner-proc: goal {} refused: {reason}", goal.id);
             }
-            planner.events.push(json!({
-                "goal_id": goal.id,
-                "t_robot": planner.robot.map_or(0.0, |s| s.t),
-                "accepted": answer.state == PLANNER_ACCEPTED,
-                "plan_id": answer.plan_id,
-                "join_t": answer.join_t,
-                "end_t": answer.end_t,
-                "reason": reason,
-                "planning_ms": started.elapsed().as_secs_f64() * 1e3,
-            }));
-            status.send(answer).map_err(|e| e.to_string())?;
+            planner.events.push(GoalEvent {
+                goal_id: goal.id,
+                t_robot: planner.robot.map_or(0.0, |s| s.t),
+                accepted: answer.state == PLANNER_ACCEPTED,
+                plan_id: answer.plan_id,
+                join_t: answer.join_t,
+                end_t: answer.end_t,
+                reason,
+                planning_ms: started.elapsed().as_secs_f64() * 1e3,
+            });
+            status.send(answer)?;
         }
         std::thread::sleep(Duration::from_millis(10));
     }
-    let report = json!({
-        "role": "planner",
-        "trajectory": cli.trajectory,
-        "samples": planner.current.len(),
-        "plan_id": planner.plan_id,
-        "goals": planner.events,
-    });
-    process::write_figures(args, "planner", &report, &[])?;
+    let report = PlannerReport {
+        role: Role::Planner,
+        trajectory: cli.trajectory.clone(),
+        samples: planner.current.len() as u64,
+        plan_id: planner.plan_id,
+        goals: planner.events,
+    };
+    if let Some(dir) = &args.out {
+        write_report(dir, Role::Planner, &report, &[])?;
+    }
     Ok(ExitCode::SUCCESS)
 }

@@ -1,14 +1,16 @@
-//! plant-proc: the simulated robot (the seam where a real motor driver goes).
+//! plant-proc: the simulated robot (the seam where real motor drivers go).
 
 mod node;
 
+use shared_types::runtime::boot::parse_args;
+use shared_types::services::Role;
 use std::process::ExitCode;
 
 fn main() -> ExitCode {
-    match node::run(shared_types::process::parse_args::<node::Cli>("plant-proc")) {
+    match node::run(parse_args::<node::Cli>(Role::Plant.binary())) {
         Ok(code) => code,
         Err(err) => {
-            eprintln!("plant-proc: {err}");
+            eprintln!("{}: {err:#}", Role::Plant.binary());
             ExitCode::from(2)
         }
     }

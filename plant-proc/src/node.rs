@@ -7,18 +7,22 @@
 //! those only the newest is published. Lockstep: each command steps the
 //! plant by one period and the next report goes out at once.
 
+use anyhow::Context;
 use plant_proc::safety::{self, CommandWatch, Phase, WatchConfig, WatchInput, WatchOutput};
 use plant_proc::{Disturbance, DisturbancePreset, DisturbanceTerm, Plant};
-use serde_json::json;
-use shared_types::ipc::{Receiver, Sender};
-use shared_types::latency::LatencyHistogram;
 use shared_types::messages::*;
 use shared_types::metrics::{CommandDigest, MetricsAccumulator};
-use shared_types::plans::{ActivePlan, PlanFollower, Switch};
-use shared_types::process::{self, ProcArgs};
-use shared_types::rt;
+use shared_types::reports::{
+    FinalState, PlantLatency, PlantReport, PlantSafety, RunModeName, Transition,
+};
+use shared_types::runtime::boot::{self, DONE_LINE, ProcArgs};
+use shared_types::runtime::files::write_report;
+use shared_types::runtime::ipc::{IpcError, Receiver, Sender};
+use shared_types::runtime::latency::LatencyHistogram;
+use shared_types::runtime::plans::{ActivePlan, PlanFollower, Switch};
+use shared_types::runtime::{monotonic_now, rt};
+use shared_types::services::Role;
 use shared_types::time::Nanos;
-use shared_types::time::monotonic_now;
 use std::process::ExitCode;
 use std::time::Duration;
 
@@ -33,7 +37,7 @@ pub struct Cli {
     #[arg(long, default_value = "both", value_parser = ["none", "step", "harmonic", "both"])]
     disturbance: String,
     /// Offset of the start pose from the plan's first sample (m, m, rad).
-    #[arg(long, value_name = "DX,DY,DPHI", value_parser = process::parse_offset, allow_hyphen_values = true)]
+    #[arg(long, value_name = "DX,DY,DPHI", value_parser = boot::parse_offset, allow_hyphen_values = true)]
     start_offset: Option<[f64; 3]>,
     /// How long before each sensor tick the state is published (µs).
     #[arg(long, default_value_t = 100, value_parser = clap::value_parser!(u64).range(0..=500))]
@@ -73,11 +77,11 @@ trait Io {
     /// Monotonic time (ns).
     fn now(&self) -> u64;
     /// Waits at most `timeout` for a command.
-    fn wait(&self, timeout: Duration) -> Result<(), String>;
+    fn wait(&self, timeout: Duration) -> Result<(), IpcError>;
     /// The next command received, if any.
-    fn command(&self) -> Result<Option<TorqueCommand>, String>;
+    fn command(&self) -> Result<Option<TorqueCommand>, IpcError>;
     /// Publishes the driver report and the ground truth of a tick.
-    fn send(&self, report: DriverState, truth: PlantTruth) -> Result<(), String>;
+    fn send(&self, report: DriverState, truth: PlantTruth) -> Result<(), IpcError>;
     /// Whether the launcher has ordered the brake (the run's tracking is over).
     fn brake_ordered(&self) -> bool;
     /// The e-stop's newest state, if one was published since the last call.
@@ -90,17 +94,14 @@ impl Io for Ports {
     fn now(&self) -> u64 {
         monotonic_now().0
     }
-    fn wait(&self, timeout: Duration) -> Result<(), String> {
-        self.commands
-            .wait(timeout)
-            .map(|_| ())
-            .map_err(|e| e.to_string())
+    fn wait(&self, timeout: Duration) -> Result<(), IpcError> {
+        self.commands.wait(timeout).map(|_| ())
     }
-    fn command(&self) -> Result<Option<TorqueCommand>, String> {
-        self.commands.receive().map_err(|e| e.to_string())
+    fn command(&self) -> Result<Option<TorqueCommand>, IpcError> {
+        self.commands.receive()
     }
-    fn send(&self, report: DriverState, truth: PlantTruth) -> Result<(), String> {
-        self.reports.send(report).map_err(|e| e.to_string())?;
+    fn send(&self, report: DriverState, truth: PlantTruth) -> Result<(), IpcError> {
+        self.reports.send(report)?;
         let _ = self.truth.publish(truth);
         Ok(())
     }
@@ -212,7 +213,7 @@ impl Run {
 
     /// Publishes the state at tick j (stamped `stamp`) and adds it to the metrics while
     /// the run is tracking.
-    fn publish(&mut self, io: &impl Io, j: u64, stamp: u64) -> Result<(), String> {
+    fn publish(&mut self, io: &impl Io, j: u64, stamp: u64) -> Result<(), IpcError> {
         // Numbered by tick: a tick stepped through late, unpublished, leaves a gap.
         let report = DriverState {
             seq: j,
@@ -241,7 +242,7 @@ impl Run {
         k: u64,
         now: u64,
         last_cmd: Option<u64>,
-    ) -> Result<[f64; 2], String> {
+    ) -> Result<[f64; 2], IpcError> {
         self.plant.advance(torque, k as f64 * self.dt);
         if clock.due(k + 1) <= now {
             self.late_ticks += 1;
@@ -279,30 +280,28 @@ impl Run {
     }
 }
 
-pub fn run(cli: Cli) -> Result<ExitCode, String> {
+pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     let args = &cli.common;
-    process::start("plant-proc", args)?;
     if !(cli.brake_decel.is_finite() && cli.brake_decel > 0.0) {
-        return Err(format!(
+        anyhow::bail!(
             "--brake-decel {}: must be a finite value > 0",
             cli.brake_decel
-        ));
+        );
     }
-    let params = process::load_params(args.params.as_deref())?;
-    let stack = process::join(args, "plant")?;
+    let booted = boot::boot(Role::Plant, args)?;
+    let params = booted.params.clone();
+    let stack = &booted.stack;
     let ports = Ports {
-        commands: stack.receiver().map_err(|e| e.to_string())?,
-        reports: stack.sender().map_err(|e| e.to_string())?,
-        truth: stack.sender().map_err(|e| e.to_string())?,
-        run_control: stack.receiver().map_err(|e| e.to_string())?,
-        estop: stack.receiver().map_err(|e| e.to_string())?,
-        recorder: stack.receiver().map_err(|e| e.to_string())?,
+        commands: stack.receiver()?,
+        reports: stack.sender()?,
+        truth: stack.sender()?,
+        run_control: stack.receiver()?,
+        estop: stack.receiver()?,
+        recorder: stack.receiver()?,
     };
-    let plans = stack.trajectory_subscriber().map_err(|e| e.to_string())?;
-    let Some(plan) = process::wait_for_plan(&plans, args)? else {
+    let Some(plan) = booted.first_plan(args)? else {
         return Ok(ExitCode::SUCCESS);
     };
-    drop(plans);
     let follower = PlanFollower::spawn(&args.stack, "plant-plans", plan.plan_id)?;
     let (mut start, v, w) = plan.trajectory.start_state();
     for (s, o) in start.iter_mut().zip(cli.start_offset.unwrap_or([0.0; 3])) {
@@ -320,8 +319,7 @@ pub fn run(cli: Cli) -> Result<ExitCode, String> {
         v,
         w,
     );
-    process::announce(process::READY_LINE);
-    let Some(rc) = process::wait_for_go(&ports.run_control, args)? else {
+    let Some(rc) = boot::ready_and_wait_for_go(&ports.run_control, args)? else {
         return Ok(ExitCode::SUCCESS);
     };
     let watch_cfg = WatchConfig {
@@ -329,8 +327,7 @@ pub fn run(cli: Cli) -> Result<ExitCode, String> {
         brake_decel: cli.brake_decel,
         ..WatchConfig::default()
     };
-    let watch =
-        CommandWatch::new(watch_cfg, &params.robot).map_err(|e| format!("--brake-decel: {e}"))?;
+    let watch = CommandWatch::new(watch_cfg, &params.robot).context("--brake-decel")?;
     let mut run = Run {
         plant,
         watch,
@@ -359,46 +356,61 @@ pub fn run(cli: Cli) -> Result<ExitCode, String> {
     } else {
         realtime(&mut run, &ports, Clock::new(&rc, cli.lead_us * 1000))
     };
-    let m = run.metrics.finish();
-    let state = |s: shared_types::StateMetrics| json!({"rms": s.rms, "max": s.max, "iae": s.iae, "pct_dev": s.pct_dev});
     let truth = run.plant.truth(0);
-    let report = json!({
-        "role": "plant",
-        "mode": if rc.mode == MODE_LOCKSTEP { "lockstep" } else { "realtime" },
-        "cycles": run.tracked,
-        "tracking": {"x": state(m.x), "y": state(m.y), "phi": state(m.phi)},
-        "command_digest": run.digest.hex(),
-        "commands": run.commands,
-        "deadline_misses": run.deadline_misses,
-        "first_missed_ticks": run.first_misses,
-        "late_ticks": run.late_ticks,
-        "out_of_order_commands": run.out_of_order,
-        "plan_id": run.plan.plan_id,
-        "plans_adopted": run.plans_adopted,
-        "plans_late": run.plans_late,
-        "final": {
-            "t": run.plant.time(),
-            "wheel_speed": run.plant.wheel_rates(),
-            "body_velocity": truth.body_velocity,
-            "pose_pc": truth.pose_pc,
+    let report = PlantReport {
+        role: Role::Plant,
+        mode: if rc.mode == MODE_LOCKSTEP {
+            RunModeName::Lockstep
+        } else {
+            RunModeName::Realtime
         },
-        "latency_ns": {"e2e": run.e2e.summary()},
-        "safety": {
-            "state": match run.watch.state().phase() {
+        cycles: run.tracked,
+        tracking: run.metrics.finish(),
+        command_digest: run.digest.hex(),
+        commands: run.commands,
+        deadline_misses: run.deadline_misses,
+        first_missed_ticks: run.first_misses.clone(),
+        late_ticks: run.late_ticks,
+        out_of_order_commands: run.out_of_order,
+        plan_id: run.plan.plan_id,
+        plans_adopted: run.plans_adopted,
+        plans_late: run.plans_late,
+        final_state: FinalState {
+            t: run.plant.time(),
+            wheel_speed: run.plant.wheel_rates(),
+            body_velocity: truth.body_velocity,
+            pose_pc: truth.pose_pc,
+        },
+        latency_ns: PlantLatency {
+            e2e: run.e2e.summary(),
+        },
+        safety: PlantSafety {
+            state: match run.watch.state().phase() {
                 Phase::Tracking => "tracking",
                 Phase::Braking => "braking",
                 Phase::Holding => "holding",
-            },
-            "reason": run.watch.state().reason().map(|f| f.name()),
-            "command_timeout_ms": cli.command_timeout_ms,
-            "timeouts": run.watch.counters().timeouts,
-            "transitions": run.transitions.iter().map(|&(t, from, to, cause)| json!({
-                "t": t, "from": phase_name(from), "to": phase_name(to), "cause": cause_name(cause)
-            })).collect::<Vec<_>>(),
+            }
+            .to_string(),
+            reason: run.watch.state().reason().map(|f| f.name().to_string()),
+            command_timeout_ms: cli.command_timeout_ms,
+            timeouts: run.watch.counters().timeouts,
+            transitions: run
+                .transitions
+                .iter()
+                .map(|&(t, from, to, cause)| Transition {
+                    t,
+                    from: phase_name(from).to_string(),
+                    to: phase_name(to).to_string(),
+                    cause: cause_name(cause).to_string(),
+                })
+                .collect(),
         },
-    });
-    process::write_figures(args, "plant", &report, &[("e2e", &run.e2e)])?;
-    result.map(|_| ExitCode::SUCCESS)
+    };
+    if let Some(dir) = &args.out {
+        write_report(dir, Role::Plant, &report, &[("e2e", &run.e2e)])?;
+    }
+    result?;
+    Ok(ExitCode::SUCCESS)
 }
 
 fn phase_name(code: u32) -> &'static str {
@@ -426,13 +438,13 @@ const RECORDER_WINDOW: u64 = 8;
 
 /// Lockstep only: waits until a recorder (if one started before the run) has taken the
 /// commands up to `k − RECORDER_WINDOW`. A recorder silent for 5 s is given up on.
-fn wait_for_recorder(ports: &Ports, recorded: &mut Option<u64>, k: u64) -> Result<(), String> {
+fn wait_for_recorder(ports: &Ports, recorded: &mut Option<u64>, k: u64) -> Result<(), IpcError> {
     let Some(mut done) = *recorded else {
         return Ok(());
     };
     let mut since = std::time::Instant::now();
     while done + RECORDER_WINDOW < k && !rt::stop_requested() {
-        if let (Some(a), _) = ports.recorder.receive_latest().map_err(|e| e.to_string())? {
+        if let (Some(a), _) = ports.recorder.receive_latest()? {
             if a.commands > done {
                 since = std::time::Instant::now();
             }
@@ -444,28 +456,20 @@ fn wait_for_recorder(ports: &Ports, recorded: &mut Option<u64>, k: u64) -> Resul
             *recorded = None;
             return Ok(());
         }
-        ports
-            .recorder
-            .wait(Duration::from_millis(10))
-            .map_err(|e| e.to_string())?;
+        ports.recorder.wait(Duration::from_millis(10))?;
     }
     *recorded = Some(done);
     Ok(())
 }
 
-fn lockstep(run: &mut Run, ports: &Ports, spin: Duration) -> Result<(), String> {
+fn lockstep(run: &mut Run, ports: &Ports, spin: Duration) -> Result<(), IpcError> {
     let mut k = 0u64;
     // A recorder that started before the run acknowledges what it took.
-    let mut recorded = ports
-        .recorder
-        .receive_latest()
-        .map_err(|e| e.to_string())?
-        .0
-        .map(|a| a.commands);
+    let mut recorded = ports.recorder.receive_latest()?.0.map(|a| a.commands);
     run.publish(ports, 0, monotonic_now().0)?;
     let mut done = false;
     while !rt::stop_requested() {
-        while let Some(cmd) = ports.commands.receive().map_err(|e| e.to_string())? {
+        while let Some(cmd) = ports.commands.receive()? {
             if done {
                 continue;
             }
@@ -489,7 +493,7 @@ fn lockstep(run: &mut Run, ports: &Ports, spin: Duration) -> Result<(), String> 
             k += 1;
             if run.cycles != 0 && k >= run.cycles {
                 done = true;
-                process::announce(process::DONE_LINE);
+                boot::announce(DONE_LINE);
             } else {
                 wait_for_recorder(ports, &mut recorded, k)?;
                 run.publish(ports, k, monotonic_now().0)?;
@@ -497,13 +501,12 @@ fn lockstep(run: &mut Run, ports: &Ports, spin: Duration) -> Result<(), String> 
         }
         ports
             .commands
-            .wait_spinning(spin, Duration::from_millis(50))
-            .map_err(|e| e.to_string())?;
+            .wait_spinning(spin, Duration::from_millis(50))?;
     }
     Ok(())
 }
 
-fn realtime(run: &mut Run, io: &impl Io, clock: Clock) -> Result<(), String> {
+fn realtime(run: &mut Run, io: &impl Io, clock: Clock) -> Result<(), IpcError> {
     let mut torque = [0.0; 2];
     let mut last_cmd: Option<u64> = None;
     let mut j = 0u64;
@@ -586,7 +589,7 @@ mod tests {
         fn now(&self) -> u64 {
             self.now.get()
         }
-        fn wait(&self, timeout: Duration) -> Result<(), String> {
+        fn wait(&self, timeout: Duration) -> Result<(), IpcError> {
             let now = self.now.get();
             let mut until = now + timeout.as_nanos() as u64;
             if let Some(&(at, _)) = self.script.borrow().front() {
@@ -602,7 +605,7 @@ mod tests {
             self.now.set(until);
             Ok(())
         }
-        fn command(&self) -> Result<Option<TorqueCommand>, String> {
+        fn command(&self) -> Result<Option<TorqueCommand>, IpcError> {
             let mut script = self.script.borrow_mut();
             match script.front() {
                 Some(&(at, cmd)) if at <= self.now.get() => {
@@ -613,7 +616,7 @@ mod tests {
                 _ => Ok(None),
             }
         }
-        fn send(&self, report: DriverState, _truth: PlantTruth) -> Result<(), String> {
+        fn send(&self, report: DriverState, _truth: PlantTruth) -> Result<(), IpcError> {
             self.published.borrow_mut().push(report.seq);
             Ok(())
         }

@@ -2,15 +2,15 @@
 
 mod node;
 
+use shared_types::runtime::boot::parse_args;
+use shared_types::services::Role;
 use std::process::ExitCode;
 
 fn main() -> ExitCode {
-    match node::run(shared_types::process::parse_args::<node::Cli>(
-        "sensor-proc",
-    )) {
+    match node::run(parse_args::<node::Cli>(Role::Sensor.binary())) {
         Ok(code) => code,
         Err(err) => {
-            eprintln!("sensor-proc: {err}");
+            eprintln!("{}: {err:#}", Role::Sensor.binary());
             ExitCode::from(2)
         }
     }

@@ -4,13 +4,15 @@
 //! report with one sample.
 
 use sensor_proc::Sensor;
-use serde_json::json;
-use shared_types::ipc::{Receiver, Sender};
-use shared_types::latency::LatencyHistogram;
 use shared_types::messages::*;
-use shared_types::process::{self, ProcArgs};
-use shared_types::rt;
-use shared_types::time::{Nanos, monotonic_now};
+use shared_types::reports::{RunModeName, SensorLatency, SensorReport};
+use shared_types::runtime::boot::{self, ProcArgs};
+use shared_types::runtime::files::write_report;
+use shared_types::runtime::ipc::{IpcError, Receiver, Sender};
+use shared_types::runtime::latency::LatencyHistogram;
+use shared_types::runtime::{monotonic_now, rt, sleep_until};
+use shared_types::services::Role;
+use shared_types::time::Nanos;
 use std::process::ExitCode;
 use std::time::Duration;
 
@@ -22,7 +24,7 @@ pub struct Cli {
     #[command(flatten)]
     common: ProcArgs,
     /// Offset of the start pose from the plan's first sample (m, m, rad); must match the plant's.
-    #[arg(long, value_name = "DX,DY,DPHI", value_parser = process::parse_offset, allow_hyphen_values = true)]
+    #[arg(long, value_name = "DX,DY,DPHI", value_parser = boot::parse_offset, allow_hyphen_values = true)]
     start_offset: Option<[f64; 3]>,
 }
 
@@ -39,26 +41,22 @@ struct Counters {
     last_tick: u64,
 }
 
-pub fn run(cli: Cli) -> Result<ExitCode, String> {
+pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     let args = &cli.common;
-    process::start("sensor-proc", args)?;
-    let params = process::load_params(args.params.as_deref())?;
-    let stack = process::join(args, "sensor")?;
-    let reports: Receiver<DriverState> = stack.receiver().map_err(|e| e.to_string())?;
-    let samples: Sender<SensorSample> = stack.sender().map_err(|e| e.to_string())?;
-    let run_control: Receiver<RunControl> = stack.receiver().map_err(|e| e.to_string())?;
-    let plans = stack.trajectory_subscriber().map_err(|e| e.to_string())?;
-    let Some(plan) = process::wait_for_plan(&plans, args)? else {
+    let booted = boot::boot(Role::Sensor, args)?;
+    let params = booted.params.clone();
+    let reports: Receiver<DriverState> = booted.stack.receiver()?;
+    let samples: Sender<SensorSample> = booted.stack.sender()?;
+    let run_control: Receiver<RunControl> = booted.stack.receiver()?;
+    let Some(plan) = booted.first_plan(args)? else {
         return Ok(ExitCode::SUCCESS);
     };
-    drop(plans);
     let (mut start, _, _) = plan.trajectory.start_state();
     for (s, o) in start.iter_mut().zip(cli.start_offset.unwrap_or([0.0; 3])) {
         *s += o;
     }
     let mut sensor = Sensor::new(params.robot, params.sensor, start);
-    process::announce(process::READY_LINE);
-    let Some(rc) = process::wait_for_go(&run_control, args)? else {
+    let Some(rc) = boot::ready_and_wait_for_go(&run_control, args)? else {
         return Ok(ExitCode::SUCCESS);
     };
     let dt = params.loop_.dt;
@@ -70,28 +68,38 @@ pub fn run(cli: Cli) -> Result<ExitCode, String> {
         first_tick_ns: 0,
         last_tick: 0,
     };
-    let result = if rc.mode == MODE_LOCKSTEP {
+    let lockstep_mode = rc.mode == MODE_LOCKSTEP;
+    let result = if lockstep_mode {
         lockstep(&mut sensor, &reports, &samples, dt, args.spin(), &mut c)
     } else {
         realtime(&mut sensor, &reports, &samples, rc, dt, &mut c)
     };
-    let elapsed_ticks = if rc.mode == MODE_LOCKSTEP {
+    let ticks = if lockstep_mode {
         c.published
     } else {
         c.last_tick + u64::from(c.published > 0)
     };
-    let report = json!({
-        "role": "sensor",
-        "mode": if rc.mode == MODE_LOCKSTEP { "lockstep" } else { "realtime" },
-        "published": c.published,
-        "skipped_ticks": c.skipped_ticks,
-        "stale_reports": c.stale_reports,
-        "ticks": elapsed_ticks,
-        "first_tick_late_ns": c.first_tick_ns,
-        "latency_ns": {"tick_lag": c.tick_lag.summary()},
-    });
-    process::write_figures(args, "sensor", &report, &[("tick_lag", &c.tick_lag)])?;
-    result.map(|_| ExitCode::SUCCESS)
+    let report = SensorReport {
+        role: Role::Sensor,
+        mode: if lockstep_mode {
+            RunModeName::Lockstep
+        } else {
+            RunModeName::Realtime
+        },
+        published: c.published,
+        skipped_ticks: c.skipped_ticks,
+        stale_reports: c.stale_reports,
+        ticks,
+        first_tick_late_ns: c.first_tick_ns,
+        latency_ns: SensorLatency {
+            tick_lag: c.tick_lag.summary(),
+        },
+    };
+    if let Some(dir) = &args.out {
+        write_report(dir, Role::Sensor, &report, &[("tick_lag", &c.tick_lag)])?;
+    }
+    result?;
+    Ok(ExitCode::SUCCESS)
 }
 
 fn realtime(
@@ -101,14 +109,14 @@ fn realtime(
     rc: RunControl,
     dt: f64,
     c: &mut Counters,
-) -> Result<(), String> {
+) -> Result<(), IpcError> {
     let period = rc.period_ns.max(1);
     let mut k: u64 = 0;
     let mut last: Option<DriverState> = None;
     let mut last_sample: Option<SensorSample> = None;
     while !rt::stop_requested() {
         let due = Nanos(rc.epoch_ns + k * period);
-        rt::sleep_until(due);
+        sleep_until(due);
         let now = monotonic_now();
         if now.0 >= due.0 + period {
             // Woke more than a period late: skip to the current tick, count the rest.
@@ -121,7 +129,7 @@ fn realtime(
         }
         let tick_t = k as f64 * dt;
         let fresh = |r: &Option<DriverState>| r.is_some_and(|r| r.t > tick_t - dt / 2.0);
-        let (mut newest, _) = reports.receive_latest().map_err(|e| e.to_string())?;
+        let (mut newest, _) = reports.receive_latest()?;
         if !fresh(&newest) {
             // The driver's report for this tick is late: give it a bounded moment.
             let until = now.0 + REPORT_WAIT_NS;
@@ -130,10 +138,8 @@ fn realtime(
                 if t >= until {
                     break;
                 }
-                reports
-                    .wait(Duration::from_nanos(until - t))
-                    .map_err(|e| e.to_string())?;
-                if let (Some(r), _) = reports.receive_latest().map_err(|e| e.to_string())? {
+                reports.wait(Duration::from_nanos(until - t))?;
+                if let (Some(r), _) = reports.receive_latest()? {
                     newest = Some(r);
                 }
                 if fresh(&newest) {
@@ -156,7 +162,7 @@ fn realtime(
                     prev.seq = k;
                     prev.stamp_ns = now.0;
                     prev.flags |= SENSOR_FLAG_STALE;
-                    samples.send(prev).map_err(|e| e.to_string())?;
+                    samples.send(prev)?;
                     c.published += 1;
                 }
                 // Nothing measured yet: this tick has no sample.
@@ -175,7 +181,7 @@ fn realtime(
         let stamp = monotonic_now().0;
         c.tick_lag.record(stamp.saturating_sub(due.0));
         let sample = sensor.measure(&report, k, stamp, interval);
-        samples.send(sample).map_err(|e| e.to_string())?;
+        samples.send(sample)?;
         last_sample = Some(sample);
         c.published += 1;
         c.last_tick = k;
@@ -191,18 +197,16 @@ fn lockstep(
     dt: f64,
     spin: Duration,
     c: &mut Counters,
-) -> Result<(), String> {
+) -> Result<(), IpcError> {
     // One sample per report, with the nominal interval: the same arithmetic as the
     // in-process simulation, so the run is bit for bit the same.
     while !rt::stop_requested() {
-        while let Some(report) = reports.receive().map_err(|e| e.to_string())? {
+        while let Some(report) = reports.receive()? {
             let sample = sensor.measure(&report, report.seq, report.stamp_ns, dt);
-            samples.send(sample).map_err(|e| e.to_string())?;
+            samples.send(sample)?;
             c.published += 1;
         }
-        reports
-            .wait_spinning(spin, Duration::from_millis(50))
-            .map_err(|e| e.to_string())?;
+        reports.wait_spinning(spin, Duration::from_millis(50))?;
     }
     Ok(())
 }

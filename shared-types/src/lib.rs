@@ -1,27 +1,35 @@
-//! Types every part of the WMR stack shares: robot and controller parameters, the
-//! reduced model's derived constants and kinematics, reference trajectories, tracking
-//! metrics, monotonic time, and the messages that cross process boundaries.
+//! What every part of the WMR stack shares, in two layers.
 //!
-//! Nothing here does I/O: text is parsed from `&str`, files are read by the binaries.
+//! **The types** (always built): robot and controller parameters, the reduced model's
+//! derived constants and kinematics, reference trajectories, tracking metrics,
+//! monotonic time as a unit, the messages that cross process boundaries, and the
+//! reports processes leave behind. Nothing in this layer does I/O or starts a thread,
+//! and none of it needs iceoryx2: text is parsed from `&str`, files are read by the
+//! callers, so an analysis tool or a language binding can depend on it alone
+//! (`default-features = false`).
+//!
+//! **The process runtime** ([`runtime`], feature `runtime`, on by default): the
+//! iceoryx2 service settings every process builds from, real-time setup, the clock,
+//! process start-up, plan following and latency histograms, which the four process
+//! binaries and the launcher use.
 
 #![warn(missing_docs)]
 
-pub mod ipc;
-pub mod latency;
 pub mod messages;
 pub mod metrics;
 pub mod model;
 pub mod params;
-pub mod plans;
-pub mod process;
-pub mod rt;
+pub mod reports;
 pub mod services;
 pub mod time;
 pub mod trajectory;
+
+#[cfg(feature = "runtime")]
+pub mod runtime;
 
 pub use messages::*;
 pub use metrics::{MetricsAccumulator, PCT_DEV_DEFINITION, StateMetrics, TrackingMetrics};
 pub use model::{Derived, wrap_angle};
 pub use params::{ControllerParams, LoopParams, ParamError, Params, SensorParams, WmrParams};
-pub use time::{Nanos, monotonic_now};
+pub use time::Nanos;
 pub use trajectory::{RefSample, Trajectory};

@@ -7,7 +7,33 @@
 //! Conventions: wheel pairs are `[right, left]`; poses are `[x, y, φ]` in the world frame
 //! (m, m, rad); `*_ns` fields are `CLOCK_MONOTONIC` nanoseconds.
 
+use crate::services::Topic;
+#[cfg(feature = "runtime")]
 use iceoryx2::prelude::ZeroCopySend;
+
+/// A message type with its versioned type name (the iceoryx2 type name, the recording's
+/// schema name and `CONTRACT.md`'s section title).
+pub trait Named {
+    /// The versioned type name, e.g. `WmrSensorSampleV1`.
+    const TYPE_NAME: &'static str;
+}
+
+/// A message of a publish-subscribe topic: the topic it travels on.
+pub trait Message: Named + Copy + std::fmt::Debug + 'static {
+    /// The topic.
+    const TOPIC: Topic;
+}
+
+macro_rules! named {
+    ($($t:ident = $name:literal $(on $topic:ident)?;)*) => {$(
+        impl Named for $t {
+            const TYPE_NAME: &'static str = $name;
+        }
+        $(impl Message for $t {
+            const TOPIC: Topic = Topic::$topic;
+        })?
+    )*};
+}
 
 /// `SensorSample::flags` bit: the measurement fields are those of the previous tick
 /// (the emulator's one-sample delay is on).
@@ -17,9 +43,13 @@ pub const SENSOR_FLAG_DELAYED: u32 = 1;
 pub const SENSOR_FLAG_STALE: u32 = 2;
 
 /// What the controller may read: produced by sensor-proc once per cycle.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(
+    feature = "runtime",
+    derive(ZeroCopySend),
+    type_name("WmrSensorSampleV1")
+)]
 #[repr(C)]
-#[type_name("WmrSensorSampleV1")]
 pub struct SensorSample {
     /// Cycle number k, contiguous from 0 (a skipped tick leaves a gap).
     pub seq: u64,
@@ -51,9 +81,13 @@ pub const MODE_SAFE_STOP: u32 = 1;
 pub const MODE_ESTOP: u32 = 2;
 
 /// The wheel torque command: produced by controller-proc for each sensor sample.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(
+    feature = "runtime",
+    derive(ZeroCopySend),
+    type_name("WmrTorqueCommandV1")
+)]
 #[repr(C)]
-#[type_name("WmrTorqueCommandV1")]
 pub struct TorqueCommand {
     /// The `seq` of the sensor sample this command answers.
     pub seq: u64,
@@ -70,9 +104,13 @@ pub struct TorqueCommand {
 }
 
 /// What a real motor driver can report: produced by plant-proc (or a driver) each tick.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(
+    feature = "runtime",
+    derive(ZeroCopySend),
+    type_name("WmrDriverStateV1")
+)]
 #[repr(C)]
-#[type_name("WmrDriverStateV1")]
 pub struct DriverState {
     /// Report number: the tick it was published for (a tick stepped through late,
     /// unpublished, leaves a gap).
@@ -97,9 +135,13 @@ pub struct DriverState {
 
 /// The simulation's ground truth: produced by plant-proc only, never read by the
 /// controller or sensor, so a real driver can replace the plant.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(
+    feature = "runtime",
+    derive(ZeroCopySend),
+    type_name("WmrPlantTruthV1")
+)]
 #[repr(C)]
-#[type_name("WmrPlantTruthV1")]
 pub struct PlantTruth {
     /// Report number, matching the `DriverState` published with it.
     pub seq: u64,
@@ -164,9 +206,13 @@ pub fn reason_text(code: u32) -> &'static str {
 
 /// Controller telemetry for monitors, recorders and other-language clients; one per cycle
 /// (and one when the state changes between cycles, repeating the last `seq`).
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(
+    feature = "runtime",
+    derive(ZeroCopySend),
+    type_name("WmrControllerStatusV2")
+)]
 #[repr(C)]
-#[type_name("WmrControllerStatusV2")]
 pub struct ControllerStatus {
     /// The `seq` of the sensor sample of this cycle.
     pub seq: u64,
@@ -205,9 +251,13 @@ pub const TRAJECTORY_MAX_SAMPLES: u64 = 1_200_000;
 
 /// One reference sample of a plan: the ten CSV columns in header order
 /// (`t, x, y, φ, ẋ, ẏ, φ̇, ẍ, ÿ, φ̈`; s, m, rad and their rates).
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(
+    feature = "runtime",
+    derive(ZeroCopySend),
+    type_name("WmrTrajectoryPointV1")
+)]
 #[repr(C)]
-#[type_name("WmrTrajectoryPointV1")]
 pub struct TrajectoryPoint {
     /// `[t, x, y, φ, ẋ, ẏ, φ̇, ẍ, ÿ, φ̈]`.
     pub v: [f64; 10],
@@ -215,9 +265,13 @@ pub struct TrajectoryPoint {
 
 /// The user header of a plan on the trajectory topic; the payload is a slice of
 /// `sample_count` [`TrajectoryPoint`]s.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(
+    feature = "runtime",
+    derive(ZeroCopySend),
+    type_name("WmrTrajectoryHeaderV2")
+)]
 #[repr(C)]
-#[type_name("WmrTrajectoryHeaderV2")]
 pub struct TrajectoryHeader {
     /// Identifies the plan; a new plan has a larger id.
     pub plan_id: u64,
@@ -242,9 +296,13 @@ pub const GOAL_MAX_STATIONS: usize = 8;
 pub const GOAL_NAME_LEN: usize = 32;
 
 /// A new goal for the planner, sent while the stack runs (`wmr goal`).
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(
+    feature = "runtime",
+    derive(ZeroCopySend),
+    type_name("WmrGoalRequestV1")
+)]
 #[repr(C)]
-#[type_name("WmrGoalRequestV1")]
 pub struct GoalRequest {
     /// Chosen by the sender, non-zero; the planner's answer carries it.
     pub id: u64,
@@ -270,9 +328,13 @@ pub const PLANNER_REFUSED: u32 = 2;
 pub const PLANNER_REASON_LEN: usize = 192;
 
 /// The planner's answer to a goal (latest value: the topic keeps the last one).
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(
+    feature = "runtime",
+    derive(ZeroCopySend),
+    type_name("WmrPlannerStatusV1")
+)]
 #[repr(C)]
-#[type_name("WmrPlannerStatusV1")]
 pub struct PlannerStatus {
     /// The goal answered (0 for the plan of the launch).
     pub goal_id: u64,
@@ -330,9 +392,9 @@ pub const ESTOP_RELEASED: u32 = 0;
 pub const ESTOP_ENGAGED: u32 = 1;
 
 /// The emergency stop of a stack (latest value wins; `wmr estop`).
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(feature = "runtime", derive(ZeroCopySend), type_name("WmrEStopV1"))]
 #[repr(C)]
-#[type_name("WmrEStopV1")]
 pub struct EStop {
     /// Chosen by the sender; changes with every publication.
     pub seq: u64,
@@ -346,9 +408,13 @@ pub struct EStop {
 
 /// How far the recorder has got, so a lockstep ring can wait for it (no clocks there,
 /// so waiting costs nothing but speed, and the recording stays complete).
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(
+    feature = "runtime",
+    derive(ZeroCopySend),
+    type_name("WmrRecorderAckV1")
+)]
 #[repr(C)]
-#[type_name("WmrRecorderAckV1")]
 pub struct RecorderAck {
     /// Changes with every publication.
     pub seq: u64,
@@ -371,9 +437,13 @@ pub const MODE_REALTIME: u32 = 0;
 pub const MODE_LOCKSTEP: u32 = 1;
 
 /// The launcher's orders to every process of a stack (latest value wins).
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(
+    feature = "runtime",
+    derive(ZeroCopySend),
+    type_name("WmrRunControlV1")
+)]
 #[repr(C)]
-#[type_name("WmrRunControlV1")]
 pub struct RunControl {
     /// Changes every time the launcher publishes.
     pub seq: u64,
@@ -389,9 +459,25 @@ pub struct RunControl {
     pub mode: u32,
 }
 
+named! {
+    SensorSample = "WmrSensorSampleV1" on Sensor;
+    TorqueCommand = "WmrTorqueCommandV1" on Command;
+    DriverState = "WmrDriverStateV1" on DriverState;
+    PlantTruth = "WmrPlantTruthV1" on Truth;
+    ControllerStatus = "WmrControllerStatusV2" on ControllerStatus;
+    TrajectoryPoint = "WmrTrajectoryPointV1";
+    TrajectoryHeader = "WmrTrajectoryHeaderV2";
+    GoalRequest = "WmrGoalRequestV1" on Goal;
+    PlannerStatus = "WmrPlannerStatusV1" on PlannerStatus;
+    EStop = "WmrEStopV1" on EStop;
+    RecorderAck = "WmrRecorderAckV1" on RecorderAck;
+    RunControl = "WmrRunControlV1" on RunControl;
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+    #[cfg(feature = "runtime")]
     use iceoryx2::prelude::ZeroCopySend;
     use std::mem::{offset_of, size_of};
 
@@ -401,9 +487,14 @@ mod tests {
     fn layouts() -> Vec<Layout> {
         macro_rules! layout {
             ($t:ty, $($f:ident),*) => {
-                // SAFETY: type_name only returns the static name given in the derive.
-                (unsafe { <$t as ZeroCopySend>::type_name() }, size_of::<$t>(),
-                 vec![$((stringify!($f), offset_of!($t, $f))),*])
+                {
+                    // The iceoryx2 type name is the one the types layer states.
+                    #[cfg(feature = "runtime")]
+                    // SAFETY: type_name only returns the static name given in the derive.
+                    assert_eq!(unsafe { <$t as ZeroCopySend>::type_name() }, <$t as Named>::TYPE_NAME);
+                    (<$t as Named>::TYPE_NAME, size_of::<$t>(),
+                     vec![$((stringify!($f), offset_of!($t, $f))),*])
+                }
             };
         }
         vec![

@@ -9,21 +9,26 @@ pub const PCT_DEV_DEFINITION: &str = "pct_dev = 100 * RMS(e) / (max(ref) - min(r
 e = reference - actual at Pc; the phi error is wrapped to (-pi, pi] and the phi range is \
 taken over the unwrapped reference heading";
 
-/// Metrics of one state.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+/// Metrics of one state. In JSON a figure that does not exist (no cycle tracked) is
+/// `null`, read back as NaN.
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
 pub struct StateMetrics {
     /// Root mean square of the error.
+    #[serde(deserialize_with = "crate::reports::f64_or_nan")]
     pub rms: f64,
     /// Largest |error|.
+    #[serde(deserialize_with = "crate::reports::f64_or_nan")]
     pub max: f64,
     /// Integral of |error| over time, `Σ |e| dt`.
+    #[serde(deserialize_with = "crate::reports::f64_or_nan")]
     pub iae: f64,
     /// Percentage of deviation (see [`PCT_DEV_DEFINITION`]).
+    #[serde(deserialize_with = "crate::reports::f64_or_nan")]
     pub pct_dev: f64,
 }
 
 /// Metrics of x, y and φ.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
 pub struct TrackingMetrics {
     /// x (m).
     pub x: StateMetrics,

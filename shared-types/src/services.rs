@@ -67,6 +67,67 @@ impl Topic {
     }
 }
 
+/// The four processes of a stack. Each has one name everywhere: its binary
+/// (`controller-proc`), its iceoryx2 node and report (`controller`, `controller.json`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Role {
+    /// Publishes the plan and answers goals.
+    Planner,
+    /// The 1 kHz RMAC/Kanayama + AFC controller.
+    Controller,
+    /// The simulated robot or a real motor driver.
+    Plant,
+    /// The sensor emulator; it owns the tick in realtime mode.
+    Sensor,
+}
+
+impl Role {
+    /// The order the launcher starts them in: the planner first (the others wait for
+    /// its plan), the controller last.
+    pub const START_ORDER: [Role; 4] = [Role::Planner, Role::Plant, Role::Sensor, Role::Controller];
+
+    /// The order the launcher stops them in: the controller first, the plant last, so
+    /// the drive is the last thing to let go of the robot.
+    pub const STOP_ORDER: [Role; 4] = [Role::Controller, Role::Sensor, Role::Planner, Role::Plant];
+
+    /// The short name: iceoryx2 node, report file stem, JSON `role`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Role::Planner => "planner",
+            Role::Controller => "controller",
+            Role::Plant => "plant",
+            Role::Sensor => "sensor",
+        }
+    }
+
+    /// The binary's file name.
+    pub fn binary(self) -> &'static str {
+        match self {
+            Role::Planner => "planner-proc",
+            Role::Controller => "controller-proc",
+            Role::Plant => "plant-proc",
+            Role::Sensor => "sensor-proc",
+        }
+    }
+
+    /// The report the process writes into its `--out` directory when it stops.
+    pub fn report_file(self) -> String {
+        format!("{}.json", self.name())
+    }
+
+    /// The log the launcher writes the process's stderr to.
+    pub fn log_file(self) -> String {
+        format!("{}.log", self.binary())
+    }
+}
+
+impl std::fmt::Display for Role {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.binary())
+    }
+}
+
 /// Whether `id` is a usable stack id: 1–32 characters of `[A-Za-z0-9_-]`.
 pub fn valid_stack_id(id: &str) -> bool {
     (1..=32).contains(&id.len())

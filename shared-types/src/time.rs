@@ -1,4 +1,4 @@
-//! Monotonic nanosecond time, the one clock every process stamps with.
+//! Monotonic nanosecond time as a unit (the clock itself is `runtime::clock`).
 
 use std::fmt;
 
@@ -32,28 +32,9 @@ impl fmt::Display for Nanos {
     }
 }
 
-/// Now on `CLOCK_MONOTONIC`, the clock shared by every process of a stack.
-pub fn monotonic_now() -> Nanos {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: `ts` is a valid, writable timespec; CLOCK_MONOTONIC always exists on Linux.
-    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
-    Nanos(ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn monotonic_clock_never_goes_back() {
-        let a = monotonic_now();
-        let b = monotonic_now();
-        assert!(b >= a);
-        assert!(a.0 > 0);
-    }
 
     #[test]
     fn seconds_round_trip() {

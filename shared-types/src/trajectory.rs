@@ -189,6 +189,14 @@ pub enum Trajectory {
 pub const ANALYTIC_DURATION: f64 = 60.0;
 
 impl Trajectory {
+    /// A plan's points, as the trajectory topic carries them, as a tabulated reference.
+    pub fn from_points(
+        points: &[crate::messages::TrajectoryPoint],
+    ) -> Result<Self, TrajectoryError> {
+        let samples = points.iter().map(|p| RefSample::from_row(p.v)).collect();
+        Tabulated::new(samples).map(Trajectory::Tabulated)
+    }
+
     /// The reference at time `t` (s). Allocation-free.
     pub fn sample(&self, t: f64) -> RefSample {
         match self {

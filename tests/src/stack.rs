@@ -3,8 +3,8 @@
 
 use crate::bin;
 use serde_json::Value;
-use shared_types::ipc::Receiver;
 use shared_types::messages::PlantTruth;
+use shared_types::runtime::ipc::Receiver;
 use std::path::Path;
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};

@@ -4,8 +4,8 @@
 //! with the reason while the robot keeps its trajectory.
 
 use serde_json::Value;
-use shared_types::ipc::Stack;
 use shared_types::messages::{TrajectoryHeader, TrajectoryPoint};
+use shared_types::runtime::ipc::Stack;
 use std::time::Duration;
 use wmr_tests::TempDir;
 use wmr_tests::stack::*;
@@ -60,7 +60,7 @@ fn goals_mid_run_hand_over_continuously_and_infeasible_ones_are_refused() {
     }));
     // Let the robot get going before sending the goal (the run starts once every
     // process and the recorder are connected: wait for the controller's cycles).
-    let status: shared_types::ipc::Receiver<shared_types::messages::ControllerStatus> =
+    let status: shared_types::runtime::ipc::Receiver<shared_types::messages::ControllerStatus> =
         observer.receiver().expect("subscribe");
     assert!(
         wait_until(Duration::from_secs(60), || {

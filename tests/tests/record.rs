@@ -266,8 +266,8 @@ fn report_draws_pictures_of_the_expected_size_and_refuses_a_directory_without_a_
 
 #[test]
 fn stack_recorder_records_every_topic_and_counts_the_gaps() {
-    use shared_types::ipc::{Sender, Stack};
     use shared_types::messages::*;
+    use shared_types::runtime::ipc::{Sender, Stack};
     use std::time::Duration;
     use wmr::record::{RunInfo, RunMode, StackRecorder};
 
@@ -349,7 +349,7 @@ fn stack_recorder_records_every_topic_and_counts_the_gaps() {
     drop((plans, sensor, driver, truth));
     drop(node);
     assert!(
-        shared_types::ipc::remove_stack_leftovers(&id).unwrap(),
+        shared_types::runtime::ipc::remove_stack_leftovers(&id).unwrap(),
         "a node of the test stack is still registered"
     );
 

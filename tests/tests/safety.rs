@@ -7,10 +7,10 @@
 
 use plant_proc::safety::WatchConfig;
 use serde_json::Value;
-use shared_types::ipc::{Receiver, Sender, Stack};
 use shared_types::messages::*;
 use shared_types::params::WmrParams;
-use shared_types::time::monotonic_now;
+use shared_types::runtime::ipc::{Receiver, Sender, Stack};
+use shared_types::runtime::monotonic_now;
 use shared_types::trajectory::{Figure8, Trajectory};
 use std::io::{BufRead, BufReader};
 use std::path::Path;
@@ -26,7 +26,7 @@ const MACHINE_MARGIN: f64 = 0.5;
 /// leaves (the launcher does this at its end, but the test's node outlived it).
 fn leave(node: Stack, stack: &str) {
     drop(node);
-    shared_types::ipc::remove_stack_leftovers(stack).unwrap();
+    shared_types::runtime::ipc::remove_stack_leftovers(stack).unwrap();
 }
 
 fn read_json(path: &Path) -> Value {
@@ -265,7 +265,7 @@ fn start_ready(name: &str, args: &[&str]) -> Child {
         .unwrap_or_else(|e| panic!("{name}: {e}"));
     let stdout = child.stdout.take().unwrap();
     let mut lines = BufReader::new(stdout).lines();
-    let ready = lines.any(|l| l.is_ok_and(|l| l == shared_types::process::READY_LINE));
+    let ready = lines.any(|l| l.is_ok_and(|l| l == shared_types::runtime::boot::READY_LINE));
     assert!(ready, "{name} did not get ready");
     // Keep reading, so a later line never meets a closed pipe.
     std::thread::spawn(move || for _ in lines {});

@@ -5,8 +5,8 @@
 //! No test asserts on a latency figure: this machine is shared and noisy.
 
 use serde_json::Value;
-use shared_types::ipc::{Receiver, Stack};
 use shared_types::messages::PlantTruth;
+use shared_types::runtime::ipc::{Receiver, Stack};
 use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::Duration;

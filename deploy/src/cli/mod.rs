@@ -11,7 +11,8 @@ use std::path::PathBuf;
 
 /// Largest run accepted (s).
 pub const MAX_DURATION: f64 = 3600.0;
-use shared_types::process::{self, MAX_PARAMS_BYTES};
+use shared_types::runtime::boot as process;
+use shared_types::runtime::files::{self, MAX_PARAMS_BYTES};
 
 /// Real-time control stack for a differential-drive mobile robot: RMAC-PD/PID with
 /// active force control.
@@ -252,7 +253,7 @@ pub struct BenchArgs {
 
 /// Parses `DX,DY,DPHI`.
 pub fn parse_offset(s: &str) -> Result<[f64; 3], String> {
-    shared_types::process::parse_offset(s)
+    shared_types::runtime::boot::parse_offset(s).map_err(|e| e.to_string())
 }
 
 /// Parses the command line; on a usage error prints one line naming the flag and the
@@ -303,7 +304,7 @@ pub fn load_params_from(common: &CommonArgs, sources: &Sources) -> Result<Params
         None => Params::default(),
         Some(path) => {
             let source = format!("{} {}", sources.params, path.display());
-            let text = process::read_text(path, MAX_PARAMS_BYTES)
+            let text = files::read_text(path, MAX_PARAMS_BYTES)
                 .map_err(|e| anyhow::anyhow!("{source}: {e}"))?;
             Params::from_toml(&text).context(source)?
         }
@@ -317,7 +318,7 @@ pub fn load_params_from(common: &CommonArgs, sources: &Sources) -> Result<Params
 
 /// Resolves `--trajectory`: `figure8`, `circle`, or a CSV file.
 pub fn load_trajectory(name: &str) -> Result<Trajectory> {
-    process::load_trajectory(name).map_err(anyhow::Error::msg)
+    Ok(files::load_trajectory(name)?)
 }
 
 /// Builds the validated scenario of `wmr sim` (or one cell of `wmr table`).

@@ -2,9 +2,9 @@
 
 use anyhow::{Result, anyhow};
 use clap::Args;
-use shared_types::ipc::{Receiver, Sender};
 use shared_types::messages::*;
-use shared_types::time::monotonic_now;
+use shared_types::runtime::ipc::{Receiver, Sender};
+use shared_types::runtime::monotonic_now;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 

@@ -2,10 +2,10 @@
 
 use anyhow::{Result, anyhow, bail};
 use clap::Args;
-use shared_types::ipc::{self, Receiver, Sender, Stack};
 use shared_types::messages::*;
+use shared_types::runtime::ipc::{self, Receiver, Sender, Stack};
+use shared_types::runtime::monotonic_now;
 use shared_types::services::valid_stack_id;
-use shared_types::time::monotonic_now;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 

@@ -4,7 +4,7 @@
 use anyhow::{Context, Result, anyhow, bail};
 use planner_proc::{Layout, Plan, Style};
 use shared_types::params::Params;
-use shared_types::process::{self, MAX_PARAMS_BYTES};
+use shared_types::runtime::files::{self, MAX_PARAMS_BYTES};
 use shared_types::trajectory::{Tabulated, Trajectory};
 use std::path::Path;
 
@@ -20,10 +20,10 @@ pub fn plan_layout(
     source: &str,
 ) -> Result<(Layout, Plan)> {
     let path = Path::new(file);
-    let text = process::read_text(path, MAX_PARAMS_BYTES).map_err(|e| anyhow!("{source}: {e}"))?;
+    let text = files::read_text(path, MAX_PARAMS_BYTES).map_err(|e| anyhow!("{source}: {e}"))?;
     planner_proc::plan_request(
         &text,
-        process::request_loader(path),
+        files::request_loader(path),
         &params.robot,
         style,
         params.loop_.dt,
@@ -50,7 +50,7 @@ pub fn resolve_trajectory_from(
             let tab = Tabulated::new(planned.samples).map_err(|e| anyhow!("{source}: {e}"))?;
             Ok(Trajectory::Tabulated(tab))
         }
-        None => process::load_trajectory_as(name, label).map_err(anyhow::Error::msg),
+        None => Ok(files::load_trajectory_as(name, label)?),
     }
 }
 

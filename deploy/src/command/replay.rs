@@ -17,7 +17,7 @@ use controller_proc::Controller;
 use shared_types::messages::{
     ControllerStatus, MODE_TRACKING, REASON_ESTOP_RELEASED, SensorSample,
 };
-use shared_types::process::plan_to_trajectory;
+use shared_types::trajectory::Trajectory as PlanTrajectory;
 use shared_types::trajectory::Trajectory;
 use std::collections::{BTreeMap, HashMap};
 use std::fmt;
@@ -79,8 +79,8 @@ pub fn replay(rec: &Recording) -> std::result::Result<Outcome, String> {
     }
     let mut plans: BTreeMap<u64, Trajectory> = BTreeMap::new();
     for p in &rec.plans {
-        let tr =
-            plan_to_trajectory(&p.points).map_err(|e| format!("plan {}: {e}", p.header.plan_id))?;
+        let tr = PlanTrajectory::from_points(&p.points)
+            .map_err(|e| format!("plan {}: invalid plan: {e}", p.header.plan_id))?;
         plans.insert(p.header.plan_id, tr);
     }
     let samples: HashMap<u64, &SensorSample> = rec.sensor.iter().map(|s| (s.seq, s)).collect();

@@ -7,12 +7,12 @@ use crate::output;
 use anyhow::{Context, Result, bail};
 use serde::Deserialize;
 use serde_json::{Value, json};
-use shared_types::ipc::{self, Receiver, Sender, Stack};
 use shared_types::messages::*;
 use shared_types::metrics::PCT_DEV_DEFINITION;
-use shared_types::process::{DONE_LINE, READY_LINE};
-use shared_types::rt;
-use shared_types::time::monotonic_now;
+use shared_types::runtime::boot::{DONE_LINE, READY_LINE};
+use shared_types::runtime::ipc::{self, Receiver, Sender, Stack};
+use shared_types::runtime::monotonic_now;
+use shared_types::runtime::rt;
 use std::io::{BufRead, BufReader, IsTerminal};
 use std::os::unix::process::{CommandExt, ExitStatusExt};
 use std::path::{Path, PathBuf};
@@ -201,8 +201,11 @@ fn load_config(path: Option<&Path>) -> Result<(StackConfig, String)> {
             let source = format!("--config {}", p.display());
             // The shared reader refuses what is not a regular file (/dev/zero, a FIFO)
             // before reading, and what is larger than the limit.
-            let text = shared_types::process::read_text(p, shared_types::process::MAX_PARAMS_BYTES)
-                .map_err(|e| anyhow::anyhow!("{source}: {e}"))?;
+            let text = shared_types::runtime::files::read_text(
+                p,
+                shared_types::runtime::files::MAX_PARAMS_BYTES,
+            )
+            .map_err(|e| anyhow::anyhow!("{source}: {e}"))?;
             (text, source)
         }
     };
@@ -224,7 +227,7 @@ fn load_config(path: Option<&Path>) -> Result<(StackConfig, String)> {
     }
     let t = &cfg.timing;
     // A wait past MAX_WAIT_S overflows its deadline; NaN or a negative one never ends.
-    let max_wait = shared_types::process::MAX_WAIT_S;
+    let max_wait = shared_types::runtime::boot::MAX_WAIT_S;
     for (key, v) in [
         ("connect_timeout_s", t.connect_timeout_s),
         ("brake_timeout_s", t.brake_timeout_s),

@@ -36,11 +36,11 @@ use crate::sim::{CycleMessages, Scenario, SimResult};
 use controller_proc::{ControllerConfig, DEFAULT_BRAKE_DECEL, Law};
 use plant_proc::{Disturbance, DisturbancePreset};
 use serde_json::{Map, Value, json};
-use shared_types::ipc::{Message, Receiver, Stack};
 use shared_types::messages::*;
 use shared_types::params::Params;
+use shared_types::runtime::ipc::{Message, Receiver, Stack};
+use shared_types::runtime::monotonic_now;
 use shared_types::services::Topic;
-use shared_types::time::monotonic_now;
 use std::collections::BTreeMap;
 use std::fmt::{self, Write as _};
 use std::fs::File;
@@ -1318,13 +1318,13 @@ struct Tap {
     run_control: Receiver<RunControl>,
     planner_status: Receiver<PlannerStatus>,
     estop: Receiver<EStop>,
-    plans: shared_types::ipc::TrajectorySubscriber,
+    plans: shared_types::runtime::ipc::TrajectorySubscriber,
     /// Per channel, by `Chan` index.
     track: [SeqTrack; CHANS.len()],
     newest_plan: Option<u64>,
     /// Lockstep: the ring waits for the recorder (acknowledged commands), so the
     /// recorder waits for its writer instead of dropping.
-    ack: Option<shared_types::ipc::Sender<RecorderAck>>,
+    ack: Option<shared_types::runtime::ipc::Sender<RecorderAck>>,
     commands: u64,
 }
 
@@ -1335,7 +1335,8 @@ fn ipc(e: impl fmt::Display) -> RecordError {
 impl Tap {
     fn new(stack: &Stack, lockstep: bool) -> Result<Self, RecordError> {
         let ack = if lockstep {
-            let tx: shared_types::ipc::Sender<RecorderAck> = stack.sender().map_err(ipc)?;
+            let tx: shared_types::runtime::ipc::Sender<RecorderAck> =
+                stack.sender().map_err(ipc)?;
             tx.send(RecorderAck::default()).map_err(ipc)?;
             Some(tx)
         } else {
@@ -1651,7 +1652,7 @@ pub fn record_stack(
         background_thread();
         while !stop.load(Ordering::Relaxed) {
             let wake = next_window(d.schedule, monotonic_now().0);
-            shared_types::rt::sleep_until(shared_types::time::Nanos(wake));
+            shared_types::runtime::sleep_until(shared_types::time::Nanos(wake));
             d.until = window_end(d.schedule, wake, monotonic_now().0);
             tap.drain(&mut Sink::Direct(&mut d))?;
             if monotonic_now().0 < d.until {

@@ -102,7 +102,7 @@ fn read_json(path: &Path) -> Result<Option<Value>> {
     if !path.is_file() {
         return Ok(None);
     }
-    let text = shared_types::process::read_text(path, 1 << 30)
+    let text = shared_types::runtime::files::read_text(path, 1 << 30)
         .map_err(|e| anyhow!("{}: {e}", path.display()))?;
     serde_json::from_str(&text)
         .map(Some)
@@ -483,7 +483,7 @@ fn read_hgrms(dir: &Path) -> Result<Vec<Hgrm>> {
             .file_stem()
             .map(|s| s.to_string_lossy().into_owned())
             .unwrap_or_default();
-        let text = shared_types::process::read_text(&p, 16 << 20)
+        let text = shared_types::runtime::files::read_text(&p, 16 << 20)
             .map_err(|e| anyhow!("{}: {e}", p.display()))?;
         let h = parse_hgrm(&name, &text);
         if !h.rows.is_empty() {
@@ -959,7 +959,7 @@ fn table_report(dir: &Path, table: &Value) -> Result<PathBuf> {
             .into(),
         |a| draw_table(a, &cells),
     )?;
-    let mut md = match shared_types::process::read_text(&dir.join("table.md"), 1 << 20) {
+    let mut md = match shared_types::runtime::files::read_text(&dir.join("table.md"), 1 << 20) {
         Ok(text) => text,
         Err(_) => "# Tracking errors\n".to_string(),
     };
@@ -977,8 +977,8 @@ fn table_report(dir: &Path, table: &Value) -> Result<PathBuf> {
 mod tests {
     use super::*;
     use crate::record::{RecordedPlan, RunInfo};
-    use shared_types::latency::LatencyHistogram;
     use shared_types::messages::{ControllerStatus, PlantTruth, TrajectoryHeader, TrajectoryPoint};
+    use shared_types::runtime::latency::LatencyHistogram;
 
     /// A realtime run of 2 s with a stall at 1 s, and its histograms.
     fn realtime_run(dir: &Path) -> Recording {

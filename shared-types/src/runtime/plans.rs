@@ -3,9 +3,8 @@
 //! thread of the follower does it off the 1 kHz path and the cycle only swaps a pointer
 //! (and hands the old plan back to the thread to be freed).
 
-use crate::ipc::Stack;
+use super::ipc::{IpcError, Stack};
 use crate::messages::TrajectoryHeader;
-use crate::process::plan_to_trajectory;
 use crate::trajectory::Trajectory;
 use crossbeam::channel::{Receiver, Sender, TrySendError, bounded};
 use std::sync::Arc;
@@ -57,6 +56,20 @@ pub enum Switch {
     },
 }
 
+/// Why a [`PlanFollower`] did not start.
+#[derive(Debug, thiserror::Error)]
+pub enum FollowerError {
+    /// Its thread could not be started.
+    #[error("starting the plan follower: {0}")]
+    Thread(std::io::Error),
+    /// Its thread ended before it had joined the stack.
+    #[error("the plan follower did not start")]
+    NotStarted,
+    /// Its node or subscriber could not be made.
+    #[error(transparent)]
+    Ipc(#[from] IpcError),
+}
+
 /// Follows the trajectory topic for plans newer than the one in use.
 pub struct PlanFollower {
     incoming: Receiver<Box<ActivePlan>>,
@@ -79,13 +92,13 @@ impl PlanFollower {
     /// Starts following the trajectory topic of stack `stack` for plans with an id above
     /// `current_id`. iceoryx2's ports belong to the thread that made them, so the
     /// follower's thread joins the stack as its own node, `node`.
-    pub fn spawn(stack: &str, node: &str, current_id: u64) -> Result<Self, String> {
+    pub fn spawn(stack: &str, node: &str, current_id: u64) -> Result<Self, FollowerError> {
         let (to_cycle, incoming) = bounded::<Box<ActivePlan>>(1);
         let (trash, garbage) = bounded::<Box<ActivePlan>>(4);
         let stop = Arc::new(AtomicBool::new(false));
         let invalid = Arc::new(AtomicU64::new(0));
         let (stop_t, invalid_t) = (stop.clone(), invalid.clone());
-        let (ready_tx, ready) = bounded::<Result<(), String>>(1);
+        let (ready_tx, ready) = bounded::<Result<(), IpcError>>(1);
         let (stack, node) = (stack.to_string(), node.to_string());
         let thread = std::thread::Builder::new()
             .name("plan-follower".into())
@@ -98,7 +111,7 @@ impl PlanFollower {
                         j
                     }
                     Err(e) => {
-                        let _ = ready_tx.send(Err(e.to_string()));
+                        let _ = ready_tx.send(Err(e));
                         return;
                     }
                 };
@@ -109,7 +122,7 @@ impl PlanFollower {
                     match subscriber.receive() {
                         Ok(Some((header, points))) if header.plan_id > newest => {
                             newest = header.plan_id;
-                            match plan_to_trajectory(&points) {
+                            match Trajectory::from_points(&points) {
                                 Ok(tr) => {
                                     let mut plan = Box::new(ActivePlan::new(&header, tr));
                                     // Wait for the cycle to take the plan before it, then hand over.
@@ -138,10 +151,8 @@ impl PlanFollower {
                     std::thread::sleep(POLL);
                 }
             })
-            .map_err(|e| format!("starting the plan follower: {e}"))?;
-        ready
-            .recv()
-            .map_err(|_| "the plan follower did not start".to_string())??;
+            .map_err(FollowerError::Thread)?;
+        ready.recv().map_err(|_| FollowerError::NotStarted)??;
         Ok(Self {
             incoming,
             trash,

@@ -2,8 +2,8 @@
 //! without allocation, the percentile summary every report carries, and HdrHistogram's
 //! percentile-distribution text format (`.hgrm`) that the usual plotting tools read.
 
+pub use crate::reports::LatencySummary;
 use hdrhistogram::Histogram;
-use serde::{Deserialize, Serialize};
 use std::fmt::Write;
 
 /// Largest value a histogram holds (ns); larger ones are clamped to it.
@@ -104,25 +104,6 @@ impl LatencyHistogram {
         );
         out
     }
-}
-
-/// Count and percentiles of a histogram (ns), as written to `summary.json`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-pub struct LatencySummary {
-    /// Values recorded.
-    pub count: u64,
-    /// Median.
-    pub p50: u64,
-    /// 90th percentile.
-    pub p90: u64,
-    /// 99th percentile.
-    pub p99: u64,
-    /// 99.9th percentile.
-    pub p999: u64,
-    /// 99.99th percentile.
-    pub p9999: u64,
-    /// Largest.
-    pub max: u64,
 }
 
 #[cfg(test)]

@@ -1,15 +1,17 @@
 //! What the four process binaries share around their libraries: the common command
-//! line, logging, reading the parameter file, joining the stack, waiting for the plan
-//! and the launcher's go, and writing their figures on exit.
+//! line, one start-up ([`boot`]: logging, signals, real-time settings, parameters,
+//! joining the stack), waiting for the first plan and for the launcher's go.
 
-use crate::ipc::{IpcError, Receiver, Stack, TrajectorySubscriber};
-use crate::messages::{RUN_WAIT, RunControl, TrajectoryPoint};
+use super::files::{InputError, load_params};
+use super::ipc::{IpcError, Receiver, Stack};
+use super::plans::ActivePlan;
+use super::rt::{self, RtSettings};
+use crate::messages::{RUN_WAIT, RunControl};
 use crate::params::Params;
-use crate::plans::ActivePlan;
-use crate::rt::{self, RtSettings};
-use crate::trajectory::{RefSample, Tabulated, Trajectory};
+use crate::services::{Role, valid_stack_id};
+use crate::trajectory::{Trajectory, TrajectoryError};
 use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 /// The line a process prints on stdout once it is connected and ready to run.
@@ -157,15 +159,55 @@ pub fn one_line(e: &clap::Error) -> String {
     msg
 }
 
-/// Sets up a process: logging (to stderr, `RUST_LOG` or `info`), the SIGINT/SIGTERM
-/// flag, the parent-death signal when launched, and the real-time settings.
-/// Returns an error if the stack id is not one or the parent is already gone.
-pub fn start(role: &str, args: &ProcArgs) -> Result<(), String> {
-    if !crate::services::valid_stack_id(&args.stack) {
-        return Err(format!(
-            "--stack {}: must be 1-32 characters of [A-Za-z0-9_-]",
-            args.stack.escape_debug()
-        ));
+/// Why a process could not start, or stopped waiting for the stack.
+#[derive(Debug, thiserror::Error)]
+pub enum BootError {
+    /// `--stack` cannot name a stack.
+    #[error("--stack {0}: must be 1-32 characters of [A-Za-z0-9_-]")]
+    StackId(String),
+    /// The launcher that started the process died before it could arm the signal.
+    #[error("the launcher is gone")]
+    ParentGone,
+    /// The parameter file.
+    #[error(transparent)]
+    Input(#[from] InputError),
+    /// The shared-memory transport.
+    #[error(transparent)]
+    Ipc(#[from] IpcError),
+    /// No plan came within `--connect-timeout`.
+    #[error("no plan on the trajectory topic (is planner-proc running?)")]
+    NoPlan,
+    /// The plan on the topic is not a valid reference.
+    #[error("invalid plan: {0}")]
+    InvalidPlan(TrajectoryError),
+    /// No go came within `--connect-timeout`.
+    #[error("no go from the launcher on the run_control topic")]
+    NoGo,
+}
+
+/// A process that has joined its stack: its validated parameters and its node.
+#[derive(Debug)]
+pub struct Booted {
+    /// The parameters (`--params`, or the defaults).
+    pub params: Params,
+    /// Its membership of the stack, to open its ports on.
+    pub stack: Stack,
+}
+
+/// The start-up every process of a stack shares: [`start`], then [`join`].
+pub fn boot(role: Role, args: &ProcArgs) -> Result<Booted, BootError> {
+    let params = start(role, args)?;
+    join(role, args, params)
+}
+
+/// The first half of [`boot`], for a process that checks more of its inputs before
+/// it joins the stack: checks the stack id, logs to stderr (`RUST_LOG`, default
+/// `info`), turns SIGINT/SIGTERM into the stop flag, arms the parent-death signal
+/// when launched, applies the real-time settings (a refusal is logged once and
+/// ignored) and reads the parameter file.
+pub fn start(role: Role, args: &ProcArgs) -> Result<Params, BootError> {
+    if !valid_stack_id(&args.stack) {
+        return Err(BootError::StackId(args.stack.escape_debug().to_string()));
     }
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
@@ -178,89 +220,63 @@ pub fn start(role: &str, args: &ProcArgs) -> Result<(), String> {
     if let Some(parent) = args.parent_pid
         && !rt::terminate_with_parent(parent)
     {
-        return Err("the launcher is gone".into());
+        return Err(BootError::ParentGone);
     }
+    let name = role.binary();
     if args.spin_us > 0 && args.rt_priority.is_some() && args.cpu.is_none() {
-        tracing::warn!("{role}: --spin-us ignored: no spinning under SCHED_FIFO without --cpu");
+        tracing::warn!("{name}: --spin-us ignored: no spinning under SCHED_FIFO without --cpu");
     }
     for refusal in rt::apply(&args.rt_settings()) {
-        tracing::warn!("{role}: {refusal}; carrying on without it");
+        tracing::warn!("{name}: {refusal}; carrying on without it");
     }
-    Ok(())
+    Ok(load_params(args.params.as_deref())?)
 }
 
-/// Largest parameter or config file read (bytes).
-pub const MAX_PARAMS_BYTES: u64 = 1 << 20;
-/// Largest trajectory file read (bytes): 1 200 s at 1 kHz with long numbers.
-pub const MAX_TRAJECTORY_BYTES: u64 = 512 << 20;
-
-/// Reads a file of at most `limit` bytes; the error says what is wrong (the caller
-/// names the source).
-pub fn read_bytes(path: &Path, limit: u64) -> Result<Vec<u8>, String> {
-    let meta = std::fs::metadata(path).map_err(|e| format!("cannot read: {e}"))?;
-    if !meta.is_file() {
-        return Err("not a regular file".into());
-    }
-    if meta.len() > limit {
-        return Err(format!(
-            "file is {} bytes, larger than the limit of {limit}",
-            meta.len()
-        ));
-    }
-    std::fs::read(path).map_err(|e| format!("cannot read: {e}"))
+/// The second half of [`boot`]: joins the stack as the node named after `role`.
+pub fn join(role: Role, args: &ProcArgs, params: Params) -> Result<Booted, BootError> {
+    let stack = Stack::join(&args.stack, role.name())?;
+    Ok(Booted { params, stack })
 }
 
-/// Reads a UTF-8 text file of at most `limit` bytes (see [`read_bytes`]).
-pub fn read_text(path: &Path, limit: u64) -> Result<String, String> {
-    String::from_utf8(read_bytes(path, limit)?).map_err(|_| "not UTF-8 text".to_string())
-}
-
-/// Largest map image or map YAML a layout request may name (bytes).
-pub const MAX_MAP_BYTES: u64 = 64 << 20;
-
-/// A loader for the files a layout request names: paths relative to `request`'s
-/// directory, at most [`MAX_MAP_BYTES`] each.
-pub fn request_loader(request: &Path) -> impl FnMut(&str) -> Result<Vec<u8>, String> + use<> {
-    let dir = request.parent().map(Path::to_path_buf).unwrap_or_default();
-    move |name: &str| read_bytes(&dir.join(name), MAX_MAP_BYTES)
-}
-
-/// Reads and validates the parameter file, or the defaults without one.
-pub fn load_params(path: Option<&Path>) -> Result<Params, String> {
-    let Some(path) = path else {
-        return Ok(Params::default());
-    };
-    let text = read_text(path, MAX_PARAMS_BYTES)
-        .map_err(|e| format!("--params {}: {e}", path.display()))?;
-    Params::from_toml(&text).map_err(|e| format!("--params {}: {e}", path.display()))
-}
-
-/// Resolves a `--trajectory` value: `figure8`, `circle`, or a trajectory CSV file.
-pub fn load_trajectory(name: &str) -> Result<Trajectory, String> {
-    load_trajectory_as(name, "--trajectory")
-}
-
-/// [`load_trajectory`], naming the value `label` (a flag or a config key) in errors.
-pub fn load_trajectory_as(name: &str, label: &str) -> Result<Trajectory, String> {
-    use crate::trajectory::{Circle, Figure8, parse_csv};
-    match name {
-        "figure8" => Ok(Trajectory::Figure8(Figure8::default())),
-        "circle" => Ok(Trajectory::Circle(Circle::default())),
-        file => {
-            let text = read_text(Path::new(file), MAX_TRAJECTORY_BYTES)
-                .map_err(|e| format!("{label} {file}: {e}"))?;
-            parse_csv(&text)
-                .map(Trajectory::Tabulated)
-                .map_err(|e| format!("{label} {file}: {e}"))
+impl Booted {
+    /// Waits for the first plan on the trajectory topic (`None` on a stop signal); the
+    /// subscriber is dropped once it has come, since later plans are a
+    /// [`PlanFollower`](super::plans::PlanFollower)'s job.
+    pub fn first_plan(&self, args: &ProcArgs) -> Result<Option<ActivePlan>, BootError> {
+        let sub = self.stack.trajectory_subscriber()?;
+        let deadline = args.deadline();
+        loop {
+            if rt::stop_requested() {
+                return Ok(None);
+            }
+            if let Some((header, points)) = sub.receive()? {
+                let tr = Trajectory::from_points(&points).map_err(BootError::InvalidPlan)?;
+                return Ok(Some(ActivePlan::new(&header, tr)));
+            }
+            if timed_out(deadline) {
+                return Err(BootError::NoPlan);
+            }
+            std::thread::sleep(Duration::from_millis(5));
         }
     }
 }
 
+/// Why a start offset does not parse.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum OffsetError {
+    /// Not three parts.
+    #[error("expected three comma-separated numbers DX,DY,DPHI")]
+    Count,
+    /// A part is not a finite number.
+    #[error("'{0}' is not a finite number")]
+    NotFinite(String),
+}
+
 /// Parses a start offset `DX,DY,DPHI` (three finite numbers).
-pub fn parse_offset(s: &str) -> Result<[f64; 3], String> {
+pub fn parse_offset(s: &str) -> Result<[f64; 3], OffsetError> {
     let parts: Vec<&str> = s.split(',').map(str::trim).collect();
     if parts.len() != 3 {
-        return Err("expected three comma-separated numbers DX,DY,DPHI".into());
+        return Err(OffsetError::Count);
     }
     let mut out = [0.0; 3];
     for (o, p) in out.iter_mut().zip(&parts) {
@@ -268,12 +284,12 @@ pub fn parse_offset(s: &str) -> Result<[f64; 3], String> {
             .parse::<f64>()
             .ok()
             .filter(|v| v.is_finite())
-            .ok_or_else(|| format!("'{p}' is not a finite number"))?;
+            .ok_or_else(|| OffsetError::NotFinite(p.to_string()))?;
     }
     Ok(out)
 }
 
-/// Tells the launcher this process is connected.
+/// Tells the launcher this process is connected (`line` on stdout).
 pub fn announce(line: &str) {
     let mut out = std::io::stdout().lock();
     let _ = writeln!(out, "{line}");
@@ -284,85 +300,27 @@ fn timed_out(deadline: Option<Instant>) -> bool {
     deadline.is_some_and(|d| Instant::now() > d)
 }
 
-/// Waits for the first plan on the trajectory topic.
-pub fn wait_for_plan(
-    sub: &TrajectorySubscriber,
-    args: &ProcArgs,
-) -> Result<Option<ActivePlan>, String> {
-    let deadline = args.deadline();
-    loop {
-        if rt::stop_requested() {
-            return Ok(None);
-        }
-        if let Some((header, points)) = sub.receive().map_err(|e| e.to_string())? {
-            return plan_to_trajectory(&points).map(|tr| Some(ActivePlan::new(&header, tr)));
-        }
-        if timed_out(deadline) {
-            return Err("no plan on the trajectory topic (is planner-proc running?)".into());
-        }
-        std::thread::sleep(Duration::from_millis(5));
-    }
-}
-
-/// A plan's points as a tabulated reference.
-pub fn plan_to_trajectory(points: &[TrajectoryPoint]) -> Result<Trajectory, String> {
-    let samples = points.iter().map(|p| RefSample::from_row(p.v)).collect();
-    Tabulated::new(samples)
-        .map(Trajectory::Tabulated)
-        .map_err(|e| format!("invalid plan: {e}"))
-}
-
-/// Waits until the launcher says something other than "wait"; `None` on a stop signal.
-pub fn wait_for_go(
+/// Announces that the process is ready ([`READY_LINE`]) and waits until the launcher
+/// says something other than "wait"; `None` on a stop signal.
+pub fn ready_and_wait_for_go(
     rx: &Receiver<RunControl>,
     args: &ProcArgs,
-) -> Result<Option<RunControl>, String> {
+) -> Result<Option<RunControl>, BootError> {
+    announce(READY_LINE);
     let deadline = args.deadline();
     loop {
         if rt::stop_requested() {
             return Ok(None);
         }
-        let (latest, _) = rx.receive_latest().map_err(|e| e.to_string())?;
+        let (latest, _) = rx.receive_latest()?;
         if let Some(rc) = latest.filter(|rc| rc.state != RUN_WAIT) {
             return Ok(Some(rc));
         }
         if timed_out(deadline) {
-            return Err("no go from the launcher on the run_control topic".into());
+            return Err(BootError::NoGo);
         }
-        rx.wait(Duration::from_millis(20))
-            .map_err(|e| e.to_string())?;
+        rx.wait(Duration::from_millis(20))?;
     }
-}
-
-/// Joins the stack with a readable error.
-pub fn join(args: &ProcArgs, role: &str) -> Result<Stack, String> {
-    Stack::join(&args.stack, role).map_err(|e: IpcError| e.to_string())
-}
-
-/// Writes a process's figures into `--out` (if given): `<role>.json` and one
-/// `<name>.hgrm` per histogram; each file via a temporary name, so none is half-written.
-pub fn write_figures(
-    args: &ProcArgs,
-    role: &str,
-    report: &serde_json::Value,
-    histograms: &[(&str, &crate::latency::LatencyHistogram)],
-) -> Result<(), String> {
-    let Some(dir) = &args.out else {
-        return Ok(());
-    };
-    std::fs::create_dir_all(dir).map_err(|e| format!("--out {}: {e}", dir.display()))?;
-    let write = |name: String, bytes: &[u8]| -> Result<(), String> {
-        let path = dir.join(&name);
-        let tmp = dir.join(format!(".{name}.tmp"));
-        std::fs::write(&tmp, bytes)
-            .and_then(|_| std::fs::rename(&tmp, &path))
-            .map_err(|e| format!("{}: {e}", path.display()))
-    };
-    for (name, h) in histograms {
-        write(format!("{name}.hgrm"), h.to_hgrm().as_bytes())?;
-    }
-    let text = serde_json::to_string_pretty(report).map_err(|e| e.to_string())?;
-    write(format!("{role}.json"), text.as_bytes())
 }
 
 #[cfg(test)]
@@ -419,15 +377,10 @@ mod tests {
     #[test]
     fn a_bad_stack_id_is_named_by_its_flag_on_one_line() {
         let a = parse(&["--stack", "a\nb"]).unwrap();
-        let e = start("test", &a).unwrap_err();
-        assert_eq!(e, "--stack a\\nb: must be 1-32 characters of [A-Za-z0-9_-]");
-    }
-
-    #[test]
-    fn devices_and_fifos_are_refused_without_being_read() {
+        let e = boot(Role::Sensor, &a).unwrap_err();
         assert_eq!(
-            read_text(Path::new("/dev/zero"), MAX_PARAMS_BYTES).unwrap_err(),
-            "not a regular file"
+            e.to_string(),
+            "--stack a\\nb: must be 1-32 characters of [A-Za-z0-9_-]"
         );
     }
 }

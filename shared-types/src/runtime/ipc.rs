@@ -6,7 +6,7 @@
 //! stacks, or tests running in parallel, never see each other's services, and every
 //! cleanup of dead nodes stays inside that prefix.
 
-use crate::messages::*;
+use crate::messages::{TRAJECTORY_MAX_SAMPLES, TrajectoryHeader, TrajectoryPoint};
 use crate::services::{Topic, valid_stack_id};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
@@ -20,58 +20,39 @@ use std::time::Duration;
 /// The iceoryx2 service flavour of the stack (inter-process).
 pub type Ipc = ipc::Service;
 
-/// A failure of the shared-memory transport, with what was being done.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct IpcError(pub String);
+/// A failure of the shared-memory transport: what was being done, and iceoryx2's
+/// error, kept as it was.
+#[derive(Debug, thiserror::Error)]
+pub enum IpcError {
+    /// An iceoryx2 call failed.
+    #[error("{what}: {cause}")]
+    Transport {
+        /// What was being done (`creating node 'controller' in stack 'main'`).
+        what: String,
+        /// iceoryx2's error.
+        cause: Box<dyn std::error::Error + Send + Sync>,
+    },
+    /// The stack id cannot name iceoryx2 resources.
+    #[error("stack id '{0}' is not 1-32 characters of [A-Za-z0-9_-]")]
+    StackId(String),
+    /// A plan longer than the topic carries.
+    #[error("plan of {len} samples exceeds the maximum of {TRAJECTORY_MAX_SAMPLES}")]
+    PlanTooLong {
+        /// Its samples.
+        len: usize,
+    },
+}
 
-impl fmt::Display for IpcError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(&self.0)
+fn err(what: impl fmt::Display, e: impl std::error::Error + Send + Sync + 'static) -> IpcError {
+    IpcError::Transport {
+        what: what.to_string(),
+        cause: Box::new(e),
     }
 }
 
-impl std::error::Error for IpcError {}
-
-fn err(what: impl fmt::Display, e: impl fmt::Debug) -> IpcError {
-    IpcError(format!("{what}: {e:?}"))
-}
-
-/// A message type and the topic it travels on.
-pub trait Message: ZeroCopySend + Copy + fmt::Debug + 'static {
-    /// The topic.
-    const TOPIC: Topic;
-}
-
-impl Message for SensorSample {
-    const TOPIC: Topic = Topic::Sensor;
-}
-impl Message for TorqueCommand {
-    const TOPIC: Topic = Topic::Command;
-}
-impl Message for DriverState {
-    const TOPIC: Topic = Topic::DriverState;
-}
-impl Message for PlantTruth {
-    const TOPIC: Topic = Topic::Truth;
-}
-impl Message for ControllerStatus {
-    const TOPIC: Topic = Topic::ControllerStatus;
-}
-impl Message for RunControl {
-    const TOPIC: Topic = Topic::RunControl;
-}
-impl Message for GoalRequest {
-    const TOPIC: Topic = Topic::Goal;
-}
-impl Message for PlannerStatus {
-    const TOPIC: Topic = Topic::PlannerStatus;
-}
-impl Message for EStop {
-    const TOPIC: Topic = Topic::EStop;
-}
-impl Message for RecorderAck {
-    const TOPIC: Topic = Topic::RecorderAck;
-}
+/// The ports of a topic: a message of the types layer that iceoryx2 can carry.
+pub trait Message: crate::messages::Message + ZeroCopySend {}
+impl<T: crate::messages::Message + ZeroCopySend> Message for T {}
 
 /// Settings of a topic's service. They are fixed by whoever creates the service and
 /// checked by whoever opens it, so they live here and nowhere else.
@@ -150,9 +131,7 @@ pub fn topic_settings(topic: Topic) -> TopicSettings {
 /// The iceoryx2 config of stack `stack`: the default with the prefix `wmr_<stack>_`.
 pub fn stack_config(stack: &str) -> Result<Config, IpcError> {
     if !valid_stack_id(stack) {
-        return Err(IpcError(format!(
-            "stack id '{stack}' is not 1-32 characters of [A-Za-z0-9_-]"
-        )));
+        return Err(IpcError::StackId(stack.to_string()));
     }
     let mut config = Config::default();
     let prefix = format!("wmr_{stack}_");
@@ -216,7 +195,7 @@ impl fmt::Debug for Stack {
 
 impl Stack {
     /// Joins stack `id` as node `name`. iceoryx2's own signal handling is off: each
-    /// process handles SIGINT/SIGTERM itself (see `rt::install_stop_handler`).
+    /// process handles SIGINT/SIGTERM itself (see `runtime::rt::install_stop_handler`).
     pub fn join(id: &str, name: &str) -> Result<Self, IpcError> {
         let config = stack_config(id)?;
         let node_name = NodeName::new(name).map_err(|e| err("node name", e))?;
@@ -546,10 +525,7 @@ impl TrajectoryPublisher {
         points: &[TrajectoryPoint],
     ) -> Result<(), IpcError> {
         if points.len() as u64 > TRAJECTORY_MAX_SAMPLES {
-            return Err(IpcError(format!(
-                "plan of {} samples exceeds the maximum of {TRAJECTORY_MAX_SAMPLES}",
-                points.len()
-            )));
+            return Err(IpcError::PlanTooLong { len: points.len() });
         }
         let mut sample = self
             .publisher

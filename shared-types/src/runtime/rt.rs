@@ -1,9 +1,9 @@
 //! Process-level real-time plumbing: optional SCHED_FIFO, `mlockall` and CPU affinity
 //! (each refused request is reported, never fatal), the 1 ns timer slack, parent-death
-//! signal, absolute-deadline sleep, and a SIGINT/SIGTERM flag.
+//! signal, and a SIGINT/SIGTERM flag.
 
-use crate::time::Nanos;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, OnceLock};
 
 /// Real-time settings of one process; all off by default.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -82,60 +82,30 @@ pub fn terminate_with_parent(parent: i32) -> bool {
     }
 }
 
-static STOP: AtomicBool = AtomicBool::new(false);
+static STOP: OnceLock<Arc<AtomicBool>> = OnceLock::new();
 
-extern "C" fn on_stop_signal(_: libc::c_int) {
-    STOP.store(true, Ordering::SeqCst);
+fn stop_flag() -> &'static Arc<AtomicBool> {
+    STOP.get_or_init(|| Arc::new(AtomicBool::new(false)))
 }
 
-/// Installs handlers that turn SIGINT and SIGTERM into [`stop_requested`]. Blocking
-/// waits in the stack use timeouts, so the flag is seen within one timeout.
+/// Turns SIGINT and SIGTERM into [`stop_requested`] (through `signal-hook`, whose
+/// handler only stores to the flag). Blocking waits in the stack use timeouts, and a
+/// signal ends a `ppoll` or `clock_nanosleep` early, so the flag is seen at once or
+/// within one timeout. A failure to install is reported by the caller's first use.
 pub fn install_stop_handler() {
-    // SAFETY: the handler only stores to an atomic, which is async-signal-safe.
-    unsafe {
-        let mut sa: libc::sigaction = std::mem::zeroed();
-        sa.sa_sigaction = on_stop_signal as *const () as usize;
-        libc::sigemptyset(&mut sa.sa_mask);
-        libc::sigaction(libc::SIGINT, &sa, std::ptr::null_mut());
-        libc::sigaction(libc::SIGTERM, &sa, std::ptr::null_mut());
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        let _ = signal_hook::flag::register(sig, Arc::clone(stop_flag()));
     }
 }
 
 /// Whether SIGINT or SIGTERM has arrived since [`install_stop_handler`].
 pub fn stop_requested() -> bool {
-    STOP.load(Ordering::Relaxed)
-}
-
-/// Sleeps until the monotonic clock reaches `deadline` (absolute, so periods do not
-/// drift). Returns early if a signal interrupts the sleep.
-pub fn sleep_until(deadline: Nanos) {
-    let ts = libc::timespec {
-        tv_sec: (deadline.0 / 1_000_000_000) as libc::time_t,
-        tv_nsec: (deadline.0 % 1_000_000_000) as libc::c_long,
-    };
-    // SAFETY: valid timespec; a null remainder is allowed with TIMER_ABSTIME.
-    unsafe {
-        libc::clock_nanosleep(
-            libc::CLOCK_MONOTONIC,
-            libc::TIMER_ABSTIME,
-            &ts,
-            std::ptr::null_mut(),
-        );
-    }
+    stop_flag().load(Ordering::Relaxed)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::time::monotonic_now;
-
-    #[test]
-    fn sleep_until_reaches_the_deadline() {
-        let start = monotonic_now();
-        let deadline = Nanos(start.0 + 2_000_000);
-        sleep_until(deadline);
-        assert!(monotonic_now() >= deadline);
-    }
 
     #[test]
     fn a_cpu_outside_the_cpu_set_is_refused_not_written_past_it() {

@@ -1,0 +1,54 @@
+//! The one clock every process of a stack stamps with (`CLOCK_MONOTONIC`, so stamps
+//! compare across processes), and sleeping to an absolute deadline on it.
+
+use crate::time::Nanos;
+
+/// Now on `CLOCK_MONOTONIC`, the clock shared by every process of a stack.
+pub fn monotonic_now() -> Nanos {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid, writable timespec; CLOCK_MONOTONIC always exists on Linux.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    Nanos(ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64)
+}
+
+/// Sleeps until the monotonic clock reaches `deadline` (absolute, so periods do not
+/// drift). Returns early if a signal interrupts the sleep.
+pub fn sleep_until(deadline: Nanos) {
+    let ts = libc::timespec {
+        tv_sec: (deadline.0 / 1_000_000_000) as libc::time_t,
+        tv_nsec: (deadline.0 % 1_000_000_000) as libc::c_long,
+    };
+    // SAFETY: valid timespec; a null remainder is allowed with TIMER_ABSTIME.
+    unsafe {
+        libc::clock_nanosleep(
+            libc::CLOCK_MONOTONIC,
+            libc::TIMER_ABSTIME,
+            &ts,
+            std::ptr::null_mut(),
+        );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn monotonic_clock_never_goes_back() {
+        let a = monotonic_now();
+        let b = monotonic_now();
+        assert!(b >= a);
+        assert!(a.0 > 0);
+    }
+
+    #[test]
+    fn sleep_until_reaches_the_deadline() {
+        let start = monotonic_now();
+        let deadline = Nanos(start.0 + 2_000_000);
+        sleep_until(deadline);
+        assert!(monotonic_now() >= deadline);
+    }
+}
