@@ -210,9 +210,9 @@ pub fn bench_stack(
     use crate::baseline::{Transport, run_baseline};
     use anyhow::Context;
     let exe = std::env::current_exe().context("cannot locate the wmr binary")?;
-    crate::output::create_out_dir(out)?;
+    crate::files::create_out_dir(out)?;
     let rt_config = out.join("stack-rt.toml");
-    crate::output::write_atomic(&rt_config, RT_CONFIG.as_bytes())?;
+    crate::files::write_atomic(&rt_config, RT_CONFIG.as_bytes())?;
     let mut variants = vec![
         Variant::Stack,
         Variant::StackRecording,
@@ -423,7 +423,7 @@ pub fn bench_stack(
         "compute_p99_ratio_recording_over_not": r_compute,
         "recording_over_not_by_round": paired,
     });
-    crate::output::write_atomic(
+    crate::files::write_atomic(
         &out.join("bench.json"),
         serde_json::to_string_pretty(&doc)?.as_bytes(),
     )?;

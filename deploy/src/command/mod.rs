@@ -1,6 +1,11 @@
-//! One file per `wmr` verb.
+//! One file per `wmr` verb: each turns its declared arguments into calls on the rooms
+//! below and prints what a person at the robot needs to see.
 
 pub mod estop;
 pub mod goal;
 pub mod plan;
 pub mod replay;
+pub mod report;
+pub mod run;
+pub mod sim;
+pub mod table;

@@ -1,57 +1,28 @@
-//! Layout-driven references: `--trajectory layout:FILE`, `wmr plan`, and the floor-plan
-//! picture (the paper's Figure 4: floor, obstacles, inflated obstacles, path, stations).
+//! `wmr plan`: plans a layout, writes the trajectory CSV and the floor-plan picture
+//! (the paper's Figure 4: floor, obstacles, inflated obstacles, path, stations).
 
+use crate::cli::PlanArgs;
+use crate::cli::scenario::plan_layout;
 use anyhow::{Context, Result, anyhow, bail};
 use planner_proc::{Layout, Plan, Style};
 use shared_types::params::Params;
-use shared_types::runtime::files::{self, MAX_PARAMS_BYTES};
-use shared_types::trajectory::{Tabulated, Trajectory};
 use std::path::Path;
+use std::process::ExitCode;
 
-/// The `--trajectory` prefix that names a layout file.
-pub const LAYOUT_PREFIX: &str = "layout:";
-
-/// Reads, plans and validates a layout or map request; errors name `source` (the flag
-/// and file).
-pub fn plan_layout(
-    file: &str,
-    style: Style,
-    params: &Params,
-    source: &str,
-) -> Result<(Layout, Plan)> {
-    let path = Path::new(file);
-    let text = files::read_text(path, MAX_PARAMS_BYTES).map_err(|e| anyhow!("{source}: {e}"))?;
-    planner_proc::plan_request(
-        &text,
-        files::request_loader(path),
-        &params.robot,
-        style,
-        params.loop_.dt,
-    )
-    .map_err(|e| anyhow!("{source}: {e}"))
-}
-
-/// Resolves `--trajectory`: `layout:FILE` plans the layout, anything else as `wmr sim`.
-pub fn resolve_trajectory(name: &str, style: Style, params: &Params) -> Result<Trajectory> {
-    resolve_trajectory_from(name, "--trajectory", style, params)
-}
-
-/// [`resolve_trajectory`], naming the setting `label` (a flag or a config key) in errors.
-pub fn resolve_trajectory_from(
-    name: &str,
-    label: &str,
-    style: Style,
-    params: &Params,
-) -> Result<Trajectory> {
-    let source = format!("{label} {name}");
-    match name.strip_prefix(LAYOUT_PREFIX) {
-        Some(file) => {
-            let (_, planned) = plan_layout(file, style, params, &source)?;
-            let tab = Tabulated::new(planned.samples).map_err(|e| anyhow!("{source}: {e}"))?;
-            Ok(Trajectory::Tabulated(tab))
-        }
-        None => Ok(files::load_trajectory_as(name, label)?),
-    }
+/// Runs `wmr plan`.
+pub fn run(args: &PlanArgs) -> Result<ExitCode> {
+    let params = match &args.params {
+        None => Params::default(),
+        Some(p) => shared_types::runtime::files::load_params(Some(p))?,
+    };
+    run_plan(
+        &args.layout,
+        args.style.into(),
+        &params,
+        &args.out,
+        args.plot.as_deref(),
+    )?;
+    Ok(ExitCode::SUCCESS)
 }
 
 /// Draws the floor plan as a PNG: the floor (white), inflated obstacles (the cells the
@@ -186,8 +157,8 @@ pub fn run_plan(
     let written = out
         .parent()
         .filter(|d| !d.as_os_str().is_empty())
-        .map_or(Ok(()), crate::output::create_out_dir)
-        .and_then(|()| crate::output::write_atomic(out, csv.as_bytes()))
+        .map_or(Ok(()), crate::files::create_out_dir)
+        .and_then(|()| crate::files::write_atomic(out, csv.as_bytes()))
         .and_then(|()| match &drawn {
             None => Ok(()),
             Some((tmp, p)) => std::fs::rename(tmp, p)

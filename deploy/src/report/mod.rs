@@ -585,7 +585,7 @@ fn tracking_block(rec: &Recording, s: &Series, summary: Option<&Value>) -> Value
     for (r, a) in s.reference.iter().zip(&s.actual) {
         acc.add(*r, *a);
     }
-    crate::output::tracking_json(&acc.finish())
+    serde_json::to_value(acc.finish()).unwrap_or(Value::Null)
 }
 
 fn run_markdown(
@@ -842,7 +842,7 @@ fn run_report(dir: &Path, rec: &Recording, summary: Option<&Value>) -> Result<Pa
     let bytes = std::fs::metadata(dir.join(record::RUN_FILE)).map_or(0, |m| m.len());
     let md = run_markdown(rec, &s, summary, &pictures, bytes);
     let path = dir.join(REPORT_FILE);
-    crate::output::write_atomic(&path, md.as_bytes())?;
+    crate::files::write_atomic(&path, md.as_bytes())?;
     Ok(path)
 }
 
@@ -969,7 +969,7 @@ fn table_report(dir: &Path, table: &Value) -> Result<PathBuf> {
         picture.caption, picture.size.0, picture.size.1, picture.file
     );
     let path = dir.join(REPORT_FILE);
-    crate::output::write_atomic(&path, md.as_bytes())?;
+    crate::files::write_atomic(&path, md.as_bytes())?;
     Ok(path)
 }
 

@@ -1,0 +1,367 @@
+//! The `wmr` command line, declared: every verb's arguments and the value types they
+//! take. Nothing here reads a file or checks a range; [`super::scenario`] turns the
+//! scenario flags into a validated [`crate::sim::Scenario`].
+
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use controller_proc::Law;
+use plant_proc::DisturbancePreset;
+use serde::Deserialize;
+use std::path::PathBuf;
+
+/// Real-time control stack for a differential-drive mobile robot: RMAC-PD/PID with
+/// active force control.
+#[derive(Debug, Parser)]
+#[command(name = "wmr", version, about, max_term_width = 100)]
+pub struct Cli {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Run one scenario in process at 1 kHz and write summary.json and samples.csv.
+    Sim(SimArgs),
+    /// Run RMAC-PD and RMAC-PID, with and without AFC, under every disturbance, and
+    /// write table.md and table.json (the paper's Table 1, widened).
+    Table(TableArgs),
+    /// Plan a collision-free trajectory through a layout and write it as CSV (and a picture).
+    Plan(PlanArgs),
+    /// Launch the four-process stack (planner, controller, plant, sensor) over iceoryx2.
+    Run(RunArgs),
+    /// Send a new goal (a pose, or stations to visit) to a running stack's planner; the
+    /// robot takes the new plan without stopping. Exit 1 if the goal is refused.
+    Goal(GoalArgs),
+    /// Engage a running stack's emergency stop: every process brakes and holds the
+    /// robot until `wmr estop --reset`; after the reset it stays stopped until a new goal.
+    Estop(EStopArgs),
+    /// Measure one controller step and a 60 s in-process simulation, and print both.
+    BenchCore(BenchCoreArgs),
+    /// Measure the realtime stack's end-to-end latency against bare iceoryx2 and UDP
+    /// two-hop chains at the same rate and sizes, interleaved; write DIR/bench.json.
+    Bench(BenchArgs),
+    /// One hop of a baseline chain (started by `wmr bench`).
+    #[command(hide = true)]
+    BenchHop {
+        /// Arguments of the hop.
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<String>,
+    },
+    /// Draw a run's pictures (floor plan and paths, errors, torques, latency) and write
+    /// DIR/report.md, from DIR/run.mcap, summary.json and *.hgrm (or a table's table.json).
+    Report(ReportArgs),
+    /// Feed a recording's sensor samples and plan to a fresh controller and check that it
+    /// reproduces every recorded command bit for bit: exit 0 if so, 1 at the first mismatch.
+    Replay(ReplayArgs),
+}
+
+/// The tracking law.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum LawArg {
+    /// RMAC with PD action (paper eq. 3).
+    RmacPd,
+    /// RMAC with PID action (paper eq. 4).
+    RmacPid,
+    /// Kanayama et al. (1990) baseline.
+    Kanayama,
+}
+
+impl From<LawArg> for Law {
+    fn from(l: LawArg) -> Self {
+        match l {
+            LawArg::RmacPd => Law::RmacPd,
+            LawArg::RmacPid => Law::RmacPid,
+            LawArg::Kanayama => Law::Kanayama,
+        }
+    }
+}
+
+/// On or off.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum OnOff {
+    /// On.
+    On,
+    /// Off.
+    Off,
+}
+
+/// The disturbance.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum DisturbanceArg {
+    /// None.
+    None,
+    /// `[5; 5] N m` from 35 s.
+    Step,
+    /// `[3 sin(0.4t) + 3; 3 sin(0.4t + π) + 3] N m`.
+    Harmonic,
+    /// Step plus harmonic.
+    Both,
+}
+
+impl From<DisturbanceArg> for DisturbancePreset {
+    fn from(d: DisturbanceArg) -> Self {
+        match d {
+            DisturbanceArg::None => DisturbancePreset::None,
+            DisturbanceArg::Step => DisturbancePreset::Step,
+            DisturbanceArg::Harmonic => DisturbancePreset::Harmonic,
+            DisturbanceArg::Both => DisturbancePreset::Both,
+        }
+    }
+}
+
+/// What every scenario-running command shares.
+#[derive(Debug, Clone, Args)]
+pub struct CommonArgs {
+    /// Reference for Pc: figure8, circle, a trajectory CSV file, or layout:FILE.toml (planned).
+    #[arg(
+        long,
+        default_value = "figure8",
+        value_name = "figure8|circle|FILE.csv|layout:FILE"
+    )]
+    pub trajectory: String,
+    /// Path style of a planned layout: smooth (clothoid corners), crisp (turn in place) or arcs (circular corners taken at speed).
+    #[arg(long, value_enum, default_value = "smooth")]
+    pub style: StyleArg,
+    /// Run length in seconds [default: the trajectory's end, 60 s for figure8 and circle].
+    // Hyphen values, not just negative numbers: clap's numbers have no signed exponent
+    // (-1e-9), and its error for one would not name the flag.
+    #[arg(long, value_name = "SECONDS", allow_hyphen_values = true)]
+    pub duration: Option<f64>,
+    /// Start pose offset from the reference's first sample (m, m, rad).
+    #[arg(long, value_name = "DX,DY,DPHI", value_parser = parse_offset, allow_hyphen_values = true)]
+    pub start_offset: Option<[f64; 3]>,
+    /// α = IN / M̄ of the AFC, in (0, 1.9] (overrides the params file).
+    #[arg(long, value_name = "A", allow_hyphen_values = true)]
+    pub alpha: Option<f64>,
+    /// TOML file of robot, controller, loop and sensor parameters (keys in CONTRACT.md).
+    #[arg(long, value_name = "FILE.toml")]
+    pub params: Option<PathBuf>,
+    /// Output directory (created if missing).
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+}
+
+/// Path style of a planned layout.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum StyleArg {
+    /// Curvature-continuous corners.
+    Smooth,
+    /// Straight segments with turns in place (piecewise linear).
+    Crisp,
+    /// Straight lines joined by circular arcs taken at speed (curvature steps, G1).
+    Arcs,
+}
+
+impl From<StyleArg> for planner_proc::Style {
+    fn from(s: StyleArg) -> Self {
+        match s {
+            StyleArg::Smooth => planner_proc::Style::Smooth,
+            StyleArg::Crisp => planner_proc::Style::Crisp,
+            StyleArg::Arcs => planner_proc::Style::Arcs,
+        }
+    }
+}
+
+/// `wmr plan`.
+#[derive(Debug, Clone, Args)]
+pub struct PlanArgs {
+    /// Layout file (TOML).
+    #[arg(long, value_name = "FILE.toml")]
+    pub layout: PathBuf,
+    /// Path style.
+    #[arg(long, value_enum, default_value = "smooth")]
+    pub style: StyleArg,
+    /// Robot parameters (TOML; the footprint and wheel limits come from [robot]).
+    #[arg(long, value_name = "FILE.toml")]
+    pub params: Option<PathBuf>,
+    /// Trajectory CSV to write.
+    #[arg(long, value_name = "traj.csv")]
+    pub out: PathBuf,
+    /// Floor-plan picture to write (PNG).
+    #[arg(long, value_name = "plan.png")]
+    pub plot: Option<PathBuf>,
+}
+
+/// `wmr sim`.
+#[derive(Debug, Clone, Args)]
+pub struct SimArgs {
+    /// Tracking law.
+    #[arg(long, value_enum, default_value = "rmac-pid")]
+    pub controller: LawArg,
+    /// Active force control.
+    #[arg(long, value_enum, default_value = "on")]
+    pub afc: OnOff,
+    /// Disturbance torques at the wheels.
+    #[arg(long, value_enum, default_value = "both")]
+    pub disturbance: DisturbanceArg,
+    /// Trajectory, duration, parameters and output.
+    #[command(flatten)]
+    pub common: CommonArgs,
+}
+
+/// `wmr table`.
+#[derive(Debug, Clone, Args)]
+pub struct TableArgs {
+    /// Trajectory, duration, parameters and output.
+    #[command(flatten)]
+    pub common: CommonArgs,
+}
+
+/// `wmr bench-core`.
+#[derive(Debug, Clone, Args)]
+pub struct BenchCoreArgs {
+    /// Repetitions of the 60 s simulation (the median is reported).
+    #[arg(long, default_value_t = 11, value_parser = clap::value_parser!(u32).range(1..=1000))]
+    pub sim_runs: u32,
+}
+
+/// `wmr bench`.
+#[derive(Debug, Clone, Args)]
+pub struct BenchArgs {
+    /// Prefix of the stack ids the runs use.
+    #[arg(long, default_value = "bench", value_name = "ID")]
+    pub stack: String,
+    /// Length of each run (s).
+    #[arg(
+        long,
+        default_value_t = 10.0,
+        value_name = "S",
+        allow_hyphen_values = true
+    )]
+    pub duration: f64,
+    /// Runs of each variant (interleaved).
+    #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u32).range(1..=100))]
+    pub runs: u32,
+    /// Also run the stack with SCHED_FIFO and mlockall on sensor, controller and plant.
+    #[arg(long)]
+    pub with_rt: bool,
+    /// Output directory.
+    #[arg(long, default_value = "runs/bench", value_name = "DIR")]
+    pub out: PathBuf,
+}
+
+/// How a run is clocked.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ModeArg {
+    /// The sensor ticks at 1 kHz on absolute deadlines.
+    Realtime,
+    /// A deterministic token ring, as fast as the IPC allows.
+    Lockstep,
+}
+
+/// `wmr run`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct RunArgs {
+    /// Stack configuration (TOML; the commented default is deploy/stack.toml).
+    #[arg(long, value_name = "FILE.toml")]
+    pub config: Option<PathBuf>,
+    /// Stack id [default: main].
+    #[arg(long, value_name = "ID")]
+    pub stack: Option<String>,
+    /// realtime or lockstep [default: realtime].
+    #[arg(long, value_enum)]
+    pub mode: Option<ModeArg>,
+    /// Run length in seconds [default: the trajectory's end].
+    #[arg(
+        long,
+        value_name = "SECONDS",
+        allow_hyphen_values = true,
+        conflicts_with = "until_stopped"
+    )]
+    pub duration: Option<f64>,
+    /// Run until SIGINT/SIGTERM (realtime only); then brake and write every figure.
+    #[arg(long)]
+    pub until_stopped: bool,
+    /// Tracking law [default: rmac-pid].
+    #[arg(long, value_enum)]
+    pub controller: Option<LawArg>,
+    /// Active force control [default: on].
+    #[arg(long, value_enum)]
+    pub afc: Option<OnOff>,
+    /// Disturbance [default: both].
+    #[arg(long, value_enum)]
+    pub disturbance: Option<DisturbanceArg>,
+    /// figure8, circle, a trajectory CSV or layout:FILE.toml [default: figure8].
+    #[arg(long, value_name = "figure8|circle|FILE.csv|layout:FILE")]
+    pub trajectory: Option<String>,
+    /// Path style of a planned layout [default: smooth].
+    #[arg(long, value_enum)]
+    pub style: Option<StyleArg>,
+    /// Start pose offset (m, m, rad).
+    #[arg(long, value_name = "DX,DY,DPHI", value_parser = parse_offset, allow_hyphen_values = true)]
+    pub start_offset: Option<[f64; 3]>,
+    /// α = IN / M̄ of the AFC, in (0, 1.9].
+    #[arg(long, value_name = "A", allow_hyphen_values = true)]
+    pub alpha: Option<f64>,
+    /// Parameter file (TOML).
+    #[arg(long, value_name = "FILE.toml")]
+    pub params: Option<PathBuf>,
+    /// Output directory [default: runs/latest].
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Print no progress.
+    #[arg(long)]
+    pub quiet: bool,
+    /// Record every topic to DIR/run.mcap and write DIR/report.md at the end.
+    #[arg(long, value_enum)]
+    pub record: Option<OnOff>,
+}
+
+/// Arguments of `wmr goal`.
+#[derive(Debug, Args)]
+pub struct GoalArgs {
+    /// The stack to send the goal to.
+    #[arg(long, default_value = "main")]
+    pub stack: String,
+    /// Goal pose of P0: X Y PHI (m, m, rad), as positional values.
+    #[arg(num_args = 3, value_names = ["X", "Y", "PHI"], allow_negative_numbers = true,
+          required_unless_present = "station", conflicts_with = "station")]
+    pub pose: Vec<f64>,
+    /// A station of the layout to go to; repeat to visit several in order (at most 8).
+    #[arg(long, value_name = "NAME")]
+    pub station: Vec<String>,
+    /// How long to wait for the planner's answer and the controller's switch (s).
+    #[arg(long, default_value_t = 10.0, value_name = "SECONDS")]
+    pub timeout: f64,
+}
+
+/// Arguments of `wmr estop`.
+#[derive(Debug, Args)]
+pub struct EStopArgs {
+    /// The stack to stop.
+    #[arg(long, default_value = "main")]
+    pub stack: String,
+    /// Release the emergency stop instead (the robot stays stopped until a new goal).
+    #[arg(long)]
+    pub reset: bool,
+    /// How long to wait for the controller to confirm (s).
+    #[arg(long, default_value_t = 5.0, value_name = "SECONDS")]
+    pub timeout: f64,
+}
+
+/// `wmr report`.
+#[derive(Debug, Clone, Args)]
+pub struct ReportArgs {
+    /// Run directory (of `wmr sim`, `wmr run` or `wmr table`).
+    #[arg(value_name = "DIR")]
+    pub dir: PathBuf,
+}
+
+/// `wmr replay`.
+#[derive(Debug, Clone, Args)]
+pub struct ReplayArgs {
+    /// A run's recording (DIR/run.mcap).
+    #[arg(value_name = "FILE")]
+    pub file: PathBuf,
+}
+
+/// Parses `DX,DY,DPHI` (a clap value parser).
+pub fn parse_offset(s: &str) -> Result<[f64; 3], shared_types::runtime::boot::OffsetError> {
+    shared_types::runtime::boot::parse_offset(s)
+}

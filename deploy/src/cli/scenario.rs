@@ -1,0 +1,188 @@
+//! Flags (and, for `wmr run`, a stack config) into a validated [`Scenario`]: the
+//! parameter file read and checked, the trajectory resolved (a layout planned), the
+//! run length checked. Messages name each setting as the user gave it.
+
+use super::args::CommonArgs;
+use crate::sim::Scenario;
+use anyhow::{Context, Result, anyhow, bail};
+use controller_proc::Law;
+use planner_proc::{Layout, Plan, Style};
+use plant_proc::DisturbancePreset;
+use shared_types::params::Params;
+use shared_types::runtime::files::{self, MAX_PARAMS_BYTES};
+use shared_types::trajectory::{Tabulated, Trajectory};
+use std::path::Path;
+
+/// Largest run accepted (s).
+pub const MAX_DURATION: f64 = 3600.0;
+
+/// The `--trajectory` prefix that names a layout file.
+pub const LAYOUT_PREFIX: &str = "layout:";
+
+/// Reads, plans and validates a layout or map request; errors name `source` (the flag
+/// and file).
+pub fn plan_layout(
+    file: &str,
+    style: Style,
+    params: &Params,
+    source: &str,
+) -> Result<(Layout, Plan)> {
+    let path = Path::new(file);
+    let text = files::read_text(path, MAX_PARAMS_BYTES).map_err(|e| anyhow!("{source}: {e}"))?;
+    planner_proc::plan_request(
+        &text,
+        files::request_loader(path),
+        &params.robot,
+        style,
+        params.loop_.dt,
+    )
+    .map_err(|e| anyhow!("{source}: {e}"))
+}
+
+/// Resolves `--trajectory`: `layout:FILE` plans the layout, anything else as `wmr sim`.
+pub fn resolve_trajectory(name: &str, style: Style, params: &Params) -> Result<Trajectory> {
+    resolve_trajectory_from(name, "--trajectory", style, params)
+}
+
+/// [`resolve_trajectory`], naming the setting `label` (a flag or a config key) in errors.
+pub fn resolve_trajectory_from(
+    name: &str,
+    label: &str,
+    style: Style,
+    params: &Params,
+) -> Result<Trajectory> {
+    let source = format!("{label} {name}");
+    match name.strip_prefix(LAYOUT_PREFIX) {
+        Some(file) => {
+            let (_, planned) = plan_layout(file, style, params, &source)?;
+            let tab = Tabulated::new(planned.samples).map_err(|e| anyhow!("{source}: {e}"))?;
+            Ok(Trajectory::Tabulated(tab))
+        }
+        None => Ok(files::load_trajectory_as(name, label)?),
+    }
+}
+
+/// How messages name the settings of a scenario: as the flags, or (for `wmr run`) as
+/// the keys of the stack config a setting came from (`--config FILE: scenario.alpha`).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Sources {
+    /// The trajectory's name, before its value.
+    pub trajectory: String,
+    /// The run length's name, before its value.
+    pub duration: String,
+    /// α's name.
+    pub alpha: String,
+    /// The parameter file's name, before its path.
+    pub params: String,
+}
+
+impl Default for Sources {
+    /// The flags.
+    fn default() -> Self {
+        Self {
+            trajectory: "--trajectory".into(),
+            duration: "--duration".into(),
+            alpha: "--alpha".into(),
+            params: "--params".into(),
+        }
+    }
+}
+
+/// Reads and validates the parameters: the file (if any), then the flag overrides.
+pub fn load_params(common: &CommonArgs) -> Result<Params> {
+    load_params_from(common, &Sources::default())
+}
+
+/// [`load_params`], naming the settings as `sources` says.
+pub fn load_params_from(common: &CommonArgs, sources: &Sources) -> Result<Params> {
+    let mut params = match &common.params {
+        None => Params::default(),
+        Some(path) => {
+            let source = format!("{} {}", sources.params, path.display());
+            let text = files::read_text(path, MAX_PARAMS_BYTES)
+                .map_err(|e| anyhow::anyhow!("{source}: {e}"))?;
+            Params::from_toml(&text).context(source)?
+        }
+    };
+    if let Some(alpha) = common.alpha {
+        params.controller.alpha = alpha;
+        params.validate().context(sources.alpha.clone())?;
+    }
+    Ok(params)
+}
+
+/// Resolves `--trajectory`: `figure8`, `circle`, or a CSV file.
+pub fn load_trajectory(name: &str) -> Result<Trajectory> {
+    Ok(files::load_trajectory(name)?)
+}
+
+/// Builds the validated scenario of `wmr sim` (or one cell of `wmr table`).
+pub fn scenario(
+    common: &CommonArgs,
+    law: Law,
+    afc: bool,
+    disturbance: DisturbancePreset,
+) -> Result<Scenario> {
+    scenario_from(common, law, afc, disturbance, &Sources::default())
+}
+
+/// [`scenario`], naming the settings as `sources` says.
+pub fn scenario_from(
+    common: &CommonArgs,
+    law: Law,
+    afc: bool,
+    disturbance: DisturbancePreset,
+    sources: &Sources,
+) -> Result<Scenario> {
+    let params = load_params_from(common, sources)?;
+    let trajectory = resolve_trajectory_from(
+        &common.trajectory,
+        &sources.trajectory,
+        common.style.into(),
+        &params,
+    )?;
+    let duration = common
+        .duration
+        .unwrap_or_else(|| trajectory.default_duration());
+    let dt = params.loop_.dt;
+    if !duration.is_finite() || duration < dt || duration > MAX_DURATION {
+        bail!(
+            "{} {duration}: out of range (expected {dt} to {MAX_DURATION} s{})",
+            sources.duration,
+            if common.duration.is_none() {
+                ", the trajectory's end"
+            } else {
+                ""
+            }
+        );
+    }
+    Ok(Scenario {
+        law,
+        afc,
+        disturbance,
+        trajectory,
+        trajectory_name: common.trajectory.clone(),
+        duration,
+        start_offset: common.start_offset.unwrap_or([0.0; 3]),
+        params,
+    })
+}
+
+/// The description of a run for its recording: on a layout, planned again for the floor
+/// plan the report draws.
+pub fn run_info(
+    scenario: &Scenario,
+    mode: crate::record::RunMode,
+    stack: &str,
+    source: &str,
+    style: planner_proc::Style,
+) -> Result<crate::record::RunInfo> {
+    let mut info = crate::record::RunInfo::new(scenario, mode, stack, source);
+    if let Some(file) = scenario.trajectory_name.strip_prefix(LAYOUT_PREFIX) {
+        let src = format!("--trajectory {}", scenario.trajectory_name);
+        let (layout, plan) = plan_layout(file, style, &scenario.params, &src)?;
+        info.layout = Some(crate::record::LayoutGeometry::from_plan(&layout, &plan));
+        info.style = Some(style.name().to_string());
+    }
+    Ok(info)
+}

@@ -1,0 +1,95 @@
+//! `wmr sim`: one scenario in process at 1 kHz; writes `summary.json`, `samples.csv`,
+//! `run.mcap` and the report.
+
+use crate::cli::{OnOff, SimArgs};
+use crate::files::{create_out_dir, write_atomic};
+use crate::record::{self, RunMode};
+use crate::sim::{Scenario, SimResult, write_samples_csv};
+use crate::summary::{SUMMARY_FILE, SimSummary};
+use anyhow::{Context, Result};
+use shared_types::metrics::PCT_DEV_DEFINITION;
+use std::path::Path;
+use std::process::ExitCode;
+
+/// Runs `wmr sim`.
+pub fn run(args: &SimArgs) -> Result<ExitCode> {
+    let scenario = crate::cli::scenario(
+        &args.common,
+        args.controller.into(),
+        args.afc == OnOff::On,
+        args.disturbance.into(),
+    )?;
+    let out = &args.common.out;
+    let info = crate::cli::scenario::run_info(
+        &scenario,
+        RunMode::Sim,
+        "sim",
+        "wmr sim",
+        args.common.style.into(),
+    )?;
+    create_out_dir(out)?;
+    let (result, _) = record::record_sim(&scenario, &info, &out.join(record::RUN_FILE))?;
+    write_run(out, &scenario, &result)?;
+    print_result(&scenario, &result);
+    println!("wrote {}", out.join(SUMMARY_FILE).display());
+    println!("wrote {}", out.join(record::RUN_FILE).display());
+    println!("wrote {}", crate::report::write_report(out)?.display());
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The summary of one in-process run.
+pub fn summary(s: &Scenario, r: &SimResult) -> SimSummary {
+    let extra = if s.params.disturbance.is_empty() {
+        String::new()
+    } else {
+        format!("+custom({})", s.params.disturbance.len())
+    };
+    SimSummary {
+        controller: s.law.name().to_string(),
+        afc: s.afc,
+        disturbance: format!("{}{extra}", s.disturbance.name()),
+        trajectory: s.trajectory_name.clone(),
+        dt: s.params.loop_.dt,
+        cycles: r.cycles,
+        duration: s.duration,
+        alpha: s.params.controller.alpha,
+        start_offset: s.start_offset,
+        tracking: r.metrics,
+        pct_dev_definition: PCT_DEV_DEFINITION.to_string(),
+        saturated_cycles: r.saturated_cycles,
+        max_abs_torque: r.max_abs_torque,
+        command_digest: r.command_digest.hex(),
+        params: s.params.clone(),
+    }
+}
+
+/// Writes `DIR/summary.json` and, if the run kept its rows, `DIR/samples.csv`.
+pub fn write_run(dir: &Path, s: &Scenario, r: &SimResult) -> Result<()> {
+    create_out_dir(dir)?;
+    if !r.rows.is_empty() {
+        let mut csv = Vec::with_capacity(r.rows.len() * 200);
+        write_samples_csv(&r.rows, &mut csv).context("samples.csv")?;
+        write_atomic(&dir.join("samples.csv"), &csv)?;
+    }
+    let text = serde_json::to_string_pretty(&summary(s, r)).context(SUMMARY_FILE)?;
+    write_atomic(&dir.join(SUMMARY_FILE), text.as_bytes())
+}
+
+fn print_result(s: &Scenario, r: &SimResult) {
+    let m = &r.metrics;
+    println!(
+        "{} afc={} disturbance={} trajectory={} cycles={}",
+        s.law.name(),
+        if s.afc { "on" } else { "off" },
+        s.disturbance.name(),
+        s.trajectory_name,
+        r.cycles
+    );
+    println!("state      RMS        max        IAE    pct_dev");
+    for (name, st) in [("x [m]", m.x), ("y [m]", m.y), ("phi [rad]", m.phi)] {
+        println!(
+            "{name:<9} {:>9.5} {:>10.5} {:>10.5} {:>9.3}",
+            st.rms, st.max, st.iae, st.pct_dev
+        );
+    }
+}

@@ -1,0 +1,218 @@
+//! The stack configuration (`deploy/stack.toml`, commented, is the default): its
+//! sections as types, read and checked in one place.
+
+use crate::cli::{DisturbanceArg, LawArg, ModeArg, OnOff, StyleArg};
+use anyhow::{Result, bail};
+use serde::Deserialize;
+use shared_types::runtime::files::{MAX_PARAMS_BYTES, read_text};
+use shared_types::runtime::rt;
+use std::path::{Path, PathBuf};
+
+/// The default stack configuration, also shipped as `deploy/stack.toml`.
+pub const DEFAULT_CONFIG: &str = include_str!("../../stack.toml");
+
+/// `[stack]`: id, mode, output directory, recording.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct StackSection {
+    pub id: Option<String>,
+    pub mode: Option<ModeArg>,
+    pub out: Option<PathBuf>,
+    pub record: Option<bool>,
+}
+
+/// `[scenario]`: the same names and defaults as `wmr sim`'s flags.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ScenarioSection {
+    pub controller: Option<LawArg>,
+    pub afc: Option<OnOff>,
+    pub disturbance: Option<DisturbanceArg>,
+    pub trajectory: Option<String>,
+    pub style: Option<StyleArg>,
+    pub duration: Option<f64>,
+    pub until_stopped: Option<bool>,
+    pub start_offset: Option<[f64; 3]>,
+    pub alpha: Option<f64>,
+    pub params: Option<PathBuf>,
+}
+
+/// `[timing]`: the launcher's waits and the plant's lead.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TimingSection {
+    pub plant_lead_us: u64,
+    pub connect_timeout_s: f64,
+    pub brake_timeout_s: f64,
+    pub brake_decel: f64,
+    pub stop_grace_ms: u64,
+    pub until_stopped_plan_s: f64,
+    pub lockstep_spin_us: u64,
+    pub rest_confirm_ms: u64,
+}
+
+impl Default for TimingSection {
+    fn default() -> Self {
+        Self {
+            plant_lead_us: 100,
+            connect_timeout_s: 20.0,
+            brake_timeout_s: 10.0,
+            brake_decel: 1.0,
+            stop_grace_ms: 2000,
+            until_stopped_plan_s: 120.0,
+            lockstep_spin_us: 50,
+            rest_confirm_ms: 300,
+        }
+    }
+}
+
+/// Watchdogs: `[safety]` of the stack config.
+#[derive(Debug, Clone, Copy, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SafetySection {
+    pub watchdog_periods: u32,
+    pub command_timeout_ms: u64,
+}
+
+impl Default for SafetySection {
+    fn default() -> Self {
+        Self {
+            watchdog_periods: 3,
+            command_timeout_ms: 20,
+        }
+    }
+}
+
+/// Real-time settings of one process: `[process.<role>]`.
+#[derive(Debug, Clone, Copy, Default, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ProcessSection {
+    pub rt_priority: Option<u8>,
+    pub cpu: Option<usize>,
+    pub mlockall: bool,
+}
+
+/// `[process.*]`: real-time settings per process.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ProcessesSection {
+    pub sensor: ProcessSection,
+    pub controller: ProcessSection,
+    pub plant: ProcessSection,
+    pub planner: ProcessSection,
+}
+
+impl ProcessesSection {
+    /// The settings of `role`'s process.
+    pub fn of(&self, role: shared_types::services::Role) -> ProcessSection {
+        use shared_types::services::Role;
+        match role {
+            Role::Sensor => self.sensor,
+            Role::Controller => self.controller,
+            Role::Plant => self.plant,
+            Role::Planner => self.planner,
+        }
+    }
+}
+
+/// The stack configuration file.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct StackConfig {
+    pub stack: StackSection,
+    pub scenario: ScenarioSection,
+    pub timing: TimingSection,
+    pub safety: SafetySection,
+    pub process: ProcessesSection,
+}
+
+/// Reads and checks the stack config; returns it with the name messages give it
+/// (`--config FILE`). Every value is checked here, even one a flag overrides, except
+/// those whose range depends on the parameters (checked in `settings::merge`).
+pub fn load_config(path: Option<&Path>) -> Result<(StackConfig, String)> {
+    let (text, source) = match path {
+        None => (
+            DEFAULT_CONFIG.to_string(),
+            "the built-in stack config".to_string(),
+        ),
+        Some(p) => {
+            let source = format!("--config {}", p.display());
+            // The shared reader refuses what is not a regular file (/dev/zero, a FIFO)
+            // before reading, and what is larger than the limit.
+            let text =
+                read_text(p, MAX_PARAMS_BYTES).map_err(|e| anyhow::anyhow!("{source}: {e}"))?;
+            (text, source)
+        }
+    };
+    let cfg: StackConfig = toml::from_str(&text).map_err(|e| {
+        match shared_types::params::toml_error_parts(&text, &e) {
+            (Some(line), msg) => anyhow::anyhow!("{source}: line {line}: {msg}"),
+            (None, msg) => anyhow::anyhow!("{source}: {msg}"),
+        }
+    })?;
+    if let Some(id) = &cfg.stack.id
+        && !shared_types::services::valid_stack_id(id)
+    {
+        bail!("{source}: stack.id {id:?}: must be 1-32 characters of [A-Za-z0-9_-]");
+    }
+    if let Some(o) = cfg.scenario.start_offset
+        && !o.iter().all(|v| v.is_finite())
+    {
+        bail!("{source}: scenario.start_offset {o:?}: must be three finite numbers");
+    }
+    let t = &cfg.timing;
+    // A wait past MAX_WAIT_S overflows its deadline; NaN or a negative one never ends.
+    let max_wait = shared_types::runtime::boot::MAX_WAIT_S;
+    for (key, v) in [
+        ("connect_timeout_s", t.connect_timeout_s),
+        ("brake_timeout_s", t.brake_timeout_s),
+    ] {
+        if !(v.is_finite() && v > 0.0 && v <= max_wait) {
+            bail!(
+                "{source}: timing.{key} {v:?}: out of range (expected more than 0, at most {max_wait} s)"
+            );
+        }
+    }
+    if !(t.brake_decel.is_finite() && t.brake_decel > 0.0) {
+        bail!(
+            "{source}: timing.brake_decel {:?}: must be finite and > 0 (m/s²)",
+            t.brake_decel
+        );
+    }
+    // Its upper bound, the trajectory limit, depends on dt: see merge.
+    if !(t.until_stopped_plan_s.is_finite() && t.until_stopped_plan_s > 0.0) {
+        bail!(
+            "{source}: timing.until_stopped_plan_s {:?}: out of range (expected more than 0 s)",
+            t.until_stopped_plan_s
+        );
+    }
+    if t.plant_lead_us > 500 {
+        bail!(
+            "{source}: timing.plant_lead_us {}: must be at most 500",
+            t.plant_lead_us
+        );
+    }
+    let sf = &cfg.safety;
+    if !(1..=1000).contains(&sf.watchdog_periods) || !(1..=10_000).contains(&sf.command_timeout_ms)
+    {
+        bail!("{source}: [safety] watchdog_periods must be 1-1000 and command_timeout_ms 1-10000");
+    }
+    for (name, p) in [
+        ("sensor", cfg.process.sensor),
+        ("controller", cfg.process.controller),
+        ("plant", cfg.process.plant),
+        ("planner", cfg.process.planner),
+    ] {
+        if p.rt_priority.is_some_and(|v| !(1..=99).contains(&v)) {
+            bail!("{source}: process.{name}.rt_priority must be 1-99");
+        }
+        // CPU_SET would write past the CPU set (the processes refuse it too).
+        if let Some(cpu) = p.cpu.filter(|&c| c >= rt::CPU_SETSIZE) {
+            bail!(
+                "{source}: process.{name}.cpu {cpu}: must be 0-{}",
+                rt::CPU_SETSIZE - 1
+            );
+        }
+    }
+    Ok((cfg, source))
+}

@@ -1,0 +1,256 @@
+//! The stack's child processes: started from the binaries beside `wmr` in one process
+//! group, each with its stderr in a log and its stdout read for the ready/done lines;
+//! reaped as they exit (each named with its exit code or signal, and its last log
+//! line when it failed); stopped in [`Role::STOP_ORDER`], SIGTERM then SIGKILL.
+
+use super::settings::RunSettings;
+use crate::summary::ProcessExit;
+use anyhow::{Context, Result, bail};
+use crossbeam::channel::{Receiver, unbounded};
+use shared_types::services::Role;
+use std::io::{BufRead, BufReader};
+use std::os::unix::process::{CommandExt, ExitStatusExt};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::time::{Duration, Instant};
+
+/// One child process of the stack.
+#[derive(Debug)]
+pub struct Proc {
+    /// Which process it is.
+    pub role: Role,
+    /// The child.
+    pub child: Child,
+    /// How it ended, once reaped.
+    pub status: Option<ExitStatus>,
+    /// Whether it said it is connected.
+    pub ready: bool,
+    /// Where its stderr goes.
+    pub log: PathBuf,
+}
+
+/// The processes of one stack.
+#[derive(Debug)]
+pub struct Procs {
+    list: Vec<Proc>,
+    pgid: i32,
+    lines: Receiver<(usize, String)>,
+    grace: Duration,
+}
+
+/// Checks that every process binary is beside `wmr` in `dir`.
+pub fn check_binaries(dir: &Path) -> Result<()> {
+    for role in Role::START_ORDER {
+        let name = role.binary();
+        if !dir.join(name).is_file() {
+            bail!(
+                "{name} not found beside wmr in {} (build every binary: cargo build --release --workspace)",
+                dir.display()
+            );
+        }
+    }
+    Ok(())
+}
+
+impl Procs {
+    /// Starts the four processes from `dir` in [`Role::START_ORDER`], in one process
+    /// group. If one cannot be started, those already running are stopped.
+    pub fn spawn(settings: &RunSettings, dir: &Path, params: &Path) -> Result<Self> {
+        let (tx, lines) = unbounded::<(usize, String)>();
+        let mut procs = Procs {
+            list: Vec::new(),
+            pgid: 0,
+            lines,
+            grace: Duration::from_millis(settings.cfg.timing.stop_grace_ms),
+        };
+        for (i, role) in Role::START_ORDER.into_iter().enumerate() {
+            let log_path = settings.out.join(role.log_file());
+            let log = std::fs::File::create(&log_path)
+                .with_context(|| format!("{}: cannot write the log", settings.out.display()))?;
+            let mut cmd = Command::new(dir.join(role.binary()));
+            cmd.args(settings.process_args(role, params))
+                .stdin(Stdio::null())
+                .stdout(Stdio::piped())
+                .stderr(log)
+                .process_group(procs.pgid);
+            let mut child = match cmd.spawn() {
+                Ok(c) => c,
+                Err(e) => {
+                    procs.stop_all();
+                    bail!("cannot start {role}: {e}");
+                }
+            };
+            if procs.pgid == 0 {
+                procs.pgid = child.id() as i32;
+            }
+            if let Some(stdout) = child.stdout.take() {
+                let tx = tx.clone();
+                std::thread::spawn(move || {
+                    for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+                        let _ = tx.send((i, line));
+                    }
+                });
+            }
+            procs.list.push(Proc {
+                role,
+                child,
+                status: None,
+                ready: false,
+                log: log_path,
+            });
+        }
+        Ok(procs)
+    }
+
+    /// The next line a process printed on stdout, waiting at most `timeout`.
+    pub fn next_line(&self, timeout: Duration) -> Option<(Role, String)> {
+        let (i, line) = self.lines.recv_timeout(timeout).ok()?;
+        Some((self.list[i].role, line))
+    }
+
+    /// Marks `role` as connected.
+    pub fn mark_ready(&mut self, role: Role) {
+        if let Some(p) = self.list.iter_mut().find(|p| p.role == role) {
+            p.ready = true;
+        }
+    }
+
+    /// The processes not connected yet.
+    pub fn not_ready(&self) -> Vec<Role> {
+        self.list
+            .iter()
+            .filter(|p| !p.ready)
+            .map(|p| p.role)
+            .collect()
+    }
+
+    /// Whether `role`'s process is still running (not reaped).
+    pub fn alive(&self, role: Role) -> bool {
+        self.list
+            .iter()
+            .any(|p| p.role == role && p.status.is_none())
+    }
+
+    /// Whether every process has exited with success.
+    pub fn all_succeeded(&self) -> bool {
+        self.list
+            .iter()
+            .all(|p| p.status.is_some_and(|s| s.success()))
+    }
+
+    /// Collects any exited child; returns a description of the first unexpected exit.
+    pub fn reap(&mut self) -> Option<String> {
+        let mut msg = None;
+        for p in self.list.iter_mut() {
+            if p.status.is_some() {
+                continue;
+            }
+            if let Ok(Some(st)) = p.child.try_wait() {
+                p.status = Some(st);
+                if msg.is_none() {
+                    // A process that failed says why on its last line.
+                    let why = if st.code().is_some_and(|c| c != 0) {
+                        last_line(&p.log)
+                            .map(|l| format!(": {l}"))
+                            .unwrap_or_default()
+                    } else {
+                        String::new()
+                    };
+                    msg = Some(format!(
+                        "{} (pid {}) exited early with {}{why}",
+                        p.role,
+                        p.child.id(),
+                        describe(st)
+                    ));
+                }
+            }
+        }
+        msg
+    }
+
+    /// SIGTERM each running process in [`Role::STOP_ORDER`], SIGKILL after the grace
+    /// period, then the whole process group; returns a line per process that needed
+    /// SIGKILL.
+    pub fn stop_all(&mut self) -> Vec<String> {
+        let mut notes = Vec::new();
+        for role in Role::STOP_ORDER {
+            let Some(p) = self.list.iter_mut().find(|p| p.role == role) else {
+                continue;
+            };
+            if p.status.is_some() {
+                continue;
+            }
+            // SAFETY: kill with a PID we spawned and have not reaped.
+            unsafe { libc::kill(p.child.id() as i32, libc::SIGTERM) };
+            let deadline = Instant::now() + self.grace;
+            while Instant::now() < deadline {
+                if let Ok(Some(st)) = p.child.try_wait() {
+                    p.status = Some(st);
+                    break;
+                }
+                std::thread::sleep(Duration::from_millis(5));
+            }
+            if p.status.is_none() {
+                let _ = p.child.kill();
+                p.status = p.child.wait().ok();
+                notes.push(format!(
+                    "{role} did not stop within {} ms and was killed",
+                    self.grace.as_millis()
+                ));
+            }
+        }
+        if self.pgid > 0 {
+            // SAFETY: the group was created for this stack's children.
+            unsafe { libc::killpg(self.pgid, libc::SIGKILL) };
+        }
+        notes
+    }
+
+    /// How each process ended, in start order.
+    pub fn exits(&self) -> Vec<ProcessExit> {
+        self.list
+            .iter()
+            .map(|p| ProcessExit {
+                name: p.role.binary().to_string(),
+                pid: p.child.id(),
+                exit: p.status.map(describe),
+            })
+            .collect()
+    }
+}
+
+/// The last line a process wrote to its log (its error, when it failed), shortened.
+fn last_line(log: &Path) -> Option<String> {
+    let text = std::fs::read_to_string(log).ok()?;
+    let line = text.lines().rev().find(|l| !l.trim().is_empty())?.trim();
+    let mut short: String = line.chars().take(300).collect();
+    if short.len() < line.len() {
+        short.push('…');
+    }
+    Some(short)
+}
+
+/// `exit code N` or `signal N (NAME)`.
+pub fn describe(status: ExitStatus) -> String {
+    match (status.code(), status.signal()) {
+        (Some(c), _) => format!("exit code {c}"),
+        (None, Some(s)) => format!("signal {s} ({})", signal_name(s)),
+        _ => "unknown".into(),
+    }
+}
+
+fn signal_name(sig: i32) -> &'static str {
+    match sig {
+        libc::SIGKILL => "SIGKILL",
+        libc::SIGTERM => "SIGTERM",
+        libc::SIGINT => "SIGINT",
+        libc::SIGSEGV => "SIGSEGV",
+        libc::SIGABRT => "SIGABRT",
+        libc::SIGBUS => "SIGBUS",
+        libc::SIGFPE => "SIGFPE",
+        libc::SIGILL => "SIGILL",
+        libc::SIGHUP => "SIGHUP",
+        libc::SIGPIPE => "SIGPIPE",
+        _ => "other",
+    }
+}

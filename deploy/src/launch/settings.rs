@@ -1,0 +1,259 @@
+//! One `wmr run`'s settings: the flags over the stack config over the defaults, merged
+//! and checked before any process starts, and the command line each process gets.
+
+use super::config::{ProcessSection, StackConfig, load_config};
+use crate::cli::scenario::LAYOUT_PREFIX;
+use crate::cli::{self, CommonArgs, DisturbanceArg, LawArg, ModeArg, OnOff, RunArgs, StyleArg};
+use crate::sim::Scenario;
+use anyhow::{Result, bail};
+use shared_types::messages::TRAJECTORY_MAX_SAMPLES;
+use shared_types::services::Role;
+use std::path::{Path, PathBuf};
+
+/// The merged, validated settings of one `wmr run`.
+pub struct RunSettings {
+    /// Whether every topic is recorded to `run.mcap`.
+    pub record: bool,
+    /// The stack id.
+    pub stack: String,
+    /// How the run is clocked.
+    pub mode: ModeArg,
+    /// The output directory.
+    pub out: PathBuf,
+    /// Whether it runs until SIGINT/SIGTERM.
+    pub until_stopped: bool,
+    /// The validated scenario.
+    pub scenario: Scenario,
+    /// The scenario's settings as flags (the trajectory and style as named).
+    pub common: CommonArgs,
+    /// The stack config.
+    pub cfg: StackConfig,
+}
+
+/// Merges the flags, the stack config and the defaults, and checks the result.
+pub fn merge(args: &RunArgs) -> Result<RunSettings> {
+    let (cfg, source) = load_config(args.config.as_deref())?;
+    let sc = &cfg.scenario;
+    // A setting from the config is named by its key there, one from a flag by the flag.
+    let key = |key: &str| format!("{source}: {key}");
+    let stack = match &args.stack {
+        Some(id) if !shared_types::services::valid_stack_id(id) => bail!(
+            "--stack {}: must be 1-32 characters of [A-Za-z0-9_-]",
+            id.escape_debug()
+        ),
+        Some(id) => id.clone(),
+        None => cfg.stack.id.clone().unwrap_or_else(|| "main".into()),
+    };
+    let mode = args.mode.or(cfg.stack.mode).unwrap_or(ModeArg::Realtime);
+    let until_stopped =
+        args.until_stopped || (args.duration.is_none() && sc.until_stopped.unwrap_or(false));
+    if until_stopped && mode == ModeArg::Lockstep {
+        let name = if args.until_stopped {
+            "--until-stopped".to_string()
+        } else {
+            key("scenario.until_stopped")
+        };
+        bail!("{name}: only in realtime mode (a lockstep run has a fixed length)");
+    }
+    let out = args
+        .out
+        .clone()
+        .or(cfg.stack.out.clone())
+        .unwrap_or_else(|| PathBuf::from("runs/latest"));
+    // Input files named in a config resolve against the config's directory (the
+    // built-in config's is deploy/), so the defaults work from any directory.
+    let cfg_dir = match &args.config {
+        Some(p) => p.parent().map(Path::to_path_buf).unwrap_or_default(),
+        None => PathBuf::from(env!("CARGO_MANIFEST_DIR")),
+    };
+    let from_config = |name: &str| -> String {
+        match name {
+            "figure8" | "circle" => name.to_string(),
+            _ => match name.strip_prefix(LAYOUT_PREFIX) {
+                Some(file) => format!("{}{}", LAYOUT_PREFIX, cfg_dir.join(file).display()),
+                None => cfg_dir.join(name).display().to_string(),
+            },
+        }
+    };
+    let common = CommonArgs {
+        trajectory: args
+            .trajectory
+            .clone()
+            .or(sc.trajectory.as_deref().map(from_config))
+            .unwrap_or_else(|| "figure8".into()),
+        style: args.style.or(sc.style).unwrap_or(StyleArg::Smooth),
+        duration: args.duration.or(sc.duration),
+        start_offset: args.start_offset.or(sc.start_offset),
+        alpha: args.alpha.or(sc.alpha),
+        params: args
+            .params
+            .clone()
+            .or(sc.params.as_ref().map(|p| cfg_dir.join(p))),
+        out: out.clone(),
+    };
+    let law = args.controller.or(sc.controller).unwrap_or(LawArg::RmacPid);
+    let afc = args.afc.or(sc.afc).unwrap_or(OnOff::On) == OnOff::On;
+    let dist = args
+        .disturbance
+        .or(sc.disturbance)
+        .unwrap_or(DisturbanceArg::Both);
+    let defaults = cli::Sources::default();
+    let pick = |from_flag: bool, in_config: bool, flag: String, name: &str| {
+        if !from_flag && in_config {
+            key(name)
+        } else {
+            flag
+        }
+    };
+    let sources = cli::Sources {
+        trajectory: pick(
+            args.trajectory.is_some(),
+            sc.trajectory.is_some(),
+            defaults.trajectory,
+            "scenario.trajectory",
+        ),
+        duration: pick(
+            args.duration.is_some(),
+            sc.duration.is_some(),
+            defaults.duration,
+            "scenario.duration",
+        ),
+        alpha: pick(
+            args.alpha.is_some(),
+            sc.alpha.is_some(),
+            defaults.alpha,
+            "scenario.alpha",
+        ),
+        params: pick(
+            args.params.is_some(),
+            sc.params.is_some(),
+            defaults.params,
+            "scenario.params",
+        ),
+    };
+    let mut scenario = cli::scenario_from(&common, law.into(), afc, dist.into(), &sources)?;
+    // The planner publishes the whole plan as one trajectory (planner-proc refuses a
+    // longer one, but only once the stack has started).
+    let dt = scenario.params.loop_.dt;
+    let max = TRAJECTORY_MAX_SAMPLES as f64 * dt;
+    let limit =
+        format!("a trajectory holds {TRAJECTORY_MAX_SAMPLES} samples, {max} s at dt = {dt} s");
+    if until_stopped {
+        let v = cfg.timing.until_stopped_plan_s;
+        if v >= max {
+            bail!(
+                "{} {v:?}: out of range (expected below {max} s: {limit})",
+                key("timing.until_stopped_plan_s")
+            );
+        }
+        scenario.duration = v;
+    } else if scenario.duration >= max {
+        bail!(
+            "{} {}: out of range for a stack (expected below {max} s: {limit})",
+            sources.duration,
+            scenario.duration
+        );
+    }
+    let record = match args.record {
+        Some(v) => v == OnOff::On,
+        None => cfg.stack.record.unwrap_or(true),
+    };
+    Ok(RunSettings {
+        record,
+        stack,
+        mode,
+        out,
+        until_stopped,
+        scenario,
+        common,
+        cfg,
+    })
+}
+
+fn common_args(p: &RunSettings, rt: ProcessSection, params: &Path) -> Vec<String> {
+    let mut a = vec![
+        "--stack".to_string(),
+        p.stack.clone(),
+        "--params".into(),
+        params.display().to_string(),
+        "--out".into(),
+        p.out.display().to_string(),
+        "--parent-pid".into(),
+        std::process::id().to_string(),
+        "--connect-timeout".into(),
+        format!("{}", p.cfg.timing.connect_timeout_s + 5.0),
+    ];
+    if p.mode == ModeArg::Lockstep && p.cfg.timing.lockstep_spin_us > 0 {
+        a.extend([
+            "--spin-us".into(),
+            p.cfg.timing.lockstep_spin_us.min(1000).to_string(),
+        ]);
+    }
+    if let Some(prio) = rt.rt_priority {
+        a.extend(["--rt-priority".into(), prio.to_string()]);
+    }
+    if let Some(cpu) = rt.cpu {
+        a.extend(["--cpu".into(), cpu.to_string()]);
+    }
+    if rt.mlockall {
+        a.push("--mlockall".into());
+    }
+    a
+}
+
+fn offset_arg(o: [f64; 3]) -> String {
+    format!("{},{},{}", o[0], o[1], o[2])
+}
+
+impl RunSettings {
+    /// The command line of `role`'s process: what every process takes (stack, params,
+    /// out, parent, timeouts, real-time settings), then its own.
+    pub fn process_args(&self, role: Role, params: &Path) -> Vec<String> {
+        let s = &self.scenario;
+        let timing = &self.cfg.timing;
+        let mut a = common_args(self, self.cfg.process.of(role), params);
+        let own: Vec<String> = match role {
+            Role::Planner => vec![
+                "--trajectory".into(),
+                self.common.trajectory.clone(),
+                "--style".into(),
+                planner_proc::Style::from(self.common.style).name().into(),
+                "--duration".into(),
+                format!("{}", s.duration),
+            ],
+            Role::Plant => vec![
+                "--disturbance".into(),
+                s.disturbance.name().into(),
+                "--start-offset".into(),
+                offset_arg(s.start_offset),
+                "--lead-us".into(),
+                timing.plant_lead_us.to_string(),
+                "--command-timeout-ms".into(),
+                self.cfg.safety.command_timeout_ms.to_string(),
+                "--brake-decel".into(),
+                format!("{}", timing.brake_decel),
+            ],
+            Role::Sensor => vec!["--start-offset".into(), offset_arg(s.start_offset)],
+            Role::Controller => vec![
+                "--controller".into(),
+                s.law.name().into(),
+                "--afc".into(),
+                if s.afc { "on" } else { "off" }.into(),
+                "--brake-decel".into(),
+                format!("{}", timing.brake_decel),
+                "--watchdog-periods".into(),
+                self.cfg.safety.watchdog_periods.to_string(),
+            ],
+        };
+        a.extend(own);
+        a
+    }
+
+    /// `realtime` or `lockstep`.
+    pub fn mode_name(&self) -> &'static str {
+        match self.mode {
+            ModeArg::Realtime => "realtime",
+            ModeArg::Lockstep => "lockstep",
+        }
+    }
+}

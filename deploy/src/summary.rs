@@ -1,0 +1,276 @@
+//! `summary.json`: what a run leaves for people and scripts. One struct per kind of run,
+//! written by the command that ran it and read back by `wmr report` (and the tests):
+//! [`SimSummary`] for `wmr sim` (and each cell of `wmr table`), [`RunSummary`] for a
+//! stack run by `wmr run`. A figure has the same name here as in the process reports
+//! it comes from (`shared_types::reports`).
+
+use crate::record::RecordStats;
+use serde::{Deserialize, Serialize};
+use shared_types::metrics::TrackingMetrics;
+use shared_types::params::Params;
+use shared_types::reports::{FinalState, LatencySummary, StopEvent, Transition};
+use std::collections::BTreeMap;
+
+/// The file name.
+pub const SUMMARY_FILE: &str = "summary.json";
+
+/// `summary.json` of `wmr sim`, and one run of `wmr table`'s `table.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SimSummary {
+    /// The tracking law.
+    pub controller: String,
+    /// Whether AFC was on.
+    pub afc: bool,
+    /// The disturbance preset, with `+custom(N)` for N extra `[[disturbance]]` terms.
+    pub disturbance: String,
+    /// The reference as named on the command line.
+    pub trajectory: String,
+    /// Controller period (s).
+    pub dt: f64,
+    /// Cycles run.
+    pub cycles: u64,
+    /// Run length (s).
+    pub duration: f64,
+    /// α = IN / M̄.
+    pub alpha: f64,
+    /// Start pose offset (m, m, rad).
+    pub start_offset: [f64; 3],
+    /// Tracking metrics over every cycle.
+    pub tracking: TrackingMetrics,
+    /// How `pct_dev` is defined.
+    pub pct_dev_definition: String,
+    /// Cycles in which a torque hit τ_max.
+    pub saturated_cycles: u64,
+    /// Largest |τ_cmd| (N m).
+    pub max_abs_torque: f64,
+    /// Digest of every command, bit for bit (hex).
+    pub command_digest: String,
+    /// Every parameter.
+    pub params: Params,
+}
+
+/// The latency histograms of a stack run (ns).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct RunLatency {
+    /// The controller's wake-up to wake-up.
+    pub period: Option<LatencySummary>,
+    /// The controller's wake-up to command published.
+    pub compute: Option<LatencySummary>,
+    /// Sample stamp to the controller's wake-up.
+    pub sensor_to_controller: Option<LatencySummary>,
+    /// Sample stamp to the command's arrival at the plant.
+    pub e2e: Option<LatencySummary>,
+    /// The sensor's tick deadline to sample stamp.
+    pub sensor_tick_lag: Option<LatencySummary>,
+}
+
+impl RunLatency {
+    /// The histograms in the order tables print them, with their names.
+    pub fn rows(&self) -> [(&'static str, Option<LatencySummary>); 5] {
+        [
+            ("period", self.period),
+            ("compute", self.compute),
+            ("sensor_to_controller", self.sensor_to_controller),
+            ("e2e", self.e2e),
+            ("sensor_tick_lag", self.sensor_tick_lag),
+        ]
+    }
+}
+
+/// Sequence accounting across the processes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct Samples {
+    /// Samples the sensor published.
+    pub published: Option<u64>,
+    /// Ticks the sensor skipped (it woke more than a period late).
+    pub skipped_ticks: Option<u64>,
+    /// Ticks elapsed.
+    pub ticks: Option<u64>,
+    /// Ticks with no new driver report (the sample repeats the last one).
+    pub stale_driver_reports: Option<u64>,
+    /// Samples the controller never read.
+    pub missed_by_controller: Option<u64>,
+    /// Samples the controller read late (superseded in the same wake-up).
+    pub late_at_controller: Option<u64>,
+    /// Commands the plant received.
+    pub commands_at_plant: Option<u64>,
+    /// Ticks the plant stepped through late.
+    pub plant_late_ticks: Option<u64>,
+    /// Commands the controller sent after the next sample was due.
+    pub controller_late_commands: Option<u64>,
+}
+
+/// How the robot came to rest when the run ended (realtime runs).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct BrakeOutcome {
+    /// Whether the robot was seen at rest for the confirmation time.
+    pub at_rest: bool,
+    /// From the brake order to rest, or to giving up (s).
+    pub brake_time_s: f64,
+    /// The last `[v, ω]` seen (m/s, rad/s).
+    pub body_velocity: Option<[f64; 2]>,
+    /// When the failure that ended the run happened (scenario s), if one did.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub failure_t: Option<f64>,
+}
+
+/// What the stack's safety mechanisms did.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct SafetySummary {
+    /// The controller's first stop that was not a resumed timeout.
+    pub controller_stop: Option<StopEvent>,
+    /// Cycles the controller spent in safe stop or e-stop.
+    pub controller_safe_stop_cycles: Option<u64>,
+    /// Samples the controller refused.
+    pub samples_rejected: Option<u64>,
+    /// The plant's command watch at the end (`tracking`, `braking`, `holding`).
+    pub plant_state: Option<String>,
+    /// Its transitions.
+    pub plant_transitions: Option<Vec<Transition>>,
+    /// Command timeouts it saw.
+    pub plant_command_timeouts: Option<u64>,
+}
+
+/// How one process of the stack ended.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ProcessExit {
+    /// Its binary's name.
+    pub name: String,
+    /// Its PID.
+    pub pid: u32,
+    /// `exit code N` or `signal N (NAME)`; `None` if it was still running.
+    pub exit: Option<String>,
+}
+
+/// One recorded channel's accounting (see `record::TopicStats`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct TopicRecord {
+    /// Messages written.
+    pub recorded: u64,
+    /// Sequence numbers never seen.
+    pub gaps: u64,
+    /// Messages whose `seq` did not increase.
+    pub out_of_order: u64,
+}
+
+/// What the stack recorder's threads cost.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct RecorderCost {
+    /// CPU time (ms).
+    pub cpu_ms: f64,
+    /// Context switches.
+    pub context_switches: u64,
+}
+
+/// The recording of a stack run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum Recording {
+    /// It was written.
+    Written {
+        /// The file.
+        path: String,
+        /// Its size (bytes).
+        bytes: u64,
+        /// Per channel.
+        topics: BTreeMap<String, TopicRecord>,
+        /// The recorder's cost, where measured.
+        #[serde(skip_serializing_if = "Option::is_none")]
+        recorder: Option<RecorderCost>,
+    },
+    /// It failed.
+    Failed {
+        /// Why.
+        error: String,
+    },
+}
+
+impl From<&RecordStats> for Recording {
+    fn from(s: &RecordStats) -> Self {
+        Recording::Written {
+            path: s.path.display().to_string(),
+            bytes: s.bytes,
+            topics: s
+                .topics
+                .iter()
+                .map(|(k, t)| {
+                    (
+                        k.clone(),
+                        TopicRecord {
+                            recorded: t.recorded,
+                            gaps: t.gaps,
+                            out_of_order: t.out_of_order,
+                        },
+                    )
+                })
+                .collect(),
+            recorder: s.recorder.map(|u| RecorderCost {
+                cpu_ms: u.cpu_ns as f64 / 1e6,
+                context_switches: u.context_switches,
+            }),
+        }
+    }
+}
+
+/// `summary.json` of `wmr run`: the scenario, the processes' figures merged, and how
+/// the run ended. A figure a process did not report (it died first) is `null`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunSummary {
+    /// The tracking law.
+    pub controller: String,
+    /// Whether AFC was on.
+    pub afc: bool,
+    /// The disturbance preset.
+    pub disturbance: String,
+    /// The reference as named.
+    pub trajectory: String,
+    /// `realtime` or `lockstep`.
+    pub mode: String,
+    /// The stack id.
+    pub stack: String,
+    /// Controller period (s).
+    pub dt: f64,
+    /// Cycles the plant tracked.
+    pub cycles: Option<u64>,
+    /// Run length (s); `None` for a run until stopped.
+    pub duration: Option<f64>,
+    /// Wall time from the epoch to the end of braking (s).
+    pub wall_time_s: f64,
+    /// Tracking metrics of the true pose (the plant's).
+    pub tracking: Option<TrackingMetrics>,
+    /// How `pct_dev` is defined.
+    pub pct_dev_definition: String,
+    /// Latency histograms.
+    pub latency_ns: RunLatency,
+    /// Ticks whose command came after the plant published the next state.
+    pub deadline_misses: Option<u64>,
+    /// Sequence accounting.
+    pub samples: Samples,
+    /// Digest of every command the plant applied while tracking (hex).
+    pub command_digest: Option<String>,
+    /// The brake to rest at the end (realtime); `None` when no brake was ordered.
+    pub brake: Option<BrakeOutcome>,
+    /// What the safety mechanisms did.
+    pub safety: SafetySummary,
+    /// The plant's state at the end.
+    #[serde(rename = "final")]
+    pub final_state: Option<FinalState>,
+    /// How each process ended.
+    pub processes: Vec<ProcessExit>,
+    /// What ended the run early, if anything did.
+    pub failure: Option<String>,
+    /// Every parameter.
+    pub params: Params,
+    /// The recording, when one was made.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub recording: Option<Recording>,
+}
+
+/// `table.json` of `wmr table`: every run's summary.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TableSummary {
+    /// How `pct_dev` is defined.
+    pub pct_dev_definition: String,
+    /// One per cell, in the table's order.
+    pub runs: Vec<SimSummary>,
+}
