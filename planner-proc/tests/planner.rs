@@ -1,0 +1,6 @@
+//! planner-proc's integration tests, one binary: the shipped factory layout, ROS
+//! map_server maps, and properties of planned trajectories.
+
+mod factory;
+mod mapserver;
+mod properties;
