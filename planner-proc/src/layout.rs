@@ -58,7 +58,6 @@
 
 use serde::Deserialize;
 use shared_types::params::escape_controls;
-use std::fmt;
 
 /// A pose `(x, y, φ)` of P0 in the floor frame (m, m, rad).
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
@@ -232,9 +231,10 @@ struct RawLayout {
 }
 
 /// A layout that does not parse or breaks a rule of the format.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum LayoutError {
     /// TOML syntax, unknown key, missing key or wrong type; `line` is 1-based when known.
+    #[error("layout{}: {message}", line.map(|l| format!(" line {l}")).unwrap_or_default())]
     Syntax {
         /// Line of the problem, if toml reports one.
         line: Option<usize>,
@@ -242,6 +242,7 @@ pub enum LayoutError {
         message: String,
     },
     /// A value breaks a rule; `what` names the key, e.g. `obstacle[2].width`.
+    #[error("layout: {what}: {problem}")]
     Invalid {
         /// The key or item at fault.
         what: String,
@@ -249,24 +250,6 @@ pub enum LayoutError {
         problem: String,
     },
 }
-
-impl fmt::Display for LayoutError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            LayoutError::Syntax {
-                line: Some(line),
-                message,
-            } => write!(f, "layout line {line}: {message}"),
-            LayoutError::Syntax {
-                line: None,
-                message,
-            } => write!(f, "layout: {message}"),
-            LayoutError::Invalid { what, problem } => write!(f, "layout: {what}: {problem}"),
-        }
-    }
-}
-
-impl std::error::Error for LayoutError {}
 
 fn invalid(what: impl Into<String>, problem: impl Into<String>) -> LayoutError {
     LayoutError::Invalid {

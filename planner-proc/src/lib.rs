@@ -23,7 +23,7 @@ pub use layout::{Layout, LayoutError};
 pub use mapserver::{MapError, MapJob, MapRoute};
 pub use plan::{Plan, PlanError, plan};
 pub use replan::{Replan, ReplanError, replan, replan_from_rest};
-pub use smooth::Style;
+pub use smooth::{ParseStyleError, Style};
 pub use validate::{Report, Violation, validate};
 
 use shared_types::params::WmrParams;

@@ -5,7 +5,7 @@
 //! reports each answer (or why a goal was refused) on the planner-status topic.
 
 use planner_proc::layout::{Layout, Pose, Route};
-use planner_proc::{Style, replan, replan_from_rest};
+use planner_proc::{ParseStyleError, Style, replan, replan_from_rest};
 use serde_json::{Value, json};
 use shared_types::ipc::{Receiver, Sender, TrajectoryPublisher};
 use shared_types::messages::*;
@@ -47,7 +47,7 @@ pub struct Cli {
     handover_lead: f64,
 }
 
-fn parse_style(s: &str) -> Result<Style, String> {
+fn parse_style(s: &str) -> Result<Style, ParseStyleError> {
     s.parse()
 }
 

@@ -7,47 +7,26 @@ use crate::search::{SearchError, find_leg};
 use crate::smooth::{Piece, Style, leg_pieces};
 use crate::timing::{Limits, SampleError, sample_pieces};
 use shared_types::{RefSample, WmrParams};
-use std::fmt;
 
 /// Largest sampling period accepted (s).
 pub const MAX_PLAN_DT: f64 = 0.1;
 
 /// Why a layout could not be planned.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum PlanError {
     /// Start or target blocked, or no path.
-    Search(SearchError),
+    #[error(transparent)]
+    Search(#[from] SearchError),
     /// The sampling period is not in (0, [`MAX_PLAN_DT`]].
+    #[error("sampling period {0} s is out of range (expected (0, {MAX_PLAN_DT}] s)")]
     BadDt(f64),
     /// A robot dimension the planner needs is not positive and finite.
+    #[error("robot.{0} must be positive and finite to plan")]
     BadRobot(&'static str),
     /// The motion lasts longer than a trajectory may (limits so low that the robot
     /// crawls); see [`SampleError::TooLong`].
+    #[error(transparent)]
     TooLong(SampleError),
-}
-
-impl fmt::Display for PlanError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            PlanError::Search(e) => write!(f, "{e}"),
-            PlanError::BadDt(dt) => write!(
-                f,
-                "sampling period {dt} s is out of range (expected (0, {MAX_PLAN_DT}] s)"
-            ),
-            PlanError::BadRobot(key) => {
-                write!(f, "robot.{key} must be positive and finite to plan")
-            }
-            PlanError::TooLong(e) => write!(f, "{e}"),
-        }
-    }
-}
-
-impl std::error::Error for PlanError {}
-
-impl From<SearchError> for PlanError {
-    fn from(e: SearchError) -> Self {
-        PlanError::Search(e)
-    }
 }
 
 /// A planned trajectory and what a plot of it needs.

@@ -13,12 +13,12 @@
 use crate::geom::Point;
 use crate::grid::Grid;
 use crate::layout::{Layout, Pose, Route};
+use crate::plan::PlanError;
 use crate::search::{SearchError, find_leg};
 use crate::smooth::{Piece, Style, leg_pieces};
 use crate::timing::{Limits, SampleError, sample_pieces_from};
-use crate::validate::validate;
+use crate::validate::{Violation, validate};
 use shared_types::{RefSample, WmrParams};
-use std::fmt;
 
 /// Hand-over candidates are this many samples apart.
 const CANDIDATE_STEP: usize = 10;
@@ -26,36 +26,36 @@ const CANDIDATE_STEP: usize = 10;
 const RUN_ON: [f64; 3] = [1.05, 2.0, 4.0];
 
 /// Why a goal could not be planned; the current plan stays.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ReplanError {
-    /// The current plan is empty or not sampled every `dt`.
-    BadCurrent(String),
+    /// The current plan has no samples.
+    #[error("the current plan cannot be joined: it has no samples")]
+    EmptyCurrent,
+    /// The current plan is not sampled every `dt` from 0.
+    #[error("the current plan cannot be joined: it is not sampled every {dt} s from 0")]
+    UnevenCurrent {
+        /// The sampling period asked for (s).
+        dt: f64,
+    },
     /// The goal (or a station of the list) cannot be reached.
-    Search(SearchError),
+    #[error(transparent)]
+    Search(#[from] SearchError),
     /// No sample of the current plan from the earliest hand-over time on allows one.
+    #[error("no point of the current trajectory after t = {earliest:.3} s to hand over from")]
     NoHandover {
         /// The earliest hand-over time asked for (s).
         earliest: f64,
     },
+    /// The new motion could not be planned from rest (other than by the search).
+    #[error("the new trajectory fails its check: {0}")]
+    Plan(#[source] PlanError),
+    /// The new motion would last longer than a trajectory holds.
+    #[error("the new trajectory fails its check: {0}")]
+    TooLong(#[source] SampleError),
     /// The new trajectory failed its check.
-    Invalid(String),
+    #[error("the new trajectory fails its check: {0}")]
+    Check(#[from] Violation),
 }
-
-impl fmt::Display for ReplanError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            ReplanError::BadCurrent(why) => write!(f, "the current plan cannot be joined: {why}"),
-            ReplanError::Search(e) => write!(f, "{e}"),
-            ReplanError::NoHandover { earliest } => write!(
-                f,
-                "no point of the current trajectory after t = {earliest:.3} s to hand over from"
-            ),
-            ReplanError::Invalid(why) => write!(f, "the new trajectory fails its check: {why}"),
-        }
-    }
-}
-
-impl std::error::Error for ReplanError {}
 
 /// A plan taking over from the current one.
 #[derive(Debug, Clone)]
@@ -87,8 +87,8 @@ pub fn replan_from_rest(
     from_here.start = start;
     from_here.route = route.clone();
     let planned = crate::plan::plan(&from_here, robot, style, dt).map_err(|e| match e {
-        crate::plan::PlanError::Search(s) => ReplanError::Search(s),
-        other => ReplanError::Invalid(other.to_string()),
+        PlanError::Search(s) => ReplanError::Search(s),
+        other => ReplanError::Plan(other),
     })?;
     let i = ((join_t.max(0.0) / dt) - 1e-9).ceil() as usize;
     let first = planned.samples[0];
@@ -103,7 +103,7 @@ pub fn replan_from_rest(
         t: join_t + m.t,
         ..*m
     }));
-    validate(&samples, &from_here, robot).map_err(|e| ReplanError::Invalid(e.to_string()))?;
+    validate(&samples, &from_here, robot)?;
     Ok(Replan {
         end_t: samples[samples.len() - 1].t,
         samples,
@@ -132,14 +132,10 @@ pub fn replan(
     earliest: f64,
     route: &Route,
 ) -> Result<Replan, ReplanError> {
-    let last = current
-        .last()
-        .ok_or_else(|| ReplanError::BadCurrent("it has no samples".into()))?;
+    let last = current.last().ok_or(ReplanError::EmptyCurrent)?;
     let expected_last = (current.len() - 1) as f64 * dt;
     if current[0].t != 0.0 || (last.t - expected_last).abs() > 1e-6 * dt.max(1.0) {
-        return Err(ReplanError::BadCurrent(format!(
-            "it is not sampled every {dt} s from 0"
-        )));
+        return Err(ReplanError::UnevenCurrent { dt });
     }
     let mut target_layout = layout.clone();
     target_layout.route = route.clone();
@@ -196,8 +192,7 @@ pub fn replan(
                         ..*m
                     }));
                     let end_t = samples[samples.len() - 1].t;
-                    validate(&samples, &target_layout, robot)
-                        .map_err(|e| ReplanError::Invalid(e.to_string()))?;
+                    validate(&samples, &target_layout, robot)?;
                     return Ok(Replan {
                         samples,
                         join_t,
@@ -270,9 +265,7 @@ fn motion_from(
     let (samples, _) =
         sample_pieces_from(&pieces, p0, phi, v, lim, d, dt).map_err(|e| match e {
             SampleError::EntrySpeed(_) => None,
-            too_long @ SampleError::TooLong { .. } => {
-                Some(ReplanError::Invalid(too_long.to_string()))
-            }
+            too_long @ SampleError::TooLong { .. } => Some(ReplanError::TooLong(too_long)),
         })?;
     Ok((samples, length))
 }
@@ -407,7 +400,14 @@ mod tests {
         });
         assert!(replan(&layout, &robot, Style::Smooth, 0.001, &current, 1.0, &off).is_err());
         let e = replan(&layout, &robot, Style::Smooth, 0.001, &[], 1.0, &off).unwrap_err();
-        assert!(matches!(e, ReplanError::BadCurrent(_)), "{e}");
+        assert_eq!(e, ReplanError::EmptyCurrent);
+        // A plan sampled at another period cannot be joined either.
+        let e = replan(&layout, &robot, Style::Smooth, 0.002, &current, 1.0, &off).unwrap_err();
+        assert_eq!(e, ReplanError::UnevenCurrent { dt: 0.002 });
+        assert_eq!(
+            e.to_string(),
+            "the current plan cannot be joined: it is not sampled every 0.002 s from 0"
+        );
     }
 
     #[test]

@@ -4,17 +4,26 @@
 use crate::geom::Point;
 use crate::grid::{COMFORT_SLACK, Grid};
 use pathfinding::prelude::astar;
-use std::fmt;
 
 /// Why no path was found.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum SearchError {
     /// The start point is in an inflated obstacle (or off the floor).
+    #[error(
+        "start ({:.3}, {:.3}) is too close to an obstacle or wall for the robot",
+        at[0],
+        at[1]
+    )]
     StartBlocked {
         /// The start point.
         at: Point,
     },
     /// A goal point is in an inflated obstacle (or off the floor); `name` says which.
+    #[error(
+        "{name} ({:.3}, {:.3}) is too close to an obstacle or wall for the robot",
+        at[0],
+        at[1]
+    )]
     GoalBlocked {
         /// Which target (e.g. `goal`, `station 'press'`).
         name: String,
@@ -22,6 +31,7 @@ pub enum SearchError {
         at: Point,
     },
     /// The free space does not connect the two points.
+    #[error("no collision-free path from ({:.3}, {:.3}) to {to}", from[0], from[1])]
     NoPath {
         /// Where the leg starts.
         from: Point,
@@ -29,30 +39,6 @@ pub enum SearchError {
         to: String,
     },
 }
-
-impl fmt::Display for SearchError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            SearchError::StartBlocked { at } => write!(
-                f,
-                "start ({:.3}, {:.3}) is too close to an obstacle or wall for the robot",
-                at[0], at[1]
-            ),
-            SearchError::GoalBlocked { name, at } => write!(
-                f,
-                "{name} ({:.3}, {:.3}) is too close to an obstacle or wall for the robot",
-                at[0], at[1]
-            ),
-            SearchError::NoPath { from, to } => write!(
-                f,
-                "no collision-free path from ({:.3}, {:.3}) to {to}",
-                from[0], from[1]
-            ),
-        }
-    }
-}
-
-impl std::error::Error for SearchError {}
 
 const ORTHO: u64 = 1000;
 const DIAG: u64 = 1414;

@@ -19,6 +19,7 @@
 
 use crate::geom::Point;
 use crate::grid::Grid;
+use shared_types::params::escape_controls;
 use shared_types::wrap_angle;
 
 /// Corners turning more than this (rad) are always taken by stopping and turning in place.
@@ -54,16 +55,32 @@ impl Style {
     }
 }
 
-impl std::str::FromStr for Style {
-    type Err = String;
+/// A style name that is none of [`Style::ALL`].
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "unknown style '{}' (expected {})",
+    escape_controls(name),
+    style_names()
+)]
+pub struct ParseStyleError {
+    /// The name given.
+    pub name: String,
+}
 
-    fn from_str(s: &str) -> Result<Self, String> {
+fn style_names() -> String {
+    let names: Vec<&str> = Style::ALL.iter().map(|st| st.name()).collect();
+    names.join(", ")
+}
+
+impl std::str::FromStr for Style {
+    type Err = ParseStyleError;
+
+    fn from_str(s: &str) -> Result<Self, ParseStyleError> {
         Style::ALL
             .into_iter()
             .find(|st| st.name() == s)
-            .ok_or_else(|| {
-                let names: Vec<&str> = Style::ALL.iter().map(|st| st.name()).collect();
-                format!("unknown style '{s}' (expected {})", names.join(", "))
+            .ok_or_else(|| ParseStyleError {
+                name: s.to_string(),
             })
     }
 }

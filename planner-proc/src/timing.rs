@@ -26,7 +26,6 @@ use crate::layout::PlannerLimits;
 use crate::smooth::{Curve, Piece};
 use shared_types::messages::TRAJECTORY_MAX_SAMPLES;
 use shared_types::{RefSample, WmrParams};
-use std::fmt;
 
 /// Target spacing of the speed-profile nodes along a drive (m).
 pub const PROFILE_DS: f64 = 0.01;
@@ -259,14 +258,21 @@ fn pc_sample(t: f64, s: &State, d: f64) -> RefSample {
 }
 
 /// Why a path could not be sampled.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
 pub enum SampleError {
     /// The first drive is too short or too curved to take the robot at its speed: the
     /// highest entry speed it allows (m/s).
+    #[error("the first drive cannot be entered faster than {0:.3} m/s")]
     EntrySpeed(f64),
     /// The motion would take `duration` s (infinite or NaN for limits that cannot move
     /// the robot), more than the `max` s of a trajectory: [`TRAJECTORY_MAX_SAMPLES`]
     /// samples at dt.
+    #[error(
+        "the motion would take {} s, longer than a trajectory holds \
+         ({TRAJECTORY_MAX_SAMPLES} samples, {max:.1} s at this dt); check the \
+         speed limits and the wheel radius",
+        short_duration(*duration)
+    )]
     TooLong {
         /// Duration of the motion (s).
         duration: f64,
@@ -275,32 +281,14 @@ pub enum SampleError {
     },
 }
 
-impl fmt::Display for SampleError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            SampleError::EntrySpeed(v) => write!(
-                f,
-                "the first drive cannot be entered faster than {v:.3} m/s"
-            ),
-            SampleError::TooLong { duration, max } => {
-                // A crawling limit gives some 1e300 s: printed in full that is 300 digits.
-                let d = if duration.abs() < 1e7 {
-                    format!("{duration:.1}")
-                } else {
-                    format!("{duration:.3e}")
-                };
-                write!(
-                    f,
-                    "the motion would take {d} s, longer than a trajectory holds \
-                     ({TRAJECTORY_MAX_SAMPLES} samples, {max:.1} s at this dt); check the \
-                     speed limits and the wheel radius"
-                )
-            }
-        }
+/// A crawling limit gives some 1e300 s: printed in full that is 300 digits.
+fn short_duration(d: f64) -> String {
+    if d.abs() < 1e7 {
+        format!("{d:.1}")
+    } else {
+        format!("{d:.3e}")
     }
 }
-
-impl std::error::Error for SampleError {}
 
 /// Samples the path `pieces`, starting at `start` (P0 position) with heading
 /// `phi_start`, every `dt` seconds from 0 until the robot is at rest at the end

@@ -24,10 +24,10 @@
 use crate::geom::{Point, polygon_polygon_dist};
 use crate::layout::Layout;
 use shared_types::{RefSample, WmrParams};
-use std::fmt;
 
 /// The first rule a sampled trajectory breaks.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("sample {index} (t = {t:.3} s): {what}")]
 pub struct Violation {
     /// Index of the offending sample.
     pub index: usize,
@@ -36,18 +36,6 @@ pub struct Violation {
     /// What is wrong.
     pub what: String,
 }
-
-impl fmt::Display for Violation {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(
-            f,
-            "sample {} (t = {:.3} s): {}",
-            self.index, self.t, self.what
-        )
-    }
-}
-
-impl std::error::Error for Violation {}
 
 /// Figures of a trajectory that passed.
 #[derive(Debug, Clone, Copy, PartialEq)]
