@@ -5,6 +5,13 @@
 //! (speed profile and sampling of Pc), checked independently by [`validate`](mod@validate);
 //! [`plan()`](fn@plan) runs the chain. [`mapserver`] turns a ROS map_server map
 //! (YAML + PGM/PNG) into a [`Layout`].
+//!
+//! Errors are typed: [`LayoutError`], [`MapError`] (with [`mapserver::MapImageError`]),
+//! [`PlanError`] ([`search::SearchError`], [`timing::SampleError`]), [`Violation`],
+//! [`ReplanError`], [`ParseStyleError`], and [`RequestError`] for the whole chain. Each
+//! one's `Display` is the complete one-line message, naming the file or key and the
+//! problem (it includes its cause's message); `source()` gives the cause for callers
+//! that want to match on it, so print an error with `{}` rather than walking its chain.
 
 #![warn(missing_docs)]
 
@@ -20,7 +27,7 @@ pub mod timing;
 pub mod validate;
 
 pub use layout::{Layout, LayoutError};
-pub use mapserver::{MapError, MapJob, MapRoute};
+pub use mapserver::{LoadError, MapError, MapJob, MapRoute};
 pub use plan::{Plan, PlanError, plan};
 pub use replan::{Replan, ReplanError, replan, replan_from_rest};
 pub use smooth::{ParseStyleError, Style};
@@ -29,34 +36,50 @@ pub use validate::{Report, Violation, validate};
 use shared_types::params::WmrParams;
 use shared_types::trajectory::{RefSample, Trajectory};
 
+/// Why a layout request could not be read or planned.
+#[derive(Debug, thiserror::Error)]
+pub enum RequestError {
+    /// The layout (or the map request's TOML) is invalid.
+    #[error(transparent)]
+    Layout(#[from] LayoutError),
+    /// A map request's map could not be read.
+    #[error(transparent)]
+    Map(#[from] MapError),
+    /// The layout could not be planned.
+    #[error(transparent)]
+    Plan(#[from] PlanError),
+    /// The planned trajectory failed the independent check.
+    #[error("the planned trajectory fails its check: {0}")]
+    Check(#[from] Violation),
+}
+
 /// Reads a layout request: a layout (TOML), or a map request (TOML with a top-level
 /// `map` key naming a map_server YAML; see [`mapserver`]). `load(path)` returns the
 /// bytes of a file the request names; the library does no I/O itself.
-pub fn layout_from_request(
+pub fn layout_from_request<E: Into<LoadError>>(
     text: &str,
-    load: impl FnMut(&str) -> Result<Vec<u8>, String>,
-) -> Result<Layout, String> {
+    load: impl FnMut(&str) -> Result<Vec<u8>, E>,
+) -> Result<Layout, RequestError> {
     let is_map = toml::from_str::<toml::Table>(text).is_ok_and(|t| t.contains_key("map"));
     if is_map {
-        Layout::from_map_request(text, load).map_err(|e| e.to_string())
+        Ok(Layout::from_map_request(text, load)?)
     } else {
-        Layout::from_toml(text).map_err(|e| e.to_string())
+        Ok(Layout::from_toml(text)?)
     }
 }
 
 /// Plans a layout request and checks the result with [`validate()`] before anyone
 /// may use it: what `wmr plan`, `--trajectory layout:FILE` and planner-proc run.
-pub fn plan_request(
+pub fn plan_request<E: Into<LoadError>>(
     text: &str,
-    load: impl FnMut(&str) -> Result<Vec<u8>, String>,
+    load: impl FnMut(&str) -> Result<Vec<u8>, E>,
     robot: &WmrParams,
     style: Style,
     dt: f64,
-) -> Result<(Layout, Plan), String> {
+) -> Result<(Layout, Plan), RequestError> {
     let layout = layout_from_request(text, load)?;
-    let planned = plan(&layout, robot, style, dt).map_err(|e| e.to_string())?;
-    validate(&planned.samples, &layout, robot)
-        .map_err(|v| format!("the planned trajectory fails its check: {v}"))?;
+    let planned = plan(&layout, robot, style, dt)?;
+    validate(&planned.samples, &layout, robot)?;
     Ok((layout, planned))
 }
 

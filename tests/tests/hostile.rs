@@ -627,9 +627,11 @@ const BAD_YAMLS: &[(&str, &str, &str)] = &[
     ("occ.yaml", "occupied_thresh: 1.5\n", "map yaml line 1: occupied_thresh: 1.5 is outside [0, 1]"),
     ("repeat.yaml", "negate: 0\nnegate: 1\n", "map yaml line 2: negate: repeated"),
     ("raw.yaml", "mode: raw\n", "map yaml line 1: mode: raw is not supported"),
-    ("flow.yaml", "{image: map.pgm}\n", "map yaml line 1: unknown key '{image'"),
-    // A lone carriage return in a value is echoed escaped: the message stays one line.
-    ("cr.yaml", "negate: 0\r1\n", "map yaml line 1: negate: expected 0 or 1, found '0\\r1'"),
+    ("flow.yaml", "{image: map.pgm, speed: 3}\n", "map yaml line 1: unknown key 'speed'"),
+    // A carriage return in a value (a YAML escape) is echoed escaped: the message stays one line.
+    ("cr.yaml", "negate: \"0\\r1\"\n", "map yaml line 1: negate: expected 0 or 1, found '0\\r1'"),
+    // A lone carriage return is a YAML line break.
+    ("lonecr.yaml", "negate: 0\r1\n", "map yaml line 2: simple key expected ':'"),
 ];
 
 /// Map images with bad contents, each named by a YAML and a request of their own:
@@ -639,11 +641,11 @@ const BAD_IMAGES: &[(&str, &[u8], &str)] = &[
     ("short.pgm", b"P5\n40 32\n255\n\xfe\xfe\xfe", "map image: PGM: truncated, expected 1280 pixel bytes, found 3"),
     ("wide.pgm", b"P5\n100000 100000\n255\n", "map image: 100000 x 100000 pixels is too large"),
     ("zero.pgm", b"P5\n0 32\n255\n", "map image: empty image 0 x 32"),
-    ("maxval.pgm", b"P2\n2 1\n0\n0 0\n", "map image: PGM: maxval 0 is not supported"),
+    ("maxval.pgm", b"P2\n2 1\n0\n0 0\n", "map image: PGM: Image MAXVAL is zero"),
     ("maxval16.pgm", b"P5\n2 1\n65535\n\0\0\0\0", "map image: PGM: maxval 65535 is not supported"),
-    ("ascii.pgm", b"P2\n2 1\n255\n0 x\n", "map image: PGM: bad or missing pixel 1 (of 2)"),
+    ("ascii.pgm", b"P2\n2 1\n255\n0 x\n", "map image: PGM: Error parsing \"x\" as sample"),
     ("above.pgm", b"P2\n2 1\n15\n0 16\n", "map image: PGM: pixel value 16 above maxval 15"),
-    ("header.pgm", b"P5\n# only a comment", "map image: PGM: bad or missing width"),
+    ("header.pgm", b"P5\n# only a comment", "map image: PGM: the header ends before its width"),
     ("garbage.png", b"\x89PNG\r\n\x1a\nZZZZZZZZZZZZZZZZZZZZZZZZZZZZZZZZ", "map image: PNG:"),
     ("gif.pgm", b"GIF89a\x01\x00\x01\x00", "map image: not a PGM (P5/P2) or PNG image"),
     ("empty.pgm", b"", "map image: not a PGM (P5/P2) or PNG image"),
