@@ -6,7 +6,7 @@
 
 use anyhow::anyhow;
 use planner_proc::layout::{Layout, Pose, Route};
-use planner_proc::{Style, replan, replan_from_rest};
+use planner_proc::{ParseStyleError, Style, replan, replan_from_rest};
 use shared_types::messages::*;
 use shared_types::params::Params;
 use shared_types::reports::{GoalEvent, PlannerReport};
@@ -49,7 +49,7 @@ pub struct Cli {
     handover_lead: f64,
 }
 
-fn parse_style(s: &str) -> Result<Style, String> {
+fn parse_style(s: &str) -> Result<Style, ParseStyleError> {
     s.parse()
 }
 
