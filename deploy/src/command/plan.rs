@@ -54,84 +54,42 @@ pub fn resolve_trajectory_from(
     }
 }
 
-/// Draws the floor plan as a PNG: the floor (white), inflated obstacles (the cells the
-/// robot's centre may not enter, light red), obstacles (grey), P0's path (blue), the
-/// waypoints after string pulling (orange), stations (green) and the start (black).
+/// Draws the floor plan as a PNG 1200 px wide, its plot of the floor's aspect: the
+/// floor, inflated obstacles (the cells the robot's centre may not enter, light red),
+/// obstacles (grey), P0's path (blue), the waypoints after string pulling (orange),
+/// stations (green) and the start (black), with axes in metres and a legend.
 /// The error does not name `path`: the caller names the picture (it may draw to a
 /// temporary file).
 pub fn write_plot(layout: &Layout, planned: &Plan, path: &Path) -> Result<()> {
+    use crate::report::floorplan::{FloorPlan, Track};
     use plotters::prelude::*;
-    let (w, h) = (layout.floor.width, layout.floor.height);
-    let width_px: u32 = 1200;
-    let scale = f64::from(width_px) / w;
-    let height_px = ((h * scale).ceil() as u32).clamp(100, 4000);
-    let to_px = |p: [f64; 2]| -> (i32, i32) {
-        (
-            (p[0] * scale) as i32,
-            (f64::from(height_px) - p[1] * scale) as i32,
-        )
+    let plan = FloorPlan {
+        caption: format!(
+            "Floor plan and path of P0: {:.2} m in {:.2} s",
+            planned.path_length, planned.duration
+        ),
+        floor: Some([layout.floor.width, layout.floor.height]),
+        obstacles: &planned.obstacles,
+        inflated: Some(&planned.grid),
+        waypoints: &planned.waypoints,
+        tracks: vec![Track {
+            label: "path of P0".into(),
+            lines: vec![planned.path.clone()],
+            color: crate::report::chart::BLUE,
+            width: 3,
+        }],
+        stations: planned
+            .stations
+            .iter()
+            .map(|s| (s.name.as_str(), [s.x, s.y]))
+            .collect(),
+        start: Some([layout.start.x, layout.start.y]),
     };
-    let root = BitMapBackend::new(path, (width_px, height_px)).into_drawing_area();
     let draw = || -> std::result::Result<(), Box<dyn std::error::Error>> {
+        let size = plan.picture_size(1200)?;
+        let root = BitMapBackend::new(path, size).into_drawing_area();
         root.fill(&WHITE)?;
-        // One metre grid, for scale.
-        for x in 0..=(w as i32) {
-            root.draw(&PathElement::new(
-                vec![to_px([f64::from(x), 0.0]), to_px([f64::from(x), h])],
-                RGBColor(235, 235, 235),
-            ))?;
-        }
-        for y in 0..=(h as i32) {
-            root.draw(&PathElement::new(
-                vec![to_px([0.0, f64::from(y)]), to_px([w, f64::from(y)])],
-                RGBColor(235, 235, 235),
-            ))?;
-        }
-        let grid = &planned.grid;
-        let inflated = RGBColor(250, 205, 205);
-        for py in 0..height_px {
-            for px in 0..width_px {
-                let p = [
-                    (f64::from(px) + 0.5) / scale,
-                    (f64::from(height_px - py) - 0.5) / scale,
-                ];
-                if grid.cell_of(p).is_some_and(|c| grid.is_blocked(c)) {
-                    root.draw_pixel((px as i32, py as i32), &inflated)?;
-                }
-            }
-        }
-        for o in &planned.obstacles {
-            let pts: Vec<(i32, i32)> = o.iter().map(|&p| to_px(p)).collect();
-            root.draw(&Polygon::new(pts.clone(), RGBColor(110, 110, 110).filled()))?;
-        }
-        for leg in &planned.waypoints {
-            let pts: Vec<(i32, i32)> = leg.iter().map(|&p| to_px(p)).collect();
-            root.draw(&PathElement::new(
-                pts.clone(),
-                RGBColor(240, 150, 40).stroke_width(1),
-            ))?;
-            for p in pts {
-                root.draw(&Circle::new(p, 4, RGBColor(240, 150, 40).filled()))?;
-            }
-        }
-        let path_px: Vec<(i32, i32)> = planned.path.iter().map(|&p| to_px(p)).collect();
-        root.draw(&PathElement::new(path_px, BLUE.stroke_width(3)))?;
-        for s in &planned.stations {
-            root.draw(&Circle::new(
-                to_px([s.x, s.y]),
-                8,
-                RGBColor(30, 150, 60).filled(),
-            ))?;
-        }
-        root.draw(&Circle::new(
-            to_px([layout.start.x, layout.start.y]),
-            8,
-            BLACK.filled(),
-        ))?;
-        root.draw(&Rectangle::new(
-            [(0, 0), (width_px as i32 - 1, height_px as i32 - 1)],
-            BLACK.stroke_width(2),
-        ))?;
+        plan.draw(&root)?;
         root.present()?;
         Ok(())
     };

@@ -1,0 +1,234 @@
+//! `report.md` of a run: the scenario, the tracking table laid out like the paper's
+//! Table 1, latency and deadline misses from `summary.json` when the run has them, and
+//! the pictures inline.
+
+use super::Picture;
+use super::series::{Series, onsets};
+use crate::record::{self, Recording, RunMode};
+use serde_json::Value;
+use shared_types::metrics::{MetricsAccumulator, PCT_DEV_DEFINITION};
+use std::fmt::Write as _;
+
+pub(super) fn law_label(controller: &str, afc: bool) -> String {
+    format!(
+        "{}{}",
+        controller.to_uppercase(),
+        if afc { " + AFC" } else { "" }
+    )
+}
+
+fn fmt_num(v: Option<f64>, decimals: usize) -> String {
+    match v {
+        Some(x) if x.is_finite() => format!("{x:.decimals$}"),
+        _ => "–".to_string(),
+    }
+}
+
+/// `{x|y|phi: {rms, max, iae, pct_dev}}` from summary.json, or computed from the recording.
+fn tracking_block(rec: &Recording, s: &Series, summary: Option<&Value>) -> Value {
+    if let Some(t) = summary.map(|v| &v["tracking"]).filter(|t| t.is_object()) {
+        return t.clone();
+    }
+    let mut acc = MetricsAccumulator::new(rec.info.params.loop_.dt);
+    for (r, a) in s.reference.iter().zip(&s.actual) {
+        acc.add(*r, *a);
+    }
+    crate::output::tracking_json(&acc.finish())
+}
+
+pub(super) fn run_markdown(
+    rec: &Recording,
+    s: &Series,
+    summary: Option<&Value>,
+    pictures: &[Picture],
+    mcap_bytes: u64,
+) -> String {
+    let info = &rec.info;
+    let mut md = String::new();
+    let law = law_label(info.law.name(), info.afc);
+    let _ = writeln!(
+        md,
+        "# Run report: {law}, disturbance {}, trajectory `{}`\n",
+        info.disturbance.name(),
+        info.trajectory
+    );
+    let custom = info.params.disturbance.len();
+    let onsets = onsets(rec);
+    let onset_text = if onsets.is_empty() {
+        "no onsets".to_string()
+    } else {
+        onsets
+            .iter()
+            .map(|(t, w)| {
+                let after = if *t > info.duration {
+                    " (after the run's end)"
+                } else {
+                    ""
+                };
+                format!("{w} from {t} s{after}")
+            })
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    let how = match info.mode {
+        RunMode::Sim => "in process (`wmr sim`), one cycle every dt",
+        RunMode::Lockstep => "four-process stack, lockstep",
+        RunMode::Realtime => "four-process stack, real time",
+    };
+    md.push_str("## Scenario\n\n| | |\n|---|---|\n");
+    let rows: Vec<(&str, String)> = vec![
+        ("run", format!("{how}; stack `{}`", info.stack)),
+        ("controller", law.clone()),
+        (
+            "disturbance",
+            format!(
+                "{}{} ({onset_text})",
+                info.disturbance.name(),
+                if custom > 0 {
+                    format!(" + {custom} custom term(s)")
+                } else {
+                    String::new()
+                }
+            ),
+        ),
+        (
+            "trajectory",
+            format!(
+                "`{}`{}",
+                info.trajectory,
+                info.style
+                    .as_ref()
+                    .map(|s| format!(", {s} corners"))
+                    .unwrap_or_default()
+            ),
+        ),
+        (
+            "duration",
+            format!(
+                "{} s, {} cycles at dt = {} s",
+                info.duration,
+                info.cycles(),
+                info.params.loop_.dt
+            ),
+        ),
+        (
+            "α (IN = α diag(M̄))",
+            format!("{}", info.params.controller.alpha),
+        ),
+        (
+            "start offset",
+            format!("{:?} (m, m, rad)", info.start_offset),
+        ),
+        (
+            "recording",
+            format!(
+                "`{}`, {:.1} MB: {} sensor samples, {} commands, {} plan(s)",
+                record::RUN_FILE,
+                mcap_bytes as f64 / 1e6,
+                rec.sensor.len(),
+                rec.commands.len(),
+                rec.plans.len()
+            ),
+        ),
+    ];
+    for (k, v) in rows {
+        let _ = writeln!(md, "| {k} | {v} |");
+    }
+
+    let t = tracking_block(rec, s, summary);
+    let get = |state: &str, key: &str| t[state][key].as_f64();
+    let cell = |state: &str, unit: &str| {
+        format!(
+            "{} ({} / {} {unit})",
+            fmt_num(get(state, "pct_dev"), 2),
+            fmt_num(get(state, "rms"), 4),
+            fmt_num(get(state, "max"), 4)
+        )
+    };
+    md.push_str("\n## Tracking errors\n\n");
+    let _ = writeln!(
+        md,
+        "As in the paper's Table 1: each cell is the percentage of deviation, with RMS / max of \
+         |e| in brackets. {PCT_DEV_DEFINITION}.\n"
+    );
+    md.push_str(
+        "| Disturbance | Controller | x_e % (RMS / max m) | y_e % (RMS / max m) | φ_e % (RMS / max rad) |\n|---|---|---|---|---|\n",
+    );
+    let _ = writeln!(
+        md,
+        "| {} | {law} | {} | {} | {} |",
+        info.disturbance.name(),
+        cell("x", "m"),
+        cell("y", "m"),
+        cell("phi", "rad")
+    );
+    md.push_str("\n| state | RMS | max \\|e\\| | IAE | pct_dev % |\n|---|---|---|---|---|\n");
+    for (state, name, unit) in [("x", "x", "m"), ("y", "y", "m"), ("phi", "φ", "rad")] {
+        let _ = writeln!(
+            md,
+            "| {name} [{unit}] | {} | {} | {} | {} |",
+            fmt_num(get(state, "rms"), 6),
+            fmt_num(get(state, "max"), 6),
+            fmt_num(get(state, "iae"), 6),
+            fmt_num(get(state, "pct_dev"), 3)
+        );
+    }
+
+    if let Some(lat) = summary.map(|v| &v["latency_ns"]).filter(|l| l.is_object()) {
+        let mut rows = String::new();
+        for k in [
+            "period",
+            "compute",
+            "sensor_to_controller",
+            "e2e",
+            "sensor_tick_lag",
+        ] {
+            let h = &lat[k];
+            if h["count"].as_u64().unwrap_or(0) == 0 {
+                continue;
+            }
+            let us = |f: &str| fmt_num(h[f].as_f64().map(|x| x / 1e3), 1);
+            let _ = writeln!(
+                rows,
+                "| {k} | {} | {} | {} | {} | {} | {} | {} |",
+                h["count"],
+                us("p50"),
+                us("p90"),
+                us("p99"),
+                us("p999"),
+                us("p9999"),
+                us("max")
+            );
+        }
+        if !rows.is_empty() {
+            md.push_str("\n## Latency\n\nMicroseconds, one monotonic clock across processes (HdrHistogram, 3 significant digits).\n\n");
+            md.push_str("| path | count | p50 | p90 | p99 | p99.9 | p99.99 | max |\n|---|---|---|---|---|---|---|---|\n");
+            md.push_str(&rows);
+        }
+    }
+    if let Some(v) = summary.filter(|v| !v["deadline_misses"].is_null()) {
+        let misses = &v["deadline_misses"];
+        let cycles = v["cycles"].as_u64().unwrap_or(0);
+        let share = misses
+            .as_u64()
+            .filter(|_| cycles > 0)
+            .map(|m| format!(" ({:.3} %)", 100.0 * m as f64 / cycles as f64))
+            .unwrap_or_default();
+        let _ = writeln!(
+            md,
+            "\nDeadline misses: {misses} of {cycles} cycles{share}; sensor ticks {} published, {} skipped.",
+            v["samples"]["published"], v["samples"]["skipped_ticks"]
+        );
+    }
+
+    md.push_str("\n## Pictures\n");
+    for p in pictures {
+        let alt = p.file.trim_end_matches(".png");
+        let _ = writeln!(
+            md,
+            "\n{} ({} × {} px):\n\n![{alt}]({})",
+            p.caption, p.size.0, p.size.1, p.file
+        );
+    }
+    md
+}
