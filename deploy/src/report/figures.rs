@@ -70,7 +70,8 @@ pub(super) fn draw_path(area: &Area, rec: &Recording, s: &Series) -> DrawResult 
                 label: "planned path of Pc".into(),
                 lines: planned,
                 color: chart::BLUE,
-                width: 3,
+                // Wider than the actual path over it, so a close track leaves it seen.
+                width: 6,
             },
             Track {
                 label: "actual path of Pc".into(),
