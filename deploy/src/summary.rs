@@ -274,3 +274,83 @@ pub struct TableSummary {
     /// One per cell, in the table's order.
     pub runs: Vec<SimSummary>,
 }
+
+/// What `wmr report` reads of a `summary.json` of either kind: the figures a run of
+/// that kind has (a `wmr sim` run has no latency).
+#[derive(Debug, Clone, Default, PartialEq, Deserialize)]
+pub struct SummaryView {
+    /// Cycles run or tracked.
+    pub cycles: Option<u64>,
+    /// Tracking metrics.
+    pub tracking: Option<TrackingMetrics>,
+    /// Latency histograms (stack runs).
+    pub latency_ns: Option<RunLatency>,
+    /// Deadline misses (stack runs).
+    pub deadline_misses: Option<u64>,
+    /// Sequence accounting (stack runs).
+    pub samples: Option<Samples>,
+}
+
+/// How a latency table is laid out.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TableStyle {
+    /// Aligned columns for a terminal.
+    Console,
+    /// A markdown table.
+    Markdown,
+}
+
+/// The latency table, one row per histogram that has values, in µs: the one
+/// formatter the console summary and `report.md` share.
+pub fn latency_table(rows: &[(&str, Option<LatencySummary>)], style: TableStyle) -> String {
+    let mut out = String::new();
+    let us = |v: u64| v as f64 / 1000.0;
+    for (name, h) in rows {
+        let Some(h) = h.filter(|h| h.count > 0) else {
+            continue;
+        };
+        let v = [h.p50, h.p90, h.p99, h.p999, h.p9999, h.max].map(us);
+        out.push_str(&match style {
+            TableStyle::Console => format!(
+                "  {:<20} {:>8} {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>8.1}\n",
+                name, h.count, v[0], v[1], v[2], v[3], v[4], v[5]
+            ),
+            TableStyle::Markdown => format!(
+                "| {name} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} |\n",
+                h.count, v[0], v[1], v[2], v[3], v[4], v[5]
+            ),
+        });
+    }
+    if out.is_empty() {
+        return out;
+    }
+    let header = match style {
+        TableStyle::Console => {
+            "latency [us]            count      p50      p90      p99    p99.9   p99.99      max\n"
+        }
+        TableStyle::Markdown => {
+            "| path | count | p50 | p90 | p99 | p99.9 | p99.99 | max |\n|---|---|---|---|---|---|---|---|\n"
+        }
+    };
+    format!("{header}{out}")
+}
+
+/// What `wmr report` reads of a `table.json`.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+pub struct TableView {
+    /// One per cell.
+    pub runs: Vec<TableRunView>,
+}
+
+/// One cell of a `table.json`, as `wmr report` reads it.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+pub struct TableRunView {
+    /// The disturbance preset.
+    pub disturbance: String,
+    /// The tracking law.
+    pub controller: String,
+    /// Whether AFC was on.
+    pub afc: bool,
+    /// Tracking metrics.
+    pub tracking: TrackingMetrics,
+}

@@ -3,10 +3,12 @@
 
 use super::procs::Procs;
 use super::settings::RunSettings;
-use crate::summary::{BrakeOutcome, RunLatency, RunSummary, SafetySummary, Samples};
+use crate::summary::{
+    BrakeOutcome, RunLatency, RunSummary, SafetySummary, Samples, TableStyle, latency_table,
+};
 use serde::de::DeserializeOwned;
 use shared_types::metrics::PCT_DEV_DEFINITION;
-use shared_types::reports::{ControllerReport, LatencySummary, PlantReport, SensorReport};
+use shared_types::reports::{ControllerReport, PlantReport, SensorReport};
 use shared_types::services::Role;
 use std::path::Path;
 use std::time::Duration;
@@ -122,31 +124,6 @@ pub fn failure_story(summary: &RunSummary, ran: bool) -> Vec<String> {
     lines
 }
 
-/// The latency table: one row per histogram that has values (µs).
-pub fn latency_table(rows: &[(&str, Option<LatencySummary>)]) -> String {
-    let mut out = String::from(
-        "latency [us]            count      p50      p90      p99    p99.9   p99.99      max\n",
-    );
-    for (name, h) in rows {
-        let Some(h) = h.filter(|h| h.count > 0) else {
-            continue;
-        };
-        let us = |v: u64| v as f64 / 1000.0;
-        out.push_str(&format!(
-            "  {:<20} {:>8} {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>8.1}\n",
-            name,
-            h.count,
-            us(h.p50),
-            us(h.p90),
-            us(h.p99),
-            us(h.p999),
-            us(h.p9999),
-            us(h.max)
-        ));
-    }
-    out
-}
-
 fn opt<T: std::fmt::Display>(v: Option<T>) -> String {
     v.map_or_else(|| "null".to_string(), |v| v.to_string())
 }
@@ -172,7 +149,13 @@ pub fn print(v: &RunSummary, ran: bool) {
         );
     }
     println!();
-    print!("{}", latency_table(&v.latency_ns.rows()));
+    let table = latency_table(&v.latency_ns.rows(), TableStyle::Console);
+    if table.is_empty() {
+        println!(
+            "latency [us]            count      p50      p90      p99    p99.9   p99.99      max"
+        );
+    }
+    print!("{table}");
     println!(
         "deadline misses: {}   sensor ticks: {} published, {} skipped",
         opt(v.deadline_misses),

@@ -5,8 +5,10 @@
 use super::Picture;
 use super::series::{Series, onsets};
 use crate::record::{self, Recording, RunMode};
-use serde_json::Value;
-use shared_types::metrics::{MetricsAccumulator, PCT_DEV_DEFINITION};
+use crate::summary::{SummaryView, TableStyle, latency_table};
+use shared_types::metrics::{
+    MetricsAccumulator, PCT_DEV_DEFINITION, StateMetrics, TrackingMetrics,
+};
 use std::fmt::Write as _;
 
 pub(super) fn law_label(controller: &str, afc: bool) -> String {
@@ -24,22 +26,22 @@ fn fmt_num(v: Option<f64>, decimals: usize) -> String {
     }
 }
 
-/// `{x|y|phi: {rms, max, iae, pct_dev}}` from summary.json, or computed from the recording.
-fn tracking_block(rec: &Recording, s: &Series, summary: Option<&Value>) -> Value {
-    if let Some(t) = summary.map(|v| &v["tracking"]).filter(|t| t.is_object()) {
-        return t.clone();
+/// The tracking metrics from summary.json, or computed from the recording.
+fn tracking_block(rec: &Recording, s: &Series, summary: Option<&SummaryView>) -> TrackingMetrics {
+    if let Some(t) = summary.and_then(|v| v.tracking) {
+        return t;
     }
     let mut acc = MetricsAccumulator::new(rec.info.params.loop_.dt);
     for (r, a) in s.reference.iter().zip(&s.actual) {
         acc.add(*r, *a);
     }
-    serde_json::to_value(acc.finish()).unwrap_or(Value::Null)
+    acc.finish()
 }
 
 pub(super) fn run_markdown(
     rec: &Recording,
     s: &Series,
-    summary: Option<&Value>,
+    summary: Option<&SummaryView>,
     pictures: &[Picture],
     mcap_bytes: u64,
 ) -> String {
@@ -136,13 +138,12 @@ pub(super) fn run_markdown(
     }
 
     let t = tracking_block(rec, s, summary);
-    let get = |state: &str, key: &str| t[state][key].as_f64();
-    let cell = |state: &str, unit: &str| {
+    let cell = |m: &StateMetrics, unit: &str| {
         format!(
             "{} ({} / {} {unit})",
-            fmt_num(get(state, "pct_dev"), 2),
-            fmt_num(get(state, "rms"), 4),
-            fmt_num(get(state, "max"), 4)
+            fmt_num(Some(m.pct_dev), 2),
+            fmt_num(Some(m.rms), 4),
+            fmt_num(Some(m.max), 4)
         )
     };
     md.push_str("\n## Tracking errors\n\n");
@@ -158,66 +159,44 @@ pub(super) fn run_markdown(
         md,
         "| {} | {law} | {} | {} | {} |",
         info.disturbance.name(),
-        cell("x", "m"),
-        cell("y", "m"),
-        cell("phi", "rad")
+        cell(&t.x, "m"),
+        cell(&t.y, "m"),
+        cell(&t.phi, "rad")
     );
     md.push_str("\n| state | RMS | max \\|e\\| | IAE | pct_dev % |\n|---|---|---|---|---|\n");
-    for (state, name, unit) in [("x", "x", "m"), ("y", "y", "m"), ("phi", "φ", "rad")] {
+    for (m, name, unit) in [(&t.x, "x", "m"), (&t.y, "y", "m"), (&t.phi, "φ", "rad")] {
         let _ = writeln!(
             md,
             "| {name} [{unit}] | {} | {} | {} | {} |",
-            fmt_num(get(state, "rms"), 6),
-            fmt_num(get(state, "max"), 6),
-            fmt_num(get(state, "iae"), 6),
-            fmt_num(get(state, "pct_dev"), 3)
+            fmt_num(Some(m.rms), 6),
+            fmt_num(Some(m.max), 6),
+            fmt_num(Some(m.iae), 6),
+            fmt_num(Some(m.pct_dev), 3)
         );
     }
 
-    if let Some(lat) = summary.map(|v| &v["latency_ns"]).filter(|l| l.is_object()) {
-        let mut rows = String::new();
-        for k in [
-            "period",
-            "compute",
-            "sensor_to_controller",
-            "e2e",
-            "sensor_tick_lag",
-        ] {
-            let h = &lat[k];
-            if h["count"].as_u64().unwrap_or(0) == 0 {
-                continue;
-            }
-            let us = |f: &str| fmt_num(h[f].as_f64().map(|x| x / 1e3), 1);
-            let _ = writeln!(
-                rows,
-                "| {k} | {} | {} | {} | {} | {} | {} | {} |",
-                h["count"],
-                us("p50"),
-                us("p90"),
-                us("p99"),
-                us("p999"),
-                us("p9999"),
-                us("max")
-            );
-        }
-        if !rows.is_empty() {
+    if let Some(lat) = summary.and_then(|v| v.latency_ns) {
+        let table = latency_table(&lat.rows(), TableStyle::Markdown);
+        if !table.is_empty() {
             md.push_str("\n## Latency\n\nMicroseconds, one monotonic clock across processes (HdrHistogram, 3 significant digits).\n\n");
-            md.push_str("| path | count | p50 | p90 | p99 | p99.9 | p99.99 | max |\n|---|---|---|---|---|---|---|---|\n");
-            md.push_str(&rows);
+            md.push_str(&table);
         }
     }
-    if let Some(v) = summary.filter(|v| !v["deadline_misses"].is_null()) {
-        let misses = &v["deadline_misses"];
-        let cycles = v["cycles"].as_u64().unwrap_or(0);
-        let share = misses
-            .as_u64()
-            .filter(|_| cycles > 0)
-            .map(|m| format!(" ({:.3} %)", 100.0 * m as f64 / cycles as f64))
-            .unwrap_or_default();
+    if let Some(v) = summary.filter(|v| v.deadline_misses.is_some()) {
+        let misses = v.deadline_misses.unwrap_or(0);
+        let cycles = v.cycles.unwrap_or(0);
+        let share = if cycles > 0 {
+            format!(" ({:.3} %)", 100.0 * misses as f64 / cycles as f64)
+        } else {
+            String::new()
+        };
+        let samples = v.samples.unwrap_or_default();
+        let n = |x: Option<u64>| x.map_or_else(|| "null".to_string(), |x| x.to_string());
         let _ = writeln!(
             md,
             "\nDeadline misses: {misses} of {cycles} cycles{share}; sensor ticks {} published, {} skipped.",
-            v["samples"]["published"], v["samples"]["skipped_ticks"]
+            n(samples.published),
+            n(samples.skipped_ticks)
         );
     }
 

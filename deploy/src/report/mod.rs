@@ -28,8 +28,9 @@ pub use self::hgrm::{Hgrm, parse_hgrm};
 use self::figures::{Cell, draw_png};
 use self::markdown::{law_label, run_markdown};
 use crate::record::{self, Recording, RunMode};
+use crate::summary::{SUMMARY_FILE, SummaryView, TableView};
 use anyhow::{Result, anyhow, bail};
-use serde_json::Value;
+use serde::de::DeserializeOwned;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -65,10 +66,11 @@ pub fn write_report(dir: &Path) -> Result<PathBuf> {
     let table = dir.join("table.json");
     if mcap.is_file() {
         let rec = record::read(&mcap)?;
-        let summary = read_json(&dir.join("summary.json"))?;
+        let summary = read_json(&dir.join(SUMMARY_FILE))?;
         run_report(dir, &rec, summary.as_ref())
     } else if table.is_file() {
-        let t = read_json(&table)?.ok_or_else(|| anyhow!("{}: cannot read", table.display()))?;
+        let t: TableView =
+            read_json(&table)?.ok_or_else(|| anyhow!("{}: cannot read", table.display()))?;
         table_report(dir, &t)
     } else {
         bail!(
@@ -79,7 +81,7 @@ pub fn write_report(dir: &Path) -> Result<PathBuf> {
     }
 }
 
-fn read_json(path: &Path) -> Result<Option<Value>> {
+fn read_json<T: DeserializeOwned>(path: &Path) -> Result<Option<T>> {
     if !path.is_file() {
         return Ok(None);
     }
@@ -93,7 +95,7 @@ fn read_json(path: &Path) -> Result<Option<Value>> {
 // ---------------------------------------------------------------------------------
 // The run
 
-fn run_report(dir: &Path, rec: &Recording, summary: Option<&Value>) -> Result<PathBuf> {
+fn run_report(dir: &Path, rec: &Recording, summary: Option<&SummaryView>) -> Result<PathBuf> {
     let s = series::series(rec);
     let t_axis = series::time_axis(&s, rec.info.duration);
     let onsets = series::marked_onsets(rec);
@@ -157,25 +159,21 @@ fn run_report(dir: &Path, rec: &Recording, summary: Option<&Value>) -> Result<Pa
 // ---------------------------------------------------------------------------------
 // The comparison
 
-fn cells(table: &Value) -> Result<Vec<Cell>> {
-    let runs = table["runs"]
-        .as_array()
-        .ok_or_else(|| anyhow!("table.json: no 'runs' list"))?;
-    Ok(runs
+fn cells(table: &TableView) -> Vec<Cell> {
+    table
+        .runs
         .iter()
         .map(|r| Cell {
-            disturbance: r["disturbance"].as_str().unwrap_or("?").to_string(),
-            variant: law_label(
-                r["controller"].as_str().unwrap_or("?"),
-                r["afc"].as_bool().unwrap_or(false),
-            ),
-            pct_dev: ["x", "y", "phi"].map(|k| r["tracking"][k]["pct_dev"].as_f64()),
+            disturbance: r.disturbance.clone(),
+            variant: law_label(&r.controller, r.afc),
+            pct_dev: [r.tracking.x, r.tracking.y, r.tracking.phi]
+                .map(|m| Some(m.pct_dev).filter(|v| v.is_finite())),
         })
-        .collect())
+        .collect()
 }
 
-fn table_report(dir: &Path, table: &Value) -> Result<PathBuf> {
-    let cells = cells(table)?;
+fn table_report(dir: &Path, table: &TableView) -> Result<PathBuf> {
+    let cells = cells(table);
     if cells.is_empty() {
         bail!("{}: table.json holds no runs", dir.display());
     }
@@ -296,13 +294,14 @@ mod tests {
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
         let rec = realtime_run(&dir);
-        let summary = serde_json::json!({
+        let summary: SummaryView = serde_json::from_value(serde_json::json!({
             "cycles": 2000,
             "deadline_misses": 3,
             "samples": {"published": 1998, "skipped_ticks": 2},
             "latency_ns": {"e2e": {"count": 10001, "p50": 85000, "p90": 113000, "p99": 119000,
                                    "p999": 120000, "p9999": 5000000, "max": 5000000}},
-        });
+        }))
+        .unwrap();
         let report = run_report(&dir, &rec, Some(&summary)).unwrap();
         let md = std::fs::read_to_string(report).unwrap();
         for needle in [
@@ -340,14 +339,15 @@ mod tests {
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
         let run = |disturbance: &str, controller: &str, afc: bool, pct: f64| {
+            let m = |p: f64| serde_json::json!({"rms": 0.0, "max": 0.0, "iae": 0.0, "pct_dev": p});
             serde_json::json!({"disturbance": disturbance, "controller": controller, "afc": afc,
-                "tracking": {"x": {"pct_dev": pct}, "y": {"pct_dev": pct / 2.0},
-                             "phi": {"pct_dev": pct * 3.0}}})
+                "tracking": {"x": m(pct), "y": m(pct / 2.0), "phi": m(pct * 3.0)}})
         };
         let table = serde_json::json!({"runs": [
             run("none", "rmac-pd", false, 1.0), run("none", "rmac-pd", true, 0.5),
             run("step", "rmac-pd", false, 4.0), run("step", "rmac-pd", true, 0.7),
         ]});
+        let table: TableView = serde_json::from_value(table).unwrap();
         let report = table_report(&dir, &table).unwrap();
         let md = std::fs::read_to_string(report).unwrap();
         assert!(md.contains("![table](table.png)"), "{md}");
