@@ -1,54 +1,44 @@
-//! Helpers for the cross-crate and multi-process tests.
+//! Shared fixtures of the integration tests (`tests/tests/main.rs`, one test binary):
+//! running the workspace's binaries and the processes a test starts, their output as
+//! text, JSON files, temporary directories, unique stack ids, and a running stack that
+//! is always stopped and leaves nothing behind.
+//!
+//! The tests name the workspace's items through [`prelude`], so that a module moved
+//! inside `shared-types` or `deploy` is renamed there, once.
 
-use std::path::PathBuf;
-
+pub mod files;
+pub mod run;
 pub mod stack;
 
-/// The directory cargo puts this build's binaries in (`target/debug` or `target/release`).
-pub fn bin_dir() -> PathBuf {
-    let exe = std::env::current_exe().expect("test executable path");
-    // target/<profile>/deps/<test-binary>
-    exe.parent()
-        .and_then(|p| p.parent())
-        .map(PathBuf::from)
-        .expect("target directory")
-}
+pub use files::{TempDir, layout, layouts, read_json, summary};
+pub use run::{Proc, bin, bin_dir, end, install_bins, signal, stderr, stdout, wait_until, wmr};
+pub use stack::{RunningStack, assert_clean, leave, leftovers, stack_id, stack_processes};
 
-/// Path to a workspace binary, or a panic that says how to build it: integration tests
-/// run binaries of other packages, which `cargo test` does not build by itself.
-pub fn bin(name: &str) -> PathBuf {
-    let path = bin_dir().join(name);
-    assert!(
-        path.exists(),
-        "{} is missing: run `cargo build --workspace --bins` first (the README's test command does)",
-        path.display()
-    );
-    path
-}
+/// The fixtures and the items of the workspace's libraries the tests use: `use
+/// wmr_tests::prelude::*;`. Each library module is named on one line here, so a move
+/// inside a crate is a one-line change.
+pub mod prelude {
+    pub use crate::files::*;
+    pub use crate::run::*;
+    pub use crate::stack::*;
 
-/// A fresh, empty directory under the system temp dir, removed when dropped.
-pub struct TempDir(pub PathBuf);
+    pub use shared_types::Derived;
+    pub use shared_types::ipc::{
+        Receiver, Sender, Stack, cleanup_dead_nodes, remove_stack_leftovers,
+    };
+    pub use shared_types::messages::*;
+    pub use shared_types::params::{Params, WmrParams};
+    pub use shared_types::process::{
+        MAX_MAP_BYTES, MAX_PARAMS_BYTES, MAX_TRAJECTORY_BYTES, READY_LINE,
+    };
+    pub use shared_types::time::monotonic_now;
+    pub use shared_types::trajectory::{
+        CSV_HEADER, Circle, Figure8, RefSample, Tabulated, Trajectory, parse_csv, write_csv,
+    };
 
-impl TempDir {
-    /// Creates `<tmp>/wmr-test-<tag>-<pid>-<n>`.
-    pub fn new(tag: &str) -> Self {
-        use std::sync::atomic::{AtomicU32, Ordering};
-        static N: AtomicU32 = AtomicU32::new(0);
-        let n = N.fetch_add(1, Ordering::Relaxed);
-        let dir = std::env::temp_dir().join(format!("wmr-test-{tag}-{}-{n}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).expect("create temp dir");
-        TempDir(dir)
-    }
-
-    /// A path inside the directory.
-    pub fn join(&self, name: &str) -> PathBuf {
-        self.0.join(name)
-    }
-}
-
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
+    pub use wmr::bench::paper_scenario;
+    pub use wmr::cli::{CommonArgs, StyleArg, scenario as cli_scenario};
+    pub use wmr::record::{RunInfo, RunMode, StackRecorder, read as read_recording};
+    pub use wmr::report::{ERRORS_SIZE, PATH_SIZE, TORQUES_SIZE};
+    pub use wmr::sim::{Row, SAMPLES_HEADER, Scenario, SimResult, simulate};
 }

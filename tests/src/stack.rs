@@ -1,38 +1,29 @@
-//! Helpers for tests that run whole stacks: unique stack ids, the processes and
-//! iceoryx2 files of a stack, waiting without asserting on time.
+//! Whole stacks: unique stack ids, the processes and iceoryx2 files of a stack, and
+//! [`RunningStack`], a `wmr run --until-stopped` that is always stopped and leaves
+//! nothing behind.
 
-use crate::bin;
-use serde_json::Value;
-use shared_types::ipc::Receiver;
-use shared_types::messages::PlantTruth;
+use crate::prelude::{PlantTruth, Receiver, Stack, cleanup_dead_nodes, remove_stack_leftovers};
+use crate::run::{EXIT_TIMEOUT, GRACE, Proc, bin, signal, wait_until};
+use std::cell::{Cell, RefCell};
 use std::path::Path;
-use std::process::{Command, Output, Stdio};
-use std::time::{Duration, Instant};
+use std::process::{Command, Output};
+use std::time::Duration;
 
-/// A stack id unique to this test process and test.
-pub fn stack_id(name: &str) -> String {
-    format!("t{}-{name}", std::process::id() % 100_000)
-}
+/// How long a stack may take to come up or reach a moment of its run before the test
+/// fails: a bound against hanging only (a launcher that cannot connect its processes
+/// gives up after its own 20 s and exits, which ends the wait at once).
+const START_TIMEOUT: Duration = Duration::from_secs(60);
 
-/// Runs `wmr` with `args` to completion.
-pub fn wmr(args: &[&str]) -> Output {
-    Command::new(bin("wmr"))
-        .args(args)
-        .stdin(Stdio::null())
-        .output()
-        .expect("run wmr")
-}
-
-/// The `summary.json` of a run directory.
-pub fn summary(dir: &Path) -> Value {
-    let text = std::fs::read_to_string(dir.join("summary.json"))
-        .unwrap_or_else(|e| panic!("{}: {e}", dir.join("summary.json").display()));
-    serde_json::from_str(&text).expect("summary.json parses")
-}
-
-/// A process's stderr as text.
-pub fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
+/// A stack id unique to this test process and call: `t<pid>-<n>-<tag>`. Test
+/// processes run side by side (and the tests of one process in parallel), and each
+/// stack must own its iceoryx2 prefix.
+pub fn stack_id(tag: &str) -> String {
+    use std::sync::atomic::{AtomicU32, Ordering};
+    static N: AtomicU32 = AtomicU32::new(0);
+    let n = N.fetch_add(1, Ordering::Relaxed);
+    let id = format!("t{}-{n}-{tag}", std::process::id());
+    assert!(id.len() <= 32, "stack id {id} is longer than 32 characters");
+    id
 }
 
 /// Every iceoryx2 file of a stack (prefix `wmr_<stack>_`) in /dev/shm and iceoryx2's directories.
@@ -97,16 +88,15 @@ pub fn stack_processes(stack: &str) -> Vec<u32> {
     pids
 }
 
-/// Polls `cond` every 20 ms until it holds or `timeout` passes; its last value.
-pub fn wait_until(timeout: Duration, mut cond: impl FnMut() -> bool) -> bool {
-    let start = Instant::now();
-    while start.elapsed() < timeout {
-        if cond() {
-            return true;
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    cond()
+/// Whether process `pid` runs binary `name` (its argv[0] ends with it).
+fn runs(pid: u32, name: &str) -> bool {
+    std::fs::read(format!("/proc/{pid}/cmdline"))
+        .ok()
+        .and_then(|c| {
+            let argv0 = c.split(|&b| b == 0).next()?.to_vec();
+            Some(String::from_utf8_lossy(&argv0).ends_with(name))
+        })
+        .unwrap_or(false)
 }
 
 /// Asserts that no process of `stack` runs and none of its iceoryx2 files is left.
@@ -124,92 +114,243 @@ pub fn assert_clean(stack: &str) {
     );
 }
 
-/// Waits until the launcher has its four children running and a moment of the run has passed.
-pub fn wait_for_children(launcher: u32, stack: &str) -> Vec<u32> {
-    let ok = wait_until(Duration::from_secs(30), || {
-        stack_processes(stack)
-            .iter()
-            .filter(|&&p| p != launcher)
-            .count()
-            == 4
-    });
-    assert!(
-        ok,
-        "the stack did not come up: {:?}",
-        stack_processes(stack)
-    );
-    stack_processes(stack)
-        .into_iter()
-        .filter(|&p| p != launcher)
-        .collect()
+/// Drops the test's own node of `stack` and removes what the last node of a stack
+/// leaves (a launcher does this at its end, but the test's node outlived it).
+pub fn leave(node: Stack, stack: &str) {
+    drop(node);
+    remove_stack_leftovers(stack).expect("remove the stack's leftovers");
 }
 
-/// A launcher (or any child) that is interrupted, then killed, by its PID when dropped:
-/// a test that fails half-way leaves no stack running.
-pub struct ChildGuard(pub std::process::Child);
-
-impl std::ops::Deref for ChildGuard {
-    type Target = std::process::Child;
-    fn deref(&self) -> &Self::Target {
-        &self.0
-    }
+/// The test's own node of a running stack and its receiver of the ground truth (the
+/// receiver first, so it is dropped before the node).
+struct Observer {
+    truth: Receiver<PlantTruth>,
+    node: Stack,
 }
 
-impl std::ops::DerefMut for ChildGuard {
-    fn deref_mut(&mut self) -> &mut Self::Target {
-        &mut self.0
-    }
+/// A stack started with `wmr run --quiet --until-stopped` and a node of the test's own
+/// in it (`test-observer`).
+///
+/// [`start`](Self::start) returns once the stack runs: the launcher's four processes
+/// are up and the plant publishes the ground truth, which it does from the epoch on,
+/// after every process and the recorder connected. The stack is always stopped: by
+/// [`stop`](Self::stop) (SIGINT by PID, as a terminal's Ctrl-C), or when the fixture is
+/// dropped with it still running, also when the test fails half-way (SIGINT, then
+/// SIGKILL by PID after a grace period). Dropped at the end of a test that passed, it
+/// checks that nothing of the stack is left: no process and no iceoryx2 file of its
+/// prefix in /dev/shm or iceoryx2's directories.
+pub struct RunningStack {
+    id: String,
+    // Before `launcher`: the test's node leaves before the launcher is stopped.
+    observer: Option<Observer>,
+    launcher: RefCell<Proc>,
+    children: Vec<u32>,
+    /// The newest ground truth read so far.
+    last: Cell<PlantTruth>,
 }
 
-impl Drop for ChildGuard {
-    fn drop(&mut self) {
-        if self.0.try_wait().ok().flatten().is_some() {
-            return;
-        }
-        // SAFETY: the PID of a child this test started and has not reaped.
-        unsafe { libc::kill(self.0.id() as i32, libc::SIGINT) };
-        if !wait_until(Duration::from_secs(20), || {
-            self.0.try_wait().ok().flatten().is_some()
-        }) {
-            let _ = self.0.kill();
-            let _ = self.0.wait();
-        }
-    }
-}
-
-/// Waits until the run has reached scenario time `t` (the truth topic says so); the
-/// run starts only once every process and the recorder are connected.
-pub fn wait_for_time(truth: &Receiver<PlantTruth>, t: f64) -> PlantTruth {
-    let mut last = PlantTruth::default();
-    let ok = wait_until(Duration::from_secs(60), || {
-        while let Ok(Some(s)) = truth.receive() {
-            last = s;
-        }
-        last.t >= t
-    });
-    assert!(ok, "the run did not reach t = {t} s (at {} s)", last.t);
-    last
-}
-
-/// Starts `wmr run --quiet --until-stopped` on `stack`, writing to `out`, with `extra`
-/// arguments; stderr is kept for the test to read.
-pub fn launch_until_stopped(stack: &str, out: &Path, extra: &[&str]) -> ChildGuard {
-    ChildGuard(
-        Command::new(bin("wmr"))
-            .args([
-                "run",
-                "--quiet",
-                "--until-stopped",
-                "--stack",
-                stack,
-                "--out",
-            ])
+impl RunningStack {
+    /// Starts `wmr run --quiet --until-stopped --stack <id> --out <out> <extra>` on a
+    /// new stack id made from `tag`, and waits until it runs.
+    pub fn start(tag: &str, out: &Path, extra: &[&str]) -> Self {
+        let id = stack_id(tag);
+        let mut cmd = Command::new(bin("wmr"));
+        cmd.args(["run", "--quiet", "--until-stopped", "--stack", &id, "--out"])
             .arg(out)
-            .args(extra)
-            .stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .expect("spawn wmr run"),
-    )
+            .args(extra);
+        let launcher = RefCell::new(Proc::capture(&mut cmd, libc::SIGINT));
+        let pid = launcher.borrow().id();
+        let mut stack = RunningStack {
+            id,
+            observer: None,
+            launcher,
+            children: Vec::new(),
+            last: Cell::new(PlantTruth::default()),
+        };
+        // The launcher refuses a stack that has a live node, so the test joins only
+        // once the launcher has spawned its processes.
+        stack.wait_running("its four processes are up", || {
+            stack_processes(&stack.id)
+                .iter()
+                .filter(|&&p| p != pid)
+                .count()
+                == 4
+        });
+        stack.children = stack_processes(&stack.id)
+            .into_iter()
+            .filter(|&p| p != pid)
+            .collect();
+        let node = Stack::join(&stack.id, "test-observer").expect("join the stack");
+        let truth = node.receiver().expect("subscribe to the truth");
+        stack.observer = Some(Observer { truth, node });
+        stack.wait_running("the plant publishes the truth", || stack.drain_truth());
+        stack
+    }
+
+    /// Waits until `cond` holds. Fails with the launcher's stderr if the launcher exits
+    /// first (it failed), and if neither happens within [`START_TIMEOUT`].
+    fn wait_running(&self, what: &str, mut cond: impl FnMut() -> bool) {
+        let mut exited = false;
+        let done = wait_until(START_TIMEOUT, || {
+            exited = self.has_exited();
+            exited || cond()
+        });
+        if exited {
+            let o = self.launcher.borrow_mut().wait();
+            panic!(
+                "stack {}: wmr run exited ({}) before {what}: {}",
+                self.id,
+                o.status,
+                crate::run::stderr(&o)
+            );
+        }
+        assert!(
+            done,
+            "stack {}: not yet {what} after {} s, giving up; its processes: {:?}",
+            self.id,
+            START_TIMEOUT.as_secs(),
+            stack_processes(&self.id)
+        );
+    }
+
+    /// Reads every pending truth sample; whether there was one.
+    fn drain_truth(&self) -> bool {
+        let mut got = false;
+        while let Ok(Some(s)) = self.truth().receive() {
+            self.last.set(s);
+            got = true;
+        }
+        got
+    }
+
+    /// The stack id.
+    pub fn id(&self) -> &str {
+        &self.id
+    }
+
+    /// The launcher's PID.
+    pub fn launcher_pid(&self) -> u32 {
+        self.launcher.borrow().id()
+    }
+
+    /// The PIDs of the launcher's four processes.
+    pub fn children(&self) -> &[u32] {
+        &self.children
+    }
+
+    /// The PID of the stack's process running binary `name`.
+    pub fn pid_of(&self, name: &str) -> u32 {
+        self.children
+            .iter()
+            .copied()
+            .find(|&pid| runs(pid, name))
+            .unwrap_or_else(|| panic!("no {name} in stack {}", self.id))
+    }
+
+    fn observer(&self) -> &Observer {
+        self.observer
+            .as_ref()
+            .expect("the test's node has left the stack")
+    }
+
+    /// The test's node in the stack, for more receivers (drop them before the stack
+    /// stops, as every node of the stack must be gone at its end).
+    pub fn node(&self) -> &Stack {
+        &self.observer().node
+    }
+
+    /// The test's receiver of the ground truth.
+    pub fn truth(&self) -> &Receiver<PlantTruth> {
+        &self.observer().truth
+    }
+
+    /// Waits until the run has reached scenario time `t` (the truth topic says so);
+    /// returns the newest truth sample then.
+    pub fn wait_for_time(&self, t: f64) -> PlantTruth {
+        let ok = wait_until(START_TIMEOUT, || {
+            self.drain_truth();
+            self.last.get().t >= t
+        });
+        assert!(
+            ok,
+            "the run did not reach t = {t} s (at {} s)",
+            self.last.get().t
+        );
+        self.last.get()
+    }
+
+    /// Whether the launcher has exited.
+    pub fn has_exited(&self) -> bool {
+        self.launcher.borrow_mut().has_exited()
+    }
+
+    /// Stops the stack with SIGINT (a controlled stop: brake, figures, cleanup) and
+    /// waits until the launcher exits; its status, stdout and stderr.
+    pub fn stop(&mut self) -> Output {
+        self.stop_with(libc::SIGINT)
+    }
+
+    /// Stops the stack with `sig` sent to the launcher, as [`stop`](Self::stop).
+    pub fn stop_with(&mut self, sig: i32) -> Output {
+        self.observer = None;
+        self.launcher.get_mut().stop(sig)
+    }
+
+    /// Waits until the launcher exits by itself (a process of the stack failed), then
+    /// leaves the stack and removes what the launcher could not while the test's node
+    /// was still in it; the launcher's status, stdout and stderr.
+    pub fn wait_exit(&mut self) -> Output {
+        let o = self.launcher.get_mut().wait();
+        if let Some(Observer { truth, node }) = self.observer.take() {
+            drop(truth);
+            leave(node, &self.id);
+        }
+        o
+    }
+
+    /// Kills the launcher with SIGKILL (after the test's node left), as a crash would.
+    pub fn kill_launcher(&mut self) {
+        self.observer = None;
+        self.launcher.get_mut().kill();
+    }
+
+    /// Asserts that no process of the stack runs and none of its iceoryx2 files is left.
+    pub fn assert_clean(&self) {
+        assert_clean(&self.id);
+    }
+}
+
+impl Drop for RunningStack {
+    fn drop(&mut self) {
+        self.observer = None;
+        let unwinding = std::thread::panicking();
+        let launcher = self.launcher.get_mut();
+        if !launcher.has_exited() {
+            // A controlled stop, before the check below; a failed test only gets the
+            // grace period (Proc's own drop would do the same later).
+            launcher.signal(libc::SIGINT);
+            let grace = if unwinding { GRACE } else { EXIT_TIMEOUT };
+            if !wait_until(grace, || launcher.has_exited()) {
+                launcher.kill();
+            }
+        }
+        if unwinding {
+            // No assertion while unwinding; remove what a failed run left, of this
+            // stack only, so it does not linger in /dev/shm.
+            for pid in stack_processes(&self.id) {
+                if self.children.contains(&pid) {
+                    signal(pid, libc::SIGKILL);
+                }
+            }
+            let _ = wait_until(Duration::from_secs(10), || {
+                !stack_processes(&self.id)
+                    .iter()
+                    .any(|p| self.children.contains(p))
+            });
+            let _ = cleanup_dead_nodes(&self.id);
+            let _ = remove_stack_leftovers(&self.id);
+        } else {
+            assert_clean(&self.id);
+        }
+    }
 }

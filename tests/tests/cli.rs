@@ -3,18 +3,7 @@
 
 use std::path::Path;
 use std::process::{Command, Output};
-use wmr_tests::{TempDir, bin};
-
-fn wmr(args: &[&str]) -> Output {
-    Command::new(bin("wmr"))
-        .args(args)
-        .output()
-        .expect("run wmr")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
+use wmr_tests::prelude::*;
 
 /// Asserts a rejected run: exit code 2, one line on stderr naming `source` and
 /// containing `problem`, no panic, and nothing written to `out`.
@@ -56,8 +45,7 @@ fn sim_writes_summary_and_samples() {
         out.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
-    let summary: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let summary = summary(&out);
     assert_eq!(summary["controller"], "rmac-pd");
     assert_eq!(summary["afc"], true);
     assert_eq!(summary["disturbance"], "step");
@@ -75,7 +63,7 @@ fn sim_writes_summary_and_samples() {
     }
     let csv = std::fs::read_to_string(out.join("samples.csv")).unwrap();
     let mut lines = csv.lines();
-    assert_eq!(lines.next(), Some(wmr::sim::SAMPLES_HEADER));
+    assert_eq!(lines.next(), Some(SAMPLES_HEADER));
     assert_eq!(lines.clone().count(), 2000);
     let first: Vec<f64> = lines
         .next()
@@ -119,8 +107,7 @@ fn sim_reads_a_trajectory_csv_and_a_params_file() {
         out.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
-    let summary: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let summary = summary(&out);
     // Duration defaults to the last t; the flag overrides the file.
     assert_eq!(summary["cycles"], 3000);
     assert_eq!(summary["alpha"], 1.2);
@@ -154,8 +141,7 @@ fn table_writes_every_combination() {
     ] {
         assert_eq!(md.matches(row).count(), 4, "{row} in {md}");
     }
-    let json: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("table.json")).unwrap()).unwrap();
+    let json = read_json(&out.join("table.json"));
     let runs = json["runs"].as_array().unwrap();
     assert_eq!(runs.len(), 16);
     assert!(runs.iter().all(|r| r["cycles"] == 1000));
@@ -286,7 +272,7 @@ fn process_binaries_reject_bad_flags_with_one_line() {
         ),
         ("planner-proc", vec!["--bogus"], "--bogus"),
     ] {
-        let o = Command::new(bin(binary)).args(&args).output().expect("run");
+        let o = Proc::output(Command::new(bin(binary)).args(&args));
         let err = stderr(&o);
         assert_eq!(o.status.code(), Some(2), "{binary}: {err}");
         assert_eq!(err.trim_end().lines().count(), 1, "{binary}: {err}");
@@ -299,10 +285,13 @@ fn process_binaries_reject_bad_flags_with_one_line() {
     let dir = TempDir::new("procparams");
     let p = dir.join("bad.toml");
     std::fs::write(&p, "[robot]\nchassis_mass = 0\n").unwrap();
-    let o = Command::new(bin("controller-proc"))
-        .args(["--stack", "never-used", "--params", p.to_str().unwrap()])
-        .output()
-        .expect("run");
+    let stack = stack_id("unused");
+    let o = Proc::output(Command::new(bin("controller-proc")).args([
+        "--stack",
+        &stack,
+        "--params",
+        p.to_str().unwrap(),
+    ]));
     let err = stderr(&o);
     assert_eq!(o.status.code(), Some(2), "{err}");
     assert!(err.contains("robot.chassis_mass"), "{err}");

@@ -12,7 +12,7 @@ use nalgebra::{SMatrix, SVector};
 use plant_proc::{Disturbance, Plant};
 use rand_chacha::ChaCha8Rng;
 use rand_core::{Rng, SeedableRng};
-use shared_types::params::WmrParams;
+use wmr_tests::prelude::WmrParams;
 
 type Vec5 = SVector<f64, 5>;
 

@@ -3,10 +3,10 @@
 
 use controller_proc::Law;
 use plant_proc::DisturbancePreset;
-use shared_types::Derived;
-use shared_types::params::{Params, WmrParams};
-use shared_types::trajectory::{Circle, Figure8, RefSample, Tabulated, Trajectory};
-use wmr::sim::{Row, Scenario, SimResult, simulate};
+use wmr_tests::prelude::{
+    Circle, Derived, Figure8, Params, RefSample, Row, Scenario, SimResult, Tabulated, Trajectory,
+    WmrParams, simulate,
+};
 
 fn scenario(law: Law, afc: bool, d: DisturbancePreset, tr: Trajectory, duration: f64) -> Scenario {
     Scenario {

@@ -3,23 +3,14 @@
 //! heading, the controller and plant switch to it, and infeasible goals are refused
 //! with the reason while the robot keeps its trajectory.
 
-use serde_json::Value;
-use shared_types::ipc::Stack;
-use shared_types::messages::{TrajectoryHeader, TrajectoryPoint};
 use std::time::Duration;
-use wmr_tests::TempDir;
-use wmr_tests::stack::*;
+use wmr_tests::prelude::*;
 
 const LAYOUT: &str = "[floor]\nwidth = 20.0\nheight = 12.0\n\
     [[obstacle]]\nkind = \"rect\"\nx = 8.0\ny = 4.0\nwidth = 2.0\nheight = 4.0\n\
     [[station]]\nname = \"dock\"\nx = 4.0\ny = 9.0\nphi = 3.14159\n\
     [[station]]\nname = \"press\"\nx = 16.0\ny = 9.0\nphi = 0.0\n\
     [start]\nx = 2.0\ny = 2.0\nphi = 0.0\n[goal]\nx = 17.0\ny = 2.0\nphi = 0.0\n";
-
-fn read_json(path: &std::path::Path) -> Value {
-    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    serde_json::from_str(&text).expect("json parses")
-}
 
 /// Largest change between neighbouring samples of position, velocity and heading.
 fn max_steps(s: &[TrajectoryPoint]) -> [f64; 3] {
@@ -37,17 +28,14 @@ fn max_steps(s: &[TrajectoryPoint]) -> [f64; 3] {
 #[test]
 fn goals_mid_run_hand_over_continuously_and_infeasible_ones_are_refused() {
     let dir = TempDir::new("goal");
-    let stack = stack_id("goal");
     let layout = dir.join("floor.toml");
     std::fs::write(&layout, LAYOUT).unwrap();
     let out = dir.join("run");
     let trajectory = format!("layout:{}", layout.display());
-    let mut launcher = launch_until_stopped(&stack, &out, &["--trajectory", &trajectory]);
-    wait_for_children(launcher.id(), &stack);
+    let mut stack = RunningStack::start("goal", &out, &["--trajectory", &trajectory]);
 
     // Watch the plans as every follower does.
-    let observer = Stack::join(&stack, "test-observer").expect("join the stack");
-    let plans = observer.trajectory_subscriber().expect("subscribe");
+    let plans = stack.node().trajectory_subscriber().expect("subscribe");
     let mut received: Vec<(TrajectoryHeader, Vec<TrajectoryPoint>)> = Vec::new();
     let poll = |received: &mut Vec<_>| {
         while let Some(p) = plans.receive().expect("receive") {
@@ -60,8 +48,7 @@ fn goals_mid_run_hand_over_continuously_and_infeasible_ones_are_refused() {
     }));
     // Let the robot get going before sending the goal (the run starts once every
     // process and the recorder are connected: wait for the controller's cycles).
-    let status: shared_types::ipc::Receiver<shared_types::messages::ControllerStatus> =
-        observer.receiver().expect("subscribe");
+    let status: Receiver<ControllerStatus> = stack.node().receiver().expect("subscribe");
     assert!(
         wait_until(Duration::from_secs(60), || {
             let mut t = 0.0;
@@ -74,8 +61,8 @@ fn goals_mid_run_hand_over_continuously_and_infeasible_ones_are_refused() {
     );
     drop(status);
 
-    let sent = wmr(&["goal", "--stack", &stack, "--station", "press"]);
-    let said = String::from_utf8_lossy(&sent.stdout).into_owned();
+    let sent = wmr(&["goal", "--stack", stack.id(), "--station", "press"]);
+    let said = stdout(&sent);
     assert_eq!(sent.status.code(), Some(0), "{said}{}", stderr(&sent));
     assert!(said.contains("accepted: plan 2"), "{said}");
     assert!(said.contains("the controller follows plan 2"), "{said}");
@@ -128,14 +115,14 @@ fn goals_mid_run_hand_over_continuously_and_infeasible_ones_are_refused() {
     assert!(end[4..7].iter().all(|v| v.abs() < 1e-9));
 
     // Infeasible goals: refused with the reason, and no new plan.
-    let inside = wmr(&["goal", "--stack", &stack, "9", "6", "0"]);
+    let inside = wmr(&["goal", "--stack", stack.id(), "9", "6", "0"]);
     assert_eq!(inside.status.code(), Some(1));
     assert!(
         stderr(&inside).contains("refused: goal (9.000, 6.000) is too close to an obstacle"),
         "{}",
         stderr(&inside)
     );
-    let unknown = wmr(&["goal", "--stack", &stack, "--station", "nope"]);
+    let unknown = wmr(&["goal", "--stack", stack.id(), "--station", "nope"]);
     assert_eq!(unknown.status.code(), Some(1));
     assert!(
         stderr(&unknown).contains("unknown station 'nope' (the layout has: dock, press)"),
@@ -149,20 +136,15 @@ fn goals_mid_run_hand_over_continuously_and_infeasible_ones_are_refused() {
         "a refused goal published a plan"
     );
     // Bad input never reaches the stack.
-    let nan = wmr(&["goal", "--stack", &stack, "nan", "1", "0"]);
+    let nan = wmr(&["goal", "--stack", stack.id(), "nan", "1", "0"]);
     assert_eq!(nan.status.code(), Some(2), "{}", stderr(&nan));
-    let absent = wmr(&["goal", "--stack", &format!("{stack}x"), "1", "1", "0"]);
+    let other = format!("{}x", stack.id());
+    let absent = wmr(&["goal", "--stack", &other, "1", "1", "0"]);
     assert_eq!(absent.status.code(), Some(2));
     assert!(stderr(&absent).contains("no stack of that id is running"));
 
     drop(plans);
-    drop(observer);
-    unsafe { libc::kill(launcher.id() as i32, libc::SIGINT) };
-    assert!(wait_until(Duration::from_secs(60), || launcher
-        .try_wait()
-        .unwrap()
-        .is_some()));
-    let status = launcher.wait().unwrap();
+    let status = stack.stop().status;
     assert!(status.success(), "wmr run: {status}");
 
     let controller = read_json(&out.join("controller.json"));
@@ -179,5 +161,5 @@ fn goals_mid_run_hand_over_continuously_and_infeasible_ones_are_refused() {
         .map(|g| g["accepted"].as_bool().unwrap())
         .collect();
     assert_eq!(accepted, [true, false, false]);
-    assert_clean(&stack);
+    stack.assert_clean();
 }

@@ -19,15 +19,16 @@
 
 use proptest::prelude::*;
 use proptest::test_runner::{Config, RngAlgorithm, RngSeed, TestCaseError, TestRunner};
-use shared_types::process::{MAX_MAP_BYTES, MAX_PARAMS_BYTES, MAX_TRAJECTORY_BYTES};
-use shared_types::trajectory::CSV_HEADER;
 use std::collections::BTreeSet;
 use std::ffi::OsString;
 use std::os::unix::process::{CommandExt, ExitStatusExt};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
-use wmr_tests::{TempDir, bin};
+use wmr_tests::prelude::{
+    CSV_HEADER, MAX_MAP_BYTES, MAX_PARAMS_BYTES, MAX_TRAJECTORY_BYTES, TempDir, bin, end, layouts,
+    stack_id,
+};
 
 // ---------------------------------------------------------------------------------
 // The table runner
@@ -102,12 +103,9 @@ fn run_bounded(binary: &Path, args: &[String], cwd: &Path, tag: &str) -> Outcome
         if let Some(st) = child.try_wait().expect("wait") {
             break st;
         }
-        if !timed_out && started.elapsed() > ROW_TIMEOUT {
+        if started.elapsed() > ROW_TIMEOUT {
             timed_out = true;
-            // SAFETY: signalling a child we spawned and have not reaped.
-            unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
-            std::thread::sleep(Duration::from_secs(5));
-            let _ = child.kill();
+            break end(&mut child, libc::SIGTERM, Duration::from_secs(5)).expect("wait");
         }
         std::thread::sleep(Duration::from_millis(2));
     };
@@ -592,11 +590,6 @@ fn sim_and_table_refuse_hostile_files_and_flags_with_one_line_and_exit_code_2() 
 // wmr plan: layouts and map_server maps
 // ---------------------------------------------------------------------------------
 
-/// The shipped layouts directory.
-fn layouts() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/layouts")
-}
-
 /// A map_server YAML naming `image`: 0.25 m pixels.
 fn yaml(image: &str) -> String {
     format!(
@@ -851,12 +844,6 @@ fn plan_refuses_hostile_layouts_maps_and_flags_with_one_line_and_exit_code_2() {
 // wmr run --config
 // ---------------------------------------------------------------------------------
 
-/// A stack id unique to this test process, so that a row that got past validation by
-/// mistake could never join someone else's stack.
-fn stack_id() -> String {
-    format!("hostile{}", std::process::id())
-}
-
 /// Stack configs with bad contents: (file name, text, problem). `{S}` stands for a
 /// `[scenario]` that names figure8, so that no row would plan a layout.
 #[rustfmt::skip]
@@ -927,7 +914,9 @@ fn run_refuses_hostile_stack_configs_and_flags_before_starting_any_process() {
     // so an absent directory also shows that none was started.
     let out = f.out("run");
     let o = out.display().to_string();
-    let stack = stack_id();
+    // Its own stack id, so that a row that got past validation by mistake could never
+    // join someone else's stack.
+    let stack = stack_id("hostile");
     let mut rows = Vec::new();
     let mut add = |extra: &[&str], source: &str, problem: &str| {
         let mut args = vec!["run", "--quiet", "--out", &o];
@@ -1052,7 +1041,9 @@ const BAD_OWN_FLAGS: &[(&str, &[&str], &str, &str)] = &[
 #[test]
 fn process_binaries_refuse_hostile_files_and_flags_before_joining_a_stack() {
     let f = Files::new("hostile-proc");
-    let stack = stack_id();
+    // Its own stack id, so that a row that got past validation by mistake could never
+    // join someone else's stack.
+    let stack = stack_id("hostile");
     let procs = [
         "planner-proc",
         "controller-proc",
@@ -1259,7 +1250,7 @@ const FULL_PARAMS: &str = "[robot]\nwheel_radius = 0.15\nhalf_track = 0.75\ncg_o
 
 #[test]
 fn fuzzed_parameter_files_never_panic_and_fail_in_one_line() {
-    use shared_types::params::Params;
+    use wmr_tests::prelude::Params;
     Params::from_toml(FULL_PARAMS).expect("the seed parses");
     let check = |bytes: Vec<u8>| {
         let r = Params::from_toml(&String::from_utf8_lossy(&bytes));
@@ -1275,7 +1266,7 @@ fn fuzzed_parameter_files_never_panic_and_fail_in_one_line() {
 
 #[test]
 fn fuzzed_trajectory_csvs_never_panic_and_fail_in_one_line() {
-    use shared_types::trajectory::{Figure8, Tabulated, Trajectory, parse_csv, write_csv};
+    use wmr_tests::prelude::{Figure8, Tabulated, Trajectory, parse_csv, write_csv};
     let figure8 = Trajectory::Figure8(Figure8::default());
     let mut seed = String::new();
     write_csv(

@@ -2,15 +2,10 @@
 
 use controller_proc::Law;
 use plant_proc::DisturbancePreset;
-use std::process::Command;
-use wmr::cli::{CommonArgs, StyleArg};
-use wmr::sim::{Scenario, simulate};
-use wmr_tests::{TempDir, bin};
+use wmr_tests::prelude::*;
 
 fn layout_path() -> String {
-    // Tests run in the package directory; the layouts ship in deploy/.
-    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/layouts/factory.toml");
-    p.to_str().unwrap().to_string()
+    layout("factory.toml")
 }
 
 #[test]
@@ -18,22 +13,18 @@ fn plan_writes_a_trajectory_that_starts_and_ends_at_rest_and_a_picture() {
     let dir = TempDir::new("plan");
     let csv = dir.join("traj.csv");
     let png = dir.join("plan.png");
-    let o = Command::new(bin("wmr"))
-        .args([
-            "plan",
-            "--layout",
-            &layout_path(),
-            "--out",
-            csv.to_str().unwrap(),
-            "--plot",
-            png.to_str().unwrap(),
-        ])
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let o = wmr(&[
+        "plan",
+        "--layout",
+        &layout_path(),
+        "--out",
+        csv.to_str().unwrap(),
+        "--plot",
+        png.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
     let text = std::fs::read_to_string(&csv).unwrap();
-    let tab = shared_types::trajectory::parse_csv(&text)
-        .expect("the planner writes the trajectory format");
+    let tab = parse_csv(&text).expect("the planner writes the trajectory format");
     let s = tab.samples();
     assert!(s.len() > 10_000);
     for end in [s[0], s[s.len() - 1]] {
@@ -56,13 +47,9 @@ fn layout_trajectories_run_in_sim_and_follow_the_nonholonomic_reference() {
     let dir = TempDir::new("laysim");
     let out = dir.join("run");
     let traj = format!("layout:{}", layout_path());
-    let o = Command::new(bin("wmr"))
-        .args(["sim", "--trajectory", &traj, "--out", out.to_str().unwrap()])
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let s: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let o = wmr(&["sim", "--trajectory", &traj, "--out", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let s = summary(&out);
     // The planned reference satisfies the constraint exactly, so even RMAC-PID with
     // both disturbances stays within a centimetre (figure8's tangent heading does not).
     for k in ["x", "y"] {
@@ -92,17 +79,14 @@ fn bad_layouts_are_refused_with_one_line() {
         let p = dir.join(name);
         std::fs::write(&p, text).unwrap();
         let out = dir.join("x.csv");
-        let o = Command::new(bin("wmr"))
-            .args([
-                "plan",
-                "--layout",
-                p.to_str().unwrap(),
-                "--out",
-                out.to_str().unwrap(),
-            ])
-            .output()
-            .unwrap();
-        let err = String::from_utf8_lossy(&o.stderr);
+        let o = wmr(&[
+            "plan",
+            "--layout",
+            p.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        let err = stderr(&o);
         assert_eq!(o.status.code(), Some(2), "{name}: {err}");
         assert_eq!(err.trim_end().lines().count(), 1, "{name}: {err}");
         assert!(err.contains(name) && err.contains(needle), "{name}: {err}");
@@ -113,26 +97,18 @@ fn bad_layouts_are_refused_with_one_line() {
 #[test]
 fn a_map_server_map_plans_like_the_equivalent_layout() {
     let dir = TempDir::new("mapplan");
-    let layouts = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/layouts");
     let mut lengths = Vec::new();
     for request in ["factory.toml", "factory-map-job.toml"] {
         let out = dir.join(&format!("{request}.csv"));
-        let o = Command::new(bin("wmr"))
-            .args([
-                "plan",
-                "--layout",
-                layouts.join(request).to_str().unwrap(),
-                "--out",
-                out.to_str().unwrap(),
-            ])
-            .output()
-            .unwrap();
-        assert!(
-            o.status.success(),
-            "{request}: {}",
-            String::from_utf8_lossy(&o.stderr)
-        );
-        let stdout = String::from_utf8_lossy(&o.stdout).into_owned();
+        let o = wmr(&[
+            "plan",
+            "--layout",
+            &layout(request),
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{request}: {}", stderr(&o));
+        let stdout = stdout(&o);
         let length: f64 = stdout
             .split("path ")
             .nth(1)
@@ -161,7 +137,7 @@ fn peak_phi_errors(style: StyleArg, cells: &[(DisturbancePreset, Law, bool)]) ->
         out: "unused".into(),
     };
     // Plan once: the cells differ only in law, AFC and disturbance.
-    let base = wmr::cli::scenario(&common, Law::RmacPd, false, DisturbancePreset::None)
+    let base = cli_scenario(&common, Law::RmacPd, false, DisturbancePreset::None)
         .unwrap_or_else(|e| panic!("{style:?}: {e:#}"));
     cells
         .iter()

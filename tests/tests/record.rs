@@ -7,19 +7,7 @@ use serde_json::Value;
 use std::borrow::Cow;
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
-use wmr_tests::{TempDir, bin};
-
-fn wmr(args: &[&str]) -> Output {
-    Command::new(bin("wmr"))
-        .args(args)
-        .output()
-        .expect("run wmr")
-}
-
-fn text(b: &[u8]) -> String {
-    String::from_utf8_lossy(b).into_owned()
-}
+use wmr_tests::prelude::*;
 
 /// Runs `wmr sim --duration 5` (the default scenario) into `dir/run`.
 fn sim(dir: &TempDir) -> PathBuf {
@@ -31,17 +19,15 @@ fn sim(dir: &TempDir) -> PathBuf {
         "--out",
         out.to_str().expect("utf-8 temp path"),
     ]);
-    assert!(o.status.success(), "{}", text(&o.stderr));
-    let stdout = text(&o.stdout);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let stdout = stdout(&o);
     assert!(stdout.contains("run.mcap"), "{stdout}");
     assert!(stdout.contains("report.md"), "{stdout}");
     out
 }
 
 fn cycles(run: &Path) -> u64 {
-    let s: Value =
-        serde_json::from_str(&std::fs::read_to_string(run.join("summary.json")).unwrap()).unwrap();
-    s["cycles"].as_u64().unwrap()
+    summary(run)["cycles"].as_u64().unwrap()
 }
 
 #[test]
@@ -175,24 +161,14 @@ fn replay_reproduces_a_sim_run_and_catches_a_flipped_torque() {
     let run = sim(&dir);
     let file = run.join("run.mcap");
     let o = wmr(&["replay", file.to_str().unwrap()]);
-    assert_eq!(
-        o.status.code(),
-        Some(0),
-        "{}{}",
-        text(&o.stdout),
-        text(&o.stderr)
-    );
-    assert!(
-        text(&o.stdout).contains("5000 commands"),
-        "{}",
-        text(&o.stdout)
-    );
+    assert_eq!(o.status.code(), Some(0), "{}{}", stdout(&o), stderr(&o));
+    assert!(stdout(&o).contains("5000 commands"), "{}", stdout(&o));
 
     let tampered = dir.join("tampered.mcap");
     tamper(&file, &tampered, 1234);
     let o = wmr(&["replay", tampered.to_str().unwrap()]);
-    let out = text(&o.stdout);
-    assert_eq!(o.status.code(), Some(1), "{out}{}", text(&o.stderr));
+    let out = stdout(&o);
+    assert_eq!(o.status.code(), Some(1), "{out}{}", stderr(&o));
     assert!(
         out.contains("mismatch") && out.contains("seq 1234"),
         "{out}"
@@ -200,7 +176,7 @@ fn replay_reproduces_a_sim_run_and_catches_a_flipped_torque() {
 
     // Not a run at all: exit 2 with one line.
     let o = wmr(&["replay", run.join("summary.json").to_str().unwrap()]);
-    let err = text(&o.stderr);
+    let err = stderr(&o);
     assert_eq!(o.status.code(), Some(2), "{err}");
     assert_eq!(err.trim_end().lines().count(), 1, "{err}");
     assert!(err.contains("not a wmr run recording"), "{err}");
@@ -218,16 +194,16 @@ fn report_draws_pictures_of_the_expected_size_and_refuses_a_directory_without_a_
     let dir = TempDir::new("rec-report");
     let run = sim(&dir);
     let pictures = [
-        ("path.png", wmr::report::PATH_SIZE),
-        ("errors.png", wmr::report::ERRORS_SIZE),
-        ("torques.png", wmr::report::TORQUES_SIZE),
+        ("path.png", PATH_SIZE),
+        ("errors.png", ERRORS_SIZE),
+        ("torques.png", TORQUES_SIZE),
     ];
     for (p, _) in &pictures {
         std::fs::remove_file(run.join(p)).unwrap();
     }
     std::fs::remove_file(run.join("report.md")).unwrap();
     let o = wmr(&["report", run.to_str().unwrap()]);
-    assert!(o.status.success(), "{}", text(&o.stderr));
+    assert!(o.status.success(), "{}", stderr(&o));
     for (p, size) in pictures {
         let path = run.join(p);
         assert!(
@@ -254,7 +230,7 @@ fn report_draws_pictures_of_the_expected_size_and_refuses_a_directory_without_a_
     let empty = dir.join("empty");
     std::fs::create_dir_all(&empty).unwrap();
     let o = wmr(&["report", empty.to_str().unwrap()]);
-    let err = text(&o.stderr);
+    let err = stderr(&o);
     assert_eq!(o.status.code(), Some(2), "{err}");
     assert_eq!(err.trim_end().lines().count(), 1, "{err}");
     assert!(err.contains("not a run directory"), "{err}");
@@ -266,15 +242,12 @@ fn report_draws_pictures_of_the_expected_size_and_refuses_a_directory_without_a_
 
 #[test]
 fn stack_recorder_records_every_topic_and_counts_the_gaps() {
-    use shared_types::ipc::{Sender, Stack};
-    use shared_types::messages::*;
     use std::time::Duration;
-    use wmr::record::{RunInfo, RunMode, StackRecorder};
 
-    let id = format!("rec{}", std::process::id());
+    let id = stack_id("rec");
     let dir = TempDir::new("rec-stack");
     let path = dir.join("run.mcap");
-    let mut scenario = wmr::bench::paper_scenario();
+    let mut scenario = paper_scenario();
     scenario.duration = 0.2;
     let info = RunInfo::new(&scenario, RunMode::Lockstep, &id, "test");
     let recorder = StackRecorder::spawn(&id, "recorder", &path, &info).expect("recorder starts");
@@ -349,7 +322,7 @@ fn stack_recorder_records_every_topic_and_counts_the_gaps() {
     drop((plans, sensor, driver, truth));
     drop(node);
     assert!(
-        shared_types::ipc::remove_stack_leftovers(&id).unwrap(),
+        remove_stack_leftovers(&id).unwrap(),
         "a node of the test stack is still registered"
     );
 
@@ -365,7 +338,7 @@ fn stack_recorder_records_every_topic_and_counts_the_gaps() {
     assert!(stats.bytes > 0 && path.exists());
 
     // The file holds the typed messages back, bit for bit.
-    let rec = wmr::record::read(&path).expect("the recording reads");
+    let rec = read_recording(&path).expect("the recording reads");
     assert_eq!(rec.info.stack, id);
     assert_eq!(rec.plans.len(), 1);
     assert_eq!(rec.plans[0].header, header);
@@ -386,11 +359,6 @@ fn stack_recorder_records_every_topic_and_counts_the_gaps() {
     );
 }
 
-/// A stack id unique to this test process and test.
-fn stack(name: &str) -> String {
-    format!("r{}-{name}", std::process::id() % 100_000)
-}
-
 #[test]
 fn a_lockstep_stack_run_is_recorded_and_replays_bit_for_bit() {
     let dir = TempDir::new("rec-lockstep");
@@ -405,18 +373,18 @@ fn a_lockstep_stack_run_is_recorded_and_replays_bit_for_bit() {
         "--duration",
         "3",
         "--stack",
-        &stack("lock"),
+        &stack_id("lock"),
         "--out",
         out.to_str().unwrap(),
     ]);
-    assert!(o.status.success(), "{}", text(&o.stderr));
-    let said = text(&o.stdout);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let said = stdout(&o);
     assert!(
         said.trim_end()
             .ends_with(&format!("report: {}", out.join("report.md").display())),
         "{said}"
     );
-    let rec = wmr::record::read(&out.join("run.mcap")).unwrap();
+    let rec = read_recording(&out.join("run.mcap")).unwrap();
     // Lockstep: every cycle's sample and command, in order, none lost.
     assert_eq!(rec.sensor.len(), 3000);
     assert_eq!(rec.commands.len(), 3000);
@@ -427,13 +395,7 @@ fn a_lockstep_stack_run_is_recorded_and_replays_bit_for_bit() {
             .all(|(k, c)| c.seq == k as u64)
     );
     let r = wmr(&["replay", out.join("run.mcap").to_str().unwrap()]);
-    assert_eq!(
-        r.status.code(),
-        Some(0),
-        "{}{}",
-        text(&r.stdout),
-        text(&r.stderr)
-    );
+    assert_eq!(r.status.code(), Some(0), "{}{}", stdout(&r), stderr(&r));
 }
 
 #[test]
@@ -448,14 +410,13 @@ fn a_realtime_recording_has_no_unexplained_gap_in_the_commands() {
         "--duration",
         "3",
         "--stack",
-        &stack("rt"),
+        &stack_id("rt"),
         "--out",
         out.to_str().unwrap(),
     ]);
-    assert!(o.status.success(), "{}", text(&o.stderr));
-    let rec = wmr::record::read(&out.join("run.mcap")).unwrap();
-    let summary: Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let rec = read_recording(&out.join("run.mcap")).unwrap();
+    let summary = summary(&out);
     let stats = &summary["recording"]["topics"]["/command"];
     // Every command seq from the first to the last is in the file, or counted as a gap
     // (a tick the sensor skipped, a stale sample not commanded from, a sample the

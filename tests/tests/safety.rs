@@ -6,67 +6,12 @@
 //! for this shared machine's scheduling (stated where used), never a measured figure.
 
 use plant_proc::safety::WatchConfig;
-use serde_json::Value;
-use shared_types::ipc::{Receiver, Sender, Stack};
-use shared_types::messages::*;
-use shared_types::params::WmrParams;
-use shared_types::time::monotonic_now;
-use shared_types::trajectory::{Figure8, Trajectory};
-use std::io::{BufRead, BufReader};
-use std::path::Path;
-use std::process::{Child, Command, Stdio};
+use std::process::Command;
 use std::time::{Duration, Instant};
-use wmr_tests::stack::*;
-use wmr_tests::{TempDir, bin};
+use wmr_tests::prelude::*;
 
 /// Scheduling margin on this shared, unprivileged 2-core machine (s).
 const MACHINE_MARGIN: f64 = 0.5;
-
-/// Drops the test's own node of `stack` and removes what the last node of a stack
-/// leaves (the launcher does this at its end, but the test's node outlived it).
-fn leave(node: Stack, stack: &str) {
-    drop(node);
-    shared_types::ipc::remove_stack_leftovers(stack).unwrap();
-}
-
-fn read_json(path: &Path) -> Value {
-    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    serde_json::from_str(&text).expect("json parses")
-}
-
-/// The PID of the stack's process running binary `name`.
-fn pid_of(stack: &str, launcher: u32, name: &str) -> u32 {
-    wait_for_children(launcher, stack)
-        .into_iter()
-        .find(|pid| {
-            std::fs::read(format!("/proc/{pid}/cmdline"))
-                .ok()
-                .and_then(|c| {
-                    let argv0 = c.split(|&b| b == 0).next()?.to_vec();
-                    Some(String::from_utf8_lossy(&argv0).ends_with(name))
-                })
-                .unwrap_or(false)
-        })
-        .unwrap_or_else(|| panic!("no {name} in stack {stack}"))
-}
-
-fn wait_exit(child: &mut Child, timeout: Duration) -> std::process::ExitStatus {
-    assert!(
-        wait_until(timeout, || child.try_wait().unwrap().is_some()),
-        "process {} did not exit",
-        child.id()
-    );
-    child.wait().unwrap()
-}
-
-fn stderr_of(child: &mut Child) -> String {
-    let mut s = String::new();
-    if let Some(mut e) = child.stderr.take() {
-        use std::io::Read;
-        let _ = e.read_to_string(&mut s);
-    }
-    s
-}
 
 /// Every truth sample until `done` says stop (polled every 2 ms; the topic buffers 64).
 fn collect_truth(truth: &Receiver<PlantTruth>, mut done: impl FnMut() -> bool) -> Vec<PlantTruth> {
@@ -124,19 +69,16 @@ fn rim(v: [f64; 2]) -> f64 {
 
 fn kill_one(victim: &str, tag: &str) {
     let dir = TempDir::new(tag);
-    let stack = stack_id(tag);
     let out = dir.join("run");
-    let mut launcher = launch_until_stopped(&stack, &out, &["--trajectory", "figure8"]);
-    let pid = pid_of(&stack, launcher.id(), victim);
-    let observer = Stack::join(&stack, "test-observer").unwrap();
-    let truth: Receiver<PlantTruth> = observer.receiver().unwrap();
-    let last = wait_for_time(&truth, 2.0);
-    // SAFETY: a PID of a child process of the stack this test started.
-    unsafe { libc::kill(pid as i32, libc::SIGKILL) };
+    let mut stack = RunningStack::start(tag, &out, &["--trajectory", "figure8"]);
+    let pid = stack.pid_of(victim);
+    let last = stack.wait_for_time(2.0);
+    signal(pid, libc::SIGKILL);
     let killed_at = monotonic_now().0;
-    let after = collect_truth(&truth, || launcher.try_wait().unwrap().is_some());
-    let status = wait_exit(&mut launcher, Duration::from_secs(30));
-    let err = stderr_of(&mut launcher);
+    let after = collect_truth(stack.truth(), || stack.has_exited());
+    // The test's node outlived the launcher: it leaves the stack here.
+    let ended = stack.wait_exit();
+    let (status, err) = (ended.status, stderr(&ended));
     assert_eq!(status.code(), Some(1), "{err}");
     assert!(
         err.contains(&format!(
@@ -180,9 +122,7 @@ fn kill_one(victim: &str, tag: &str) {
             assert_eq!(p["exit"], "exit code 0", "{p}");
         }
     }
-    drop(truth);
-    leave(observer, &stack);
-    assert_clean(&stack);
+    stack.assert_clean();
     // A restart on the same stack works without manual cleanup.
     let again = wmr(&[
         "run",
@@ -194,12 +134,12 @@ fn kill_one(victim: &str, tag: &str) {
         "--duration",
         "1",
         "--stack",
-        &stack,
+        stack.id(),
         "--out",
         dir.join("again").to_str().unwrap(),
     ]);
     assert!(again.status.success(), "restart: {}", stderr(&again));
-    assert_clean(&stack);
+    stack.assert_clean();
 }
 
 #[test]
@@ -222,75 +162,17 @@ fn sigkill_of_the_plant_is_reported_and_the_rest_stops_cleanly() {
     kill_one("plant-proc", "kplt");
 }
 
-/// Runs `cmd` to completion, or kills it (by its PID) after 30 s and fails the test.
-fn bounded_output(cmd: &mut Command) -> std::process::Output {
-    let mut child = Procs(vec![
-        cmd.stdin(Stdio::null())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap(),
-    ]);
-    let done = wait_until(Duration::from_secs(30), || {
-        child.0[0].try_wait().unwrap().is_some()
-    });
-    assert!(done, "{cmd:?} did not finish");
-    let c = child.0.pop().unwrap();
-    c.wait_with_output().unwrap()
-}
-
-/// Children started directly by a test, ended by their PID when it is dropped (also
-/// when an assertion fails half-way).
-struct Procs(Vec<Child>);
-
-impl Drop for Procs {
-    fn drop(&mut self) {
-        for c in &mut self.0 {
-            if c.try_wait().ok().flatten().is_none() {
-                let _ = c.kill();
-                let _ = c.wait();
-            }
-        }
-    }
-}
-
-/// Starts a process binary of the stack and waits for its "ready" line.
-fn start_ready(name: &str, args: &[&str]) -> Child {
-    let mut child = Command::new(bin(name))
-        .args(args)
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap_or_else(|e| panic!("{name}: {e}"));
-    let stdout = child.stdout.take().unwrap();
-    let mut lines = BufReader::new(stdout).lines();
-    let ready = lines.any(|l| l.is_ok_and(|l| l == shared_types::process::READY_LINE));
-    assert!(ready, "{name} did not get ready");
-    // Keep reading, so a later line never meets a closed pipe.
-    std::thread::spawn(move || for _ in lines {});
-    child
-}
-
-fn terminate(child: &mut Child) {
-    // SAFETY: a PID of a child this test started.
-    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
-    wait_exit(child, Duration::from_secs(20));
-}
-
 #[test]
 fn bad_and_stale_samples_put_the_controller_into_safe_stop_and_never_reach_the_law() {
     let dir = TempDir::new("inject");
     let stack = stack_id("inject");
     let out = dir.join("out");
     let common = ["--stack", &stack, "--out", out.to_str().unwrap()];
-    let mut procs = Procs(vec![
-        start_ready(
-            "planner-proc",
-            &[&common[..], &["--trajectory", "figure8"]].concat(),
-        ),
-        start_ready("controller-proc", &common),
-    ]);
+    let mut planner = Proc::start_ready(
+        "planner-proc",
+        &[&common[..], &["--trajectory", "figure8"]].concat(),
+    );
+    let mut controller = Proc::start_ready("controller-proc", &common);
     // The test is the sensor: the controller cannot tell.
     let me = Stack::join(&stack, "test-sensor").unwrap();
     let sensor: Sender<SensorSample> = me.sender().unwrap();
@@ -401,8 +283,8 @@ fn bad_and_stale_samples_put_the_controller_into_safe_stop_and_never_reach_the_l
     // An out-of-range value after it changes nothing: the first fault stays.
     send(0, |s| s.wheel_speed[0] = 1e4);
     drop((sensor, commands, status));
-    terminate(&mut procs.0[1]);
-    terminate(&mut procs.0[0]);
+    controller.stop(libc::SIGTERM);
+    planner.stop(libc::SIGTERM);
     leave(me, &stack);
     let report = read_json(&out.join("controller.json"));
     assert_eq!(report["first_stop"]["code"], REASON_NON_FINITE);
@@ -417,16 +299,14 @@ fn a_command_gap_longer_than_the_timeout_brakes_the_plant_and_it_recovers() {
     let stack = stack_id("gap");
     let out = dir.join("out");
     let common = ["--stack", &stack, "--out", out.to_str().unwrap()];
-    let mut procs = Procs(vec![
-        start_ready(
-            "planner-proc",
-            &[&common[..], &["--trajectory", "figure8"]].concat(),
-        ),
-        start_ready(
-            "plant-proc",
-            &[&common[..], &["--disturbance", "none"]].concat(),
-        ),
-    ]);
+    let mut planner = Proc::start_ready(
+        "planner-proc",
+        &[&common[..], &["--trajectory", "figure8"]].concat(),
+    );
+    let mut plant = Proc::start_ready(
+        "plant-proc",
+        &[&common[..], &["--disturbance", "none"]].concat(),
+    );
     // The test is the launcher and the controller.
     let me = Stack::join(&stack, "test-launcher").unwrap();
     let control: Sender<RunControl> = me.sender().unwrap();
@@ -465,8 +345,8 @@ fn a_command_gap_longer_than_the_timeout_brakes_the_plant_and_it_recovers() {
     drive(300, [1.0, 1.0]);
     let seen = collect_truth(&truth, || true);
     drop((control, commands, truth));
-    terminate(&mut procs.0[1]);
-    terminate(&mut procs.0[0]);
+    plant.stop(libc::SIGTERM);
+    planner.stop(libc::SIGTERM);
     leave(me, &stack);
     let report = read_json(&out.join("plant.json"));
     let trs: Vec<(String, String, String)> = report["safety"]["transitions"]
@@ -500,24 +380,21 @@ const FLOOR: &str = "[floor]\nwidth = 20.0\nheight = 12.0\n\
 #[test]
 fn the_emergency_stop_latches_every_process_until_reset_and_a_goal_resumes() {
     let dir = TempDir::new("estop");
-    let stack = stack_id("estop");
     let layout = dir.join("floor.toml");
     std::fs::write(&layout, FLOOR).unwrap();
     let out = dir.join("run");
     let traj = format!("layout:{}", layout.display());
-    let mut launcher = launch_until_stopped(&stack, &out, &["--trajectory", &traj]);
-    wait_for_children(launcher.id(), &stack);
-    let observer = Stack::join(&stack, "test-observer").unwrap();
-    let truth: Receiver<PlantTruth> = observer.receiver().unwrap();
-    let last = wait_for_time(&truth, 4.0);
+    let mut stack = RunningStack::start("estop", &out, &["--trajectory", &traj]);
+    let truth = stack.truth();
+    let last = stack.wait_for_time(4.0);
     assert!(!at_rest(&last), "the robot should be moving");
 
-    let on = wmr(&["estop", "--stack", &stack]);
+    let on = wmr(&["estop", "--stack", stack.id()]);
     assert_eq!(on.status.code(), Some(0), "{}", stderr(&on));
-    assert!(String::from_utf8_lossy(&on.stdout).contains("engaged"));
+    assert!(stdout(&on).contains("engaged"));
     let engaged_at = monotonic_now().0;
     let until = Instant::now() + Duration::from_millis(1500);
-    let held = collect_truth(&truth, || Instant::now() > until);
+    let held = collect_truth(truth, || Instant::now() > until);
     let from = held
         .iter()
         .find(|s| s.stamp_ns >= engaged_at)
@@ -537,7 +414,7 @@ fn the_emergency_stop_latches_every_process_until_reset_and_a_goal_resumes() {
         "e-stop",
     );
     // Latched: goals are refused while it is engaged.
-    let goal = wmr(&["goal", "--stack", &stack, "--station", "press"]);
+    let goal = wmr(&["goal", "--stack", stack.id(), "--station", "press"]);
     assert_eq!(goal.status.code(), Some(1));
     assert!(
         stderr(&goal).contains("emergency stop is engaged"),
@@ -545,34 +422,29 @@ fn the_emergency_stop_latches_every_process_until_reset_and_a_goal_resumes() {
         stderr(&goal)
     );
     // Released: still at rest until a new goal.
-    let off = wmr(&["estop", "--stack", &stack, "--reset"]);
+    let off = wmr(&["estop", "--stack", stack.id(), "--reset"]);
     assert_eq!(off.status.code(), Some(0), "{}", stderr(&off));
     let until = Instant::now() + Duration::from_millis(500);
-    let still = collect_truth(&truth, || Instant::now() > until);
+    let still = collect_truth(truth, || Instant::now() > until);
     assert!(
         still.iter().all(at_rest),
         "the robot moved after the reset without a goal"
     );
-    let goal = wmr(&["goal", "--stack", &stack, "--station", "press"]);
+    let goal = wmr(&["goal", "--stack", stack.id(), "--station", "press"]);
     assert_eq!(
         goal.status.code(),
         Some(0),
         "{}{}",
-        String::from_utf8_lossy(&goal.stdout),
+        stdout(&goal),
         stderr(&goal)
     );
     let until = Instant::now() + Duration::from_secs(3);
-    let moving = collect_truth(&truth, || Instant::now() > until);
+    let moving = collect_truth(truth, || Instant::now() > until);
     assert!(
         moving.iter().any(|s| s.body_velocity[0] > 0.05),
         "no motion after the new goal"
     );
-    drop(truth);
-    drop(observer);
-    // SAFETY: the launcher this test started.
-    unsafe { libc::kill(launcher.id() as i32, libc::SIGINT) };
-    let status = wait_exit(&mut launcher, Duration::from_secs(60));
-    assert!(status.success());
+    assert!(stack.stop().status.success());
     let s = summary(&out);
     assert_eq!(s["safety"]["controller_stop"]["code"], REASON_ESTOP);
     let causes: Vec<&str> = s["safety"]["plant_transitions"]
@@ -589,27 +461,24 @@ fn the_emergency_stop_latches_every_process_until_reset_and_a_goal_resumes() {
         Some(&["emergency stop", "at rest", "commands resumed"][..]),
         "{causes:?}"
     );
-    assert_clean(&stack);
+    stack.assert_clean();
 }
 
 #[test]
 fn a_second_controller_and_a_process_of_another_user_cannot_join() {
     let dir = TempDir::new("iso");
-    let stack = stack_id("iso");
     let out = dir.join("run");
-    let mut launcher = launch_until_stopped(&stack, &out, &["--trajectory", "figure8"]);
-    wait_for_children(launcher.id(), &stack);
-    // Wait until the stack runs (the controller publishes its status every cycle).
-    let observer = Stack::join(&stack, "test-observer").unwrap();
-    let status: Receiver<ControllerStatus> = observer.receiver().unwrap();
+    let mut stack = RunningStack::start("iso", &out, &["--trajectory", "figure8"]);
+    // Wait until the controller runs (it publishes its status every cycle).
+    let status: Receiver<ControllerStatus> = stack.node().receiver().unwrap();
     assert!(wait_until(Duration::from_secs(30), || status
         .receive()
         .unwrap()
         .is_some()));
     // A second controller on the same stack is refused with a clear message.
-    let second = bounded_output(Command::new(bin("controller-proc")).args([
+    let second = Proc::output(Command::new(bin("controller-proc")).args([
         "--stack",
-        &stack,
+        stack.id(),
         "--out",
         dir.join("x").to_str().unwrap(),
     ]));
@@ -623,17 +492,12 @@ fn a_second_controller_and_a_process_of_another_user_cannot_join() {
     // A process of an unprivileged user (tests run as root, which file permissions do
     // not stop, so drop to uid/gid 65534) reaches neither the e-stop nor the commands.
     let copy = TempDir::new("iso-bin");
-    for name in ["wmr", "controller-proc"] {
-        let to = copy.join(name);
-        std::fs::copy(bin(name), &to).unwrap();
-        use std::os::unix::fs::PermissionsExt;
-        std::fs::set_permissions(&to, std::fs::Permissions::from_mode(0o755)).unwrap();
-    }
+    install_bins(&copy.0, &["wmr", "controller-proc"]);
     use std::os::unix::fs::PermissionsExt;
     std::fs::set_permissions(&copy.0, std::fs::Permissions::from_mode(0o755)).unwrap();
     use std::os::unix::process::CommandExt;
     let as_nobody = |name: &str, args: &[&str]| {
-        bounded_output(
+        Proc::output(
             Command::new(copy.join(name))
                 .args(args)
                 .current_dir("/")
@@ -642,12 +506,12 @@ fn a_second_controller_and_a_process_of_another_user_cannot_join() {
                 .gid(65534),
         )
     };
-    let estop = as_nobody("wmr", &["estop", "--stack", &stack, "--timeout", "1"]);
+    let estop = as_nobody("wmr", &["estop", "--stack", stack.id(), "--timeout", "1"]);
     assert!(
         !estop.status.success(),
         "an unprivileged e-stop went through"
     );
-    let ctl = as_nobody("controller-proc", &["--stack", &stack, "--out", "/tmp"]);
+    let ctl = as_nobody("controller-proc", &["--stack", stack.id(), "--out", "/tmp"]);
     assert_eq!(
         ctl.status.code(),
         Some(2),
@@ -675,13 +539,10 @@ fn a_second_controller_and_a_process_of_another_user_cannot_join() {
         "{states:?}"
     );
     drop(status);
-    drop(observer);
-    // SAFETY: the launcher this test started.
-    unsafe { libc::kill(launcher.id() as i32, libc::SIGINT) };
-    assert!(wait_exit(&mut launcher, Duration::from_secs(60)).success());
+    assert!(stack.stop().status.success());
     assert_ne!(
         summary(&out)["safety"]["controller_stop"]["code"],
         REASON_ESTOP
     );
-    assert_clean(&stack);
+    stack.assert_clean();
 }

@@ -5,13 +5,9 @@
 //! No test asserts on a latency figure: this machine is shared and noisy.
 
 use serde_json::Value;
-use shared_types::ipc::{Receiver, Stack};
-use shared_types::messages::PlantTruth;
-use std::path::Path;
-use std::process::{Child, Command, Stdio};
+use std::process::Command;
 use std::time::Duration;
-use wmr_tests::stack::*;
-use wmr_tests::{TempDir, bin};
+use wmr_tests::prelude::*;
 
 fn run_lockstep_and_sim(stack: &str, scenario: &[&str], dir: &TempDir) -> (Value, Value) {
     let run_dir = dir.join(&format!("run-{stack}"));
@@ -176,55 +172,16 @@ fn realtime_run_completes_with_every_figure() {
     assert_clean(&stack);
 }
 
-fn spawn_until_stopped(stack: &str, out: &Path) -> Child {
-    Command::new(bin("wmr"))
-        .args([
-            "run",
-            "--quiet",
-            "--trajectory",
-            "figure8",
-            "--until-stopped",
-            "--stack",
-            stack,
-            "--out",
-            out.to_str().unwrap(),
-        ])
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("spawn wmr run")
-}
-
 #[test]
 fn sigint_to_until_stopped_brakes_the_robot_and_writes_the_figures() {
     let dir = TempDir::new("sigint");
-    let stack = stack_id("int");
     let out = dir.join("run");
-    let mut child = spawn_until_stopped(&stack, &out);
-    wait_for_children(child.id(), &stack);
+    let mut stack = RunningStack::start("int", &out, &["--trajectory", "figure8"]);
     // Let it track for a while (the run starts once every process is connected, which
     // takes a while on a busy machine), then interrupt as a terminal's Ctrl-C would.
-    let observer = Stack::join(&stack, "test-observer").unwrap();
-    let truth: Receiver<PlantTruth> = observer.receiver().unwrap();
-    wait_for_time(&truth, 2.0);
-    drop(truth);
-    drop(observer);
-    // SAFETY: signalling a child we spawned.
-    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
-    let ok = wait_until(Duration::from_secs(60), || {
-        child.try_wait().ok().flatten().is_some()
-    });
-    assert!(ok, "wmr run did not stop after SIGINT");
-    let status = child.wait().unwrap();
-    let mut err = String::new();
-    use std::io::Read;
-    child
-        .stderr
-        .take()
-        .unwrap()
-        .read_to_string(&mut err)
-        .unwrap();
+    stack.wait_for_time(2.0);
+    let stopped = stack.stop();
+    let (status, err) = (stopped.status, stderr(&stopped));
     assert!(status.success(), "exit {status}: {err}");
     let s = summary(&out);
     assert_eq!(s["brake"]["at_rest"], true, "{}", s["brake"]);
@@ -234,7 +191,7 @@ fn sigint_to_until_stopped_brakes_the_robot_and_writes_the_figures() {
     for p in s["processes"].as_array().unwrap() {
         assert_eq!(p["exit"], "exit code 0", "{p}");
     }
-    assert_clean(&stack);
+    stack.assert_clean();
 }
 
 #[test]
@@ -243,10 +200,10 @@ fn a_process_that_fails_is_named_with_its_own_error() {
     // finds the processes beside itself, so copy the stack and swap the plant.
     let dir = TempDir::new("fail");
     let bins = dir.join("bin");
-    std::fs::create_dir_all(&bins).unwrap();
-    for name in ["wmr", "planner-proc", "controller-proc", "sensor-proc"] {
-        std::fs::copy(bin(name), bins.join(name)).unwrap();
-    }
+    install_bins(
+        &bins,
+        &["wmr", "planner-proc", "controller-proc", "sensor-proc"],
+    );
     let driver = bins.join("plant-proc");
     std::fs::write(
         &driver,
@@ -257,20 +214,19 @@ fn a_process_that_fails_is_named_with_its_own_error() {
     std::fs::set_permissions(&driver, std::fs::Permissions::from_mode(0o755)).unwrap();
     let stack = stack_id("fail");
     let out = dir.join("run");
-    let o = Command::new(bins.join("wmr"))
-        .args([
-            "run",
-            "--quiet",
-            "--duration",
-            "2",
-            "--stack",
-            &stack,
-            "--out",
-        ])
-        .arg(&out)
-        .stdin(Stdio::null())
-        .output()
-        .unwrap();
+    let o = Proc::output(
+        Command::new(bins.join("wmr"))
+            .args([
+                "run",
+                "--quiet",
+                "--duration",
+                "2",
+                "--stack",
+                &stack,
+                "--out",
+            ])
+            .arg(&out),
+    );
     let err = stderr(&o);
     assert_eq!(o.status.code(), Some(1), "{err}");
     assert!(
@@ -287,18 +243,15 @@ fn a_process_that_fails_is_named_with_its_own_error() {
 #[test]
 fn killing_the_launcher_stops_its_children() {
     let dir = TempDir::new("kill");
-    let stack = stack_id("kill");
     let out = dir.join("run");
-    let mut child = spawn_until_stopped(&stack, &out);
-    let children = wait_for_children(child.id(), &stack);
-    assert_eq!(children.len(), 4);
-    child.kill().unwrap();
-    child.wait().unwrap();
+    let mut stack = RunningStack::start("kill", &out, &["--trajectory", "figure8"]);
+    assert_eq!(stack.children().len(), 4);
+    stack.kill_launcher();
     assert!(
-        wait_until(Duration::from_secs(15), || stack_processes(&stack)
+        wait_until(Duration::from_secs(15), || stack_processes(stack.id())
             .is_empty()),
         "children outlived the launcher: {:?}",
-        stack_processes(&stack)
+        stack_processes(stack.id())
     );
     // The launcher died without cleaning up; the next run of the stack removes what
     // its dead node left, runs, and leaves nothing.
@@ -312,20 +265,18 @@ fn killing_the_launcher_stops_its_children() {
         "--duration",
         "0.5",
         "--stack",
-        &stack,
+        stack.id(),
         "--out",
         out.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "restart failed: {}", stderr(&o));
-    assert_clean(&stack);
+    stack.assert_clean();
 }
 
 #[test]
 fn a_stack_in_use_is_refused() {
     let dir = TempDir::new("busy");
-    let stack = stack_id("busy");
-    let mut first = spawn_until_stopped(&stack, &dir.join("a"));
-    wait_for_children(first.id(), &stack);
+    let mut first = RunningStack::start("busy", &dir.join("a"), &["--trajectory", "figure8"]);
     let o = wmr(&[
         "run",
         "--quiet",
@@ -336,7 +287,7 @@ fn a_stack_in_use_is_refused() {
         "--duration",
         "1",
         "--stack",
-        &stack,
+        first.id(),
         "--out",
         dir.join("b").to_str().unwrap(),
     ]);
@@ -346,12 +297,6 @@ fn a_stack_in_use_is_refused() {
         "{}",
         stderr(&o)
     );
-    // SAFETY: signalling a child we spawned.
-    unsafe { libc::kill(first.id() as i32, libc::SIGTERM) };
-    assert!(wait_until(Duration::from_secs(60), || first
-        .try_wait()
-        .ok()
-        .flatten()
-        .is_some()));
-    assert_clean(&stack);
+    first.stop_with(libc::SIGTERM);
+    first.assert_clean();
 }

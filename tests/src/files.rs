@@ -1,0 +1,53 @@
+//! Files of a test: its temporary directory, the JSON the binaries write, and the
+//! layouts the workspace ships.
+
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+
+/// A fresh, empty directory under the system temp dir, removed when dropped.
+pub struct TempDir(pub PathBuf);
+
+impl TempDir {
+    /// Creates `<tmp>/wmr-test-<tag>-<pid>-<n>`.
+    pub fn new(tag: &str) -> Self {
+        use std::sync::atomic::{AtomicU32, Ordering};
+        static N: AtomicU32 = AtomicU32::new(0);
+        let n = N.fetch_add(1, Ordering::Relaxed);
+        let dir = std::env::temp_dir().join(format!("wmr-test-{tag}-{}-{n}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).expect("create temp dir");
+        TempDir(dir)
+    }
+
+    /// A path inside the directory.
+    pub fn join(&self, name: &str) -> PathBuf {
+        self.0.join(name)
+    }
+}
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+/// The JSON document in file `path`.
+pub fn read_json(path: &Path) -> Value {
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+/// The `summary.json` of a run directory.
+pub fn summary(dir: &Path) -> Value {
+    read_json(&dir.join("summary.json"))
+}
+
+/// The shipped layouts directory (`deploy/layouts`).
+pub fn layouts() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/layouts")
+}
+
+/// The path of shipped layout file `name` as text, for a flag's value.
+pub fn layout(name: &str) -> String {
+    layouts().join(name).display().to_string()
+}

@@ -1,0 +1,13 @@
+//! The integration tests, one binary: each module is one area, and every fixture they
+//! share is in the `wmr_tests` library (`tests/src`). The tests that start processes
+//! run the workspace's binaries, so build them first: `cargo build --workspace --bins`.
+
+mod cli;
+mod constrained_model;
+mod control;
+mod goals;
+mod hostile;
+mod plan;
+mod record;
+mod safety;
+mod stack;
