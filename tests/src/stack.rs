@@ -181,7 +181,9 @@ impl RunningStack {
             .filter(|&p| p != pid)
             .collect();
         let node = Stack::join(&stack.id, "test-observer").expect("join the stack");
-        let truth = node.receiver().expect("subscribe to the truth");
+        // Without a listener: the test polls, and a listener would cost the plant a
+        // notification per sample.
+        let truth = node.quiet_receiver().expect("subscribe to the truth");
         stack.observer = Some(Observer { truth, node });
         stack.wait_running("the plant publishes the truth", || stack.drain_truth());
         stack
