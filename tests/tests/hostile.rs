@@ -802,8 +802,10 @@ fn plan_refuses_hostile_layouts_maps_and_flags_with_one_line_and_exit_code_2() {
         "no directory",
         &outdir,
     ));
-    let holder = f.out("holder");
-    let dir_out = f.mkdir("holder/traj.csv");
+    // Each in a directory of its own: the rows run two at a time, and a temporary file
+    // one of them writes (and removes) must not show up in another's directory.
+    let holder = f.out("holder-out");
+    let dir_out = f.mkdir("holder-out/traj.csv");
     let args = ["plan", "--layout", &good, "--out", &dir_out];
     rows.push(row(
         "wmr",
@@ -812,7 +814,8 @@ fn plan_refuses_hostile_layouts_maps_and_flags_with_one_line_and_exit_code_2() {
         "is a directory",
         &holder,
     ));
-    let dir_plot = f.mkdir("holder/plan.png");
+    let holder = f.out("holder-plot");
+    let dir_plot = f.mkdir("holder-plot/plan.png");
     let beside = holder.join("new.csv").display().to_string();
     let args = [
         "plan", "--layout", &good, "--out", &beside, "--plot", &dir_plot,
@@ -824,6 +827,7 @@ fn plan_refuses_hostile_layouts_maps_and_flags_with_one_line_and_exit_code_2() {
         "is a directory",
         &holder,
     ));
+    let holder = PathBuf::from(f.mkdir("holder-drawn"));
     let file = f.write("a-file", "x\n");
     let blocked = format!("{file}/sub/traj.csv");
     let drawn = holder.join("drawn.png").display().to_string();
