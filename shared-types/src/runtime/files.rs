@@ -152,6 +152,19 @@ pub fn load_trajectory_as(name: &str, label: &str) -> Result<Trajectory, InputEr
     }
 }
 
+/// The OS error inside `e` without the temporary file's path that `tempfile` appends
+/// (`... at path "/dir/.wmr-XXXX.tmp"`): the caller names the file being written, once.
+fn os_error(e: std::io::Error) -> std::io::Error {
+    if e.raw_os_error().is_some() {
+        return e;
+    }
+    let text = e.to_string();
+    match text.find(" at path ") {
+        Some(i) => std::io::Error::new(e.kind(), text[..i].to_string()),
+        None => e,
+    }
+}
+
 /// Writes `bytes` to `dir/name` through a temporary name in the same directory, so a
 /// reader never sees it half-written.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), WriteError> {
@@ -159,7 +172,7 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), WriteError> {
     let dir = dir.unwrap_or(Path::new("."));
     let fail = |cause| WriteError {
         path: path.to_path_buf(),
-        cause,
+        cause: os_error(cause),
     };
     let mut tmp = tempfile::Builder::new()
         .prefix(".wmr-")
