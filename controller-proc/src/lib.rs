@@ -6,9 +6,11 @@
 #![warn(missing_docs)]
 
 pub mod afc;
+pub mod cycle;
 pub mod watchdog;
 
 pub use afc::Afc;
+pub use cycle::{CycleConfig, CycleConfigError, CycleCore};
 pub use watchdog::{Verdict, Watchdog, WatchdogConfig};
 
 use shared_types::messages::SensorSample;
@@ -50,12 +52,23 @@ impl fmt::Display for Law {
     }
 }
 
+/// A name that is not a [`Law`]'s.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown controller '{name}' (expected rmac-pd, rmac-pid or kanayama)")]
+pub struct UnknownLaw {
+    /// The name given.
+    pub name: String,
+}
+
 impl FromStr for Law {
-    type Err = String;
+    type Err = UnknownLaw;
     fn from_str(s: &str) -> Result<Self, Self::Err> {
-        Law::ALL.into_iter().find(|l| l.name() == s).ok_or_else(|| {
-            format!("unknown controller '{s}' (expected rmac-pd, rmac-pid or kanayama)")
-        })
+        Law::ALL
+            .into_iter()
+            .find(|l| l.name() == s)
+            .ok_or_else(|| UnknownLaw {
+                name: s.to_string(),
+            })
     }
 }
 
@@ -445,6 +458,8 @@ mod tests {
         for l in Law::ALL {
             assert_eq!(l.name().parse::<Law>().unwrap(), l);
         }
-        assert!("pid".parse::<Law>().is_err());
+        let err = "pid".parse::<Law>().unwrap_err();
+        assert_eq!(err.name, "pid");
+        assert!(err.to_string().contains("expected rmac-pd"), "{err}");
     }
 }

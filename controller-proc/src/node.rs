@@ -1,10 +1,13 @@
-//! The process wrapper: waits on each sensor sample's event, runs one controller step,
-//! publishes the command (and telemetry), and keeps the cycle figures.
+//! The process wrapper: waits on each sensor sample's event (or the watchdog's
+//! deadline), reads the orders and the plan follower, hands the wake-up to the cycle
+//! core ([`controller_proc::cycle`]), sends the command and the status it returns, and
+//! keeps the latency histograms.
 
-use controller_proc::watchdog::DEFAULT_TIMEOUT_PERIODS;
-use controller_proc::{
-    Controller, ControllerConfig, DEFAULT_BRAKE_DECEL, Law, Verdict, Watchdog, WatchdogConfig,
+use controller_proc::cycle::{
+    CycleConfig, CycleCore, DEFAULT_RESUME_ERROR, Orders, Plan, PlanSwitch, Wake,
 };
+use controller_proc::watchdog::DEFAULT_TIMEOUT_PERIODS;
+use controller_proc::{ControllerConfig, DEFAULT_BRAKE_DECEL, Law, UnknownLaw, WatchdogConfig};
 use shared_types::messages::*;
 use shared_types::reports::{ControllerLatency, ControllerReport, StopEvent};
 use shared_types::runtime::boot::{self, ProcArgs};
@@ -14,6 +17,7 @@ use shared_types::runtime::latency::LatencyHistogram;
 use shared_types::runtime::plans::{ActivePlan, PlanFollower, Switch};
 use shared_types::runtime::{monotonic_now, rt};
 use shared_types::services::Role;
+use shared_types::time::Nanos;
 use std::process::ExitCode;
 use std::time::Duration;
 
@@ -35,7 +39,7 @@ pub struct Cli {
     brake_decel: f64,
     /// After a sensor timeout, tracking resumes only if the robot is within this of its
     /// reference (m for position, rad for heading); otherwise the safe stop latches.
-    #[arg(long, default_value_t = 0.05, value_name = "M_OR_RAD")]
+    #[arg(long, default_value_t = DEFAULT_RESUME_ERROR, value_name = "M_OR_RAD")]
     resume_error: f64,
     /// Periods without a fresh sensor sample before the safe stop.
     #[arg(long, default_value_t = DEFAULT_TIMEOUT_PERIODS,
@@ -43,41 +47,89 @@ pub struct Cli {
     watchdog_periods: u32,
 }
 
-fn parse_law(s: &str) -> Result<Law, String> {
+fn parse_law(s: &str) -> Result<Law, UnknownLaw> {
     s.parse()
 }
 
-/// Cycle figures, all preallocated.
-struct Figures {
+/// The cycle's latency histograms, all preallocated.
+struct Histograms {
     period: LatencyHistogram,
     compute: LatencyHistogram,
     sensor_to_controller: LatencyHistogram,
-    cycles: u64,
-    samples_missed: u64,
-    samples_late: u64,
-    saturated: u64,
-    deadline_misses: u64,
-    plans_adopted: u64,
-    plans_late: u64,
-    /// Samples the watchdog refused (never commanded from).
-    rejected: u64,
-    /// Stale samples skipped.
-    skipped: u64,
-    /// Cycles in safe stop or e-stop.
-    safe_stop_cycles: u64,
-    /// Sensor timeouts after which tracking resumed.
-    resumed: u64,
-    /// The first reason for not tracking, and when.
-    first_fault: Option<(u32, f64)>,
 }
 
-/// The ports of the controller.
+/// The ports of the controller, and the plan follower.
 struct Ports {
     sensor: Receiver<SensorSample>,
     commands: Sender<TorqueCommand>,
     status: Sender<ControllerStatus>,
     run_control: Receiver<RunControl>,
     estop: Receiver<EStop>,
+    follower: PlanFollower,
+    /// How long to poll for a sample before blocking.
+    spin: Duration,
+}
+
+/// What the control loop needs of the stack: a clock, the sensor, the orders, the plan
+/// follower and the outputs. The stack's ports in a run ([`Ports`]); a scripted world in
+/// the unit tests.
+trait Io {
+    /// Monotonic time.
+    fn now(&self) -> Nanos;
+    /// Waits at most `timeout` for a sample's event; whether one came.
+    fn wait(&self, timeout: Duration) -> Result<bool, IpcError>;
+    /// Whether a sample is there to be read.
+    fn has_sample(&self) -> bool;
+    /// The newest sample, and how many were read with it.
+    fn sample(&self) -> Result<Option<(SensorSample, u32)>, IpcError>;
+    /// The orders published since the last call (shared memory only, no syscall).
+    fn orders(&self) -> Result<Orders, IpcError>;
+    /// Switches `plan` to a newly arrived plan if its join time has not passed at `t`.
+    fn poll_plan(&self, t: f64, plan: &mut Box<ActivePlan>) -> PlanSwitch;
+    /// Sends a command.
+    fn send(&self, command: TorqueCommand) -> Result<(), IpcError>;
+    /// Publishes a status (for monitors only: a failure costs nothing).
+    fn publish(&self, status: ControllerStatus);
+    /// Whether the process was asked to stop.
+    fn stop_requested(&self) -> bool;
+}
+
+impl Io for Ports {
+    fn now(&self) -> Nanos {
+        monotonic_now()
+    }
+    fn wait(&self, timeout: Duration) -> Result<bool, IpcError> {
+        self.sensor.wait_spinning(self.spin, timeout)
+    }
+    fn has_sample(&self) -> bool {
+        self.sensor.has_samples()
+    }
+    fn sample(&self) -> Result<Option<(SensorSample, u32)>, IpcError> {
+        let (latest, read) = self.sensor.receive_latest()?;
+        Ok(latest.map(|s| (s, read)))
+    }
+    fn orders(&self) -> Result<Orders, IpcError> {
+        Ok(Orders {
+            run_control: self.run_control.receive_latest()?.0,
+            estop: self.estop.receive_latest()?.0,
+        })
+    }
+    fn poll_plan(&self, t: f64, plan: &mut Box<ActivePlan>) -> PlanSwitch {
+        match self.follower.poll(t, plan) {
+            Switch::None => PlanSwitch::None,
+            Switch::Adopted { .. } => PlanSwitch::Adopted,
+            Switch::Late { .. } => PlanSwitch::Late,
+        }
+    }
+    fn send(&self, command: TorqueCommand) -> Result<(), IpcError> {
+        self.commands.send(command)
+    }
+    fn publish(&self, status: ControllerStatus) {
+        let _ = self.status.publish(status);
+    }
+    fn stop_requested(&self) -> bool {
+        rt::stop_requested()
+    }
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
@@ -97,25 +149,36 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     let booted = boot::boot(Role::Controller, args)?;
     let params = booted.params.clone();
     let stack = &booted.stack;
-    let ports = Ports {
-        sensor: stack.receiver()?,
-        commands: stack.sender()?,
-        status: stack.sender()?,
-        run_control: stack.receiver()?,
-        estop: stack.receiver()?,
-    };
+    let (sensor, commands, status) = (stack.receiver()?, stack.sender()?, stack.sender()?);
+    let (run_control, estop) = (stack.receiver()?, stack.receiver()?);
     let Some(plan) = booted.first_plan(args)? else {
         return Ok(ExitCode::SUCCESS);
     };
-    let follower = PlanFollower::spawn(&args.stack, "controller-plans", plan.plan_id)?;
+    let ports = Ports {
+        sensor,
+        commands,
+        status,
+        run_control,
+        estop,
+        follower: PlanFollower::spawn(&args.stack, "controller-plans", plan.plan_id)?,
+        spin: args.spin(),
+    };
     let mut plan = Box::new(plan);
-    let mut controller = Controller::new(ControllerConfig {
-        law: cli.controller,
-        afc: cli.afc == "on",
-        robot: params.robot,
-        gains: params.controller,
-        dt: params.loop_.dt,
-    });
+    let mut core = CycleCore::new(CycleConfig {
+        controller: ControllerConfig {
+            law: cli.controller,
+            afc: cli.afc == "on",
+            robot: params.robot,
+            gains: params.controller,
+            dt: params.loop_.dt,
+        },
+        watchdog: WatchdogConfig {
+            timeout_periods: cli.watchdog_periods,
+            ..WatchdogConfig::for_robot(params.robot.torque_max)
+        },
+        resume_error: cli.resume_error,
+        brake_decel: cli.brake_decel,
+    })?;
     tracing::info!(
         "controller-proc: stack '{}', {} with AFC {}, plan of {:.1} s",
         args.stack,
@@ -125,59 +188,39 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     );
     boot::announce(boot::READY_LINE);
 
-    let mut fig = Figures {
+    let mut hist = Histograms {
         period: LatencyHistogram::new(),
         compute: LatencyHistogram::new(),
         sensor_to_controller: LatencyHistogram::new(),
-        cycles: 0,
-        samples_missed: 0,
-        samples_late: 0,
-        saturated: 0,
-        deadline_misses: 0,
-        plans_adopted: 0,
-        plans_late: 0,
-        rejected: 0,
-        skipped: 0,
-        safe_stop_cycles: 0,
-        resumed: 0,
-        first_fault: None,
     };
-    let period_ns = (params.loop_.dt * 1e9).round() as u64;
-    let result = control_loop(
-        &cli,
-        &mut plan,
-        &follower,
-        &mut controller,
-        &ports,
-        period_ns,
-        &mut fig,
-    );
+    let result = control_loop(&ports, &mut core, &mut plan, &mut hist);
+    let n = core.counters();
     let report = ControllerReport {
         role: Role::Controller,
         controller: cli.controller.name().to_string(),
         afc: cli.afc == "on",
-        cycles: fig.cycles,
-        samples_missed: fig.samples_missed,
-        samples_late: fig.samples_late,
-        saturated_cycles: fig.saturated,
-        late_commands: fig.deadline_misses,
+        cycles: n.cycles,
+        samples_missed: n.samples_missed,
+        samples_late: n.samples_late,
+        saturated_cycles: n.saturated_cycles,
+        late_commands: n.late_commands,
         plan_id: plan.plan_id,
-        plans_adopted: fig.plans_adopted,
-        plans_late: fig.plans_late,
-        plans_invalid: follower.invalid_plans(),
-        samples_rejected: fig.rejected,
-        samples_stale_skipped: fig.skipped,
-        safe_stop_cycles: fig.safe_stop_cycles,
-        timeouts_resumed: fig.resumed,
-        first_stop: fig.first_fault.map(|(code, t)| StopEvent {
-            reason: reason_text(code).to_string(),
-            code,
-            t,
+        plans_adopted: n.plans_adopted,
+        plans_late: n.plans_late,
+        plans_invalid: ports.follower.invalid_plans(),
+        samples_rejected: n.samples_rejected,
+        samples_stale_skipped: n.samples_stale_skipped,
+        safe_stop_cycles: n.safe_stop_cycles,
+        timeouts_resumed: n.timeouts_resumed,
+        first_stop: n.first_stop.map(|s| StopEvent {
+            reason: reason_text(s.reason).to_string(),
+            code: s.reason,
+            t: s.t,
         }),
         latency_ns: ControllerLatency {
-            period: fig.period.summary(),
-            compute: fig.compute.summary(),
-            sensor_to_controller: fig.sensor_to_controller.summary(),
+            period: hist.period.summary(),
+            compute: hist.compute.summary(),
+            sensor_to_controller: hist.sensor_to_controller.summary(),
         },
     };
     if let Some(dir) = &args.out {
@@ -186,9 +229,9 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             Role::Controller,
             &report,
             &[
-                ("period", &fig.period),
-                ("compute", &fig.compute),
-                ("sensor_to_controller", &fig.sensor_to_controller),
+                ("period", &hist.period),
+                ("compute", &hist.compute),
+                ("sensor_to_controller", &hist.sensor_to_controller),
             ],
         )?;
     }
@@ -196,232 +239,210 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// Why the controller is not tracking, from the stack's orders and the watchdog.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-struct Mode {
-    state: u32,
-    reason: u32,
-}
-
-/// The safety state the loop keeps between cycles.
-struct Safety {
-    dog: Watchdog,
-    estop: bool,
-    /// The e-stop was released: hold until a new plan (a goal) is adopted.
-    released: bool,
-    run_brake: bool,
-    lockstep: bool,
-}
-
-impl Safety {
-    fn mode(&self) -> Mode {
-        let (state, reason) = if self.estop {
-            (STATE_ESTOP, REASON_ESTOP)
-        } else if self.dog.reason() != REASON_NONE {
-            (STATE_SAFE_STOP, self.dog.reason())
-        } else if self.run_brake {
-            (STATE_SAFE_STOP, REASON_RUN_BRAKE)
-        } else if self.released {
-            (STATE_SAFE_STOP, REASON_ESTOP_RELEASED)
-        } else {
-            (STATE_TRACKING, REASON_NONE)
-        };
-        Mode { state, reason }
-    }
-
-    /// Reads the launcher's and the operators' orders (shared memory only, no syscall).
-    fn read_orders(&mut self, ports: &Ports) -> Result<(), IpcError> {
-        if let (Some(rc), _) = ports.run_control.receive_latest()? {
-            self.run_brake |= rc.state == RUN_BRAKE;
-            self.lockstep = rc.mode == MODE_LOCKSTEP;
-        }
-        if let (Some(e), _) = ports.estop.receive_latest()? {
-            let engaged = e.state == ESTOP_ENGAGED;
-            if self.estop && !engaged {
-                self.released = true;
-            }
-            self.estop = engaged;
-        }
-        Ok(())
-    }
-}
-
+/// The per-cycle path: one blocking wait, shared-memory reads and writes, one notify.
 fn control_loop(
-    cli: &Cli,
+    io: &impl Io,
+    core: &mut CycleCore,
     plan: &mut Box<ActivePlan>,
-    follower: &PlanFollower,
-    controller: &mut Controller,
-    ports: &Ports,
-    period_ns: u64,
-    fig: &mut Figures,
+    hist: &mut Histograms,
 ) -> Result<(), IpcError> {
-    let mut safety = Safety {
-        dog: Watchdog::new(WatchdogConfig {
-            timeout_periods: cli.watchdog_periods,
-            ..WatchdogConfig::for_robot(controller.config().robot.torque_max)
-        }),
-        estop: false,
-        released: false,
-        run_brake: false,
-        lockstep: false,
-    };
-    let mut last_seq: Option<u64> = None;
-    let mut last_wake = None;
-    let mut last_fresh = 0u64;
-    let mut mode = safety.mode();
-    let mut last = ControllerStatus::default();
-    let timeout_ns = period_ns * u64::from(cli.watchdog_periods);
-    // The per-cycle path: one blocking wait, shared-memory reads and writes, one notify.
-    while !rt::stop_requested() {
-        let now = monotonic_now().0;
+    while !io.stop_requested() {
         // Armed, the wait ends at the watchdog's deadline; in lockstep there is no clock.
-        let wait = if safety.dog.armed() && !safety.lockstep {
-            Duration::from_nanos((last_fresh + timeout_ns).saturating_sub(now).max(1))
-        } else {
-            Duration::from_millis(50)
-        };
-        let got = ports.sensor.wait_spinning(cli.common.spin(), wait)?;
-        safety.read_orders(ports)?;
-        if !got || !ports.sensor.has_samples() {
-            let now = monotonic_now().0;
-            if safety.dog.armed() && !safety.lockstep && now >= last_fresh + timeout_ns {
-                safety.dog.time_out();
-                last_fresh = now;
-            }
-            // Tell monitors the state changed even though no cycle ran.
-            let m = safety.mode();
-            if m != mode {
-                mode = m;
-                let _ = ports.status.publish(ControllerStatus {
-                    stamp_ns: now,
-                    state: m.state,
-                    reason: m.reason,
-                    plan_id: plan.plan_id,
-                    ..last
-                });
+        let got = io.wait(core.wait_timeout(io.now()))?;
+        core.orders(io.orders()?);
+        if !got || !io.has_sample() {
+            // Tell monitors the state changed (a timeout, an order) though no cycle ran.
+            if let Some(status) = core.idle(io.now(), plan.plan_id) {
+                io.publish(status);
             }
             continue;
         }
-        let wake = monotonic_now();
-        let (latest, read) = ports.sensor.receive_latest()?;
-        let Some(sample) = latest else { continue };
-        // Older samples read in the same wake-up were late: only the newest is acted on.
-        fig.samples_late += u64::from(read.saturating_sub(1));
-        if let Some(prev) = last_seq
-            && sample.seq > prev
-        {
-            fig.samples_missed += sample
-                .seq
-                .saturating_sub(prev + 1)
-                .saturating_sub(u64::from(read.saturating_sub(1)));
-        }
-        last_seq = Some(sample.seq);
-        fig.sensor_to_controller
-            .record(wake.0.saturating_sub(sample.stamp_ns));
-        let period = last_wake.map_or(0, |prev| wake.0.saturating_sub(prev));
-        if last_wake.is_some() {
-            fig.period.record(period);
-        }
-        last_wake = Some(wake.0);
-
-        let armed = safety.dog.armed();
-        let verdict = safety.dog.check(&sample);
-        // The timeout runs from the first sample on, and from each fresh one.
-        if verdict != Verdict::Skip || !armed {
-            last_fresh = wake.0;
-        }
-        match follower.poll(sample.t, plan) {
-            Switch::Adopted { .. } => {
-                fig.plans_adopted += 1;
-                // A goal after an e-stop's release starts from rest: track again, afresh.
-                if safety.released && !safety.estop {
-                    safety.released = false;
-                    controller.reset();
-                }
-            }
-            Switch::Late { .. } => fig.plans_late += 1,
-            Switch::None => {}
-        }
-        let reference = plan.trajectory.sample(sample.t);
-        if verdict == Verdict::Use && safety.dog.timed_out() {
-            // Back from an outage: track on only if the robot is still near its reference
-            // (when it is held anyway, by an e-stop or the brake order, just carry on).
-            let e = shared_types::metrics::tracking_error(reference.pose, sample.pose);
-            let holding = safety.estop || safety.released || safety.run_brake;
-            if holding || (e[0].hypot(e[1]) <= cli.resume_error && e[2].abs() <= cli.resume_error) {
-                safety.dog.resume();
-                fig.resumed += 1;
-            } else {
-                safety.dog.latch(REASON_SENSOR_TIMEOUT);
-            }
-        }
-        mode = safety.mode();
-        let out = match verdict {
-            // Bad data never reaches the law; the plant's own timeout brakes meanwhile.
-            Verdict::Reject(_) => {
-                fig.rejected += 1;
-                None
-            }
-            Verdict::Skip => {
-                fig.skipped += 1;
-                None
-            }
-            Verdict::Use if mode.state == STATE_TRACKING => {
-                Some((controller.step(&reference, &sample), MODE_TRACKING))
-            }
-            Verdict::Use => Some((
-                controller.brake(&sample, cli.brake_decel),
-                if mode.state == STATE_ESTOP {
-                    MODE_ESTOP
-                } else {
-                    MODE_SAFE_STOP
-                },
-            )),
+        let wake = io.now();
+        let Some((sample, read)) = io.sample()? else {
+            continue;
         };
-        let sent = monotonic_now();
-        if let Some((out, cmd_mode)) = out {
-            ports.commands.send(TorqueCommand {
-                seq: sample.seq,
-                sensor_stamp_ns: sample.stamp_ns,
+        let switch = io.poll_plan(sample.t, plan);
+        let cycle = core.step(&Wake {
+            now: wake,
+            sample: &sample,
+            read,
+            plan: Plan {
+                id: plan.plan_id,
+                trajectory: &plan.trajectory,
+            },
+            switch,
+        });
+        let sent = io.now();
+        if let Some(command) = cycle.command {
+            io.send(TorqueCommand {
                 sent_ns: sent.0,
-                torque: out.torque,
-                mode: cmd_mode,
-                reserved: 0,
+                ..command
             })?;
-            fig.saturated += u64::from(out.saturated);
-            // The command must be out before the next sample is due.
-            fig.deadline_misses += u64::from(sent.0 > sample.stamp_ns + period_ns);
-            last.error = out.error;
-            last.afc_estimate = out.afc_estimate;
-            last.torque = out.torque;
         }
-        let compute = monotonic_now().0.saturating_sub(wake.0);
-        fig.compute.record(compute);
-        fig.cycles += 1;
-        if mode.state != STATE_TRACKING {
-            fig.safe_stop_cycles += 1;
-            // A timeout that tracking resumes from is counted, not reported as the stop.
-            let transient = mode.reason == REASON_SENSOR_TIMEOUT && safety.dog.latched() == 0;
-            if fig.first_fault.is_none() && !transient {
-                fig.first_fault = Some((mode.reason, sample.t));
-            }
+        let compute = io.now().saturating_sub(wake);
+        io.publish(core.finish(sent, compute));
+        hist.sensor_to_controller
+            .record(wake.0.saturating_sub(sample.stamp_ns));
+        if let Some(period) = cycle.period {
+            hist.period.record(period.0);
         }
-        last = ControllerStatus {
-            seq: sample.seq,
-            stamp_ns: sent.0,
-            t: sample.t,
-            state: mode.state,
-            reason: mode.reason,
-            reference: reference.pose,
-            compute_ns: compute,
-            period_ns: period,
-            deadline_misses: fig.deadline_misses,
-            samples_missed: fig.samples_missed,
-            plan_id: plan.plan_id,
-            measured: sample.pose,
-            ..last
-        };
-        let _ = ports.status.publish(last);
+        hist.compute.record(compute.0);
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use controller_proc::cycle::IDLE_WAIT;
+    use shared_types::params::{ControllerParams, WmrParams};
+    use shared_types::trajectory::{Circle, Trajectory};
+    use std::cell::{Cell, RefCell};
+    use std::collections::VecDeque;
+
+    const PERIOD: u64 = 1_000_000;
+    /// Each clock reading is this much after the one before.
+    const TICK: u64 = 1_000;
+
+    /// What the scripted sensor does at a wait.
+    enum Event {
+        /// A sample arrives (at its stamp).
+        Sample(SensorSample),
+        /// Nothing comes: the wait runs to its timeout.
+        Silence,
+    }
+
+    /// A scripted world: the sensor's events in order, then a stop request.
+    struct Script {
+        clock: Cell<u64>,
+        events: RefCell<VecDeque<Event>>,
+        pending: Cell<Option<SensorSample>>,
+        waits: RefCell<Vec<Duration>>,
+        sent: RefCell<Vec<TorqueCommand>>,
+        published: RefCell<Vec<ControllerStatus>>,
+        stop: Cell<bool>,
+    }
+
+    impl Io for Script {
+        fn now(&self) -> Nanos {
+            self.clock.set(self.clock.get() + TICK);
+            Nanos(self.clock.get())
+        }
+        fn wait(&self, timeout: Duration) -> Result<bool, IpcError> {
+            self.waits.borrow_mut().push(timeout);
+            match self.events.borrow_mut().pop_front() {
+                Some(Event::Sample(s)) => {
+                    self.clock.set(self.clock.get().max(s.stamp_ns));
+                    self.pending.set(Some(s));
+                    Ok(true)
+                }
+                Some(Event::Silence) => {
+                    self.clock.set(self.clock.get() + timeout.as_nanos() as u64);
+                    Ok(false)
+                }
+                None => {
+                    self.stop.set(true);
+                    Ok(false)
+                }
+            }
+        }
+        fn has_sample(&self) -> bool {
+            self.pending.get().is_some()
+        }
+        fn sample(&self) -> Result<Option<(SensorSample, u32)>, IpcError> {
+            Ok(self.pending.take().map(|s| (s, 1)))
+        }
+        fn orders(&self) -> Result<Orders, IpcError> {
+            Ok(Orders::default())
+        }
+        fn poll_plan(&self, _t: f64, _plan: &mut Box<ActivePlan>) -> PlanSwitch {
+            PlanSwitch::None
+        }
+        fn send(&self, command: TorqueCommand) -> Result<(), IpcError> {
+            self.sent.borrow_mut().push(command);
+            Ok(())
+        }
+        fn publish(&self, status: ControllerStatus) {
+            self.published.borrow_mut().push(status);
+        }
+        fn stop_requested(&self) -> bool {
+            self.stop.get()
+        }
+    }
+
+    #[test]
+    fn the_loop_answers_each_sample_and_publishes_a_timeout_between_cycles() {
+        let trajectory = Trajectory::Circle(Circle::default());
+        let on_ref = |k: u64| {
+            let r = trajectory.sample(k as f64 * 0.001);
+            SensorSample {
+                seq: k,
+                stamp_ns: 1_000_000_000 + k * PERIOD,
+                t: k as f64 * 0.001,
+                pose: r.pose,
+                velocity: r.vel,
+                ..SensorSample::default()
+            }
+        };
+        let mut events: VecDeque<Event> = (0..5).map(|k| Event::Sample(on_ref(k))).collect();
+        events.extend([Event::Silence, Event::Silence]);
+        let io = Script {
+            clock: Cell::new(0),
+            events: RefCell::new(events),
+            pending: Cell::new(None),
+            waits: RefCell::new(Vec::new()),
+            sent: RefCell::new(Vec::new()),
+            published: RefCell::new(Vec::new()),
+            stop: Cell::new(false),
+        };
+        let mut core = CycleCore::new(CycleConfig::new(ControllerConfig {
+            law: Law::RmacPid,
+            afc: true,
+            robot: WmrParams::default(),
+            gains: ControllerParams::default(),
+            dt: 0.001,
+        }))
+        .unwrap();
+        let mut plan = Box::new(ActivePlan {
+            plan_id: 7,
+            goal_id: 0,
+            join_t: 0.0,
+            trajectory: trajectory.clone(),
+        });
+        let mut hist = Histograms {
+            period: LatencyHistogram::new(),
+            compute: LatencyHistogram::new(),
+            sensor_to_controller: LatencyHistogram::new(),
+        };
+        control_loop(&io, &mut core, &mut plan, &mut hist).unwrap();
+
+        let sent = io.sent.borrow();
+        assert_eq!(sent.len(), 5);
+        for (k, c) in sent.iter().enumerate() {
+            assert_eq!((c.seq, c.mode), (k as u64, MODE_TRACKING));
+            assert_eq!(c.sensor_stamp_ns, on_ref(k as u64).stamp_ns);
+            assert!(c.sent_ns > c.sensor_stamp_ns, "stamped when sent: {c:?}");
+        }
+        // One status a cycle, then one for the timeout; the second silence changes nothing.
+        let published = io.published.borrow();
+        assert_eq!(published.len(), 6);
+        assert!(published[..5].iter().all(|s| s.state == STATE_TRACKING));
+        let timeout = published[5];
+        assert_eq!(
+            (timeout.state, timeout.reason),
+            (STATE_SAFE_STOP, REASON_SENSOR_TIMEOUT)
+        );
+        assert_eq!((timeout.seq, timeout.plan_id), (4, 7));
+        // Unarmed the first wait is the idle one; armed, the waits end at the deadline.
+        let waits = io.waits.borrow();
+        assert_eq!(waits[0], IDLE_WAIT);
+        assert!(
+            waits[1..].iter().all(|w| *w <= Duration::from_millis(3)),
+            "{waits:?}"
+        );
+        assert_eq!(hist.sensor_to_controller.count(), 5);
+        assert_eq!(hist.period.count(), 4);
+        assert_eq!(hist.compute.count(), 5);
+        assert_eq!(core.counters().cycles, 5);
+    }
 }

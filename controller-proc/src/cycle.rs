@@ -1,0 +1,1064 @@
+//! The controller's cycle core: everything one wake-up of the 1 kHz loop decides, as a
+//! pure state machine. The process (controller-proc's node) only waits, reads the ports,
+//! hands what it read to [`CycleCore`], sends what it returns and keeps the
+//! latency histograms; the core holds the watchdog, the stack's orders, the sequence
+//! accounting, the plan-switch counts, the resume rule, the mode mapping and the
+//! report's counters. No clocks (time comes in as an argument), no ports, no threads,
+//! no allocation: a unit test drives it through any scripted world.
+//!
+//! ```text
+//!                 bad sample (out of order, non-finite, out of range): latched
+//!            ┌───────────────────────────────────────────────────────────────▶ SafeStop(fault)
+//!            │  no fresh sample for the timeout          fresh sample, robot far
+//!            ├──────────────────────────▶ SafeStop(timeout) ─────────────────▶ SafeStop(timeout), latched
+//!   Tracking ◀─────────── fresh sample, robot near its reference ┘
+//!            │  the launcher's brake order
+//!            ├──────────────────────────▶ SafeStop(run brake), for the rest of the run
+//!            │  e-stop engaged            e-stop released
+//!            └──────────────────────────▶ EStop ───────────────▶ SafeStop(e-stop released)
+//!   Tracking ◀────────────────────────── a new plan adopted (controller reset) ┘
+//! ```
+//!
+//! # A wake-up
+//! - [`CycleCore::orders`] first, with whatever the launcher (`run_control`) and the
+//!   operators (`estop`) published since the last wake-up.
+//! - With a sample: [`CycleCore::step`] checks it with the [`Watchdog`], applies the plan
+//!   follower's switch, runs the resume rule, and returns the command to send (if any);
+//!   then [`CycleCore::finish`], with the time the command went out, returns the status
+//!   to publish.
+//! - Without one: [`CycleCore::idle`]; once the watchdog's deadline
+//!   ([`CycleCore::deadline`]) has passed it is a sensor timeout. It returns a status only
+//!   when the state changed, so monitors hear of it though no cycle ran.
+//!
+//! # Rules
+//! - **State and reason**, in this order: an engaged e-stop (`STATE_ESTOP`); the
+//!   watchdog's fault, the latched one first, else a timeout; the launcher's brake order;
+//!   an e-stop released and not yet followed by a new plan; else `STATE_TRACKING`. All but
+//!   the first and last are `STATE_SAFE_STOP`.
+//! - **Commands**: a sample the watchdog does not pass (stale: skipped; bad: rejected) is
+//!   never commanded from, and gets no command (the plant holds the last torque, then
+//!   brakes on its own). A sample it passes gets, while tracking, the law's command
+//!   (`MODE_TRACKING`); otherwise [`Controller::brake`] at the configured deceleration,
+//!   `MODE_ESTOP` in an e-stop and `MODE_SAFE_STOP` in a safe stop.
+//! - **Timeout**: the deadline is the last fresh sample (or the first sample, or the last
+//!   timeout) plus `timeout_periods` periods; it runs once a sample has come, and never in
+//!   lockstep (no clocks there). Stale samples and gaps in `seq` count as well (see
+//!   [`Watchdog`]).
+//! - **The resume rule** (one place: the `impl` block headed so below): an e-stop's
+//!   release holds the robot until a new plan is adopted, which resets the controller
+//!   and tracks afresh; after a timeout, the first sample the watchdog passes resumes
+//!   tracking if the robot is within `resume_error` of its reference (position and
+//!   heading) or held anyway (e-stop, released e-stop, brake order), and latches the
+//!   safe stop otherwise.
+//! - **Sequence**: samples read in the same wake-up as a newer one are late (only the
+//!   newest is acted on); a gap in `seq` not explained by them is samples missed.
+//! - **Deadline**: a command sent after its sample's stamp plus one period is late.
+
+use crate::watchdog::{Verdict, Watchdog, WatchdogConfig};
+use crate::{Controller, ControllerConfig, DEFAULT_BRAKE_DECEL};
+use shared_types::messages::{
+    ControllerStatus, ESTOP_ENGAGED, EStop, MODE_ESTOP, MODE_LOCKSTEP, MODE_SAFE_STOP,
+    MODE_TRACKING, REASON_ESTOP, REASON_ESTOP_RELEASED, REASON_NONE, REASON_RUN_BRAKE,
+    REASON_SENSOR_TIMEOUT, RUN_BRAKE, RunControl, STATE_ESTOP, STATE_SAFE_STOP, STATE_TRACKING,
+    SensorSample, TorqueCommand,
+};
+use shared_types::metrics::tracking_error;
+use shared_types::time::Nanos;
+use shared_types::trajectory::{RefSample, Trajectory};
+use std::time::Duration;
+
+/// Default distance to the reference within which tracking resumes after a sensor
+/// timeout (m for position, rad for heading).
+pub const DEFAULT_RESUME_ERROR: f64 = 0.05;
+
+/// How long a wait lasts when there is no watchdog deadline (before the first sample,
+/// and in lockstep): long enough to cost nothing, short enough to notice a stop request.
+pub const IDLE_WAIT: Duration = Duration::from_millis(50);
+
+/// Everything a [`CycleCore`] is built from.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CycleConfig {
+    /// The law, AFC, the robot, the gains and the period.
+    pub controller: ControllerConfig,
+    /// Timeout periods and plausible ranges of a sample.
+    pub watchdog: WatchdogConfig,
+    /// After a sensor timeout, tracking resumes only within this of the reference (m for
+    /// position, rad for heading).
+    pub resume_error: f64,
+    /// Braking deceleration at the wheel rim in safe stop and e-stop (m/s²).
+    pub brake_decel: f64,
+}
+
+impl CycleConfig {
+    /// The defaults around `controller`: its robot's watchdog ranges with
+    /// [`DEFAULT_TIMEOUT_PERIODS`](crate::watchdog::DEFAULT_TIMEOUT_PERIODS), [`DEFAULT_RESUME_ERROR`] and [`DEFAULT_BRAKE_DECEL`].
+    pub fn new(controller: ControllerConfig) -> Self {
+        Self {
+            watchdog: WatchdogConfig::for_robot(controller.robot.torque_max),
+            controller,
+            resume_error: DEFAULT_RESUME_ERROR,
+            brake_decel: DEFAULT_BRAKE_DECEL,
+        }
+    }
+
+    /// Checks the cycle's own settings (the controller's are checked with the parameters).
+    pub fn validate(&self) -> Result<(), CycleConfigError> {
+        let dt = self.controller.dt;
+        if !(dt.is_finite() && dt >= 1e-9) {
+            return Err(CycleConfigError::Period(dt));
+        }
+        if self.watchdog.timeout_periods == 0 {
+            return Err(CycleConfigError::TimeoutPeriods(0));
+        }
+        if !(self.resume_error.is_finite() && self.resume_error >= 0.0) {
+            return Err(CycleConfigError::ResumeError(self.resume_error));
+        }
+        if !(self.brake_decel.is_finite() && self.brake_decel > 0.0) {
+            return Err(CycleConfigError::BrakeDecel(self.brake_decel));
+        }
+        Ok(())
+    }
+}
+
+/// A [`CycleConfig`] value out of range.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum CycleConfigError {
+    /// The period is not a finite value of at least 1 ns.
+    #[error("period {0} s: must be a finite value >= 1 ns")]
+    Period(f64),
+    /// The watchdog would time out before any period passed.
+    #[error("watchdog timeout of {0} periods: must be at least 1")]
+    TimeoutPeriods(u32),
+    /// The resume error is negative or not finite.
+    #[error("resume error {0}: must be a finite value >= 0")]
+    ResumeError(f64),
+    /// The braking deceleration is not positive or not finite.
+    #[error("brake deceleration {0}: must be a finite value > 0")]
+    BrakeDecel(f64),
+}
+
+/// The orders read in a wake-up: the newest of each topic, if one was published since.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Orders {
+    /// The launcher's run control (its brake order, the run mode).
+    pub run_control: Option<RunControl>,
+    /// The operators' e-stop.
+    pub estop: Option<EStop>,
+}
+
+/// The plan a cycle follows.
+#[derive(Debug, Clone, Copy)]
+pub struct Plan<'a> {
+    /// Its `plan_id`.
+    pub id: u64,
+    /// Its reference.
+    pub trajectory: &'a Trajectory,
+}
+
+/// What the plan follower did in this cycle (it switches plans at their join time and
+/// refuses those that come later).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum PlanSwitch {
+    /// No new plan.
+    #[default]
+    None,
+    /// A new plan was adopted; [`Wake::plan`] is the new one.
+    Adopted,
+    /// A new plan came after its join time and was refused.
+    Late,
+}
+
+/// A wake-up with a sample.
+#[derive(Debug, Clone, Copy)]
+pub struct Wake<'a> {
+    /// When the wake-up began (monotonic).
+    pub now: Nanos,
+    /// The newest sample read.
+    pub sample: &'a SensorSample,
+    /// How many samples were read in this wake-up (≥ 1; all but the newest were late).
+    pub read: u32,
+    /// The plan in use, after the follower's switch.
+    pub plan: Plan<'a>,
+    /// The follower's switch at the sample's time.
+    pub switch: PlanSwitch,
+}
+
+/// What [`CycleCore::step`] decided.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Cycle {
+    /// The command to send, if any; its `sent_ns` is for the sender to stamp.
+    pub command: Option<TorqueCommand>,
+    /// The watchdog's verdict on the sample.
+    pub verdict: Verdict,
+    /// Wake-to-wake period ending at this cycle (none for the first).
+    pub period: Option<Nanos>,
+}
+
+/// Why the controller is not tracking, as the status carries it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Mode {
+    /// One of `STATE_*`.
+    pub state: u32,
+    /// One of `REASON_*`.
+    pub reason: u32,
+}
+
+impl Mode {
+    /// The `MODE_*` of a command sent in this state.
+    pub fn command_mode(self) -> u32 {
+        match self.state {
+            STATE_TRACKING => MODE_TRACKING,
+            STATE_ESTOP => MODE_ESTOP,
+            _ => MODE_SAFE_STOP,
+        }
+    }
+}
+
+/// The first stop that was not a resumed timeout.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Stop {
+    /// One of `REASON_*`.
+    pub reason: u32,
+    /// Scenario time of the cycle (s).
+    pub t: f64,
+}
+
+/// The run's counters, named as in `ControllerReport`.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Counters {
+    /// Cycles run (one per sample acted on, used or not).
+    pub cycles: u64,
+    /// Gaps in `seq` not explained by late samples.
+    pub samples_missed: u64,
+    /// Samples read in the same wake-up as a newer one.
+    pub samples_late: u64,
+    /// Cycles whose torque was saturated at τ_max.
+    pub saturated_cycles: u64,
+    /// Commands sent after the next sample was due (the status's `deadline_misses`).
+    pub late_commands: u64,
+    /// New plans switched to.
+    pub plans_adopted: u64,
+    /// New plans refused because they came after their join time.
+    pub plans_late: u64,
+    /// Samples the watchdog refused (never commanded from).
+    pub samples_rejected: u64,
+    /// Stale samples skipped.
+    pub samples_stale_skipped: u64,
+    /// Cycles in safe stop or e-stop.
+    pub safe_stop_cycles: u64,
+    /// Sensor timeouts after which tracking resumed.
+    pub timeouts_resumed: u64,
+    /// The first stop that was not a resumed timeout.
+    pub first_stop: Option<Stop>,
+}
+
+/// The controller's cycle: the law and everything around it that one wake-up decides.
+#[derive(Debug, Clone)]
+pub struct CycleCore {
+    controller: Controller,
+    dog: Watchdog,
+    resume_error: f64,
+    brake_decel: f64,
+    period: Nanos,
+    timeout: Nanos,
+    /// An e-stop is engaged.
+    estop: bool,
+    /// The e-stop was released: hold until a new plan (a goal) is adopted.
+    released: bool,
+    /// The launcher ordered the brake (for the rest of the run).
+    run_brake: bool,
+    /// The run is in lockstep: no clocks, so no timeout either.
+    lockstep: bool,
+    last_seq: Option<u64>,
+    last_wake: Option<Nanos>,
+    /// When the timeout started to run: the last fresh sample, or the last timeout.
+    last_fresh: Nanos,
+    /// The mode last published.
+    mode: Mode,
+    /// The last status of a cycle (idle statuses repeat it with the new state).
+    status: ControllerStatus,
+    /// The sensor stamp of the command [`finish`](Self::finish) is to account for.
+    answered: Option<u64>,
+    counters: Counters,
+}
+
+impl CycleCore {
+    /// A core in its initial state: tracking, nothing read yet.
+    pub fn new(cfg: CycleConfig) -> Result<Self, CycleConfigError> {
+        cfg.validate()?;
+        let period = Nanos((cfg.controller.dt * 1e9).round() as u64);
+        let mut core = Self {
+            controller: Controller::new(cfg.controller),
+            dog: Watchdog::new(cfg.watchdog),
+            resume_error: cfg.resume_error,
+            brake_decel: cfg.brake_decel,
+            period,
+            timeout: Nanos(period.0 * u64::from(cfg.watchdog.timeout_periods)),
+            estop: false,
+            released: false,
+            run_brake: false,
+            lockstep: false,
+            last_seq: None,
+            last_wake: None,
+            last_fresh: Nanos(0),
+            mode: Mode {
+                state: STATE_TRACKING,
+                reason: REASON_NONE,
+            },
+            status: ControllerStatus::default(),
+            answered: None,
+            counters: Counters::default(),
+        };
+        core.mode = core.current_mode();
+        Ok(core)
+    }
+
+    /// The run's counters so far.
+    pub fn counters(&self) -> &Counters {
+        &self.counters
+    }
+
+    /// The controller (the law and its state).
+    pub fn controller(&self) -> &Controller {
+        &self.controller
+    }
+
+    /// The mode last published.
+    pub fn mode(&self) -> Mode {
+        self.mode
+    }
+
+    /// When the watchdog times out if no fresh sample comes (monotonic); none before the
+    /// first sample and in lockstep.
+    pub fn deadline(&self) -> Option<Nanos> {
+        (self.dog.armed() && !self.lockstep).then(|| Nanos(self.last_fresh.0 + self.timeout.0))
+    }
+
+    /// How long to wait at `now` for the next sample: until the deadline (at least 1 ns),
+    /// else [`IDLE_WAIT`].
+    pub fn wait_timeout(&self, now: Nanos) -> Duration {
+        match self.deadline() {
+            Some(d) => Duration::from_nanos(d.saturating_sub(now).0.max(1)),
+            None => IDLE_WAIT,
+        }
+    }
+
+    /// Takes the orders read in a wake-up.
+    pub fn orders(&mut self, orders: Orders) {
+        if let Some(rc) = orders.run_control {
+            self.run_brake |= rc.state == RUN_BRAKE;
+            self.lockstep = rc.mode == MODE_LOCKSTEP;
+        }
+        if let Some(e) = orders.estop {
+            self.on_estop(e.state == ESTOP_ENGAGED);
+        }
+    }
+
+    /// A wake-up at `now` without a sample, plan `plan_id` in use: times out if the
+    /// deadline has passed, and returns the status to publish if the state changed.
+    pub fn idle(&mut self, now: Nanos, plan_id: u64) -> Option<ControllerStatus> {
+        if self.deadline().is_some_and(|d| now >= d) {
+            self.dog.time_out();
+            self.last_fresh = now;
+        }
+        let mode = self.current_mode();
+        if mode == self.mode {
+            return None;
+        }
+        self.mode = mode;
+        Some(ControllerStatus {
+            stamp_ns: now.0,
+            state: mode.state,
+            reason: mode.reason,
+            plan_id,
+            ..self.status
+        })
+    }
+
+    /// A wake-up with a sample: returns the command to send (if any). Call
+    /// [`finish`](Self::finish) once it has gone out. Allocation-free.
+    pub fn step(&mut self, wake: &Wake<'_>) -> Cycle {
+        let (now, s) = (wake.now, wake.sample);
+        self.count_sequence(s.seq, wake.read);
+        let period = self.last_wake.map(|prev| now.saturating_sub(prev));
+        self.last_wake = Some(now);
+
+        let armed = self.dog.armed();
+        let verdict = self.dog.check(s);
+        // The timeout runs from the first sample on, and from each fresh one.
+        if verdict != Verdict::Skip || !armed {
+            self.last_fresh = now;
+        }
+        match wake.switch {
+            PlanSwitch::Adopted => {
+                self.counters.plans_adopted += 1;
+                self.on_plan_adopted();
+            }
+            PlanSwitch::Late => self.counters.plans_late += 1,
+            PlanSwitch::None => {}
+        }
+        let reference = wake.plan.trajectory.sample(s.t);
+        if verdict == Verdict::Use && self.dog.timed_out() {
+            self.after_outage(&reference, s);
+        }
+        self.mode = self.current_mode();
+        let out = match verdict {
+            // Bad data never reaches the law; the plant's own timeout brakes meanwhile.
+            Verdict::Reject(_) => {
+                self.counters.samples_rejected += 1;
+                None
+            }
+            Verdict::Skip => {
+                self.counters.samples_stale_skipped += 1;
+                None
+            }
+            Verdict::Use if self.mode.state == STATE_TRACKING => {
+                Some(self.controller.step(&reference, s))
+            }
+            Verdict::Use => Some(self.controller.brake(s, self.brake_decel)),
+        };
+        let command = out.map(|out| {
+            self.counters.saturated_cycles += u64::from(out.saturated);
+            self.status.error = out.error;
+            self.status.afc_estimate = out.afc_estimate;
+            self.status.torque = out.torque;
+            TorqueCommand {
+                seq: s.seq,
+                sensor_stamp_ns: s.stamp_ns,
+                sent_ns: 0,
+                torque: out.torque,
+                mode: self.mode.command_mode(),
+                reserved: 0,
+            }
+        });
+        self.answered = command.map(|_| s.stamp_ns);
+        self.count_mode(s.t);
+        self.status = ControllerStatus {
+            seq: s.seq,
+            t: s.t,
+            state: self.mode.state,
+            reason: self.mode.reason,
+            reference: reference.pose,
+            period_ns: period.map_or(0, |p| p.0),
+            samples_missed: self.counters.samples_missed,
+            plan_id: wake.plan.id,
+            measured: s.pose,
+            ..self.status
+        };
+        Cycle {
+            command,
+            verdict,
+            period,
+        }
+    }
+
+    /// Ends the cycle of the last [`step`](Self::step): its command (if any) went out at
+    /// `sent`, `compute` after the wake-up. Returns the status to publish.
+    pub fn finish(&mut self, sent: Nanos, compute: Nanos) -> ControllerStatus {
+        if let Some(stamp) = self.answered.take() {
+            // The command must be out before the next sample is due.
+            self.counters.late_commands += u64::from(sent.0 > stamp + self.period.0);
+        }
+        self.status = ControllerStatus {
+            stamp_ns: sent.0,
+            compute_ns: compute.0,
+            deadline_misses: self.counters.late_commands,
+            ..self.status
+        };
+        self.status
+    }
+
+    /// State and reason from the orders and the watchdog, in their order of precedence.
+    fn current_mode(&self) -> Mode {
+        let (state, reason) = if self.estop {
+            (STATE_ESTOP, REASON_ESTOP)
+        } else if self.dog.reason() != REASON_NONE {
+            (STATE_SAFE_STOP, self.dog.reason())
+        } else if self.run_brake {
+            (STATE_SAFE_STOP, REASON_RUN_BRAKE)
+        } else if self.released {
+            (STATE_SAFE_STOP, REASON_ESTOP_RELEASED)
+        } else {
+            (STATE_TRACKING, REASON_NONE)
+        };
+        Mode { state, reason }
+    }
+
+    fn count_sequence(&mut self, seq: u64, read: u32) {
+        // Older samples read in the same wake-up were late: only the newest is acted on.
+        let late = u64::from(read.saturating_sub(1));
+        self.counters.samples_late += late;
+        if let Some(prev) = self.last_seq
+            && seq > prev
+        {
+            self.counters.samples_missed += seq.saturating_sub(prev + 1).saturating_sub(late);
+        }
+        self.last_seq = Some(seq);
+    }
+
+    fn count_mode(&mut self, t: f64) {
+        self.counters.cycles += 1;
+        if self.mode.state != STATE_TRACKING {
+            self.counters.safe_stop_cycles += 1;
+            // A timeout that tracking resumes from is counted, not reported as the stop.
+            let transient =
+                self.mode.reason == REASON_SENSOR_TIMEOUT && self.dog.latched() == REASON_NONE;
+            if self.counters.first_stop.is_none() && !transient {
+                self.counters.first_stop = Some(Stop {
+                    reason: self.mode.reason,
+                    t,
+                });
+            }
+        }
+    }
+}
+
+/// The resume rule: when a stop that is not a fault ends.
+impl CycleCore {
+    /// An e-stop order: a release holds the robot until a new plan.
+    fn on_estop(&mut self, engaged: bool) {
+        if self.estop && !engaged {
+            self.released = true;
+        }
+        self.estop = engaged;
+    }
+
+    /// A new plan was adopted: a goal after an e-stop's release starts from rest, so the
+    /// controller tracks again, afresh.
+    fn on_plan_adopted(&mut self) {
+        if self.released && !self.estop {
+            self.released = false;
+            self.controller.reset();
+        }
+    }
+
+    /// A sample the watchdog passed, after a timeout: track on only if the robot is still
+    /// near its reference (catching up would be a lunge); when it is held anyway, by an
+    /// e-stop or the brake order, just carry on.
+    fn after_outage(&mut self, reference: &RefSample, s: &SensorSample) {
+        let e = tracking_error(reference.pose, s.pose);
+        let holding = self.estop || self.released || self.run_brake;
+        let near = e[0].hypot(e[1]) <= self.resume_error && e[2].abs() <= self.resume_error;
+        if holding || near {
+            self.dog.resume();
+            self.counters.timeouts_resumed += 1;
+        } else {
+            self.dog.latch(REASON_SENSOR_TIMEOUT);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::Law;
+    use shared_types::messages::{
+        ESTOP_RELEASED, REASON_NON_FINITE, REASON_OUT_OF_ORDER, REASON_OUT_OF_RANGE, RUN_GO,
+        SENSOR_FLAG_STALE,
+    };
+    use shared_types::model;
+    use shared_types::params::{ControllerParams, WmrParams};
+    use shared_types::trajectory::{Circle, Figure8};
+
+    const DT: f64 = 0.001;
+    const PERIOD: u64 = 1_000_000;
+    /// Monotonic time of scenario time 0.
+    const EPOCH: u64 = 1_000_000_000;
+    /// From a sample's stamp to the controller's wake-up, and from there to the send.
+    const LATENCY: u64 = 100_000;
+    const COMPUTE: u64 = 50_000;
+    const TAU_MAX: f64 = 20.0;
+
+    fn config() -> CycleConfig {
+        CycleConfig::new(ControllerConfig {
+            law: Law::RmacPid,
+            afc: true,
+            robot: WmrParams::default(),
+            gains: ControllerParams::default(),
+            dt: DT,
+        })
+    }
+
+    /// A scripted world: the plans, the next switch, and a core that the test feeds.
+    struct World {
+        core: CycleCore,
+        plans: [(u64, Trajectory); 2],
+        plan: usize,
+        switch: PlanSwitch,
+    }
+
+    impl World {
+        fn new() -> Self {
+            Self {
+                core: CycleCore::new(config()).unwrap(),
+                plans: [
+                    (1, Trajectory::Circle(Circle::default())),
+                    (2, Trajectory::Figure8(Figure8::default())),
+                ],
+                plan: 0,
+                switch: PlanSwitch::None,
+            }
+        }
+
+        fn reference(&self, k: u64) -> RefSample {
+            self.plans[self.plan].1.sample(k as f64 * DT)
+        }
+
+        /// Sample `k`, stamped at its tick, with the robot on the reference and moving
+        /// with it (wheels turning forwards).
+        fn on_ref(&self, k: u64) -> SensorSample {
+            let r = self.reference(k);
+            let p = WmrParams::default();
+            SensorSample {
+                seq: k,
+                stamp_ns: EPOCH + k * PERIOD,
+                t: k as f64 * DT,
+                pose: r.pose,
+                velocity: r.vel,
+                wheel_speed: model::wheels_from_body(&p, r.vel[0].hypot(r.vel[1]), r.vel[2]),
+                ..SensorSample::default()
+            }
+        }
+
+        /// Sample `k` with the robot `d` metres beside its reference.
+        fn off_ref(&self, k: u64, d: f64) -> SensorSample {
+            let mut s = self.on_ref(k);
+            s.pose[0] += d;
+            s
+        }
+
+        /// Sample `k`, stale.
+        fn stale(&self, k: u64) -> SensorSample {
+            SensorSample {
+                flags: SENSOR_FLAG_STALE,
+                ..self.on_ref(k)
+            }
+        }
+
+        /// Runs a cycle on `s` read alone.
+        fn cycle(&mut self, s: SensorSample) -> (Option<TorqueCommand>, ControllerStatus) {
+            self.cycle_read(s, 1).0
+        }
+
+        /// Runs a cycle on `s`, the newest of `read` samples.
+        fn cycle_read(
+            &mut self,
+            s: SensorSample,
+            read: u32,
+        ) -> ((Option<TorqueCommand>, ControllerStatus), Cycle) {
+            let now = Nanos(s.stamp_ns + LATENCY);
+            let (id, trajectory) = (&self.plans[self.plan].0, &self.plans[self.plan].1);
+            let cycle = self.core.step(&Wake {
+                now,
+                sample: &s,
+                read,
+                plan: Plan {
+                    id: *id,
+                    trajectory,
+                },
+                switch: std::mem::take(&mut self.switch),
+            });
+            let status = self.core.finish(Nanos(now.0 + COMPUTE), Nanos(COMPUTE));
+            ((cycle.command, status), cycle)
+        }
+
+        /// Cycles on samples `ks` on the reference; returns their commands.
+        fn track(&mut self, ks: std::ops::Range<u64>) -> Vec<Option<TorqueCommand>> {
+            ks.map(|k| self.cycle(self.on_ref(k)).0).collect()
+        }
+
+        fn idle(&mut self, now: u64) -> Option<ControllerStatus> {
+            self.core.idle(Nanos(now), self.plans[self.plan].0)
+        }
+
+        fn estop(&mut self, state: u32) {
+            self.core.orders(Orders {
+                estop: Some(EStop {
+                    state,
+                    ..EStop::default()
+                }),
+                ..Orders::default()
+            });
+        }
+
+        fn run_control(&mut self, state: u32, mode: u32) {
+            self.core.orders(Orders {
+                run_control: Some(RunControl {
+                    state,
+                    mode,
+                    ..RunControl::default()
+                }),
+                ..Orders::default()
+            });
+        }
+    }
+
+    /// The command's mode, and finite torques within ±τ_max.
+    #[track_caller]
+    fn commanded(c: Option<TorqueCommand>, mode: u32) -> TorqueCommand {
+        let c = c.expect("a command");
+        assert_eq!(c.mode, mode, "{c:?}");
+        assert!(
+            c.torque.iter().all(|t| t.is_finite() && t.abs() <= TAU_MAX),
+            "{:?}",
+            c.torque
+        );
+        c
+    }
+
+    /// A braking command: the wheels turn forwards, so both torques hold them back.
+    #[track_caller]
+    fn braking(c: Option<TorqueCommand>, mode: u32) {
+        let c = commanded(c, mode);
+        assert!(c.torque.iter().all(|&t| t < 0.0), "{:?}", c.torque);
+    }
+
+    #[track_caller]
+    fn in_state(s: &ControllerStatus, state: u32, reason: u32) {
+        assert_eq!((s.state, s.reason), (state, reason), "{s:?}");
+    }
+
+    #[test]
+    fn on_the_reference_it_commands_the_law_and_echoes_each_sample() {
+        let mut w = World::new();
+        let mut law = Controller::new(config().controller);
+        for k in 0..20 {
+            let s = w.on_ref(k);
+            let (c, st) = w.cycle(s);
+            let c = commanded(c, MODE_TRACKING);
+            // Bit for bit the law's own answer: the core adds nothing to a tracking cycle.
+            let expect = law.step(&w.reference(k), &s).torque;
+            assert_eq!(c.torque.map(f64::to_bits), expect.map(f64::to_bits));
+            assert_eq!((c.seq, c.sensor_stamp_ns), (k, s.stamp_ns));
+            in_state(&st, STATE_TRACKING, REASON_NONE);
+            assert_eq!(
+                (st.seq, st.plan_id, st.reference),
+                (k, 1, w.reference(k).pose)
+            );
+            assert_eq!(st.period_ns, if k == 0 { 0 } else { PERIOD });
+            assert_eq!(st.stamp_ns, s.stamp_ns + LATENCY + COMPUTE);
+            assert_eq!(st.torque, c.torque);
+        }
+        let n = w.core.counters();
+        assert_eq!((n.cycles, n.samples_missed, n.late_commands), (20, 0, 0));
+        assert_eq!((n.safe_stop_cycles, n.first_stop), (0, None));
+    }
+
+    #[test]
+    fn no_sample_for_the_timeout_stops_and_a_robot_that_fell_behind_stays_stopped() {
+        let mut w = World::new();
+        assert_eq!(
+            w.core.deadline(),
+            None,
+            "no timeout before the first sample"
+        );
+        w.track(0..5);
+        // The last fresh sample (k = 4) woke the controller at 4.1 ms.
+        let deadline = EPOCH + 4 * PERIOD + LATENCY + 3 * PERIOD;
+        assert_eq!(w.core.deadline(), Some(Nanos(deadline)));
+        assert_eq!(
+            w.core.wait_timeout(Nanos(deadline - 2_900_000)),
+            Duration::from_nanos(2_900_000)
+        );
+        assert_eq!(w.idle(deadline - 1), None, "in time: nothing changed");
+        let st = w.idle(deadline).expect("the timeout is published");
+        in_state(&st, STATE_SAFE_STOP, REASON_SENSOR_TIMEOUT);
+        assert_eq!(
+            (st.seq, st.stamp_ns),
+            (4, deadline),
+            "repeats the last cycle"
+        );
+        assert_eq!(w.idle(deadline + 1_000_000), None, "published once");
+        // Samples come back with the robot 0.2 m off: the stop latches and brakes.
+        let (c, st) = w.cycle(w.off_ref(8, 0.2));
+        braking(c, MODE_SAFE_STOP);
+        in_state(&st, STATE_SAFE_STOP, REASON_SENSOR_TIMEOUT);
+        for k in 9..30 {
+            let (c, st) = w.cycle(w.on_ref(k));
+            braking(c, MODE_SAFE_STOP);
+            in_state(&st, STATE_SAFE_STOP, REASON_SENSOR_TIMEOUT);
+        }
+        let n = w.core.counters();
+        assert_eq!(n.samples_missed, 3);
+        assert_eq!(n.safe_stop_cycles, 22);
+        assert_eq!(
+            n.first_stop,
+            Some(Stop {
+                reason: REASON_SENSOR_TIMEOUT,
+                t: 0.008
+            })
+        );
+    }
+
+    #[test]
+    fn a_short_outage_resumes_tracking_when_the_robot_is_near_its_reference() {
+        let mut w = World::new();
+        w.track(0..5);
+        let deadline = w.core.deadline().unwrap();
+        in_state(
+            &w.idle(deadline.0).unwrap(),
+            STATE_SAFE_STOP,
+            REASON_SENSOR_TIMEOUT,
+        );
+        // 1 cm off: within the resume error.
+        let (c, st) = w.cycle(w.off_ref(8, 0.01));
+        commanded(c, MODE_TRACKING);
+        in_state(&st, STATE_TRACKING, REASON_NONE);
+        // A gap of the timeout in seq is an outage too, and resumes the same way.
+        let (c, st) = w.cycle(w.on_ref(12));
+        commanded(c, MODE_TRACKING);
+        in_state(&st, STATE_TRACKING, REASON_NONE);
+        let n = w.core.counters();
+        assert_eq!(n.timeouts_resumed, 2);
+        assert_eq!((n.safe_stop_cycles, n.first_stop), (0, None), "not a stop");
+    }
+
+    #[test]
+    fn stale_samples_are_skipped_and_three_in_a_row_time_out() {
+        let mut w = World::new();
+        w.track(0..5);
+        let deadline = w.core.deadline();
+        // A stale sample is never commanded from, however far off it says the robot is.
+        let mut s = w.stale(5);
+        s.pose[0] += 5.0;
+        let ((c, st), cycle) = w.cycle_read(s, 1);
+        assert_eq!((c, cycle.verdict), (None, Verdict::Skip));
+        in_state(&st, STATE_TRACKING, REASON_NONE);
+        assert_eq!(w.core.deadline(), deadline, "a stale sample is not fresh");
+        commanded(w.cycle(w.on_ref(6)).0, MODE_TRACKING);
+        for k in 7..9 {
+            let (c, st) = w.cycle(w.stale(k));
+            assert_eq!(c, None);
+            in_state(&st, STATE_TRACKING, REASON_NONE);
+        }
+        let (c, st) = w.cycle(w.stale(9));
+        assert_eq!(c, None);
+        in_state(&st, STATE_SAFE_STOP, REASON_SENSOR_TIMEOUT);
+        // Fresh again, on the reference: tracking resumes.
+        commanded(w.cycle(w.on_ref(10)).0, MODE_TRACKING);
+        let n = w.core.counters();
+        assert_eq!((n.samples_stale_skipped, n.samples_rejected), (4, 0));
+        assert_eq!(n.timeouts_resumed, 1);
+    }
+
+    #[test]
+    fn out_of_order_and_duplicate_samples_latch_the_safe_stop() {
+        for bad in [4, 2] {
+            let mut w = World::new();
+            w.track(0..5);
+            let s = w.on_ref(bad);
+            let ((c, st), cycle) = w.cycle_read(s, 1);
+            assert_eq!(c, None, "seq {bad} after 4 is never commanded from");
+            assert_eq!(cycle.verdict, Verdict::Reject(REASON_OUT_OF_ORDER));
+            in_state(&st, STATE_SAFE_STOP, REASON_OUT_OF_ORDER);
+            for c in w.track(5..30) {
+                braking(c, MODE_SAFE_STOP);
+            }
+            let n = w.core.counters();
+            assert_eq!(n.samples_rejected, 1);
+            assert_eq!(
+                n.first_stop,
+                Some(Stop {
+                    reason: REASON_OUT_OF_ORDER,
+                    t: s.t
+                })
+            );
+        }
+    }
+
+    #[test]
+    fn a_bad_value_is_rejected_and_only_safe_stop_commands_follow() {
+        type Spoil = fn(&mut SensorSample);
+        let cases: [(Spoil, u32); 3] = [
+            (|s| s.pose[0] = f64::NAN, REASON_NON_FINITE),
+            (|s| s.wheel_accel[1] = f64::INFINITY, REASON_NON_FINITE),
+            (|s| s.wheel_speed[0] = 1e3, REASON_OUT_OF_RANGE),
+        ];
+        for (spoil, reason) in cases {
+            let mut w = World::new();
+            w.track(0..5);
+            let mut s = w.on_ref(5);
+            spoil(&mut s);
+            let (c, st) = w.cycle(s);
+            assert_eq!(c, None, "{s:?}");
+            in_state(&st, STATE_SAFE_STOP, reason);
+            // Good samples after it are braked with, never tracked from.
+            for k in 6..40 {
+                let (c, st) = w.cycle(w.on_ref(k));
+                braking(c, MODE_SAFE_STOP);
+                in_state(&st, STATE_SAFE_STOP, reason);
+            }
+            let n = w.core.counters();
+            assert_eq!((n.samples_rejected, n.safe_stop_cycles), (1, 35));
+            assert_eq!(n.first_stop, Some(Stop { reason, t: 0.005 }));
+        }
+    }
+
+    #[test]
+    fn an_adopted_plan_is_followed_from_its_cycle_on_and_a_late_one_is_counted() {
+        let mut w = World::new();
+        w.track(0..5);
+        // The follower adopted plan 2 at this sample's time.
+        w.plan = 1;
+        w.switch = PlanSwitch::Adopted;
+        let (c, st) = w.cycle(w.on_ref(5));
+        commanded(c, MODE_TRACKING);
+        assert_eq!((st.plan_id, st.reference), (2, w.reference(5).pose));
+        // A plan that came after its join time: refused, counted, the plan kept.
+        w.switch = PlanSwitch::Late;
+        let (c, st) = w.cycle(w.on_ref(6));
+        commanded(c, MODE_TRACKING);
+        in_state(&st, STATE_TRACKING, REASON_NONE);
+        assert_eq!(st.plan_id, 2);
+        let n = w.core.counters();
+        assert_eq!((n.plans_adopted, n.plans_late), (1, 1));
+    }
+
+    #[test]
+    fn an_estop_brakes_and_its_release_holds_until_a_new_plan() {
+        let mut w = World::new();
+        // A release that follows no engagement holds nothing.
+        w.estop(ESTOP_RELEASED);
+        w.track(0..5);
+        w.estop(ESTOP_ENGAGED);
+        let st = w
+            .idle(EPOCH + 5 * PERIOD)
+            .expect("the e-stop is published at once");
+        in_state(&st, STATE_ESTOP, REASON_ESTOP);
+        let (c, st) = w.cycle(w.on_ref(5));
+        braking(c, MODE_ESTOP);
+        in_state(&st, STATE_ESTOP, REASON_ESTOP);
+        w.estop(ESTOP_RELEASED);
+        let st = w
+            .idle(EPOCH + 6 * PERIOD)
+            .expect("the release is published");
+        in_state(&st, STATE_SAFE_STOP, REASON_ESTOP_RELEASED);
+        for c in w.track(6..10) {
+            braking(c, MODE_SAFE_STOP);
+        }
+        // A refused plan is no goal.
+        w.switch = PlanSwitch::Late;
+        let (c, st) = w.cycle(w.on_ref(10));
+        braking(c, MODE_SAFE_STOP);
+        in_state(&st, STATE_SAFE_STOP, REASON_ESTOP_RELEASED);
+        // A new plan tracks again, afresh: the law's first answer, bit for bit.
+        w.plan = 1;
+        w.switch = PlanSwitch::Adopted;
+        let s = w.on_ref(11);
+        let (c, st) = w.cycle(s);
+        let c = commanded(c, MODE_TRACKING);
+        in_state(&st, STATE_TRACKING, REASON_NONE);
+        let fresh = Controller::new(config().controller).step(&w.reference(11), &s);
+        assert_eq!(c.torque.map(f64::to_bits), fresh.torque.map(f64::to_bits));
+        let n = w.core.counters();
+        assert_eq!(n.safe_stop_cycles, 6);
+        assert_eq!(
+            n.first_stop,
+            Some(Stop {
+                reason: REASON_ESTOP,
+                t: 0.005
+            })
+        );
+    }
+
+    #[test]
+    fn the_launchers_brake_order_brakes_for_the_rest_of_the_run() {
+        let mut w = World::new();
+        w.track(0..5);
+        w.run_control(RUN_BRAKE, 0);
+        let st = w.idle(EPOCH + 5 * PERIOD).expect("the order is published");
+        in_state(&st, STATE_SAFE_STOP, REASON_RUN_BRAKE);
+        braking(w.cycle(w.on_ref(5)).0, MODE_SAFE_STOP);
+        // A later go does not take it back.
+        w.run_control(RUN_GO, 0);
+        for k in 6..20 {
+            let (c, st) = w.cycle(w.on_ref(k));
+            braking(c, MODE_SAFE_STOP);
+            in_state(&st, STATE_SAFE_STOP, REASON_RUN_BRAKE);
+        }
+        assert_eq!(
+            w.core.counters().first_stop,
+            Some(Stop {
+                reason: REASON_RUN_BRAKE,
+                t: 0.005
+            })
+        );
+    }
+
+    #[test]
+    fn lockstep_has_no_clock_and_so_no_timeout() {
+        let mut w = World::new();
+        assert_eq!(w.core.wait_timeout(Nanos(EPOCH)), IDLE_WAIT);
+        w.run_control(RUN_GO, MODE_LOCKSTEP);
+        w.track(0..3);
+        assert_eq!(w.core.deadline(), None);
+        assert_eq!(w.core.wait_timeout(Nanos(EPOCH + 3 * PERIOD)), IDLE_WAIT);
+        assert_eq!(w.idle(EPOCH + 10_000 * PERIOD), None);
+        commanded(w.cycle(w.on_ref(3)).0, MODE_TRACKING);
+    }
+
+    #[test]
+    fn a_far_reference_saturates_and_a_late_command_is_counted() {
+        let mut w = World::new();
+        let s = w.off_ref(0, -3.0);
+        let now = Nanos(s.stamp_ns + LATENCY);
+        let cycle = w.core.step(&Wake {
+            now,
+            sample: &s,
+            read: 1,
+            plan: Plan {
+                id: 1,
+                trajectory: &w.plans[0].1,
+            },
+            switch: PlanSwitch::None,
+        });
+        let c = commanded(cycle.command, MODE_TRACKING);
+        assert!(
+            c.torque.iter().all(|t| t.abs() == TAU_MAX),
+            "{:?}",
+            c.torque
+        );
+        // Sent after the next sample was due.
+        let st = w.core.finish(Nanos(s.stamp_ns + PERIOD + 1), Nanos(PERIOD));
+        assert_eq!(st.deadline_misses, 1);
+        let n = w.core.counters();
+        assert_eq!((n.saturated_cycles, n.late_commands), (1, 1));
+    }
+
+    #[test]
+    fn late_samples_and_gaps_in_seq_are_counted_apart() {
+        let mut w = World::new();
+        w.track(0..2);
+        // Samples 2 and 3 read in one wake-up; sample 4 never.
+        let ((c, st), _) = w.cycle_read(w.on_ref(3), 2);
+        assert_eq!(commanded(c, MODE_TRACKING).seq, 3);
+        w.cycle(w.on_ref(5));
+        let n = w.core.counters();
+        assert_eq!((n.samples_late, n.samples_missed), (1, 1));
+        assert_eq!(st.samples_missed, 0);
+    }
+
+    #[test]
+    fn settings_out_of_range_are_refused() {
+        type Spoil = fn(&mut CycleConfig);
+        let cases: [(Spoil, CycleConfigError); 4] = [
+            (
+                |c| c.resume_error = f64::NAN,
+                CycleConfigError::ResumeError(f64::NAN),
+            ),
+            (|c| c.brake_decel = 0.0, CycleConfigError::BrakeDecel(0.0)),
+            (
+                |c| c.watchdog.timeout_periods = 0,
+                CycleConfigError::TimeoutPeriods(0),
+            ),
+            (|c| c.controller.dt = -1.0, CycleConfigError::Period(-1.0)),
+        ];
+        for (spoil, expect) in cases {
+            let mut cfg = config();
+            spoil(&mut cfg);
+            let err = CycleCore::new(cfg).unwrap_err();
+            // NaN is not equal to itself: compare the messages.
+            assert_eq!(err.to_string(), expect.to_string());
+        }
+    }
+}
