@@ -49,7 +49,8 @@
 //!   and tracks afresh; after a timeout, the first sample the watchdog passes resumes
 //!   tracking if the robot is within `resume_error` of its reference (position and
 //!   heading) or held anyway (e-stop, released e-stop, brake order), and latches the
-//!   safe stop otherwise.
+//!   safe stop otherwise. A latched stop (a fault, or a timeout latched so) is never
+//!   resumed, and counts no resumed timeout.
 //! - **Sequence**: samples read in the same wake-up as a newer one are late (only the
 //!   newest is acted on); a gap in `seq` not explained by them is samples missed.
 //! - **Deadline**: a command sent after its sample's stamp plus one period is late.
@@ -536,6 +537,10 @@ impl CycleCore {
     /// near its reference (catching up would be a lunge); when it is held anyway, by an
     /// e-stop or the brake order, just carry on.
     fn after_outage(&mut self, reference: &RefSample, s: &SensorSample) {
+        // A latched fault outlasts the outage: there is no tracking to resume.
+        if self.dog.latched() != REASON_NONE {
+            return;
+        }
         let e = tracking_error(reference.pose, s.pose);
         let holding = self.estop || self.released || self.run_brake;
         let near = e[0].hypot(e[1]) <= self.resume_error && e[2].abs() <= self.resume_error;
@@ -779,6 +784,7 @@ mod tests {
             in_state(&st, STATE_SAFE_STOP, REASON_SENSOR_TIMEOUT);
         }
         let n = w.core.counters();
+        assert_eq!(n.timeouts_resumed, 0, "a latched timeout never resumes");
         assert_eq!(n.samples_missed, 3);
         assert_eq!(n.safe_stop_cycles, 22);
         assert_eq!(
@@ -888,8 +894,15 @@ mod tests {
                 braking(c, MODE_SAFE_STOP);
                 in_state(&st, STATE_SAFE_STOP, reason);
             }
+            // An outage then, with the robot on its reference, resumes nothing.
+            let deadline = w.core.deadline().unwrap();
+            assert_eq!(w.idle(deadline.0), None, "the fault outranks the timeout");
+            let (c, st) = w.cycle(w.on_ref(50));
+            braking(c, MODE_SAFE_STOP);
+            in_state(&st, STATE_SAFE_STOP, reason);
             let n = w.core.counters();
-            assert_eq!((n.samples_rejected, n.safe_stop_cycles), (1, 35));
+            assert_eq!((n.samples_rejected, n.safe_stop_cycles), (1, 36));
+            assert_eq!(n.timeouts_resumed, 0);
             assert_eq!(n.first_stop, Some(Stop { reason, t: 0.005 }));
         }
     }
