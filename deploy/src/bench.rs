@@ -1,19 +1,21 @@
-//! `wmr bench-core`: the cost of one controller step and of a 60 s in-process run.
+//! `wmr bench`: the realtime stack against bare iceoryx2 and UDP two-hop chains, and
+//! `wmr bench-core`. Both chains and the core benchmarks live in the benchmark binary
+//! `wmr-bench` beside `wmr` (package `deploy/bench`), so `wmr` links no benchmark code;
+//! this module starts the stacks and that binary, and holds what both sides share: the
+//! binary's name, the arguments of `wmr-bench baseline` and the report it writes.
 //! Figures are printed, never asserted.
 
-use crate::sim::{self, Scenario};
-use controller_proc::{Controller, ControllerConfig, Law};
+use crate::sim::Scenario;
+use anyhow::{Context, Result, bail};
+use controller_proc::Law;
 use plant_proc::DisturbancePreset;
-use shared_types::messages::SensorSample;
+use serde::{Deserialize, Serialize};
+use shared_types::latency::LatencySummary;
 use shared_types::params::Params;
 use shared_types::trajectory::{Figure8, Trajectory};
-use std::hint::black_box;
-use std::time::Instant;
-
-fn median(v: &mut [f64]) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
-}
+use std::ffi::OsString;
+use std::path::{Path, PathBuf};
+use std::process::{Command, ExitCode, Stdio};
 
 /// The paper's scenario: RMAC-PID + AFC, both disturbances, figure8, 60 s.
 pub fn paper_scenario() -> Scenario {
@@ -29,66 +31,99 @@ pub fn paper_scenario() -> Scenario {
     }
 }
 
-/// Measures and prints: median ns of one RMAC-PID + AFC step (over batches), and the
-/// median wall time of a 60 s simulation with recording (over `sim_runs` runs).
-pub fn bench_core(sim_runs: u32) {
-    let params = Params::default();
-    let mut c = Controller::new(ControllerConfig {
-        law: Law::RmacPid,
-        afc: true,
-        robot: params.robot,
-        gains: params.controller,
-        dt: params.loop_.dt,
-    });
-    let traj = Trajectory::Figure8(Figure8::default());
-    // Inputs prepared outside the timed loop: the reference and a perturbed measurement.
-    let inputs: Vec<_> = (0..1000)
-        .map(|k| {
-            let r = traj.sample(k as f64 * 0.001);
-            let m = SensorSample {
-                seq: k,
-                pose: [r.pose[0] + 0.01, r.pose[1] - 0.01, r.pose[2] + 0.02],
-                velocity: r.vel,
-                wheel_speed: [2.0, 1.9],
-                wheel_accel: [0.1, -0.1],
-                motor_torque: [1.0, 1.2],
-                ..Default::default()
-            };
-            (r, m)
-        })
-        .collect();
-    let batches = 200;
-    let mut per_step = Vec::with_capacity(batches);
-    for _ in 0..batches {
-        let start = Instant::now();
-        for (r, m) in &inputs {
-            black_box(c.step(black_box(r), black_box(m)));
-        }
-        per_step.push(start.elapsed().as_nanos() as f64 / inputs.len() as f64);
-    }
-    let step_ns = median(&mut per_step);
-    let min_ns = per_step[0];
+/// The benchmark binary, looked for beside the running `wmr`.
+pub const BENCH_BIN: &str = "wmr-bench";
 
-    let scenario = paper_scenario();
-    let mut runs = Vec::with_capacity(sim_runs as usize);
-    let mut checksum = 0.0;
-    for _ in 0..sim_runs {
-        let start = Instant::now();
-        let r = sim::simulate(black_box(&scenario), true);
-        runs.push(start.elapsed().as_secs_f64() * 1e3);
-        checksum += r.metrics.x.rms;
+/// The file `wmr-bench baseline --out DIR` writes: a [`BaselineReport`].
+pub const BASELINE_FILE: &str = "baseline.json";
+
+/// The transport of a baseline chain.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Transport {
+    /// Bare iceoryx2 publish-subscribe plus an event (notifier/listener) per hop.
+    Iceoryx2,
+    /// UDP over loopback (127.0.0.1), one socket pair per hop.
+    Udp,
+}
+
+impl Transport {
+    /// The name on the command line and in reports: `iceoryx2` or `udp`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Transport::Iceoryx2 => "iceoryx2",
+            Transport::Udp => "udp",
+        }
     }
-    let sim_ms = median(&mut runs);
-    println!(
-        "controller step (RMAC-PID + AFC): median {step_ns:.1} ns, min {min_ns:.1} ns over {batches} batches of {}",
-        inputs.len()
-    );
-    println!(
-        "60 s simulation at 1 kHz (60 000 cycles, recorded): median {sim_ms:.2} ms, min {:.2} ms over {sim_runs} runs ({:.0}x real time)",
-        runs[0],
-        60_000.0 / sim_ms
-    );
-    black_box(checksum);
+}
+
+/// One run of a baseline chain (source → relay → sink at 1 kHz, 128- then 48-byte
+/// messages), as `wmr-bench baseline` writes it and `wmr bench` reads it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BaselineReport {
+    /// The transport measured.
+    pub transport: Transport,
+    /// Messages the source sent (its stop marker not counted).
+    pub sent: u64,
+    /// Messages the sink received.
+    pub received: u64,
+    /// Sequence numbers the sink never saw, those missing at the end included.
+    pub gaps: u64,
+    /// Messages that arrived after a later one.
+    pub out_of_order: u64,
+    /// UDP datagrams of the wrong size, at relay and sink (0 for iceoryx2).
+    pub malformed: u64,
+    /// Ticks the source skipped because it woke more than one period late.
+    pub skipped_ticks: u64,
+    /// Source stamp → sink receipt (ns).
+    pub latency_ns: LatencySummary,
+}
+
+/// The arguments of `wmr-bench` for one baseline run of `duration` seconds; `tag`
+/// (1-32 characters of `[A-Za-z0-9_-]`, unique per run) names its iceoryx2 prefix, and
+/// the report goes to `out`/[`BASELINE_FILE`].
+pub fn baseline_args(transport: Transport, duration: f64, tag: &str, out: &Path) -> Vec<OsString> {
+    let mut args: Vec<OsString> = ["baseline", "--transport", transport.name(), "--tag", tag]
+        .map(OsString::from)
+        .to_vec();
+    args.push("--duration".into());
+    args.push(format!("{duration}").into());
+    args.push("--out".into());
+    args.push(out.into());
+    args
+}
+
+/// The benchmark binary beside the running `wmr`.
+pub fn bench_binary() -> Result<PathBuf> {
+    let exe = std::env::current_exe().context("cannot locate the wmr binary")?;
+    let dir = exe
+        .parent()
+        .context("cannot locate the wmr binary's directory")?;
+    let bin = dir.join(BENCH_BIN);
+    if !bin.is_file() {
+        bail!(
+            "{BENCH_BIN} not found beside wmr in {} (build every binary: cargo build --release --workspace)",
+            dir.display()
+        );
+    }
+    Ok(bin)
+}
+
+/// `wmr bench-core`: runs `wmr-bench core --sim-runs N`, whose benchmark harness times
+/// one controller step and a 60 s in-process simulation (`sim_runs` samples of one run
+/// each) and prints median and spread. Its exit code is passed on.
+pub fn bench_core(sim_runs: u32) -> Result<ExitCode> {
+    let bin = bench_binary()?;
+    let status = Command::new(&bin)
+        .args(["core", "--sim-runs", &sim_runs.to_string()])
+        .status()
+        .with_context(|| format!("cannot start {}", bin.display()))?;
+    match status.code() {
+        Some(0) => Ok(ExitCode::SUCCESS),
+        Some(code) => Ok(ExitCode::from(u8::try_from(code).unwrap_or(1))),
+        None => bail!("{BENCH_BIN} core: {status}"),
+    }
 }
 
 /// One measured path of `wmr bench`: percentiles of one run (ns).
@@ -150,21 +185,20 @@ const RT_CONFIG: &str = "[process.sensor]\nrt_priority = 80\nmlockall = true\n\
 [process.plant]\nrt_priority = 78\nmlockall = true\n";
 
 fn run_stack(
-    exe: &std::path::Path,
+    exe: &Path,
     stack: &str,
     duration: f64,
-    out: &std::path::Path,
-    config: Option<&std::path::Path>,
+    out: &Path,
+    config: Option<&Path>,
     record: bool,
-) -> anyhow::Result<PathRun> {
-    use anyhow::Context;
-    let mut cmd = std::process::Command::new(exe);
+) -> Result<PathRun> {
+    let mut cmd = Command::new(exe);
     cmd.args(["run", "--quiet", "--stack", stack, "--duration"])
         .arg(format!("{duration}"))
         .args(["--record", if record { "on" } else { "off" }])
         .arg("--out")
         .arg(out)
-        .stdout(std::process::Stdio::null());
+        .stdout(Stdio::null());
     if let Some(c) = config {
         cmd.arg("--config").arg(c);
     }
@@ -192,6 +226,41 @@ fn run_stack(
     })
 }
 
+/// One baseline run through the benchmark binary `bin`; its report lands in `out`.
+fn run_baseline(
+    bin: &Path,
+    transport: Transport,
+    duration: f64,
+    tag: &str,
+    out: &Path,
+) -> Result<PathRun> {
+    let status = Command::new(bin)
+        .args(baseline_args(transport, duration, tag, out))
+        .stdout(Stdio::null())
+        .status()
+        .with_context(|| format!("cannot start {}", bin.display()))?;
+    if !status.success() {
+        bail!(
+            "{BENCH_BIN} baseline --transport {} failed ({status})",
+            transport.name()
+        );
+    }
+    let path = out.join(BASELINE_FILE);
+    let text = std::fs::read_to_string(&path)
+        .with_context(|| format!("{}: cannot read", path.display()))?;
+    let r: BaselineReport = serde_json::from_str(&text)
+        .with_context(|| format!("{}: not a baseline report", path.display()))?;
+    Ok(PathRun {
+        p50: r.latency_ns.p50,
+        p99: r.latency_ns.p99,
+        p999: r.latency_ns.p999,
+        max: r.latency_ns.max,
+        deadline_misses: r.gaps,
+        skipped: r.skipped_ticks,
+        ..PathRun::default()
+    })
+}
+
 fn median_u64(mut v: Vec<u64>) -> u64 {
     v.sort_unstable();
     v[v.len() / 2]
@@ -200,16 +269,10 @@ fn median_u64(mut v: Vec<u64>) -> u64 {
 /// `wmr bench`: the stack in realtime mode against bare iceoryx2 and UDP two-hop chains
 /// at the same rate and message sizes, interleaved `runs` times; prints one table and
 /// the ratios, and writes `DIR/bench.json`.
-pub fn bench_stack(
-    stack: &str,
-    duration: f64,
-    runs: u32,
-    with_rt: bool,
-    out: &std::path::Path,
-) -> anyhow::Result<()> {
-    use crate::baseline::{Transport, run_baseline};
-    use anyhow::Context;
+pub fn bench_stack(stack: &str, duration: f64, runs: u32, with_rt: bool, out: &Path) -> Result<()> {
     let exe = std::env::current_exe().context("cannot locate the wmr binary")?;
+    // Before any run, so a missing binary fails at once rather than after the stacks.
+    let bench_bin = bench_binary()?;
     crate::output::create_out_dir(out)?;
     let rt_config = out.join("stack-rt.toml");
     crate::output::write_atomic(&rt_config, RT_CONFIG.as_bytes())?;
@@ -244,25 +307,15 @@ pub fn bench_stack(
                     Some(&rt_config),
                     false,
                 )?,
-                Variant::Iceoryx2 | Variant::Udp => {
-                    let t = if v == Variant::Udp {
-                        Transport::Udp
-                    } else {
-                        Transport::Iceoryx2
-                    };
-                    let b =
-                        run_baseline(&exe, t, std::time::Duration::from_secs_f64(duration), &tag)?;
-                    PathRun {
-                        p50: b.p50_ns,
-                        p99: b.p99_ns,
-                        p999: b.p999_ns,
-                        max: b.max_ns,
-                        deadline_misses: b.gaps,
-                        skipped: b.skipped_ticks,
-                        compute_p99: 0,
-                        recorder_cpu_us_per_s: 0,
-                        recorder_switches_per_s: 0,
-                    }
+                Variant::Iceoryx2 => run_baseline(
+                    &bench_bin,
+                    Transport::Iceoryx2,
+                    duration,
+                    &tag,
+                    &out.join(&tag),
+                )?,
+                Variant::Udp => {
+                    run_baseline(&bench_bin, Transport::Udp, duration, &tag, &out.join(&tag))?
                 }
             };
             if let Some(entry) = results.iter_mut().find(|(k, _)| *k == v) {

@@ -1,7 +1,6 @@
 //! The `wmr` launcher and CLI: the in-process simulation, the comparison table, the
 //! core benchmark, and what they write.
 
-pub mod baseline;
 pub mod bench;
 pub mod cli;
 pub mod command;
@@ -131,11 +130,7 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
             )?;
             Ok(ExitCode::SUCCESS)
         }
-        Command::BenchHop { args } => Ok(baseline::hop_main(&args)),
-        Command::BenchCore(args) => {
-            bench::bench_core(args.sim_runs);
-            Ok(ExitCode::SUCCESS)
-        }
+        Command::BenchCore(args) => bench::bench_core(args.sim_runs),
         Command::Report(args) => {
             println!("wrote {}", report::write_report(&args.dir)?.display());
             Ok(ExitCode::SUCCESS)

@@ -41,18 +41,13 @@ pub enum Command {
     /// Engage a running stack's emergency stop: every process brakes and holds the
     /// robot until `wmr estop --reset`; after the reset it stays stopped until a new goal.
     Estop(crate::command::estop::EStopArgs),
-    /// Measure one controller step and a 60 s in-process simulation, and print both.
+    /// Measure one controller step and a 60 s in-process simulation, and print both
+    /// (runs the benchmark harness of wmr-bench, found beside wmr).
     BenchCore(BenchCoreArgs),
     /// Measure the realtime stack's end-to-end latency against bare iceoryx2 and UDP
-    /// two-hop chains at the same rate and sizes, interleaved; write DIR/bench.json.
+    /// two-hop chains at the same rate and sizes, interleaved; write DIR/bench.json
+    /// (the chains are run by wmr-bench, found beside wmr).
     Bench(BenchArgs),
-    /// One hop of a baseline chain (started by `wmr bench`).
-    #[command(hide = true)]
-    BenchHop {
-        /// Arguments of the hop.
-        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
-        args: Vec<String>,
-    },
     /// Draw a run's pictures (floor plan and paths, errors, torques, latency) and write
     /// DIR/report.md, from DIR/run.mcap, summary.json and *.hgrm (or a table's table.json).
     Report(ReportArgs),
@@ -220,7 +215,7 @@ pub struct TableArgs {
 /// `wmr bench-core`.
 #[derive(Debug, Clone, Args)]
 pub struct BenchCoreArgs {
-    /// Repetitions of the 60 s simulation (the median is reported).
+    /// Samples of the 60 s simulation, one run each (median and spread are reported).
     #[arg(long, default_value_t = 11, value_parser = clap::value_parser!(u32).range(1..=1000))]
     pub sim_runs: u32,
 }
