@@ -32,7 +32,7 @@ pub const SIMULATION_60S: &str = "simulation_60s";
 /// sees non-zero errors.
 fn controller_inputs() -> Vec<(RefSample, SensorSample)> {
     let traj = Trajectory::Figure8(Figure8::default());
-    (0..1000)
+    (0..u64::from(STEP_BATCH))
         .map(|k| {
             let r = traj.sample(k as f64 * 0.001);
             let m = SensorSample {
@@ -49,9 +49,16 @@ fn controller_inputs() -> Vec<(RefSample, SensorSample)> {
         .collect()
 }
 
+/// Samples of the controller step, each of [`STEP_BATCH`] steps.
+const STEP_SAMPLES: u32 = 200;
+/// Steps in one sample of the controller step: one pass over its inputs. Fixed rather
+/// than tuned by the harness, which stops tuning when its first sample (a cold step)
+/// happens to be slow, and then times single steps, which the timer's own cost swamps.
+const STEP_BATCH: u32 = 1000;
+
 /// One RMAC-PID + AFC step, the inputs taken in turn (the controller's integral and
 /// filter states carry on from step to step, as in a run).
-#[divan::bench(name = "controller_step")]
+#[divan::bench(name = "controller_step", sample_count = STEP_SAMPLES, sample_size = STEP_BATCH)]
 fn controller_step(bencher: Bencher) {
     let params = Params::default();
     let mut c = Controller::new(ControllerConfig {
@@ -84,8 +91,8 @@ pub fn bench_main() {
     Divan::from_args().main();
 }
 
-/// `wmr-bench core`: the controller step with the harness's defaults, then the
-/// simulation with `sim_runs` samples of one run each.
+/// `wmr-bench core`: the controller step as declared, then the simulation with
+/// `sim_runs` samples of one run each.
 pub fn run_core(sim_runs: u32) {
     // The harness names a benchmark by its module path.
     let path = |name: &str| format!("{}::{name}", module_path!());
