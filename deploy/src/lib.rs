@@ -13,7 +13,6 @@
 //!
 //! A room uses only rooms below it.
 
-pub mod baseline;
 pub mod bench;
 pub mod cli;
 pub mod command;
@@ -62,10 +61,6 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
             )?;
             Ok(ExitCode::SUCCESS)
         }
-        Command::BenchHop { args } => Ok(baseline::hop_main(&args)),
-        Command::BenchCore(args) => {
-            bench::bench_core(args.sim_runs);
-            Ok(ExitCode::SUCCESS)
-        }
+        Command::BenchCore(args) => bench::bench_core(args.sim_runs),
     }
 }
