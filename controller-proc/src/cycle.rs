@@ -11,7 +11,7 @@
 //!            ┌───────────────────────────────────────────────────────────────▶ SafeStop(fault)
 //!            │  no fresh sample for the timeout          fresh sample, robot far
 //!            ├──────────────────────────▶ SafeStop(timeout) ─────────────────▶ SafeStop(timeout), latched
-//!   Tracking ◀─────────── fresh sample, robot near its reference ┘
+//!   Tracking ◀─── fresh sample, short outage, robot not fallen behind ┘   (or outage too long)
 //!            │  the launcher's brake order
 //!            ├──────────────────────────▶ SafeStop(run brake), for the rest of the run
 //!            │  e-stop engaged            e-stop released
@@ -46,11 +46,16 @@
 //!   [`Watchdog`]).
 //! - **The resume rule** (one place: the `impl` block headed so below): an e-stop's
 //!   release holds the robot until a new plan is adopted, which resets the controller
-//!   and tracks afresh; after a timeout, the first sample the watchdog passes resumes
-//!   tracking if the robot is within `resume_error` of its reference (position and
-//!   heading) or held anyway (e-stop, released e-stop, brake order), and latches the
-//!   safe stop otherwise. A latched stop (a fault, or a timeout latched so) is never
-//!   resumed, and counts no resumed timeout.
+//!   and tracks afresh. After a sensor timeout, the first sample the watchdog passes
+//!   resumes tracking if the outage lasted at most `max_outage` (0.25 s) and the
+//!   tracking error grew over it by at most `resume_error` (0.02 m in position, 0.02 rad
+//!   in heading) — compared with the error at the last sample tracked before the stop,
+//!   so a reference the robot cannot follow exactly does not make every stall
+//!   permanent — or if the robot is held anyway (e-stop, released e-stop, brake
+//!   order); otherwise the safe stop latches. A latched stop (a fault, or a timeout
+//!   latched so) is never resumed, and counts no resumed timeout.
+//! - **Events**: every change of mode, every resumed or latched outage and every e-stop
+//!   order is logged with its scenario time (up to [`EVENT_CAPACITY`]; more are counted).
 //! - **Sequence**: samples read in the same wake-up as a newer one are late (only the
 //!   newest is acted on); a gap in `seq` not explained by them is samples missed.
 //! - **Deadline**: a command sent after its sample's stamp plus one period is late.
@@ -68,9 +73,17 @@ use shared_types::time::Nanos;
 use shared_types::trajectory::{RefSample, Trajectory};
 use std::time::Duration;
 
-/// Default distance to the reference within which tracking resumes after a sensor
-/// timeout (m for position, rad for heading).
-pub const DEFAULT_RESUME_ERROR: f64 = 0.05;
+/// Default growth of the tracking error over a sensor outage within which tracking
+/// resumes (m for position, rad for heading): the robot has not fallen behind because
+/// of the stop by more than this.
+pub const DEFAULT_RESUME_ERROR: f64 = 0.02;
+
+/// Default longest sensor outage that tracking resumes from (s).
+pub const DEFAULT_MAX_OUTAGE: f64 = 0.25;
+
+/// How many events (mode changes, latches, e-stop orders) a run keeps; later ones are
+/// counted, not kept, so the cycle never allocates.
+pub const EVENT_CAPACITY: usize = 256;
 
 /// How long a wait lasts when there is no watchdog deadline (before the first sample,
 /// and in lockstep): long enough to cost nothing, short enough to notice a stop request.
@@ -83,9 +96,11 @@ pub struct CycleConfig {
     pub controller: ControllerConfig,
     /// Timeout periods and plausible ranges of a sample.
     pub watchdog: WatchdogConfig,
-    /// After a sensor timeout, tracking resumes only within this of the reference (m for
-    /// position, rad for heading).
+    /// After a sensor timeout, tracking resumes only if the tracking error grew by at
+    /// most this over the outage (m for position, rad for heading).
     pub resume_error: f64,
+    /// ... and only if the outage lasted at most this long (s).
+    pub max_outage: f64,
     /// Braking deceleration at the wheel rim in safe stop and e-stop (m/s²).
     pub brake_decel: f64,
 }
@@ -98,6 +113,7 @@ impl CycleConfig {
             watchdog: WatchdogConfig::for_robot(controller.robot.torque_max),
             controller,
             resume_error: DEFAULT_RESUME_ERROR,
+            max_outage: DEFAULT_MAX_OUTAGE,
             brake_decel: DEFAULT_BRAKE_DECEL,
         }
     }
@@ -113,6 +129,9 @@ impl CycleConfig {
         }
         if !(self.resume_error.is_finite() && self.resume_error >= 0.0) {
             return Err(CycleConfigError::ResumeError(self.resume_error));
+        }
+        if !(self.max_outage.is_finite() && self.max_outage >= 0.0) {
+            return Err(CycleConfigError::MaxOutage(self.max_outage));
         }
         if !(self.brake_decel.is_finite() && self.brake_decel > 0.0) {
             return Err(CycleConfigError::BrakeDecel(self.brake_decel));
@@ -133,6 +152,9 @@ pub enum CycleConfigError {
     /// The resume error is negative or not finite.
     #[error("resume error {0}: must be a finite value >= 0")]
     ResumeError(f64),
+    /// The longest outage to resume from is negative or not finite.
+    #[error("longest outage {0} s: must be a finite value >= 0")]
+    MaxOutage(f64),
     /// The braking deceleration is not positive or not finite.
     #[error("brake deceleration {0}: must be a finite value > 0")]
     BrakeDecel(f64),
@@ -224,6 +246,66 @@ pub struct Stop {
     pub t: f64,
 }
 
+/// Why a sensor timeout latched instead of resuming.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LatchCause {
+    /// The outage lasted longer than the longest one tracking resumes from.
+    LongOutage,
+    /// The robot fell behind its reference because of the stop (catching up would be a
+    /// lunge).
+    FellBehind,
+}
+
+/// Something the safety logic did, at scenario time `t`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Event {
+    /// The controller entered `mode` (tracking, a safe stop with its reason, an e-stop).
+    Mode {
+        /// Scenario time (s).
+        t: f64,
+        /// The mode entered.
+        mode: Mode,
+    },
+    /// A sensor timeout latched: no tracking for the rest of the run.
+    Latched {
+        /// Scenario time (s).
+        t: f64,
+        /// Why.
+        cause: LatchCause,
+        /// How long the outage lasted (s).
+        outage: f64,
+        /// How much the position and heading errors grew over it (m, rad).
+        growth: [f64; 2],
+    },
+    /// A sensor timeout ended and tracking resumed.
+    Resumed {
+        /// Scenario time (s).
+        t: f64,
+        /// How long the outage lasted (s).
+        outage: f64,
+        /// How much the position and heading errors grew over it (m, rad).
+        growth: [f64; 2],
+    },
+    /// An e-stop order came (engaged or released), from process `sender_pid`.
+    EStop {
+        /// Scenario time (s).
+        t: f64,
+        /// Engaged or released.
+        engaged: bool,
+        /// The sender's PID.
+        sender_pid: u32,
+    },
+}
+
+/// Where the robot stood against its reference when a sensor outage began.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Outage {
+    /// Scenario time of the last sample used before it (s).
+    t: f64,
+    /// The tracking error then (`reference − actual`, m, m, rad).
+    error: [f64; 3],
+}
+
 /// The run's counters, named as in `ControllerReport`.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Counters {
@@ -281,6 +363,16 @@ pub struct CycleCore {
     /// The sensor stamp of the command [`finish`](Self::finish) is to account for.
     answered: Option<u64>,
     counters: Counters,
+    max_outage: f64,
+    /// The last sample used while tracking: its time and tracking error.
+    last_tracked: Outage,
+    /// The outage in progress (a sensor timeout not yet resumed or latched).
+    outage: Option<Outage>,
+    /// Scenario time of the newest sample, and the wake-up it came in.
+    last_t: f64,
+    /// Events so far (capacity fixed up front), and how many did not fit.
+    events: Vec<Event>,
+    events_dropped: u64,
 }
 
 impl CycleCore {
@@ -309,6 +401,15 @@ impl CycleCore {
             status: ControllerStatus::default(),
             answered: None,
             counters: Counters::default(),
+            max_outage: cfg.max_outage,
+            last_tracked: Outage {
+                t: 0.0,
+                error: [0.0; 3],
+            },
+            outage: None,
+            last_t: 0.0,
+            events: Vec::with_capacity(EVENT_CAPACITY),
+            events_dropped: 0,
         };
         core.mode = core.current_mode();
         Ok(core)
@@ -327,6 +428,11 @@ impl CycleCore {
     /// The mode last published.
     pub fn mode(&self) -> Mode {
         self.mode
+    }
+
+    /// The events of the run so far, in order, and how many more did not fit.
+    pub fn events(&self) -> (&[Event], u64) {
+        (&self.events, self.events_dropped)
     }
 
     /// When the watchdog times out if no fresh sample comes (monotonic); none before the
@@ -351,7 +457,15 @@ impl CycleCore {
             self.lockstep = rc.mode == MODE_LOCKSTEP;
         }
         if let Some(e) = orders.estop {
-            self.on_estop(e.state == ESTOP_ENGAGED);
+            let engaged = e.state == ESTOP_ENGAGED;
+            if engaged != self.estop {
+                self.push(Event::EStop {
+                    t: self.last_t,
+                    engaged,
+                    sender_pid: e.sender_pid,
+                });
+            }
+            self.on_estop(engaged);
         }
     }
 
@@ -362,11 +476,16 @@ impl CycleCore {
             self.dog.time_out();
             self.last_fresh = now;
         }
+        // Scenario time runs on from the last sample.
+        let t = self.last_t
+            + self
+                .last_wake
+                .map_or(0.0, |w| now.saturating_sub(w).as_secs_f64());
         let mode = self.current_mode();
         if mode == self.mode {
             return None;
         }
-        self.mode = mode;
+        self.enter(mode, t);
         Some(ControllerStatus {
             stamp_ns: now.0,
             state: mode.state,
@@ -398,11 +517,15 @@ impl CycleCore {
             PlanSwitch::Late => self.counters.plans_late += 1,
             PlanSwitch::None => {}
         }
+        self.last_t = s.t;
         let reference = wake.plan.trajectory.sample(s.t);
         if verdict == Verdict::Use && self.dog.timed_out() {
             self.after_outage(&reference, s);
         }
-        self.mode = self.current_mode();
+        let mode = self.current_mode();
+        if mode != self.mode {
+            self.enter(mode, s.t);
+        }
         let out = match verdict {
             // Bad data never reaches the law; the plant's own timeout brakes meanwhile.
             Verdict::Reject(_) => {
@@ -414,6 +537,10 @@ impl CycleCore {
                 None
             }
             Verdict::Use if self.mode.state == STATE_TRACKING => {
+                self.last_tracked = Outage {
+                    t: s.t,
+                    error: tracking_error(reference.pose, s.pose),
+                };
                 Some(self.controller.step(&reference, s))
             }
             Verdict::Use => Some(self.controller.brake(s, self.brake_decel)),
@@ -467,6 +594,23 @@ impl CycleCore {
             ..self.status
         };
         self.status
+    }
+
+    /// Enters `mode` at scenario time `t`: logs it, and marks the start of an outage.
+    fn enter(&mut self, mode: Mode, t: f64) {
+        if mode.reason == REASON_SENSOR_TIMEOUT && self.outage.is_none() {
+            self.outage = Some(self.last_tracked);
+        }
+        self.mode = mode;
+        self.push(Event::Mode { t, mode });
+    }
+
+    fn push(&mut self, e: Event) {
+        if self.events.len() < self.events.capacity() {
+            self.events.push(e);
+        } else {
+            self.events_dropped += 1;
+        }
     }
 
     /// State and reason from the orders and the watchdog, in their order of precedence.
@@ -533,22 +677,56 @@ impl CycleCore {
         }
     }
 
-    /// A sample the watchdog passed, after a timeout: track on only if the robot is still
-    /// near its reference (catching up would be a lunge); when it is held anyway, by an
-    /// e-stop or the brake order, just carry on.
+    /// A sample the watchdog passed, after a timeout. A stall of the machine is not a
+    /// fault: tracking resumes when the robot has not fallen behind *because of the
+    /// stop*, judged against where it stood when the stop began, not against an
+    /// absolute bound (a reference the robot cannot follow exactly keeps some error all
+    /// the time). It latches when the outage lasted longer than `max_outage`, or when
+    /// the position error grew by more than `resume_error` (m) or the heading error by
+    /// more than `resume_error` (rad): catching up would be a lunge. When the robot is
+    /// held anyway (e-stop, released e-stop, the brake order) it just carries on.
     fn after_outage(&mut self, reference: &RefSample, s: &SensorSample) {
         // A latched fault outlasts the outage: there is no tracking to resume.
         if self.dog.latched() != REASON_NONE {
             return;
         }
+        let start = self.outage.take().unwrap_or(self.last_tracked);
         let e = tracking_error(reference.pose, s.pose);
+        let outage = (s.t - start.t).max(0.0);
+        let growth = [
+            e[0].hypot(e[1]) - start.error[0].hypot(start.error[1]),
+            e[2].abs() - start.error[2].abs(),
+        ];
         let holding = self.estop || self.released || self.run_brake;
-        let near = e[0].hypot(e[1]) <= self.resume_error && e[2].abs() <= self.resume_error;
-        if holding || near {
-            self.dog.resume();
-            self.counters.timeouts_resumed += 1;
+        let fell_behind = growth[0] > self.resume_error || growth[1] > self.resume_error;
+        let cause = if holding {
+            None
+        } else if outage > self.max_outage {
+            Some(LatchCause::LongOutage)
+        } else if fell_behind {
+            Some(LatchCause::FellBehind)
         } else {
-            self.dog.latch(REASON_SENSOR_TIMEOUT);
+            None
+        };
+        match cause {
+            None => {
+                self.dog.resume();
+                self.counters.timeouts_resumed += 1;
+                self.push(Event::Resumed {
+                    t: s.t,
+                    outage,
+                    growth,
+                });
+            }
+            Some(cause) => {
+                self.dog.latch(REASON_SENSOR_TIMEOUT);
+                self.push(Event::Latched {
+                    t: s.t,
+                    cause,
+                    outage,
+                    growth,
+                });
+            }
         }
     }
 }
@@ -817,6 +995,157 @@ mod tests {
         let n = w.core.counters();
         assert_eq!(n.timeouts_resumed, 2);
         assert_eq!((n.safe_stop_cycles, n.first_stop), (0, None), "not a stop");
+    }
+
+    /// Tracks samples `ks` with the robot `d` m beside its reference all along (a
+    /// reference it cannot follow exactly), then lets the watchdog time out.
+    fn offset_then_outage(w: &mut World, ks: std::ops::Range<u64>, d: f64) {
+        for k in ks {
+            let (c, _) = w.cycle(w.off_ref(k, d));
+            commanded(c, MODE_TRACKING);
+        }
+        let deadline = w.core.deadline().unwrap();
+        in_state(
+            &w.idle(deadline.0).unwrap(),
+            STATE_SAFE_STOP,
+            REASON_SENSOR_TIMEOUT,
+        );
+    }
+
+    #[test]
+    fn a_stall_resumes_on_a_reference_the_robot_cannot_follow_exactly() {
+        // 0.1 m off its reference, twice the old absolute bound: what counts is that the
+        // robot did not fall behind during the stop.
+        let mut w = World::new();
+        offset_then_outage(&mut w, 0..5, 0.1);
+        let (c, st) = w.cycle(w.off_ref(20, 0.11));
+        commanded(c, MODE_TRACKING);
+        in_state(&st, STATE_TRACKING, REASON_NONE);
+        assert_eq!(w.core.counters().timeouts_resumed, 1);
+        let (events, dropped) = w.core.events();
+        assert_eq!(dropped, 0);
+        let resumed = events
+            .iter()
+            .find_map(|e| match e {
+                Event::Resumed { t, outage, growth } => Some((*t, *outage, *growth)),
+                _ => None,
+            })
+            .expect("a resumed event");
+        assert!((resumed.0 - 0.020).abs() < 1e-9, "{resumed:?}");
+        assert!((resumed.1 - 0.016).abs() < 1e-9, "{resumed:?}");
+        assert!((resumed.2[0] - 0.01).abs() < 1e-9, "{resumed:?}");
+        // In order: the safe stop entered between cycles, then tracking again.
+        let modes: Vec<(u32, u32)> = events
+            .iter()
+            .filter_map(|e| match e {
+                Event::Mode { mode, .. } => Some((mode.state, mode.reason)),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(
+            modes,
+            [
+                (STATE_SAFE_STOP, REASON_SENSOR_TIMEOUT),
+                (STATE_TRACKING, REASON_NONE)
+            ]
+        );
+    }
+
+    #[test]
+    fn a_robot_that_fell_behind_because_of_the_stop_stays_stopped() {
+        let mut w = World::new();
+        offset_then_outage(&mut w, 0..5, 0.1);
+        // 3 cm further off than when the stop began: catching up would be a lunge.
+        let (c, st) = w.cycle(w.off_ref(20, 0.13));
+        braking(c, MODE_SAFE_STOP);
+        in_state(&st, STATE_SAFE_STOP, REASON_SENSOR_TIMEOUT);
+        for k in 21..30 {
+            let (c, _) = w.cycle(w.off_ref(k, 0.1));
+            braking(c, MODE_SAFE_STOP);
+        }
+        let (events, _) = w.core.events();
+        assert!(
+            events.iter().any(|e| matches!(
+                e,
+                Event::Latched {
+                    cause: LatchCause::FellBehind,
+                    ..
+                }
+            )),
+            "{events:?}"
+        );
+        assert_eq!(w.core.counters().timeouts_resumed, 0);
+    }
+
+    #[test]
+    fn an_outage_longer_than_the_limit_latches_even_with_the_robot_on_its_reference() {
+        let mut w = World::new();
+        w.track(0..5);
+        let deadline = w.core.deadline().unwrap();
+        w.idle(deadline.0).unwrap();
+        // 0.3 s later, exactly on the reference: too long to trust the robot's state.
+        let (c, st) = w.cycle(w.on_ref(305));
+        braking(c, MODE_SAFE_STOP);
+        in_state(&st, STATE_SAFE_STOP, REASON_SENSOR_TIMEOUT);
+        let (events, _) = w.core.events();
+        let latched = events.iter().find_map(|e| match e {
+            Event::Latched {
+                cause: LatchCause::LongOutage,
+                outage,
+                ..
+            } => Some(*outage),
+            _ => None,
+        });
+        assert!(
+            latched.is_some_and(|o| (o - 0.301).abs() < 1e-9),
+            "{events:?}"
+        );
+        // Just inside the limit, it resumes.
+        let mut w = World::new();
+        w.track(0..5);
+        let deadline = w.core.deadline().unwrap();
+        w.idle(deadline.0).unwrap();
+        let (c, _) = w.cycle(w.on_ref(250));
+        commanded(c, MODE_TRACKING);
+    }
+
+    #[test]
+    fn e_stop_orders_are_logged_once_with_their_sender() {
+        let mut w = World::new();
+        w.track(0..5);
+        for _ in 0..3 {
+            w.core.orders(Orders {
+                estop: Some(EStop {
+                    state: ESTOP_ENGAGED,
+                    sender_pid: 4242,
+                    ..EStop::default()
+                }),
+                ..Orders::default()
+            });
+        }
+        w.cycle(w.on_ref(5));
+        w.core.orders(Orders {
+            estop: Some(EStop {
+                state: ESTOP_RELEASED,
+                sender_pid: 4343,
+                ..EStop::default()
+            }),
+            ..Orders::default()
+        });
+        w.cycle(w.on_ref(6));
+        let (events, _) = w.core.events();
+        let orders: Vec<(bool, u32)> = events
+            .iter()
+            .filter_map(|e| match e {
+                Event::EStop {
+                    engaged,
+                    sender_pid,
+                    ..
+                } => Some((*engaged, *sender_pid)),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(orders, [(true, 4242), (false, 4343)]);
     }
 
     #[test]

@@ -4,12 +4,13 @@
 //! keeps the latency histograms.
 
 use controller_proc::cycle::{
-    CycleConfig, CycleCore, DEFAULT_RESUME_ERROR, Orders, Plan, PlanSwitch, Wake,
+    CycleConfig, CycleCore, DEFAULT_MAX_OUTAGE, DEFAULT_RESUME_ERROR, Event, LatchCause, Orders,
+    Plan, PlanSwitch, Wake,
 };
 use controller_proc::watchdog::DEFAULT_TIMEOUT_PERIODS;
 use controller_proc::{ControllerConfig, DEFAULT_BRAKE_DECEL, Law, UnknownLaw, WatchdogConfig};
 use shared_types::messages::*;
-use shared_types::reports::{ControllerLatency, ControllerReport, StopEvent};
+use shared_types::reports::{ControllerEvent, ControllerLatency, ControllerReport, StopEvent};
 use shared_types::runtime::boot::{self, ProcArgs};
 use shared_types::runtime::files::write_report;
 use shared_types::runtime::ipc::{IpcError, Receiver, Sender};
@@ -37,10 +38,14 @@ pub struct Cli {
     /// Braking deceleration at the wheel rim in safe stop (m/s²).
     #[arg(long, default_value_t = DEFAULT_BRAKE_DECEL)]
     brake_decel: f64,
-    /// After a sensor timeout, tracking resumes only if the robot is within this of its
-    /// reference (m for position, rad for heading); otherwise the safe stop latches.
+    /// After a sensor timeout, tracking resumes only if the tracking error grew by at most
+    /// this over the outage (m for position, rad for heading); otherwise the safe stop
+    /// latches (catching up would be a lunge).
     #[arg(long, default_value_t = DEFAULT_RESUME_ERROR, value_name = "M_OR_RAD")]
     resume_error: f64,
+    /// ... and only if the outage lasted at most this long (s).
+    #[arg(long, default_value_t = DEFAULT_MAX_OUTAGE, value_name = "SECONDS")]
+    max_outage: f64,
     /// Periods without a fresh sensor sample before the safe stop.
     #[arg(long, default_value_t = DEFAULT_TIMEOUT_PERIODS,
           value_parser = clap::value_parser!(u32).range(1..=1000))]
@@ -140,6 +145,12 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             cli.resume_error
         );
     }
+    if !(cli.max_outage.is_finite() && cli.max_outage >= 0.0) {
+        anyhow::bail!(
+            "--max-outage {}: must be a finite value >= 0",
+            cli.max_outage
+        );
+    }
     if !(cli.brake_decel.is_finite() && cli.brake_decel > 0.0) {
         anyhow::bail!(
             "--brake-decel {}: must be a finite value > 0",
@@ -177,6 +188,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             ..WatchdogConfig::for_robot(params.robot.torque_max)
         },
         resume_error: cli.resume_error,
+        max_outage: cli.max_outage,
         brake_decel: cli.brake_decel,
     })?;
     tracing::info!(
@@ -195,6 +207,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     };
     let result = control_loop(&ports, &mut core, &mut plan, &mut hist);
     let n = core.counters();
+    let (events, events_dropped) = core.events();
     let report = ControllerReport {
         role: Role::Controller,
         controller: cli.controller.name().to_string(),
@@ -217,6 +230,8 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             code: s.reason,
             t: s.t,
         }),
+        events: events.iter().map(|e| event(e, cli.max_outage)).collect(),
+        events_dropped,
         latency_ns: ControllerLatency {
             period: hist.period.summary(),
             compute: hist.compute.summary(),
@@ -237,6 +252,53 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     }
     result?;
     Ok(ExitCode::SUCCESS)
+}
+
+/// An event of the core as the report lists it.
+fn event(e: &Event, max_outage: f64) -> ControllerEvent {
+    match *e {
+        Event::Mode { t, mode } => ControllerEvent::Mode {
+            t,
+            state: match mode.state {
+                STATE_TRACKING => "tracking",
+                STATE_ESTOP => "estop",
+                _ => "safe_stop",
+            }
+            .to_string(),
+            reason: reason_text(mode.reason).to_string(),
+            code: mode.reason,
+        },
+        Event::Resumed { t, outage, growth } => ControllerEvent::Resumed {
+            t,
+            outage_s: outage,
+            position_growth_m: growth[0],
+            heading_growth_rad: growth[1],
+        },
+        Event::Latched {
+            t,
+            cause,
+            outage,
+            growth,
+        } => ControllerEvent::Latched {
+            t,
+            why: match cause {
+                LatchCause::LongOutage => format!("outage longer than {max_outage} s"),
+                LatchCause::FellBehind => "fell behind its reference".to_string(),
+            },
+            outage_s: outage,
+            position_growth_m: growth[0],
+            heading_growth_rad: growth[1],
+        },
+        Event::EStop {
+            t,
+            engaged,
+            sender_pid,
+        } => ControllerEvent::EStop {
+            t,
+            engaged,
+            sender_pid,
+        },
+    }
 }
 
 /// The per-cycle path: one blocking wait, shared-memory reads and writes, one notify.

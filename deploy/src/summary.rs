@@ -49,6 +49,16 @@ pub struct SimSummary {
     pub params: Params,
 }
 
+/// The cycles of a run spent in safe stop or e-stop, which the tracking figures leave
+/// out (the reference runs on while the robot is held).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Stopped {
+    /// How many.
+    pub cycles: u64,
+    /// The tracking metrics over them.
+    pub tracking: TrackingMetrics,
+}
+
 /// The latency histograms of a stack run (ns).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 pub struct RunLatency {
@@ -114,9 +124,113 @@ pub struct BrakeOutcome {
     pub failure_t: Option<f64>,
 }
 
+/// What kind of safety event it is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EventKind {
+    /// The controller stopped tracking (a safe stop); `text` says why and how it ended.
+    SafeStop,
+    /// An e-stop was engaged.
+    EstopEngaged,
+    /// An e-stop was released.
+    EstopReleased,
+    /// The controller tracked again after an e-stop (a new plan).
+    Tracking,
+    /// The plant's (or driver's) command watch changed phase.
+    Plant,
+    /// A process ended early.
+    Process,
+    /// The launcher's brake order at the run's end, and whether the robot came to rest.
+    Brake,
+}
+
+/// One safety event of a run, in the run's time order.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SafetyEvent {
+    /// Scenario time (s).
+    pub t: f64,
+    /// What kind.
+    pub kind: EventKind,
+    /// What happened, in a line.
+    pub text: String,
+    /// How long it lasted (s), where it ended before the run did.
+    pub duration_s: Option<f64>,
+    /// For a safe stop: whether tracking resumed (`Some(false)`: it latched).
+    pub resumed: Option<bool>,
+}
+
+/// How the run ended, as its last console line says.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "outcome", rename_all = "snake_case")]
+pub enum Verdict {
+    /// Tracked to the end, maybe with short stops it resumed from.
+    Completed {
+        /// Safe stops that tracking resumed from.
+        short_stops: u64,
+    },
+    /// Ended in a safe stop that latched (a data fault, a long outage, the robot fell
+    /// behind).
+    LatchedStop {
+        /// When it latched (s).
+        t: f64,
+        /// Why.
+        reason: String,
+    },
+    /// Ended with an e-stop engaged and never released.
+    EStopEngaged {
+        /// When it was engaged (s).
+        t: f64,
+        /// By which process.
+        sender_pid: u32,
+    },
+    /// A process failed.
+    ProcessFailed {
+        /// What happened.
+        failure: String,
+    },
+    /// The run never started.
+    NotStarted {
+        /// Why.
+        failure: String,
+    },
+}
+
+impl Verdict {
+    /// The console's last line about the run.
+    pub fn line(&self) -> String {
+        match self {
+            Verdict::Completed { short_stops: 0 } => "run completed".to_string(),
+            Verdict::Completed { short_stops: 1 } => {
+                "run completed with 1 short stop (resumed)".to_string()
+            }
+            Verdict::Completed { short_stops } => {
+                format!("run completed with {short_stops} short stops (all resumed)")
+            }
+            Verdict::LatchedStop { t, reason } => {
+                format!("run ended in a latched safe stop at t = {t:.3} s: {reason}")
+            }
+            Verdict::EStopEngaged { t, sender_pid } => format!(
+                "run ended with the e-stop engaged since t = {t:.3} s (by pid {sender_pid}, never released)"
+            ),
+            Verdict::ProcessFailed { failure } => format!("run ended early: {failure}"),
+            Verdict::NotStarted { failure } => format!("run did not start: {failure}"),
+        }
+    }
+
+    /// Whether the run completed (exit code 0, unless its recording failed).
+    pub fn completed(&self) -> bool {
+        matches!(self, Verdict::Completed { .. })
+    }
+}
+
 /// What the stack's safety mechanisms did.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 pub struct SafetySummary {
+    /// Every safety event, in time order.
+    #[serde(default)]
+    pub events: Vec<SafetyEvent>,
+    /// How the run ended.
+    pub verdict: Option<Verdict>,
     /// The controller's first stop that was not a resumed timeout.
     pub controller_stop: Option<StopEvent>,
     /// Cycles the controller spent in safe stop or e-stop.
@@ -236,8 +350,11 @@ pub struct RunSummary {
     pub duration: Option<f64>,
     /// Wall time from the epoch to the end of braking (s).
     pub wall_time_s: f64,
-    /// Tracking metrics of the true pose (the plant's).
+    /// Tracking metrics of the true pose (the plant's), over the cycles spent tracking.
     pub tracking: Option<TrackingMetrics>,
+    /// The cycles in safe stop or e-stop (not in `tracking`), and their metrics.
+    #[serde(default)]
+    pub stopped: Option<Stopped>,
     /// How `pct_dev` is defined.
     pub pct_dev_definition: String,
     /// Latency histograms.
@@ -289,6 +406,10 @@ pub struct SummaryView {
     pub deadline_misses: Option<u64>,
     /// Sequence accounting (stack runs).
     pub samples: Option<Samples>,
+    /// The cycles left out of the tracking figures (stack runs).
+    pub stopped: Option<Stopped>,
+    /// What the safety mechanisms did (stack runs).
+    pub safety: Option<SafetySummary>,
 }
 
 /// How a latency table is laid out.

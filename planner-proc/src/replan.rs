@@ -146,6 +146,14 @@ pub fn replan(
     // The goal must be reachable at all: check its cells once, whatever the hand-over.
     for (name, t) in &targets {
         let at = [t.x, t.y];
+        let (w, h) = (layout.floor.width, layout.floor.height);
+        if !(0.0..=w).contains(&at[0]) || !(0.0..=h).contains(&at[1]) {
+            return Err(ReplanError::Search(SearchError::OffFloor {
+                name: name.clone(),
+                at,
+                size: [w, h],
+            }));
+        }
         if grid.cell_of(at).is_none_or(|c| grid.is_blocked(c)) {
             return Err(ReplanError::Search(SearchError::GoalBlocked {
                 name: name.clone(),
@@ -398,7 +406,12 @@ mod tests {
             y: 6.0,
             phi: 0.0,
         });
-        assert!(replan(&layout, &robot, Style::Smooth, 0.001, &current, 1.0, &off).is_err());
+        let e = replan(&layout, &robot, Style::Smooth, 0.001, &current, 1.0, &off).unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("goal (30.000, 6.000) is outside the floor"),
+            "{e}"
+        );
         let e = replan(&layout, &robot, Style::Smooth, 0.001, &[], 1.0, &off).unwrap_err();
         assert_eq!(e, ReplanError::EmptyCurrent);
         // A plan sampled at another period cannot be joined either.

@@ -30,6 +30,22 @@ pub enum SearchError {
         /// The target point.
         at: Point,
     },
+    /// A target (or the start) lies outside the floor.
+    #[error(
+        "{name} ({:.3}, {:.3}) is outside the floor ({} × {} m)",
+        at[0],
+        at[1],
+        size[0],
+        size[1]
+    )]
+    OffFloor {
+        /// Which point (`start`, `goal`, `station 'press'`).
+        name: String,
+        /// The point.
+        at: Point,
+        /// The floor's width and height (m).
+        size: [f64; 2],
+    },
     /// The free space does not connect the two points.
     #[error("no collision-free path from ({:.3}, {:.3}) to {to}", from[0], from[1])]
     NoPath {
@@ -113,6 +129,16 @@ fn shorten(grid: &Grid, points: &[Point], extra: f64) -> Vec<Point> {
     out
 }
 
+/// The refusal of a point `p` off the grid's floor.
+pub fn off_floor(grid: &Grid, name: &str, p: Point) -> SearchError {
+    let res = grid.resolution();
+    SearchError::OffFloor {
+        name: name.to_string(),
+        at: p,
+        size: [grid.cols() as f64 * res, grid.rows() as f64 * res],
+    }
+}
+
 /// One leg's collision-free polyline from `from` to `to` (both included). Searches
 /// first with [`COMFORT_SLACK`] extra clearance, then with none.
 pub fn find_leg(
@@ -121,6 +147,11 @@ pub fn find_leg(
     to: Point,
     to_name: &str,
 ) -> Result<Vec<Point>, SearchError> {
+    for (name, p) in [("start", from), (to_name, to)] {
+        if grid.cell_of(p).is_none() {
+            return Err(off_floor(grid, name, p));
+        }
+    }
     let start = grid
         .cell_of(from)
         .filter(|&c| grid.point_free(from, 0.0) && !grid.is_blocked(c))

@@ -166,7 +166,13 @@ struct Run {
     plans_late: u64,
     /// The launcher ordered the brake: the metrics cover the tracking only.
     braking: bool,
+    /// Metrics of the cycles spent tracking (the controller's command tracking and the
+    /// watch not braking), and of the others (safe stop, e-stop, the plant's own brake).
     metrics: MetricsAccumulator,
+    stopped: MetricsAccumulator,
+    stopped_cycles: u64,
+    /// The mode of the newest command applied.
+    last_mode: u32,
     digest: CommandDigest,
     e2e: LatencyHistogram,
     cycles: u64,
@@ -184,6 +190,9 @@ impl Run {
     /// Runs the watch at monotonic time `now` (with a command that just arrived) and
     /// applies what it says; returns the torque to hold until the next step.
     fn watch(&mut self, now: u64, epoch: u64, command: Option<TorqueCommand>) -> [f64; 2] {
+        if let Some(c) = command {
+            self.last_mode = c.mode;
+        }
         let out: WatchOutput = self.watch.step(WatchInput {
             now: Nanos(now),
             command,
@@ -273,9 +282,16 @@ impl Run {
                 Some(Switch::Late { .. }) => self.plans_late += 1,
                 Some(Switch::None) | None => {}
             }
-            self.metrics
-                .add(self.plan.trajectory.sample(t).pose, self.plant.pose_pc());
-            self.tracked += 1;
+            let (reference, actual) = (self.plan.trajectory.sample(t).pose, self.plant.pose_pc());
+            let tracking =
+                self.watch.state().phase() == Phase::Tracking && self.last_mode == MODE_TRACKING;
+            if tracking {
+                self.metrics.add(reference, actual);
+                self.tracked += 1;
+            } else {
+                self.stopped.add(reference, actual);
+                self.stopped_cycles += 1;
+            }
         }
     }
 }
@@ -340,6 +356,9 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         plans_late: 0,
         braking: false,
         metrics: MetricsAccumulator::new(params.loop_.dt),
+        stopped: MetricsAccumulator::new(params.loop_.dt),
+        stopped_cycles: 0,
+        last_mode: MODE_TRACKING,
         digest: CommandDigest::default(),
         e2e: LatencyHistogram::new(),
         cycles: rc.cycles,
@@ -366,6 +385,8 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         },
         cycles: run.tracked,
         tracking: run.metrics.finish(),
+        stopped_cycles: run.stopped_cycles,
+        stopped_tracking: run.stopped.finish(),
         command_digest: run.digest.hex(),
         commands: run.commands,
         deadline_misses: run.deadline_misses,
@@ -699,6 +720,9 @@ mod tests {
             plans_late: 0,
             braking: false,
             metrics: MetricsAccumulator::new(dt),
+            stopped: MetricsAccumulator::new(dt),
+            stopped_cycles: 0,
+            last_mode: MODE_TRACKING,
             digest: CommandDigest::default(),
             e2e: LatencyHistogram::new(),
             cycles,

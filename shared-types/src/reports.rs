@@ -77,6 +77,74 @@ pub struct StopEvent {
     pub t: f64,
 }
 
+/// Something the controller's safety logic did, for the run's list of safety events.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "event", rename_all = "snake_case")]
+pub enum ControllerEvent {
+    /// The controller entered a state: `tracking`, `safe_stop` or `estop`, with the
+    /// reason (`reason_text`).
+    Mode {
+        /// Scenario time (s).
+        #[serde(deserialize_with = "f64_or_nan")]
+        t: f64,
+        /// `tracking`, `safe_stop` or `estop`.
+        state: String,
+        /// Why (`no fault` while tracking).
+        reason: String,
+        /// The reason code (`REASON_*`).
+        code: u32,
+    },
+    /// A sensor outage ended and tracking resumed.
+    Resumed {
+        /// Scenario time (s).
+        #[serde(deserialize_with = "f64_or_nan")]
+        t: f64,
+        /// How long the outage lasted (s).
+        outage_s: f64,
+        /// How much the position error grew over it (m).
+        position_growth_m: f64,
+        /// How much the heading error grew over it (rad).
+        heading_growth_rad: f64,
+    },
+    /// A sensor outage latched the safe stop for the rest of the run.
+    Latched {
+        /// Scenario time (s).
+        #[serde(deserialize_with = "f64_or_nan")]
+        t: f64,
+        /// Why: `outage longer than N s` or `fell behind its reference`.
+        why: String,
+        /// How long the outage lasted (s).
+        outage_s: f64,
+        /// How much the position error grew over it (m).
+        position_growth_m: f64,
+        /// How much the heading error grew over it (rad).
+        heading_growth_rad: f64,
+    },
+    /// An e-stop order: engaged or released, by process `sender_pid`.
+    #[serde(rename = "estop")]
+    EStop {
+        /// Scenario time (s).
+        #[serde(deserialize_with = "f64_or_nan")]
+        t: f64,
+        /// Engaged (true) or released.
+        engaged: bool,
+        /// The sender's PID.
+        sender_pid: u32,
+    },
+}
+
+impl ControllerEvent {
+    /// Its scenario time (s).
+    pub fn t(&self) -> f64 {
+        match self {
+            ControllerEvent::Mode { t, .. }
+            | ControllerEvent::Resumed { t, .. }
+            | ControllerEvent::Latched { t, .. }
+            | ControllerEvent::EStop { t, .. } => *t,
+        }
+    }
+}
+
 /// The controller's histograms.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 pub struct ControllerLatency {
@@ -125,6 +193,12 @@ pub struct ControllerReport {
     pub timeouts_resumed: u64,
     /// The first stop that was not a resumed timeout, if any.
     pub first_stop: Option<StopEvent>,
+    /// Every change of state, resumed or latched outage and e-stop order, in order.
+    #[serde(default)]
+    pub events: Vec<ControllerEvent>,
+    /// Events that did not fit in the run's list.
+    #[serde(default)]
+    pub events_dropped: u64,
     /// Histograms (ns).
     pub latency_ns: ControllerLatency,
 }
@@ -189,10 +263,18 @@ pub struct PlantReport {
     pub role: Role,
     /// How the run was clocked.
     pub mode: RunModeName,
-    /// Cycles tracked (the metrics cover these).
+    /// Cycles spent tracking (the tracking metrics cover these): the controller's
+    /// command was a tracking one and the plant's command watch was not braking.
     pub cycles: u64,
-    /// Tracking metrics of the true pose against the plan.
+    /// Tracking metrics of the true pose against the plan, over the tracking cycles.
     pub tracking: TrackingMetrics,
+    /// Cycles in safe stop, e-stop or the plant's own brake, before the launcher's brake
+    /// order (the reference runs on while the robot is held).
+    #[serde(default)]
+    pub stopped_cycles: u64,
+    /// The same metrics over those cycles.
+    #[serde(default)]
+    pub stopped_tracking: TrackingMetrics,
     /// Digest of every command applied, in order (hex).
     pub command_digest: String,
     /// Commands received.

@@ -11,3 +11,4 @@ mod plan;
 mod record;
 mod safety;
 mod stack;
+mod stops;

@@ -32,6 +32,12 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
+/// Exit code: a process failed, or the run ended in a latched safe stop or with the
+/// e-stop engaged.
+pub const EXIT_FAULT: u8 = 1;
+/// Exit code: the control run completed, but its recording or report failed.
+pub const EXIT_RECORDING: u8 = 3;
+
 /// The launcher's own ports on the stack.
 struct Launcher {
     control: Sender<RunControl>,
@@ -84,7 +90,7 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
     let ran = launcher.rc.epoch_ns > 0;
     drop(launcher);
     let _ = ipc::remove_stack_leftovers(&settings.stack);
-    let mut summary = summary::merge(&settings, &procs, brake, elapsed, failure.as_deref());
+    let mut summary = summary::merge(&settings, &procs, brake, elapsed, failure.as_deref(), ran);
     summary.recording = recording;
     finish(&settings, &procs, &summary, ran, &stop_notes)
 }
@@ -379,30 +385,52 @@ fn finish(
     let text = serde_json::to_string_pretty(summary).context(SUMMARY_FILE)?;
     write_atomic(&out.join(SUMMARY_FILE), text.as_bytes())?;
     summary::print(summary, ran);
+    summary::print_safety(summary);
     println!("wrote {}", out.join(SUMMARY_FILE).display());
     for line in stop_notes {
         eprintln!("wmr run: {line}");
     }
-    let code = match &summary.failure {
+    let mut code = match &summary.failure {
         Some(msg) => {
             eprintln!("wmr run: {msg}");
-            ExitCode::from(1)
+            EXIT_FAULT
         }
         None if !procs.all_succeeded() => {
             eprintln!("wmr run: a process did not exit cleanly (see summary.json \"processes\")");
-            ExitCode::from(1)
+            EXIT_FAULT
         }
-        None => ExitCode::SUCCESS,
+        None if !summary
+            .safety
+            .verdict
+            .as_ref()
+            .is_some_and(|v| v.completed()) =>
+        {
+            EXIT_FAULT
+        }
+        None => 0,
     };
-    // The console summary ends with the report.
+    // The console summary ends with the recording and the report.
     let mcap = out.join(record::RUN_FILE);
-    let recorded = matches!(summary.recording, Some(Recording::Written { .. }));
-    if recorded && mcap.is_file() {
-        println!("wrote {}", mcap.display());
-        match crate::report::write_report(out) {
-            Ok(path) => println!("report: {}", path.display()),
-            Err(e) => eprintln!("wmr run: no report: {e:#}"),
+    match &summary.recording {
+        Some(Recording::Written { .. }) if mcap.is_file() => {
+            println!("wrote {}", mcap.display());
+            match crate::report::write_report(out) {
+                Ok(path) => println!("report: {}", path.display()),
+                Err(e) => {
+                    eprintln!("wmr run: no report: {e:#}");
+                    if code == 0 {
+                        code = EXIT_RECORDING;
+                    }
+                }
+            }
         }
+        Some(Recording::Failed { error }) => {
+            eprintln!("wmr run: the recording failed: {error}");
+            if code == 0 {
+                code = EXIT_RECORDING;
+            }
+        }
+        _ => {}
     }
-    Ok(code)
+    Ok(ExitCode::from(code))
 }

@@ -4,11 +4,16 @@
 use super::procs::Procs;
 use super::settings::RunSettings;
 use crate::summary::{
-    BrakeOutcome, RunLatency, RunSummary, SafetySummary, Samples, TableStyle, latency_table,
+    BrakeOutcome, EventKind, RunLatency, RunSummary, SafetyEvent, SafetySummary, Samples, Stopped,
+    TableStyle, Verdict, latency_table,
 };
 use serde::de::DeserializeOwned;
+use shared_types::messages::{
+    REASON_ESTOP, REASON_ESTOP_RELEASED, REASON_NON_FINITE, REASON_OUT_OF_ORDER,
+    REASON_OUT_OF_RANGE, REASON_RUN_BRAKE,
+};
 use shared_types::metrics::PCT_DEV_DEFINITION;
-use shared_types::reports::{ControllerReport, PlantReport, SensorReport};
+use shared_types::reports::{ControllerEvent, ControllerReport, PlantReport, SensorReport};
 use shared_types::services::Role;
 use std::path::Path;
 use std::time::Duration;
@@ -26,12 +31,14 @@ pub fn merge(
     brake: Option<BrakeOutcome>,
     elapsed: Duration,
     failure: Option<&str>,
+    ran: bool,
 ) -> RunSummary {
     let s = &settings.scenario;
     let plant: Option<PlantReport> = read_report(&settings.out, Role::Plant);
     let controller: Option<ControllerReport> = read_report(&settings.out, Role::Controller);
     let sensor: Option<SensorReport> = read_report(&settings.out, Role::Sensor);
     let (p, c, n) = (plant.as_ref(), controller.as_ref(), sensor.as_ref());
+    let (events, verdict) = safety_events(c, p, failure, brake, ran);
     RunSummary {
         controller: s.law.name().to_string(),
         afc: s.afc,
@@ -44,6 +51,10 @@ pub fn merge(
         duration: (!settings.until_stopped).then_some(s.duration),
         wall_time_s: elapsed.as_secs_f64(),
         tracking: p.map(|p| p.tracking),
+        stopped: p.map(|p| Stopped {
+            cycles: p.stopped_cycles,
+            tracking: p.stopped_tracking,
+        }),
         pct_dev_definition: PCT_DEV_DEFINITION.to_string(),
         latency_ns: RunLatency {
             period: c.map(|c| c.latency_ns.period),
@@ -67,6 +78,8 @@ pub fn merge(
         command_digest: p.map(|p| p.command_digest.clone()),
         brake,
         safety: SafetySummary {
+            events,
+            verdict: Some(verdict),
             controller_stop: c.and_then(|c| c.first_stop.clone()),
             controller_safe_stop_cycles: c.map(|c| c.safe_stop_cycles),
             samples_rejected: c.map(|c| c.samples_rejected),
@@ -79,6 +92,236 @@ pub fn merge(
         failure: failure.map(str::to_string),
         params: s.params.clone(),
         recording: None,
+    }
+}
+
+fn is_data_fault(code: u32) -> bool {
+    matches!(
+        code,
+        REASON_OUT_OF_ORDER | REASON_NON_FINITE | REASON_OUT_OF_RANGE
+    )
+}
+
+/// Every safety event of the run in time order, and how the run ended: each safe stop
+/// (when, why, how long, resumed or latched), each e-stop order (when, by whom), each
+/// transition of the plant's command watch, and a process that ended early.
+pub fn safety_events(
+    c: Option<&ControllerReport>,
+    p: Option<&PlantReport>,
+    failure: Option<&str>,
+    brake: Option<BrakeOutcome>,
+    ran: bool,
+) -> (Vec<SafetyEvent>, Verdict) {
+    let failed_at = brake.and_then(|b| b.failure_t);
+    let mut events = Vec::new();
+    let mut short_stops = 0;
+    let mut latched: Option<(f64, String)> = None;
+    let mut estop: Option<(f64, u32)> = None;
+    let evs: &[ControllerEvent] = c.map_or(&[], |c| &c.events);
+    for (i, e) in evs.iter().enumerate() {
+        match e {
+            ControllerEvent::Mode {
+                t,
+                state,
+                reason,
+                code,
+                ..
+            } => {
+                let next_mode = evs[i + 1..].iter().find_map(|e| match e {
+                    ControllerEvent::Mode { t, .. } => Some(*t),
+                    _ => None,
+                });
+                if state == "tracking" {
+                    let after_release = evs[..i].iter().rev().find_map(|e| match e {
+                        ControllerEvent::Mode { code, .. } => Some(*code),
+                        _ => None,
+                    });
+                    if after_release == Some(REASON_ESTOP_RELEASED) {
+                        events.push(SafetyEvent {
+                            t: *t,
+                            kind: EventKind::Tracking,
+                            text: "tracking again, on a new plan".into(),
+                            duration_s: None,
+                            resumed: None,
+                        });
+                    }
+                    continue;
+                }
+                // The launcher's brake order is the end of the run; an e-stop is listed
+                // by its order.
+                if *code == REASON_RUN_BRAKE || *code == REASON_ESTOP {
+                    continue;
+                }
+                let duration_s = next_mode.map(|n| n - t);
+                if *code == REASON_ESTOP_RELEASED {
+                    events.push(SafetyEvent {
+                        t: *t,
+                        kind: EventKind::SafeStop,
+                        text: "held after the e-stop's release, until a new goal".into(),
+                        duration_s,
+                        resumed: None,
+                    });
+                    continue;
+                }
+                let outcome = evs[i + 1..].iter().find_map(|e| match e {
+                    ControllerEvent::Resumed {
+                        outage_s,
+                        position_growth_m,
+                        ..
+                    } => Some((true, *outage_s, *position_growth_m, String::new())),
+                    ControllerEvent::Latched {
+                        outage_s,
+                        position_growth_m,
+                        why,
+                        ..
+                    } => Some((false, *outage_s, *position_growth_m, why.clone())),
+                    _ => None,
+                });
+                let (text, resumed) = if is_data_fault(*code) {
+                    latched.get_or_insert((*t, reason.clone()));
+                    (
+                        format!("safe stop: {reason}; latched (a data fault)"),
+                        Some(false),
+                    )
+                } else {
+                    match outcome {
+                        Some((true, outage, growth, _)) => {
+                            short_stops += 1;
+                            (
+                                format!(
+                                    "safe stop: {reason}; resumed after {:.0} ms (error grew {:.1} mm)",
+                                    outage * 1e3,
+                                    growth * 1e3
+                                ),
+                                Some(true),
+                            )
+                        }
+                        Some((false, outage, growth, why)) => {
+                            latched.get_or_insert((*t, format!("{reason} ({why})")));
+                            (
+                                format!(
+                                    "safe stop: {reason}; latched after {:.0} ms: {why} (error grew {:.1} mm)",
+                                    outage * 1e3,
+                                    growth * 1e3
+                                ),
+                                Some(false),
+                            )
+                        }
+                        None => (
+                            format!("safe stop: {reason}; until the end of the run"),
+                            None,
+                        ),
+                    }
+                };
+                events.push(SafetyEvent {
+                    t: *t,
+                    kind: EventKind::SafeStop,
+                    text,
+                    duration_s,
+                    resumed,
+                });
+            }
+            ControllerEvent::EStop {
+                t,
+                engaged,
+                sender_pid,
+            } => {
+                estop = engaged.then_some((*t, *sender_pid));
+                events.push(SafetyEvent {
+                    t: *t,
+                    kind: if *engaged {
+                        EventKind::EstopEngaged
+                    } else {
+                        EventKind::EstopReleased
+                    },
+                    text: format!(
+                        "e-stop {} by pid {sender_pid}",
+                        if *engaged { "engaged" } else { "released" }
+                    ),
+                    duration_s: None,
+                    resumed: None,
+                });
+            }
+            ControllerEvent::Resumed { .. } | ControllerEvent::Latched { .. } => {}
+        }
+    }
+    for tr in p.map_or(&[][..], |p| &p.safety.transitions) {
+        events.push(SafetyEvent {
+            t: tr.t,
+            kind: EventKind::Plant,
+            text: format!("plant: {} → {} ({})", tr.from, tr.to, tr.cause),
+            duration_s: None,
+            resumed: None,
+        });
+    }
+    if let (Some(f), Some(t)) = (failure, failed_at) {
+        events.push(SafetyEvent {
+            t,
+            kind: EventKind::Process,
+            text: f.to_string(),
+            duration_s: None,
+            resumed: None,
+        });
+    }
+    events.sort_by(|a, b| a.t.total_cmp(&b.t));
+    // The launcher's brake order ends the run's tracking: what happens after it is the
+    // shutdown (the processes stopping in order), summed up by the brake's outcome.
+    let brake_t = evs.iter().find_map(|e| match e {
+        ControllerEvent::Mode { t, code, .. } if *code == REASON_RUN_BRAKE => Some(*t),
+        _ => None,
+    });
+    if let Some(tb) = brake_t {
+        events.retain(|e| e.t <= tb || e.kind == EventKind::Process);
+        if let Some(b) = brake {
+            events.push(SafetyEvent {
+                t: tb,
+                kind: EventKind::Brake,
+                text: if b.at_rest {
+                    format!(
+                        "brake order (the run's end): at rest {:.2} s later",
+                        b.brake_time_s
+                    )
+                } else {
+                    format!(
+                        "brake order (the run's end): NOT seen at rest within {:.2} s",
+                        b.brake_time_s
+                    )
+                },
+                duration_s: None,
+                resumed: None,
+            });
+        }
+    }
+    let verdict = match (failure, latched, estop) {
+        (Some(f), ..) if !ran => Verdict::NotStarted {
+            failure: f.to_string(),
+        },
+        (Some(f), ..) => Verdict::ProcessFailed {
+            failure: f.to_string(),
+        },
+        (None, Some((t, reason)), _) => Verdict::LatchedStop { t, reason },
+        (None, None, Some((t, sender_pid))) => Verdict::EStopEngaged { t, sender_pid },
+        (None, None, None) => Verdict::Completed { short_stops },
+    };
+    (events, verdict)
+}
+
+/// The safety events and the verdict, for the console (after the tables).
+pub fn print_safety(v: &RunSummary) {
+    let s = &v.safety;
+    if !s.events.is_empty() {
+        println!();
+        println!("safety events (scenario time):");
+        for e in &s.events {
+            println!("  t = {:>8.3} s  {}", e.t, e.text);
+        }
+    }
+    if let Some(n) = s.samples_rejected.filter(|&n| n > 0) {
+        println!("samples rejected (never commanded from): {n}");
+    }
+    if let Some(verdict) = &s.verdict {
+        println!();
+        println!("{}", verdict.line());
     }
 }
 
@@ -135,7 +378,11 @@ pub fn print(v: &RunSummary, ran: bool) {
         println!("no figures: the run did not start");
         return;
     }
-    println!("tracking (reference - actual at Pc)     RMS        max    pct_dev");
+    let tracked = v
+        .cycles
+        .map_or_else(String::new, |n| format!(", {n} cycles tracking"));
+    println!("tracking (reference - actual at Pc{tracked})");
+    println!("                                        RMS        max    pct_dev");
     let t = v.tracking.unwrap_or_default();
     let none = v.tracking.is_none();
     for (k, unit, m) in [("x", "m", t.x), ("y", "m", t.y), ("phi", "rad", t.phi)] {
@@ -146,6 +393,12 @@ pub fn print(v: &RunSummary, ran: bool) {
             f(m.rms),
             f(m.max),
             f(m.pct_dev)
+        );
+    }
+    if let Some(st) = v.stopped.filter(|s| s.cycles > 0) {
+        println!(
+            "  not in the table: {} cycles in safe stop or e-stop (max |e| there: x {:.5} m, y {:.5} m, phi {:.5} rad)",
+            st.cycles, st.tracking.x.max, st.tracking.y.max, st.tracking.phi.max
         );
     }
     println!();

@@ -132,14 +132,50 @@ fn draw_onsets(c: &mut chart::Chart, onsets: &[(f64, &'static str)], y: &Range<f
     Ok(())
 }
 
-/// Stacked panels under one caption, sharing the time axis, with the onsets dashed in
-/// every panel; the legend (the first panel's lines and the onsets) beside them.
+/// A stretch of a run the robot spent stopped by its safety logic: from `t` (s) to
+/// `end` (the run's end if `None`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StopMark {
+    /// When it began (s).
+    pub t: f64,
+    /// When it ended (s).
+    pub end: Option<f64>,
+}
+
+/// The colour of the stretches a safety stop held the robot.
+const STOP_SHADE: RGBColor = RGBColor(235, 70, 60);
+
+/// Each stop shaded across `y`, with a line where it began.
+fn draw_stops(
+    c: &mut chart::Chart,
+    stops: &[StopMark],
+    t_axis: &Range<f64>,
+    y: &Range<f64>,
+) -> DrawResult {
+    for m in stops {
+        let end = m.end.unwrap_or(t_axis.end).max(m.t);
+        c.draw_series(std::iter::once(Rectangle::new(
+            [(m.t, y.start), (end, y.end)],
+            STOP_SHADE.mix(0.18).filled(),
+        )))?;
+        c.draw_series(LineSeries::new(
+            [(m.t, y.start), (m.t, y.end)],
+            STOP_SHADE.stroke_width(1),
+        ))?;
+    }
+    Ok(())
+}
+
+/// Stacked panels under one caption, sharing the time axis, with the onsets dashed and
+/// the safety stops shaded in every panel; the legend (the first panel's lines, the
+/// onsets, the stops) beside them.
 fn time_panels(
     area: &Area,
     caption: &str,
     t: &[f64],
     t_axis: Range<f64>,
     onsets: &[(f64, &'static str)],
+    stops: &[StopMark],
     panels: &[TimePanel],
 ) -> DrawResult {
     let mut legend = Legend::new();
@@ -147,6 +183,10 @@ fn time_panels(
         legend.add(l.label, Key::Line(l.color, l.width));
     }
     onset_legend(&mut legend, onsets);
+    if !stops.is_empty() {
+        legend.add("safety stop (shaded)", Key::Swatch(STOP_SHADE));
+        legend.add(format!("  {} in this run", stops.len()), Key::Text);
+    }
     let body = chart::titled(area, caption)?;
     let (plots, column) = legend.split(&body)?;
     let n = panels.len().max(1) as u32;
@@ -186,6 +226,7 @@ fn time_panels(
                 c.draw_series(LineSeries::new(part, l.color.stroke_width(l.width)))?;
             }
         }
+        draw_stops(&mut c, stops, &t_axis, &y)?;
         draw_onsets(&mut c, onsets, &y)?;
     }
     // The legend's top level with the first plot's.
@@ -198,6 +239,7 @@ pub(super) fn draw_errors(
     s: &Series,
     t_axis: Range<f64>,
     onsets: &[(f64, &'static str)],
+    stops: &[StopMark],
 ) -> DrawResult {
     let line = |values: &'static str, k: usize| TimePanel {
         y_desc: values,
@@ -214,6 +256,7 @@ pub(super) fn draw_errors(
         &s.t,
         t_axis,
         onsets,
+        stops,
         &[
             line("x error (m)", 0),
             line("y error (m)", 1),
@@ -260,6 +303,7 @@ pub(super) fn draw_torques(
         &s.t,
         t_axis,
         onsets,
+        &[],
         &[wheel("right wheel (N m)", 0), wheel("left wheel (N m)", 1)],
     )
 }

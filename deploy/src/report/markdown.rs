@@ -147,6 +147,14 @@ pub(super) fn run_markdown(
         )
     };
     md.push_str("\n## Tracking errors\n\n");
+    if let Some(st) = summary.and_then(|v| v.stopped).filter(|s| s.cycles > 0) {
+        let _ = writeln!(
+            md,
+            "Over the {} cycles spent tracking; the {} cycles in safe stop or e-stop are not in the table (see Safety events).\n",
+            summary.and_then(|v| v.cycles).unwrap_or(0),
+            st.cycles
+        );
+    }
     let _ = writeln!(
         md,
         "As in the paper's Table 1: each cell is the percentage of deviation, with RMS / max of \
@@ -198,6 +206,36 @@ pub(super) fn run_markdown(
             n(samples.published),
             n(samples.skipped_ticks)
         );
+    }
+
+    if let Some(safety) = summary.and_then(|v| v.safety.as_ref()) {
+        md.push_str("\n## Safety events\n\n");
+        if let Some(verdict) = &safety.verdict {
+            let _ = writeln!(md, "**{}.**\n", verdict.line());
+        }
+        if safety.events.is_empty() {
+            md.push_str("None: the controller tracked from start to end.\n");
+        } else {
+            md.push_str("| t (s) | event | lasted |\n|---:|---|---:|\n");
+            for e in &safety.events {
+                let lasted = e
+                    .duration_s
+                    .map_or_else(String::new, |d| format!("{:.0} ms", d * 1e3));
+                let _ = writeln!(
+                    md,
+                    "| {:.3} | {} | {lasted} |",
+                    e.t,
+                    e.text.replace('|', "\\|")
+                );
+            }
+        }
+        if let Some(st) = summary.and_then(|v| v.stopped).filter(|s| s.cycles > 0) {
+            let _ = writeln!(
+                md,
+                "\nThe tracking table covers the cycles spent tracking; {} cycles in safe stop or e-stop are left out of it (the reference runs on while the robot is held).",
+                st.cycles
+            );
+        }
     }
 
     md.push_str("\n## Pictures\n");

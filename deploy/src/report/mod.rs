@@ -28,7 +28,7 @@ pub use self::hgrm::{Hgrm, parse_hgrm};
 use self::figures::{Cell, draw_png};
 use self::markdown::{law_label, run_markdown};
 use crate::record::{self, Recording, RunMode};
-use crate::summary::{SUMMARY_FILE, SummaryView, TableView};
+use crate::summary::{EventKind, SUMMARY_FILE, SummaryView, TableView};
 use anyhow::{Result, anyhow, bail};
 use serde::de::DeserializeOwned;
 use std::fmt::Write as _;
@@ -99,6 +99,28 @@ fn run_report(dir: &Path, rec: &Recording, summary: Option<&SummaryView>) -> Res
     let s = series::series(rec);
     let t_axis = series::time_axis(&s, rec.info.duration);
     let onsets = series::marked_onsets(rec);
+    // The safety stops of a stack run (its summary lists them), shaded on errors.png.
+    let stops: Vec<figures::StopMark> = summary
+        .and_then(|v| v.safety.as_ref())
+        .map(|safety| {
+            safety
+                .events
+                .iter()
+                .filter(|e| e.kind == EventKind::SafeStop || e.kind == EventKind::EstopEngaged)
+                .map(|e| figures::StopMark {
+                    t: e.t,
+                    end: e.duration_s.map(|d| e.t + d).or_else(|| {
+                        // An e-stop holds until its release.
+                        let released = safety
+                            .events
+                            .iter()
+                            .find(|r| r.kind == EventKind::EstopReleased && r.t >= e.t);
+                        released.map(|r| r.t)
+                    }),
+                })
+                .collect()
+        })
+        .unwrap_or_default();
     let mut pictures = Vec::new();
     let floor = if rec.info.layout.is_some() {
         "the floor plan with its obstacles (grey), stations (green) and P0's start (black), "
@@ -116,8 +138,15 @@ fn run_report(dir: &Path, rec: &Recording, summary: Option<&SummaryView>) -> Res
         dir,
         "errors.png",
         ERRORS_SIZE,
-        "Tracking errors x, y and φ (reference − actual at Pc) over time; dashed orange: disturbance onsets".into(),
-        |a| figures::draw_errors(a, &s, t_axis.clone(), &onsets),
+        format!(
+            "Tracking errors x, y and φ (reference − actual at Pc) over time; dashed orange: disturbance onsets{}",
+            if stops.is_empty() {
+                ""
+            } else {
+                "; shaded red: safety stops"
+            }
+        ),
+        |a| figures::draw_errors(a, &s, t_axis.clone(), &onsets, &stops),
     )?);
     pictures.push(draw_png(
         dir,

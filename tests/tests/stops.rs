@@ -1,0 +1,189 @@
+//! Runs that tell the truth: a short stall of the machine resumes tracking and the run
+//! completes, a long outage latches the safe stop and the exit code says so, an e-stop
+//! is listed with its sender and the held cycles stay out of the tracking table.
+
+use serde_json::Value;
+use std::time::Duration;
+use wmr_tests::prelude::*;
+
+/// Stops the stack's sensor process for `ms` (SIGSTOP, then SIGCONT, by PID): to the
+/// controller it is a machine stall.
+fn stall_sensor(stack: &RunningStack, ms: u64) {
+    let pid = stack.pid_of("sensor-proc");
+    signal(pid, libc::SIGSTOP);
+    std::thread::sleep(Duration::from_millis(ms));
+    signal(pid, libc::SIGCONT);
+}
+
+fn verdict(s: &Value) -> &str {
+    s["safety"]["verdict"]["outcome"].as_str().unwrap_or("?")
+}
+
+fn events(s: &Value, kind: &str) -> Vec<Value> {
+    s["safety"]["events"]
+        .as_array()
+        .map(|a| a.iter().filter(|e| e["kind"] == kind).cloned().collect())
+        .unwrap_or_default()
+}
+
+const FIGURE8: &[&str] = &[
+    "--trajectory",
+    "figure8",
+    "--controller",
+    "rmac-pid",
+    "--record",
+    "off",
+];
+
+#[test]
+fn a_short_sensor_stall_resumes_and_the_run_tracks_to_its_end() {
+    let dir = TempDir::new("stall-short");
+    let mut stack = RunningStack::start("stall", &dir.0, FIGURE8);
+    stack.wait_for_time(2.0);
+    stall_sensor(&stack, 15);
+    let end = stack.wait_for_time(5.0);
+    // Moving at the end: figure8 runs at about 0.9 m/s here.
+    let speed = end.body_velocity[0].abs();
+    assert!(
+        speed > 0.3,
+        "the robot should be moving at the end: v = {speed} m/s"
+    );
+    let o = stack.stop();
+    let out = stdout(&o);
+    assert!(
+        o.status.success(),
+        "exit {:?}\n{out}\n{}",
+        o.status,
+        stderr(&o)
+    );
+    let s = summary(&dir.0);
+    assert_eq!(verdict(&s), "completed", "{out}");
+    // The stall is listed as a short stop that resumed (others may come from the load).
+    let stops = events(&s, "safe_stop");
+    assert!(
+        !stops.is_empty() && stops.iter().all(|e| e["resumed"] == true),
+        "{stops:?}"
+    );
+    assert!(out.contains("resumed after"), "{out}");
+    assert!(out.contains("run completed with"), "{out}");
+    // Tracking as good as an undisturbed run: the same scenario in process, over the
+    // same time, within twice its figures (figure8's heading mismatch dominates both).
+    let sim_dir = dir.join("sim");
+    let duration = s["cycles"].as_u64().unwrap() as f64 * 1e-3;
+    let sim = wmr(&[
+        "sim",
+        "--trajectory",
+        "figure8",
+        "--controller",
+        "rmac-pid",
+        "--duration",
+        &format!("{duration:.3}"),
+        "--out",
+        sim_dir.to_str().unwrap(),
+    ]);
+    assert!(sim.status.success(), "{}", stderr(&sim));
+    let sim = summary(&sim_dir);
+    for k in ["x", "y", "phi"] {
+        let (run, undisturbed) = (
+            s["tracking"][k]["max"].as_f64().unwrap(),
+            sim["tracking"][k]["max"].as_f64().unwrap(),
+        );
+        assert!(
+            run <= 2.0 * undisturbed + 0.005,
+            "{k}: max |e| {run} against {undisturbed} undisturbed"
+        );
+    }
+}
+
+#[test]
+fn a_long_sensor_outage_latches_the_safe_stop_and_the_run_exits_1() {
+    let dir = TempDir::new("stall-long");
+    let mut stack = RunningStack::start("outage", &dir.0, FIGURE8);
+    stack.wait_for_time(2.0);
+    stall_sensor(&stack, 700);
+    stack.wait_for_time(3.5);
+    let o = stack.stop();
+    let out = stdout(&o);
+    assert_eq!(o.status.code(), Some(1), "{out}\n{}", stderr(&o));
+    let s = summary(&dir.0);
+    assert_eq!(verdict(&s), "latched_stop", "{out}");
+    let t = s["safety"]["verdict"]["t"].as_f64().unwrap();
+    assert!((2.0..3.5).contains(&t), "latched at t = {t}");
+    assert!(
+        out.contains("run ended in a latched safe stop at t = ")
+            && out.contains("outage longer than 0.25 s"),
+        "{out}"
+    );
+    let latched: Vec<Value> = events(&s, "safe_stop")
+        .into_iter()
+        .filter(|e| e["resumed"] == false)
+        .collect();
+    assert_eq!(latched.len(), 1, "{:?}", s["safety"]["events"]);
+}
+
+#[test]
+fn an_e_stop_released_mid_run_is_listed_and_its_held_cycles_stay_out_of_the_table() {
+    let dir = TempDir::new("estop-listed");
+    let mut stack = RunningStack::start("estopl", &dir.0, FIGURE8);
+    let id = stack.id().to_string();
+    stack.wait_for_time(1.5);
+    let engage = wmr(&["estop", "--stack", &id]);
+    assert!(engage.status.success(), "{}", stderr(&engage));
+    stack.wait_for_time(3.0);
+    let release = wmr(&["estop", "--stack", &id, "--reset"]);
+    assert!(release.status.success(), "{}", stderr(&release));
+    stack.wait_for_time(3.5);
+    let o = stack.stop();
+    let out = stdout(&o);
+    // Released: the run completed (the robot is held until a new goal, which is no fault).
+    assert!(o.status.success(), "{out}\n{}", stderr(&o));
+    let s = summary(&dir.0);
+    assert_eq!(verdict(&s), "completed", "{out}");
+    let (engaged, released) = (events(&s, "estop_engaged"), events(&s, "estop_released"));
+    assert_eq!((engaged.len(), released.len()), (1, 1), "{out}");
+    let (t0, t1) = (
+        engaged[0]["t"].as_f64().unwrap(),
+        released[0]["t"].as_f64().unwrap(),
+    );
+    assert!(
+        1.5 <= t0 && t0 < t1 && t1 <= 3.6,
+        "engaged {t0}, released {t1}"
+    );
+    assert!(
+        out.contains("e-stop engaged by pid") && out.contains("e-stop released by pid"),
+        "{out}"
+    );
+    // The held cycles are counted on their own, and the table is of the tracked ones:
+    // held, the robot falls metres behind a reference that runs on.
+    let stopped = s["stopped"]["cycles"].as_u64().unwrap();
+    let tracked = s["cycles"].as_u64().unwrap();
+    assert!(
+        stopped >= 1500 && tracked >= 1400,
+        "stopped {stopped}, tracked {tracked}"
+    );
+    let (held_max, tracked_max) = (
+        s["stopped"]["tracking"]["x"]["max"].as_f64().unwrap(),
+        s["tracking"]["x"]["max"].as_f64().unwrap(),
+    );
+    assert!(
+        tracked_max < 0.1 && held_max > 0.3,
+        "tracked max {tracked_max}, held max {held_max}"
+    );
+    assert!(out.contains("not in the table"), "{out}");
+}
+
+#[test]
+fn an_e_stop_never_released_ends_the_run_with_exit_code_1() {
+    let dir = TempDir::new("estop-kept");
+    let mut stack = RunningStack::start("estopk", &dir.0, FIGURE8);
+    let id = stack.id().to_string();
+    stack.wait_for_time(1.5);
+    let engage = wmr(&["estop", "--stack", &id]);
+    assert!(engage.status.success(), "{}", stderr(&engage));
+    stack.wait_for_time(2.5);
+    let o = stack.stop();
+    let out = stdout(&o);
+    assert_eq!(o.status.code(), Some(1), "{out}\n{}", stderr(&o));
+    assert_eq!(verdict(&summary(&dir.0)), "e_stop_engaged", "{out}");
+    assert!(out.contains("never released"), "{out}");
+}
