@@ -4,12 +4,18 @@
 //! declare the same layout. `CONTRACT.md` lists every field with its offset and unit;
 //! a test checks it against these definitions.
 //!
+//! Each is also serde data (field for field, a NUL-padded text field as a string) with a
+//! JSON Schema (`schemars`) whose descriptions are the doc comments here: the recording
+//! (`run.mcap`) writes them so.
+//!
 //! Conventions: wheel pairs are `[right, left]`; poses are `[x, y, φ]` in the world frame
 //! (m, m, rad); `*_ns` fields are `CLOCK_MONOTONIC` nanoseconds.
 
 use crate::services::Topic;
 #[cfg(feature = "runtime")]
 use iceoryx2::prelude::ZeroCopySend;
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
 
 /// A message type with its versioned type name (the iceoryx2 type name, the recording's
 /// schema name and `CONTRACT.md`'s section title).
@@ -43,7 +49,7 @@ pub const SENSOR_FLAG_DELAYED: u32 = 1;
 pub const SENSOR_FLAG_STALE: u32 = 2;
 
 /// What the controller may read: produced by sensor-proc once per cycle.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, JsonSchema)]
 #[cfg_attr(
     feature = "runtime",
     derive(ZeroCopySend),
@@ -67,7 +73,8 @@ pub struct SensorSample {
     pub wheel_accel: [f64; 2],
     /// Motor torque applied over the last interval, from current × Kt (N m).
     pub motor_torque: [f64; 2],
-    /// Bit set of `SENSOR_FLAG_*`.
+    /// Bit set of `SENSOR_FLAG_*`: bit 0 one-sample delay, bit 1 stale (the previous
+    /// measurement repeated).
     pub flags: u32,
     /// Zero.
     pub reserved: u32,
@@ -81,7 +88,7 @@ pub const MODE_SAFE_STOP: u32 = 1;
 pub const MODE_ESTOP: u32 = 2;
 
 /// The wheel torque command: produced by controller-proc for each sensor sample.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, JsonSchema)]
 #[cfg_attr(
     feature = "runtime",
     derive(ZeroCopySend),
@@ -97,14 +104,14 @@ pub struct TorqueCommand {
     pub sent_ns: u64,
     /// Commanded torques `[τ_r, τ_l]`, saturated to ±τ_max (N m).
     pub torque: [f64; 2],
-    /// One of `MODE_*`.
+    /// One of `MODE_*`: 0 tracking, 1 safe stop (braking), 2 emergency stop.
     pub mode: u32,
     /// Zero.
     pub reserved: u32,
 }
 
 /// What a real motor driver can report: produced by plant-proc (or a driver) each tick.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, JsonSchema)]
 #[cfg_attr(
     feature = "runtime",
     derive(ZeroCopySend),
@@ -135,7 +142,7 @@ pub struct DriverState {
 
 /// The simulation's ground truth: produced by plant-proc only, never read by the
 /// controller or sensor, so a real driver can replace the plant.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, JsonSchema)]
 #[cfg_attr(
     feature = "runtime",
     derive(ZeroCopySend),
@@ -206,7 +213,7 @@ pub fn reason_text(code: u32) -> &'static str {
 
 /// Controller telemetry for monitors, recorders and other-language clients; one per cycle
 /// (and one when the state changes between cycles, repeating the last `seq`).
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, JsonSchema)]
 #[cfg_attr(
     feature = "runtime",
     derive(ZeroCopySend),
@@ -220,15 +227,17 @@ pub struct ControllerStatus {
     pub stamp_ns: u64,
     /// Scenario time of the cycle (s).
     pub t: f64,
-    /// One of `STATE_*`.
+    /// One of `STATE_*`: 0 starting, 1 tracking, 2 safe stop, 3 emergency stop.
     pub state: u32,
-    /// Why the controller is not tracking (0 = no fault).
+    /// Why the controller is not tracking, one of `REASON_*`: 0 none, 1 sensor timeout,
+    /// 2 out of order, 3 non-finite, 4 out of range, 5 e-stop, 6 brake order, 7 e-stop
+    /// released.
     pub reason: u32,
     /// Reference pose of Pc `[x_d, y_d, φ_d]` (m, m, rad).
     pub reference: [f64; 3],
     /// Tracking error `reference − measured` `[e_x, e_y, e_φ]`, φ wrapped to (−π, π] (m, m, rad).
     pub error: [f64; 3],
-    /// AFC disturbance estimate `[τ*_d,r, τ*_d,l]` (N m), eq. (6).
+    /// AFC disturbance estimate `[τ*_d,r, τ*_d,l]` (N m), eq. (6); tends to −τ_dist.
     pub afc_estimate: [f64; 2],
     /// Commanded torques `[τ_r, τ_l]` (N m).
     pub torque: [f64; 2],
@@ -251,7 +260,7 @@ pub const TRAJECTORY_MAX_SAMPLES: u64 = 1_200_000;
 
 /// One reference sample of a plan: the ten CSV columns in header order
 /// (`t, x, y, φ, ẋ, ẏ, φ̇, ẍ, ÿ, φ̈`; s, m, rad and their rates).
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, JsonSchema)]
 #[cfg_attr(
     feature = "runtime",
     derive(ZeroCopySend),
@@ -265,7 +274,7 @@ pub struct TrajectoryPoint {
 
 /// The user header of a plan on the trajectory topic; the payload is a slice of
 /// `sample_count` [`TrajectoryPoint`]s.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, JsonSchema)]
 #[cfg_attr(
     feature = "runtime",
     derive(ZeroCopySend),
@@ -296,7 +305,7 @@ pub const GOAL_MAX_STATIONS: usize = 8;
 pub const GOAL_NAME_LEN: usize = 32;
 
 /// A new goal for the planner, sent while the stack runs (`wmr goal`).
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, JsonSchema)]
 #[cfg_attr(
     feature = "runtime",
     derive(ZeroCopySend),
@@ -308,13 +317,15 @@ pub struct GoalRequest {
     pub id: u64,
     /// Monotonic time of sending (ns).
     pub stamp_ns: u64,
-    /// One of `GOAL_*`.
+    /// One of `GOAL_*`: 0 a pose, 1 stations.
     pub kind: u32,
     /// Names used in `stations` (`GOAL_STATIONS`).
     pub station_count: u32,
     /// Goal pose of P0 `[x, y, φ]` (m, m, rad) for `GOAL_POSE`.
     pub pose: [f64; 3],
-    /// Station names for `GOAL_STATIONS`.
+    /// Station names for `GOAL_STATIONS` (UTF-8, NUL-padded; in JSON, strings).
+    #[serde(with = "text_list")]
+    #[schemars(with = "[String; GOAL_MAX_STATIONS]")]
     pub stations: [[u8; GOAL_NAME_LEN]; GOAL_MAX_STATIONS],
 }
 
@@ -328,7 +339,7 @@ pub const PLANNER_REFUSED: u32 = 2;
 pub const PLANNER_REASON_LEN: usize = 192;
 
 /// The planner's answer to a goal (latest value: the topic keeps the last one).
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[cfg_attr(
     feature = "runtime",
     derive(ZeroCopySend),
@@ -342,7 +353,7 @@ pub struct PlannerStatus {
     pub stamp_ns: u64,
     /// The plan now published.
     pub plan_id: u64,
-    /// One of `PLANNER_*`.
+    /// One of `PLANNER_*`: 0 ready, 1 goal accepted and planned, 2 goal refused.
     pub state: u32,
     /// Reserved, 0.
     pub reserved: u32,
@@ -350,7 +361,9 @@ pub struct PlannerStatus {
     pub join_t: f64,
     /// Scenario time the plan ends at rest (s).
     pub end_t: f64,
-    /// Why a goal was refused: UTF-8, NUL-padded; empty otherwise.
+    /// Why a goal was refused (UTF-8, NUL-padded; in JSON, a string); empty otherwise.
+    #[serde(with = "text")]
+    #[schemars(with = "String")]
     pub reason: [u8; PLANNER_REASON_LEN],
 }
 
@@ -382,8 +395,71 @@ pub fn put_text<const N: usize>(text: &str) -> [u8; N] {
 
 /// The text of a NUL-padded field (invalid UTF-8 replaced).
 pub fn get_text(field: &[u8]) -> String {
+    text_of(field).into_owned()
+}
+
+fn text_of(field: &[u8]) -> std::borrow::Cow<'_, str> {
     let end = field.iter().position(|&b| b == 0).unwrap_or(field.len());
-    String::from_utf8_lossy(&field[..end]).into_owned()
+    String::from_utf8_lossy(&field[..end])
+}
+
+/// The serde form of a NUL-padded text field: a string, the text up to the first NUL
+/// ([`get_text`]). Read back, a string longer than the field or holding a NUL is refused.
+mod text {
+    use serde::de::{Error, Unexpected};
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer, const N: usize>(
+        field: &[u8; N],
+        s: S,
+    ) -> Result<S::Ok, S::Error> {
+        s.serialize_str(&super::text_of(field))
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>, const N: usize>(
+        d: D,
+    ) -> Result<[u8; N], D::Error> {
+        let s = String::deserialize(d)?;
+        check::<D::Error, N>(&s)
+    }
+
+    pub fn check<E: Error, const N: usize>(s: &str) -> Result<[u8; N], E> {
+        if s.len() > N || s.contains('\0') {
+            let expected = format!("a text of at most {N} bytes without NUL");
+            return Err(E::invalid_value(Unexpected::Str(s), &expected.as_str()));
+        }
+        Ok(super::put_text(s))
+    }
+}
+
+/// The serde form of a list of NUL-padded text fields: a list of strings (see [`text`]).
+mod text_list {
+    use serde::de::Error;
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer, const N: usize, const M: usize>(
+        fields: &[[u8; N]; M],
+        s: S,
+    ) -> Result<S::Ok, S::Error> {
+        s.collect_seq(fields.iter().map(|f| super::text_of(f)))
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>, const N: usize, const M: usize>(
+        d: D,
+    ) -> Result<[[u8; N]; M], D::Error> {
+        let texts = Vec::<String>::deserialize(d)?;
+        if texts.len() != M {
+            return Err(D::Error::invalid_length(
+                texts.len(),
+                &format!("{M} texts").as_str(),
+            ));
+        }
+        let mut out = [[0; N]; M];
+        for (o, t) in out.iter_mut().zip(&texts) {
+            *o = super::text::check::<D::Error, N>(t)?;
+        }
+        Ok(out)
+    }
 }
 
 /// `EStop::state`: released (normal operation).
@@ -392,7 +468,7 @@ pub const ESTOP_RELEASED: u32 = 0;
 pub const ESTOP_ENGAGED: u32 = 1;
 
 /// The emergency stop of a stack (latest value wins; `wmr estop`).
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, JsonSchema)]
 #[cfg_attr(feature = "runtime", derive(ZeroCopySend), type_name("WmrEStopV1"))]
 #[repr(C)]
 pub struct EStop {
@@ -400,7 +476,7 @@ pub struct EStop {
     pub seq: u64,
     /// Monotonic time of sending (ns).
     pub stamp_ns: u64,
-    /// One of `ESTOP_*`.
+    /// One of `ESTOP_*`: 0 released, 1 engaged.
     pub state: u32,
     /// The sender's process id.
     pub sender_pid: u32,
@@ -408,7 +484,7 @@ pub struct EStop {
 
 /// How far the recorder has got, so a lockstep ring can wait for it (no clocks there,
 /// so waiting costs nothing but speed, and the recording stays complete).
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, JsonSchema)]
 #[cfg_attr(
     feature = "runtime",
     derive(ZeroCopySend),
@@ -437,7 +513,7 @@ pub const MODE_REALTIME: u32 = 0;
 pub const MODE_LOCKSTEP: u32 = 1;
 
 /// The launcher's orders to every process of a stack (latest value wins).
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, JsonSchema)]
 #[cfg_attr(
     feature = "runtime",
     derive(ZeroCopySend),
@@ -453,9 +529,9 @@ pub struct RunControl {
     pub cycles: u64,
     /// Controller period (ns).
     pub period_ns: u64,
-    /// One of `RUN_*`.
+    /// One of `RUN_*`: 0 wait, 1 run, 2 brake.
     pub state: u32,
-    /// One of `MODE_REALTIME`, `MODE_LOCKSTEP`.
+    /// `MODE_REALTIME` (0) or `MODE_LOCKSTEP` (1).
     pub mode: u32,
 }
 
