@@ -501,3 +501,233 @@ fn a_realtime_recording_has_no_unexplained_gap_in_the_commands() {
         "{md}"
     );
 }
+
+/// The recordings written by `wmr` before its messages were encoded through serde
+/// (`tests/fixtures/record/`, see the README there).
+fn fixture(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("fixtures/record")
+        .join(name)
+}
+
+const FIXTURES: [&str; 2] = ["sim.mcap", "lockstep.mcap"];
+
+/// Writes `rec` again with today's recorder at `path`: the same run, plans, messages
+/// (each channel's in recorded order, each at the log time it had) and metadata.
+fn record_again(rec: &wmr::record::Recording, path: &Path) {
+    use wmr::record::{LAYOUT_METADATA, RUN_METADATA, Recorder};
+    let mut w = Recorder::create(path, &rec.info).unwrap();
+    for (name, entries) in &rec.metadata {
+        if name != RUN_METADATA && name != LAYOUT_METADATA {
+            w.add_metadata(name, entries.clone()).unwrap();
+        }
+    }
+    for p in &rec.plans {
+        w.record_plan(&p.header, &p.points).unwrap();
+    }
+    for m in &rec.sensor {
+        w.record(m, m.stamp_ns).unwrap();
+    }
+    for m in &rec.commands {
+        w.record(m, m.sent_ns).unwrap();
+    }
+    for m in &rec.driver_state {
+        w.record(m, m.stamp_ns).unwrap();
+    }
+    for m in &rec.truth {
+        w.record(m, m.stamp_ns).unwrap();
+    }
+    for m in &rec.status {
+        w.record(m, m.stamp_ns).unwrap();
+    }
+    for (m, t) in &rec.run_control {
+        w.record(m, *t).unwrap();
+    }
+    for m in &rec.planner_status {
+        w.record(m, m.stamp_ns).unwrap();
+    }
+    for m in &rec.estop {
+        w.record(m, m.stamp_ns).unwrap();
+    }
+    w.finish().unwrap();
+}
+
+/// Per MCAP topic: (schema name, message encoding, schema encoding, channel metadata)
+/// and every message's (log time, JSON bytes) in file order.
+type Channels = BTreeMap<String, (ChannelKey, Vec<(u64, Vec<u8>)>)>;
+type ChannelKey = (String, String, String, BTreeMap<String, String>);
+
+fn channels(path: &Path) -> Channels {
+    let bytes = std::fs::read(path).unwrap();
+    let mut out = Channels::new();
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        let c = &m.channel;
+        let s = c.schema.as_ref().expect("every channel has a schema");
+        let key = (
+            s.name.clone(),
+            c.message_encoding.clone(),
+            s.encoding.clone(),
+            c.metadata.clone(),
+        );
+        let entry = out.entry(c.topic.clone()).or_insert((key.clone(), vec![]));
+        assert_eq!(entry.0, key, "{}: one channel per topic", c.topic);
+        entry.1.push((m.log_time, m.data.into_owned()));
+    }
+    out
+}
+
+#[test]
+fn recordings_from_before_the_serde_codec_read_the_same_and_are_written_the_same() {
+    let dir = TempDir::new("rec-compat");
+    for name in FIXTURES {
+        let old_file = fixture(name);
+        let old = wmr::record::read(&old_file).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert!(
+            !old.plans.is_empty() && old.sensor.len() >= 290,
+            "{name}: a short run"
+        );
+        let new_file = dir.join(name);
+        record_again(&old, &new_file);
+        let new = wmr::record::read(&new_file).unwrap();
+        assert_eq!(new, old, "{name}: the messages read back differ");
+
+        // Byte for byte the same JSON on the same channels, schema names unchanged.
+        let (before, after) = (channels(&old_file), channels(&new_file));
+        assert_eq!(
+            before.keys().collect::<Vec<_>>(),
+            after.keys().collect::<Vec<_>>(),
+            "{name}: topics"
+        );
+        for (topic, (key, messages)) in &before {
+            let (new_key, new_messages) = &after[topic];
+            assert_eq!(new_key, key, "{name} {topic}: schema, encodings, metadata");
+            assert_eq!(new_messages.len(), messages.len(), "{name} {topic}");
+            for (k, (a, b)) in messages.iter().zip(new_messages).enumerate() {
+                assert!(
+                    a == b,
+                    "{name} {topic} message {k}:\n  before {} {}\n  after  {} {}",
+                    a.0,
+                    text(&a.1),
+                    b.0,
+                    text(&b.1)
+                );
+            }
+        }
+    }
+    // The lockstep fixture has the stack's own topics too.
+    let lockstep = channels(&fixture("lockstep.mcap"));
+    for topic in ["/run_control", "/planner_status"] {
+        assert!(lockstep.contains_key(topic), "{topic}");
+    }
+}
+
+#[test]
+fn a_new_sim_recording_has_the_layout_of_one_from_before_the_serde_codec() {
+    let dir = TempDir::new("rec-compat-sim");
+    let out = dir.join("run");
+    let o = wmr(&["sim", "--duration", "0.3", "--out", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let (before, after) = (
+        channels(&fixture("sim.mcap")),
+        channels(&out.join("run.mcap")),
+    );
+    let layout = |c: &Channels| -> Vec<(String, String, usize)> {
+        c.iter()
+            .map(|(topic, ((schema, ..), m))| (topic.clone(), schema.clone(), m.len()))
+            .collect()
+    };
+    assert_eq!(layout(&after), layout(&before));
+    let (old, new) = (
+        wmr::record::read(&fixture("sim.mcap")).unwrap(),
+        wmr::record::read(&out.join("run.mcap")).unwrap(),
+    );
+    assert_eq!(
+        new.metadata.keys().collect::<Vec<_>>(),
+        old.metadata.keys().collect::<Vec<_>>()
+    );
+    assert_eq!(
+        new.metadata["wmr.run"].keys().collect::<Vec<_>>(),
+        old.metadata["wmr.run"].keys().collect::<Vec<_>>()
+    );
+    assert_eq!(new.plans[0].points.len(), old.plans[0].points.len());
+}
+
+/// Reads MCAP files with the Python `mcap` package and prints, per file, every message
+/// as `[topic, schema name, log time, message]` grouped by topic in file order.
+const PYTHON_READER: &str = r#"
+import json, sys
+from mcap.reader import make_reader
+out = []
+for path in sys.argv[1:]:
+    topics = {}
+    with open(path, "rb") as f:
+        for schema, channel, message in make_reader(f).iter_messages(log_time_order=False):
+            assert channel.message_encoding == "json" and schema.encoding == "jsonschema"
+            json.loads(schema.data)
+            topics.setdefault(channel.topic, []).append(
+                [channel.topic, schema.name, message.log_time, json.loads(message.data)])
+    out.append([m for t in sorted(topics) for m in topics[t]])
+print(json.dumps(out))
+"#;
+
+#[test]
+fn the_python_mcap_reader_reads_old_and_new_recordings_to_the_same_messages() {
+    let has_mcap = Command::new("python3")
+        .args(["-c", "import mcap"])
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if !has_mcap {
+        println!(
+            "skipped: python3 with the mcap package is not installed \
+             (python3 -m pip install mcap)"
+        );
+        return;
+    }
+    let dir = TempDir::new("rec-python");
+    for name in FIXTURES {
+        let old_file = fixture(name);
+        let old = wmr::record::read(&old_file).unwrap();
+        let new_file = dir.join(name);
+        record_again(&old, &new_file);
+        let o = Command::new("python3")
+            .args(["-c", PYTHON_READER])
+            .arg(&old_file)
+            .arg(&new_file)
+            .output()
+            .expect("run python3");
+        assert!(o.status.success(), "{name}: {}", text(&o.stderr));
+        let files: Vec<Vec<Value>> = serde_json::from_slice(&o.stdout).unwrap();
+        let (before, after) = (&files[0], &files[1]);
+        assert_eq!(after, before, "{name}: Python reads different messages");
+        // What Python read is what the Rust reader read.
+        let sensor: Vec<&Value> = before.iter().filter(|m| m[0] == "/sensor").collect();
+        assert_eq!(sensor.len(), old.sensor.len(), "{name}");
+        assert!(sensor.iter().all(|m| m[1] == "WmrSensorSampleV1"), "{name}");
+        for (m, s) in sensor.iter().zip(&old.sensor) {
+            assert_eq!(m[3]["seq"].as_u64(), Some(s.seq), "{name}");
+            assert_eq!(m[2].as_u64(), Some(s.stamp_ns), "{name}: log time");
+            let pose: Vec<f64> = m[3]["pose"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|x| x.as_f64().unwrap())
+                .collect();
+            assert_eq!(pose, s.pose.to_vec(), "{name}");
+        }
+        let total = old.sensor.len()
+            + old.commands.len()
+            + old.driver_state.len()
+            + old.truth.len()
+            + old.status.len()
+            + old.run_control.len()
+            + old.planner_status.len()
+            + old.estop.len()
+            + old
+                .plans
+                .iter()
+                .map(|p| wmr::record::plan_chunks(p.points.len()))
+                .sum::<usize>();
+        assert_eq!(before.len(), total, "{name}: every message");
+    }
+}

@@ -1,0 +1,421 @@
+//! Writing a recording: [`Recorder`], and [`record_sim`] for `wmr sim`.
+//!
+//! A message goes on the channel of its topic (`/` + [`Topic::suffix`]), with the
+//! schema of its type named by its
+//! [`Named::TYPE_NAME`](shared_types::messages::Named::TYPE_NAME), both taken from the type by
+//! [`Recorder::record`]; a plan goes on `/trajectory` in chunks ([`super::plan`]).
+
+use super::codec;
+use super::error::{RecordError, finished};
+use super::info::{LAYOUT_METADATA, RUN_METADATA, RunInfo, RunMode};
+use super::plan::{PLAN_CHUNK_SCHEMA, PlanChunk, plan_chunks};
+use super::schema::schema_of;
+use crate::sim::{CycleMessages, Scenario, SimResult};
+use schemars::JsonSchema;
+use serde::Serialize;
+use serde_json::{Map, Value, json};
+use shared_types::messages::{Message, TrajectoryHeader, TrajectoryPoint};
+use shared_types::services::Topic;
+use std::collections::BTreeMap;
+use std::fmt;
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+
+/// The recording's file name in a run directory.
+pub const RUN_FILE: &str = "run.mcap";
+
+/// What a finished recording holds.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct RecordStats {
+    /// The file.
+    pub path: PathBuf,
+    /// Its size (bytes).
+    pub bytes: u64,
+    /// Per MCAP topic (`/sensor`, ...): what was recorded and what was lost.
+    pub topics: BTreeMap<String, TopicStats>,
+    /// What a stack recorder's threads cost the run; `None` where not measured, as for
+    /// `wmr sim`, which records on its own thread.
+    pub recorder: Option<RecorderUsage>,
+}
+
+/// The CPU a stack recorder's threads used over a run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct RecorderUsage {
+    /// CPU time (ns).
+    pub cpu_ns: u64,
+    /// Context switches (each wake-up is one).
+    pub context_switches: u64,
+}
+
+/// One channel's accounting.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct TopicStats {
+    /// Messages written (for `/trajectory`: chunks).
+    pub recorded: u64,
+    /// Sequence numbers never seen (gaps in `seq`, counted from 0). This includes what
+    /// the stack itself never published: on `/sensor`, `/command` and
+    /// `/controller_status` the ticks the sensor skipped and the samples the controller
+    /// missed (the run's `skipped_ticks` and `missed_by_controller`), on
+    /// `/driver_state` and `/truth` the ticks the plant stepped through late
+    /// (`plant_late_ticks`). Beyond those it is the recorder's loss.
+    pub gaps: u64,
+    /// Messages whose `seq` did not increase. On `/controller_status` this includes the
+    /// status a watchdog timeout publishes between cycles, which repeats the last `seq`.
+    pub out_of_order: u64,
+}
+
+impl RecordStats {
+    /// The figures as JSON, for a summary: `{path, bytes, topics: {"/sensor": {...}}}`.
+    pub fn to_json(&self) -> Value {
+        let topics: Map<String, Value> = self
+            .topics
+            .iter()
+            .map(|(k, s)| {
+                (
+                    k.clone(),
+                    json!({"recorded": s.recorded, "gaps": s.gaps, "out_of_order": s.out_of_order}),
+                )
+            })
+            .collect();
+        let mut v = json!({
+            "path": self.path.display().to_string(),
+            "bytes": self.bytes,
+            "topics": topics,
+        });
+        if let Some(u) = self.recorder {
+            v["recorder"] =
+                json!({"cpu_ms": u.cpu_ns as f64 / 1e6, "context_switches": u.context_switches});
+        }
+        v
+    }
+}
+
+/// The MCAP topic of a stack topic: `/<topic>` (`/sensor`, `/controller_status`, ...).
+pub fn channel_topic(topic: Topic) -> String {
+    format!("/{}", topic.suffix())
+}
+
+/// The index of `topic` in [`Topic::ALL`] (its declaration order).
+fn slot(topic: Topic) -> usize {
+    topic as usize
+}
+
+/// A channel of the file: its id and the sequence number of its next message.
+#[derive(Debug, Clone, Copy)]
+struct Channel {
+    id: u16,
+    sequence: u32,
+}
+
+/// Writes one run's recording. The file is written under a temporary name beside
+/// `path` and renamed into place by [`finish`](Self::finish), so a reader never sees
+/// half a recording; dropped unfinished, the temporary file is removed.
+pub struct Recorder {
+    writer: Option<mcap::Writer<BufWriter<File>>>,
+    path: PathBuf,
+    tmp: PathBuf,
+    stack: String,
+    mode: RunMode,
+    /// Per topic, by [`slot`]: its channel, once it has one.
+    channels: [Option<Channel>; Topic::ALL.len()],
+    /// The JSON of the message being written.
+    buf: Vec<u8>,
+}
+
+impl fmt::Debug for Recorder {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("Recorder")
+            .field("path", &self.path)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Recorder {
+    /// Starts the recording of run `info` at `path` (its directory must exist).
+    pub fn create(path: &Path, info: &RunInfo) -> Result<Self, RecordError> {
+        let name = path
+            .file_name()
+            .map_or_else(|| RUN_FILE.into(), |n| n.to_string_lossy().into_owned());
+        let tmp = path.with_file_name(format!(".{name}.tmp-{}", std::process::id()));
+        let file = File::create(&tmp).map_err(|source| RecordError::Io {
+            path: tmp.clone(),
+            what: "create",
+            source,
+        })?;
+        // zstd on the calling thread only: the machine's cores belong to the stack. Level
+        // 1 (measured on a 60 s `wmr sim`: 21 % less CPU than the default level and a
+        // 10 % smaller file, the JSON being very repetitive).
+        let options = mcap::WriteOptions::new()
+            .compression(Some(mcap::Compression::Zstd))
+            .compression_level(1)
+            .compression_threads(0);
+        let writer = options
+            .create(BufWriter::with_capacity(1 << 20, file))
+            .map_err(|source| RecordError::Mcap {
+                path: tmp.clone(),
+                source,
+            })?;
+        let mut rec = Self {
+            writer: Some(writer),
+            path: path.to_path_buf(),
+            tmp,
+            stack: info.stack.clone(),
+            mode: info.mode,
+            channels: [None; Topic::ALL.len()],
+            buf: Vec::with_capacity(4096),
+        };
+        rec.add_metadata(RUN_METADATA, info.to_metadata())?;
+        if let Some(layout) = &info.layout {
+            rec.add_metadata(LAYOUT_METADATA, layout.to_metadata())?;
+        }
+        Ok(rec)
+    }
+
+    /// How the recorded run is executed.
+    pub fn mode(&self) -> RunMode {
+        self.mode
+    }
+
+    fn mcap_err(&self, source: mcap::McapError) -> RecordError {
+        RecordError::Mcap {
+            path: self.tmp.clone(),
+            source,
+        }
+    }
+
+    fn writer(&mut self) -> Result<&mut mcap::Writer<BufWriter<File>>, RecordError> {
+        let tmp = &self.tmp;
+        self.writer.as_mut().ok_or_else(|| finished(tmp))
+    }
+
+    /// Adds a metadata record (for instance the launcher's figures at the end of a run).
+    pub fn add_metadata(
+        &mut self,
+        name: &str,
+        entries: BTreeMap<String, String>,
+    ) -> Result<(), RecordError> {
+        let record = mcap::records::Metadata {
+            name: name.to_string(),
+            metadata: entries,
+        };
+        let r = self.writer()?.write_metadata(&record);
+        r.map_err(|e| self.mcap_err(e))
+    }
+
+    /// The channel of `topic`, created on first use with schema `schema_name`, `schema`.
+    fn channel(
+        &mut self,
+        topic: Topic,
+        schema_name: &str,
+        schema: fn(&str) -> Value,
+    ) -> Result<&mut Channel, RecordError> {
+        let slot = slot(topic);
+        if self.channels[slot].is_none() {
+            let schema = schema(schema_name).to_string();
+            let service = topic.service_name(&self.stack);
+            let metadata = BTreeMap::from([("service".to_string(), service)]);
+            let w = self.writer()?;
+            let id = w
+                .add_schema(schema_name, "jsonschema", schema.as_bytes())
+                .and_then(|schema_id| {
+                    w.add_channel(schema_id, &channel_topic(topic), "json", &metadata)
+                })
+                .map_err(|e| self.mcap_err(e))?;
+            self.channels[slot] = Some(Channel { id, sequence: 0 });
+        }
+        Ok(self.channels[slot]
+            .as_mut()
+            .expect("the channel was just added"))
+    }
+
+    /// Writes `value`'s JSON as the next message on `topic`'s channel.
+    fn write<T: Serialize + ?Sized>(
+        &mut self,
+        topic: Topic,
+        schema_name: &str,
+        schema: fn(&str) -> Value,
+        value: &T,
+        log_time: u64,
+    ) -> Result<(), RecordError> {
+        self.buf.clear();
+        codec::to_writer(&mut self.buf, value).map_err(|source| RecordError::Encode {
+            path: self.tmp.clone(),
+            source,
+        })?;
+        let channel = self.channel(topic, schema_name, schema)?;
+        let header = mcap::records::MessageHeader {
+            channel_id: channel.id,
+            sequence: channel.sequence,
+            log_time,
+            publish_time: log_time,
+        };
+        channel.sequence = channel.sequence.wrapping_add(1);
+        let Some(w) = self.writer.as_mut() else {
+            return Err(finished(&self.tmp));
+        };
+        w.write_to_known_channel(&header, &self.buf)
+            .map_err(|source| RecordError::Mcap {
+                path: self.tmp.clone(),
+                source,
+            })
+    }
+
+    /// Records `m` on the channel of its topic, `/` + [`Topic::suffix`] of
+    /// [`Message::TOPIC`], with the schema of its type named
+    /// [`Named::TYPE_NAME`](shared_types::messages::Named::TYPE_NAME), at
+    /// `log_time` (log and publish time: the message's own stamp, `sent_ns` for a
+    /// command; for one without, as `RunControl`, the time the recorder received it).
+    pub fn record<M: Message + Serialize + JsonSchema>(
+        &mut self,
+        m: &M,
+        log_time: u64,
+    ) -> Result<(), RecordError> {
+        self.write(M::TOPIC, M::TYPE_NAME, schema_of::<M>, m, log_time)
+    }
+
+    /// Records a plan on `/trajectory`, in chunks of
+    /// [`PLAN_CHUNK_POINTS`](super::plan::PLAN_CHUNK_POINTS).
+    pub fn record_plan(
+        &mut self,
+        header: &TrajectoryHeader,
+        points: &[TrajectoryPoint],
+    ) -> Result<(), RecordError> {
+        for index in 0..plan_chunks(points.len()) {
+            self.record_plan_chunk(header, points, index)?;
+        }
+        Ok(())
+    }
+
+    /// Records chunk `index` (of [`plan_chunks`]) of a plan on `/trajectory` (log time:
+    /// the plan's `stamp_ns`).
+    pub fn record_plan_chunk(
+        &mut self,
+        header: &TrajectoryHeader,
+        points: &[TrajectoryPoint],
+        index: usize,
+    ) -> Result<(), RecordError> {
+        let chunk = PlanChunk::of(header, points, index);
+        self.write(
+            Topic::Trajectory,
+            PLAN_CHUNK_SCHEMA,
+            schema_of::<PlanChunk<'static>>,
+            &chunk,
+            header.stamp_ns,
+        )
+    }
+
+    /// Records every message of one simulated cycle, in the order the stack publishes
+    /// them, each at its own stamp.
+    pub fn record_cycle(&mut self, c: &CycleMessages) -> Result<(), RecordError> {
+        self.record(&c.driver_state, c.driver_state.stamp_ns)?;
+        self.record(&c.truth, c.truth.stamp_ns)?;
+        self.record(&c.sensor, c.sensor.stamp_ns)?;
+        self.record(&c.command, c.command.sent_ns)?;
+        self.record(&c.status, c.status.stamp_ns)
+    }
+
+    /// Finishes the file (summary, indexes) and renames it into place.
+    pub fn finish(mut self) -> Result<RecordStats, RecordError> {
+        let Some(mut writer) = self.writer.take() else {
+            return Err(finished(&self.tmp));
+        };
+        let written = writer
+            .finish()
+            .map_err(|e| self.mcap_err(e))
+            .and_then(|summary| {
+                let file = writer
+                    .into_inner()
+                    .into_inner()
+                    .map_err(|e| RecordError::Io {
+                        path: self.tmp.clone(),
+                        what: "write",
+                        source: e.into_error(),
+                    })?;
+                drop(file);
+                std::fs::rename(&self.tmp, &self.path).map_err(|source| RecordError::Io {
+                    path: self.path.clone(),
+                    what: "rename the recording into place",
+                    source,
+                })?;
+                Ok(summary)
+            });
+        let summary = match written {
+            Ok(s) => s,
+            Err(e) => {
+                let _ = std::fs::remove_file(&self.tmp);
+                return Err(e);
+            }
+        };
+        let bytes = std::fs::metadata(&self.path).map_or(0, |m| m.len());
+        let mut topics = BTreeMap::new();
+        for topic in Topic::ALL {
+            if let Some(c) = self.channels[slot(topic)] {
+                let recorded = summary
+                    .stats
+                    .as_ref()
+                    .and_then(|s| s.channel_message_counts.get(&c.id).copied())
+                    .unwrap_or(0);
+                topics.insert(
+                    channel_topic(topic),
+                    TopicStats {
+                        recorded,
+                        ..TopicStats::default()
+                    },
+                );
+            }
+        }
+        Ok(RecordStats {
+            path: self.path.clone(),
+            bytes,
+            topics,
+            recorder: None,
+        })
+    }
+}
+
+impl Drop for Recorder {
+    fn drop(&mut self) {
+        if let Some(w) = self.writer.take() {
+            drop(w);
+            let _ = std::fs::remove_file(&self.tmp);
+        }
+    }
+}
+
+/// Runs scenario `s` in process and records it at `path`: the launch plan first, then
+/// every cycle's messages as the stack would publish them.
+pub fn record_sim(
+    s: &Scenario,
+    info: &RunInfo,
+    path: &Path,
+) -> Result<(SimResult, RecordStats), RecordError> {
+    let mut rec = Recorder::create(path, info)?;
+    let (header, points) = crate::sim::launch_plan(s);
+    rec.record_plan(&header, &points)?;
+    drop(points);
+    let mut failed = None;
+    let result = crate::sim::simulate_observed(s, true, |c| {
+        if failed.is_none()
+            && let Err(e) = rec.record_cycle(c)
+        {
+            failed = Some(e);
+        }
+    });
+    if let Some(e) = failed {
+        return Err(e);
+    }
+    Ok((result, rec.finish()?))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_topic_slot_is_its_place_in_the_topic_list() {
+        for (i, t) in Topic::ALL.into_iter().enumerate() {
+            assert_eq!(slot(t), i, "{t:?}");
+        }
+    }
+}
