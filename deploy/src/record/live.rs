@@ -2,9 +2,9 @@
 //! the thread that joined the stack.
 //!
 //! Realtime: one thread in the background (`SCHED_IDLE`) that works in windows in the
-//! idle part of the cycle ([`next_window`]). Lockstep: the thread drains, acknowledges
-//! the commands it took (the ring waits for it) and hands the messages to a writer
-//! thread that encodes them.
+//! idle part of the cycle (after the command, before the plant's next state). Lockstep:
+//! the thread drains, acknowledges the commands it took (the ring waits for it) and
+//! hands the messages to a writer thread that encodes them.
 
 use super::error::RecordError;
 use super::info::{RunInfo, RunMode};

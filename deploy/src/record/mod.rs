@@ -36,8 +36,8 @@
 //! ([`LayoutGeometry`]). Values are text; numbers and lists are JSON ([`info`]).
 //!
 //! The modules, each using only those listed before it: [`error`], [`codec`] (the JSON
-//! of a message), [`schema`] (its JSON Schema), [`plan`] (plans in chunks), [`info`]
-//! (the run's metadata), [`writer`] ([`Recorder`], [`record_sim`]), [`reader`]
+//! of a message), [`plan`] (plans in chunks), [`schema`] (the JSON Schema of a
+//! message), [`info`] (the run's metadata), [`writer`] ([`Recorder`], [`record_sim`]), [`reader`]
 //! ([`read`]), [`live`] (the recorder of a running stack, [`StackRecorder`]).
 
 pub mod codec;
