@@ -15,6 +15,53 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
         .map_err(|e| anyhow::anyhow!("{}: cannot write: {}", path.display(), e.cause))
 }
 
+/// Bytes free for an unprivileged writer on the file system holding `dir`.
+pub fn free_space(dir: &Path) -> Option<u64> {
+    use std::os::unix::ffi::OsStrExt;
+    let path = std::ffi::CString::new(dir.as_os_str().as_bytes()).ok()?;
+    // SAFETY: statvfs on a NUL-terminated path into a zeroed struct it fills.
+    let mut st: libc::statvfs = unsafe { std::mem::zeroed() };
+    if unsafe { libc::statvfs(path.as_ptr(), &mut st) } != 0 {
+        return None;
+    }
+    Some(st.f_bavail as u64 * st.f_frsize as u64)
+}
+
+/// What a recording takes on disk: about 35 MB a minute of run (`run.mcap`, zstd).
+pub const RECORDING_BYTES_PER_S: f64 = 35e6 / 60.0;
+
+/// A warning when the file system of `dir` has less room than a recording of
+/// `seconds` of run needs (`None`: a run until stopped, warned about when less than
+/// ten minutes' worth is free); `None` when there is room, or the room is unknown.
+pub fn space_warning(dir: &Path, seconds: Option<f64>) -> Option<String> {
+    let free = free_space(dir)?;
+    let mb = |b: f64| b / 1e6;
+    match seconds {
+        Some(s) => {
+            let need = s * RECORDING_BYTES_PER_S;
+            ((free as f64) < need).then(|| {
+                format!(
+                    "{}: {:.0} MB free, a recording of {s:.0} s needs about {:.0} MB (35 MB a minute); it will stop when the disk is full, keeping what it wrote",
+                    dir.display(),
+                    mb(free as f64),
+                    mb(need)
+                )
+            })
+        }
+        None => {
+            let lasts = free as f64 / RECORDING_BYTES_PER_S;
+            (lasts < 600.0).then(|| {
+                format!(
+                    "{}: {:.0} MB free, room for about {:.0} s of recording (35 MB a minute); it will stop when the disk is full, keeping what it wrote",
+                    dir.display(),
+                    mb(free as f64),
+                    lasts
+                )
+            })
+        }
+    }
+}
+
 /// Creates an output directory (and its parents).
 pub fn create_out_dir(dir: &Path) -> Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("--out {}: cannot create", dir.display()))

@@ -5,7 +5,7 @@ fn main() -> ExitCode {
         Ok(code) => code,
         Err(err) => {
             eprintln!("wmr: {err:#}");
-            ExitCode::from(2)
+            ExitCode::from(wmr::summary::EXIT_USAGE)
         }
     }
 }

@@ -14,6 +14,17 @@ use std::collections::BTreeMap;
 /// The file name.
 pub const SUMMARY_FILE: &str = "summary.json";
 
+/// Exit code of `wmr run` (and `wmr sim`): the run completed (short stops it resumed
+/// from allowed).
+pub const EXIT_COMPLETED: u8 = 0;
+/// Exit code: a process failed, or the run ended in a latched safe stop or with the
+/// e-stop engaged (never released).
+pub const EXIT_FAULT: u8 = 1;
+/// Exit code: bad input (a flag, a file, a config); nothing ran.
+pub const EXIT_USAGE: u8 = 2;
+/// Exit code: the control run completed, but its recording or report failed.
+pub const EXIT_RECORDING: u8 = 3;
+
 /// `summary.json` of `wmr sim`, and one run of `wmr table`'s `table.json`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SimSummary {
@@ -291,12 +302,48 @@ pub enum Recording {
         /// The recorder's cost, where measured.
         #[serde(skip_serializing_if = "Option::is_none")]
         recorder: Option<RecorderCost>,
+        /// Where and why it stopped before the run's end (a full disk), if it did.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        stopped: Option<RecordingStop>,
     },
     /// It failed.
     Failed {
         /// Why.
         error: String,
     },
+}
+
+/// A recording that stopped before its run's end: the file keeps every complete chunk
+/// written before.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RecordingStop {
+    /// The OS's error (`No space left on device (os error 28)`).
+    pub error: String,
+    /// Scenario time of the last message kept (s), if any was.
+    pub last_message_t: Option<f64>,
+    /// Complete chunks kept.
+    pub chunks: u64,
+    /// Messages that came after the stop (not in the file).
+    pub lost: u64,
+}
+
+impl Recording {
+    /// The summary of a finished recording whose log times are `epoch_ns` plus
+    /// scenario time (0 for `wmr sim`, which logs scenario time).
+    pub fn from_stats(s: &RecordStats, epoch_ns: u64) -> Self {
+        let mut r = Recording::from(s);
+        if let (Recording::Written { stopped, .. }, Some(st)) = (&mut r, &s.stopped) {
+            *stopped = Some(RecordingStop {
+                error: st.error.clone(),
+                last_message_t: st
+                    .last_log_time
+                    .map(|t| t.saturating_sub(epoch_ns) as f64 * 1e-9),
+                chunks: st.chunks,
+                lost: st.lost,
+            });
+        }
+        r
+    }
 }
 
 impl From<&RecordStats> for Recording {
@@ -322,6 +369,7 @@ impl From<&RecordStats> for Recording {
                 cpu_ms: u.cpu_ns as f64 / 1e6,
                 context_switches: u.context_switches,
             }),
+            stopped: None,
         }
     }
 }
@@ -410,6 +458,18 @@ pub struct SummaryView {
     pub stopped: Option<Stopped>,
     /// What the safety mechanisms did (stack runs).
     pub safety: Option<SafetySummary>,
+    /// The recording (stack runs).
+    pub recording: Option<Recording>,
+}
+
+impl SummaryView {
+    /// Where and why the recording stopped early, if it did.
+    pub fn recording_stop(&self) -> Option<&RecordingStop> {
+        match &self.recording {
+            Some(Recording::Written { stopped, .. }) => stopped.as_ref(),
+            _ => None,
+        }
+    }
 }
 
 /// How a latency table is laid out.
@@ -474,4 +534,54 @@ pub struct TableRunView {
     pub afc: bool,
     /// Tracking metrics.
     pub tracking: TrackingMetrics,
+}
+
+/// A time in seconds as a report prints it: to the millisecond, without trailing zeros
+/// (`63.611`, `60`, `0.5`); a run's length is a sum of float steps, whose last digits
+/// mean nothing.
+pub fn seconds(x: f64) -> String {
+    if !x.is_finite() {
+        return format!("{x}");
+    }
+    let s = format!("{x:.3}");
+    let s = s.trim_end_matches('0').trim_end_matches('.');
+    if s == "-0" {
+        "0".to_string()
+    } else {
+        s.to_string()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn seconds_print_to_the_millisecond_without_trailing_zeros() {
+        assert_eq!(seconds(63.611000000000004), "63.611");
+        assert_eq!(seconds(60.0), "60");
+        assert_eq!(seconds(0.5), "0.5");
+        assert_eq!(seconds(-0.0001), "0");
+    }
+
+    #[test]
+    fn verdict_lines_say_how_the_run_ended() {
+        assert_eq!(
+            Verdict::Completed { short_stops: 0 }.line(),
+            "run completed"
+        );
+        assert_eq!(
+            Verdict::Completed { short_stops: 3 }.line(),
+            "run completed with 3 short stops (all resumed)"
+        );
+        let v = Verdict::LatchedStop {
+            t: 7.9,
+            reason: "r".into(),
+        };
+        assert_eq!(
+            v.line(),
+            "run ended in a latched safe stop at t = 7.900 s: r"
+        );
+        assert!(!v.completed());
+    }
 }

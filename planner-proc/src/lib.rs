@@ -36,6 +36,20 @@ pub use validate::{Report, Violation, validate};
 use shared_types::params::WmrParams;
 use shared_types::trajectory::{RefSample, Trajectory};
 
+/// The layouts shipped inside the binaries, by name: `--trajectory layout:factory` plans
+/// the shop floor of `deploy/layouts/factory.toml` from any directory, an installed
+/// binary included.
+pub const BUILTIN_LAYOUTS: &[(&str, &str)] =
+    &[("factory", include_str!("../../deploy/layouts/factory.toml"))];
+
+/// The text of the built-in layout `name` (a name without a path or an extension).
+pub fn builtin_layout(name: &str) -> Option<&'static str> {
+    BUILTIN_LAYOUTS
+        .iter()
+        .find(|(n, _)| *n == name)
+        .map(|(_, text)| *text)
+}
+
 /// Why a layout request could not be read or planned.
 #[derive(Debug, thiserror::Error)]
 pub enum RequestError {

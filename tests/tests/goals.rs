@@ -122,6 +122,13 @@ fn goals_mid_run_hand_over_continuously_and_infeasible_ones_are_refused() {
         "{}",
         stderr(&inside)
     );
+    let off = wmr(&["goal", "--stack", stack.id(), "100", "100", "0"]);
+    assert_eq!(off.status.code(), Some(1));
+    assert!(
+        stderr(&off).contains("refused: goal (100.000, 100.000) is outside the floor (20 × 12 m)"),
+        "{}",
+        stderr(&off)
+    );
     let unknown = wmr(&["goal", "--stack", stack.id(), "--station", "nope"]);
     assert_eq!(unknown.status.code(), Some(1));
     assert!(
@@ -160,6 +167,6 @@ fn goals_mid_run_hand_over_continuously_and_infeasible_ones_are_refused() {
         .iter()
         .map(|g| g["accepted"].as_bool().unwrap())
         .collect();
-    assert_eq!(accepted, [true, false, false]);
+    assert_eq!(accepted, [true, false, false, false]);
     stack.assert_clean();
 }

@@ -588,7 +588,15 @@ fn recordings_from_before_the_serde_codec_read_the_same_and_are_written_the_same
 fn a_new_sim_recording_has_the_layout_of_one_from_before_the_serde_codec() {
     let dir = TempDir::new("rec-compat-sim");
     let out = dir.join("run");
-    let o = wmr(&["sim", "--duration", "0.3", "--out", out.to_str().unwrap()]);
+    let o = wmr(&[
+        "sim",
+        "--trajectory",
+        "figure8",
+        "--duration",
+        "0.3",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let (before, after) = (
         channels(&fixture("sim.mcap")),

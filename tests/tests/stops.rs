@@ -187,3 +187,128 @@ fn an_e_stop_never_released_ends_the_run_with_exit_code_1() {
     assert_eq!(verdict(&summary(&dir.0)), "e_stop_engaged", "{out}");
     assert!(out.contains("never released"), "{out}");
 }
+
+/// A small tmpfs, mounted for a test and unmounted when dropped.
+struct SmallDisk {
+    dir: TempDir,
+}
+
+impl SmallDisk {
+    /// Mounts a tmpfs of `kib` KiB; `Err` says why it could not.
+    fn mount(kib: u32) -> Result<Self, String> {
+        let dir = TempDir::new("small-disk");
+        let o = std::process::Command::new("mount")
+            .args(["-t", "tmpfs", "-o", &format!("size={kib}k"), "tmpfs"])
+            .arg(&dir.0)
+            .output()
+            .map_err(|e| format!("mount: {e}"))?;
+        if !o.status.success() {
+            return Err(format!("mount: {}", stderr(&o).trim()));
+        }
+        Ok(Self { dir })
+    }
+}
+
+impl Drop for SmallDisk {
+    fn drop(&mut self) {
+        let _ = std::process::Command::new("umount")
+            .arg(&self.dir.0)
+            .status();
+    }
+}
+
+#[test]
+fn a_full_disk_stops_the_recording_keeps_what_it_wrote_and_the_run_exits_3() {
+    let disk = match SmallDisk::mount(2048) {
+        Ok(d) => d,
+        Err(why) => {
+            eprintln!("skipped: cannot mount a small file system here ({why})");
+            return;
+        }
+    };
+    let out = disk.dir.join("run");
+    let id = stack_id("disk");
+    let o = wmr(&[
+        "run",
+        "--quiet",
+        "--stack",
+        &id,
+        "--trajectory",
+        "figure8",
+        "--duration",
+        "8",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(3), "{err}\n{}", stdout(&o));
+    let mcap = out.join("run.mcap");
+    assert!(
+        err.contains("No space left on device") && err.contains(mcap.to_str().unwrap()),
+        "{err}"
+    );
+    // The control run is complete: every cycle tracked, every figure written.
+    let s = summary(&out);
+    assert_eq!(s["cycles"], 8000, "{}", s["cycles"]);
+    assert_eq!(verdict(&s), "completed");
+    assert!(s["latency_ns"]["e2e"]["count"].as_u64().unwrap() > 7000);
+    let stop = &s["recording"]["stopped"];
+    let last = stop["last_message_t"].as_f64().unwrap();
+    assert!(
+        stop["error"]
+            .as_str()
+            .unwrap()
+            .contains("No space left on device"),
+        "{stop}"
+    );
+    // The recording holds the first seconds, in order, and any MCAP reader opens it.
+    let bytes = std::fs::read(&mcap).unwrap();
+    let mut seqs = Vec::new();
+    let mut last_t = 0.0;
+    for m in mcap::MessageStream::new(&bytes).expect("the partial recording opens") {
+        let m = m.expect("every message in it reads");
+        if m.channel.topic == "/sensor" {
+            let v: Value = serde_json::from_slice(&m.data).unwrap();
+            seqs.push(v["seq"].as_u64().unwrap());
+            last_t = v["t"].as_f64().unwrap();
+        }
+    }
+    assert!(
+        seqs.windows(2).all(|w| w[0] < w[1]),
+        "sensor samples out of order"
+    );
+    assert!(
+        last_t >= 1.0 && last < 8.0,
+        "last sensor sample at {last_t} s, recording stopped after {last} s"
+    );
+    // Its own reader reads it too, and says it was cut short.
+    let rec = read_recording(&mcap).expect("wmr reads the partial recording");
+    assert!(rec.cut && !rec.sensor.is_empty());
+    // And the Python mcap reader reads every message in it, the same count of sensor
+    // samples as the Rust one.
+    let py = std::process::Command::new("python3")
+        .args([
+            "-c",
+            "import sys\nfrom mcap.reader import make_reader\nn = 0\n\
+             with open(sys.argv[1], 'rb') as f:\n\
+             \x20   for s, c, m in make_reader(f).iter_messages(log_time_order=False):\n\
+             \x20       n += c.topic == '/sensor'\nprint(n)",
+        ])
+        .arg(&mcap)
+        .output();
+    match py {
+        Ok(o) if o.status.success() => {
+            let n: usize = stdout(&o).trim().parse().unwrap();
+            assert_eq!(
+                n,
+                seqs.len(),
+                "Python reads another count of sensor samples"
+            );
+        }
+        Ok(o) if stderr(&o).contains("No module named 'mcap'") => {
+            println!("skipped the Python reader: the mcap package is not installed")
+        }
+        other => panic!("python3 could not read the partial recording: {other:?}"),
+    }
+    assert_clean(&id);
+}

@@ -29,6 +29,8 @@ pub enum Command {
     /// Plan a collision-free trajectory through a layout and write it as CSV (and a picture).
     Plan(PlanArgs),
     /// Launch the four-process stack (planner, controller, plant, sensor) over iceoryx2.
+    /// A setting not given as a flag comes from the stack config (--config), and
+    /// without one from the built-in config: the defaults shown.
     Run(RunArgs),
     /// Send a new goal (a pose, or stations to visit) to a running stack's planner; the
     /// robot takes the new plan without stopping. Exit 1 if the goal is refused.
@@ -111,10 +113,11 @@ impl From<DisturbanceArg> for DisturbancePreset {
 /// What every scenario-running command shares.
 #[derive(Debug, Clone, Args)]
 pub struct CommonArgs {
-    /// Reference for Pc: figure8, circle, a trajectory CSV file, or layout:FILE.toml (planned).
+    /// Reference for Pc: figure8, circle, a trajectory CSV file, or layout:FILE.toml
+    /// (planned); layout:factory is the shipped shop floor (built in), as `wmr run` uses.
     #[arg(
         long,
-        default_value = "figure8",
+        default_value = "layout:factory",
         value_name = "figure8|circle|FILE.csv|layout:FILE"
     )]
     pub trajectory: String,
@@ -282,7 +285,8 @@ pub struct RunArgs {
     /// Disturbance [default: both].
     #[arg(long, value_enum)]
     pub disturbance: Option<DisturbanceArg>,
-    /// figure8, circle, a trajectory CSV or layout:FILE.toml [default: figure8].
+    /// figure8, circle, a trajectory CSV or layout:FILE.toml [default: the config's
+    /// scenario.trajectory; the built-in config's is layout:factory, the shipped shop floor].
     #[arg(long, value_name = "figure8|circle|FILE.csv|layout:FILE")]
     pub trajectory: Option<String>,
     /// Path style of a planned layout [default: smooth].

@@ -19,8 +19,8 @@ pub const MAX_DURATION: f64 = 3600.0;
 /// The `--trajectory` prefix that names a layout file.
 pub const LAYOUT_PREFIX: &str = "layout:";
 
-/// Reads, plans and validates a layout or map request; errors name `source` (the flag
-/// and file).
+/// Reads, plans and validates a layout or map request (a file, or a built-in layout
+/// by name: `factory`); errors name `source` (the flag and file).
 pub fn plan_layout(
     file: &str,
     style: Style,
@@ -28,7 +28,10 @@ pub fn plan_layout(
     source: &str,
 ) -> Result<(Layout, Plan)> {
     let path = Path::new(file);
-    let text = files::read_text(path, MAX_PARAMS_BYTES).map_err(|e| anyhow!("{source}: {e}"))?;
+    let text = match planner_proc::builtin_layout(file) {
+        Some(text) => text.to_string(),
+        None => files::read_text(path, MAX_PARAMS_BYTES).map_err(|e| anyhow!("{source}: {e}"))?,
+    };
     planner_proc::plan_request(
         &text,
         files::request_loader(path),

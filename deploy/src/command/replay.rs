@@ -74,6 +74,12 @@ pub fn replay(rec: &Recording) -> std::result::Result<Outcome, String> {
     if rec.plans.is_empty() {
         return Err("no plan on /trajectory".into());
     }
+    if let Some(p) = rec.plans.iter().find(|p| !p.complete) {
+        return Err(format!(
+            "the recording was cut short (it stopped before its run's end) and holds only part of plan {}: a replay needs every sample of the plan",
+            p.header.plan_id
+        ));
+    }
     if rec.commands.is_empty() {
         return Err("no commands on /command".into());
     }
@@ -149,10 +155,8 @@ pub fn replay(rec: &Recording) -> std::result::Result<Outcome, String> {
 /// otherwise; a file that is not a run is an error (exit 2).
 pub fn run(file: &Path) -> Result<ExitCode> {
     let rec = record::read(file)?;
-    let outcome = replay(&rec).map_err(|e| record::RecordError::NotARun {
-        path: file.to_path_buf(),
-        reason: e,
-    })?;
+    let outcome =
+        replay(&rec).map_err(|e| anyhow::anyhow!("{}: cannot replay: {e}", file.display()))?;
     let info = &rec.info;
     match outcome {
         Outcome::Match { commands } => {

@@ -28,13 +28,36 @@ pub fn run(args: &SimArgs) -> Result<ExitCode> {
         args.common.style.into(),
     )?;
     create_out_dir(out)?;
-    let (result, _) = record::record_sim(&scenario, &info, &out.join(record::RUN_FILE))?;
+    if let Some(w) = crate::files::space_warning(out, Some(scenario.duration)) {
+        eprintln!("wmr sim: warning: --out {w}");
+    }
+    let mcap = out.join(record::RUN_FILE);
+    let (result, stats) = record::record_sim(&scenario, &info, &mcap)?;
     write_run(out, &scenario, &result)?;
     print_result(&scenario, &result);
     println!("wrote {}", out.join(SUMMARY_FILE).display());
-    println!("wrote {}", out.join(record::RUN_FILE).display());
-    println!("wrote {}", crate::report::write_report(out)?.display());
-    Ok(ExitCode::SUCCESS)
+    println!("wrote {}", mcap.display());
+    let mut code = ExitCode::SUCCESS;
+    if let Some(st) = &stats.stopped {
+        eprintln!(
+            "wmr sim: the recording stopped {}: {}; {} keeps every message before (the simulation ran to its end)",
+            st.last_log_time.map_or_else(
+                || "at its start".to_string(),
+                |t| format!("after t = {:.3} s", t as f64 * 1e-9)
+            ),
+            st.error,
+            mcap.display()
+        );
+        code = ExitCode::from(crate::summary::EXIT_RECORDING);
+    }
+    match crate::report::write_report(out) {
+        Ok(path) => println!("wrote {}", path.display()),
+        Err(e) => {
+            eprintln!("wmr sim: no report: {e:#}");
+            code = ExitCode::from(crate::summary::EXIT_RECORDING);
+        }
+    }
+    Ok(code)
 }
 
 /// The summary of one in-process run.

@@ -57,7 +57,7 @@ pub fn table_markdown(entries: &[TableEntry]) -> String {
         md.push_str(&format!(
             "Trajectory `{}`, {} s at dt = {} s ({} cycles), α = {}.\n\n",
             s.trajectory_name,
-            s.duration,
+            crate::summary::seconds(s.duration),
             s.params.loop_.dt,
             s.cycles(),
             s.params.controller.alpha

@@ -72,6 +72,11 @@ impl Default for TimingSection {
 pub struct SafetySection {
     pub watchdog_periods: u32,
     pub command_timeout_ms: u64,
+    /// After a sensor outage, tracking resumes only if the tracking error grew by at
+    /// most this (m, rad) ...
+    pub resume_error: f64,
+    /// ... and the outage lasted at most this long (s).
+    pub max_outage_s: f64,
 }
 
 impl Default for SafetySection {
@@ -79,6 +84,8 @@ impl Default for SafetySection {
         Self {
             watchdog_periods: 3,
             command_timeout_ms: 20,
+            resume_error: controller_proc::cycle::DEFAULT_RESUME_ERROR,
+            max_outage_s: controller_proc::cycle::DEFAULT_MAX_OUTAGE,
         }
     }
 }
@@ -196,6 +203,14 @@ pub fn load_config(path: Option<&Path>) -> Result<(StackConfig, String)> {
     if !(1..=1000).contains(&sf.watchdog_periods) || !(1..=10_000).contains(&sf.command_timeout_ms)
     {
         bail!("{source}: [safety] watchdog_periods must be 1-1000 and command_timeout_ms 1-10000");
+    }
+    for (key, v, max) in [
+        ("resume_error", sf.resume_error, 10.0),
+        ("max_outage_s", sf.max_outage_s, 60.0),
+    ] {
+        if !(v.is_finite() && (0.0..=max).contains(&v)) {
+            bail!("{source}: safety.{key} {v:?}: out of range (expected 0 to {max})");
+        }
     }
     for (name, p) in [
         ("sensor", cfg.process.sensor),

@@ -18,7 +18,9 @@ pub mod summary;
 use crate::cli::{ModeArg, RunArgs};
 use crate::files::{create_out_dir, write_atomic};
 use crate::record::{self, RunMode, StackRecorder};
-use crate::summary::{BrakeOutcome, Recording, SUMMARY_FILE};
+use crate::summary::{
+    BrakeOutcome, EXIT_COMPLETED, EXIT_FAULT, EXIT_RECORDING, Recording, SUMMARY_FILE,
+};
 use anyhow::{Context, Result, bail};
 use procs::Procs;
 use progress::Progress;
@@ -31,12 +33,6 @@ use shared_types::services::Role;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
-
-/// Exit code: a process failed, or the run ended in a latched safe stop or with the
-/// e-stop engaged.
-pub const EXIT_FAULT: u8 = 1;
-/// Exit code: the control run completed, but its recording or report failed.
-pub const EXIT_RECORDING: u8 = 3;
 
 /// The launcher's own ports on the stack.
 struct Launcher {
@@ -81,8 +77,9 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
     let brake = brake(&settings, &mut launcher, &mut procs, &mut failure, &console);
     let elapsed = started.elapsed();
     let stop_notes = procs.stop_all();
+    let epoch = launcher.rc.epoch_ns;
     let recording = recorder.map(|r| match r.finish() {
-        Ok(stats) => Recording::from(&stats),
+        Ok(stats) => Recording::from_stats(&stats, epoch),
         Err(e) => Recording::Failed {
             error: e.to_string(),
         },
@@ -126,6 +123,12 @@ fn preflight(args: &RunArgs, console: &Console) -> Result<(RunSettings, PathBuf,
     let text = toml::to_string(&settings.scenario.params).context("params.toml")?;
     write_atomic(&params_path, text.as_bytes())?;
     let params = std::fs::canonicalize(&params_path).unwrap_or(params_path);
+    if settings.record {
+        let seconds = (!settings.until_stopped).then_some(settings.scenario.duration);
+        if let Some(w) = crate::files::space_warning(&settings.out, seconds) {
+            eprintln!("wmr run: warning: --out {w}");
+        }
+    }
     if cleaned > 0 {
         console.say(format!(
             "wmr run: removed the resources of {cleaned} dead node(s) of stack '{}'",
@@ -407,18 +410,32 @@ fn finish(
         {
             EXIT_FAULT
         }
-        None => 0,
+        None => EXIT_COMPLETED,
     };
     // The console summary ends with the recording and the report.
     let mcap = out.join(record::RUN_FILE);
     match &summary.recording {
-        Some(Recording::Written { .. }) if mcap.is_file() => {
+        Some(Recording::Written { stopped, .. }) if mcap.is_file() => {
+            if let Some(st) = stopped {
+                eprintln!(
+                    "wmr run: the recording stopped {}: {}; {} keeps every message before (the control run went on)",
+                    st.last_message_t.map_or_else(
+                        || "at its start".to_string(),
+                        |t| format!("after t = {t:.3} s")
+                    ),
+                    st.error,
+                    mcap.display()
+                );
+                if code == EXIT_COMPLETED {
+                    code = EXIT_RECORDING;
+                }
+            }
             println!("wrote {}", mcap.display());
             match crate::report::write_report(out) {
                 Ok(path) => println!("report: {}", path.display()),
                 Err(e) => {
                     eprintln!("wmr run: no report: {e:#}");
-                    if code == 0 {
+                    if code == EXIT_COMPLETED {
                         code = EXIT_RECORDING;
                     }
                 }
@@ -426,7 +443,7 @@ fn finish(
         }
         Some(Recording::Failed { error }) => {
             eprintln!("wmr run: the recording failed: {error}");
-            if code == 0 {
+            if code == EXIT_COMPLETED {
                 code = EXIT_RECORDING;
             }
         }

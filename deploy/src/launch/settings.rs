@@ -64,12 +64,14 @@ pub fn merge(args: &RunArgs) -> Result<RunSettings> {
     // built-in config's is deploy/), so the defaults work from any directory.
     let cfg_dir = match &args.config {
         Some(p) => p.parent().map(Path::to_path_buf).unwrap_or_default(),
-        None => PathBuf::from(env!("CARGO_MANIFEST_DIR")),
+        // The built-in config names no file (its layout is built in).
+        None => PathBuf::new(),
     };
     let from_config = |name: &str| -> String {
         match name {
             "figure8" | "circle" => name.to_string(),
             _ => match name.strip_prefix(LAYOUT_PREFIX) {
+                Some(file) if planner_proc::builtin_layout(file).is_some() => name.to_string(),
                 Some(file) => format!("{}{}", LAYOUT_PREFIX, cfg_dir.join(file).display()),
                 None => cfg_dir.join(name).display().to_string(),
             },
@@ -243,6 +245,10 @@ impl RunSettings {
                 format!("{}", timing.brake_decel),
                 "--watchdog-periods".into(),
                 self.cfg.safety.watchdog_periods.to_string(),
+                "--resume-error".into(),
+                format!("{}", self.cfg.safety.resume_error),
+                "--max-outage".into(),
+                format!("{}", self.cfg.safety.max_outage_s),
             ],
         };
         a.extend(own);

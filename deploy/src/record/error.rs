@@ -47,7 +47,13 @@ impl fmt::Display for RecordError {
             RecordError::Io { path, what, source } => {
                 write!(f, "{}: cannot {what}: {source}", path.display())
             }
-            RecordError::Mcap { path, source } => write!(f, "{}: {source}", path.display()),
+            RecordError::Mcap { path, source } => {
+                // The MCAP error names what failed; the I/O error under it says why.
+                match std::error::Error::source(source) {
+                    Some(cause) => write!(f, "{}: {source}: {cause}", path.display()),
+                    None => write!(f, "{}: {source}", path.display()),
+                }
+            }
             RecordError::Encode { path, source } => {
                 write!(f, "{}: cannot encode a message: {source}", path.display())
             }
@@ -59,16 +65,9 @@ impl fmt::Display for RecordError {
     }
 }
 
-impl std::error::Error for RecordError {
-    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
-        match self {
-            RecordError::Io { source, .. } => Some(source),
-            RecordError::Mcap { source, .. } => Some(source),
-            RecordError::Encode { source, .. } => Some(source),
-            _ => None,
-        }
-    }
-}
+/// The message says its cause, once; the cause is kept as the variant's field (not as
+/// `source()`, which would print it a second time in a chain).
+impl std::error::Error for RecordError {}
 
 pub(super) fn finished(path: &Path) -> RecordError {
     RecordError::Io {

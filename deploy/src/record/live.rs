@@ -114,27 +114,23 @@ impl<M: Tapped> Lane<M> {
         stack.quiet_receiver().map(Self::new).map_err(ipc)
     }
 
-    /// Moves what is unread into `sink` until the sink's time is up, showing each
-    /// message to `seen` first; the number moved.
-    fn drain(
+    /// Moves the oldest unread message into `sink`, showing it to `seen` first; whether
+    /// there was one.
+    fn take_one(
         &mut self,
         sink: &mut Sink<'_>,
-        mut seen: impl FnMut(&M),
-    ) -> Result<usize, RecordError> {
-        let mut n = 0;
-        // `receive` copies the sample out and releases it at once.
-        while !sink.time_up()
-            && let Some(m) = self.rx.receive().map_err(ipc)?
-        {
-            if let Some(seq) = m.contiguous_seq() {
-                self.track.see(seq);
-            }
-            seen(&m);
-            let log_time = m.stamp().unwrap_or_else(|| monotonic_now().0);
-            sink.put(m, log_time)?;
-            n += 1;
+        seen: impl FnOnce(&M),
+    ) -> Result<bool, RecordError> {
+        let Some(m) = self.rx.receive().map_err(ipc)? else {
+            return Ok(false);
+        };
+        if let Some(seq) = m.contiguous_seq() {
+            self.track.see(seq);
         }
-        Ok(n)
+        seen(&m);
+        let log_time = m.stamp().unwrap_or_else(|| monotonic_now().0);
+        sink.put(m, log_time)?;
+        Ok(true)
     }
 
     /// `(channel, gaps)` for the run's figures.
@@ -211,9 +207,35 @@ impl Tap {
             sink.put_plan(header, points)?;
             n += 1;
         }
-        n += self.sensor.drain(sink, |_| {})?;
-        let commands = self.command.drain(sink, |_| {})?;
-        n += commands;
+        // One message from each topic in turn, until the window's time is up or every
+        // subscription is empty: when the recorder cannot keep up (a slow build, a busy
+        // machine), each topic loses its share of samples, rather than the last topics
+        // drained losing all of theirs.
+        let mut commands = 0;
+        loop {
+            if sink.time_up() {
+                break;
+            }
+            let schedule = &mut self.schedule;
+            let c = usize::from(self.command.take_one(sink, |_| {})?);
+            commands += c;
+            let moved = usize::from(self.sensor.take_one(sink, |_| {})?)
+                + c
+                + usize::from(self.driver.take_one(sink, |_| {})?)
+                + usize::from(self.truth.take_one(sink, |_| {})?)
+                + usize::from(self.status.take_one(sink, |_| {})?)
+                + usize::from(self.run_control.take_one(sink, |rc| {
+                    if rc.epoch_ns > 0 && rc.period_ns > 0 {
+                        *schedule = Some((rc.epoch_ns, rc.period_ns));
+                    }
+                })?)
+                + usize::from(self.planner_status.take_one(sink, |_| {})?)
+                + usize::from(self.estop.take_one(sink, |_| {})?);
+            if moved == 0 {
+                break;
+            }
+            n += moved;
+        }
         self.commands += commands as u64;
         if commands > 0
             && let Some(ack) = &self.ack
@@ -225,17 +247,6 @@ impl Tap {
             })
             .map_err(ipc)?;
         }
-        n += self.driver.drain(sink, |_| {})?;
-        n += self.truth.drain(sink, |_| {})?;
-        n += self.status.drain(sink, |_| {})?;
-        let schedule = &mut self.schedule;
-        n += self.run_control.drain(sink, |rc| {
-            if rc.epoch_ns > 0 && rc.period_ns > 0 {
-                *schedule = Some((rc.epoch_ns, rc.period_ns));
-            }
-        })?;
-        n += self.planner_status.drain(sink, |_| {})?;
-        n += self.estop.drain(sink, |_| {})?;
         Ok(n)
     }
 

@@ -35,9 +35,14 @@
 //! metadata: the record `wmr.run` ([`RunInfo`]) and, on a layout, `wmr.layout`
 //! ([`LayoutGeometry`]). Values are text; numbers and lists are JSON ([`info`]).
 //!
+//! A disk that fills up loses nothing already recorded: the file is closed after its
+//! last complete chunk, without a summary section, which MCAP readers do not need
+//! ([`salvage`]); the run goes on, and its summary says where the recording stopped.
+//!
 //! The modules, each using only those listed before it: [`error`], [`codec`] (the JSON
 //! of a message), [`plan`] (plans in chunks), [`schema`] (the JSON Schema of a
-//! message), [`info`] (the run's metadata), [`writer`] ([`Recorder`], [`record_sim`]), [`reader`]
+//! message), [`info`] (the run's metadata), [`salvage`] (a recording that cannot be
+//! written to its end keeps what it has), [`writer`] ([`Recorder`], [`record_sim`]), [`reader`]
 //! ([`read`]), [`live`] (the recorder of a running stack, [`StackRecorder`]).
 
 pub mod codec;
@@ -46,6 +51,7 @@ pub mod info;
 pub mod live;
 pub mod plan;
 pub mod reader;
+pub mod salvage;
 pub mod schema;
 pub mod writer;
 
@@ -55,5 +61,6 @@ pub use live::{StackRecorder, record_stack};
 pub use plan::{PLAN_CHUNK_POINTS, PLAN_CHUNK_SCHEMA, RecordedPlan, plan_chunks};
 pub use reader::{MAX_RECORDING_BYTES, Recording, read};
 pub use writer::{
-    RUN_FILE, RecordStats, Recorder, RecorderUsage, TopicStats, channel_topic, record_sim,
+    RUN_FILE, RecordStats, Recorder, RecorderUsage, RecordingStopped, TopicStats, channel_topic,
+    record_sim,
 };

@@ -56,8 +56,10 @@ impl<'a> PlanChunk<'a> {
 pub struct RecordedPlan {
     /// Its header.
     pub header: TrajectoryHeader,
-    /// Every point, in order.
+    /// Every point, in order (in a recording cut short, maybe only its first chunks).
     pub points: Vec<TrajectoryPoint>,
+    /// Whether every chunk of it was recorded.
+    pub complete: bool,
 }
 
 struct PartialPlan {
@@ -95,15 +97,24 @@ impl PlanAssembly {
     }
 
     /// The plans by increasing id; `Err` names a plan with a chunk missing or a point
-    /// count that is not its header's.
-    pub(super) fn finish(self) -> Result<Vec<RecordedPlan>, String> {
+    /// count that is not its header's. In a recording `cut` short (it stopped before
+    /// the run's end), a plan keeps the chunks before its first missing one.
+    pub(super) fn finish(self, cut: bool) -> Result<Vec<RecordedPlan>, String> {
         let mut plans = Vec::with_capacity(self.partial.len());
         for (id, p) in self.partial {
             let mut points = Vec::with_capacity(p.header.sample_count as usize);
+            let mut complete = true;
             for (i, c) in p.chunks.into_iter().enumerate() {
-                points.extend(c.ok_or_else(|| format!("plan {id} lacks chunk {i}"))?);
+                match c {
+                    Some(c) => points.extend(c),
+                    None if cut => {
+                        complete = false;
+                        break;
+                    }
+                    None => return Err(format!("plan {id} lacks chunk {i}")),
+                }
             }
-            if points.len() as u64 != p.header.sample_count {
+            if complete && points.len() as u64 != p.header.sample_count {
                 return Err(format!(
                     "plan {id} has {} points, its header says {}",
                     points.len(),
@@ -113,6 +124,7 @@ impl PlanAssembly {
             plans.push(RecordedPlan {
                 header: p.header,
                 points,
+                complete,
             });
         }
         Ok(plans)
@@ -147,8 +159,15 @@ mod tests {
             assert!(c.points.len() <= PLAN_CHUNK_POINTS);
             a.add(c).unwrap();
         }
-        let plans = a.finish().unwrap();
-        assert_eq!(plans, vec![RecordedPlan { header, points }]);
+        let plans = a.finish(false).unwrap();
+        assert_eq!(
+            plans,
+            vec![RecordedPlan {
+                header,
+                points,
+                complete: true
+            }]
+        );
     }
 
     #[test]
@@ -157,7 +176,7 @@ mod tests {
         let mut a = PlanAssembly::default();
         a.add(PlanChunk::of(&header, &points, 0)).unwrap();
         a.add(PlanChunk::of(&header, &points, 2)).unwrap();
-        assert_eq!(a.finish().unwrap_err(), "plan 4 lacks chunk 1");
+        assert_eq!(a.finish(false).unwrap_err(), "plan 4 lacks chunk 1");
 
         let mut a = PlanAssembly::default();
         let mut c = PlanChunk::of(&header, &points, 1);

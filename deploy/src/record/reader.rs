@@ -38,6 +38,9 @@ pub struct Recording {
     pub estop: Vec<EStop>,
     /// Every metadata record by name (`wmr.run` and `wmr.layout` included).
     pub metadata: BTreeMap<String, BTreeMap<String, String>>,
+    /// Whether the recording was cut short (it stopped before its run's end, a disk
+    /// full): closed without a summary section, after its last complete chunk.
+    pub cut: bool,
 }
 
 /// A message from its recorded JSON; the error says what is wrong.
@@ -75,6 +78,19 @@ impl Recording {
         }
         Ok(())
     }
+}
+
+/// Whether the file's footer says it has no summary section: a recording the writer
+/// closed after a failed write (every finished recording has one).
+fn without_summary(bytes: &[u8]) -> bool {
+    // ... footer record (opcode, u64 length 20, summary start u64, ...) then the magic.
+    let n = bytes.len();
+    let footer = 1 + 8 + 20;
+    if n < mcap::MAGIC.len() + footer {
+        return false;
+    }
+    let at = n - mcap::MAGIC.len() - footer;
+    bytes[at] == 0x02 && bytes[at + 9..at + 17] == [0u8; 8]
 }
 
 /// Reads a recording written by [`Recorder`](super::Recorder). Anything that is not one
@@ -133,6 +149,7 @@ pub fn read(path: &Path) -> Result<Recording, RecordError> {
         run_control: Vec::new(),
         planner_status: Vec::new(),
         estop: Vec::new(),
+        cut: without_summary(&bytes),
         metadata,
     };
     let mut plans = PlanAssembly::default();
@@ -149,6 +166,6 @@ pub fn read(path: &Path) -> Result<Recording, RecordError> {
                 )
             })?;
     }
-    rec.plans = plans.finish().map_err(|e| not_a_run(path, e))?;
+    rec.plans = plans.finish(rec.cut).map_err(|e| not_a_run(path, e))?;
     Ok(rec)
 }

@@ -9,6 +9,7 @@ use super::codec;
 use super::error::{RecordError, finished};
 use super::info::{LAYOUT_METADATA, RUN_METADATA, RunInfo, RunMode};
 use super::plan::{PLAN_CHUNK_SCHEMA, PlanChunk, plan_chunks};
+use super::salvage::{GuardedFile, salvage};
 use super::schema::schema_of;
 use crate::sim::{CycleMessages, Scenario, SimResult};
 use schemars::JsonSchema;
@@ -21,6 +22,8 @@ use std::fmt;
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 /// The recording's file name in a run directory.
 pub const RUN_FILE: &str = "run.mcap";
@@ -37,6 +40,31 @@ pub struct RecordStats {
     /// What a stack recorder's threads cost the run; `None` where not measured, as for
     /// `wmr sim`, which records on its own thread.
     pub recorder: Option<RecorderUsage>,
+    /// Why and where the recording stopped before the run's end, if it did.
+    pub stopped: Option<RecordingStopped>,
+}
+
+/// A recording that could not be written to the end (a full disk): it keeps every
+/// complete chunk written before, closed as a readable MCAP file.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RecordingStopped {
+    /// The OS's error, once (`No space left on device (os error 28)`).
+    pub error: String,
+    /// The log time of the last message kept (ns), if any was.
+    pub last_log_time: Option<u64>,
+    /// Complete chunks kept.
+    pub chunks: u64,
+    /// Messages handed to the recorder after it stopped (not in the file).
+    pub lost: u64,
+}
+
+/// The innermost cause of `e`: for a write that failed, the OS's own message.
+fn root_cause(e: &(dyn std::error::Error + 'static)) -> String {
+    let mut cur = e;
+    while let Some(next) = cur.source() {
+        cur = next;
+    }
+    cur.to_string()
 }
 
 /// The CPU a stack recorder's threads used over a run.
@@ -111,8 +139,17 @@ struct Channel {
 /// Writes one run's recording. The file is written under a temporary name beside
 /// `path` and renamed into place by [`finish`](Self::finish), so a reader never sees
 /// half a recording; dropped unfinished, the temporary file is removed.
+///
+/// When a write fails (the disk is full), the recording stops there and keeps what it
+/// has: the file is closed after its last complete chunk ([`super::salvage`]) and put
+/// in place at once; later messages are counted as lost, and [`finish`](Self::finish)
+/// reports where it stopped and why ([`RecordStats::stopped`]). The run it records goes
+/// on untouched.
 pub struct Recorder {
-    writer: Option<mcap::Writer<BufWriter<File>>>,
+    writer: Option<mcap::Writer<BufWriter<GuardedFile>>>,
+    /// Set on the first failed write: the file then refuses every later one.
+    poisoned: Arc<AtomicBool>,
+    stopped: Option<RecordingStopped>,
     path: PathBuf,
     tmp: PathBuf,
     stack: String,
@@ -150,6 +187,8 @@ impl Recorder {
             .compression(Some(mcap::Compression::Zstd))
             .compression_level(1)
             .compression_threads(0);
+        let poisoned = Arc::new(AtomicBool::new(false));
+        let file = GuardedFile::new(file, poisoned.clone());
         let writer = options
             .create(BufWriter::with_capacity(1 << 20, file))
             .map_err(|source| RecordError::Mcap {
@@ -158,6 +197,8 @@ impl Recorder {
             })?;
         let mut rec = Self {
             writer: Some(writer),
+            poisoned,
+            stopped: None,
             path: path.to_path_buf(),
             tmp,
             stack: info.stack.clone(),
@@ -184,9 +225,40 @@ impl Recorder {
         }
     }
 
-    fn writer(&mut self) -> Result<&mut mcap::Writer<BufWriter<File>>, RecordError> {
+    fn writer(&mut self) -> Result<&mut mcap::Writer<BufWriter<GuardedFile>>, RecordError> {
         let tmp = &self.tmp;
         self.writer.as_mut().ok_or_else(|| finished(tmp))
+    }
+
+    /// Whether the recording stopped early (a write failed).
+    pub fn stopped(&self) -> Option<&RecordingStopped> {
+        self.stopped.as_ref()
+    }
+
+    /// A write failed: stops the recording here, closes the file after its last complete
+    /// chunk and puts it in place. Errors of that close are reported with the first one.
+    fn stop_here(&mut self, e: &(dyn std::error::Error + 'static)) {
+        self.poisoned.store(true, Ordering::SeqCst);
+        // The writer's own clean-up cannot write any more: the file refuses it.
+        drop(self.writer.take());
+        let mut error = root_cause(e);
+        let kept = salvage(&self.tmp).and_then(|s| {
+            std::fs::rename(&self.tmp, &self.path)?;
+            Ok(s)
+        });
+        let kept = match kept {
+            Ok(s) => s,
+            Err(close) => {
+                error = format!("{error}; closing what was written failed too: {close}");
+                Default::default()
+            }
+        };
+        self.stopped = Some(RecordingStopped {
+            error,
+            last_log_time: kept.last_log_time,
+            chunks: kept.chunks,
+            lost: 0,
+        });
     }
 
     /// Adds a metadata record (for instance the launcher's figures at the end of a run).
@@ -199,8 +271,13 @@ impl Recorder {
             name: name.to_string(),
             metadata: entries,
         };
-        let r = self.writer()?.write_metadata(&record);
-        r.map_err(|e| self.mcap_err(e))
+        if self.stopped.is_some() {
+            return Ok(());
+        }
+        if let Err(e) = self.writer()?.write_metadata(&record) {
+            self.stop_here(&e);
+        }
+        Ok(())
     }
 
     /// The channel of `topic`, created on first use with schema `schema_name`, `schema`.
@@ -220,8 +297,14 @@ impl Recorder {
                 .add_schema(schema_name, "jsonschema", schema.as_bytes())
                 .and_then(|schema_id| {
                     w.add_channel(schema_id, &channel_topic(topic), "json", &metadata)
-                })
-                .map_err(|e| self.mcap_err(e))?;
+                });
+            let id = match id {
+                Ok(id) => id,
+                Err(e) => {
+                    self.stop_here(&e);
+                    return Err(self.mcap_err(e));
+                }
+            };
             self.channels[slot] = Some(Channel { id, sequence: 0 });
         }
         Ok(self.channels[slot]
@@ -238,12 +321,26 @@ impl Recorder {
         value: &T,
         log_time: u64,
     ) -> Result<(), RecordError> {
+        if let Some(s) = &mut self.stopped {
+            s.lost += 1;
+            return Ok(());
+        }
         self.buf.clear();
         codec::to_writer(&mut self.buf, value).map_err(|source| RecordError::Encode {
             path: self.tmp.clone(),
             source,
         })?;
-        let channel = self.channel(topic, schema_name, schema)?;
+        if let Err(e) = self.channel(topic, schema_name, schema) {
+            // The recording stopped: the run goes on.
+            return if self.stopped.is_some() {
+                Ok(())
+            } else {
+                Err(e)
+            };
+        }
+        let channel = self.channels[slot(topic)]
+            .as_mut()
+            .expect("the channel was just added");
         let header = mcap::records::MessageHeader {
             channel_id: channel.id,
             sequence: channel.sequence,
@@ -254,11 +351,10 @@ impl Recorder {
         let Some(w) = self.writer.as_mut() else {
             return Err(finished(&self.tmp));
         };
-        w.write_to_known_channel(&header, &self.buf)
-            .map_err(|source| RecordError::Mcap {
-                path: self.tmp.clone(),
-                source,
-            })
+        if let Err(e) = w.write_to_known_channel(&header, &self.buf) {
+            self.stop_here(&e);
+        }
+        Ok(())
     }
 
     /// Records `m` on the channel of its topic, `/` + [`Topic::suffix`] of
@@ -315,8 +411,13 @@ impl Recorder {
         self.record(&c.status, c.status.stamp_ns)
     }
 
-    /// Finishes the file (summary, indexes) and renames it into place.
+    /// Finishes the file (summary, indexes) and renames it into place. A recording that
+    /// stopped early (or stops now, its summary not fitting) is already in place, closed
+    /// after its last complete chunk; its stats say so.
     pub fn finish(mut self) -> Result<RecordStats, RecordError> {
+        if let Some(stopped) = self.stopped.clone() {
+            return Ok(self.stats(None, Some(stopped)));
+        }
         let Some(mut writer) = self.writer.take() else {
             return Err(finished(&self.tmp));
         };
@@ -340,22 +441,32 @@ impl Recorder {
                 })?;
                 Ok(summary)
             });
-        let summary = match written {
-            Ok(s) => s,
+        match written {
+            Ok(summary) => Ok(self.stats(Some(&summary), None)),
             Err(e) => {
-                let _ = std::fs::remove_file(&self.tmp);
-                return Err(e);
+                // The data is written; only the summary did not fit: keep the data.
+                self.stop_here(&e);
+                let stopped = self.stopped.clone();
+                Ok(self.stats(None, stopped))
             }
-        };
+        }
+    }
+
+    /// The stats of the file in place: per channel, the messages its summary counts, or
+    /// (no summary) the messages handed to it.
+    fn stats(
+        &self,
+        summary: Option<&mcap::Summary>,
+        stopped: Option<RecordingStopped>,
+    ) -> RecordStats {
         let bytes = std::fs::metadata(&self.path).map_or(0, |m| m.len());
         let mut topics = BTreeMap::new();
         for topic in Topic::ALL {
             if let Some(c) = self.channels[slot(topic)] {
                 let recorded = summary
-                    .stats
-                    .as_ref()
+                    .and_then(|s| s.stats.as_ref())
                     .and_then(|s| s.channel_message_counts.get(&c.id).copied())
-                    .unwrap_or(0);
+                    .unwrap_or(u64::from(c.sequence));
                 topics.insert(
                     channel_topic(topic),
                     TopicStats {
@@ -365,12 +476,13 @@ impl Recorder {
                 );
             }
         }
-        Ok(RecordStats {
+        RecordStats {
             path: self.path.clone(),
             bytes,
             topics,
             recorder: None,
-        })
+            stopped,
+        }
     }
 }
 

@@ -108,7 +108,7 @@ pub(super) fn run_markdown(
             "duration",
             format!(
                 "{} s, {} cycles at dt = {} s",
-                info.duration,
+                crate::summary::seconds(info.duration),
                 info.cycles(),
                 info.params.loop_.dt
             ),
@@ -124,12 +124,24 @@ pub(super) fn run_markdown(
         (
             "recording",
             format!(
-                "`{}`, {:.1} MB: {} sensor samples, {} commands, {} plan(s)",
+                "`{}`, {:.1} MB: {} sensor samples, {} commands, {} plan(s){}",
                 record::RUN_FILE,
                 mcap_bytes as f64 / 1e6,
                 rec.sensor.len(),
                 rec.commands.len(),
-                rec.plans.len()
+                rec.plans.len(),
+                match summary.and_then(|v| v.recording_stop()) {
+                    Some(st) => format!(
+                        "; **cut short**: it stopped {} ({}), the run went on",
+                        st.last_message_t.map_or_else(
+                            || "at its start".to_string(),
+                            |t| format!("after t = {} s", crate::summary::seconds(t))
+                        ),
+                        st.error
+                    ),
+                    None if rec.cut => "; **cut short** before the run's end".to_string(),
+                    None => String::new(),
+                }
             ),
         ),
     ];

@@ -304,6 +304,7 @@ mod tests {
                     ..TrajectoryHeader::default()
                 },
                 points,
+                complete: true,
             }],
             sensor: Vec::new(),
             commands: Vec::new(),
@@ -313,6 +314,7 @@ mod tests {
             run_control: Vec::new(),
             planner_status: Vec::new(),
             estop: Vec::new(),
+            cut: false,
             metadata: Default::default(),
         }
     }
