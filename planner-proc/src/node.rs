@@ -57,8 +57,12 @@ fn parse_style(s: &str) -> Result<Style, ParseStyleError> {
 fn plan_layout(file: &str, style: Style, params: &Params) -> anyhow::Result<(Layout, Trajectory)> {
     let source = format!("--trajectory layout:{file}");
     let path = std::path::Path::new(file);
-    let text =
-        files::read_text(path, files::MAX_PARAMS_BYTES).map_err(|e| anyhow!("{source}: {e}"))?;
+    let text = match planner_proc::builtin_layout(file) {
+        Some(text) => text.to_string(),
+        None => {
+            files::read_text(path, files::MAX_PARAMS_BYTES).map_err(|e| anyhow!("{source}: {e}"))?
+        }
+    };
     let (layout, planned) = planner_proc::plan_request(
         &text,
         files::request_loader(path),
@@ -295,7 +299,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         ..PlannerStatus::default()
     })?;
     tracing::info!(
-        "planner-proc: stack '{}', published {} ({} samples, {duration} s)",
+        "planner-proc: stack '{}', published {} ({} samples, {duration:.3} s)",
         args.stack,
         cli.trajectory,
         samples.len()

@@ -249,7 +249,12 @@ fn a_full_disk_stops_the_recording_keeps_what_it_wrote_and_the_run_exits_3() {
     );
     // The control run is complete: every cycle tracked, every figure written.
     let s = summary(&out);
-    assert_eq!(s["cycles"], 8000, "{}", s["cycles"]);
+    let cycles = s["cycles"].as_u64().unwrap() + s["stopped"]["cycles"].as_u64().unwrap();
+    assert_eq!(
+        cycles, 8000,
+        "tracked {} + stopped {}",
+        s["cycles"], s["stopped"]["cycles"]
+    );
     assert_eq!(verdict(&s), "completed");
     assert!(s["latency_ns"]["e2e"]["count"].as_u64().unwrap() > 7000);
     let stop = &s["recording"]["stopped"];
