@@ -77,6 +77,12 @@ fn plan_layout(file: &str, style: Style, params: &Params) -> anyhow::Result<(Lay
     Ok((layout, tr))
 }
 
+/// How long a goal that arrives during a sensor outage waits for the controller to
+/// resume (or latch) before it is answered: longer than the default `max_outage`
+/// (0.25 s), so a machine stall does not refuse a goal that would be accepted a moment
+/// later.
+const OUTAGE_WAIT: Duration = Duration::from_secs(1);
+
 /// What the planner keeps between goals.
 struct Planner {
     layout: Option<Layout>,
@@ -324,9 +330,22 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             planner.robot = Some(s);
         }
         while let Some(goal) = goals.receive()? {
-            // The robot's state at the moment of the request, not of the last poll.
-            if let (Some(s), _) = robot.receive_latest()? {
-                planner.robot = Some(s);
+            // The robot's state at the moment of the request, not of the last poll; a
+            // sensor outage the controller may still resume from is waited out first.
+            let arrived = std::time::Instant::now();
+            loop {
+                if let (Some(s), _) = robot.receive_latest()? {
+                    planner.robot = Some(s);
+                }
+                let in_outage = planner.robot.is_some_and(|s| {
+                    s.state == STATE_SAFE_STOP && s.reason == REASON_SENSOR_TIMEOUT
+                });
+                if !in_outage || arrived.elapsed() >= OUTAGE_WAIT || rt::stop_requested() {
+                    break;
+                }
+                publisher.update_connections();
+                status.update_connections();
+                std::thread::sleep(Duration::from_millis(5));
             }
             let started = std::time::Instant::now();
             let answer = planner.answer(&goal, &publisher);

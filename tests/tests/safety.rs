@@ -438,11 +438,22 @@ fn the_emergency_stop_latches_every_process_until_reset_and_a_goal_resumes() {
         stdout(&goal),
         stderr(&goal)
     );
-    let until = Instant::now() + Duration::from_secs(3);
-    let moving = collect_truth(truth, || Instant::now() > until);
+    // Within 8 s of scenario time (the plan from rest turns in place first), however
+    // slowly the shared machine runs.
+    let t0 = still.last().map_or(0.0, |s| s.t);
+    let mut moved = false;
+    let mut t = t0;
+    let start = Instant::now();
+    while !moved && t < t0 + 8.0 && start.elapsed() < Duration::from_secs(60) {
+        while let Ok(Some(s)) = truth.receive() {
+            moved |= s.body_velocity[0] > 0.05;
+            t = s.t;
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
     assert!(
-        moving.iter().any(|s| s.body_velocity[0] > 0.05),
-        "no motion after the new goal"
+        moved,
+        "no motion within 8 s after the new goal (up to t = {t})"
     );
     assert!(stack.stop().status.success());
     let s = summary(&out);

@@ -317,3 +317,62 @@ fn a_full_disk_stops_the_recording_keeps_what_it_wrote_and_the_run_exits_3() {
     }
     assert_clean(&id);
 }
+
+#[test]
+fn a_goal_sent_during_a_short_stall_is_answered_once_tracking_resumes() {
+    let dir = TempDir::new("stall-goal");
+    // A resume rule generous enough for the stall this test makes on purpose (it lasts
+    // as long as a `wmr goal` takes to start), so the stall itself is no fault.
+    let config = dir.join("stack.toml");
+    std::fs::write(
+        &config,
+        "[safety]\nmax_outage_s = 0.9\nresume_error = 2.0\n",
+    )
+    .unwrap();
+    let args = [
+        "--config",
+        config.to_str().unwrap(),
+        "--trajectory",
+        "layout:factory",
+        "--record",
+        "off",
+    ];
+    let mut stack = RunningStack::start("stallgoal", &dir.0, &args);
+    let id = stack.id().to_string();
+    let goals: Receiver<GoalRequest> = stack.node().quiet_receiver().expect("subscribe");
+    let status: Receiver<ControllerStatus> = stack.node().quiet_receiver().expect("subscribe");
+    stack.wait_for_time(1.0);
+    let sensor = stack.pid_of("sensor-proc");
+    signal(sensor, libc::SIGSTOP);
+    let in_outage = wait_until(Duration::from_secs(10), || {
+        let mut last = None;
+        while let Some(s) = status.receive().expect("receive") {
+            last = Some(s);
+        }
+        last.is_some_and(|s| s.state == STATE_SAFE_STOP && s.reason == REASON_SENSOR_TIMEOUT)
+    });
+    let goal = std::thread::spawn(move || wmr(&["goal", "--stack", &id, "--station", "lathe"]));
+    // The goal is on its way while the controller still reports the outage.
+    let seen = wait_until(Duration::from_secs(10), || {
+        goals.receive().expect("receive").is_some()
+    });
+    std::thread::sleep(Duration::from_millis(30));
+    signal(sensor, libc::SIGCONT);
+    assert!(in_outage, "the controller never reported the stall");
+    assert!(seen, "the goal never arrived");
+    let sent = goal.join().unwrap();
+    let said = stdout(&sent);
+    assert_eq!(sent.status.code(), Some(0), "{said}{}", stderr(&sent));
+    assert!(said.contains("accepted: plan 2"), "{said}");
+    drop((goals, status));
+    let o = stack.stop();
+    let out = stdout(&o);
+    assert!(o.status.success(), "{out}\n{}", stderr(&o));
+    let s = summary(&dir.0);
+    assert_eq!(verdict(&s), "completed", "{out}");
+    let stops = events(&s, "safe_stop");
+    assert!(
+        !stops.is_empty() && stops.iter().all(|e| e["resumed"] == true),
+        "{stops:?}"
+    );
+}
