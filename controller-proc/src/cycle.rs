@@ -68,7 +68,7 @@ use shared_types::messages::{
     REASON_SENSOR_TIMEOUT, RUN_BRAKE, RunControl, STATE_ESTOP, STATE_SAFE_STOP, STATE_TRACKING,
     SensorSample, TorqueCommand,
 };
-use shared_types::metrics::tracking_error;
+use shared_types::metrics::{MetricsAccumulator, TrackingMetrics, tracking_error};
 use shared_types::time::Nanos;
 use shared_types::trajectory::{RefSample, Trajectory};
 use std::time::Duration;
@@ -373,6 +373,9 @@ pub struct CycleCore {
     /// Events so far (capacity fixed up front), and how many did not fit.
     events: Vec<Event>,
     events_dropped: u64,
+    /// The tracking error as measured (the sample against the reference) over the
+    /// samples used while tracking: the run's figures where no ground truth exists.
+    measured: MetricsAccumulator,
 }
 
 impl CycleCore {
@@ -410,9 +413,20 @@ impl CycleCore {
             last_t: 0.0,
             events: Vec::with_capacity(EVENT_CAPACITY),
             events_dropped: 0,
+            measured: MetricsAccumulator::new(cfg.controller.dt),
         };
         core.mode = core.current_mode();
         Ok(core)
+    }
+
+    /// The measured tracking error over the samples used while tracking.
+    pub fn measured_tracking(&self) -> TrackingMetrics {
+        self.measured.finish()
+    }
+
+    /// How many samples [`measured_tracking`](Self::measured_tracking) covers.
+    pub fn measured_tracking_cycles(&self) -> u64 {
+        self.measured.cycles()
     }
 
     /// The run's counters so far.
@@ -539,7 +553,7 @@ impl CycleCore {
             Verdict::Use if self.mode.state == STATE_TRACKING => {
                 self.last_tracked = Outage {
                     t: s.t,
-                    error: tracking_error(reference.pose, s.pose),
+                    error: self.measured.add(reference.pose, s.pose),
                 };
                 Some(self.controller.step(&reference, s))
             }

@@ -232,6 +232,8 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         }),
         events: events.iter().map(|e| event(e, cli.max_outage)).collect(),
         events_dropped,
+        measured_cycles: core.measured_tracking_cycles(),
+        measured_tracking: core.measured_tracking(),
         latency_ns: ControllerLatency {
             period: hist.period.summary(),
             compute: hist.compute.summary(),

@@ -13,6 +13,9 @@
 //!   value outside its plausible range: safe stop at once ([`REASON_OUT_OF_ORDER`],
 //!   [`REASON_NON_FINITE`], [`REASON_OUT_OF_RANGE`]), latched for the rest of the run
 //!   (the sensor is broken). That sample is never used.
+//! - A sample flagged `SENSOR_FLAG_DRIVER_FAULT` (the motor driver reports a fault: the
+//!   device gone, an axis error, its own watchdog fired, malformed replies): safe stop
+//!   at once, [`REASON_DRIVER_FAULT`], latched; the sample is never used.
 //!
 //! In a latched safe stop the controller brakes with the samples that pass the checks
 //! ([`Controller::brake`](crate::Controller::brake)) and commands nothing otherwise.
@@ -163,6 +166,10 @@ impl Watchdog {
             self.latch(REASON_OUT_OF_ORDER);
             return Verdict::Reject(REASON_OUT_OF_ORDER);
         }
+        if s.flags & SENSOR_FLAG_DRIVER_FAULT != 0 {
+            self.latch(REASON_DRIVER_FAULT);
+            return Verdict::Reject(REASON_DRIVER_FAULT);
+        }
         if let Some(reason) = self.value_fault(s) {
             self.latch(reason);
             return Verdict::Reject(reason);
@@ -215,6 +222,21 @@ impl Watchdog {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn a_driver_fault_latches_and_the_sample_is_never_used() {
+        let mut d = dog();
+        assert_eq!(d.check(&sample(1)), Verdict::Use);
+        let faulted = SensorSample {
+            flags: SENSOR_FLAG_DRIVER_FAULT,
+            ..sample(2)
+        };
+        assert_eq!(d.check(&faulted), Verdict::Reject(REASON_DRIVER_FAULT));
+        assert_eq!(d.latched(), REASON_DRIVER_FAULT);
+        // Later good samples do not unlatch it.
+        d.check(&sample(3));
+        assert_eq!(d.latched(), REASON_DRIVER_FAULT);
+    }
+
     use super::*;
 
     fn sample(seq: u64) -> SensorSample {

@@ -83,19 +83,38 @@ pub struct RunLatency {
     pub e2e: Option<LatencySummary>,
     /// The sensor's tick deadline to sample stamp.
     pub sensor_tick_lag: Option<LatencySummary>,
+    /// A real drive's request → reply round trip on its serial link.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub drive_round_trip: Option<LatencySummary>,
 }
 
 impl RunLatency {
     /// The histograms in the order tables print them, with their names.
-    pub fn rows(&self) -> [(&'static str, Option<LatencySummary>); 5] {
+    pub fn rows(&self) -> [(&'static str, Option<LatencySummary>); 6] {
         [
             ("period", self.period),
             ("compute", self.compute),
             ("sensor_to_controller", self.sensor_to_controller),
             ("e2e", self.e2e),
             ("sensor_tick_lag", self.sensor_tick_lag),
+            ("drive_round_trip", self.drive_round_trip),
         ]
     }
+}
+
+/// The drive behind the run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DriverSummary {
+    /// `sim` or `odrive`.
+    pub kind: String,
+    /// `simulation`, or the serial device.
+    pub device: String,
+    /// Whether the device was an emulated drive (`--emulate`).
+    pub emulated: bool,
+    /// The faults the driver saw, in words (`none`).
+    pub faults: String,
+    /// What the driver counted.
+    pub counters: shared_types::reports::DriverCounters,
 }
 
 /// Sequence accounting across the processes.
@@ -398,8 +417,17 @@ pub struct RunSummary {
     pub duration: Option<f64>,
     /// Wall time from the epoch to the end of braking (s).
     pub wall_time_s: f64,
-    /// Tracking metrics of the true pose (the plant's), over the cycles spent tracking.
+    /// Tracking metrics over the cycles spent tracking: of the true pose (the plant's)
+    /// in a simulation, of the measured pose (the controller's) with a real drive; see
+    /// `tracking_of`.
     pub tracking: Option<TrackingMetrics>,
+    /// `true` (the simulation's ground truth) or `measured` (the controller's samples:
+    /// a real drive has no ground truth).
+    #[serde(default = "true_pose")]
+    pub tracking_of: String,
+    /// The drive behind the plant process.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub driver: Option<DriverSummary>,
     /// The cycles in safe stop or e-stop (not in `tracking`), and their metrics.
     #[serde(default)]
     pub stopped: Option<Stopped>,
@@ -429,6 +457,10 @@ pub struct RunSummary {
     /// The recording, when one was made.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub recording: Option<Recording>,
+}
+
+fn true_pose() -> String {
+    "true".into()
 }
 
 /// `table.json` of `wmr table`: every run's summary.

@@ -5,11 +5,13 @@
 //! no I/O.
 //!
 //! [`safety`] holds the driver-side command watchdog (timeout → braking → holding →
-//! recovery) that decides the torque and the brake a driver applies.
+//! recovery) that decides the torque and the brake a driver applies; [`drive`] the
+//! driver seam: the simulated robot and real motor drives (ODrive) behind one trait.
 
 #![warn(missing_docs)]
 
 pub mod disturbance;
+pub mod drive;
 pub mod safety;
 
 pub use disturbance::{Disturbance, DisturbancePreset, DisturbanceTerm};

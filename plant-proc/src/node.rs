@@ -8,12 +8,14 @@
 //! plant by one period and the next report goes out at once.
 
 use anyhow::Context;
+use plant_proc::drive::odrive::{self, ODrive, ODriveConfig};
+use plant_proc::drive::{SimDrives, WheelDrives};
 use plant_proc::safety::{self, CommandWatch, Phase, WatchConfig, WatchInput, WatchOutput};
 use plant_proc::{Disturbance, DisturbancePreset, DisturbanceTerm, Plant};
 use shared_types::messages::*;
 use shared_types::metrics::{CommandDigest, MetricsAccumulator};
 use shared_types::reports::{
-    FinalState, PlantLatency, PlantReport, PlantSafety, RunModeName, Transition,
+    DriverReport, FinalState, PlantLatency, PlantReport, PlantSafety, RunModeName, Transition,
 };
 use shared_types::runtime::boot::{self, DONE_LINE, ProcArgs};
 use shared_types::runtime::files::write_report;
@@ -48,6 +50,108 @@ pub struct Cli {
     /// Deceleration of its own braking at the wheel rim (m/s²).
     #[arg(long, default_value_t = safety::DEFAULT_BRAKE_DECEL)]
     brake_decel: f64,
+    #[command(flatten)]
+    driver: DriverArgs,
+}
+
+/// What drives the wheels.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum DriverKind {
+    /// The simulated robot (physics, disturbances, ground truth).
+    Sim,
+    /// An ODrive over its ASCII protocol on a serial port.
+    Odrive,
+}
+
+/// The `[driver]` settings (the launcher passes them from stack.toml).
+#[derive(Debug, Clone, clap::Args)]
+struct DriverArgs {
+    /// What drives the wheels.
+    #[arg(long = "driver", value_enum, default_value = "sim")]
+    kind: DriverKind,
+    /// Serial device of the drive (odrive).
+    #[arg(long, default_value = "/dev/ttyACM0", value_name = "PATH")]
+    port: String,
+    /// Baud rate (a UART; USB CDC ignores it).
+    #[arg(long, default_value_t = 115_200)]
+    baud: u32,
+    /// ODrive axes of the right and the left wheel.
+    #[arg(long, default_value = "0,1", value_name = "R,L", value_parser = parse_axes)]
+    axes: [u8; 2],
+    /// Direction sign of the right and the left motor (the two face opposite ways).
+    #[arg(long, default_value = "1,-1", value_name = "R,L", value_parser = parse_signs, allow_hyphen_values = true)]
+    signs: [f64; 2],
+    /// Gear ratio: motor turns per wheel turn.
+    #[arg(long, default_value_t = 1.0)]
+    gear: f64,
+    /// The drive's motor torque constant (N m/A) [default: read from the drive].
+    #[arg(long, value_name = "NM_PER_A")]
+    drive_torque_constant: Option<f64>,
+    /// The drive's own watchdog timeout (ms): it disarms when the driver goes silent.
+    #[arg(long, default_value_t = 100, value_parser = clap::value_parser!(u64).range(20..=10_000))]
+    drive_watchdog_ms: u64,
+    /// How long to wait for each reply of the drive (µs).
+    #[arg(long, default_value_t = 2_000, value_parser = clap::value_parser!(u64).range(50..=100_000))]
+    reply_timeout_us: u64,
+    /// Read the motor currents every this many ticks.
+    #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u32).range(1..=1000))]
+    current_every: u32,
+    /// Firmware generation of the drive (property names).
+    #[arg(long, default_value = "0.5", value_parser = ["0.5", "0.6"])]
+    firmware: String,
+    /// Send requests without checksums.
+    #[arg(long)]
+    no_checksum: bool,
+}
+
+fn parse_axes(s: &str) -> Result<[u8; 2], String> {
+    let v: Vec<&str> = s.split(',').map(str::trim).collect();
+    match v.as_slice() {
+        [r, l] => match (r.parse::<u8>(), l.parse::<u8>()) {
+            (Ok(r), Ok(l)) if r <= 1 && l <= 1 && r != l => Ok([r, l]),
+            _ => Err(format!("'{s}': expected two different axes, 0,1 or 1,0")),
+        },
+        _ => Err(format!("'{s}': expected R,L")),
+    }
+}
+
+fn parse_signs(s: &str) -> Result<[f64; 2], String> {
+    let v: Vec<&str> = s.split(',').map(str::trim).collect();
+    let sign = |x: &str| match x {
+        "1" | "+1" => Some(1.0),
+        "-1" => Some(-1.0),
+        _ => None,
+    };
+    match v.as_slice() {
+        [r, l] => match (sign(r), sign(l)) {
+            (Some(r), Some(l)) => Ok([r, l]),
+            _ => Err(format!("'{s}': each sign must be 1 or -1")),
+        },
+        _ => Err(format!("'{s}': expected R,L")),
+    }
+}
+
+impl DriverArgs {
+    fn odrive_config(&self, wheel_torque_constant: f64) -> ODriveConfig {
+        ODriveConfig {
+            port: self.port.clone(),
+            baud: self.baud,
+            axis: self.axes,
+            sign: self.signs,
+            gear: self.gear,
+            torque_constant: self.drive_torque_constant,
+            watchdog_timeout: self.drive_watchdog_ms as f64 * 1e-3,
+            reply_timeout: Duration::from_micros(self.reply_timeout_us),
+            current_every: self.current_every,
+            checksum: !self.no_checksum,
+            firmware: if self.firmware == "0.6" {
+                odrive::protocol::Firmware::V06
+            } else {
+                odrive::protocol::Firmware::V05
+            },
+            wheel_torque_constant,
+        }
+    }
 }
 
 fn preset(name: &str) -> DisturbancePreset {
@@ -65,7 +169,8 @@ const FIRST_MISSES: usize = 16;
 struct Ports {
     commands: Receiver<TorqueCommand>,
     reports: Sender<DriverState>,
-    truth: Sender<PlantTruth>,
+    /// Only a simulation has a ground truth to publish.
+    truth: Option<Sender<PlantTruth>>,
     run_control: Receiver<RunControl>,
     estop: Receiver<EStop>,
     recorder: Receiver<RecorderAck>,
@@ -80,8 +185,8 @@ trait Io {
     fn wait(&self, timeout: Duration) -> Result<(), IpcError>;
     /// The next command received, if any.
     fn command(&self) -> Result<Option<TorqueCommand>, IpcError>;
-    /// Publishes the driver report and the ground truth of a tick.
-    fn send(&self, report: DriverState, truth: PlantTruth) -> Result<(), IpcError>;
+    /// Publishes the driver report and (a simulation's) ground truth of a tick.
+    fn send(&self, report: DriverState, truth: Option<PlantTruth>) -> Result<(), IpcError>;
     /// Whether the launcher has ordered the brake (the run's tracking is over).
     fn brake_ordered(&self) -> bool;
     /// The e-stop's newest state, if one was published since the last call.
@@ -100,9 +205,11 @@ impl Io for Ports {
     fn command(&self) -> Result<Option<TorqueCommand>, IpcError> {
         self.commands.receive()
     }
-    fn send(&self, report: DriverState, truth: PlantTruth) -> Result<(), IpcError> {
+    fn send(&self, report: DriverState, truth: Option<PlantTruth>) -> Result<(), IpcError> {
         self.reports.send(report)?;
-        let _ = self.truth.publish(truth);
+        if let (Some(tx), Some(t)) = (&self.truth, truth) {
+            let _ = tx.publish(t);
+        }
         Ok(())
     }
     fn brake_ordered(&self) -> bool {
@@ -150,8 +257,8 @@ impl Clock {
 /// How many safety transitions the report lists.
 const TRANSITIONS: usize = 64;
 
-struct Run {
-    plant: Plant,
+struct Run<D: WheelDrives> {
+    drives: D,
     /// The driver's command watchdog: it brakes and holds on its own.
     watch: CommandWatch,
     estop: bool,
@@ -173,6 +280,10 @@ struct Run {
     stopped_cycles: u64,
     /// The mode of the newest command applied.
     last_mode: u32,
+    /// The `seq` of the command in force (`NO_COMMAND` before the first).
+    cmd_seq: u64,
+    /// Scenario time of the last state published (s).
+    last_t: f64,
     digest: CommandDigest,
     e2e: LatencyHistogram,
     cycles: u64,
@@ -186,20 +297,20 @@ struct Run {
     first_misses: Vec<u64>,
 }
 
-impl Run {
+impl<D: WheelDrives> Run<D> {
     /// Runs the watch at monotonic time `now` (with a command that just arrived) and
-    /// applies what it says; returns the torque to hold until the next step.
-    fn watch(&mut self, now: u64, epoch: u64, command: Option<TorqueCommand>) -> [f64; 2] {
+    /// has the drives apply what it says until the next step.
+    fn watch(&mut self, now: u64, epoch: u64, command: Option<TorqueCommand>) {
         if let Some(c) = command {
             self.last_mode = c.mode;
         }
         let out: WatchOutput = self.watch.step(WatchInput {
             now: Nanos(now),
             command,
-            wheel_speed: self.plant.wheel_rates(),
+            wheel_speed: self.drives.wheel_speed(),
             estop: self.estop,
         });
-        self.plant.set_holding_brake(out.brake);
+        self.drives.set_torque(out.torque, out.brake);
         if out.transitions > self.transitions_seen {
             self.transitions_seen = out.transitions;
             if let Some(tr) = out.last_transition
@@ -210,7 +321,12 @@ impl Run {
                     .push((t, tr.from.code(), tr.to.code(), tr.cause.code()));
             }
         }
-        out.torque
+    }
+
+    /// A command is in force from now on.
+    fn set_command_seq(&mut self, seq: u64) {
+        self.cmd_seq = seq;
+        self.drives.set_command_seq(seq);
     }
 
     /// Reads the e-stop topic (shared memory only).
@@ -224,14 +340,24 @@ impl Run {
     /// the run is tracking.
     fn publish(&mut self, io: &impl Io, j: u64, stamp: u64) -> Result<(), IpcError> {
         // Numbered by tick: a tick stepped through late, unpublished, leaves a gap.
+        let t = j as f64 * self.dt;
+        let m = self.drives.measure(t);
         let report = DriverState {
             seq: j,
-            ..self.plant.driver_state(stamp)
+            stamp_ns: stamp,
+            cmd_seq: self.cmd_seq,
+            t,
+            wheel_angle: m.wheel_angle,
+            wheel_speed: m.wheel_speed,
+            motor_current: m.motor_current,
+            flags: m.flags,
+            reserved: 0,
         };
-        let truth = PlantTruth {
-            seq: j,
-            ..self.plant.truth(stamp)
-        };
+        let truth = self
+            .drives
+            .truth(stamp)
+            .map(|tr| PlantTruth { seq: j, ..tr });
+        self.last_t = t;
         io.send(report, truth)?;
         self.braking |= io.brake_ordered();
         self.track(j);
@@ -239,24 +365,23 @@ impl Run {
     }
 
     /// Finishes realtime tick `k` at monotonic time `now` (at or after its publication
-    /// time): integrates to `t_k` with `torque` held and publishes the state, unless the
-    /// next tick is already due as well (the plant woke late), in which case tick `k` is
-    /// only stepped through and tracked, so the physics and the metrics still see every
-    /// period at its own time. Returns the torque to hold from `t_k` on.
+    /// time): lets time run to `t_k` with the torque in force and publishes the state,
+    /// unless the next tick is already due as well (the plant woke late), in which case
+    /// tick `k` is only stepped through and tracked, so the physics and the metrics still
+    /// see every period at its own time.
     fn finish_tick(
         &mut self,
         io: &impl Io,
         clock: &Clock,
-        torque: [f64; 2],
         k: u64,
         now: u64,
         last_cmd: Option<u64>,
-    ) -> Result<[f64; 2], IpcError> {
-        self.plant.advance(torque, k as f64 * self.dt);
+    ) -> Result<(), IpcError> {
+        self.drives.run_to(k as f64 * self.dt);
         if clock.due(k + 1) <= now {
             self.late_ticks += 1;
             self.track(k);
-            return Ok(torque);
+            return Ok(());
         }
         // The command answering sample k−1 must have come before the state at t_k.
         if k > 0 && last_cmd.is_none_or(|s| s + 1 < k) {
@@ -267,9 +392,8 @@ impl Run {
         }
         // The watch decides at every tick too: its timeout, braking law and rest check.
         self.read_estop(io);
-        let torque = self.watch(clock.time(k), clock.epoch, None);
-        self.publish(io, k, clock.time(k))?;
-        Ok(torque)
+        self.watch(clock.time(k), clock.epoch, None);
+        self.publish(io, k, clock.time(k))
     }
 
     /// Adds the state at tick j to the metrics while the run is tracking.
@@ -282,14 +406,21 @@ impl Run {
                 Some(Switch::Late { .. }) => self.plans_late += 1,
                 Some(Switch::None) | None => {}
             }
-            let (reference, actual) = (self.plan.trajectory.sample(t).pose, self.plant.pose_pc());
+            let reference = self.plan.trajectory.sample(t).pose;
+            let actual = self.drives.pose_pc();
             let tracking =
                 self.watch.state().phase() == Phase::Tracking && self.last_mode == MODE_TRACKING;
+            // Without a ground truth (a real drive) only the cycles are counted: the
+            // run's figures are then the controller's measured ones.
             if tracking {
-                self.metrics.add(reference, actual);
+                if let Some(actual) = actual {
+                    self.metrics.add(reference, actual);
+                }
                 self.tracked += 1;
             } else {
-                self.stopped.add(reference, actual);
+                if let Some(actual) = actual {
+                    self.stopped.add(reference, actual);
+                }
                 self.stopped_cycles += 1;
             }
         }
@@ -307,10 +438,11 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     let booted = boot::boot(Role::Plant, args)?;
     let params = booted.params.clone();
     let stack = &booted.stack;
+    let sim = cli.driver.kind == DriverKind::Sim;
     let ports = Ports {
         commands: stack.receiver()?,
         reports: stack.sender()?,
-        truth: stack.sender()?,
+        truth: if sim { Some(stack.sender()?) } else { None },
         run_control: stack.receiver()?,
         estop: stack.receiver()?,
         recorder: stack.receiver()?,
@@ -319,23 +451,52 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         return Ok(ExitCode::SUCCESS);
     };
     let follower = PlanFollower::spawn(&args.stack, "plant-plans", plan.plan_id)?;
-    let (mut start, v, w) = plan.trajectory.start_state();
-    for (s, o) in start.iter_mut().zip(cli.start_offset.unwrap_or([0.0; 3])) {
-        *s += o;
+    if sim {
+        let (mut start, v, w) = plan.trajectory.start_state();
+        for (s, o) in start.iter_mut().zip(cli.start_offset.unwrap_or([0.0; 3])) {
+            *s += o;
+        }
+        let disturbance = Disturbance::new(
+            preset(&cli.disturbance),
+            params.disturbance.iter().map(|&t| DisturbanceTerm::from(t)),
+        );
+        let plant = Plant::new(
+            params.robot,
+            params.loop_.plant_substeps,
+            disturbance,
+            start,
+            v,
+            w,
+        );
+        execute(&cli, &params, ports, plan, follower, SimDrives::new(plant))
+    } else {
+        let cfg = cli.driver.odrive_config(params.robot.torque_constant);
+        let drive = ODrive::open(cfg, odrive::open_serial)?;
+        tracing::info!(
+            "plant-proc: ODrive on {} armed (axes {:?}, torque constants {:?} N m/A)",
+            drive.device(),
+            drive.config().axis,
+            drive.torque_constants()
+        );
+        execute(&cli, &params, ports, plan, follower, drive)
     }
-    let disturbance = Disturbance::new(
-        preset(&cli.disturbance),
-        params.disturbance.iter().map(|&t| DisturbanceTerm::from(t)),
-    );
-    let plant = Plant::new(
-        params.robot,
-        params.loop_.plant_substeps,
-        disturbance,
-        start,
-        v,
-        w,
-    );
-    let Some(rc) = boot::ready_and_wait_for_go(&ports.run_control, args)? else {
+}
+
+/// The node loop of a run, whichever drives are behind it.
+fn execute<D: WheelDrives>(
+    cli: &Cli,
+    params: &shared_types::params::Params,
+    ports: Ports,
+    plan: ActivePlan,
+    follower: PlanFollower,
+    drives: D,
+) -> anyhow::Result<ExitCode> {
+    let args = &cli.common;
+    let mut drives = drives;
+    let Some(rc) =
+        boot::ready_and_wait_for_go_feeding(&ports.run_control, args, || drives.keep_alive())?
+    else {
+        drives.shutdown();
         return Ok(ExitCode::SUCCESS);
     };
     let watch_cfg = WatchConfig {
@@ -345,7 +506,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     };
     let watch = CommandWatch::new(watch_cfg, &params.robot).context("--brake-decel")?;
     let mut run = Run {
-        plant,
+        drives,
         watch,
         estop: false,
         transitions: Vec::with_capacity(TRANSITIONS),
@@ -359,6 +520,8 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         stopped: MetricsAccumulator::new(params.loop_.dt),
         stopped_cycles: 0,
         last_mode: MODE_TRACKING,
+        cmd_seq: plant_proc::NO_COMMAND,
+        last_t: 0.0,
         digest: CommandDigest::default(),
         e2e: LatencyHistogram::new(),
         cycles: rc.cycles,
@@ -370,12 +533,32 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         out_of_order: 0,
         first_misses: Vec::with_capacity(FIRST_MISSES),
     };
-    let result = if rc.mode == MODE_LOCKSTEP {
-        lockstep(&mut run, &ports, args.spin())
+    let result = if rc.mode == MODE_LOCKSTEP && run.drives.truth(0).is_none() {
+        Err(anyhow::anyhow!(
+            "--driver {}: a real drive runs in realtime only, not in lockstep",
+            run.drives.kind()
+        ))
+    } else if rc.mode == MODE_LOCKSTEP {
+        lockstep(&mut run, &ports, args.spin()).map_err(anyhow::Error::from)
     } else {
-        realtime(&mut run, &ports, Clock::new(&rc, cli.lead_us * 1000))
+        realtime(&mut run, &ports, Clock::new(&rc, cli.lead_us * 1000)).map_err(anyhow::Error::from)
     };
-    let truth = run.plant.truth(0);
+    run.drives.shutdown();
+    let counters = run.drives.counters();
+    let final_state = match run.drives.truth(0) {
+        Some(truth) => FinalState {
+            t: truth.t,
+            wheel_speed: run.drives.wheel_speed(),
+            body_velocity: truth.body_velocity,
+            pose_pc: truth.pose_pc,
+        },
+        None => FinalState {
+            t: run.last_t,
+            wheel_speed: run.drives.wheel_speed(),
+            body_velocity: [f64::NAN; 2],
+            pose_pc: [f64::NAN; 3],
+        },
+    };
     let report = PlantReport {
         role: Role::Plant,
         mode: if rc.mode == MODE_LOCKSTEP {
@@ -396,14 +579,17 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         plan_id: run.plan.plan_id,
         plans_adopted: run.plans_adopted,
         plans_late: run.plans_late,
-        final_state: FinalState {
-            t: run.plant.time(),
-            wheel_speed: run.plant.wheel_rates(),
-            body_velocity: truth.body_velocity,
-            pose_pc: truth.pose_pc,
-        },
+        final_state,
         latency_ns: PlantLatency {
             e2e: run.e2e.summary(),
+            drive_round_trip: run.drives.round_trip().map(|h| h.summary()),
+        },
+        driver: DriverReport {
+            kind: run.drives.kind().to_string(),
+            device: run.drives.device().to_string(),
+            counters,
+            faults: driver_flags_text(counters.flags_seen & DRIVER_FAULT_FLAGS),
+            truth: run.drives.truth(0).is_some(),
         },
         safety: PlantSafety {
             state: match run.watch.state().phase() {
@@ -428,9 +614,21 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         },
     };
     if let Some(dir) = &args.out {
-        write_report(dir, Role::Plant, &report, &[("e2e", &run.e2e)])?;
+        let mut hists = vec![("e2e", &run.e2e)];
+        if let Some(h) = run.drives.round_trip() {
+            hists.push(("drive_round_trip", h));
+        }
+        write_report(dir, Role::Plant, &report, &hists)?;
     }
     result?;
+    if counters.flags_seen & DRIVER_FAULT_FLAGS != 0 {
+        tracing::error!(
+            "plant-proc: the drive on {} faulted: {}",
+            run.drives.device(),
+            report.driver.faults
+        );
+        return Ok(ExitCode::FAILURE);
+    }
     Ok(ExitCode::SUCCESS)
 }
 
@@ -483,7 +681,11 @@ fn wait_for_recorder(ports: &Ports, recorded: &mut Option<u64>, k: u64) -> Resul
     Ok(())
 }
 
-fn lockstep(run: &mut Run, ports: &Ports, spin: Duration) -> Result<(), IpcError> {
+fn lockstep<D: WheelDrives>(
+    run: &mut Run<D>,
+    ports: &Ports,
+    spin: Duration,
+) -> Result<(), IpcError> {
     let mut k = 0u64;
     // A recorder that started before the run acknowledges what it took.
     let mut recorded = ports.recorder.receive_latest()?.0.map(|a| a.commands);
@@ -504,13 +706,13 @@ fn lockstep(run: &mut Run, ports: &Ports, spin: Duration) -> Result<(), IpcError
             if run.cycles == 0 || k < run.cycles {
                 run.digest.add(cmd.torque);
             }
-            run.plant.set_command_seq(cmd.seq);
+            run.set_command_seq(cmd.seq);
             // No clocks in lockstep: the watch runs on scenario time, one command a tick.
             run.read_estop(ports);
             let now = (k as f64 * run.dt * 1e9).round() as u64;
-            let torque = run.watch(now, 0, Some(cmd));
+            run.watch(now, 0, Some(cmd));
             let t_next = (k + 1) as f64 * run.dt;
-            run.plant.advance(torque, t_next);
+            run.drives.run_to(t_next);
             k += 1;
             if run.cycles != 0 && k >= run.cycles {
                 done = true;
@@ -527,8 +729,7 @@ fn lockstep(run: &mut Run, ports: &Ports, spin: Duration) -> Result<(), IpcError
     Ok(())
 }
 
-fn realtime(run: &mut Run, io: &impl Io, clock: Clock) -> Result<(), IpcError> {
-    let mut torque = [0.0; 2];
+fn realtime<D: WheelDrives>(run: &mut Run<D>, io: &impl Io, clock: Clock) -> Result<(), IpcError> {
     let mut last_cmd: Option<u64> = None;
     let mut j = 0u64;
     while !io.stop_requested() {
@@ -551,22 +752,22 @@ fn realtime(run: &mut Run, io: &impl Io, clock: Clock) -> Result<(), IpcError> {
                 // A wait that ended late (the machine stalled) can have passed tick
                 // times; the old torque acted through them, so they come first.
                 while clock.time(j) <= arrival {
-                    torque = run.finish_tick(io, &clock, torque, j, arrival, last_cmd)?;
+                    run.finish_tick(io, &clock, j, arrival, last_cmd)?;
                     j += 1;
                 }
                 // The old torque acts until the new one arrives.
                 let t_arrival = arrival.saturating_sub(clock.epoch) as f64 * 1e-9;
-                run.plant.advance(torque, t_arrival);
-                torque = run.watch(arrival, clock.epoch, Some(cmd));
+                run.drives.run_to(t_arrival);
+                run.watch(arrival, clock.epoch, Some(cmd));
                 last_cmd = Some(cmd.seq);
-                run.plant.set_command_seq(cmd.seq);
+                run.set_command_seq(cmd.seq);
             }
         }
         // Tick j, and any after it already due (a late wake-up): only the newest of
         // them is published, every one is stepped through.
         let now = io.now();
         loop {
-            torque = run.finish_tick(io, &clock, torque, j, now, last_cmd)?;
+            run.finish_tick(io, &clock, j, now, last_cmd)?;
             j += 1;
             if clock.due(j) > now {
                 break;
@@ -637,7 +838,7 @@ mod tests {
                 _ => Ok(None),
             }
         }
-        fn send(&self, report: DriverState, _truth: PlantTruth) -> Result<(), IpcError> {
+        fn send(&self, report: DriverState, _truth: Option<PlantTruth>) -> Result<(), IpcError> {
             self.published.borrow_mut().push(report.seq);
             Ok(())
         }
@@ -706,7 +907,7 @@ mod tests {
         };
         let dt = 1e-3;
         let mut run = Run {
-            plant: plant(robot, &trajectory),
+            drives: SimDrives::new(plant(robot, &trajectory)),
             watch: CommandWatch::new(WatchConfig::default(), &robot).unwrap(),
             estop: false,
             transitions: Vec::new(),
@@ -723,6 +924,8 @@ mod tests {
             stopped: MetricsAccumulator::new(dt),
             stopped_cycles: 0,
             last_mode: MODE_TRACKING,
+            cmd_seq: plant_proc::NO_COMMAND,
+            last_t: 0.0,
             digest: CommandDigest::default(),
             e2e: LatencyHistogram::new(),
             cycles,

@@ -37,6 +37,7 @@ struct Counters {
     published: u64,
     skipped_ticks: u64,
     stale_reports: u64,
+    driver_faults: u64,
     first_tick_ns: u64,
     last_tick: u64,
 }
@@ -65,6 +66,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         published: 0,
         skipped_ticks: 0,
         stale_reports: 0,
+        driver_faults: 0,
         first_tick_ns: 0,
         last_tick: 0,
     };
@@ -89,6 +91,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         published: c.published,
         skipped_ticks: c.skipped_ticks,
         stale_reports: c.stale_reports,
+        driver_faults: c.driver_faults,
         ticks,
         first_tick_late_ns: c.first_tick_ns,
         latency_ns: SensorLatency {
@@ -153,6 +156,24 @@ fn realtime(
             (Some(r), _) => Some(r),
             (None, _) => None,
         };
+        // A driver fault is passed on, never measured from: the previous measurement
+        // (or none) flagged, so the controller stops on it.
+        if let Some(r) = report.filter(|r| r.flags & DRIVER_FAULT_FLAGS != 0) {
+            c.driver_faults += 1;
+            last = Some(r);
+            let mut faulted = last_sample.unwrap_or_default();
+            faulted.seq = k;
+            faulted.stamp_ns = now.0;
+            faulted.t = tick_t;
+            faulted.flags |= SENSOR_FLAG_DRIVER_FAULT;
+            samples.send(faulted)?;
+            c.published += 1;
+            c.last_tick = k;
+            k += 1;
+            continue;
+        }
+        // A reply that missed its tick repeats the previous values: no new measurement.
+        let report = report.filter(|r| r.flags & DRIVER_FLAG_STALE == 0);
         let Some(report) = report else {
             // No new report: repeat the previous measurement, flagged, so the
             // controller still answers this tick and every gap stays visible.

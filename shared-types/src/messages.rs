@@ -47,6 +47,53 @@ pub const SENSOR_FLAG_DELAYED: u32 = 1;
 /// `SensorSample::flags` bit: no new driver report came for this tick; the sample
 /// repeats the previous measurement (realtime mode).
 pub const SENSOR_FLAG_STALE: u32 = 2;
+/// `SensorSample::flags` bit: the motor driver reports a fault (its `DriverState::flags`
+/// has a `DRIVER_FLAG_*` fault bit set); the measurement is not one to command from.
+pub const SENSOR_FLAG_DRIVER_FAULT: u32 = 4;
+
+/// `DriverState::flags` bit: a reply of the drive missed its tick; the wheel fields
+/// repeat the previous measurement (a stale measurement, not a fault).
+pub const DRIVER_FLAG_STALE: u32 = 1;
+/// `DriverState::flags` bit, a fault: the device is gone (read or write errors).
+pub const DRIVER_FLAG_DEVICE_LOST: u32 = 2;
+/// `DriverState::flags` bit, a fault: an axis of the drive reports an error.
+pub const DRIVER_FLAG_AXIS_ERROR: u32 = 4;
+/// `DriverState::flags` bit, a fault: the drive's own watchdog fired (it disarmed).
+pub const DRIVER_FLAG_DRIVE_WATCHDOG: u32 = 8;
+/// `DriverState::flags` bit, a fault: more malformed or non-finite replies in a row
+/// than the driver tolerates.
+pub const DRIVER_FLAG_MALFORMED: u32 = 16;
+/// `DriverState::flags` bit, a fault: the drive is not in closed-loop control (not
+/// armed, or disarmed).
+pub const DRIVER_FLAG_NOT_ARMED: u32 = 32;
+/// The `DriverState::flags` bits that are faults (everything but `DRIVER_FLAG_STALE`).
+pub const DRIVER_FAULT_FLAGS: u32 = DRIVER_FLAG_DEVICE_LOST
+    | DRIVER_FLAG_AXIS_ERROR
+    | DRIVER_FLAG_DRIVE_WATCHDOG
+    | DRIVER_FLAG_MALFORMED
+    | DRIVER_FLAG_NOT_ARMED;
+
+/// What each `DriverState::flags` bit means, for messages.
+pub fn driver_flags_text(flags: u32) -> String {
+    let names = [
+        (DRIVER_FLAG_STALE, "stale reply"),
+        (DRIVER_FLAG_DEVICE_LOST, "device lost"),
+        (DRIVER_FLAG_AXIS_ERROR, "axis error"),
+        (DRIVER_FLAG_DRIVE_WATCHDOG, "drive watchdog fired"),
+        (DRIVER_FLAG_MALFORMED, "malformed replies"),
+        (DRIVER_FLAG_NOT_ARMED, "drive not armed"),
+    ];
+    let parts: Vec<&str> = names
+        .iter()
+        .filter(|(b, _)| flags & b != 0)
+        .map(|&(_, n)| n)
+        .collect();
+    if parts.is_empty() {
+        "none".to_string()
+    } else {
+        parts.join(", ")
+    }
+}
 
 /// What the controller may read: produced by sensor-proc once per cycle.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, JsonSchema)]
@@ -134,7 +181,8 @@ pub struct DriverState {
     pub wheel_speed: [f64; 2],
     /// Motor currents over the last interval `[I_r, I_l]` (A).
     pub motor_current: [f64; 2],
-    /// Bit set, reserved for driver faults (0 = none).
+    /// Bit set of `DRIVER_FLAG_*` (0 = none): bit 0 a stale reply (the wheel fields
+    /// repeat the previous measurement), bits 1–5 faults (see `DRIVER_FAULT_FLAGS`).
     pub flags: u32,
     /// Zero.
     pub reserved: u32,
@@ -195,6 +243,8 @@ pub const REASON_ESTOP: u32 = 5;
 pub const REASON_RUN_BRAKE: u32 = 6;
 /// `ControllerStatus::reason`: the emergency stop was released; waiting for a new goal.
 pub const REASON_ESTOP_RELEASED: u32 = 7;
+/// `ControllerStatus::reason`: the motor driver reported a fault.
+pub const REASON_DRIVER_FAULT: u32 = 8;
 
 /// What a `ControllerStatus::reason` code means.
 pub fn reason_text(code: u32) -> &'static str {
@@ -207,6 +257,7 @@ pub fn reason_text(code: u32) -> &'static str {
         REASON_ESTOP => "emergency stop engaged",
         REASON_RUN_BRAKE => "the launcher ordered the robot to brake",
         REASON_ESTOP_RELEASED => "emergency stop released; waiting for a new goal",
+        REASON_DRIVER_FAULT => "the motor driver reported a fault",
         _ => "unknown reason",
     }
 }

@@ -199,6 +199,13 @@ pub struct ControllerReport {
     /// Events that did not fit in the run's list.
     #[serde(default)]
     pub events_dropped: u64,
+    /// Samples used while tracking: the cycles `measured_tracking` covers.
+    #[serde(default)]
+    pub measured_cycles: u64,
+    /// The tracking error as the controller measured it (sample against reference) over
+    /// those cycles: the run's figures where no ground truth exists (a real drive).
+    #[serde(default)]
+    pub measured_tracking: TrackingMetrics,
     /// Histograms (ns).
     pub latency_ns: ControllerLatency,
 }
@@ -254,6 +261,46 @@ pub struct PlantSafety {
 pub struct PlantLatency {
     /// Sample stamp to the command's arrival at the plant.
     pub e2e: LatencySummary,
+    /// A real drive's request → reply round trip (the serial link), if it has one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub drive_round_trip: Option<LatencySummary>,
+}
+
+/// What a motor driver counted.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct DriverCounters {
+    /// Requests sent to the drive.
+    pub requests: u64,
+    /// Ticks whose reply came too late (a stale measurement, not a fault).
+    pub stale_replies: u64,
+    /// Replies that did not read (garbage, bad checksum, error text, non-finite).
+    pub malformed_replies: u64,
+    /// Ticks with the device gone (read or write errors).
+    pub device_lost_ticks: u64,
+    /// Times the device was opened again after it was lost.
+    pub reconnects: u64,
+    /// Error polls that found an axis error.
+    pub axis_errors: u64,
+    /// Error polls that found the drive's watchdog fired.
+    pub drive_watchdog: u64,
+    /// Every `DRIVER_FLAG_*` bit set during the run.
+    pub flags_seen: u32,
+}
+
+/// Which drive the plant process ran, and what it counted.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct DriverReport {
+    /// `sim` or `odrive`.
+    pub kind: String,
+    /// `simulation`, or the serial device.
+    pub device: String,
+    /// Its counters.
+    pub counters: DriverCounters,
+    /// The faults seen, in words (`none` if none).
+    pub faults: String,
+    /// Whether the tracking figures compare the true pose (a simulation) or nothing
+    /// (a real drive: the run's figures are the controller's measured ones).
+    pub truth: bool,
 }
 
 /// `plant.json`.
@@ -298,6 +345,9 @@ pub struct PlantReport {
     pub final_state: FinalState,
     /// Histograms (ns).
     pub latency_ns: PlantLatency,
+    /// The drive behind the plant process.
+    #[serde(default)]
+    pub driver: DriverReport,
     /// The command watch.
     pub safety: PlantSafety,
 }
@@ -322,6 +372,9 @@ pub struct SensorReport {
     pub skipped_ticks: u64,
     /// Ticks for which no new driver report came (the sample repeats the last one).
     pub stale_reports: u64,
+    /// Ticks whose driver report carried a fault (the sample is flagged, not measured).
+    #[serde(default)]
+    pub driver_faults: u64,
     /// Ticks elapsed: published + skipped.
     pub ticks: u64,
     /// How late the first tick's wake-up was (ns).
@@ -390,6 +443,7 @@ mod tests {
             published: 1,
             skipped_ticks: 0,
             stale_reports: 0,
+            driver_faults: 0,
             ticks: 1,
             first_tick_late_ns: 0,
             latency_ns: SensorLatency::default(),

@@ -5,6 +5,7 @@
 mod cli;
 mod constrained_model;
 mod control;
+mod drives;
 mod goals;
 mod hostile;
 mod plan;

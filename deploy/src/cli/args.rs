@@ -310,6 +310,21 @@ pub struct RunArgs {
     /// Record every topic to DIR/run.mcap and write DIR/report.md at the end.
     #[arg(long, value_enum)]
     pub record: Option<OnOff>,
+    /// What drives the wheels: the simulated robot or an ODrive [default: the config's
+    /// driver.kind, sim].
+    #[arg(long, value_enum)]
+    pub driver: Option<crate::launch::config::DriverKind>,
+    /// Serial device of the drive [default: the config's driver.port].
+    #[arg(long, value_name = "PATH")]
+    pub port: Option<PathBuf>,
+    /// With --driver odrive: start an emulated ODrive (odrive-emu) on a pseudo-terminal
+    /// and run the stack against it: a full rehearsal without hardware.
+    #[arg(long)]
+    pub emulate: bool,
+    /// With --emulate: a fault of the emulated drive at scenario time T (s), to rehearse
+    /// it: T:drop:MS, T:garbage:N, T:axis-error[:AXIS], T:unplug (repeatable).
+    #[arg(long, value_name = "T:KIND", requires = "emulate")]
+    pub inject: Vec<String>,
 }
 
 /// Arguments of `wmr goal`.

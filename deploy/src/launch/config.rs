@@ -122,6 +122,76 @@ impl ProcessesSection {
     }
 }
 
+/// What drives the wheels: `[driver] kind`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum DriverKind {
+    /// The simulated robot.
+    #[default]
+    Sim,
+    /// An ODrive over its ASCII protocol on a serial port.
+    Odrive,
+}
+
+impl DriverKind {
+    /// The name plant-proc's `--driver` takes.
+    pub fn name(self) -> &'static str {
+        match self {
+            DriverKind::Sim => "sim",
+            DriverKind::Odrive => "odrive",
+        }
+    }
+}
+
+/// `[driver]`: the drive behind plant-proc (see CONTRACT.md, "The driver contract").
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DriverSection {
+    pub kind: DriverKind,
+    pub port: String,
+    pub baud: u32,
+    /// ODrive axis of the right wheel, of the left wheel.
+    pub axes: [u8; 2],
+    /// Direction sign of the right motor, of the left motor.
+    pub signs: [i8; 2],
+    /// Motor turns per wheel turn.
+    pub gear: f64,
+    /// The drive's motor torque constant (N m/A); 0: read it from the drive.
+    pub torque_constant: f64,
+    /// The drive's own watchdog (ms).
+    pub watchdog_ms: u64,
+    /// How long to wait for each reply (µs).
+    pub reply_timeout_us: u64,
+    /// Read the motor currents every this many ticks.
+    pub current_every: u32,
+    /// "0.5" or "0.6".
+    pub firmware: String,
+    pub checksum: bool,
+    /// How long before each tick the driver starts measuring (µs): its requests take
+    /// that long (`[timing] plant_lead_us` is the simulation's).
+    pub lead_us: u64,
+}
+
+impl Default for DriverSection {
+    fn default() -> Self {
+        Self {
+            kind: DriverKind::Sim,
+            port: "/dev/ttyACM0".into(),
+            baud: 115_200,
+            axes: [0, 1],
+            signs: [1, -1],
+            gear: 1.0,
+            torque_constant: 0.0,
+            watchdog_ms: 100,
+            reply_timeout_us: 2000,
+            current_every: 5,
+            firmware: "0.5".into(),
+            checksum: true,
+            lead_us: 400,
+        }
+    }
+}
+
 /// The stack configuration file.
 #[derive(Debug, Clone, Default, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -131,6 +201,7 @@ pub struct StackConfig {
     pub timing: TimingSection,
     pub safety: SafetySection,
     pub process: ProcessesSection,
+    pub driver: DriverSection,
 }
 
 /// Reads and checks the stack config; returns it with the name messages give it
@@ -211,6 +282,40 @@ pub fn load_config(path: Option<&Path>) -> Result<(StackConfig, String)> {
         if !(v.is_finite() && (0.0..=max).contains(&v)) {
             bail!("{source}: safety.{key} {v:?}: out of range (expected 0 to {max})");
         }
+    }
+    let d = &cfg.driver;
+    if d.axes[0] == d.axes[1] || d.axes.iter().any(|&a| a > 1) {
+        bail!(
+            "{source}: driver.axes {:?}: two different axes, [0, 1] or [1, 0]",
+            d.axes
+        );
+    }
+    if d.signs.iter().any(|&s| s != 1 && s != -1) {
+        bail!("{source}: driver.signs {:?}: each must be 1 or -1", d.signs);
+    }
+    if !(d.gear.is_finite() && d.gear > 0.0) {
+        bail!("{source}: driver.gear {:?}: must be finite and > 0", d.gear);
+    }
+    if !(d.torque_constant.is_finite() && d.torque_constant >= 0.0) {
+        bail!(
+            "{source}: driver.torque_constant {:?}: must be >= 0 (0: read from the drive)",
+            d.torque_constant
+        );
+    }
+    if !(20..=10_000).contains(&d.watchdog_ms)
+        || !(50..=100_000).contains(&d.reply_timeout_us)
+        || !(1..=1000).contains(&d.current_every)
+        || d.lead_us > 500
+    {
+        bail!(
+            "{source}: [driver] watchdog_ms must be 20-10000, reply_timeout_us 50-100000, current_every 1-1000, lead_us at most 500"
+        );
+    }
+    if d.firmware != "0.5" && d.firmware != "0.6" {
+        bail!(
+            "{source}: driver.firmware {:?}: \"0.5\" or \"0.6\"",
+            d.firmware
+        );
     }
     for (name, p) in [
         ("sensor", cfg.process.sensor),

@@ -10,6 +10,7 @@
 //! processes still running bring the robot to a stop, the plant last.
 
 pub mod config;
+pub mod emulator;
 pub mod procs;
 pub mod progress;
 pub mod settings;
@@ -38,6 +39,8 @@ use std::time::{Duration, Instant};
 struct Launcher {
     control: Sender<RunControl>,
     truth: Receiver<PlantTruth>,
+    /// The drive's reports: where no ground truth exists, the rest check reads them.
+    driver: Receiver<DriverState>,
     rc: RunControl,
     _node: Stack,
 }
@@ -60,6 +63,11 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
     let console = Console { quiet: args.quiet };
     let (settings, dir, params) = preflight(args, &console)?;
     let mut launcher = join(&settings)?;
+    let mut emulator = if settings.emulate {
+        Some(emulator::Emulator::spawn(&settings, &dir, &params)?)
+    } else {
+        None
+    };
     let mut procs = Procs::spawn(&settings, &dir, &params)?;
     let mut failure = await_ready(&settings, &mut procs);
     let mut recorder = None;
@@ -77,6 +85,10 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
     let brake = brake(&settings, &mut launcher, &mut procs, &mut failure, &console);
     let elapsed = started.elapsed();
     let stop_notes = procs.stop_all();
+    // The drive goes last: the plant process has let go of it.
+    if let Some(e) = emulator.as_mut() {
+        e.stop(Duration::from_millis(settings.cfg.driver.watchdog_ms));
+    }
     let epoch = launcher.rc.epoch_ns;
     let recording = recorder.map(|r| match r.finish() {
         Ok(stats) => Recording::from_stats(&stats, epoch),
@@ -144,6 +156,7 @@ fn join(settings: &RunSettings) -> Result<Launcher> {
     let node = Stack::join(&settings.stack, "launcher")?;
     let control: Sender<RunControl> = node.sender()?;
     let truth: Receiver<PlantTruth> = node.receiver()?;
+    let driver: Receiver<DriverState> = node.quiet_receiver()?;
     let rc = RunControl {
         seq: 1,
         period_ns: (s.params.loop_.dt * 1e9).round() as u64,
@@ -163,6 +176,7 @@ fn join(settings: &RunSettings) -> Result<Launcher> {
     Ok(Launcher {
         control,
         truth,
+        driver,
         rc,
         _node: node,
     })
@@ -319,6 +333,8 @@ fn brake(
     let mut later = None;
     let mut outcome = wait_for_rest(
         &launcher.truth,
+        &launcher.driver,
+        &settings.scenario.params.robot,
         Duration::from_secs_f64(timing.brake_timeout_s),
         Duration::from_millis(timing.rest_confirm_ms),
         procs,
@@ -336,8 +352,12 @@ fn brake(
 }
 
 /// Waits until the true body velocity is near zero for `confirm`; returns what was seen.
+/// Without a ground truth (a real drive) the body velocity is the drive's, from its
+/// measured wheel speeds.
 fn wait_for_rest(
     truth: &Receiver<PlantTruth>,
+    driver: &Receiver<DriverState>,
+    robot: &shared_types::params::WmrParams,
     timeout: Duration,
     confirm: Duration,
     procs: &mut Procs,
@@ -345,15 +365,23 @@ fn wait_for_rest(
 ) -> BrakeOutcome {
     let start = Instant::now();
     let mut still_since: Option<Instant> = None;
-    let mut last: Option<PlantTruth> = None;
+    let mut last: Option<[f64; 2]> = None;
     while start.elapsed() < timeout {
         if let Some(msg) = procs.reap() {
             *failure = Some(msg);
             break;
         }
-        if let (Some(t), _) = truth.receive_latest().unwrap_or((None, 0)) {
-            last = Some(t);
-            let moving = t.body_velocity[0].abs() > 1e-3 || t.body_velocity[1].abs() > 1e-3;
+        let latest_truth = truth.receive_latest().unwrap_or((None, 0)).0;
+        let measured = driver.receive_latest().unwrap_or((None, 0)).0;
+        let seen = latest_truth.map(|t| t.body_velocity).or_else(|| {
+            measured.map(|d| {
+                let (v, w) = shared_types::model::body_from_wheels(robot, d.wheel_speed);
+                [v, w]
+            })
+        });
+        if let Some(body) = seen {
+            last = Some(body);
+            let moving = body[0].abs() > 1e-3 || body[1].abs() > 1e-3;
             if moving {
                 still_since = None;
             } else if still_since.get_or_insert_with(Instant::now).elapsed() > confirm {
@@ -365,7 +393,7 @@ fn wait_for_rest(
     BrakeOutcome {
         at_rest: still_since.is_some_and(|s| s.elapsed() >= confirm),
         brake_time_s: start.elapsed().as_secs_f64(),
-        body_velocity: last.map(|t| t.body_velocity),
+        body_velocity: last,
         failure_t: None,
     }
 }

@@ -1,7 +1,7 @@
 //! One `wmr run`'s settings: the flags over the stack config over the defaults, merged
 //! and checked before any process starts, and the command line each process gets.
 
-use super::config::{ProcessSection, StackConfig, load_config};
+use super::config::{DriverKind, ProcessSection, StackConfig, load_config};
 use crate::cli::scenario::LAYOUT_PREFIX;
 use crate::cli::{self, CommonArgs, DisturbanceArg, LawArg, ModeArg, OnOff, RunArgs, StyleArg};
 use crate::sim::Scenario;
@@ -28,7 +28,18 @@ pub struct RunSettings {
     pub common: CommonArgs,
     /// The stack config.
     pub cfg: StackConfig,
+    /// What drives the wheels.
+    pub driver: DriverKind,
+    /// The drive's serial device (with `emulate`, the emulator's link in `out`).
+    pub port: PathBuf,
+    /// Whether the launcher starts an emulated ODrive for the run.
+    pub emulate: bool,
+    /// Faults the emulated drive injects.
+    pub inject: Vec<String>,
 }
+
+/// Where the emulated drive's device link goes in the output directory.
+pub const EMULATOR_LINK: &str = "odrive.pty";
 
 /// Merges the flags, the stack config and the defaults, and checks the result.
 pub fn merge(args: &RunArgs) -> Result<RunSettings> {
@@ -160,6 +171,23 @@ pub fn merge(args: &RunArgs) -> Result<RunSettings> {
         Some(v) => v == OnOff::On,
         None => cfg.stack.record.unwrap_or(true),
     };
+    let driver = args.driver.unwrap_or(cfg.driver.kind);
+    if args.emulate && driver != DriverKind::Odrive {
+        bail!("--emulate: emulates an ODrive; it needs --driver odrive");
+    }
+    if driver == DriverKind::Odrive && mode == ModeArg::Lockstep {
+        bail!("--driver odrive: a real drive runs in realtime only, not --mode lockstep");
+    }
+    if args.emulate && args.port.is_some() {
+        bail!("--port: not with --emulate (the emulated drive makes its own device)");
+    }
+    let port = if args.emulate {
+        out.join(EMULATOR_LINK)
+    } else {
+        args.port
+            .clone()
+            .unwrap_or_else(|| PathBuf::from(&cfg.driver.port))
+    };
     Ok(RunSettings {
         record,
         stack,
@@ -169,6 +197,10 @@ pub fn merge(args: &RunArgs) -> Result<RunSettings> {
         scenario,
         common,
         cfg,
+        driver,
+        port,
+        emulate: args.emulate,
+        inject: args.inject.clone(),
     })
 }
 
@@ -223,18 +255,32 @@ impl RunSettings {
                 "--duration".into(),
                 format!("{}", s.duration),
             ],
-            Role::Plant => vec![
-                "--disturbance".into(),
-                s.disturbance.name().into(),
-                "--start-offset".into(),
-                offset_arg(s.start_offset),
-                "--lead-us".into(),
-                timing.plant_lead_us.to_string(),
-                "--command-timeout-ms".into(),
-                self.cfg.safety.command_timeout_ms.to_string(),
-                "--brake-decel".into(),
-                format!("{}", timing.brake_decel),
-            ],
+            Role::Plant => {
+                let real = self.driver != DriverKind::Sim;
+                let mut v: Vec<String> = vec![
+                    "--disturbance".into(),
+                    s.disturbance.name().into(),
+                    "--start-offset".into(),
+                    offset_arg(s.start_offset),
+                    "--lead-us".into(),
+                    if real {
+                        self.cfg.driver.lead_us
+                    } else {
+                        timing.plant_lead_us
+                    }
+                    .to_string(),
+                    "--command-timeout-ms".into(),
+                    self.cfg.safety.command_timeout_ms.to_string(),
+                    "--brake-decel".into(),
+                    format!("{}", timing.brake_decel),
+                    "--driver".into(),
+                    self.driver.name().into(),
+                ];
+                if real {
+                    v.extend(self.driver_args());
+                }
+                v
+            }
             Role::Sensor => vec!["--start-offset".into(), offset_arg(s.start_offset)],
             Role::Controller => vec![
                 "--controller".into(),
@@ -253,6 +299,75 @@ impl RunSettings {
         };
         a.extend(own);
         a
+    }
+
+    /// plant-proc's flags for a real drive, from `[driver]`.
+    fn driver_args(&self) -> Vec<String> {
+        let d = &self.cfg.driver;
+        let mut v: Vec<String> = vec![
+            "--port".into(),
+            self.port.display().to_string(),
+            "--baud".into(),
+            d.baud.to_string(),
+            "--axes".into(),
+            format!("{},{}", d.axes[0], d.axes[1]),
+            "--signs".into(),
+            format!("{},{}", d.signs[0], d.signs[1]),
+            "--gear".into(),
+            format!("{}", d.gear),
+            "--drive-watchdog-ms".into(),
+            d.watchdog_ms.to_string(),
+            "--reply-timeout-us".into(),
+            d.reply_timeout_us.to_string(),
+            "--current-every".into(),
+            d.current_every.to_string(),
+            "--firmware".into(),
+            d.firmware.clone(),
+        ];
+        if d.torque_constant > 0.0 {
+            v.extend([
+                "--drive-torque-constant".into(),
+                format!("{}", d.torque_constant),
+            ]);
+        }
+        if !d.checksum {
+            v.push("--no-checksum".into());
+        }
+        v
+    }
+
+    /// The emulated drive's command line: the same robot, disturbance, start and
+    /// mounting as the stack's.
+    pub fn emulator_args(&self, params: &Path) -> Vec<String> {
+        let d = &self.cfg.driver;
+        let s = &self.scenario;
+        let mut v: Vec<String> = vec![
+            "--link".into(),
+            self.port.display().to_string(),
+            "--stack".into(),
+            self.stack.clone(),
+            "--params".into(),
+            params.display().to_string(),
+            "--disturbance".into(),
+            s.disturbance.name().into(),
+            "--start-offset".into(),
+            offset_arg(s.start_offset),
+            "--axes".into(),
+            format!("{},{}", d.axes[0], d.axes[1]),
+            "--signs".into(),
+            format!("{},{}", d.signs[0], d.signs[1]),
+            "--gear".into(),
+            format!("{}", d.gear),
+            "--out".into(),
+            self.out.display().to_string(),
+        ];
+        if d.torque_constant > 0.0 {
+            v.extend(["--torque-constant".into(), format!("{}", d.torque_constant)]);
+        }
+        for i in &self.inject {
+            v.extend(["--inject".into(), i.clone()]);
+        }
+        v
     }
 
     /// `realtime` or `lockstep`.

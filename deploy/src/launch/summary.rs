@@ -4,13 +4,13 @@
 use super::procs::Procs;
 use super::settings::RunSettings;
 use crate::summary::{
-    BrakeOutcome, EventKind, RunLatency, RunSummary, SafetyEvent, SafetySummary, Samples, Stopped,
-    TableStyle, Verdict, latency_table,
+    BrakeOutcome, DriverSummary, EventKind, RunLatency, RunSummary, SafetyEvent, SafetySummary,
+    Samples, Stopped, TableStyle, Verdict, latency_table,
 };
 use serde::de::DeserializeOwned;
 use shared_types::messages::{
-    REASON_ESTOP, REASON_ESTOP_RELEASED, REASON_NON_FINITE, REASON_OUT_OF_ORDER,
-    REASON_OUT_OF_RANGE, REASON_RUN_BRAKE,
+    REASON_DRIVER_FAULT, REASON_ESTOP, REASON_ESTOP_RELEASED, REASON_NON_FINITE,
+    REASON_OUT_OF_ORDER, REASON_OUT_OF_RANGE, REASON_RUN_BRAKE,
 };
 use shared_types::metrics::PCT_DEV_DEFINITION;
 use shared_types::reports::{ControllerEvent, ControllerReport, PlantReport, SensorReport};
@@ -39,6 +39,8 @@ pub fn merge(
     let sensor: Option<SensorReport> = read_report(&settings.out, Role::Sensor);
     let (p, c, n) = (plant.as_ref(), controller.as_ref(), sensor.as_ref());
     let (events, verdict) = safety_events(c, p, failure, brake, ran);
+    // A real drive has no ground truth: its run's figures are the controller's.
+    let truth = settings.driver == super::config::DriverKind::Sim;
     RunSummary {
         controller: s.law.name().to_string(),
         afc: s.afc,
@@ -50,7 +52,19 @@ pub fn merge(
         cycles: p.map(|p| p.cycles),
         duration: (!settings.until_stopped).then_some(s.duration),
         wall_time_s: elapsed.as_secs_f64(),
-        tracking: p.map(|p| p.tracking),
+        tracking: if truth {
+            p.map(|p| p.tracking)
+        } else {
+            c.map(|c| c.measured_tracking)
+        },
+        tracking_of: if truth { "true" } else { "measured" }.to_string(),
+        driver: p.map(|p| DriverSummary {
+            kind: p.driver.kind.clone(),
+            device: p.driver.device.clone(),
+            emulated: settings.emulate,
+            faults: p.driver.faults.clone(),
+            counters: p.driver.counters,
+        }),
         stopped: p.map(|p| Stopped {
             cycles: p.stopped_cycles,
             tracking: p.stopped_tracking,
@@ -62,6 +76,7 @@ pub fn merge(
             sensor_to_controller: c.map(|c| c.latency_ns.sensor_to_controller),
             e2e: p.map(|p| p.latency_ns.e2e),
             sensor_tick_lag: n.map(|n| n.latency_ns.tick_lag),
+            drive_round_trip: p.and_then(|p| p.latency_ns.drive_round_trip),
         },
         deadline_misses: p.map(|p| p.deadline_misses),
         samples: Samples {
@@ -98,7 +113,7 @@ pub fn merge(
 fn is_data_fault(code: u32) -> bool {
     matches!(
         code,
-        REASON_OUT_OF_ORDER | REASON_NON_FINITE | REASON_OUT_OF_RANGE
+        REASON_OUT_OF_ORDER | REASON_NON_FINITE | REASON_OUT_OF_RANGE | REASON_DRIVER_FAULT
     )
 }
 
@@ -178,6 +193,14 @@ pub fn safety_events(
                     _ => None,
                 });
                 let (text, resumed) = if is_data_fault(*code) {
+                    // A driver fault is named by what the driver saw.
+                    let reason = match p.filter(|_| *code == REASON_DRIVER_FAULT) {
+                        Some(p) => format!(
+                            "{reason} ({} on {}: {})",
+                            p.driver.kind, p.driver.device, p.driver.faults
+                        ),
+                        None => reason.clone(),
+                    };
                     latched.get_or_insert((*t, reason.clone()));
                     (
                         format!("safe stop: {reason}; latched (a data fault)"),
@@ -381,7 +404,26 @@ pub fn print(v: &RunSummary, ran: bool) {
     let tracked = v
         .cycles
         .map_or_else(String::new, |n| format!(", {n} cycles tracking"));
-    println!("tracking (reference - actual at Pc{tracked})");
+    if let Some(d) = v.driver.as_ref().filter(|d| d.kind != "sim") {
+        let c = &d.counters;
+        println!(
+            "driver: {} on {}{}: faults: {}; {} requests, {} late replies, {} unreadable",
+            d.kind,
+            d.device,
+            if d.emulated { " (emulated)" } else { "" },
+            d.faults,
+            c.requests,
+            c.stale_replies,
+            c.malformed_replies
+        );
+    }
+    if v.tracking_of == "measured" {
+        println!(
+            "tracking (reference - measured at Pc, the controller's samples: no ground truth with a real drive{tracked})"
+        );
+    } else {
+        println!("tracking (reference - actual at Pc{tracked})");
+    }
     println!("                                        RMS        max    pct_dev");
     let t = v.tracking.unwrap_or_default();
     let none = v.tracking.is_none();

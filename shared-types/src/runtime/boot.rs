@@ -306,6 +306,16 @@ pub fn ready_and_wait_for_go(
     rx: &Receiver<RunControl>,
     args: &ProcArgs,
 ) -> Result<Option<RunControl>, BootError> {
+    ready_and_wait_for_go_feeding(rx, args, || {})
+}
+
+/// [`ready_and_wait_for_go`], calling `feed` at least every 10 ms while it waits (a
+/// motor driver keeps its drive's watchdog fed).
+pub fn ready_and_wait_for_go_feeding(
+    rx: &Receiver<RunControl>,
+    args: &ProcArgs,
+    mut feed: impl FnMut(),
+) -> Result<Option<RunControl>, BootError> {
     announce(READY_LINE);
     let deadline = args.deadline();
     loop {
@@ -319,7 +329,8 @@ pub fn ready_and_wait_for_go(
         if timed_out(deadline) {
             return Err(BootError::NoGo);
         }
-        rx.wait(Duration::from_millis(20))?;
+        feed();
+        rx.wait(Duration::from_millis(10))?;
     }
 }
 

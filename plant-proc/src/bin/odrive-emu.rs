@@ -1,0 +1,417 @@
+//! `odrive-emu`: an emulated ODrive on a pseudo-terminal, to rehearse the ODrive driver
+//! without hardware. It speaks the firmware's ASCII protocol subset
+//! (`plant_proc::drive::odrive::device`) on the PTY's master side and runs this
+//! project's plant model behind it in real time: the same physics and disturbances as
+//! plant-proc's simulation, the wheels driven by the torques the driver commands
+//! through the mounting (`--axes`, `--signs`, `--gear`, as on the robot). With
+//! `--stack` it starts from the stack's plan, runs on the stack's clock, and publishes
+//! the ground truth on the stack's `truth` topic, so the launcher's recording and
+//! report work unchanged.
+//!
+//! Faults on demand: `--inject T:KIND` at scenario time T (s): `drop:MS` (no replies
+//! for MS ms), `garbage:N` (the next N replies are garbage), `axis-error[:AXIS]` (an
+//! axis error, the axis disarms), `unplug` (the device vanishes: the emulator exits).
+
+use clap::Parser;
+use plant_proc::drive::odrive::device::{AXIS_ERROR_MOTOR_FAILED, Device, Shafts};
+use plant_proc::{Disturbance, DisturbancePreset, DisturbanceTerm, Plant};
+use serialport::SerialPort;
+use shared_types::messages::{PlantTruth, RUN_WAIT, RunControl};
+use shared_types::params::Params;
+use shared_types::runtime::boot;
+use shared_types::runtime::ipc::{Receiver, Sender, Stack, TrajectorySubscriber};
+use shared_types::runtime::{files, monotonic_now, rt};
+use shared_types::trajectory::Trajectory;
+use std::io::{Read, Write};
+use std::os::fd::AsRawFd;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+/// An emulated ODrive on a pseudo-terminal, with the plant model behind it.
+#[derive(Debug, Parser)]
+#[command(name = "odrive-emu", version, about)]
+struct Cli {
+    /// Make a symlink to the device at PATH (replaced if it is a symlink already).
+    #[arg(long, value_name = "PATH")]
+    link: Option<PathBuf>,
+    /// Join this stack: start from its plan, run on its clock, publish `truth`.
+    #[arg(long, value_name = "ID")]
+    stack: Option<String>,
+    /// TOML parameter file (robot, loop, disturbance), as for plant-proc.
+    #[arg(long, value_name = "FILE.toml")]
+    params: Option<PathBuf>,
+    /// Disturbance torques at the wheels.
+    #[arg(long, default_value = "both", value_parser = ["none", "step", "harmonic", "both"])]
+    disturbance: String,
+    /// Offset of the start pose from the plan's first sample (m, m, rad).
+    #[arg(long, value_name = "DX,DY,DPHI", value_parser = boot::parse_offset, allow_hyphen_values = true)]
+    start_offset: Option<[f64; 3]>,
+    /// Drive axes of the right and the left wheel, as wired.
+    #[arg(long, default_value = "0,1", value_name = "R,L")]
+    axes: String,
+    /// Mounting sign of the right and the left motor.
+    #[arg(
+        long,
+        default_value = "1,-1",
+        value_name = "R,L",
+        allow_hyphen_values = true
+    )]
+    signs: String,
+    /// Gear ratio, motor turns per wheel turn.
+    #[arg(long, default_value_t = 1.0)]
+    gear: f64,
+    /// The motors' torque constant (N m/A) [default: the robot's wheel torque constant
+    /// over the gear ratio, so the motors can give the robot's torque limit].
+    #[arg(long, value_name = "NM_PER_A")]
+    torque_constant: Option<f64>,
+    /// A fault at scenario time T (s): T:drop:MS, T:garbage:N, T:axis-error[:AXIS], T:unplug.
+    #[arg(long, value_name = "T:KIND")]
+    inject: Vec<String>,
+    /// Write odrive-emu.json (requests, configuration sequence, watchdog expiries) here.
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Fault {
+    Drop(f64),
+    Garbage(u32),
+    AxisError(usize),
+    Unplug,
+}
+
+fn parse_inject(s: &str) -> Result<(f64, Fault), String> {
+    let mut it = s.split(':');
+    let t: f64 = it
+        .next()
+        .and_then(|t| t.parse().ok())
+        .filter(|t: &f64| t.is_finite() && *t >= 0.0)
+        .ok_or_else(|| format!("--inject {s}: expected T:KIND with T a time ≥ 0 (s)"))?;
+    let kind = it.next().unwrap_or("");
+    let arg = it.next();
+    let num = |d: f64| {
+        arg.map_or(Some(d), |a| {
+            a.parse::<f64>().ok().filter(|v| v.is_finite() && *v >= 0.0)
+        })
+    };
+    let f = match kind {
+        "drop" => num(50.0).map(|ms| Fault::Drop(ms * 1e-3)),
+        "garbage" => num(10.0).map(|n| Fault::Garbage(n as u32)),
+        "axis-error" => num(0.0)
+            .filter(|a| *a <= 1.0)
+            .map(|a| Fault::AxisError(a as usize)),
+        "unplug" => Some(Fault::Unplug),
+        _ => None,
+    };
+    f.map(|f| (t, f)).ok_or_else(|| {
+        format!("--inject {s}: expected drop:MS, garbage:N, axis-error[:AXIS] or unplug")
+    })
+}
+
+fn pair(s: &str, what: &str) -> Result<[f64; 2], String> {
+    let v: Vec<f64> = s.split(',').filter_map(|x| x.trim().parse().ok()).collect();
+    match v.as_slice() {
+        [a, b] => Ok([*a, *b]),
+        _ => Err(format!("--{what} {s}: expected two numbers R,L")),
+    }
+}
+
+/// The robot behind the drive: the plant model and how its wheels are mounted.
+struct Robot {
+    plant: Option<Plant>,
+    /// Drive axis of each wheel.
+    wheel_of_axis: [usize; 2],
+    sign: [f64; 2],
+    gear: f64,
+}
+
+impl Shafts for Robot {
+    fn shaft(&self, axis: usize) -> (f64, f64) {
+        let Some(p) = &self.plant else {
+            return (0.0, 0.0);
+        };
+        let w = self.wheel_of_axis[axis];
+        let k = self.sign[w] * self.gear / std::f64::consts::TAU;
+        (k * p.wheel_angles()[w], k * p.wheel_rates()[w])
+    }
+}
+
+impl Robot {
+    /// The wheel torques the motors produce now `[right, left]` (N m).
+    fn wheel_torque(&self, device: &Device) -> [f64; 2] {
+        let mut tau = [0.0; 2];
+        for axis in 0..2 {
+            let w = self.wheel_of_axis[axis];
+            let (_, vel) = self.shaft(axis);
+            tau[w] = self.sign[w] * self.gear * device.axes[axis].torque(vel);
+        }
+        tau
+    }
+}
+
+struct StackLink {
+    plans: TrajectorySubscriber,
+    run_control: Receiver<RunControl>,
+    truth: Sender<PlantTruth>,
+    _stack: Stack,
+}
+
+fn main() -> ExitCode {
+    let cli = boot::parse_args::<Cli>("odrive-emu");
+    match run(cli) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("odrive-emu: {e:#}");
+            ExitCode::from(1)
+        }
+    }
+}
+
+fn run(cli: Cli) -> anyhow::Result<ExitCode> {
+    let usage = |m: String| -> anyhow::Error { anyhow::anyhow!(m) };
+    let injections: Vec<(f64, Fault)> = cli
+        .inject
+        .iter()
+        .map(|s| parse_inject(s))
+        .collect::<Result<_, _>>()
+        .map_err(usage)?;
+    let axes = pair(&cli.axes, "axes").map_err(usage)?;
+    let sign = pair(&cli.signs, "signs").map_err(usage)?;
+    if axes[0] == axes[1] || axes.iter().any(|a| *a != 0.0 && *a != 1.0) {
+        anyhow::bail!(
+            "--axes {}: expected two different axes, 0,1 or 1,0",
+            cli.axes
+        );
+    }
+    if sign.iter().any(|s| s.abs() != 1.0) || !(cli.gear.is_finite() && cli.gear > 0.0) {
+        anyhow::bail!("--signs must be 1 or -1 each and --gear > 0");
+    }
+    let params = match &cli.params {
+        Some(p) => files::load_params(Some(p.as_path()))?,
+        None => Params::default(),
+    };
+    rt::install_stop_handler();
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .try_init();
+
+    let (mut master, slave) = serialport::TTYPort::pair()?;
+    // The device lives as long as the master side; the slave side is the driver's to
+    // open (exclusively, as it opens a real drive), so the emulator lets go of it.
+    master.set_exclusive(false)?;
+    let device_path = slave.name().unwrap_or_default();
+    drop(slave);
+    if let Some(link) = &cli.link {
+        if link.is_symlink() {
+            std::fs::remove_file(link)?;
+        }
+        std::os::unix::fs::symlink(&device_path, link)
+            .map_err(|e| anyhow::anyhow!("--link {}: {e}", link.display()))?;
+    }
+    println!("odrive-emu: device {device_path}");
+    let _ = std::io::stdout().flush();
+
+    let stack = match &cli.stack {
+        Some(id) => {
+            let s = Stack::join(id, "odrive-emu")?;
+            Some(StackLink {
+                plans: s.trajectory_subscriber()?,
+                run_control: s.receiver()?,
+                truth: s.sender()?,
+                _stack: s,
+            })
+        }
+        None => None,
+    };
+    let mut wheel_of_axis = [0usize; 2];
+    wheel_of_axis[axes[0] as usize] = 0;
+    wheel_of_axis[axes[1] as usize] = 1;
+    let mut robot = Robot {
+        plant: None,
+        wheel_of_axis,
+        sign,
+        gear: cli.gear,
+    };
+    let make_plant = |trajectory: &Trajectory| {
+        let (mut start, v, w) = trajectory.start_state();
+        for (s, o) in start.iter_mut().zip(cli.start_offset.unwrap_or([0.0; 3])) {
+            *s += o;
+        }
+        let preset = match cli.disturbance.as_str() {
+            "step" => DisturbancePreset::Step,
+            "harmonic" => DisturbancePreset::Harmonic,
+            "both" => DisturbancePreset::Both,
+            _ => DisturbancePreset::None,
+        };
+        let d = Disturbance::new(
+            preset,
+            params.disturbance.iter().map(|&t| DisturbanceTerm::from(t)),
+        );
+        Plant::new(params.robot, params.loop_.plant_substeps, d, start, v, w)
+    };
+    if stack.is_none() {
+        robot.plant = Some(make_plant(&Trajectory::Figure8(Default::default())));
+    }
+    let mut device = Device::default();
+    let kt = cli
+        .torque_constant
+        .unwrap_or(params.robot.torque_constant / cli.gear);
+    if !(kt.is_finite() && kt > 0.0) {
+        anyhow::bail!("--torque-constant {kt}: must be > 0");
+    }
+    for a in &mut device.axes {
+        a.torque_constant = kt;
+        // The motors can give the robot's torque limit at the wheel, and a little more.
+        a.current_lim = 1.2 * params.robot.torque_max / (cli.gear * kt);
+    }
+    let started = monotonic_now().0;
+    let mut epoch: Option<u64> = stack.is_none().then_some(started);
+    let dt = params.loop_.dt;
+    let mut last_truth_seq: Option<u64> = None;
+    let mut fired = vec![false; injections.len()];
+    let mut drop_until = f64::NEG_INFINITY;
+    let mut garbage = 0u32;
+    let mut replies = Vec::with_capacity(4096);
+    let mut buf = [0u8; 4096];
+    let fd = master.as_raw_fd();
+    let mut unplugged = false;
+    while !rt::stop_requested() {
+        let mut pfd = libc::pollfd {
+            fd,
+            events: libc::POLLIN,
+            revents: 0,
+        };
+        // SAFETY: one valid pollfd for the duration of the call.
+        let ready = unsafe { libc::poll(&mut pfd, 1, 1) };
+        let now = monotonic_now().0;
+        if let Some(s) = &stack {
+            if robot.plant.is_none()
+                && let Ok(Some((_, points))) = s.plans.receive()
+                && let Ok(tr) = Trajectory::from_points(&points)
+            {
+                robot.plant = Some(make_plant(&tr));
+            }
+            if epoch.is_none()
+                && let Ok((Some(rc), _)) = s.run_control.receive_latest()
+                && rc.state != RUN_WAIT
+            {
+                epoch = Some(rc.epoch_ns);
+            }
+        }
+        let t = epoch.map_or(0.0, |e| now.saturating_sub(e) as f64 * 1e-9);
+        // The physics up to now with the torques in force.
+        if epoch.is_some() && robot.plant.is_some() {
+            let tau = robot.wheel_torque(&device);
+            let t0 = robot.plant.as_ref().map_or(t, |p| p.time());
+            if let Some(p) = robot.plant.as_mut() {
+                p.advance(tau, t);
+            }
+            for axis in 0..2 {
+                let (_, vel) = robot.shaft(axis);
+                device.axes[axis].integrate(vel, (t - t0).max(0.0));
+            }
+        }
+        for (i, &(at, f)) in injections.iter().enumerate() {
+            if !fired[i] && epoch.is_some() && t >= at {
+                fired[i] = true;
+                tracing::warn!("odrive-emu: injecting {f:?} at t = {t:.3} s");
+                match f {
+                    Fault::Drop(s) => drop_until = t + s,
+                    Fault::Garbage(n) => garbage += n,
+                    Fault::AxisError(a) => device.inject_axis_error(a, AXIS_ERROR_MOTOR_FAILED),
+                    Fault::Unplug => unplugged = true,
+                }
+            }
+        }
+        if unplugged {
+            break;
+        }
+        if ready > 0 && pfd.revents & libc::POLLIN != 0 {
+            master.set_timeout(Duration::from_millis(0)).ok();
+            match master.read(&mut buf) {
+                Ok(n) if n > 0 => {
+                    replies.clear();
+                    device.receive(&buf[..n], now, &robot, &mut replies);
+                    if t < drop_until {
+                        replies.clear();
+                    } else if garbage > 0 && !replies.is_empty() {
+                        let lines = replies.iter().filter(|&&b| b == b'\n').count() as u32;
+                        garbage = garbage.saturating_sub(lines);
+                        replies.clear();
+                        replies.extend_from_slice(b"#\x07~%?garbage@@\r\n");
+                    }
+                    if !replies.is_empty() {
+                        let _ = master.write_all(&replies);
+                    }
+                }
+                _ => {}
+            }
+        } else if ready > 0 && pfd.revents & (libc::POLLHUP | libc::POLLERR) != 0 {
+            // No driver has the device open: nothing to read, wait without spinning.
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        let before = device.expiries.len();
+        device.tick(now);
+        for e in &device.expiries[before..] {
+            tracing::warn!(
+                "odrive-emu: axis {}: watchdog expired ({:.1} ms without a feed): error 0x800, axis idle",
+                e.axis,
+                e.unfed_ns as f64 * 1e-6
+            );
+        }
+        if let (Some(s), Some(p)) = (&stack, &robot.plant)
+            && epoch.is_some()
+        {
+            let seq = (t / dt).floor() as u64;
+            if last_truth_seq != Some(seq) {
+                last_truth_seq = Some(seq);
+                let truth = PlantTruth {
+                    seq,
+                    ..p.truth(now)
+                };
+                let _ = s.truth.publish(truth);
+            }
+        }
+    }
+    if let Some(link) = &cli.link
+        && link.is_symlink()
+    {
+        let _ = std::fs::remove_file(link);
+    }
+    if let Some(dir) = &cli.out {
+        let report = serde_json::json!({
+            "role": "odrive-emu",
+            "device": device_path,
+            "requests": device.requests,
+            "bad_checksums": device.bad_checksums,
+            "journal": device.journal,
+            "axes": device.axes.iter().map(|a| serde_json::json!({
+                "state": a.state,
+                "error": a.error,
+                "control_mode": a.control_mode,
+                "input_torque": a.input_torque,
+                "watchdog_enabled": a.watchdog_enabled,
+                "watchdog_timeout": a.watchdog_timeout,
+            })).collect::<Vec<_>>(),
+            "watchdog_expiries": device.expiries.iter().map(|e| serde_json::json!({
+                "axis": e.axis,
+                "t": epoch.map_or(0.0, |ep| e.at_ns.saturating_sub(ep) as f64 * 1e-9),
+                "unfed_ms": e.unfed_ns as f64 * 1e-6,
+            })).collect::<Vec<_>>(),
+            "unplugged": unplugged,
+        });
+        files::write_atomic(
+            &dir.join("odrive-emu.json"),
+            serde_json::to_string_pretty(&report)?.as_bytes(),
+        )?;
+    }
+    if unplugged {
+        tracing::warn!("odrive-emu: unplugged");
+    }
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,253 @@
+//! Real motor drivers, rehearsed on the emulated ODrive (`odrive-emu` on a
+//! pseudo-terminal, this project's plant model behind it): a realtime run on the
+//! factory layout tracks as the simulated plant does; an unplugged drive, garbage
+//! replies and an axis error are flagged and stop the robot with a non-zero exit; a
+//! driver process that dies leaves the drive to its own watchdog, which disarms it.
+
+use serde_json::Value;
+use std::process::Command;
+use std::time::Duration;
+use wmr_tests::prelude::*;
+
+/// One emulated stack at a time: each is six processes exchanging serial round trips
+/// every millisecond, and two of them side by side on two cores measure the machine.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+fn emulated_run(tag: &str, dir: &TempDir, extra: &[&str]) -> std::process::Output {
+    let _one = one_at_a_time();
+    let stack = stack_id(tag);
+    let out = dir.join("run");
+    let mut args = vec![
+        "run",
+        "--quiet",
+        "--driver",
+        "odrive",
+        "--emulate",
+        "--stack",
+        &stack,
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    let o = wmr(&args);
+    assert_clean(&stack);
+    o
+}
+
+fn emu_report(dir: &TempDir) -> Value {
+    read_json(&dir.join("run").join("odrive-emu.json"))
+}
+
+#[test]
+fn a_rehearsal_on_the_emulated_odrive_tracks_the_factory_layout_as_the_simulation_does() {
+    let dir = TempDir::new("odrive-run");
+    let o = emulated_run(
+        "odrv",
+        &dir,
+        &["--trajectory", "layout:factory", "--duration", "12"],
+    );
+    // (The recording is on: the emulator's ground truth goes into it.)
+    let out = stdout(&o);
+    assert_eq!(o.status.code(), Some(0), "{out}\n{}", stderr(&o));
+    assert!(
+        out.contains("driver: odrive on ") && out.contains("(emulated)"),
+        "{out}"
+    );
+    assert!(out.contains("measured at Pc"), "{out}");
+    assert!(out.contains("drive_round_trip"), "{out}");
+    let s = summary(&dir.join("run"));
+    assert_eq!(s["tracking_of"], "measured");
+    assert_eq!(s["driver"]["kind"], "odrive");
+    assert_eq!(s["driver"]["faults"], "none");
+    assert!(
+        s["latency_ns"]["drive_round_trip"]["count"]
+            .as_u64()
+            .unwrap()
+            > 10_000
+    );
+    // The emulated drive saw the driver's start-up and the end: idle, no watchdog fired.
+    let emu = emu_report(&dir);
+    let journal: Vec<&str> = emu["journal"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(Value::as_str)
+        .collect();
+    for line in [
+        "r vbus_voltage",
+        "sc",
+        "w axis0.config.enable_watchdog 1",
+        "w axis1.requested_state 8",
+        "w axis0.requested_state 1",
+    ] {
+        assert!(journal.contains(&line), "{line} not sent: {journal:?}");
+    }
+    assert_eq!(
+        emu["watchdog_expiries"].as_array().unwrap().len(),
+        0,
+        "{emu}"
+    );
+    // The recording holds the emulator's ground truth.
+    assert!(dir.join("run").join("run.mcap").is_file());
+    // Tracked through the drive: the robot followed the plan to the end (a wrong sign,
+    // axis or gear ratio diverges within a second). Each tick costs the driver two to
+    // five serial round trips; a tick whose answers come after the sensor's tick is a
+    // stale sample, and in a debug build on a loaded 2-core machine, with other stacks
+    // beside it, that is 10-40 % of the ticks: so the bound here is what any tracking
+    // robot meets (max |e| under 5 cm), and the comparison with the simulated plant
+    // (within twice its figures) is a benchmark, measured in a release build
+    // (docs/drivers.md), not an assertion on this machine's timing.
+    for k in ["x", "y"] {
+        let max = s["tracking"][k]["max"].as_f64().unwrap();
+        assert!(max < 0.05, "{k}: max |e| {max} m\n{out}");
+    }
+    assert!(s["tracking"]["phi"]["max"].as_f64().unwrap() < 0.1, "{out}");
+    assert!(s["cycles"].as_u64().unwrap() > 6000, "{out}");
+}
+
+#[test]
+fn an_unplugged_drive_stops_the_robot_and_the_run_names_the_fault() {
+    let dir = TempDir::new("odrive-unplug");
+    let o = emulated_run(
+        "unplug",
+        &dir,
+        &[
+            "--trajectory",
+            "layout:factory",
+            "--duration",
+            "6",
+            "--record",
+            "off",
+            "--inject",
+            "2:unplug",
+        ],
+    );
+    let (out, err) = (stdout(&o), stderr(&o));
+    assert_eq!(o.status.code(), Some(1), "{out}\n{err}");
+    assert!(
+        out.contains("the motor driver reported a fault") && out.contains("device lost"),
+        "{out}"
+    );
+    let s = summary(&dir.join("run"));
+    assert_eq!(s["safety"]["verdict"]["outcome"], "latched_stop", "{out}");
+    let t = s["safety"]["verdict"]["t"].as_f64().unwrap();
+    assert!((2.0..6.0).contains(&t), "latched at {t}");
+    let c = read_json(&dir.join("run").join("controller.json"));
+    assert_eq!(c["first_stop"]["code"], REASON_DRIVER_FAULT);
+    assert!(
+        s["driver"]["counters"]["device_lost_ticks"]
+            .as_u64()
+            .unwrap()
+            > 0
+    );
+}
+
+#[test]
+fn garbage_and_an_axis_error_are_flagged_and_never_commanded_from() {
+    let dir = TempDir::new("odrive-faults");
+    let o = emulated_run(
+        "garbage",
+        &dir,
+        &[
+            "--trajectory",
+            "layout:factory",
+            "--duration",
+            "5",
+            "--record",
+            "off",
+            "--inject",
+            "1.5:garbage:30",
+            "--inject",
+            "3:axis-error:0",
+        ],
+    );
+    let out = stdout(&o);
+    assert_eq!(o.status.code(), Some(1), "{out}\n{}", stderr(&o));
+    let s = summary(&dir.join("run"));
+    let faults = s["driver"]["faults"].as_str().unwrap();
+    assert!(faults.contains("malformed replies"), "{faults}");
+    let counters = &s["driver"]["counters"];
+    assert!(
+        counters["malformed_replies"].as_u64().unwrap() > 3,
+        "{counters}"
+    );
+    // From the first faulted sample on, the controller commanded nothing from the drive's
+    // data: it latched on the fault and every faulted sample was rejected.
+    let c = read_json(&dir.join("run").join("controller.json"));
+    assert_eq!(c["first_stop"]["code"], REASON_DRIVER_FAULT);
+    let t = c["first_stop"]["t"].as_f64().unwrap();
+    assert!((1.5..3.0).contains(&t), "stopped at {t}");
+    assert!(c["samples_rejected"].as_u64().unwrap() > 0);
+    // The axis error came later and is seen too (the drive stays faulted).
+    let axes = emu_report(&dir)["axes"].clone();
+    assert_eq!(axes[0]["error"], 0x40, "{axes}");
+    let n = read_json(&dir.join("run").join("sensor.json"));
+    assert!(n["driver_faults"].as_u64().unwrap() > 0);
+}
+
+#[test]
+fn a_driver_process_that_dies_leaves_the_drive_to_its_watchdog() {
+    let _one = one_at_a_time();
+    let dir = TempDir::new("odrive-kill");
+    let stack = stack_id("odkill");
+    let out = dir.join("run");
+    let mut cmd = Command::new(bin("wmr"));
+    cmd.args([
+        "run",
+        "--quiet",
+        "--until-stopped",
+        "--driver",
+        "odrive",
+        "--emulate",
+        "--record",
+        "off",
+        "--trajectory",
+        "layout:factory",
+        "--stack",
+        &stack,
+        "--out",
+    ])
+    .arg(&out);
+    let mut launcher = Proc::capture(&mut cmd, libc::SIGINT);
+    // The driver (plant-proc) is up once the emulated drive's axes are armed.
+    let plant = || {
+        stack_processes(&stack).into_iter().find(|&p| {
+            std::fs::read(format!("/proc/{p}/cmdline"))
+                .map(|c| String::from_utf8_lossy(&c).contains("plant-proc"))
+                .unwrap_or(false)
+        })
+    };
+    assert!(
+        wait_until(Duration::from_secs(60), || plant().is_some()),
+        "no plant-proc"
+    );
+    let log = out.join("plant-proc.log");
+    assert!(
+        wait_until(Duration::from_secs(60), || std::fs::read_to_string(&log)
+            .is_ok_and(|l| l.contains("armed"))),
+        "the drive was never armed"
+    );
+    std::thread::sleep(Duration::from_secs(2));
+    signal(plant().unwrap(), libc::SIGKILL);
+    let o = launcher.wait();
+    assert_ne!(o.status.code(), Some(0), "{}", stdout(&o));
+    assert!(stdout(&o).contains("plant-proc"), "{}", stdout(&o));
+    // The drive disarmed on its own: both axes' watchdogs expired after their timeout
+    // (100 ms) without a feed, and both are idle with the watchdog error.
+    let emu = read_json(&out.join("odrive-emu.json"));
+    let exp = emu["watchdog_expiries"].as_array().unwrap();
+    assert_eq!(exp.len(), 2, "{emu}");
+    for e in exp {
+        let unfed = e["unfed_ms"].as_f64().unwrap();
+        assert!(unfed >= 100.0, "{e}");
+    }
+    for a in emu["axes"].as_array().unwrap() {
+        assert_eq!(a["state"], 1, "idle: {a}");
+        assert_eq!(a["error"], 0x800, "{a}");
+    }
+    assert_clean(&stack);
+}
