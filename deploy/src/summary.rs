@@ -429,6 +429,20 @@ pub struct RunSummary {
     /// The recording, when one was made.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub recording: Option<Recording>,
+    /// The PM QoS request on `/dev/cpu_dma_latency` held for the run (realtime runs).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cpu_dma_latency: Option<CpuDmaLatencyReport>,
+}
+
+/// What a run asked of `/dev/cpu_dma_latency` and got (in `summary.json`).
+#[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct CpuDmaLatencyReport {
+    /// The setting: `off`, or the value asked for (µs).
+    pub requested: String,
+    /// The value held for the run (µs); `None` when off or refused.
+    pub held_us: Option<u32>,
+    /// Why it is not held, when it was asked for and refused.
+    pub refused: Option<String>,
 }
 
 /// `table.json` of `wmr table`: every run's summary.

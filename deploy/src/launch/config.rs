@@ -122,6 +122,14 @@ impl ProcessesSection {
     }
 }
 
+/// `[rt]`: what the launcher holds on the host for a realtime run.
+#[derive(Debug, Clone, Copy, Default, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RtSection {
+    /// The CPU wake-up latency held on `/dev/cpu_dma_latency` (µs), or `off`.
+    pub cpu_dma_latency_us: super::cpu_latency::DmaLatency,
+}
+
 /// The stack configuration file.
 #[derive(Debug, Clone, Default, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -131,6 +139,7 @@ pub struct StackConfig {
     pub timing: TimingSection,
     pub safety: SafetySection,
     pub process: ProcessesSection,
+    pub rt: RtSection,
 }
 
 /// Reads and checks the stack config; returns it with the name messages give it

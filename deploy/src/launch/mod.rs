@@ -10,6 +10,8 @@
 //! processes still running bring the robot to a stop, the plant last.
 
 pub mod config;
+pub mod cpu_latency;
+pub mod notify;
 pub mod procs;
 pub mod progress;
 pub mod settings;
@@ -39,6 +41,7 @@ struct Launcher {
     control: Sender<RunControl>,
     truth: Receiver<PlantTruth>,
     rc: RunControl,
+    notify: notify::Notifier,
     _node: Stack,
 }
 
@@ -59,7 +62,12 @@ impl Console {
 pub fn run(args: &RunArgs) -> Result<ExitCode> {
     let console = Console { quiet: args.quiet };
     let (settings, dir, params) = preflight(args, &console)?;
+    let (dma_hold, dma) = hold_cpu_latency(&settings);
     let mut launcher = join(&settings)?;
+    launcher.notify.status(&format!(
+        "stack {}: connecting the four processes",
+        settings.stack
+    ));
     let mut procs = Procs::spawn(&settings, &dir, &params)?;
     let mut failure = await_ready(&settings, &mut procs);
     let mut recorder = None;
@@ -72,11 +80,23 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
     let started = Instant::now();
     if failure.is_none() {
         give_epoch(&settings, &mut launcher, &console)?;
-        failure = supervise(&settings, &launcher, &mut procs, args.quiet);
+        launcher.notify.ready(&format!(
+            "stack {}: running, {} {}",
+            settings.stack,
+            settings.mode_name(),
+            settings.scenario.law.name()
+        ));
+        failure = supervise(&settings, &mut launcher, &mut procs, args.quiet);
     }
+    launcher.notify.stopping(match &failure {
+        Some(msg) => msg,
+        None if rt::stop_requested() => "stop requested",
+        None => "the run ended",
+    });
     let brake = brake(&settings, &mut launcher, &mut procs, &mut failure, &console);
     let elapsed = started.elapsed();
     let stop_notes = procs.stop_all();
+    drop(dma_hold);
     let epoch = launcher.rc.epoch_ns;
     let recording = recorder.map(|r| match r.finish() {
         Ok(stats) => Recording::from_stats(&stats, epoch),
@@ -89,6 +109,7 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
     let _ = ipc::remove_stack_leftovers(&settings.stack);
     let mut summary = summary::merge(&settings, &procs, brake, elapsed, failure.as_deref(), ran);
     summary.recording = recording;
+    summary.cpu_dma_latency = dma;
     finish(&settings, &procs, &summary, ran, &stop_notes)
 }
 
@@ -138,6 +159,28 @@ fn preflight(args: &RunArgs, console: &Console) -> Result<(RunSettings, PathBuf,
     Ok((settings, dir, params))
 }
 
+/// Realtime runs: holds `[rt] cpu_dma_latency_us` on `/dev/cpu_dma_latency` until the
+/// processes are stopped; a refusal is said once and the run goes on without it.
+fn hold_cpu_latency(
+    settings: &RunSettings,
+) -> (
+    cpu_latency::CpuDmaLatencyHold,
+    Option<cpu_latency::CpuDmaLatencyReport>,
+) {
+    let setting = if settings.mode == ModeArg::Realtime {
+        settings.cfg.rt.cpu_dma_latency_us
+    } else {
+        cpu_latency::DmaLatency::Off
+    };
+    let (hold, report) = cpu_latency::hold(setting, Path::new(cpu_latency::DEVICE));
+    if let Some(why) = &report.refused {
+        eprintln!(
+            "wmr run: warning: cpu_dma_latency not held ({why}); idle CPUs may sleep deeply between cycles"
+        );
+    }
+    (hold, (settings.mode == ModeArg::Realtime).then_some(report))
+}
+
 /// Joins the stack as the launcher and publishes "wait" on the run-control topic.
 fn join(settings: &RunSettings) -> Result<Launcher> {
     let s = &settings.scenario;
@@ -160,10 +203,12 @@ fn join(settings: &RunSettings) -> Result<Launcher> {
         ..Default::default()
     };
     control.send(rc)?;
+    let notify = notify::Notifier::new(&settings.stack, &node)?;
     Ok(Launcher {
         control,
         truth,
         rc,
+        notify,
         _node: node,
     })
 }
@@ -248,7 +293,7 @@ fn give_epoch(settings: &RunSettings, launcher: &mut Launcher, console: &Console
 /// a stop signal, or a process exiting early (returned).
 fn supervise(
     settings: &RunSettings,
-    launcher: &Launcher,
+    launcher: &mut Launcher,
     procs: &mut Procs,
     quiet: bool,
 ) -> Option<String> {
@@ -270,6 +315,8 @@ fn supervise(
         if rt::stop_requested() {
             break None;
         }
+        let all_alive = Role::START_ORDER.into_iter().all(|r| procs.alive(r));
+        launcher.notify.tick(all_alive);
         let now = monotonic_now().0;
         match settings.mode {
             ModeArg::Realtime => {

@@ -92,6 +92,7 @@ pub fn merge(
         failure: failure.map(str::to_string),
         params: s.params.clone(),
         recording: None,
+        cpu_dma_latency: None,
     }
 }
 
@@ -415,4 +416,16 @@ pub fn print(v: &RunSummary, ran: bool) {
         opt(v.samples.published),
         opt(v.samples.skipped_ticks)
     );
+    if let Some(d) = &v.cpu_dma_latency {
+        println!("cpu_dma_latency: {}", dma_latency_line(d));
+    }
+}
+
+/// How the run's `/dev/cpu_dma_latency` request went, in a few words.
+pub fn dma_latency_line(d: &crate::summary::CpuDmaLatencyReport) -> String {
+    match (d.held_us, &d.refused) {
+        (Some(us), _) => format!("held at {us} us for the run"),
+        (None, Some(why)) => format!("{} us asked, not held ({why})", d.requested),
+        (None, None) => "off (the host's idle states left alone)".to_string(),
+    }
 }
