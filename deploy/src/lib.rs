@@ -1,7 +1,7 @@
 //! The `wmr` launcher and CLI, in rooms that read as the data flows. From the top:
 //!
 //! - [`command`]: one file per verb (`sim`, `table`, `plan`, `run`, `goal`, `estop`,
-//!   `report`, `replay`); each turns its arguments into calls on the rooms below.
+//!   `report`, `replay`, `install`, `check-rt`); each turns its arguments into calls on the rooms below.
 //! - [`launch`]: `wmr run`'s phases (preflight, spawn, connect, epoch, supervise, brake,
 //!   shutdown, summary) over the four process binaries.
 //! - [`operator`]: the one door for commands from outside the loop (goals, e-stop).
@@ -39,6 +39,8 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
         Command::Estop(args) => command::estop::run(&args),
         Command::Report(args) => command::report::run(&args),
         Command::Replay(args) => command::replay::run(&args.file),
+        Command::Install(args) => command::install::run(&args),
+        Command::CheckRt(args) => command::check_rt::run(&args),
         Command::Bench(args) => {
             if !(args.duration.is_finite() && (1.0..=3600.0).contains(&args.duration)) {
                 anyhow::bail!(

@@ -51,6 +51,13 @@ pub enum Command {
     /// Feed a recording's sensor samples and plan to a fresh controller and check that it
     /// reproduces every recorded command bit for bit: exit 0 if so, 1 at the first mismatch.
     Replay(ReplayArgs),
+    /// Install the binaries, layouts, a stack config and the systemd units (or stage
+    /// them under --root); idempotent; a config you changed is kept (the new one is
+    /// written beside it as *.new).
+    Install(InstallArgs),
+    /// Measure how late this machine wakes a thread at the stack's rate (as cyclictest
+    /// does), check the host settings that decide it, and say whether 1 kHz will hold.
+    CheckRt(CheckRtArgs),
 }
 
 /// The tracking law.
@@ -358,6 +365,72 @@ pub struct ReplayArgs {
     /// A run's recording (DIR/run.mcap).
     #[arg(value_name = "FILE")]
     pub file: PathBuf,
+}
+
+/// `wmr install`.
+#[derive(Debug, Clone, Args)]
+pub struct InstallArgs {
+    /// Where the binaries (PREFIX/bin) and the shared data (PREFIX/share/wmr) go.
+    #[arg(long, default_value = "/usr/local", value_name = "DIR")]
+    pub prefix: PathBuf,
+    /// Where the stack configs go (main.toml; an instance wmr@ID reads ID.toml).
+    #[arg(long, default_value = "/etc/wmr", value_name = "DIR")]
+    pub config_dir: PathBuf,
+    /// Where the systemd unit goes.
+    #[arg(long, default_value = "/etc/systemd/system", value_name = "DIR")]
+    pub unit_dir: PathBuf,
+    /// The service user (and group) the unit runs the stack as.
+    #[arg(long, default_value = "wmr", value_name = "NAME")]
+    pub user: String,
+    /// Install under this staging directory, with the same paths inside (packaging).
+    #[arg(long, value_name = "DIR")]
+    pub root: Option<PathBuf>,
+    /// The directory of the binaries to install [default: the one wmr runs from].
+    #[arg(long, value_name = "DIR")]
+    pub from: Option<PathBuf>,
+    /// Print every action and change nothing.
+    #[arg(long)]
+    pub dry_run: bool,
+    /// Remove what the install manifest says was installed (a changed config stays).
+    #[arg(long)]
+    pub uninstall: bool,
+}
+
+/// `wmr check-rt`.
+#[derive(Debug, Clone, Args)]
+pub struct CheckRtArgs {
+    /// How long to measure (s).
+    #[arg(
+        long,
+        default_value_t = 10.0,
+        value_name = "S",
+        allow_hyphen_values = true
+    )]
+    pub duration: f64,
+    /// The wake-up period (µs): the stack's is loop.dt, 1000 µs.
+    #[arg(long, default_value_t = 1000, value_name = "US",
+          value_parser = clap::value_parser!(u64).range(50..=1_000_000))]
+    pub period_us: u64,
+    /// Pin the measuring thread to this CPU.
+    #[arg(long, value_name = "N")]
+    pub cpu: Option<usize>,
+    /// Measure under SCHED_FIFO at this priority (1-99) [default: SCHED_OTHER, as the
+    /// stack's default config runs].
+    #[arg(long, value_name = "P", value_parser = clap::value_parser!(u8).range(1..=99))]
+    pub rt_priority: Option<u8>,
+    /// Hold /dev/cpu_dma_latency at this (µs) while measuring, or off [default: 0, as
+    /// a run and cyclictest do].
+    #[arg(long, default_value = "0", value_name = "US|off")]
+    pub cpu_dma_latency: crate::launch::cpu_latency::DmaLatency,
+    /// The stack config whose budget the verdict uses ([timing] plant_lead_us).
+    #[arg(long, value_name = "FILE.toml")]
+    pub config: Option<PathBuf>,
+    /// Where the wake-up histogram goes (DIR/wakeup.hgrm and DIR/check-rt.json).
+    #[arg(long, default_value = "runs/check-rt", value_name = "DIR")]
+    pub out: PathBuf,
+    /// Print the report as JSON on stdout (for scripts) instead of text.
+    #[arg(long)]
+    pub json: bool,
 }
 
 /// Parses `DX,DY,DPHI` (a clap value parser).

@@ -1,8 +1,10 @@
 //! One file per `wmr` verb: each turns its declared arguments into calls on the rooms
 //! below and prints what a person at the robot needs to see.
 
+pub mod check_rt;
 pub mod estop;
 pub mod goal;
+pub mod install;
 pub mod plan;
 pub mod replay;
 pub mod report;
