@@ -153,11 +153,32 @@ impl RunningStack {
     /// Starts `wmr run --quiet --until-stopped --stack <id> --out <out> <extra>` on a
     /// new stack id made from `tag`, and waits until it runs.
     pub fn start(tag: &str, out: &Path, extra: &[&str]) -> Self {
+        Self::start_with(tag, out, extra, &[], &[])
+    }
+
+    /// As [`start`](Self::start), with `env` set for the launcher and the command run
+    /// through `wrapper` (a program and its arguments that end by exec'ing the `wmr`
+    /// path that follows them, so the launcher keeps the wrapper's PID).
+    pub fn start_with(
+        tag: &str,
+        out: &Path,
+        extra: &[&str],
+        wrapper: &[&str],
+        env: &[(&str, &str)],
+    ) -> Self {
         let id = stack_id(tag);
-        let mut cmd = Command::new(bin("wmr"));
+        let mut cmd = match wrapper.split_first() {
+            Some((program, args)) => {
+                let mut c = Command::new(program);
+                c.args(args).arg(bin("wmr"));
+                c
+            }
+            None => Command::new(bin("wmr")),
+        };
         cmd.args(["run", "--quiet", "--until-stopped", "--stack", &id, "--out"])
             .arg(out)
-            .args(extra);
+            .args(extra)
+            .envs(env.iter().copied());
         let launcher = RefCell::new(Proc::capture(&mut cmd, libc::SIGINT));
         let pid = launcher.borrow().id();
         let mut stack = RunningStack {

@@ -9,6 +9,7 @@ mod goals;
 mod hostile;
 mod plan;
 mod record;
+mod robotpc;
 mod safety;
 mod stack;
 mod stops;
