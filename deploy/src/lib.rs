@@ -1,7 +1,8 @@
 //! The `wmr` launcher and CLI, in rooms that read as the data flows. From the top:
 //!
 //! - [`command`]: one file per verb (`sim`, `table`, `plan`, `run`, `goal`, `estop`,
-//!   `report`, `replay`, `install`, `check-rt`); each turns its arguments into calls on the rooms below.
+//!   `report`, `replay`, `install`, `check-rt`); each turns its arguments into calls
+//!   on the rooms below.
 //! - [`launch`]: `wmr run`'s phases (preflight, spawn, connect, epoch, supervise, brake,
 //!   shutdown, summary) over the four process binaries.
 //! - [`operator`]: the one door for commands from outside the loop (goals, e-stop).

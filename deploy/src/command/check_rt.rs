@@ -196,8 +196,9 @@ pub fn measure(m: Measure) -> Result<(LatencyHistogram, WakeupLatency, Vec<Strin
                 next += m.period_ns;
                 // A deadline already gone is skipped, never made up by a burst.
                 while next <= now {
+                    // Only deadlines within the measurement count as missed.
+                    fig.missed_periods += u64::from(next <= end);
                     next += m.period_ns;
-                    fig.missed_periods += 1;
                 }
             }
             let s = hist.summary();
