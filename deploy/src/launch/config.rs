@@ -192,6 +192,14 @@ impl Default for DriverSection {
     }
 }
 
+/// `[rt]`: what the launcher holds on the host for a realtime run.
+#[derive(Debug, Clone, Copy, Default, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RtSection {
+    /// The CPU wake-up latency held on `/dev/cpu_dma_latency` (µs), or `off`.
+    pub cpu_dma_latency_us: super::cpu_latency::DmaLatency,
+}
+
 /// The stack configuration file.
 #[derive(Debug, Clone, Default, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -202,6 +210,7 @@ pub struct StackConfig {
     pub safety: SafetySection,
     pub process: ProcessesSection,
     pub driver: DriverSection,
+    pub rt: RtSection,
 }
 
 /// Reads and checks the stack config; returns it with the name messages give it
