@@ -11,8 +11,8 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 use wmr_tests::prelude::*;
 
-/// The five binaries an install puts side by side.
-const BINARIES: [&str; 5] = [
+/// The binaries an install puts side by side: the stack's five and the emulated drive.
+const BINARIES: [&str; 6] = [
     "wmr",
     "planner-proc",
     "controller-proc",
@@ -21,7 +21,7 @@ const BINARIES: [&str; 5] = [
     "odrive-emu",
 ];
 
-/// Small stand-ins for the five binaries (the install copies whatever it is given;
+/// Small stand-ins for the six binaries (the install copies whatever it is given;
 /// the real ones are hundreds of MB in a debug build).
 fn stub_binaries(dir: &Path) {
     use std::os::unix::fs::PermissionsExt;
