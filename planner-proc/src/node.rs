@@ -176,56 +176,70 @@ impl Planner {
         };
         let robot = self.robot;
         let t_robot = robot.map_or(0.0, |s| s.t);
-        let earliest = t_robot + self.lead;
+        let started = std::time::Instant::now();
+        let mut earliest = t_robot + self.lead;
+        let mut retried = false;
         let dt = self.params.loop_.dt;
         let (state, reason) = robot.map_or((STATE_TRACKING, REASON_NONE), |s| (s.state, s.reason));
-        let planned = match (state, reason) {
-            (STATE_TRACKING, _) | (STATE_STARTING, _) => replan(
-                layout,
-                &self.params.robot,
-                self.style,
-                dt,
-                &self.current,
-                earliest,
-                &route,
-            ),
-            (STATE_ESTOP, _) => {
-                return refused(
-                    goal.id,
-                    self.plan_id,
-                    "the emergency stop is engaged (release it with wmr estop --reset first)",
-                );
-            }
-            (STATE_SAFE_STOP, REASON_ESTOP_RELEASED) => {
-                // Held at rest off the reference: start where the robot stands.
-                let m = robot.map_or([0.0; 3], |s| s.measured);
-                let d = self.params.robot.cg_offset;
-                let start = Pose {
-                    x: m[0] - d * m[2].cos(),
-                    y: m[1] - d * m[2].sin(),
-                    phi: m[2],
-                };
-                replan_from_rest(
+        let r = loop {
+            let planned = match (state, reason) {
+                (STATE_TRACKING, _) | (STATE_STARTING, _) => replan(
                     layout,
                     &self.params.robot,
                     self.style,
                     dt,
-                    start,
+                    &self.current,
                     earliest,
                     &route,
-                )
+                ),
+                (STATE_ESTOP, _) => {
+                    return refused(
+                        goal.id,
+                        self.plan_id,
+                        "the emergency stop is engaged (release it with wmr estop --reset first)",
+                    );
+                }
+                (STATE_SAFE_STOP, REASON_ESTOP_RELEASED) => {
+                    // Held at rest off the reference: start where the robot stands.
+                    let m = robot.map_or([0.0; 3], |s| s.measured);
+                    let d = self.params.robot.cg_offset;
+                    let start = Pose {
+                        x: m[0] - d * m[2].cos(),
+                        y: m[1] - d * m[2].sin(),
+                        phi: m[2],
+                    };
+                    replan_from_rest(
+                        layout,
+                        &self.params.robot,
+                        self.style,
+                        dt,
+                        start,
+                        earliest,
+                        &route,
+                    )
+                }
+                (_, r) => {
+                    return refused(
+                        goal.id,
+                        self.plan_id,
+                        &format!("the controller is in safe stop: {}", reason_text(r)),
+                    );
+                }
+            };
+            let r = match planned {
+                Ok(r) => r,
+                Err(e) => return refused(goal.id, self.plan_id, &e.to_string()),
+            };
+            // Planning took long (a loaded machine): the robot moved on meanwhile, and a plan
+            // joining this soon would reach the controller after its join time. Once more,
+            // further ahead.
+            let elapsed = started.elapsed().as_secs_f64();
+            if !retried && r.join_t < t_robot + elapsed + self.lead / 2.0 {
+                retried = true;
+                earliest = t_robot + 3.0 * elapsed + self.lead;
+                continue;
             }
-            (_, r) => {
-                return refused(
-                    goal.id,
-                    self.plan_id,
-                    &format!("the controller is in safe stop: {}", reason_text(r)),
-                );
-            }
-        };
-        let r = match planned {
-            Ok(r) => r,
-            Err(e) => return refused(goal.id, self.plan_id, &e.to_string()),
+            break r;
         };
         if r.samples.len() as u64 > TRAJECTORY_MAX_SAMPLES {
             return refused(

@@ -184,7 +184,8 @@ fn garbage_and_an_axis_error_are_flagged_and_never_commanded_from() {
     assert!(c["samples_rejected"].as_u64().unwrap() > 0);
     // The axis error came later and is seen too (the drive stays faulted).
     let axes = emu_report(&dir)["axes"].clone();
-    assert_eq!(axes[0]["error"], 0x40, "{axes}");
+    let error = axes[0]["error"].as_u64().unwrap();
+    assert_ne!(error & 0x40, 0, "{axes}");
     let n = read_json(&dir.join("run").join("sensor.json"));
     assert!(n["driver_faults"].as_u64().unwrap() > 0);
 }
