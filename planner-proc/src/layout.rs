@@ -42,6 +42,7 @@
 //! [planner]               # optional; every key optional, defaults shown
 //! v_max = 0.5             # m/s, speed of P0
 //! a_max = 0.3             # m/s², tangential acceleration of P0
+//! j_max = 1.0             # m/s³, jerk of P0 (turns in place: j_max / b)
 //! wheel_speed_max = 5.0   # rad/s, each wheel
 //! a_lat_max = 0.3         # m/s², lateral (centripetal) acceleration of P0
 //! clearance = 0.2         # m, margin kept between the body footprint and obstacles/walls
@@ -166,6 +167,8 @@ pub struct PlannerLimits {
     pub v_max: f64,
     /// Tangential acceleration limit of P0 (m/s²).
     pub a_max: f64,
+    /// Jerk limit of P0 (m/s³): how fast the tangential acceleration may change.
+    pub j_max: f64,
     /// Speed limit of each wheel (rad/s).
     pub wheel_speed_max: f64,
     /// Lateral acceleration limit `|κ| v²` of P0 (m/s²).
@@ -181,6 +184,7 @@ impl Default for PlannerLimits {
         Self {
             v_max: 0.5,
             a_max: 0.3,
+            j_max: 1.0,
             wheel_speed_max: 5.0,
             a_lat_max: 0.3,
             clearance: 0.2,
@@ -382,6 +386,7 @@ impl Layout {
         let p = &self.planner;
         positive("planner.v_max", p.v_max)?;
         positive("planner.a_max", p.a_max)?;
+        positive("planner.j_max", p.j_max)?;
         positive("planner.wheel_speed_max", p.wheel_speed_max)?;
         positive("planner.a_lat_max", p.a_lat_max)?;
         finite("planner.clearance", p.clearance)?;

@@ -5,8 +5,10 @@
 //! plan can be delivered, where P0 is at rest or driving straight (ω = 0); the new plan
 //! starts from that state of the reference, which the robot is tracking. At rest it is
 //! planned as from a start pose. Moving at speed v it first runs on straight ahead for
-//! at least the braking distance v²/(2 a_max) (so even a stop-and-turn corner can be
-//! reached), then follows the path searched from there; the speed profile starts at v.
+//! at least the braking distance v²/(2 a_max) plus v T (the jerk limit's averaging
+//! window T, see [`timing`](crate::timing)), so even a stop-and-turn corner can be
+//! reached, then follows the path searched from there; the speed profile starts at v
+//! with the reference's tangential acceleration, so the acceleration stays continuous.
 //! The samples before the hand-over are the current plan's, unchanged, and the whole
 //! trajectory is checked with [`validate()`](crate::validate()) like any plan.
 
@@ -121,6 +123,17 @@ fn p0_state(s: &RefSample, d: f64) -> (Point, f64, f64, f64) {
     (p0, phi, v, s.vel[2])
 }
 
+/// P0's tangential acceleration in a Pc reference sample (m/s²).
+fn p0_accel(s: &RefSample, d: f64) -> f64 {
+    let (sn, cs) = s.pose[2].sin_cos();
+    let (w, wd) = (s.vel[2], s.acc[2]);
+    let a0 = [
+        s.acc[0] + d * wd * sn + d * w * w * cs,
+        s.acc[1] - d * wd * cs + d * w * w * sn,
+    ];
+    a0[0] * cs + a0[1] * sn
+}
+
 /// Plans `route` in `layout` taking over from `current` (sampled every `dt` from 0) at
 /// the first suitable sample at or after `earliest` seconds.
 pub fn replan(
@@ -172,18 +185,20 @@ pub fn replan(
             ..*last
         });
         let (p0, phi, v, w) = p0_state(&s, d);
-        if w.abs() > 1e-12 || v.is_nan() || v < -1e-12 {
+        // Driving straight: ω and ω̇ are zero, so a straight run-on continues them.
+        if w.abs() > 1e-12 || s.acc[2].abs() > 1e-9 || v.is_nan() || v < -1e-12 {
             continue;
         }
         let v = v.max(0.0);
+        let a = if v < 1e-9 { 0.0 } else { p0_accel(&s, d) };
         let run_ons: &[f64] = if v < 1e-9 { &[0.0] } else { &RUN_ON };
         for &k in run_ons {
             let run_on = if k == 0.0 {
                 0.0
             } else {
-                k * v * v / (2.0 * lim.a_max) + 2.0 * grid.resolution()
+                k * (v * v / (2.0 * lim.a_max) + v * lim.window()) + 2.0 * grid.resolution()
             };
-            match motion_from(&grid, &lim, style, p0, phi, v, run_on, &targets, d, dt) {
+            match motion_from(&grid, &lim, style, p0, phi, [v, a], run_on, &targets, d, dt) {
                 Ok((motion, length)) => {
                     let join_t = i as f64 * dt;
                     let mut samples = Vec::with_capacity(i + motion.len());
@@ -222,7 +237,7 @@ pub fn replan(
     })
 }
 
-/// The motion from P0 at `p0`, heading `phi`, speed `v` through `targets`, sampled from
+/// The motion from P0 at `p0`, heading `phi`, speed and acceleration `entry` through `targets`, sampled from
 /// 0. `Err(None)`: not from here (the run-on is blocked or too short); `Err(Some)`: the
 /// search failed, or the motion is too long for a trajectory.
 #[allow(clippy::too_many_arguments)]
@@ -232,7 +247,7 @@ fn motion_from(
     style: Style,
     p0: Point,
     phi: f64,
-    v: f64,
+    entry: [f64; 2],
     run_on: f64,
     targets: &[(String, Pose)],
     d: f64,
@@ -260,7 +275,7 @@ fn motion_from(
         pieces.extend(leg);
         from = to;
     }
-    if v > 0.0 && !matches!(pieces.first(), Some(Piece::Drive(_))) {
+    if entry[0] > 0.0 && !matches!(pieces.first(), Some(Piece::Drive(_))) {
         return Err(None);
     }
     let length = pieces
@@ -271,7 +286,7 @@ fn motion_from(
         })
         .sum();
     let (samples, _) =
-        sample_pieces_from(&pieces, p0, phi, v, lim, d, dt).map_err(|e| match e {
+        sample_pieces_from(&pieces, p0, phi, entry, lim, d, dt).map_err(|e| match e {
             SampleError::EntrySpeed(_) => None,
             too_long @ SampleError::TooLong { .. } => Some(ReplanError::TooLong(too_long)),
         })?;

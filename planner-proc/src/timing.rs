@@ -45,6 +45,8 @@ pub struct Limits {
     pub wheel_radius: f64,
     /// Half-track b (m).
     pub half_track: f64,
+    /// Jerk of P0 (m/s³); turns in place keep their angular jerk within `j_max / b`.
+    pub j_max: f64,
 }
 
 impl Limits {
@@ -57,7 +59,14 @@ impl Limits {
             wheel_speed_max: p.wheel_speed_max,
             wheel_radius: robot.wheel_radius,
             half_track: robot.half_track,
+            j_max: p.j_max,
         }
+    }
+
+    /// Averaging window T = 2 a_max / j_max (s): the raw profile's acceleration steps
+    /// by at most 2 a_max, so its average over T changes by at most j_max per second.
+    pub fn window(&self) -> f64 {
+        2.0 * self.a_max / self.j_max
     }
 
     /// Angular speed limit of a turn in place: `r w_max / b` (rad/s).
@@ -94,36 +103,140 @@ struct State {
     omega_dot: f64,
 }
 
+/// One stretch of constant acceleration of a 1-D motion: from `t0`, at `x0` with speed
+/// `v0`, accelerating at `a`.
+#[derive(Debug, Clone, Copy)]
+struct Stretch {
+    t0: f64,
+    x0: f64,
+    v0: f64,
+    a: f64,
+}
+
+/// A 1-D motion (arc length of a drive, angle of a turn) and its moving average over
+/// `window` seconds. The raw motion is time-optimal for its acceleration limit: its
+/// acceleration is piecewise constant and steps. Averaged over the last `window`
+/// seconds, position, speed and acceleration become `x̄(t) = (1/T) ∫ x over [t−T, t]`
+/// (plus an offset), `v̄(t) = (x(t) − x(t−T))/T`, `ā(t) = (v(t) − v(t−T))/T`: the
+/// acceleration is continuous and changes at most `(a(t) − a(t−T))/T`, i.e. by
+/// `2 a_max / T` per second, and `|ā| ≤ a_max`, `v̄ ≤ v_max` as averages of bounded
+/// values. Before `t = 0` the raw motion is `x = u t + a₀ t²/2` (a robot that was
+/// already moving; `u = a₀ = 0` from rest), after its end it rests at `x_end`.
+struct Averaged {
+    stretches: Vec<Stretch>,
+    /// ∫ x dt from 0 to each stretch's start.
+    integral: Vec<f64>,
+    end_t: f64,
+    end_x: f64,
+    window: f64,
+    offset: f64,
+    pre_u: f64,
+    pre_a: f64,
+}
+
+impl Averaged {
+    fn new(stretches: Vec<Stretch>, end_t: f64, end_x: f64, window: f64) -> Self {
+        let mut integral = Vec::with_capacity(stretches.len());
+        let mut acc = 0.0;
+        for (k, st) in stretches.iter().enumerate() {
+            integral.push(acc);
+            let t1 = stretches.get(k + 1).map_or(end_t, |n| n.t0);
+            let h = t1 - st.t0;
+            acc += st.x0 * h + st.v0 * h * h / 2.0 + st.a * h * h * h / 6.0;
+        }
+        Self {
+            stretches,
+            integral,
+            end_t,
+            end_x,
+            window,
+            offset: 0.0,
+            pre_u: 0.0,
+            pre_a: 0.0,
+        }
+    }
+
+    /// Duration of the averaged motion: the raw one's plus the window.
+    fn duration(&self) -> f64 {
+        self.end_t + self.window
+    }
+
+    fn locate(&self, t: f64) -> usize {
+        self.stretches.partition_point(|s| s.t0 <= t).max(1) - 1
+    }
+
+    /// Raw position, speed and acceleration at `t`.
+    fn raw(&self, t: f64) -> (f64, f64, f64) {
+        if t < 0.0 {
+            let (u, a) = (self.pre_u, self.pre_a);
+            return (u * t + a * t * t / 2.0, u + a * t, a);
+        }
+        if t >= self.end_t || self.stretches.is_empty() {
+            return (self.end_x, 0.0, 0.0);
+        }
+        let st = self.stretches[self.locate(t)];
+        let h = t - st.t0;
+        (st.x0 + st.v0 * h + st.a * h * h / 2.0, st.v0 + st.a * h, st.a)
+    }
+
+    /// ∫ x dt from 0 to `t`.
+    fn integral(&self, t: f64) -> f64 {
+        if t < 0.0 {
+            let (u, a) = (self.pre_u, self.pre_a);
+            return u * t * t / 2.0 + a * t * t * t / 6.0;
+        }
+        if self.stretches.is_empty() {
+            return self.end_x * t;
+        }
+        if t >= self.end_t {
+            let last = self.stretches.len() - 1;
+            let st = self.stretches[last];
+            let h = self.end_t - st.t0;
+            let at_end = self.integral[last]
+                + st.x0 * h
+                + st.v0 * h * h / 2.0
+                + st.a * h * h * h / 6.0;
+            return at_end + self.end_x * (t - self.end_t);
+        }
+        let k = self.locate(t);
+        let st = self.stretches[k];
+        let h = t - st.t0;
+        self.integral[k] + st.x0 * h + st.v0 * h * h / 2.0 + st.a * h * h * h / 6.0
+    }
+
+    /// Averaged position, speed and acceleration at `t`.
+    fn at(&self, t: f64) -> (f64, f64, f64) {
+        let w = self.window;
+        if w <= 0.0 {
+            let (x, v, a) = self.raw(t);
+            return (x + self.offset, v, a);
+        }
+        let (x1, v1, _) = self.raw(t);
+        let (x0, v0, _) = self.raw(t - w);
+        let x = (self.integral(t) - self.integral(t - w)) / w + self.offset;
+        (x, (x1 - x0) / w, (v1 - v0) / w)
+    }
+}
+
 struct DriveProfile<'a> {
     curve: &'a Curve,
-    ds: f64,
+    /// Speeds of the raw profile at its nodes (m/s), every `ds` of its arc length.
     v: Vec<f64>,
-    t: Vec<f64>,
+    motion: Averaged,
 }
 
 impl DriveProfile<'_> {
     fn duration(&self) -> f64 {
-        self.t[self.t.len() - 1]
+        self.motion.duration()
     }
 
-    fn state(&self, tau: f64, cursor: &mut usize) -> State {
-        let n = self.v.len() - 1;
-        while *cursor + 1 < n && self.t[*cursor + 1] <= tau {
-            *cursor += 1;
-        }
-        let i = *cursor;
-        let (v0, v1) = (self.v[i], self.v[i + 1]);
-        let a = (v1 * v1 - v0 * v0) / (2.0 * self.ds);
-        let dt = (tau - self.t[i]).clamp(0.0, self.t[i + 1] - self.t[i]);
-        let (s, v) = if tau >= self.duration() {
-            (self.curve.length(), 0.0)
+    fn state(&self, tau: f64) -> State {
+        let (s, v, a) = if tau >= self.duration() {
+            (self.curve.length(), 0.0, 0.0)
         } else {
-            (
-                (i as f64 * self.ds + v0 * dt + 0.5 * a * dt * dt).min(self.curve.length()),
-                (v0 + a * dt).max(0.0),
-            )
+            let (s, v, a) = self.motion.at(tau);
+            (s.min(self.curve.length()), v.max(0.0), a)
         };
-        let a = if tau >= self.duration() { 0.0 } else { a };
         let c = self.curve.eval(s);
         State {
             p: c.p,
@@ -136,25 +249,50 @@ impl DriveProfile<'_> {
     }
 }
 
-/// The profile of a drive entered at speed `v_start` (0 from rest). If the drive is
-/// too short or too curved to be entered that fast, the profile's first speed is lower.
-fn drive_profile_from<'a>(curve: &'a Curve, lim: &Limits, v_start: f64) -> DriveProfile<'a> {
+/// The profile of a drive entered at speed `v_start` with tangential acceleration
+/// `a_start` (both 0 from rest). If the drive is too short or too curved to be entered
+/// that way, the raw profile's first speed is below the one it needs.
+///
+/// The raw profile runs on a stretch `c` shorter than the curve (the distance the
+/// averaging adds when it starts from a moving robot) and each of its nodes gets the
+/// smallest speed bound within `v_max T` of where the averaged motion can be while the
+/// node's speed is in its window, so the averaged speed keeps every bound.
+fn drive_profile_from<'a>(
+    curve: &'a Curve,
+    lim: &Limits,
+    v_start: f64,
+    a_start: f64,
+) -> (DriveProfile<'a>, f64) {
     let len = curve.length();
-    let n = ((len / PROFILE_DS).ceil() as usize).max(2);
-    let ds = len / n as f64;
-    let a = lim.a_max * (1.0 - 1e-9);
-    let mut v: Vec<f64> = (0..=n)
+    let w = lim.window();
+    let u = v_start + a_start * w / 2.0;
+    let offset = (u * w / 2.0 - a_start * w * w / 6.0).max(0.0);
+    let raw_len = (len - offset).max(1e-9);
+    // Bounds of the curve itself, every PROFILE_DS.
+    let m = ((len / PROFILE_DS).ceil() as usize).max(2);
+    let dsm = len / m as f64;
+    let bounds: Vec<f64> = (0..=m)
         .map(|i| {
-            let s = i as f64 * ds;
-            let sharp = curve.max_abs_sharpness(s - ds, s + ds);
-            let mut bound = lim.speed_bound(curve.max_abs_kappa(s - ds, s + ds));
+            let s = i as f64 * dsm;
+            let sharp = curve.max_abs_sharpness(s - dsm, s + dsm);
+            let mut bound = lim.speed_bound(curve.max_abs_kappa(s - dsm, s + dsm));
             if sharp > 0.0 {
                 bound = bound.min((lim.alpha_max() / sharp).sqrt());
             }
             bound
         })
         .collect();
-    v[0] = v_start;
+    let reach = lim.v_max * w;
+    let eroded = |s: f64| {
+        let lo = ((s - reach) / dsm).floor().clamp(0.0, m as f64) as usize;
+        let hi = ((s + reach) / dsm).ceil().clamp(0.0, m as f64) as usize;
+        bounds[lo..=hi].iter().copied().fold(f64::INFINITY, f64::min)
+    };
+    let n = ((raw_len / PROFILE_DS).ceil() as usize).max(2);
+    let ds = raw_len / n as f64;
+    let a = lim.a_max * (1.0 - 1e-9);
+    let mut v: Vec<f64> = (0..=n).map(|i| eroded(i as f64 * ds + offset)).collect();
+    v[0] = v[0].min(u);
     v[n] = 0.0;
     for i in 0..n {
         v[i + 1] = v[i + 1].min((v[i] * v[i] + 2.0 * a * ds).sqrt());
@@ -162,22 +300,29 @@ fn drive_profile_from<'a>(curve: &'a Curve, lim: &Limits, v_start: f64) -> Drive
     for i in (0..n).rev() {
         v[i] = v[i].min((v[i + 1] * v[i + 1] + 2.0 * a * ds).sqrt());
     }
-    let mut t = vec![0.0; n + 1];
+    let mut stretches = Vec::with_capacity(n);
+    let mut t = 0.0;
     for i in 0..n {
-        t[i + 1] = t[i] + 2.0 * ds / (v[i] + v[i + 1]);
+        stretches.push(Stretch {
+            t0: t,
+            x0: i as f64 * ds,
+            v0: v[i],
+            a: (v[i + 1] * v[i + 1] - v[i] * v[i]) / (2.0 * ds),
+        });
+        t += 2.0 * ds / (v[i] + v[i + 1]);
     }
-    DriveProfile { curve, ds, v, t }
+    let mut motion = Averaged::new(stretches, t, raw_len, w);
+    motion.offset = offset;
+    motion.pre_u = u;
+    motion.pre_a = a_start;
+    (DriveProfile { curve, v, motion }, u)
 }
 
 struct TurnProfile {
     at: [f64; 2],
     from: f64,
     sign: f64,
-    angle: f64,
-    w: f64,
-    alpha: f64,
-    t_acc: f64,
-    t_cruise: f64,
+    motion: Averaged,
 }
 
 impl TurnProfile {
@@ -187,35 +332,47 @@ impl TurnProfile {
         let w = lim.omega_max().min((angle * alpha).sqrt());
         let t_acc = w / alpha;
         let t_cruise = ((angle - w * w / alpha) / w).max(0.0);
+        let th1 = 0.5 * w * t_acc;
+        let stretches = vec![
+            Stretch {
+                t0: 0.0,
+                x0: 0.0,
+                v0: 0.0,
+                a: alpha,
+            },
+            Stretch {
+                t0: t_acc,
+                x0: th1,
+                v0: w,
+                a: 0.0,
+            },
+            Stretch {
+                t0: t_acc + t_cruise,
+                x0: th1 + w * t_cruise,
+                v0: w,
+                a: -alpha,
+            },
+        ];
+        let motion = Averaged::new(stretches, 2.0 * t_acc + t_cruise, angle, lim.window());
         Self {
             at,
             from,
             sign: delta.signum(),
-            angle,
-            w,
-            alpha,
-            t_acc,
-            t_cruise,
+            motion,
         }
     }
 
     fn duration(&self) -> f64 {
-        2.0 * self.t_acc + self.t_cruise
+        self.motion.duration()
     }
 
     fn state(&self, tau: f64) -> State {
-        let (ta, tc, w, al) = (self.t_acc, self.t_cruise, self.w, self.alpha);
         let (th, om, od) = if tau <= 0.0 {
             (0.0, 0.0, 0.0)
-        } else if tau < ta {
-            (0.5 * al * tau * tau, al * tau, al)
-        } else if tau < ta + tc {
-            (0.5 * w * ta + w * (tau - ta), w, 0.0)
-        } else if tau < self.duration() {
-            let r = self.duration() - tau;
-            (self.angle - 0.5 * al * r * r, al * r, -al)
+        } else if tau >= self.duration() {
+            (self.motion.end_x, 0.0, 0.0)
         } else {
-            (self.angle, 0.0, 0.0)
+            self.motion.at(tau)
         };
         State {
             p: self.at,
@@ -303,37 +460,42 @@ pub fn sample_pieces(
     d: f64,
     dt: f64,
 ) -> Result<(Vec<RefSample>, f64), SampleError> {
-    sample_pieces_from(pieces, start, phi_start, 0.0, lim, d, dt)
+    sample_pieces_from(pieces, start, phi_start, [0.0, 0.0], lim, d, dt)
 }
 
-/// [`sample_pieces`] for a robot already moving at `v_start` (m/s) along the first
-/// piece, which must then be a drive starting in the robot's heading with zero
-/// curvature. Errs with the highest entry speed the first drive allows if that is
-/// below `v_start` (it is too short or too curved to take the robot at that speed),
-/// and, before a sample is taken, if the motion needs more than
+/// [`sample_pieces`] for a robot already moving: `entry` is its forward speed (m/s)
+/// and tangential acceleration (m/s²) along the first piece, which must then be a
+/// drive starting in the robot's heading with zero curvature. Errs with the highest
+/// entry speed the first drive allows if it cannot take the robot that way (too
+/// short or too curved, or braking so hard that the averaged profile could not
+/// continue it), and, before a sample is taken, if the motion needs more than
 /// [`TRAJECTORY_MAX_SAMPLES`] samples (tiny limits make it last for ages; its sample
 /// count would overflow). `dt` must be positive and finite.
 pub fn sample_pieces_from(
     pieces: &[Piece],
     start: [f64; 2],
     phi_start: f64,
-    v_start: f64,
+    entry: [f64; 2],
     lim: &Limits,
     d: f64,
     dt: f64,
 ) -> Result<(Vec<RefSample>, f64), SampleError> {
+    let [v_start, a_start] = entry;
     let mut profiles: Vec<Profile> = Vec::with_capacity(pieces.len());
     for (i, p) in pieces.iter().enumerate() {
-        let v0 = if i == 0 { v_start } else { 0.0 };
+        let (v0, a0) = if i == 0 { (v_start, a_start) } else { (0.0, 0.0) };
         profiles.push(match p {
             Piece::Drive(c) => {
-                let prof = drive_profile_from(c, lim, v0);
-                if prof.v[0] < v0 * (1.0 - 1e-9) {
+                let (prof, u) = drive_profile_from(c, lim, v0, a0);
+                let history_back = v0 - a0 * lim.window() / 2.0;
+                if prof.v[0] < u * (1.0 - 1e-9) || u < 0.0 || history_back < -1e-9 {
                     return Err(SampleError::EntrySpeed(prof.v[0]));
                 }
                 Profile::Drive(prof)
             }
-            Piece::Turn { .. } if v0 > 0.0 => return Err(SampleError::EntrySpeed(0.0)),
+            Piece::Turn { .. } if v0 > 0.0 || a0 != 0.0 => {
+                return Err(SampleError::EntrySpeed(0.0));
+            }
             Piece::Turn { at, from, delta } => {
                 Profile::Turn(TurnProfile::new(*at, *from, *delta, lim))
             }
@@ -356,7 +518,7 @@ pub fn sample_pieces_from(
     }
     let n = steps as usize;
     let mut out = Vec::with_capacity(n + 1);
-    let (mut piece, mut cursor) = (0usize, 0usize);
+    let mut piece = 0usize;
     let rest = State {
         p: start,
         phi: phi_start,
@@ -366,11 +528,10 @@ pub fn sample_pieces_from(
         let t = k as f64 * dt;
         while piece + 1 < profiles.len() && t >= starts[piece + 1] {
             piece += 1;
-            cursor = 0;
         }
         let state = match profiles.get(piece) {
             None => rest,
-            Some(Profile::Drive(d)) => d.state(t - starts[piece], &mut cursor),
+            Some(Profile::Drive(d)) => d.state(t - starts[piece]),
             Some(Profile::Turn(tp)) => tp.state(t - starts[piece]),
         };
         out.push(pc_sample(t, &state, d));
@@ -402,8 +563,9 @@ mod tests {
         let c = Curve::new(vec![Segment::line([0.0, 0.0], 0.0, 10.0)]);
         let (s, total) =
             sample_pieces(&[Piece::Drive(c)], [0.0, 0.0], 0.0, &limits(), 0.1, 0.001).unwrap();
-        // 10 m at 0.5 m/s with 0.3 m/s² ramps: 10/0.5 + 0.5/0.3 s.
-        let expect = 20.0 + 0.5 / 0.3;
+        // 10 m at 0.5 m/s with 0.3 m/s² ramps: 10/0.5 + 0.5/0.3 s, plus the jerk
+        // limit's averaging window 2 a_max / j_max.
+        let expect = 20.0 + 0.5 / 0.3 + limits().window();
         assert!((total - expect).abs() < 1e-3, "{total}");
         let vmax = s.iter().map(|r| r.vel[0]).fold(0.0, f64::max);
         assert!((vmax - 0.5).abs() < 1e-9);
@@ -442,12 +604,13 @@ mod tests {
             let r = sample_pieces(&[piece], [0.0, 0.0], 0.0, &lim, 0.1, 0.001);
             assert!(matches!(r, Err(SampleError::TooLong { .. })), "{r:?}");
         }
-        // The limit is a sample count: 21.7 s fits at 1 kHz, not at 100 kHz.
+        // The limit is a sample count: 22.3 s fits at 1 kHz, not at 100 kHz.
         let r = sample_pieces(&[Piece::Drive(line())], [0.0; 2], 0.0, &limits(), 0.1, 1e-5);
         let Err(SampleError::TooLong { duration, max }) = r else {
             panic!("{r:?}")
         };
-        assert!((duration - (20.0 + 0.5 / 0.3)).abs() < 1e-3 && (max - 12.0).abs() < 1e-4);
+        let expect = 20.0 + 0.5 / 0.3 + limits().window();
+        assert!((duration - expect).abs() < 1e-3 && (max - 12.0).abs() < 1e-4);
         assert!(
             r.unwrap_err()
                 .to_string()
