@@ -116,8 +116,8 @@ fn solvable_layout(size: f64, n: usize, base: u64, robot: &WmrParams) -> (u64, L
         let ok = l
             .targets()
             .iter()
-            .try_fold([l.start.x, l.start.y], |from, (name, t)| {
-                find_leg(&g, from, [t.x, t.y], name).map(|_| [t.x, t.y])
+            .try_fold(([l.start.x, l.start.y], l.start.phi), |(from, phi), (name, t)| {
+                find_leg(&g, from, phi, [t.x, t.y], t.phi, name).map(|_| ([t.x, t.y], t.phi))
             })
             .is_ok();
         if ok {
@@ -166,10 +166,13 @@ fn measure(layout: &Layout, robot: &WmrParams, style: Style, runs: usize) -> Tim
         let t1 = Instant::now();
         let mut legs = Vec::new();
         let mut from = [layout.start.x, layout.start.y];
+        let mut phi_from = layout.start.phi;
         for (name, target) in layout.targets() {
             let to = [target.x, target.y];
-            legs.push((find_leg(&grid, from, to, &name).expect("leg"), target.phi));
+            let line = find_leg(&grid, from, phi_from, to, target.phi, &name).expect("leg");
+            legs.push((line, target.phi));
             from = to;
+            phi_from = target.phi;
         }
         let t2 = Instant::now();
         let mut phi = layout.start.phi;

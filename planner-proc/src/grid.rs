@@ -1,13 +1,23 @@
-//! Occupancy grid of the floor, inflated by the robot's enclosing circle.
+//! The floor's collision model: a clearance field on a grid and the obstacle outlines.
 //!
-//! Why a circle: the robot turns in place at the start, at corners of the crisp style
-//! and at stations, and on a smooth path its heading takes every value along the way.
-//! Inflating by the radius of the circle that encloses the footprint about P0 (the
-//! rotation centre) makes "P0 in a free cell" mean "the footprint clears every obstacle
-//! at any heading". That is conservative (the footprint is a 1.2 m × 1.6 m rectangle,
-//! the circle has radius 1.0 m) but lets the search treat the robot as a point.
+//! Two tests, in the spirit of Nav2's Smac planners:
+//! - **The enclosing circle.** The circle that encloses the footprint about P0 (the
+//!   rotation centre), plus the margin, radius R. Where it fits, the footprint clears
+//!   every obstacle at any heading, so the robot may turn in place there and the search
+//!   may treat it as a point. Each cell stores the exact distance of its centre to the
+//!   nearest obstacle or wall (the clearance field); a cell is *free* when that is at
+//!   least R + one cell (the extra cell covers the gaps between checked points), and a
+//!   point is *turnable* when its own distance is at least R.
+//! - **The exact footprint.** Where the circle does not fit (an aisle the rectangle
+//!   fits through lengthwise), the body rectangle at the motion's heading is tested
+//!   against the obstacle outlines and the walls (exact polygon distances, obstacles
+//!   found through a bucket index). The clearance field decides first: a centre at
+//!   least R (plus the cell's half-diagonal) from everything is clear at any heading,
+//!   one closer than the inscribed half-size plus the margin is blocked at every
+//!   heading; only the band between gets the polygon test. A straight drive is tested
+//!   as one rectangle swept along it (exact, not sampled).
 
-use crate::geom::{Point, point_polygon_dist};
+use crate::geom::{Point, point_polygon_dist, polygon_polygon_dist};
 use crate::layout::Layout;
 use shared_types::WmrParams;
 
@@ -36,7 +46,22 @@ pub struct Grid {
     radius: f64,
     /// Distance of each cell centre to the nearest obstacle or wall, capped.
     clearance: Vec<f32>,
+    /// The floor's width and height (m).
+    size: [f64; 2],
+    /// Half length and half width of the body (m).
+    half: [f64; 2],
+    /// The clearance margin (m).
+    margin: f64,
+    /// Obstacle outlines and their bounding boxes.
+    outlines: Vec<(Vec<Point>, [Point; 2])>,
+    /// Bucket index: obstacles whose bounding box meets each `BUCKET` square.
+    buckets: Vec<Vec<u32>>,
+    bucket_cols: usize,
+    bucket_rows: usize,
 }
+
+/// Side of a bucket of the obstacle index (m).
+const BUCKET: f64 = 2.0;
 
 impl Grid {
     /// Rasterises `layout` for `robot` at the layout's resolution.
@@ -48,6 +73,10 @@ impl Grid {
         let rows = (h / res).ceil().max(1.0) as usize;
         let cap = radius + res + COMFORT_SLACK + res;
         let mut clearance = vec![0f32; cols * rows];
+        let bucket_cols = (w / BUCKET).ceil().max(1.0) as usize;
+        let bucket_rows = (h / BUCKET).ceil().max(1.0) as usize;
+        let mut buckets = vec![Vec::new(); bucket_cols * bucket_rows];
+        let mut outlines = Vec::with_capacity(layout.obstacles.len());
         for j in 0..rows {
             for i in 0..cols {
                 let [x, y] = centre_of(res, i, j);
@@ -64,6 +93,12 @@ impl Grid {
                     hi[k] = hi[k].max(p[k]);
                 }
             }
+            let bucket = |v: f64, n: usize| ((v / BUCKET).floor().max(0.0) as usize).min(n - 1);
+            for bj in bucket(lo[1], bucket_rows)..=bucket(hi[1], bucket_rows) {
+                for bi in bucket(lo[0], bucket_cols)..=bucket(hi[0], bucket_cols) {
+                    buckets[bj * bucket_cols + bi].push(outlines.len() as u32);
+                }
+            }
             let index = |v: f64, n: usize| ((v / res).floor().max(0.0) as usize).min(n - 1);
             let (i0, i1) = (index(lo[0] - cap, cols), index(hi[0] + cap, cols));
             let (j0, j1) = (index(lo[1] - cap, rows), index(hi[1] + cap, rows));
@@ -76,6 +111,7 @@ impl Grid {
                     }
                 }
             }
+            outlines.push((poly, [lo, hi]));
         }
         Self {
             cols,
@@ -83,7 +119,137 @@ impl Grid {
             res,
             radius,
             clearance,
+            size: [w, h],
+            half: [robot.body_length / 2.0, robot.body_width / 2.0],
+            margin: layout.planner.clearance,
+            outlines,
+            buckets,
+            bucket_cols,
+            bucket_rows,
         }
+    }
+
+    /// Distance from P0 to the body's farthest corner (m).
+    pub fn body_reach(&self) -> f64 {
+        self.half[0].hypot(self.half[1])
+    }
+
+    /// The clearance margin (m).
+    pub fn margin(&self) -> f64 {
+        self.margin
+    }
+
+    /// Width the footprint needs across its heading: body width plus twice the margin (m).
+    pub fn needed_width(&self) -> f64 {
+        2.0 * (self.half[1] + self.margin)
+    }
+
+    /// Distance of cell `cell`'s centre to the nearest obstacle or wall (m), capped at
+    /// a little more than the inflation radius plus [`COMFORT_SLACK`].
+    pub fn clearance_at(&self, cell: (usize, usize)) -> f64 {
+        f64::from(self.clearance[cell.1 * self.cols + cell.0])
+    }
+
+    /// Whether the robot may turn in place at `p`: the enclosing circle (with the
+    /// margin) clears everything, by the exact distance to the outlines and walls.
+    pub fn turnable(&self, p: Point) -> bool {
+        let Some(cell) = self.cell_of(p) else {
+            return false;
+        };
+        let slack = self.res * std::f64::consts::FRAC_1_SQRT_2;
+        let c = self.clearance_at(cell);
+        if c - slack >= self.radius {
+            return true;
+        }
+        if c + slack < self.radius {
+            return false;
+        }
+        let walls = p[0].min(self.size[0] - p[0]).min(p[1]).min(self.size[1] - p[1]);
+        walls >= self.radius
+            && self
+                .near(p, p, self.radius)
+                .all(|o| point_polygon_dist(p, &self.outlines[o].0) >= self.radius)
+    }
+
+    /// Obstacles whose bounding box comes within `reach` of the box spanned by `a`, `b`.
+    fn near(&self, a: Point, b: Point, reach: f64) -> impl Iterator<Item = usize> + '_ {
+        let lo = [a[0].min(b[0]) - reach, a[1].min(b[1]) - reach];
+        let hi = [a[0].max(b[0]) + reach, a[1].max(b[1]) + reach];
+        let bucket = |v: f64, n: usize| ((v / BUCKET).floor().max(0.0) as usize).min(n - 1);
+        let mut found: Vec<u32> = Vec::new();
+        for bj in bucket(lo[1], self.bucket_rows)..=bucket(hi[1], self.bucket_rows) {
+            for bi in bucket(lo[0], self.bucket_cols)..=bucket(hi[0], self.bucket_cols) {
+                found.extend(&self.buckets[bj * self.bucket_cols + bi]);
+            }
+        }
+        found.sort_unstable();
+        found.dedup();
+        found.into_iter().map(|o| o as usize).filter(move |&o| {
+            let [olo, ohi] = self.outlines[o].1;
+            olo[0] <= hi[0] && ohi[0] >= lo[0] && olo[1] <= hi[1] && ohi[1] >= lo[1]
+        })
+    }
+
+    /// Whether the polygon `poly` (inside the box `lo`–`hi`) keeps `margin` from every
+    /// obstacle and wall.
+    fn polygon_clear(&self, poly: &[Point], lo: Point, hi: Point, margin: f64) -> bool {
+        let (w, h) = (self.size[0], self.size[1]);
+        if lo[0] < margin || lo[1] < margin || hi[0] > w - margin || hi[1] > h - margin {
+            return false;
+        }
+        self.near(lo, hi, margin)
+            .all(|o| polygon_polygon_dist(poly, &self.outlines[o].0) >= margin)
+    }
+
+    /// The body rectangle at P0 `p`, heading `phi`, stretched forward by `ahead` metres
+    /// (the area swept by driving `ahead` straight on), and its bounding box.
+    fn body(&self, p: Point, phi: f64, ahead: f64) -> ([Point; 4], Point, Point) {
+        let (sn, cs) = phi.sin_cos();
+        let [hl, hw] = self.half;
+        let poly = [(hl + ahead, hw), (-hl, hw), (-hl, -hw), (hl + ahead, -hw)]
+            .map(|(u, v)| [p[0] + cs * u - sn * v, p[1] + sn * u + cs * v]);
+        let mut lo = [f64::INFINITY; 2];
+        let mut hi = [f64::NEG_INFINITY; 2];
+        for q in &poly {
+            for k in 0..2 {
+                lo[k] = lo[k].min(q[k]);
+                hi[k] = hi[k].max(q[k]);
+            }
+        }
+        (poly, lo, hi)
+    }
+
+    /// Whether the footprint at P0 `p` with heading `phi` keeps the margin plus
+    /// `extra` from every obstacle and wall.
+    pub fn footprint_clear(&self, p: Point, phi: f64, extra: f64) -> bool {
+        let Some(cell) = self.cell_of(p) else {
+            return false;
+        };
+        let slack = self.res * std::f64::consts::FRAC_1_SQRT_2;
+        let c = self.clearance_at(cell);
+        if c - slack >= self.radius + extra {
+            return true;
+        }
+        if c + slack < self.half[0].min(self.half[1]) + self.margin + extra {
+            return false;
+        }
+        let (poly, lo, hi) = self.body(p, phi, 0.0);
+        self.polygon_clear(&poly, lo, hi, self.margin + extra)
+    }
+
+    /// Whether driving straight from `a` to `b` (heading along the segment) keeps the
+    /// footprint clear: the swept rectangle, tested exactly.
+    pub fn sweep_clear(&self, a: Point, b: Point) -> bool {
+        let len = (b[0] - a[0]).hypot(b[1] - a[1]);
+        if len < 1e-12 {
+            return self.turnable(a);
+        }
+        if self.segment_free(a, b, 0.0) {
+            return true;
+        }
+        let phi = (b[1] - a[1]).atan2(b[0] - a[0]);
+        let (poly, lo, hi) = self.body(a, phi, len);
+        self.polygon_clear(&poly, lo, hi, self.margin)
     }
 
     /// Number of columns (along x).

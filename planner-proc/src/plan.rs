@@ -83,7 +83,7 @@ pub fn plan(layout: &Layout, robot: &WmrParams, style: Style, dt: f64) -> Result
     let mut waypoints = Vec::new();
     for (name, target) in layout.targets() {
         let to = [target.x, target.y];
-        let line = find_leg(&grid, from, to, &name)?;
+        let line = find_leg(&grid, from, phi, to, target.phi, &name)?;
         let (leg, end) = leg_pieces(&grid, &line, phi, target.phi, style);
         phi = end;
         pieces.extend(leg);

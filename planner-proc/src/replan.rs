@@ -167,7 +167,7 @@ pub fn replan(
                 size: [w, h],
             }));
         }
-        if grid.cell_of(at).is_none_or(|c| grid.is_blocked(c)) {
+        if !grid.footprint_clear(at, t.phi, 0.0) {
             return Err(ReplanError::Search(SearchError::GoalBlocked {
                 name: name.clone(),
                 at,
@@ -255,7 +255,7 @@ fn motion_from(
 ) -> Result<(Vec<RefSample>, f64), Option<ReplanError>> {
     let (sn, cs) = phi.sin_cos();
     let q = [p0[0] + run_on * cs, p0[1] + run_on * sn];
-    if run_on > 0.0 && !(grid.point_free(q, 0.0) && grid.segment_free(p0, q, 0.0)) {
+    if run_on > 0.0 && !grid.sweep_clear(p0, q) {
         return Err(None);
     }
     let mut pieces: Vec<Piece> = Vec::new();
@@ -263,7 +263,7 @@ fn motion_from(
     let mut heading = phi;
     for (n, (name, t)) in targets.iter().enumerate() {
         let to = [t.x, t.y];
-        let mut line = find_leg(grid, from, to, name).map_err(|e| match e {
+        let mut line = find_leg(grid, from, heading, to, t.phi, name).map_err(|e| match e {
             SearchError::StartBlocked { .. } => None,
             other => Some(ReplanError::Search(other)),
         })?;

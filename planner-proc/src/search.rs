@@ -1,14 +1,31 @@
-//! Path search on the inflated grid: A* (8-connected, Euclidean step costs) followed
-//! by line-of-sight shortening ("string pulling").
+//! Path search: A* (8-connected, Euclidean step costs) followed by line-of-sight
+//! shortening ("string pulling"), first on the cells where the enclosing circle fits
+//! and, where that finds nothing, heading-aware.
+//!
+//! The heading-aware search keeps the rule that the robot turns in place only where the
+//! enclosing circle fits (a *turnable* cell, see [`grid`](crate::grid)). Its nodes are
+//! the turnable cells; besides the 8 neighbours (a step whose swept footprint is clear),
+//! a turnable cell next to a non-turnable one casts straight rays in [`HEADINGS`]
+//! directions: a ray is a drive at a fixed heading, followed while the footprint stays
+//! clear, and lands on the first turnable cell past the narrow stretch. So the robot
+//! crosses an aisle that its rectangle fits through lengthwise without turning inside.
+//! A start (or target) where the circle does not fit is left (or reached) straight
+//! along its own heading, up to the first turnable point. String pulling then keeps
+//! only turnable corners, joined by drives whose swept footprint is clear.
 
 use crate::geom::Point;
 use crate::grid::{COMFORT_SLACK, Grid};
 use pathfinding::prelude::astar;
+use std::cell::RefCell;
+use std::collections::{BinaryHeap, HashMap};
+
+/// Directions a ray of the heading-aware search takes (every 3°).
+pub const HEADINGS: usize = 120;
 
 /// Why no path was found.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum SearchError {
-    /// The start point is in an inflated obstacle (or off the floor).
+    /// The footprint at the start pose is closer than the margin to an obstacle or wall.
     #[error(
         "start ({:.3}, {:.3}) is too close to an obstacle or wall for the robot",
         at[0],
@@ -18,7 +35,8 @@ pub enum SearchError {
         /// The start point.
         at: Point,
     },
-    /// A goal point is in an inflated obstacle (or off the floor); `name` says which.
+    /// The footprint at a target's pose (its point and heading) is closer than the
+    /// margin to an obstacle or wall; `name` says which target.
     #[error(
         "{name} ({:.3}, {:.3}) is too close to an obstacle or wall for the robot",
         at[0],
@@ -53,6 +71,23 @@ pub enum SearchError {
         from: Point,
         /// Which target the leg goes to.
         to: String,
+    },
+    /// Every way to the target passes a gap narrower than the footprint needs.
+    #[error(
+        "no collision-free path to {to}: the aisle at ({:.2}, {:.2}) is {width:.2} m wide, \
+         the robot needs {needed:.2} m (body width plus the clearance on both sides)",
+        at[0],
+        at[1]
+    )]
+    NarrowAisle {
+        /// Which target the leg goes to.
+        to: String,
+        /// The middle of the narrowest gap on the widest way (m).
+        at: Point,
+        /// Its width (m), to within a grid cell.
+        width: f64,
+        /// The width the footprint needs (m).
+        needed: f64,
     },
 }
 
@@ -139,12 +174,18 @@ pub fn off_floor(grid: &Grid, name: &str, p: Point) -> SearchError {
     }
 }
 
-/// One leg's collision-free polyline from `from` to `to` (both included). Searches
-/// first with [`COMFORT_SLACK`] extra clearance, then with none.
+/// One leg's collision-free polyline from `from` (P0 at rest, heading `phi_from`) to
+/// `to` (to be reached at heading `phi_to`), both included. Searches first on the cells
+/// where the enclosing circle fits, with [`COMFORT_SLACK`] extra clearance, then with
+/// none, then heading-aware (see the module documentation). Every corner of the
+/// result is a point where the robot may turn in place; a start or target where it
+/// may not is left or reached along its own heading.
 pub fn find_leg(
     grid: &Grid,
     from: Point,
+    phi_from: f64,
     to: Point,
+    phi_to: f64,
     to_name: &str,
 ) -> Result<Vec<Point>, SearchError> {
     for (name, p) in [("start", from), (to_name, to)] {
@@ -152,19 +193,23 @@ pub fn find_leg(
             return Err(off_floor(grid, name, p));
         }
     }
-    let start = grid
-        .cell_of(from)
-        .filter(|&c| grid.point_free(from, 0.0) && !grid.is_blocked(c))
-        .ok_or(SearchError::StartBlocked { at: from })?;
-    let goal = grid
-        .cell_of(to)
-        .filter(|&c| !grid.is_blocked(c))
-        .ok_or_else(|| SearchError::GoalBlocked {
+    if !grid.footprint_clear(from, phi_from, 0.0) {
+        return Err(SearchError::StartBlocked { at: from });
+    }
+    if !grid.footprint_clear(to, phi_to, 0.0) {
+        return Err(SearchError::GoalBlocked {
             name: to_name.to_string(),
             at: to,
-        })?;
+        });
+    }
+    let (start, goal) = match (grid.cell_of(from), grid.cell_of(to)) {
+        (Some(s), Some(g)) => (s, g),
+        _ => return Err(off_floor(grid, "start", from)),
+    };
     for extra in [COMFORT_SLACK, 0.0] {
-        let ends_free = grid.is_free_with(start, extra) && grid.is_free_with(goal, extra);
+        let ends_free = grid.point_free(from, extra)
+            && grid.is_free_with(start, extra)
+            && grid.is_free_with(goal, extra);
         if !ends_free {
             continue;
         }
@@ -178,10 +223,280 @@ pub fn find_leg(
             return Ok(line);
         }
     }
-    Err(SearchError::NoPath {
+    if let Some(line) = heading_aware(grid, from, phi_from, to, phi_to) {
+        return Ok(line);
+    }
+    Err(refusal(grid, start, goal, from, to_name))
+}
+
+/// Whether the cell's centre lets the robot turn there and reach any point of the cell
+/// on the spot: the circle clears it by half a cell diagonal more than it needs.
+fn landing(grid: &Grid, cell: (usize, usize)) -> bool {
+    grid.clearance_at(cell) >= grid.radius() + grid.resolution() * std::f64::consts::FRAC_1_SQRT_2
+}
+
+/// Follows the ray from `p` at heading `phi` while the footprint stays clear, until it
+/// reaches a landing cell after having left the turnable ones (`leave_first`) or at
+/// once. Returns the point reached and its cell.
+fn cast(
+    grid: &Grid,
+    p: Point,
+    phi: f64,
+    leave_first: bool,
+    target: Option<Point>,
+) -> Option<(Point, (usize, usize))> {
+    let h = grid.resolution() / 2.0;
+    let (sn, cs) = phi.sin_cos();
+    let mut left = !leave_first;
+    let mut prev = p;
+    for k in 1.. {
+        let q = [p[0] + k as f64 * h * cs, p[1] + k as f64 * h * sn];
+        if let Some(t) = target {
+            // The target on the ray, at its heading: reached by driving straight on.
+            let along = (t[0] - p[0]) * cs + (t[1] - p[1]) * sn;
+            let across = -(t[0] - p[0]) * sn + (t[1] - p[1]) * cs;
+            if across.abs() < 1e-6 && along > (k - 1) as f64 * h && along <= k as f64 * h {
+                return grid.sweep_clear(prev, t).then_some((t, grid.cell_of(t)?));
+            }
+        }
+        let cell = grid.cell_of(q)?;
+        if !grid.footprint_clear(q, phi, 0.0) {
+            return None;
+        }
+        if !left {
+            if grid.clearance_at(cell) < grid.radius() {
+                left = true;
+            } else if k >= 3 {
+                return None;
+            }
+        } else if landing(grid, cell) {
+            return Some((q, cell));
+        }
+        prev = q;
+    }
+    None
+}
+
+const GOAL_NODE: u32 = u32::MAX;
+
+/// The heading-aware search (see the module documentation).
+fn heading_aware(
+    grid: &Grid,
+    from: Point,
+    phi_from: f64,
+    to: Point,
+    phi_to: f64,
+) -> Option<Vec<Point>> {
+    let cols = grid.cols();
+    let idx = |c: (usize, usize)| (c.1 * cols + c.0) as u32;
+    let cell = |n: u32| ((n as usize) % cols, (n as usize) / cols);
+    let back = phi_to + std::f64::consts::PI;
+    // The way out of the start: from its own cell, or straight ahead to a landing.
+    let mut head: Vec<Point> = vec![from];
+    let start_cell = grid.cell_of(from)?;
+    let first = if landing(grid, start_cell) {
+        start_cell
+    } else {
+        let (q, c) = cast(grid, from, phi_from, false, Some(to))?;
+        if q == to {
+            // The target lies straight ahead at the start's heading.
+            return ((phi_to - phi_from).sin().abs() < 1e-9 && (phi_to - phi_from).cos() > 0.0)
+                .then(|| vec![from, to]);
+        }
+        head.push(q);
+        c
+    };
+    // The way into the target: into its own cell, or straight back to a landing.
+    let goal_cell = grid.cell_of(to)?;
+    let mut tail: Vec<Point> = vec![to];
+    let last = if landing(grid, goal_cell) {
+        goal_cell
+    } else {
+        let (q, c) = cast(grid, to, back, false, None)?;
+        tail.push(q);
+        c
+    };
+    let target = grid.centre(last);
+    let vias: RefCell<HashMap<(u32, u32), Point>> = RefCell::new(HashMap::new());
+    let cost = |a: Point, b: Point| ((b[0] - a[0]).hypot(b[1] - a[1]) * 1000.0).round() as u64;
+    let successors = |&n: &u32| -> Vec<(u32, u64)> {
+        let mut out = Vec::new();
+        if n == GOAL_NODE {
+            return out;
+        }
+        let c = cell(n);
+        let pc = grid.centre(c);
+        if c == last {
+            out.push((GOAL_NODE, 0));
+        }
+        let (ci, cj) = (c.0 as isize, c.1 as isize);
+        let mut rim = false;
+        for (di, dj) in [(1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1)] {
+            let (ni, nj) = (ci + di, cj + dj);
+            if ni < 0 || nj < 0 || ni >= cols as isize || nj >= grid.rows() as isize {
+                rim = true;
+                continue;
+            }
+            let nc = (ni as usize, nj as usize);
+            if grid.clearance_at(nc) < grid.radius() {
+                rim = true;
+                continue;
+            }
+            let pn = grid.centre(nc);
+            if grid.sweep_clear(pc, pn) {
+                out.push((idx(nc), cost(pc, pn)));
+            }
+        }
+        if rim {
+            for k in 0..HEADINGS {
+                let phi = k as f64 * std::f64::consts::TAU / HEADINGS as f64;
+                if let Some((q, nc)) = cast(grid, pc, phi, true, None) {
+                    let pn = grid.centre(nc);
+                    let m = idx(nc);
+                    vias.borrow_mut().insert((n, m), q);
+                    out.push((m, cost(pc, q) + cost(q, pn)));
+                }
+            }
+        }
+        out
+    };
+    let heuristic = |&n: &u32| {
+        if n == GOAL_NODE {
+            0
+        } else {
+            cost(grid.centre(cell(n)), target) * 999 / 1000
+        }
+    };
+    let (nodes, _) = astar(&idx(first), successors, heuristic, |&n| n == GOAL_NODE)?;
+    let vias = vias.into_inner();
+    let mut pts = head.clone();
+    let mut prev: Option<u32> = None;
+    for &n in nodes.iter().filter(|&&n| n != GOAL_NODE) {
+        if let Some(q) = prev.and_then(|p| vias.get(&(p, n))) {
+            pts.push(*q);
+        }
+        pts.push(grid.centre(cell(n)));
+        prev = Some(n);
+    }
+    pts.extend(tail.iter().rev());
+    pts.dedup_by(|a, b| (a[0] - b[0]).hypot(a[1] - b[1]) < 1e-9);
+    // String pulling between the fixed ends: the way out of the start and into the
+    // target keep their headings.
+    let lo = head.len() - 1;
+    let hi = pts.len() - tail.len();
+    let mut line: Vec<Point> = pts[..lo].to_vec();
+    let mut anchor = lo;
+    line.push(pts[anchor]);
+    while anchor < hi {
+        let mut next = anchor + 1;
+        while next < hi && grid.sweep_clear(pts[anchor], pts[next + 1]) {
+            next += 1;
+        }
+        line.push(pts[next]);
+        anchor = next;
+    }
+    line.extend_from_slice(&pts[hi + 1..]);
+    line.dedup_by(|a, b| (a[0] - b[0]).hypot(a[1] - b[1]) < 1e-9);
+    Some(line)
+}
+
+/// Why no path exists: the narrowest gap on the widest way between the two cells (a
+/// maximin path over the clearance field, ignoring the cells within the enclosing
+/// circle of either end) if the footprint does not fit through it, else no path.
+fn refusal(
+    grid: &Grid,
+    start: (usize, usize),
+    goal: (usize, usize),
+    from: Point,
+    to_name: &str,
+) -> SearchError {
+    let (cols, rows) = (grid.cols(), grid.rows());
+    let (ps, pg) = (grid.centre(start), grid.centre(goal));
+    let r = grid.radius();
+    let value = |c: (usize, usize)| {
+        let p = grid.centre(c);
+        let near = |q: Point| (p[0] - q[0]).hypot(p[1] - q[1]) < r;
+        if near(ps) || near(pg) {
+            f32::INFINITY
+        } else {
+            grid.clearance_at(c) as f32
+        }
+    };
+    let n = cols * rows;
+    let mut best = vec![f32::NEG_INFINITY; n];
+    let mut parent = vec![u32::MAX; n];
+    let mut heap = BinaryHeap::new();
+    let si = start.1 * cols + start.0;
+    best[si] = value(start);
+    heap.push((OrdF32(best[si]), si as u32));
+    let gi = goal.1 * cols + goal.0;
+    while let Some((OrdF32(b), i)) = heap.pop() {
+        let i = i as usize;
+        if b < best[i] {
+            continue;
+        }
+        if i == gi {
+            break;
+        }
+        let (ci, cj) = ((i % cols) as isize, (i / cols) as isize);
+        for (di, dj) in [(1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1)] {
+            let (ni, nj) = (ci + di, cj + dj);
+            if ni < 0 || nj < 0 || ni >= cols as isize || nj >= rows as isize {
+                continue;
+            }
+            let m = nj as usize * cols + ni as usize;
+            let nb = b.min(value((ni as usize, nj as usize)));
+            if nb > best[m] {
+                best[m] = nb;
+                parent[m] = i as u32;
+                heap.push((OrdF32(nb), m as u32));
+            }
+        }
+    }
+    let no_path = SearchError::NoPath {
         from,
         to: to_name.to_string(),
-    })
+    };
+    let width = 2.0 * f64::from(best[gi]);
+    let needed = grid.needed_width();
+    if !(width > 0.0 && width < needed) {
+        return no_path;
+    }
+    // Where the bottleneck is: the first cell back from the goal at that value.
+    let mut i = gi;
+    let mut at = grid.centre(goal);
+    while i != si && parent[i] != u32::MAX {
+        let c = (i % cols, i / cols);
+        if value(c) <= best[gi] {
+            at = grid.centre(c);
+            break;
+        }
+        i = parent[i] as usize;
+    }
+    SearchError::NarrowAisle {
+        to: to_name.to_string(),
+        at,
+        width,
+        needed,
+    }
+}
+
+/// An `f32` ordered by [`f32::total_cmp`], for the heap.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct OrdF32(f32);
+
+impl Eq for OrdF32 {}
+
+impl PartialOrd for OrdF32 {
+    fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(other))
+    }
+}
+
+impl Ord for OrdF32 {
+    fn cmp(&self, other: &Self) -> std::cmp::Ordering {
+        self.0.total_cmp(&other.0)
+    }
 }
 
 #[cfg(test)]
@@ -205,14 +520,14 @@ mod tests {
     #[test]
     fn open_floor_gives_a_straight_line() {
         let g = grid("");
-        let p = find_leg(&g, [2.0, 4.0], [10.0, 4.0], "goal").unwrap();
+        let p = find_leg(&g, [2.0, 4.0], 0.0, [10.0, 4.0], 0.0, "goal").unwrap();
         assert_eq!(p, vec![[2.0, 4.0], [10.0, 4.0]]);
     }
 
     #[test]
     fn path_goes_around_an_obstacle_and_every_segment_is_free() {
         let g = grid(WALL);
-        let p = find_leg(&g, [2.0, 3.0], [10.0, 3.0], "goal").unwrap();
+        let p = find_leg(&g, [2.0, 3.0], 0.0, [10.0, 3.0], 0.0, "goal").unwrap();
         assert!(p.len() >= 3, "{p:?}");
         assert!(p.windows(2).all(|w| g.segment_free(w[0], w[1], 0.0)));
         assert!(p.iter().any(|q| q[1] > 6.0), "{p:?}");
@@ -221,16 +536,16 @@ mod tests {
     #[test]
     fn blocked_ends_and_disconnected_floor_are_reported() {
         let g = grid(WALL);
-        let e = find_leg(&g, [6.0, 2.0], [10.0, 3.0], "goal").unwrap_err();
+        let e = find_leg(&g, [6.0, 2.0], 0.0, [10.0, 3.0], 0.0, "goal").unwrap_err();
         assert!(matches!(e, SearchError::StartBlocked { .. }), "{e}");
-        let e = find_leg(&g, [2.0, 3.0], [6.0, 2.0], "station 'x'").unwrap_err();
+        let e = find_leg(&g, [2.0, 3.0], 0.0, [6.0, 2.0], 0.0, "station 'x'").unwrap_err();
         assert_eq!(
             e.to_string(),
             "station 'x' (6.000, 2.000) is too close to an obstacle or wall for the robot"
         );
         let g =
             grid("[[obstacle]]\nkind = \"rect\"\nx = 5.5\ny = 0.0\nwidth = 1.0\nheight = 8.0\n");
-        let e = find_leg(&g, [2.0, 3.0], [10.0, 3.0], "goal").unwrap_err();
+        let e = find_leg(&g, [2.0, 3.0], 0.0, [10.0, 3.0], 0.0, "goal").unwrap_err();
         assert!(matches!(e, SearchError::NoPath { .. }), "{e}");
         assert!(!e.to_string().contains('\n'));
     }

@@ -5,8 +5,10 @@
 //! (curvature growing linearly from 0 to κ_max and back to 0), joined by straight
 //! lines, so κ(s) is continuous along a drive. Clothoid positions are Fresnel
 //! integrals, evaluated by numeric integration (Simpson's rule). A corner whose
-//! clothoids would collide (checked every resolution / 4 against the inflated grid)
-//! is shrunk until it fits; a corner that cannot be fitted (too small, or sharper than
+//! clothoids would collide (checked every resolution / 4: P0 where the enclosing
+//! circle fits, or else the footprint at the curve's heading, exactly, with the margin
+//! widened by the most the body moves between two checked points) is shrunk until it
+//! fits; a corner that cannot be fitted (too small, or sharper than
 //! [`MAX_DEFLECTION`]) becomes a stop with a turn in place.
 //! Crisp style: straight segments, stopping and turning in place at every corner.
 //! Arcs style (most likely the paper's "crisp" trajectory: it turns at speed, yet its
@@ -318,11 +320,21 @@ fn along(p: Point, heading: f64, t: f64) -> Point {
     [p[0] + t * heading.cos(), p[1] + t * heading.sin()]
 }
 
-fn curve_free(grid: &Grid, segs: &[Segment]) -> bool {
+/// Whether the footprint stays clear along the curve: at points every resolution / 4,
+/// P0 in a free cell (the circle fits) or the footprint at the curve's heading clear by
+/// the most any point of the body can move to the next checked point.
+fn curve_free(grid: &Grid, segs: &[Segment], reach: f64) -> bool {
     let step = grid.resolution() / 4.0;
     segs.iter().all(|seg| {
         let n = (seg.length / step).ceil().max(1.0) as usize;
-        (0..=n).all(|k| grid.point_free(seg.point(seg.length * k as f64 / n as f64), 0.0))
+        let ds = seg.length / n as f64;
+        (0..=n).all(|k| {
+            let s = seg.length * k as f64 / n as f64;
+            let p = seg.point(s);
+            let kappa = seg.kappa(s).abs().max(seg.kappa((s + ds).min(seg.length)).abs());
+            grid.point_free(p, 0.0)
+                || grid.footprint_clear(p, seg.heading_at(s), ds * (1.0 + kappa * reach))
+        })
     })
 }
 
@@ -406,7 +418,7 @@ pub fn leg_pieces(
                     } else {
                         corner(points[k], hs[k - 1], theta, t).to_vec()
                     };
-                    if curve_free(grid, &curve) {
+                    if curve_free(grid, &curve, grid.body_reach()) {
                         tangent[k] = Some(t);
                         corners[k] = Some(curve);
                         break;
