@@ -116,9 +116,12 @@ fn solvable_layout(size: f64, n: usize, base: u64, robot: &WmrParams) -> (u64, L
         let ok = l
             .targets()
             .iter()
-            .try_fold(([l.start.x, l.start.y], l.start.phi), |(from, phi), (name, t)| {
-                find_leg(&g, from, phi, [t.x, t.y], t.phi, name).map(|_| ([t.x, t.y], t.phi))
-            })
+            .try_fold(
+                ([l.start.x, l.start.y], l.start.phi),
+                |(from, phi), (name, t)| {
+                    find_leg(&g, from, phi, [t.x, t.y], t.phi, name).map(|_| ([t.x, t.y], t.phi))
+                },
+            )
             .is_ok();
         if ok {
             return (seed, l);

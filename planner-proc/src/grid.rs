@@ -164,11 +164,26 @@ impl Grid {
         if c + slack < self.radius {
             return false;
         }
-        let walls = p[0].min(self.size[0] - p[0]).min(p[1]).min(self.size[1] - p[1]);
+        let walls = p[0]
+            .min(self.size[0] - p[0])
+            .min(p[1])
+            .min(self.size[1] - p[1]);
         walls >= self.radius
             && self
                 .near(p, p, self.radius)
                 .all(|o| point_polygon_dist(p, &self.outlines[o].0) >= self.radius)
+    }
+
+    /// Exact distance from `p` to the nearest obstacle outline or wall, up to `reach`
+    /// (farther obstacles are not looked at; the result is then at most `reach`).
+    pub fn point_clearance(&self, p: Point, reach: f64) -> f64 {
+        let walls = p[0]
+            .min(self.size[0] - p[0])
+            .min(p[1])
+            .min(self.size[1] - p[1]);
+        self.near(p, p, reach)
+            .map(|o| point_polygon_dist(p, &self.outlines[o].0))
+            .fold(walls.min(reach), f64::min)
     }
 
     /// Obstacles whose bounding box comes within `reach` of the box spanned by `a`, `b`.

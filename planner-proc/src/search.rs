@@ -331,7 +331,16 @@ fn heading_aware(
         }
         let (ci, cj) = (c.0 as isize, c.1 as isize);
         let mut rim = false;
-        for (di, dj) in [(1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1)] {
+        for (di, dj) in [
+            (1, 0),
+            (-1, 0),
+            (0, 1),
+            (0, -1),
+            (1, 1),
+            (1, -1),
+            (-1, 1),
+            (-1, -1),
+        ] {
             let (ni, nj) = (ci + di, cj + dj);
             if ni < 0 || nj < 0 || ni >= cols as isize || nj >= grid.rows() as isize {
                 rim = true;
@@ -439,7 +448,16 @@ fn refusal(
             break;
         }
         let (ci, cj) = ((i % cols) as isize, (i / cols) as isize);
-        for (di, dj) in [(1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1)] {
+        for (di, dj) in [
+            (1, 0),
+            (-1, 0),
+            (0, 1),
+            (0, -1),
+            (1, 1),
+            (1, -1),
+            (-1, 1),
+            (-1, -1),
+        ] {
             let (ni, nj) = (ci + di, cj + dj);
             if ni < 0 || nj < 0 || ni >= cols as isize || nj >= rows as isize {
                 continue;
@@ -457,22 +475,47 @@ fn refusal(
         from,
         to: to_name.to_string(),
     };
-    let width = 2.0 * f64::from(best[gi]);
     let needed = grid.needed_width();
-    if !(width > 0.0 && width < needed) {
+    let coarse = 2.0 * f64::from(best[gi]);
+    if !(coarse > 0.0 && coarse < needed + grid.resolution()) {
         return no_path;
     }
-    // Where the bottleneck is: the first cell back from the goal at that value.
+    // The bottleneck: of the cells on the way at (about) that value, the one whose gap
+    // is narrowest. A gap's middle lies within a cell of such a cell's centre: its
+    // width is twice the largest exact clearance there.
+    let res = grid.resolution();
+    let refine = |centre: Point| {
+        let mut best_here = (0.0f64, centre);
+        for a in -5..=5 {
+            for b in -5..=5 {
+                let q = [
+                    centre[0] + a as f64 * res / 10.0,
+                    centre[1] + b as f64 * res / 10.0,
+                ];
+                let c = 2.0 * grid.point_clearance(q, needed);
+                if c > best_here.0 {
+                    best_here = (c, q);
+                }
+            }
+        }
+        best_here
+    };
     let mut i = gi;
-    let mut at = grid.centre(goal);
+    let (mut width, mut middle) = (f64::INFINITY, grid.centre(goal));
     while i != si && parent[i] != u32::MAX {
         let c = (i % cols, i / cols);
-        if value(c) <= best[gi] {
-            at = grid.centre(c);
-            break;
+        if f64::from(value(c)) <= f64::from(best[gi]) + res / 2.0 {
+            let (w, q) = refine(grid.centre(c));
+            if w < width {
+                (width, middle) = (w, q);
+            }
         }
         i = parent[i] as usize;
     }
+    if width >= needed {
+        return no_path;
+    }
+    let at = middle;
     SearchError::NarrowAisle {
         to: to_name.to_string(),
         at,

@@ -331,7 +331,10 @@ fn curve_free(grid: &Grid, segs: &[Segment], reach: f64) -> bool {
         (0..=n).all(|k| {
             let s = seg.length * k as f64 / n as f64;
             let p = seg.point(s);
-            let kappa = seg.kappa(s).abs().max(seg.kappa((s + ds).min(seg.length)).abs());
+            let kappa = seg
+                .kappa(s)
+                .abs()
+                .max(seg.kappa((s + ds).min(seg.length)).abs());
             grid.point_free(p, 0.0)
                 || grid.footprint_clear(p, seg.heading_at(s), ds * (1.0 + kappa * reach))
         })

@@ -176,7 +176,11 @@ impl Averaged {
         }
         let st = self.stretches[self.locate(t)];
         let h = t - st.t0;
-        (st.x0 + st.v0 * h + st.a * h * h / 2.0, st.v0 + st.a * h, st.a)
+        (
+            st.x0 + st.v0 * h + st.a * h * h / 2.0,
+            st.v0 + st.a * h,
+            st.a,
+        )
     }
 
     /// ∫ x dt from 0 to `t`.
@@ -192,10 +196,8 @@ impl Averaged {
             let last = self.stretches.len() - 1;
             let st = self.stretches[last];
             let h = self.end_t - st.t0;
-            let at_end = self.integral[last]
-                + st.x0 * h
-                + st.v0 * h * h / 2.0
-                + st.a * h * h * h / 6.0;
+            let at_end =
+                self.integral[last] + st.x0 * h + st.v0 * h * h / 2.0 + st.a * h * h * h / 6.0;
             return at_end + self.end_x * (t - self.end_t);
         }
         let k = self.locate(t);
@@ -286,7 +288,10 @@ fn drive_profile_from<'a>(
     let eroded = |s: f64| {
         let lo = ((s - reach) / dsm).floor().clamp(0.0, m as f64) as usize;
         let hi = ((s + reach) / dsm).ceil().clamp(0.0, m as f64) as usize;
-        bounds[lo..=hi].iter().copied().fold(f64::INFINITY, f64::min)
+        bounds[lo..=hi]
+            .iter()
+            .copied()
+            .fold(f64::INFINITY, f64::min)
     };
     let n = ((raw_len / PROFILE_DS).ceil() as usize).max(2);
     let ds = raw_len / n as f64;
@@ -483,7 +488,11 @@ pub fn sample_pieces_from(
     let [v_start, a_start] = entry;
     let mut profiles: Vec<Profile> = Vec::with_capacity(pieces.len());
     for (i, p) in pieces.iter().enumerate() {
-        let (v0, a0) = if i == 0 { (v_start, a_start) } else { (0.0, 0.0) };
+        let (v0, a0) = if i == 0 {
+            (v_start, a_start)
+        } else {
+            (0.0, 0.0)
+        };
         profiles.push(match p {
             Piece::Drive(c) => {
                 let (prof, u) = drive_profile_from(c, lim, v0, a0);

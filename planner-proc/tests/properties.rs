@@ -1,10 +1,11 @@
 //! Properties of planned trajectories, checked from the samples alone (independently
 //! of the planner's own collision checks), on the shipped layout and on generated ones.
 
-use planner_proc::geom::point_polygon_dist;
+use planner_proc::geom::{point_polygon_dist, polygon_polygon_dist};
 use planner_proc::grid::inflation_radius;
 use planner_proc::search::SearchError;
 use planner_proc::smooth::Piece;
+use planner_proc::validate::footprint;
 use planner_proc::{Layout, Plan, PlanError, Style, plan, validate};
 use proptest::prelude::*;
 use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
@@ -31,16 +32,42 @@ fn clearance(layout: &Layout, p: [f64; 2]) -> f64 {
     c
 }
 
-/// Every sample keeps P0 outside every inflated obstacle and wall.
-fn assert_outside_inflation(layout: &Layout, robot: &WmrParams, samples: &[RefSample]) {
-    let r = inflation_radius(robot, layout.planner.clearance);
-    for (k, s) in samples.iter().enumerate() {
-        let (p, _, _) = p0(s, robot.cg_offset);
-        let c = clearance(layout, p);
+/// Exact clearance of the footprint at P0 `p`, heading `phi`, to every obstacle and wall.
+fn footprint_clearance(layout: &Layout, robot: &WmrParams, p: [f64; 2], phi: f64) -> f64 {
+    let (w, h) = (layout.floor.width, layout.floor.height);
+    let fp = footprint(p, phi, robot);
+    let mut c = f64::INFINITY;
+    for q in &fp {
+        c = c.min(q[0].min(w - q[0]).min(q[1]).min(h - q[1]));
+    }
+    for o in &layout.obstacles {
+        c = c.min(polygon_polygon_dist(&fp, &o.outline()));
+    }
+    c
+}
+
+/// Every sample keeps the footprint at its heading at least the margin from every
+/// obstacle and wall (exact polygon distances), and every turn in place is where the
+/// enclosing circle fits.
+fn assert_footprint_clear(layout: &Layout, robot: &WmrParams, p: &Plan) {
+    let margin = layout.planner.clearance;
+    for (k, s) in p.samples.iter().enumerate() {
+        let (q, _, _) = p0(s, robot.cg_offset);
+        let c = footprint_clearance(layout, robot, q, s.pose[2]);
         assert!(
-            c >= r,
-            "sample {k}: P0 {p:?} is {c} m from an obstacle (< {r})"
+            c >= margin - 1e-9,
+            "sample {k}: the footprint at {q:?} is {c} m from an obstacle (< {margin})"
         );
+    }
+    let r = inflation_radius(robot, margin);
+    for piece in &p.pieces {
+        if let Piece::Turn { at, .. } = piece {
+            let c = clearance(layout, *at);
+            assert!(
+                c >= r - 1e-9,
+                "turn in place at {at:?}, {c} m from an obstacle"
+            );
+        }
     }
 }
 
@@ -91,7 +118,7 @@ fn factory_smooth_plan_is_collision_free_curvature_continuous_and_within_limits(
     let robot = WmrParams::default();
     let p = plan(&layout, &robot, Style::Smooth, DT).unwrap();
     validate(&p.samples, &layout, &robot).unwrap();
-    assert_outside_inflation(&layout, &robot, &p.samples);
+    assert_footprint_clear(&layout, &robot, &p);
     assert_curvature_continuous(&p, robot.cg_offset);
     assert_at_rest_at_both_ends(&p.samples);
     assert!(
@@ -128,7 +155,7 @@ fn crisp_plan_stops_and_turns_in_place_at_every_corner_and_smooth_does_not() {
     let d = robot.cg_offset;
     let crisp = plan(&layout, &robot, Style::Crisp, DT).unwrap();
     validate(&crisp.samples, &layout, &robot).unwrap();
-    assert_outside_inflation(&layout, &robot, &crisp.samples);
+    assert_footprint_clear(&layout, &robot, &crisp);
     let crisp_stops = stops(&crisp.samples, d);
     for leg in &crisp.waypoints {
         for (i, w) in leg.iter().enumerate().skip(1).take(leg.len() - 2) {
@@ -272,8 +299,8 @@ fn generated_layouts_plan_safely_or_report_why_not() {
     runner
         .run(&generated(), |g| {
             let layout = Layout::from_toml(&g.toml()).expect("generated layouts are well-formed");
-            let r = inflation_radius(&robot, layout.planner.clearance);
-            let res = layout.planner.resolution;
+            let margin = layout.planner.clearance;
+            let targets = layout.targets();
             let start = [layout.start.x, layout.start.y];
             for style in [Style::Smooth, Style::Crisp] {
                 match plan(&layout, &robot, style, DT) {
@@ -281,21 +308,32 @@ fn generated_layouts_plan_safely_or_report_why_not() {
                         planned.set(planned.get() + 1);
                         validate(&p.samples, &layout, &robot)
                             .map_err(|v| TestCaseError::fail(v.to_string()))?;
-                        assert_outside_inflation(&layout, &robot, &p.samples);
+                        assert_footprint_clear(&layout, &robot, &p);
                         assert_at_rest_at_both_ends(&p.samples);
                         if style == Style::Smooth {
                             assert_curvature_continuous(&p, robot.cg_offset);
                         }
                     }
+                    // Refusals only where the footprint at its heading collides (the
+                    // first target of the route that does is named), or no way fits.
                     Err(PlanError::Search(SearchError::StartBlocked { .. })) => {
-                        prop_assert!(clearance(&layout, start) < r + 2.0 * res);
+                        let c = footprint_clearance(&layout, &robot, start, layout.start.phi);
+                        prop_assert!(c < margin);
                     }
                     Err(PlanError::Search(SearchError::GoalBlocked { at, .. })) => {
-                        prop_assert!(clearance(&layout, at) < r + 2.0 * res);
-                        prop_assert!(clearance(&layout, start) >= r);
+                        let (_, t) = targets
+                            .iter()
+                            .find(|(_, t)| [t.x, t.y] == at)
+                            .expect("a target of the route");
+                        prop_assert!(footprint_clearance(&layout, &robot, at, t.phi) < margin);
+                        let c = footprint_clearance(&layout, &robot, start, layout.start.phi);
+                        prop_assert!(c >= margin);
                     }
-                    Err(PlanError::Search(SearchError::NoPath { from, .. })) => {
-                        prop_assert!(clearance(&layout, from) >= r);
+                    Err(PlanError::Search(
+                        SearchError::NoPath { .. } | SearchError::NarrowAisle { .. },
+                    )) => {
+                        let c = footprint_clearance(&layout, &robot, start, layout.start.phi);
+                        prop_assert!(c >= margin);
                     }
                     Err(e) => return Err(TestCaseError::fail(format!("unexpected error: {e}"))),
                 }
