@@ -142,6 +142,11 @@ struct PathRun {
     /// 0 when not recording).
     recorder_cpu_us_per_s: u64,
     recorder_switches_per_s: u64,
+    /// A real drive's serial round trip, p50 and p99 (0 without one).
+    drive_rtt_p50: u64,
+    drive_rtt_p99: u64,
+    /// Ticks whose driver report came too late for the sensor (stale samples).
+    stale_reports: u64,
 }
 
 /// The variants `wmr bench` compares.
@@ -153,6 +158,8 @@ enum Variant {
     StackRecording,
     /// Our stack with SCHED_FIFO and mlockall on sensor, controller and plant.
     StackRt,
+    /// Our stack driving the emulated ODrive over its serial protocol on a PTY.
+    StackODrive,
     /// Bare iceoryx2 publish + event, two hops.
     Iceoryx2,
     /// UDP over loopback, two hops.
@@ -165,6 +172,7 @@ impl Variant {
             Variant::Stack => "stack e2e",
             Variant::StackRecording => "stack e2e (recording)",
             Variant::StackRt => "stack e2e (SCHED_FIFO)",
+            Variant::StackODrive => "stack e2e (emulated ODrive)",
             Variant::Iceoryx2 => "bare iceoryx2 2-hop",
             Variant::Udp => "UDP loopback 2-hop",
         }
@@ -174,6 +182,7 @@ impl Variant {
             Variant::Stack => "stack",
             Variant::StackRecording => "stack_recording",
             Variant::StackRt => "stack_rt",
+            Variant::StackODrive => "stack_odrive",
             Variant::Iceoryx2 => "iceoryx2",
             Variant::Udp => "udp",
         }
@@ -192,6 +201,7 @@ fn run_stack(
     out: &Path,
     config: Option<&Path>,
     record: bool,
+    extra: &[&str],
 ) -> Result<PathRun> {
     let mut cmd = Command::new(exe);
     cmd.args(["run", "--quiet", "--stack", stack, "--duration"])
@@ -199,6 +209,7 @@ fn run_stack(
         .args(["--record", if record { "on" } else { "off" }])
         .arg("--out")
         .arg(out)
+        .args(extra)
         .stdout(Stdio::null());
     if let Some(c) = config {
         cmd.arg("--config").arg(c);
@@ -232,6 +243,9 @@ fn run_stack(
         max: e2e.max,
         deadline_misses: v.deadline_misses.unwrap_or(0),
         skipped: v.samples.skipped_ticks.unwrap_or(0),
+        drive_rtt_p50: v.latency_ns.drive_round_trip.map_or(0, |r| r.p50),
+        drive_rtt_p99: v.latency_ns.drive_round_trip.map_or(0, |r| r.p99),
+        stale_reports: v.samples.stale_driver_reports.unwrap_or(0),
     })
 }
 
@@ -278,7 +292,14 @@ fn median_u64(mut v: Vec<u64>) -> u64 {
 /// `wmr bench`: the stack in realtime mode against bare iceoryx2 and UDP two-hop chains
 /// at the same rate and message sizes, interleaved `runs` times; prints one table and
 /// the ratios, and writes `DIR/bench.json`.
-pub fn bench_stack(stack: &str, duration: f64, runs: u32, with_rt: bool, out: &Path) -> Result<()> {
+pub fn bench_stack(
+    stack: &str,
+    duration: f64,
+    runs: u32,
+    with_rt: bool,
+    with_odrive: bool,
+    out: &Path,
+) -> Result<()> {
     let exe = std::env::current_exe().context("cannot locate the wmr binary")?;
     // Before any run, so a missing binary fails at once rather than after the stacks.
     let bench_bin = bench_binary()?;
@@ -294,6 +315,9 @@ pub fn bench_stack(stack: &str, duration: f64, runs: u32, with_rt: bool, out: &P
     if with_rt {
         variants.insert(1, Variant::StackRt);
     }
+    if with_odrive {
+        variants.insert(1, Variant::StackODrive);
+    }
     let mut results: Vec<(Variant, Vec<PathRun>)> =
         variants.iter().map(|&v| (v, Vec::new())).collect();
     for round in 0..runs {
@@ -304,10 +328,21 @@ pub fn bench_stack(stack: &str, duration: f64, runs: u32, with_rt: bool, out: &P
             let tag = format!("{stack}-{}-{round}", v.key());
             eprintln!("wmr bench: round {}/{runs}: {}", round + 1, v.name());
             let r = match v {
-                Variant::Stack => run_stack(&exe, &tag, duration, &out.join(&tag), None, false)?,
-                Variant::StackRecording => {
-                    run_stack(&exe, &tag, duration, &out.join(&tag), None, true)?
+                Variant::Stack => {
+                    run_stack(&exe, &tag, duration, &out.join(&tag), None, false, &[])?
                 }
+                Variant::StackRecording => {
+                    run_stack(&exe, &tag, duration, &out.join(&tag), None, true, &[])?
+                }
+                Variant::StackODrive => run_stack(
+                    &exe,
+                    &tag,
+                    duration,
+                    &out.join(&tag),
+                    None,
+                    false,
+                    &["--driver", "odrive", "--emulate"],
+                )?,
                 Variant::StackRt => run_stack(
                     &exe,
                     &tag,
@@ -315,6 +350,7 @@ pub fn bench_stack(stack: &str, duration: f64, runs: u32, with_rt: bool, out: &P
                     &out.join(&tag),
                     Some(&rt_config),
                     false,
+                    &[],
                 )?,
                 Variant::Iceoryx2 => run_baseline(
                     &bench_bin,
@@ -395,6 +431,30 @@ pub fn bench_stack(stack: &str, duration: f64, runs: u32, with_rt: bool, out: &P
         (Some(&x), Some(&y)) if y > 0 => x as f64 / y as f64,
         _ => f64::NAN,
     };
+    if let Some((_, rs)) = results.iter().find(|(k, _)| *k == Variant::StackODrive) {
+        let rtt50 = summarise(rs, |r| r.drive_rtt_p50);
+        let rtt99 = summarise(rs, |r| r.drive_rtt_p99);
+        let stale = summarise(rs, |r| r.stale_reports);
+        let ticks = (duration * 1000.0).round().max(1.0);
+        // The plant starts measuring 400 µs before the tick and the sensor waits 300 µs
+        // past it: the serial requests of a tick have 700 µs.
+        let budget_us = 700.0;
+        println!(
+            "emulated ODrive: serial round trip p50 {:.1} µs, p99 {:.1} µs; a common tick (two requests) leaves {:.0} µs of its {budget_us:.0} µs at p50, {:.0} µs at p99; stale ticks {:.1} %",
+            us(rtt50.0),
+            us(rtt99.0),
+            budget_us - 2.0 * us(rtt50.0),
+            budget_us - 2.0 * us(rtt99.0),
+            100.0 * stale.0 as f64 / ticks
+        );
+        if let Some(serde_json::Value::Object(m)) = json_paths.get_mut(Variant::StackODrive.key()) {
+            m.insert(
+                "drive_round_trip_ns".into(),
+                serde_json::json!({"p50": rtt50.0, "p99": rtt99.0}),
+            );
+            m.insert("stale_reports".into(), serde_json::json!(stale.0));
+        }
+    }
     let r_iox = ratio("stack", "iceoryx2");
     let r_udp = ratio("stack", "udp");
     let r_rec = ratio("stack_recording", "stack");

@@ -60,6 +60,7 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
                 args.duration,
                 args.runs,
                 args.with_rt,
+                args.with_odrive,
                 &args.out,
             )?;
             Ok(ExitCode::SUCCESS)

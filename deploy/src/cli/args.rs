@@ -245,6 +245,10 @@ pub struct BenchArgs {
     /// Also run the stack with SCHED_FIFO and mlockall on sensor, controller and plant.
     #[arg(long)]
     pub with_rt: bool,
+    /// Also run the stack on the emulated ODrive (`--driver odrive --emulate`): its e2e,
+    /// the serial round trip and the tick's budget left.
+    #[arg(long)]
+    pub with_odrive: bool,
     /// Output directory.
     #[arg(long, default_value = "runs/bench", value_name = "DIR")]
     pub out: PathBuf,
