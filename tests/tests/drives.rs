@@ -252,3 +252,63 @@ fn a_driver_process_that_dies_leaves_the_drive_to_its_watchdog() {
     }
     assert_clean(&stack);
 }
+
+#[test]
+fn bad_driver_settings_are_refused_with_one_line_and_exit_code_2() {
+    let dir = TempDir::new("odrive-bad");
+    let bad_config = dir.join("bad.toml");
+    std::fs::write(&bad_config, "[driver]\nkind = \"odrive\"\nsigns = [1, 2]\n").unwrap();
+    let cfg = bad_config.to_str().unwrap();
+    let cases: [(&[&str], &str); 5] = [
+        (
+            &["run", "--emulate"],
+            "--emulate: emulates an ODrive; it needs --driver odrive",
+        ),
+        (
+            &["run", "--driver", "odrive", "--mode", "lockstep"],
+            "--driver odrive: a real drive runs in realtime only",
+        ),
+        (
+            &[
+                "run",
+                "--driver",
+                "odrive",
+                "--emulate",
+                "--port",
+                "/dev/null",
+            ],
+            "--port: not with --emulate",
+        ),
+        (
+            &["run", "--config", cfg],
+            "driver.signs [1, 2]: each must be 1 or -1",
+        ),
+        (&["run", "--inject", "1:unplug"], "--emulate"),
+    ];
+    for (args, want) in cases {
+        let o = wmr(args);
+        let err = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(want), "{args:?}: {err}");
+        assert_eq!(err.trim().lines().count(), 1, "{args:?}: {err}");
+    }
+    let emu: [(&[&str], &str); 4] = [
+        (
+            &["--inject", "x:unplug"],
+            "--inject x:unplug: expected T:KIND",
+        ),
+        (&["--inject", "1:melt"], "--inject 1:melt: expected drop:MS"),
+        (
+            &["--axes", "0,0"],
+            "--axes 0,0: expected two different axes",
+        ),
+        (&["--signs", "1,3"], "--signs 1,3: each must be 1 or -1"),
+    ];
+    for (args, want) in emu {
+        let o = Proc::output(Command::new(bin("odrive-emu")).args(args));
+        let err = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(want), "{args:?}: {err}");
+        assert_eq!(err.trim().lines().count(), 1, "{args:?}: {err}");
+    }
+}

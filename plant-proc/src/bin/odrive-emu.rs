@@ -157,19 +157,35 @@ struct StackLink {
     _stack: Stack,
 }
 
+/// Bad input: a one-line message, exit code 2.
+#[derive(Debug)]
+struct Usage(String);
+
+impl std::fmt::Display for Usage {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for Usage {}
+
 fn main() -> ExitCode {
     let cli = boot::parse_args::<Cli>("odrive-emu");
     match run(cli) {
         Ok(code) => code,
         Err(e) => {
             eprintln!("odrive-emu: {e:#}");
-            ExitCode::from(1)
+            if e.downcast_ref::<Usage>().is_some() {
+                ExitCode::from(2)
+            } else {
+                ExitCode::from(1)
+            }
         }
     }
 }
 
 fn run(cli: Cli) -> anyhow::Result<ExitCode> {
-    let usage = |m: String| -> anyhow::Error { anyhow::anyhow!(m) };
+    let usage = |m: String| -> anyhow::Error { Usage(m).into() };
     let injections: Vec<(f64, Fault)> = cli
         .inject
         .iter()
@@ -179,16 +195,27 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     let axes = pair(&cli.axes, "axes").map_err(usage)?;
     let sign = pair(&cli.signs, "signs").map_err(usage)?;
     if axes[0] == axes[1] || axes.iter().any(|a| *a != 0.0 && *a != 1.0) {
-        anyhow::bail!(
+        return Err(usage(format!(
             "--axes {}: expected two different axes, 0,1 or 1,0",
             cli.axes
-        );
+        )));
     }
-    if sign.iter().any(|s| s.abs() != 1.0) || !(cli.gear.is_finite() && cli.gear > 0.0) {
-        anyhow::bail!("--signs must be 1 or -1 each and --gear > 0");
+    if sign.iter().any(|s| s.abs() != 1.0) {
+        return Err(usage(format!(
+            "--signs {}: each must be 1 or -1",
+            cli.signs
+        )));
+    }
+    if !(cli.gear.is_finite() && cli.gear > 0.0) {
+        return Err(usage(format!("--gear {}: must be > 0", cli.gear)));
+    }
+    if let Some(kt) = cli.torque_constant
+        && !(kt.is_finite() && kt > 0.0)
+    {
+        return Err(usage(format!("--torque-constant {kt}: must be > 0")));
     }
     let params = match &cli.params {
-        Some(p) => files::load_params(Some(p.as_path()))?,
+        Some(p) => files::load_params(Some(p.as_path())).map_err(|e| usage(e.to_string()))?,
         None => Params::default(),
     };
     rt::install_stop_handler();
@@ -261,9 +288,6 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     let kt = cli
         .torque_constant
         .unwrap_or(params.robot.torque_constant / cli.gear);
-    if !(kt.is_finite() && kt > 0.0) {
-        anyhow::bail!("--torque-constant {kt}: must be > 0");
-    }
     for a in &mut device.axes {
         a.torque_constant = kt;
         // The motors can give the robot's torque limit at the wheel, and a little more.

@@ -156,6 +156,14 @@ pub fn one_line(e: &clap::Error) -> String {
     {
         msg.push_str(&format!(" (expected one of: {})", values.join(", ")));
     }
+    // "the following required arguments were not provided:" lists them on lines of
+    // their own: they go on the one line.
+    if let Some(ContextValue::Strings(missing)) = e.get(ContextKind::InvalidArg)
+        && msg.ends_with(':')
+    {
+        msg.push(' ');
+        msg.push_str(&missing.join(", "));
+    }
     msg
 }
 
