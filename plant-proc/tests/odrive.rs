@@ -56,6 +56,8 @@ fn report(dir: &Path) -> Value {
 fn config(port: &Path) -> ODriveConfig {
     ODriveConfig {
         port: port.display().to_string(),
+        // Longer than any stall of a loaded test machine: these tests are not about it.
+        watchdog_timeout: 1.0,
         axis: [1, 0],
         sign: [-1.0, 1.0],
         gear: 4.0,
@@ -140,7 +142,7 @@ fn the_driver_configures_arms_commands_and_measures_through_the_mounting() {
         "r vbus_voltage",
         "sc",
         "w axis1.controller.config.control_mode 1",
-        "w axis1.config.watchdog_timeout 0.1",
+        "w axis1.config.watchdog_timeout 1",
         "w axis1.config.enable_watchdog 1",
         "w axis1.requested_state 8",
         "w axis0.controller.config.control_mode 1",

@@ -219,13 +219,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         None => Params::default(),
     };
     rt::install_stop_handler();
-    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
-    let _ = tracing_subscriber::fmt()
-        .with_env_filter(filter)
-        .with_writer(std::io::stderr)
-        .with_target(false)
-        .try_init();
+    boot::init_logging();
 
     let (mut master, slave) = serialport::TTYPort::pair()?;
     // The device lives as long as the master side; the slave side is the driver's to
@@ -400,6 +394,20 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 };
                 let _ = s.truth.publish(truth);
             }
+        }
+    }
+    // What the driver sent before the stop is still answered (its last orders, such
+    // as idling the axes, land in the report).
+    if !unplugged {
+        master.set_timeout(Duration::from_millis(0)).ok();
+        let now = monotonic_now().0;
+        while let Ok(n) = master.read(&mut buf) {
+            if n == 0 {
+                break;
+            }
+            replies.clear();
+            device.receive(&buf[..n], now, &robot, &mut replies);
+            let _ = master.write_all(&replies);
         }
     }
     if let Some(link) = &cli.link

@@ -208,6 +208,18 @@ pub fn boot(role: Role, args: &ProcArgs) -> Result<Booted, BootError> {
     join(role, args, params)
 }
 
+/// Logs to stderr, filtered by `RUST_LOG` (default `info`), as every process of a
+/// stack (and the tools beside it) does.
+pub fn init_logging() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .try_init();
+}
+
 /// The first half of [`boot`], for a process that checks more of its inputs before
 /// it joins the stack: checks the stack id, logs to stderr (`RUST_LOG`, default
 /// `info`), turns SIGINT/SIGTERM into the stop flag, arms the parent-death signal
@@ -217,13 +229,7 @@ pub fn start(role: Role, args: &ProcArgs) -> Result<Params, BootError> {
     if !valid_stack_id(&args.stack) {
         return Err(BootError::StackId(args.stack.escape_debug().to_string()));
     }
-    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
-    let _ = tracing_subscriber::fmt()
-        .with_env_filter(filter)
-        .with_writer(std::io::stderr)
-        .with_target(false)
-        .try_init();
+    init_logging();
     rt::install_stop_handler();
     if let Some(parent) = args.parent_pid
         && !rt::terminate_with_parent(parent)

@@ -430,8 +430,10 @@ impl<L: Link> ODrive<L> {
             for w in 0..2 {
                 let a = self.cfg.axis[w];
                 loop {
-                    // Keep the watchdog fed while waiting.
-                    self.tell(protocol::feed(self.cfg.axis[1 - w], ck).map_err(req)?)?;
+                    // Keep both watchdogs fed while waiting.
+                    for &b in &self.cfg.axis.clone() {
+                        self.tell(protocol::feed(b, ck).map_err(req)?)?;
+                    }
                     let state = self.ask(
                         protocol::read(format_args!("axis{a}.current_state"), ck).map_err(req)?,
                         protocol::parse_uint,
