@@ -705,6 +705,19 @@ impl CycleCore {
             return;
         }
         let start = self.outage.take().unwrap_or(self.last_tracked);
+        if self.mode.state == STATE_TRACKING {
+            // Noticed only now, by a gap in `seq` (the clock's deadline never woke this
+            // process within the outage): the stop began at the last sample tracked, and
+            // is logged so before its outcome.
+            self.enter(
+                Mode {
+                    state: STATE_SAFE_STOP,
+                    reason: REASON_SENSOR_TIMEOUT,
+                },
+                start.t,
+            );
+            self.outage = None;
+        }
         let e = tracking_error(reference.pose, s.pose);
         let outage = (s.t - start.t).max(0.0);
         let growth = [
@@ -1121,6 +1134,58 @@ mod tests {
         w.idle(deadline.0).unwrap();
         let (c, _) = w.cycle(w.on_ref(250));
         commanded(c, MODE_TRACKING);
+    }
+
+    /// The events' kinds in order: `S`/`T` a mode of safe stop/tracking, `R` resumed,
+    /// `L` latched.
+    fn kinds(events: &[Event]) -> String {
+        events
+            .iter()
+            .filter_map(|e| match e {
+                Event::Mode { mode, .. } if mode.state == STATE_TRACKING => Some('T'),
+                Event::Mode { .. } => Some('S'),
+                Event::Resumed { .. } => Some('R'),
+                Event::Latched { .. } => Some('L'),
+                Event::EStop { .. } => None,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn an_outage_seen_only_as_a_gap_in_seq_is_logged_as_a_stop_before_its_outcome() {
+        // The clock's deadline never woke the controller within the outage (a machine
+        // stall of the controller itself): the first sample after it, 0.7 s on, is the
+        // first sign. The stop is logged as beginning at the last sample tracked, then
+        // its outcome, so a reader pairs each stop with how it ended.
+        let mut w = World::new();
+        w.track(0..5);
+        let (c, st) = w.cycle(w.on_ref(705));
+        braking(c, MODE_SAFE_STOP);
+        in_state(&st, STATE_SAFE_STOP, REASON_SENSOR_TIMEOUT);
+        let (events, _) = w.core.events();
+        assert_eq!(kinds(events), "SL", "{events:?}");
+        assert!(
+            matches!(events[0], Event::Mode { t, .. } if (t - 0.004).abs() < 1e-9),
+            "{events:?}"
+        );
+        assert!(
+            matches!(events[1], Event::Latched { cause: LatchCause::LongOutage, outage, .. }
+                if (outage - 0.701).abs() < 1e-9),
+            "{events:?}"
+        );
+        assert_eq!(
+            w.core.counters().first_stop.map(|s| s.reason),
+            Some(REASON_SENSOR_TIMEOUT)
+        );
+        // A short one resumes: stop, resumed, tracking, and no cycle spent stopped.
+        let mut w = World::new();
+        w.track(0..5);
+        let (c, st) = w.cycle(w.on_ref(12));
+        commanded(c, MODE_TRACKING);
+        in_state(&st, STATE_TRACKING, REASON_NONE);
+        assert_eq!(kinds(w.core.events().0), "SRT");
+        let n = w.core.counters();
+        assert_eq!((n.timeouts_resumed, n.safe_stop_cycles), (1, 0));
     }
 
     #[test]

@@ -189,8 +189,9 @@ impl Variant {
     }
 }
 
-/// The stack configuration of the SCHED_FIFO variant.
-const RT_CONFIG: &str = "[process.sensor]\nrt_priority = 80\nmlockall = true\n\
+/// The stack configuration of the SCHED_FIFO variant (the loop's three processes at
+/// descending priorities, memory locked).
+pub const RT_CONFIG: &str = "[process.sensor]\nrt_priority = 80\nmlockall = true\n\
 [process.controller]\nrt_priority = 79\nmlockall = true\n\
 [process.plant]\nrt_priority = 78\nmlockall = true\n";
 

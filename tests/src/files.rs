@@ -23,6 +23,16 @@ impl TempDir {
     pub fn join(&self, name: &str) -> PathBuf {
         self.0.join(name)
     }
+
+    /// Writes a stack config that runs the loop's three processes under SCHED_FIFO
+    /// (as `wmr bench`'s real-time variant does) and returns its path: for tests whose
+    /// claim is about the loop's timing, so a machine busy with other tests cannot starve
+    /// it. A machine that refuses SCHED_FIFO runs it under the normal scheduler.
+    pub fn fifo_config(&self) -> PathBuf {
+        let path = self.0.join("fifo.toml");
+        std::fs::write(&path, wmr::bench::RT_CONFIG).expect("write the SCHED_FIFO config");
+        path
+    }
 }
 
 impl Drop for TempDir {

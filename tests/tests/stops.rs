@@ -35,10 +35,26 @@ const FIGURE8: &[&str] = &[
     "off",
 ];
 
+/// `FIGURE8` under SCHED_FIFO (`TempDir::fifo_config`): these tests' claims are about
+/// what the loop does with the stalls they make, not with the ones a busy machine adds.
+fn figure8_fifo(dir: &TempDir) -> Vec<String> {
+    let config = dir.fifo_config();
+    let mut args: Vec<String> = FIGURE8.iter().map(|s| s.to_string()).collect();
+    args.extend(["--config".to_string(), config.to_str().unwrap().to_string()]);
+    args
+}
+
+/// Starts a figure8 stack under SCHED_FIFO.
+fn start_fifo(tag: &str, dir: &TempDir) -> RunningStack {
+    let args = figure8_fifo(dir);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    RunningStack::start(tag, &dir.0, &args)
+}
+
 #[test]
 fn a_short_sensor_stall_resumes_and_the_run_tracks_to_its_end() {
     let dir = TempDir::new("stall-short");
-    let mut stack = RunningStack::start("stall", &dir.0, FIGURE8);
+    let mut stack = start_fifo("stall", &dir);
     stack.wait_for_time(2.0);
     stall_sensor(&stack, 15);
     let end = stack.wait_for_time(5.0);
@@ -98,7 +114,7 @@ fn a_short_sensor_stall_resumes_and_the_run_tracks_to_its_end() {
 #[test]
 fn a_long_sensor_outage_latches_the_safe_stop_and_the_run_exits_1() {
     let dir = TempDir::new("stall-long");
-    let mut stack = RunningStack::start("outage", &dir.0, FIGURE8);
+    let mut stack = start_fifo("outage", &dir);
     stack.wait_for_time(2.0);
     stall_sensor(&stack, 700);
     stack.wait_for_time(3.5);
@@ -124,7 +140,7 @@ fn a_long_sensor_outage_latches_the_safe_stop_and_the_run_exits_1() {
 #[test]
 fn an_e_stop_released_mid_run_is_listed_and_its_held_cycles_stay_out_of_the_table() {
     let dir = TempDir::new("estop-listed");
-    let mut stack = RunningStack::start("estopl", &dir.0, FIGURE8);
+    let mut stack = start_fifo("estopl", &dir);
     let id = stack.id().to_string();
     stack.wait_for_time(1.5);
     let engage = wmr(&["estop", "--stack", &id]);
@@ -175,7 +191,7 @@ fn an_e_stop_released_mid_run_is_listed_and_its_held_cycles_stay_out_of_the_tabl
 #[test]
 fn an_e_stop_never_released_ends_the_run_with_exit_code_1() {
     let dir = TempDir::new("estop-kept");
-    let mut stack = RunningStack::start("estopk", &dir.0, FIGURE8);
+    let mut stack = start_fifo("estopk", &dir);
     let id = stack.id().to_string();
     stack.wait_for_time(1.5);
     let engage = wmr(&["estop", "--stack", &id]);
@@ -195,7 +211,7 @@ struct SmallDisk {
 
 impl SmallDisk {
     /// Mounts a tmpfs of `kib` KiB; `Err` says why it could not.
-    fn mount(kib: u32) -> Result<Self, String> {
+    fn mount(kib: u64) -> Result<Self, String> {
         let dir = TempDir::new("small-disk");
         let o = std::process::Command::new("mount")
             .args(["-t", "tmpfs", "-o", &format!("size={kib}k"), "tmpfs"])
@@ -207,6 +223,26 @@ impl SmallDisk {
         }
         Ok(Self { dir })
     }
+
+    /// KiB in use on it.
+    fn used_kib(&self) -> u64 {
+        let path = std::ffi::CString::new(self.dir.0.to_str().unwrap()).unwrap();
+        // SAFETY: statvfs writes into the zeroed struct it is given; the path is a valid C string.
+        let mut st: libc::statvfs = unsafe { std::mem::zeroed() };
+        assert_eq!(unsafe { libc::statvfs(path.as_ptr(), &mut st) }, 0);
+        (st.f_blocks - st.f_bfree) * st.f_frsize / 1024
+    }
+
+    /// Shrinks it to `kib` KiB (at least what is in use): from now on the disk is full
+    /// after that much.
+    fn shrink(&self, kib: u64) {
+        let o = std::process::Command::new("mount")
+            .args(["-o", &format!("remount,size={kib}k")])
+            .arg(&self.dir.0)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "remount: {}", stderr(&o));
+    }
 }
 
 impl Drop for SmallDisk {
@@ -217,9 +253,20 @@ impl Drop for SmallDisk {
     }
 }
 
+/// The recorder's file while it is being written (`.run.mcap.tmp-PID`), if there.
+fn recording_in_progress(out: &std::path::Path) -> Option<u64> {
+    std::fs::read_dir(out).ok()?.flatten().find_map(|e| {
+        let name = e.file_name();
+        name.to_str()?
+            .starts_with(".run.mcap.tmp-")
+            .then(|| e.metadata().ok().map(|m| m.len()))
+            .flatten()
+    })
+}
+
 #[test]
 fn a_full_disk_stops_the_recording_keeps_what_it_wrote_and_the_run_exits_3() {
-    let disk = match SmallDisk::mount(2048) {
+    let disk = match SmallDisk::mount(64 * 1024) {
         Ok(d) => d,
         Err(why) => {
             eprintln!("skipped: cannot mount a small file system here ({why})");
@@ -227,44 +274,64 @@ fn a_full_disk_stops_the_recording_keeps_what_it_wrote_and_the_run_exits_3() {
         }
     };
     let out = disk.dir.join("run");
-    let id = stack_id("disk");
-    let o = wmr(&[
-        "run",
-        "--quiet",
-        "--stack",
-        &id,
-        "--trajectory",
-        "figure8",
-        "--duration",
-        "8",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    std::fs::create_dir_all(&out).unwrap();
+    // The config lives off the small disk.
+    let config_dir = TempDir::new("disk-config");
+    let config = config_dir.fifo_config();
+    let mut stack = RunningStack::start(
+        "disk",
+        &out,
+        &[
+            "--config",
+            config.to_str().unwrap(),
+            "--trajectory",
+            "figure8",
+        ],
+    );
+    // The recorder writes its file in bursts of 1 MiB. Once the first is on the disk,
+    // the disk shrinks to hold 512 KiB more: the next burst fills it, mid-run, at a
+    // moment that does not depend on how fast this machine is.
+    let first_burst = wait_until(Duration::from_secs(60), || {
+        recording_in_progress(&out).is_some_and(|n| n >= 1 << 20)
+    });
+    assert!(
+        first_burst,
+        "no recording on the disk: {:?}",
+        recording_in_progress(&out)
+    );
+    disk.shrink(disk.used_kib() + 512);
+    // The recorder stops on the error and puts what it kept in place, while the run goes on.
+    let mcap = out.join("run.mcap");
+    let stopped = wait_until(Duration::from_secs(60), || mcap.exists());
+    assert!(stopped, "the recording did not stop on a full disk");
+    let t_stop = stack.wait_for_time(0.0).t;
+    stack.wait_for_time(t_stop + 1.0);
+    let o = stack.stop();
     let err = stderr(&o);
     assert_eq!(o.status.code(), Some(3), "{err}\n{}", stdout(&o));
-    let mcap = out.join("run.mcap");
     assert!(
         err.contains("No space left on device") && err.contains(mcap.to_str().unwrap()),
         "{err}"
     );
-    // The control run is complete: every cycle tracked, every figure written.
+    // The control run is complete: it went on past the recording's stop, tracked, every
+    // figure written.
     let s = summary(&out);
-    let cycles = s["cycles"].as_u64().unwrap() + s["stopped"]["cycles"].as_u64().unwrap();
-    assert_eq!(
-        cycles, 8000,
-        "tracked {} + stopped {}",
-        s["cycles"], s["stopped"]["cycles"]
-    );
-    assert_eq!(verdict(&s), "completed");
-    assert!(s["latency_ns"]["e2e"]["count"].as_u64().unwrap() > 7000);
+    assert_eq!(verdict(&s), "completed", "{}", stdout(&o));
+    let cycles = s["cycles"].as_u64().unwrap();
+    assert!(s["latency_ns"]["e2e"]["count"].as_u64().unwrap() > cycles * 9 / 10);
     let stop = &s["recording"]["stopped"];
-    let last = stop["last_message_t"].as_f64().unwrap();
     assert!(
         stop["error"]
             .as_str()
             .unwrap()
             .contains("No space left on device"),
         "{stop}"
+    );
+    let last = stop["last_message_t"].as_f64().unwrap();
+    let end = cycles as f64 * 1e-3;
+    assert!(
+        last + 0.5 < end,
+        "recording stopped after {last} s, run tracked to {end} s"
     );
     // The recording holds the first seconds, in order, and any MCAP reader opens it.
     let bytes = std::fs::read(&mcap).unwrap();
@@ -283,7 +350,7 @@ fn a_full_disk_stops_the_recording_keeps_what_it_wrote_and_the_run_exits_3() {
         "sensor samples out of order"
     );
     assert!(
-        last_t >= 1.0 && last < 8.0,
+        last_t >= 1.0 && last_t <= last,
         "last sensor sample at {last_t} s, recording stopped after {last} s"
     );
     // Its own reader reads it too, and says it was cut short.
@@ -315,7 +382,7 @@ fn a_full_disk_stops_the_recording_keeps_what_it_wrote_and_the_run_exits_3() {
         }
         other => panic!("python3 could not read the partial recording: {other:?}"),
     }
-    assert_clean(&id);
+    stack.assert_clean();
 }
 
 #[test]

@@ -266,7 +266,12 @@ pub fn safety_events(
                     resumed: None,
                 });
             }
-            ControllerEvent::Resumed { .. } | ControllerEvent::Latched { .. } => {}
+            // Each stop's outcome is read with its stop (above); a latch is the verdict
+            // even where no stop was logged before it.
+            ControllerEvent::Latched { t, why, .. } => {
+                latched.get_or_insert((*t, why.clone()));
+            }
+            ControllerEvent::Resumed { .. } => {}
         }
     }
     for tr in p.map_or(&[][..], |p| &p.safety.transitions) {
