@@ -786,6 +786,7 @@ mod tests {
             robot: WmrParams::default(),
             gains: ControllerParams::default(),
             dt: DT,
+            encoder_counts_per_rev: 0,
         })
     }
 

@@ -7,16 +7,18 @@
 
 pub mod afc;
 pub mod cycle;
+pub mod estimator;
 pub mod watchdog;
 
 pub use afc::Afc;
 pub use cycle::{CycleConfig, CycleConfigError, CycleCore};
+pub use estimator::{EstimatorSettings, WheelEstimator};
 pub use watchdog::{Verdict, Watchdog, WatchdogConfig};
 
 use shared_types::messages::SensorSample;
 use shared_types::metrics::tracking_error;
 use shared_types::model::{self, Derived};
-use shared_types::params::{ControllerParams, WmrParams};
+use shared_types::params::{AfcSource, ControllerParams, WmrParams};
 use shared_types::trajectory::RefSample;
 use std::fmt;
 use std::str::FromStr;
@@ -107,6 +109,9 @@ pub struct ControllerConfig {
     pub gains: ControllerParams,
     /// Cycle period (s).
     pub dt: f64,
+    /// Counts per revolution of the wheel encoders the measurements come from (0 =
+    /// ideal angles); sets the estimator's angle noise (`docs/afc-estimator.md`, E2).
+    pub encoder_counts_per_rev: u32,
 }
 
 /// One cycle's output.
@@ -123,6 +128,8 @@ pub struct ControlOutput {
     pub wheel_accel_cmd: [f64; 2],
     /// Tracking error `reference − measured` at Pc, φ wrapped (m, m, rad).
     pub error: [f64; 3],
+    /// Whether the AFC guard held the estimate back this cycle (RMAC without AFC).
+    pub afc_fallback: bool,
 }
 
 /// The controller for one run.
@@ -130,9 +137,60 @@ pub struct ControlOutput {
 pub struct Controller {
     cfg: ControllerConfig,
     afc: Afc,
+    estimator: Option<[WheelEstimator; 2]>,
     inertia: [f64; 2],
     integral: [f64; 3],
     prev_cmd_vel: Option<(f64, f64)>,
+    guard: Guard,
+}
+
+/// The AFC guard (`docs/afc-estimator.md`, "The guard"): an estimate that is not finite
+/// or beyond `ratio · τ_max` is one the drive cannot have met, so the next `hold` cycles,
+/// this one included, run RMAC without AFC.
+#[derive(Debug, Clone, Copy)]
+struct Guard {
+    limit: f64,
+    hold: u64,
+    left: u64,
+    fallback_cycles: u64,
+}
+
+impl Guard {
+    /// Whether this cycle falls back; counts it if so.
+    fn check(&mut self, estimate: [f64; 2]) -> bool {
+        let implausible = estimate
+            .iter()
+            .any(|e| !e.is_finite() || e.abs() > self.limit);
+        if implausible {
+            self.left = self.hold.max(1);
+        }
+        if self.left > 0 {
+            self.left -= 1;
+            self.fallback_cycles += 1;
+            true
+        } else {
+            false
+        }
+    }
+}
+
+/// The estimator settings of a controller configuration (E2, E3, E5 of
+/// `docs/afc-estimator.md`).
+pub fn estimator_settings(cfg: &ControllerConfig, inertia: f64) -> EstimatorSettings {
+    let g = &cfg.gains;
+    EstimatorSettings {
+        inertia,
+        angle_noise: if g.estimator_angle_noise > 0.0 {
+            g.estimator_angle_noise
+        } else {
+            EstimatorSettings::quantisation_noise(cfg.encoder_counts_per_rev)
+        },
+        disturbance_noise: g.estimator_disturbance_noise,
+        torque_noise: g.estimator_torque_noise,
+        dt: cfg.dt,
+        initial_speed_sigma: 20.0,
+        initial_disturbance_sigma: cfg.robot.torque_max,
+    }
 }
 
 impl Controller {
@@ -145,13 +203,55 @@ impl Controller {
             cfg.gains.afc_filter_time_constant,
             cfg.dt,
         );
+        let inertia = afc.inertia();
+        let estimator = (cfg.gains.afc_source == AfcSource::Estimator).then(|| {
+            [
+                WheelEstimator::new(estimator_settings(&cfg, inertia[0])),
+                WheelEstimator::new(estimator_settings(&cfg, inertia[1])),
+            ]
+        });
         Self {
-            inertia: afc.inertia(),
+            inertia,
             afc,
+            estimator,
             cfg,
             integral: [0.0; 3],
             prev_cmd_vel: None,
+            guard: Guard {
+                limit: cfg.gains.afc_guard_ratio * cfg.robot.torque_max,
+                hold: (cfg.gains.afc_guard_hold / cfg.dt).round() as u64,
+                left: 0,
+                fallback_cycles: 0,
+            },
         }
+    }
+
+    /// Cycles in which the AFC guard held the estimate back, since the start.
+    pub fn afc_fallback_cycles(&self) -> u64 {
+        self.guard.fallback_cycles
+    }
+
+    /// The disturbance estimate of this cycle from the configured source, and the
+    /// measurement the RMAC terms use: with the estimator, its wheel speeds replace the
+    /// differenced counts (and the Pc velocity follows from them).
+    fn estimate(&mut self, m: &SensorSample) -> ([f64; 2], SensorSample) {
+        let Some(est) = &mut self.estimator else {
+            return (self.afc.update(m.motor_torque, m.wheel_accel), *m);
+        };
+        let mut speed = [0.0; 2];
+        let mut tau_d = [0.0; 2];
+        for i in 0..2 {
+            let x = est[i].step_from_speed(m.t, m.wheel_speed[i], m.motor_torque[i]);
+            speed[i] = x[1];
+            // J θ̈ = τ + d, so τ_meas − IN θ̈ = −d (eq. 6 with E1).
+            tau_d[i] = -x[2];
+        }
+        let mut filtered = *m;
+        filtered.wheel_speed = speed;
+        let p = &self.cfg.robot;
+        let (v, omega) = model::body_from_wheels(p, speed);
+        filtered.velocity = model::pc_velocity(p, m.pose[2], v, omega);
+        (tau_d, filtered)
     }
 
     /// The configuration.
@@ -166,6 +266,12 @@ impl Controller {
 
     /// One control cycle: the reference and the measurement of cycle k give τ_cmd(k).
     pub fn step(&mut self, r: &RefSample, m: &SensorSample) -> ControlOutput {
+        let (raw_estimate, filtered) = if self.cfg.afc || self.estimator.is_some() {
+            self.estimate(m)
+        } else {
+            ([0.0; 2], *m)
+        };
+        let m = &filtered;
         let (vdot, wdot) = match self.cfg.law {
             Law::RmacPd => self.rmac(r, m, false),
             Law::RmacPid => self.rmac(r, m, true),
@@ -174,12 +280,17 @@ impl Controller {
         // θ̈_c = [(v̇ + b ω̇)/r ; (v̇ − b ω̇)/r]
         let acc = model::wheels_from_body(&self.cfg.robot, vdot, wdot);
         let mut torque = [self.inertia[0] * acc[0], self.inertia[1] * acc[1]];
+        let mut afc_fallback = false;
         let afc_estimate = if self.cfg.afc {
-            // τ_cmd(k) = IN θ̈_c(k) + F[τ_meas(k) − IN θ̈_meas(k)], eq. (6)
-            let est = self.afc.update(m.motor_torque, m.wheel_accel);
-            torque[0] += est[0];
-            torque[1] += est[1];
-            est
+            afc_fallback = self.guard.check(raw_estimate);
+            if afc_fallback {
+                [0.0; 2]
+            } else {
+                // τ_cmd(k) = IN θ̈_c(k) + F[τ_meas(k) − IN θ̈_meas(k)], eq. (6)
+                torque[0] += raw_estimate[0];
+                torque[1] += raw_estimate[1];
+                raw_estimate
+            }
         } else {
             [0.0; 2]
         };
@@ -201,6 +312,7 @@ impl Controller {
             afc_estimate,
             wheel_accel_cmd: acc,
             error: tracking_error(r.pose, m.pose),
+            afc_fallback,
         }
     }
 
@@ -209,12 +321,15 @@ impl Controller {
     /// (m/s² at the rim), then holds it there. The AFC estimate is always added, so a
     /// disturbance cannot push the stopped robot away; torques saturate at τ_max.
     pub fn brake(&mut self, m: &SensorSample, decel: f64) -> ControlOutput {
+        let (raw, filtered) = self.estimate(m);
+        let m = &filtered;
         let max_acc = decel / self.cfg.robot.wheel_radius;
         let acc = [
             (-m.wheel_speed[0] / BRAKE_TIME_CONSTANT).clamp(-max_acc, max_acc),
             (-m.wheel_speed[1] / BRAKE_TIME_CONSTANT).clamp(-max_acc, max_acc),
         ];
-        let est = self.afc.update(m.motor_torque, m.wheel_accel);
+        let afc_fallback = self.guard.check(raw);
+        let est = if afc_fallback { [0.0; 2] } else { raw };
         let mut torque = [
             self.inertia[0] * acc[0] + est[0],
             self.inertia[1] * acc[1] + est[1],
@@ -226,6 +341,7 @@ impl Controller {
             afc_estimate: est,
             wheel_accel_cmd: acc,
             error: [0.0; 3],
+            afc_fallback,
         }
     }
 
@@ -299,6 +415,7 @@ mod tests {
             robot: WmrParams::default(),
             gains: ControllerParams::default(),
             dt: 0.001,
+            encoder_counts_per_rev: 0,
         }
     }
 

@@ -182,6 +182,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             robot: params.robot,
             gains: params.controller,
             dt: params.loop_.dt,
+            encoder_counts_per_rev: params.sensor.encoder_counts_per_rev,
         },
         watchdog: WatchdogConfig {
             timeout_periods: cli.watchdog_periods,
@@ -465,6 +466,7 @@ mod tests {
             robot: WmrParams::default(),
             gains: ControllerParams::default(),
             dt: 0.001,
+            encoder_counts_per_rev: 0,
         }))
         .unwrap();
         let mut plan = Box::new(ActivePlan {

@@ -58,6 +58,7 @@ pub fn controller_config(law: Law, afc: bool, params: &Params) -> ControllerConf
         robot: params.robot,
         gains: params.controller,
         dt: params.loop_.dt,
+        encoder_counts_per_rev: params.sensor.encoder_counts_per_rev,
     }
 }
 
@@ -121,6 +122,8 @@ pub struct SimResult {
     pub cycles: u64,
     /// Cycles in which a torque hit τ_max.
     pub saturated_cycles: u64,
+    /// Cycles in which the AFC guard held an implausible estimate back.
+    pub afc_fallback_cycles: u64,
     /// Largest |τ_cmd| (N m).
     pub max_abs_torque: f64,
     /// Digest of every command, bit for bit.
@@ -187,7 +190,8 @@ pub fn simulate_observed(
         pose,
         v,
         w,
-    );
+    )
+    .with_drive(s.params.drive);
     let mut sensor = Sensor::new(s.params.robot, s.params.sensor, pose);
     let mut controller = Controller::new(s.controller_config());
     let mut metrics = MetricsAccumulator::new(dt);
@@ -260,6 +264,7 @@ pub fn simulate_observed(
         metrics: metrics.finish(),
         cycles: n,
         saturated_cycles,
+        afc_fallback_cycles: controller.afc_fallback_cycles(),
         max_abs_torque,
         command_digest,
         rows,

@@ -18,7 +18,7 @@ pub use disturbance::{Disturbance, DisturbancePreset, DisturbanceTerm};
 
 use shared_types::messages::{DriverState, PlantTruth};
 use shared_types::model::{self, Derived};
-use shared_types::params::WmrParams;
+use shared_types::params::{DriveParams, WmrParams};
 
 /// State vector: `[x0, y0, φ, θ_r, θ_l, θ̇_r, θ̇_l]` (pose of P0, wheel angles, wheel rates).
 type State = [f64; 7];
@@ -39,6 +39,9 @@ pub struct Plant {
     cmd_seq: u64,
     seq: u64,
     brake: HoldingBrake,
+    drive: DriveParams,
+    /// Current at the end of the last step (A): where the current loop's lag starts from.
+    current_now: [f64; 2],
 }
 
 /// The holding brake: one friction brake per wheel, applied or released as a pair.
@@ -79,7 +82,36 @@ impl Plant {
                 capacity: params.torque_max,
                 torque: [0.0; 2],
             },
+            drive: DriveParams::default(),
+            current_now: [0.0; 2],
         }
+    }
+
+    /// The same robot with the drive and wheel imperfections of `drive` (wheel friction,
+    /// a current-loop lag; `model.md`, "Realistic sensing and drive"). With
+    /// [`DriveParams::default`] (all off) the dynamics are bit for bit those of an ideal
+    /// drive. `drive` must have passed validation.
+    pub fn with_drive(mut self, drive: DriveParams) -> Self {
+        self.drive = drive;
+        self
+    }
+
+    /// The drive settings.
+    pub fn drive(&self) -> &DriveParams {
+        &self.drive
+    }
+
+    fn has_friction(&self) -> bool {
+        self.drive.friction_coulomb != 0.0 || self.drive.friction_viscous != 0.0
+    }
+
+    /// Wheel friction `τ_f = −(τ_c tanh(θ̇/ω_s) + c_v θ̇)` `[right, left]` (N m): each
+    /// term has the sign of −θ̇, so `θ̇ᵀ τ_f ≤ 0` and friction only removes energy.
+    pub fn friction_torque(&self, wheel_rate: [f64; 2]) -> [f64; 2] {
+        let d = &self.drive;
+        wheel_rate.map(|w| {
+            -(d.friction_coulomb * (w / d.friction_smoothing_speed).tanh() + d.friction_viscous * w)
+        })
     }
 
     /// The robot parameters.
@@ -186,7 +218,8 @@ impl Plant {
     pub fn advance(&mut self, tau_cmd: [f64; 2], t_end: f64) {
         let p = &self.params;
         let i_max = p.torque_max / p.torque_constant_nominal;
-        for (cur, tau) in self.current.iter_mut().zip(tau_cmd) {
+        let mut i_cmd = [0.0; 2];
+        for (cur, tau) in i_cmd.iter_mut().zip(tau_cmd) {
             let i = tau / p.torque_constant_nominal;
             *cur = if i.is_finite() {
                 i.clamp(-i_max, i_max)
@@ -194,6 +227,13 @@ impl Plant {
                 0.0
             };
         }
+        let tau_i = self.drive.current_loop_time_constant;
+        if tau_i > 0.0 {
+            self.advance_lagged(i_cmd, t_end, tau_i);
+            return;
+        }
+        self.current = i_cmd;
+        self.current_now = i_cmd;
         let motor = self.motor_torque();
         if t_end <= self.t {
             return;
@@ -206,9 +246,58 @@ impl Plant {
             }
         } else {
             for i in 0..self.substeps {
-                self.state = self.rk4(self.state, t0 + f64::from(i) * h, h, motor);
+                let ts = t0 + f64::from(i) * h;
+                self.state = self.rk4(self.state, ts, h, |_| motor);
             }
         }
+        self.t = t_end;
+        self.seq += 1;
+    }
+
+    /// [`advance`](Self::advance) through the current loop's first-order lag: over the
+    /// step the current is `I(t) = I_cmd + (I_0 − I_cmd) e^{−(t − t_0)/τ_i}` (exact for a
+    /// command held constant), evaluated at each RK4 stage; the reported current is its
+    /// mean over the step (what a current sensor averaging over the cycle reads). With
+    /// the brake applied, each sub-step uses the mean torque of that sub-step.
+    fn advance_lagged(&mut self, i_cmd: [f64; 2], t_end: f64, tau_i: f64) {
+        if t_end <= self.t {
+            return;
+        }
+        let kt = self.params.torque_constant;
+        let t0 = self.t;
+        let i0 = self.current_now;
+        let current_at = move |t: f64| -> [f64; 2] {
+            let e = (-(t - t0) / tau_i).exp();
+            [
+                i_cmd[0] + (i0[0] - i_cmd[0]) * e,
+                i_cmd[1] + (i0[1] - i_cmd[1]) * e,
+            ]
+        };
+        // ∫ I dt / T over [t_a, t_a + T].
+        let mean_from = move |ta: f64, span: f64| -> [f64; 2] {
+            let ea = (-(ta - t0) / tau_i).exp();
+            let f = tau_i / span * (1.0 - (-span / tau_i).exp());
+            [
+                i_cmd[0] + (i0[0] - i_cmd[0]) * ea * f,
+                i_cmd[1] + (i0[1] - i_cmd[1]) * ea * f,
+            ]
+        };
+        let h = (t_end - t0) / f64::from(self.substeps);
+        for i in 0..self.substeps {
+            let ts = t0 + f64::from(i) * h;
+            if self.brake.engaged {
+                let m = mean_from(ts, h);
+                self.braked_substep(ts, h, [kt * m[0], kt * m[1]]);
+            } else {
+                let motor = |t: f64| {
+                    let c = current_at(t);
+                    [kt * c[0], kt * c[1]]
+                };
+                self.state = self.rk4(self.state, ts, h, motor);
+            }
+        }
+        self.current = mean_from(t0, t_end - t0);
+        self.current_now = current_at(t_end);
         self.t = t_end;
         self.seq += 1;
     }
@@ -217,14 +306,19 @@ impl Plant {
         let wheel = [y[5], y[6]];
         let (v, omega) = model::body_from_wheels(&self.params, wheel);
         let dist = self.disturbance.torque(t);
-        let acc = self
-            .model
-            .wheel_accel(wheel, omega, [motor[0] + dist[0], motor[1] + dist[1]]);
+        let mut external = [motor[0] + dist[0], motor[1] + dist[1]];
+        if self.has_friction() {
+            let f = self.friction_torque(wheel);
+            external[0] += f[0];
+            external[1] += f[1];
+        }
+        let acc = self.model.wheel_accel(wheel, omega, external);
         let (s, c) = y[2].sin_cos();
         [v * c, v * s, omega, wheel[0], wheel[1], acc[0], acc[1]]
     }
 
-    fn rk4(&self, y: State, t: f64, h: f64, motor: [f64; 2]) -> State {
+    /// One RK4 step with the motor torque `motor(t)` at each stage's time.
+    fn rk4(&self, y: State, t: f64, h: f64, motor: impl Fn(f64) -> [f64; 2]) -> State {
         let add = |a: &State, k: &State, f: f64| -> State {
             let mut out = *a;
             for i in 0..7 {
@@ -232,10 +326,10 @@ impl Plant {
             }
             out
         };
-        let k1 = self.derivative(&y, t, motor);
-        let k2 = self.derivative(&add(&y, &k1, h / 2.0), t + h / 2.0, motor);
-        let k3 = self.derivative(&add(&y, &k2, h / 2.0), t + h / 2.0, motor);
-        let k4 = self.derivative(&add(&y, &k3, h), t + h, motor);
+        let k1 = self.derivative(&y, t, motor(t));
+        let k2 = self.derivative(&add(&y, &k1, h / 2.0), t + h / 2.0, motor(t + h / 2.0));
+        let k3 = self.derivative(&add(&y, &k2, h / 2.0), t + h / 2.0, motor(t + h / 2.0));
+        let k4 = self.derivative(&add(&y, &k3, h), t + h, motor(t + h));
         let mut out = y;
         for i in 0..7 {
             out[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
@@ -281,8 +375,18 @@ impl Plant {
     fn braked_substep(&mut self, t: f64, h: f64, motor: [f64; 2]) {
         let cap = self.brake.capacity;
         let dist = self.disturbance.torque(t);
-        let external = [motor[0] + dist[0], motor[1] + dist[1]];
         let wheel = [self.state[5], self.state[6]];
+        let mut external = [motor[0] + dist[0], motor[1] + dist[1]];
+        // The wheel friction, frozen over the sub-step as stick or slip is.
+        let wheel_friction = if self.has_friction() {
+            self.friction_torque(wheel)
+        } else {
+            [0.0; 2]
+        };
+        if self.has_friction() {
+            external[0] += wheel_friction[0];
+            external[1] += wheel_friction[1];
+        }
         let mut stuck = [wheel[0] == 0.0, wheel[1] == 0.0];
         // Direction of each free wheel's motion over the sub-step; friction opposes it.
         let mut dir = [0.0; 2];
@@ -322,7 +426,11 @@ impl Plant {
             let w = [y[5], y[6]];
             let (v, om) = model::body_from_wheels(&self.params, w);
             let d = self.disturbance.torque(ts);
-            let ext = [motor[0] + d[0], motor[1] + d[1]];
+            let mut ext = [motor[0] + d[0], motor[1] + d[1]];
+            if self.has_friction() {
+                ext[0] += wheel_friction[0];
+                ext[1] += wheel_friction[1];
+            }
             let (acc, _) = self.braked_accel(w, om, ext, stuck, friction);
             let (s, c) = y[2].sin_cos();
             [v * c, v * s, om, w[0], w[1], acc[0], acc[1]]
@@ -417,6 +525,92 @@ mod tests {
         let rel = (p.kinetic_energy() - e0).abs() / e0;
         assert!(rel < 1e-9, "relative energy drift {rel:e}");
         assert!((p.time() - 10.0).abs() < 1e-9);
+    }
+
+    fn rough(v: f64, omega: f64, drive: DriveParams) -> Plant {
+        plant(v, omega).with_drive(drive)
+    }
+
+    #[test]
+    fn wheel_friction_only_removes_energy_without_torque() {
+        // θ̇ᵀ τ_f ≤ 0 term by term, so with τ = 0 the energy may only fall; RK4's own
+        // drift (≈ 1e-12 relative, the test above) is the only allowance.
+        for (v, omega) in [(0.7, 0.9), (0.0, 2.0), (0.4, -0.3), (0.01, 0.0)] {
+            let mut p = rough(
+                v,
+                omega,
+                DriveParams {
+                    friction_coulomb: 0.5,
+                    friction_viscous: 0.05,
+                    ..DriveParams::default()
+                },
+            );
+            let e0 = p.kinetic_energy();
+            let mut e = e0;
+            for k in 1..=20_000 {
+                p.advance([0.0, 0.0], k as f64 * 0.001);
+                let e1 = p.kinetic_energy();
+                assert!(e1 <= e + 1e-12 * e0, "({v}, {omega}) step {k}: {e} → {e1}");
+                e = e1;
+            }
+            // 0.5 N m on ≈ 0.36 kg m² stops any of these within a few seconds.
+            assert!(e < 1e-6 * e0, "({v}, {omega}): {e} of {e0} left");
+        }
+    }
+
+    #[test]
+    fn ideal_drive_settings_leave_the_dynamics_bit_for_bit_unchanged() {
+        let make = || {
+            Plant::new(
+                WmrParams::default(),
+                2,
+                Disturbance::new(DisturbancePreset::Both, []),
+                [0.3, -0.2, 0.4],
+                0.5,
+                0.2,
+            )
+        };
+        let (mut a, mut b) = (make(), make().with_drive(DriveParams::default()));
+        for k in 1..=3000 {
+            let tau = [
+                (k as f64 * 0.01).sin() * 8.0,
+                (k as f64 * 0.007).cos() * 5.0,
+            ];
+            a.advance(tau, k as f64 * 0.001);
+            b.advance(tau, k as f64 * 0.001);
+            assert_eq!(bits(&a), bits(&b), "step {k}");
+        }
+    }
+
+    #[test]
+    fn the_current_loop_lags_a_torque_step_by_its_time_constant() {
+        let tau_i = 0.001;
+        let mut p = rough(
+            0.0,
+            0.0,
+            DriveParams {
+                current_loop_time_constant: tau_i,
+                ..DriveParams::default()
+            },
+        );
+        // The mean over the first 1 ms of 1 − e^{−t/τ}: 1 − τ/T (1 − e^{−T/τ}) = e^{−1}.
+        p.advance([10.0, -10.0], 0.001);
+        let m = p.motor_torque();
+        assert!((m[0] - 10.0 * (-1.0f64).exp()).abs() < 1e-12, "{m:?}");
+        assert!((m[1] + 10.0 * (-1.0f64).exp()).abs() < 1e-12);
+        for k in 2..=20 {
+            p.advance([10.0, -10.0], k as f64 * 0.001);
+        }
+        assert!((p.motor_torque()[0] - 10.0).abs() < 1e-6);
+        // The speed gained is ∫τ dt / M̄-ish: less than an instantaneous drive gives.
+        let mut ideal = plant(0.0, 0.0);
+        for k in 1..=20 {
+            ideal.advance([10.0, -10.0], k as f64 * 0.001);
+        }
+        let (wl, wi) = (p.wheel_rates()[0], ideal.wheel_rates()[0]);
+        assert!(wl > 0.0 && wl < wi, "{wl} vs {wi}");
+        // The lag costs τ_i of full torque: w_i (1 − τ_i/T) to first order.
+        assert!((wl / wi - (1.0 - tau_i / 0.02)).abs() < 1e-3, "{}", wl / wi);
     }
 
     #[test]

@@ -467,7 +467,8 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             start,
             v,
             w,
-        );
+        )
+        .with_drive(params.drive);
         execute(&cli, &params, ports, plan, follower, SimDrives::new(plant))
     } else {
         let cfg = cli.driver.odrive_config(params.robot.torque_constant);

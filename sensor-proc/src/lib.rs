@@ -158,10 +158,16 @@ impl Sensor {
         sample.pose[0] += self.noise(o.noise_position);
         sample.pose[1] += self.noise(o.noise_position);
         sample.pose[2] += self.noise(o.noise_heading);
+        // The current sensor: σ as a fraction of the full-scale current τ_max/Ktn, and an
+        // offset, both in amperes, read through Kt like the current itself.
+        let current_std = o.current_noise * p.torque_max / p.torque_constant_nominal;
         for i in 0..2 {
             sample.wheel_speed[i] += self.noise(o.noise_wheel_speed);
             sample.wheel_accel[i] += self.noise(o.noise_wheel_accel);
             sample.motor_torque[i] += self.noise(o.noise_torque);
+            if current_std != 0.0 || o.current_offset != 0.0 {
+                sample.motor_torque[i] += kt * (self.noise(current_std) + o.current_offset);
+            }
         }
         if !o.one_sample_delay {
             return sample;
@@ -315,6 +321,31 @@ mod tests {
             "std {}",
             var.sqrt()
         );
+    }
+
+    #[test]
+    fn current_sensor_noise_is_a_fraction_of_full_scale_plus_an_offset() {
+        let p = WmrParams::default();
+        let opts = SensorParams {
+            current_noise: 0.01,
+            current_offset: 0.2,
+            ..Default::default()
+        };
+        let mut s = Sensor::new(p, opts, [0.0; 3]);
+        let n = 4000;
+        let torques: Vec<f64> = (0..n)
+            .map(|k| {
+                let r = report(k as f64 * 0.001, [0.0; 2], [0.0; 2], [2.0, 2.0]);
+                s.measure(&r, k, 0, 0.001).motor_torque[0]
+            })
+            .collect();
+        let mean = torques.iter().sum::<f64>() / n as f64;
+        let std = (torques.iter().map(|t| (t - mean).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt();
+        // Kt (I + offset) = 0.5 · 2.2 = 1.1 N m; σ = Kt · 1 % · τ_max/Ktn = 0.5 · 0.4 A
+        // = 0.2 N m. Standard errors with n = 4000: 0.0032 N m on the mean, 1.1 % on σ;
+        // the bounds are 5 of them.
+        assert!((mean - 1.1).abs() < 0.016, "{mean}");
+        assert!((std - 0.2).abs() < 0.011, "{std}");
     }
 
     #[test]

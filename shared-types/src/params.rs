@@ -93,6 +93,46 @@ pub struct ControllerParams {
     pub kanayama_kphi: f64,
     /// Gain `Kv` of the velocity-to-acceleration loop under Kanayama (s⁻¹).
     pub kanayama_kv: f64,
+    /// Where the AFC estimate comes from: the measured acceleration (eq. 6, the paper's)
+    /// or the per-wheel estimator (`docs/afc-estimator.md`).
+    pub afc_source: AfcSource,
+    /// σ of the estimator's angle measurement (rad); 0 = the encoder's quantisation
+    /// noise `q/√12`, `q = 2π / sensor.encoder_counts_per_rev` (E2 of the estimator note).
+    pub estimator_angle_noise: f64,
+    /// Spectral density of the disturbance's random walk, `√S_d` (N m/√s), the
+    /// estimator's process noise (E3); with the angle noise it sets the bandwidth (E5).
+    pub estimator_disturbance_noise: f64,
+    /// σ of the measured motor torque the estimator is driven by (N m), the process
+    /// noise on the wheel speed (E3); 0 = none.
+    pub estimator_torque_noise: f64,
+    /// The AFC guard: an estimate beyond this multiple of `robot.torque_max` (or not
+    /// finite) is implausible, and the controller falls back to RMAC without AFC.
+    pub afc_guard_ratio: f64,
+    /// How long the fallback lasts after the last implausible estimate (s).
+    pub afc_guard_hold: f64,
+}
+
+/// Where the AFC estimate τ*_d comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AfcSource {
+    /// `τ_meas − IN θ̈_meas` from the sensor's wheel acceleration (eq. 6), optionally
+    /// filtered by `afc_filter_time_constant`.
+    #[default]
+    Measured,
+    /// The per-wheel Kalman filter on `[θ, θ̇, d]` driven by the measured torque, with
+    /// the encoder angle as its measurement; its wheel speeds also feed the PD/PID terms.
+    Estimator,
+}
+
+impl AfcSource {
+    /// The name in the params file.
+    pub fn name(self) -> &'static str {
+        match self {
+            AfcSource::Measured => "measured",
+            AfcSource::Estimator => "estimator",
+        }
+    }
 }
 
 impl Default for ControllerParams {
@@ -108,6 +148,12 @@ impl Default for ControllerParams {
             kanayama_ky: 64.0,
             kanayama_kphi: 16.0,
             kanayama_kv: 50.0,
+            afc_source: AfcSource::Measured,
+            estimator_angle_noise: 0.0,
+            estimator_disturbance_noise: 20.0,
+            estimator_torque_noise: 0.0,
+            afc_guard_ratio: 2.0,
+            afc_guard_hold: 0.05,
         }
     }
 }
@@ -152,6 +198,11 @@ pub struct SensorParams {
     pub noise_torque: f64,
     /// Delay every measurement by one sample.
     pub one_sample_delay: bool,
+    /// σ of the current-sensor noise, as a fraction of the full-scale current
+    /// `τ_max / Ktn` (1 % = 0.01).
+    pub current_noise: f64,
+    /// Offset of the current sensor (A), the same on both wheels.
+    pub current_offset: f64,
 }
 
 impl Default for SensorParams {
@@ -165,7 +216,74 @@ impl Default for SensorParams {
             noise_wheel_accel: 0.0,
             noise_torque: 0.0,
             one_sample_delay: false,
+            current_noise: 0.0,
+            current_offset: 0.0,
         }
+    }
+}
+
+/// The drive and wheel imperfections of the simulated robot; all off by default (the
+/// paper's ideal drive).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DriveParams {
+    /// Coulomb friction torque per wheel `τ_c` (N m).
+    pub friction_coulomb: f64,
+    /// Viscous friction per wheel `c_v` (N m s/rad).
+    pub friction_viscous: f64,
+    /// Speed over which the Coulomb term rises, `τ_c tanh(θ̇ / ω_s)` (rad/s), so the
+    /// integrator stays well-posed at rest.
+    pub friction_smoothing_speed: f64,
+    /// Time constant of the current loop (s): the applied torque follows the command
+    /// through a first-order lag; 0 = instantaneous.
+    pub current_loop_time_constant: f64,
+}
+
+impl Default for DriveParams {
+    fn default() -> Self {
+        Self {
+            friction_coulomb: 0.0,
+            friction_viscous: 0.0,
+            friction_smoothing_speed: 0.05,
+            current_loop_time_constant: 0.0,
+        }
+    }
+}
+
+/// A named set of sensing and drive settings (`--sensing`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum SensingPreset {
+    /// The paper's perfect measurements and ideal drive: the defaults.
+    #[default]
+    Ideal,
+    /// 4096 counts/rev, 1 % current noise, a 1 ms current loop and wheel friction
+    /// (0.5 N m Coulomb, 0.05 N m s/rad viscous); the controller uses the estimator.
+    Realistic,
+}
+
+impl SensingPreset {
+    /// The name on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            SensingPreset::Ideal => "ideal",
+            SensingPreset::Realistic => "realistic",
+        }
+    }
+
+    /// The parameters of the preset: the defaults with the preset's keys set.
+    pub fn params(self) -> Params {
+        let mut p = Params::default();
+        if self == SensingPreset::Realistic {
+            p.sensor.encoder_counts_per_rev = 4096;
+            p.sensor.current_noise = 0.01;
+            p.drive.current_loop_time_constant = 0.001;
+            p.drive.friction_coulomb = 0.5;
+            p.drive.friction_viscous = 0.05;
+            p.controller.afc_source = AfcSource::Estimator;
+            // The current noise the sensor adds, σ = 1 % of τ_max/Ktn times Kt.
+            p.controller.estimator_torque_noise = 0.01 * p.robot.torque_max * p.robot.beta();
+        }
+        p
     }
 }
 
@@ -221,6 +339,8 @@ pub struct Params {
     pub loop_: LoopParams,
     /// `[sensor]`
     pub sensor: SensorParams,
+    /// `[drive]`
+    pub drive: DriveParams,
     /// `[[disturbance]]`: extra terms added on top of the scenario's disturbance.
     pub disturbance: Vec<DisturbanceTermSpec>,
 }
@@ -332,6 +452,24 @@ impl Params {
         Ok(params)
     }
 
+    /// Parses a TOML parameter file over `base`: the keys the file names override
+    /// `base`'s, the others keep `base`'s values (a `--sensing` preset under a params
+    /// file). Unknown keys and wrong types are errors, as in [`from_toml`](Self::from_toml).
+    pub fn from_toml_over(base: &Params, text: &str) -> Result<Self, ParamError> {
+        // Keys, types and ranges first, with the file's line numbers.
+        Self::from_toml(text)?;
+        let file: toml::Table =
+            toml::from_str(text).map_err(|e| ParamError::Syntax(e.to_string()))?;
+        let mut merged =
+            toml::Table::try_from(base).map_err(|e| ParamError::Syntax(e.to_string()))?;
+        merge_tables(&mut merged, file);
+        let params: Params = merged
+            .try_into()
+            .map_err(|e: toml::de::Error| ParamError::Syntax(e.message().to_string()))?;
+        params.validate()?;
+        Ok(params)
+    }
+
     /// Checks every value against its range; returns the first violation.
     pub fn validate(&self) -> Result<(), ParamError> {
         let mut c = Checker { errors: None };
@@ -375,6 +513,17 @@ impl Params {
         c.non_negative("controller.kanayama_ky", k.kanayama_ky);
         c.non_negative("controller.kanayama_kphi", k.kanayama_kphi);
         c.non_negative("controller.kanayama_kv", k.kanayama_kv);
+        c.non_negative("controller.estimator_angle_noise", k.estimator_angle_noise);
+        c.positive(
+            "controller.estimator_disturbance_noise",
+            k.estimator_disturbance_noise,
+        );
+        c.non_negative(
+            "controller.estimator_torque_noise",
+            k.estimator_torque_noise,
+        );
+        c.positive("controller.afc_guard_ratio", k.afc_guard_ratio);
+        c.non_negative("controller.afc_guard_hold", k.afc_guard_hold);
 
         let l = &self.loop_;
         c.check(
@@ -396,6 +545,17 @@ impl Params {
         c.non_negative("sensor.noise_wheel_speed", s.noise_wheel_speed);
         c.non_negative("sensor.noise_wheel_accel", s.noise_wheel_accel);
         c.non_negative("sensor.noise_torque", s.noise_torque);
+        c.non_negative("sensor.current_noise", s.current_noise);
+        c.finite("sensor.current_offset", s.current_offset);
+
+        let d = &self.drive;
+        c.non_negative("drive.friction_coulomb", d.friction_coulomb);
+        c.non_negative("drive.friction_viscous", d.friction_viscous);
+        c.positive("drive.friction_smoothing_speed", d.friction_smoothing_speed);
+        c.non_negative(
+            "drive.current_loop_time_constant",
+            d.current_loop_time_constant,
+        );
 
         for (i, term) in self.disturbance.iter().enumerate() {
             let key = |f: &str| format!("disturbance[{i}].{f}");
@@ -431,9 +591,40 @@ impl Params {
     }
 }
 
+/// `over`'s keys into `base`, tables merged key by key, other values replaced.
+fn merge_tables(base: &mut toml::Table, over: toml::Table) {
+    for (key, value) in over {
+        match (base.get_mut(&key), value) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge_tables(b, o),
+            (_, v) => {
+                base.insert(key, v);
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_params_file_overrides_only_its_keys_of_the_realistic_preset() {
+        let base = SensingPreset::Realistic.params();
+        let p = Params::from_toml_over(
+            &base,
+            "[controller]\nafc_source = \"measured\"\n[sensor]\nencoder_counts_per_rev = 1024\n",
+        )
+        .unwrap();
+        assert_eq!(p.controller.afc_source, AfcSource::Measured);
+        assert_eq!(p.sensor.encoder_counts_per_rev, 1024);
+        assert_eq!(p.sensor.current_noise, 0.01);
+        assert_eq!(p.drive, base.drive);
+        assert!(Params::from_toml_over(&base, "[drive]\nfriction = 1.0\n").is_err());
+        assert_eq!(
+            Params::from_toml_over(&Params::default(), "").unwrap(),
+            Params::default()
+        );
+    }
 
     #[test]
     fn defaults_are_the_papers_values_and_valid() {

@@ -134,6 +134,7 @@ fn peak_phi_errors(style: StyleArg, cells: &[(DisturbancePreset, Law, bool)]) ->
         start_offset: None,
         alpha: None,
         params: None,
+        sensing: wmr::cli::SensingArg::Ideal,
         out: "unused".into(),
     };
     // Plan once: the cells differ only in law, AFC and disturbance.

@@ -67,6 +67,7 @@ fn controller_step(bencher: Bencher) {
         robot: params.robot,
         gains: params.controller,
         dt: params.loop_.dt,
+        encoder_counts_per_rev: params.sensor.encoder_counts_per_rev,
     });
     let inputs = controller_inputs();
     let mut k = 0;

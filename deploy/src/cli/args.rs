@@ -145,9 +145,34 @@ pub struct CommonArgs {
     /// TOML file of robot, controller, loop and sensor parameters (keys in CONTRACT.md).
     #[arg(long, value_name = "FILE.toml")]
     pub params: Option<PathBuf>,
+    /// Sensing and drive preset under --params: ideal (the paper's perfect measurements)
+    /// or realistic (4096 counts/rev, 1 % current noise, 1 ms current loop, wheel
+    /// friction; AFC through the estimator). Keys the params file sets win.
+    #[arg(long, value_enum, default_value = "ideal")]
+    pub sensing: SensingArg,
     /// Output directory (created if missing).
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
+}
+
+/// A sensing and drive preset.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SensingArg {
+    /// Perfect measurements, ideal drive (the defaults).
+    Ideal,
+    /// 4096 counts/rev, 1 % current noise, 1 ms current loop, 0.5 N m + 0.05 N m s/rad
+    /// friction; AFC through the estimator.
+    Realistic,
+}
+
+impl From<SensingArg> for shared_types::params::SensingPreset {
+    fn from(s: SensingArg) -> Self {
+        match s {
+            SensingArg::Ideal => Self::Ideal,
+            SensingArg::Realistic => Self::Realistic,
+        }
+    }
 }
 
 /// Path style of a planned layout.
@@ -312,6 +337,10 @@ pub struct RunArgs {
     /// Parameter file (TOML).
     #[arg(long, value_name = "FILE.toml")]
     pub params: Option<PathBuf>,
+    /// Sensing and drive preset under the parameter file: ideal or realistic
+    /// [default: the config's scenario.sensing, ideal].
+    #[arg(long, value_enum)]
+    pub sensing: Option<SensingArg>,
     /// Output directory [default: runs/latest].
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,

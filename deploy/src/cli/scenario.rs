@@ -8,7 +8,7 @@ use anyhow::{Context, Result, anyhow, bail};
 use controller_proc::Law;
 use planner_proc::{Layout, Plan, Style};
 use plant_proc::DisturbancePreset;
-use shared_types::params::Params;
+use shared_types::params::{Params, SensingPreset};
 use shared_types::runtime::files::{self, MAX_PARAMS_BYTES};
 use shared_types::trajectory::{Tabulated, Trajectory};
 use std::path::Path;
@@ -98,13 +98,14 @@ pub fn load_params(common: &CommonArgs) -> Result<Params> {
 
 /// [`load_params`], naming the settings as `sources` says.
 pub fn load_params_from(common: &CommonArgs, sources: &Sources) -> Result<Params> {
+    let base = SensingPreset::from(common.sensing).params();
     let mut params = match &common.params {
-        None => Params::default(),
+        None => base,
         Some(path) => {
             let source = format!("{} {}", sources.params, path.display());
             let text = files::read_text(path, MAX_PARAMS_BYTES)
                 .map_err(|e| anyhow::anyhow!("{source}: {e}"))?;
-            Params::from_toml(&text).context(source)?
+            Params::from_toml_over(&base, &text).context(source)?
         }
     };
     if let Some(alpha) = common.alpha {

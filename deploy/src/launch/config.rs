@@ -1,7 +1,7 @@
 //! The stack configuration (`deploy/stack.toml`, commented, is the default): its
 //! sections as types, read and checked in one place.
 
-use crate::cli::{DisturbanceArg, LawArg, ModeArg, OnOff, StyleArg};
+use crate::cli::{DisturbanceArg, LawArg, ModeArg, OnOff, SensingArg, StyleArg};
 use anyhow::{Result, bail};
 use serde::Deserialize;
 use shared_types::runtime::files::{MAX_PARAMS_BYTES, read_text};
@@ -35,6 +35,7 @@ pub struct ScenarioSection {
     pub start_offset: Option<[f64; 3]>,
     pub alpha: Option<f64>,
     pub params: Option<PathBuf>,
+    pub sensing: Option<SensingArg>,
 }
 
 /// `[timing]`: the launcher's waits and the plant's lead.

@@ -3,7 +3,9 @@
 
 use super::config::{DriverKind, ProcessSection, StackConfig, load_config};
 use crate::cli::scenario::LAYOUT_PREFIX;
-use crate::cli::{self, CommonArgs, DisturbanceArg, LawArg, ModeArg, OnOff, RunArgs, StyleArg};
+use crate::cli::{
+    self, CommonArgs, DisturbanceArg, LawArg, ModeArg, OnOff, RunArgs, SensingArg, StyleArg,
+};
 use crate::sim::Scenario;
 use anyhow::{Result, bail};
 use shared_types::messages::TRAJECTORY_MAX_SAMPLES;
@@ -102,6 +104,7 @@ pub fn merge(args: &RunArgs) -> Result<RunSettings> {
             .params
             .clone()
             .or(sc.params.as_ref().map(|p| cfg_dir.join(p))),
+        sensing: args.sensing.or(sc.sensing).unwrap_or(SensingArg::Ideal),
         out: out.clone(),
     };
     let law = args.controller.or(sc.controller).unwrap_or(LawArg::RmacPid);

@@ -274,6 +274,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             params.disturbance.iter().map(|&t| DisturbanceTerm::from(t)),
         );
         Plant::new(params.robot, params.loop_.plant_substeps, d, start, v, w)
+            .with_drive(params.drive)
     };
     if stack.is_none() {
         robot.plant = Some(make_plant(&Trajectory::Figure8(Default::default())));
