@@ -47,7 +47,9 @@ impl Afc {
     pub fn update(&mut self, torque: [f64; 2], wheel_accel: [f64; 2]) -> [f64; 2] {
         for i in 0..2 {
             let raw = torque[i] - self.inertia[i] * wheel_accel[i];
-            self.estimate[i] = if self.primed {
+            // A non-finite estimate (from a non-finite measurement) would stay so through
+            // the filter's recursion: start again from the raw value.
+            self.estimate[i] = if self.primed && self.estimate[i].is_finite() {
                 self.estimate[i] + self.gain * (raw - self.estimate[i])
             } else {
                 raw

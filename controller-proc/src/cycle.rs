@@ -317,6 +317,8 @@ pub struct Counters {
     pub samples_late: u64,
     /// Cycles whose torque was saturated at τ_max.
     pub saturated_cycles: u64,
+    /// Cycles in which the AFC guard held an implausible estimate back.
+    pub afc_fallback_cycles: u64,
     /// Commands sent after the next sample was due (the status's `deadline_misses`).
     pub late_commands: u64,
     /// New plans switched to.
@@ -561,6 +563,7 @@ impl CycleCore {
         };
         let command = out.map(|out| {
             self.counters.saturated_cycles += u64::from(out.saturated);
+            self.counters.afc_fallback_cycles += u64::from(out.afc_fallback);
             self.status.error = out.error;
             self.status.afc_estimate = out.afc_estimate;
             self.status.torque = out.torque;

@@ -530,6 +530,77 @@ mod tests {
     }
 
     #[test]
+    fn the_guard_drops_afc_for_its_hold_after_an_absurd_acceleration() {
+        // One sample with θ̈ = 10⁶ rad/s² (τ*_d ≈ −3.6·10⁵ N m): that cycle and the next
+        // afc_guard_hold / dt − 1 run without AFC, and are counted; then AFC is back.
+        let r = RefSample::default();
+        let calm = SensorSample {
+            motor_torque: [2.0, 2.0],
+            wheel_accel: [1.0, 1.0],
+            ..Default::default()
+        };
+        let absurd = SensorSample {
+            wheel_accel: [1e6, f64::NAN],
+            ..calm
+        };
+        let mut with = Controller::new(cfg(Law::RmacPd, true));
+        let mut without = Controller::new(cfg(Law::RmacPd, false));
+        assert!(!with.step(&r, &calm).afc_fallback);
+        without.step(&r, &calm);
+        let hold = (ControllerParams::default().afc_guard_hold / 0.001).round() as u64;
+        for k in 0..hold {
+            let m = if k == 0 { &absurd } else { &calm };
+            let a = with.step(&r, m);
+            let b = without.step(&r, m);
+            assert!(a.afc_fallback, "cycle {k}");
+            assert_eq!(a.torque, b.torque, "cycle {k}");
+            assert_eq!(a.afc_estimate, [0.0; 2]);
+        }
+        assert_eq!(with.afc_fallback_cycles(), hold);
+        let back = with.step(&r, &calm);
+        assert!(!back.afc_fallback);
+        assert!(back.afc_estimate[0] != 0.0);
+        assert_eq!(with.afc_fallback_cycles(), hold);
+    }
+
+    #[test]
+    fn the_estimator_source_runs_the_filter_and_feeds_its_speeds_to_the_law() {
+        // At rest on the reference, a wheel speed the encoder shows for one sample is
+        // smoothed by the filter: the PD terms see less than the raw speed.
+        let gains = ControllerParams {
+            afc_source: AfcSource::Estimator,
+            ..ControllerParams::default()
+        };
+        let mut c = Controller::new(ControllerConfig {
+            gains,
+            encoder_counts_per_rev: 4096,
+            ..cfg(Law::RmacPd, true)
+        });
+        let r = RefSample::default();
+        let p = WmrParams::default();
+        let at = |t: f64, speed: f64| {
+            let (v, w) = model::body_from_wheels(&p, [speed, speed]);
+            SensorSample {
+                t,
+                wheel_speed: [speed, speed],
+                velocity: model::pc_velocity(&p, 0.0, v, w),
+                ..Default::default()
+            }
+        };
+        c.step(&r, &at(0.0, 0.0));
+        let q = 2.0 * std::f64::consts::PI / 4096.0;
+        let out = c.step(&r, &at(0.001, q / 0.001));
+        let raw = Controller::new(cfg(Law::RmacPd, false)).step(&r, &at(0.001, q / 0.001));
+        assert!(out.torque[0].is_finite() && out.afc_estimate[0].is_finite());
+        // Both brake the measured motion, the filtered one less hard.
+        assert!(raw.torque[0] < 0.0, "{:?}", raw.torque);
+        assert!(
+            out.wheel_accel_cmd[0] > raw.wheel_accel_cmd[0],
+            "{out:?} vs {raw:?}"
+        );
+    }
+
+    #[test]
     fn kanayama_on_the_reference_holds_speed() {
         let r = RefSample {
             pose: [0.0, 0.0, 0.0],

@@ -217,6 +217,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         samples_missed: n.samples_missed,
         samples_late: n.samples_late,
         saturated_cycles: n.saturated_cycles,
+        afc_fallback_cycles: n.afc_fallback_cycles,
         late_commands: n.late_commands,
         plan_id: plan.plan_id,
         plans_adopted: n.plans_adopted,

@@ -52,6 +52,9 @@ pub struct SimSummary {
     pub pct_dev_definition: String,
     /// Cycles in which a torque hit τ_max.
     pub saturated_cycles: u64,
+    /// Cycles in which the AFC guard held an implausible estimate back.
+    #[serde(default)]
+    pub afc_fallback_cycles: u64,
     /// Largest |τ_cmd| (N m).
     pub max_abs_torque: f64,
     /// Digest of every command, bit for bit (hex).

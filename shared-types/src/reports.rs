@@ -173,6 +173,10 @@ pub struct ControllerReport {
     pub samples_late: u64,
     /// Cycles whose torque was saturated at τ_max.
     pub saturated_cycles: u64,
+    /// Cycles in which the AFC guard found the estimate implausible (not finite, or
+    /// beyond `controller.afc_guard_ratio · τ_max`) and ran RMAC without AFC.
+    #[serde(default)]
+    pub afc_fallback_cycles: u64,
     /// Commands sent after the next sample was due (`ControllerStatus::deadline_misses`).
     pub late_commands: u64,
     /// The plan in use at the end.

@@ -237,9 +237,21 @@ pub struct SimArgs {
 /// `wmr table`.
 #[derive(Debug, Clone, Args)]
 pub struct TableArgs {
+    /// Instead of the paper's table, a study: sensing (AFC off / raw / filtered / with
+    /// the estimator over encoder resolutions and current noise; writes sensing.md,
+    /// sensing.json and sensing.png).
+    #[arg(long, value_enum)]
+    pub study: Option<StudyArg>,
     /// Trajectory, duration, parameters and output.
     #[command(flatten)]
     pub common: CommonArgs,
+}
+
+/// A study of `wmr table --study`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum StudyArg {
+    /// AFC on real sensors: encoders × current noise × AFC variants.
+    Sensing,
 }
 
 /// `wmr bench-core`.

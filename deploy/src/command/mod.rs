@@ -10,4 +10,5 @@ pub mod replay;
 pub mod report;
 pub mod run;
 pub mod sim;
+pub mod study;
 pub mod table;

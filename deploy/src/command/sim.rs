@@ -80,6 +80,7 @@ pub fn summary(s: &Scenario, r: &SimResult) -> SimSummary {
         tracking: r.metrics,
         pct_dev_definition: PCT_DEV_DEFINITION.to_string(),
         saturated_cycles: r.saturated_cycles,
+        afc_fallback_cycles: r.afc_fallback_cycles,
         max_abs_torque: r.max_abs_torque,
         command_digest: r.command_digest.hex(),
         params: s.params.clone(),

@@ -21,6 +21,7 @@ mod figures;
 pub mod floorplan;
 pub mod hgrm;
 mod markdown;
+pub mod sensing;
 mod series;
 
 pub use self::hgrm::{Hgrm, parse_hgrm};

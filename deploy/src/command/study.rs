@@ -1,0 +1,409 @@
+//! `wmr table --study sensing`: how AFC fares on real sensors. RMAC-PD and RMAC-PID,
+//! each with AFC off, AFC on the raw measured acceleration (eq. 6), AFC filtered
+//! (first-order, 20 ms) and AFC through the estimator (`docs/afc-estimator.md`), over
+//! encoder resolutions {ideal, 16384, 4096, 1024} counts/rev and current-sensor noise
+//! {0, 1 %, 5 %} of full scale, under both disturbances. Everything else (the drive's
+//! friction and current lag, the trajectory) is the run's: `--sensing` and `--params`.
+//!
+//! Writes `sensing.md` (RMS and max of x and y, and the AFC benefit ratio off ÷ on),
+//! `sensing.json` (every run's summary) and `sensing.png`.
+
+use crate::cli::TableArgs;
+use crate::files::{create_out_dir, write_atomic};
+use crate::sim::{Scenario, SimResult};
+use crate::summary::TableSummary;
+use anyhow::{Context, Result};
+use controller_proc::Law;
+use plant_proc::DisturbancePreset;
+use shared_types::metrics::PCT_DEV_DEFINITION;
+use shared_types::params::{AfcSource, Params};
+use std::process::ExitCode;
+
+/// Encoder resolutions of the study (counts/rev; 0 = ideal angles).
+pub const ENCODERS: [u32; 4] = [0, 16384, 4096, 1024];
+/// Current-sensor noise of the study (σ, fraction of full scale).
+pub const CURRENT_NOISE: [f64; 3] = [0.0, 0.01, 0.05];
+/// Time constant of the "AFC filtered" variant (s): the best of the issue's table.
+pub const FILTER_TIME_CONSTANT: f64 = 0.02;
+/// The laws of the study.
+pub const LAWS: [Law; 2] = [Law::RmacPd, Law::RmacPid];
+
+/// How the AFC estimate is obtained.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Variant {
+    /// No AFC; the PD/PID terms use the sensor's speeds.
+    Off,
+    /// Eq. (6) on the sensor's acceleration, unfiltered.
+    Raw,
+    /// Eq. (6) through a first-order filter of [`FILTER_TIME_CONSTANT`].
+    Filtered,
+    /// The per-wheel Kalman filter; its speeds also feed the PD/PID terms.
+    Estimator,
+}
+
+impl Variant {
+    /// Every variant, in table order.
+    pub const ALL: [Variant; 4] = [
+        Variant::Off,
+        Variant::Raw,
+        Variant::Filtered,
+        Variant::Estimator,
+    ];
+
+    /// The column title.
+    pub fn label(self) -> &'static str {
+        match self {
+            Variant::Off => "AFC off",
+            Variant::Raw => "AFC raw",
+            Variant::Filtered => "AFC filtered 20 ms",
+            Variant::Estimator => "AFC + estimator",
+        }
+    }
+
+    /// Sets `params` for this variant; returns whether AFC is on.
+    fn apply(self, params: &mut Params) -> bool {
+        let c = &mut params.controller;
+        c.afc_filter_time_constant = 0.0;
+        c.afc_source = AfcSource::Measured;
+        match self {
+            Variant::Off => false,
+            Variant::Raw => true,
+            Variant::Filtered => {
+                c.afc_filter_time_constant = FILTER_TIME_CONSTANT;
+                true
+            }
+            Variant::Estimator => {
+                c.afc_source = AfcSource::Estimator;
+                true
+            }
+        }
+    }
+}
+
+/// One run of the study.
+#[derive(Debug, Clone)]
+pub struct StudyCell {
+    /// Tracking law.
+    pub law: Law,
+    /// Encoder counts/rev (0 = ideal).
+    pub counts: u32,
+    /// Current noise (fraction of full scale).
+    pub current_noise: f64,
+    /// The AFC variant.
+    pub variant: Variant,
+    /// The scenario run.
+    pub scenario: Scenario,
+    /// Its result.
+    pub result: SimResult,
+}
+
+/// The scenario of one cell: `base` with the cell's law, sensors and AFC variant. The
+/// estimator is told the current noise the sensor has (E3 of the estimator note).
+pub fn cell_scenario(
+    base: &Scenario,
+    law: Law,
+    counts: u32,
+    current_noise: f64,
+    variant: Variant,
+) -> Scenario {
+    let mut s = base.clone();
+    s.law = law;
+    s.params.sensor.encoder_counts_per_rev = counts;
+    s.params.sensor.current_noise = current_noise;
+    s.params.controller.estimator_torque_noise =
+        current_noise * s.params.robot.torque_max * s.params.robot.beta();
+    s.afc = variant.apply(&mut s.params);
+    s
+}
+
+/// Runs `wmr table --study sensing`.
+pub fn run(args: &TableArgs) -> Result<ExitCode> {
+    let base = crate::cli::scenario(&args.common, Law::RmacPid, true, DisturbancePreset::Both)?;
+    let total = LAWS.len() * ENCODERS.len() * CURRENT_NOISE.len() * Variant::ALL.len();
+    let mut cells = Vec::with_capacity(total);
+    for law in LAWS {
+        for counts in ENCODERS {
+            for noise in CURRENT_NOISE {
+                for variant in Variant::ALL {
+                    let scenario = cell_scenario(&base, law, counts, noise, variant);
+                    let result = crate::sim::simulate(&scenario, false);
+                    eprintln!(
+                        "[{}/{total}] {} {} {} {}: x RMS {:.6} m, y RMS {:.6} m",
+                        cells.len() + 1,
+                        law.name(),
+                        counts_label(counts),
+                        noise_label(noise),
+                        variant.label(),
+                        result.metrics.x.rms,
+                        result.metrics.y.rms
+                    );
+                    cells.push(StudyCell {
+                        law,
+                        counts,
+                        current_noise: noise,
+                        variant,
+                        scenario,
+                        result,
+                    });
+                }
+            }
+        }
+    }
+    let out = &args.common.out;
+    create_out_dir(out)?;
+    let md = study_markdown(&base, &cells);
+    write_atomic(&out.join("sensing.md"), md.as_bytes())?;
+    let summary = TableSummary {
+        pct_dev_definition: PCT_DEV_DEFINITION.to_string(),
+        runs: cells
+            .iter()
+            .map(|c| super::sim::summary(&c.scenario, &c.result))
+            .collect(),
+    };
+    let json = serde_json::to_string_pretty(&summary).context("sensing.json")?;
+    write_atomic(&out.join("sensing.json"), json.as_bytes())?;
+    let png = crate::report::sensing::draw_sensing(out, &cells)?;
+    print!("{md}");
+    println!("\nwrote {}", out.join("sensing.md").display());
+    println!("wrote {}", out.join("sensing.json").display());
+    println!("wrote {}", png.display());
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `ideal` or the count.
+pub fn counts_label(counts: u32) -> String {
+    if counts == 0 {
+        "ideal".to_string()
+    } else {
+        counts.to_string()
+    }
+}
+
+/// The current noise in percent.
+pub fn noise_label(noise: f64) -> String {
+    format!("{} %", crate::report::chart::number(&(noise * 100.0)))
+}
+
+fn find(
+    cells: &[StudyCell],
+    law: Law,
+    counts: u32,
+    noise: f64,
+    variant: Variant,
+) -> Option<&StudyCell> {
+    cells.iter().find(|c| {
+        c.law == law && c.counts == counts && c.current_noise == noise && c.variant == variant
+    })
+}
+
+/// `sensing.md`: per law, one table of RMS (with the benefit ratio) and one of max.
+pub fn study_markdown(base: &Scenario, cells: &[StudyCell]) -> String {
+    let p = &base.params;
+    let mut md = String::new();
+    md.push_str("# AFC on real sensors\n\n");
+    md.push_str(&format!(
+        "Trajectory `{}`, {} s at dt = {} s ({} cycles), disturbance `both`, α = {}. \
+         Drive: Coulomb friction {} N m, viscous {} N m s/rad, current loop τ = {} s. \
+         Current noise is σ as a fraction of the full-scale current τ_max/Ktn = {} A. \
+         \"AFC off\" and \"AFC raw/filtered\" feed the sensor's wheel speeds (differenced \
+         counts) to the PD/PID terms; \"AFC + estimator\" feeds the estimator's \
+         (`docs/afc-estimator.md`, √S_d = {} N m/√s). \
+         The ratio is the AFC benefit, RMS with AFC off ÷ RMS of the cell (x / y); \
+         † N: the guard ran N cycles without AFC.\n",
+        base.trajectory_name,
+        crate::summary::seconds(base.duration),
+        p.loop_.dt,
+        base.cycles(),
+        p.controller.alpha,
+        p.drive.friction_coulomb,
+        p.drive.friction_viscous,
+        p.drive.current_loop_time_constant,
+        p.robot.torque_max / p.robot.torque_constant_nominal,
+        p.controller.estimator_disturbance_noise,
+    ));
+    for law in LAWS {
+        md.push_str(&format!(
+            "\n## {}: x / y RMS (mm), benefit ratio\n\n",
+            law.name().to_uppercase()
+        ));
+        md.push_str("| encoder | current noise |");
+        for v in Variant::ALL {
+            md.push_str(&format!(" {} |", v.label()));
+        }
+        md.push_str("\n|---|---|");
+        md.push_str(&"---|".repeat(Variant::ALL.len()));
+        md.push('\n');
+        for counts in ENCODERS {
+            for noise in CURRENT_NOISE {
+                let off = find(cells, law, counts, noise, Variant::Off);
+                md.push_str(&format!(
+                    "| {} | {} |",
+                    counts_label(counts),
+                    noise_label(noise)
+                ));
+                for v in Variant::ALL {
+                    let Some(c) = find(cells, law, counts, noise, v) else {
+                        md.push_str(" – |");
+                        continue;
+                    };
+                    let m = &c.result.metrics;
+                    md.push_str(&format!(" {:.3} / {:.3}", m.x.rms * 1e3, m.y.rms * 1e3));
+                    if let (Some(o), true) = (off, v != Variant::Off) {
+                        let om = &o.result.metrics;
+                        md.push_str(&format!(
+                            " ({}× / {}×)",
+                            ratio(om.x.rms / m.x.rms),
+                            ratio(om.y.rms / m.y.rms)
+                        ));
+                    }
+                    if c.result.afc_fallback_cycles > 0 {
+                        md.push_str(&format!(" † {}", c.result.afc_fallback_cycles));
+                    }
+                    md.push_str(" |");
+                }
+                md.push('\n');
+            }
+        }
+        md.push_str(&format!(
+            "\n## {}: x / y max |e| (mm)\n\n",
+            law.name().to_uppercase()
+        ));
+        md.push_str("| encoder | current noise |");
+        for v in Variant::ALL {
+            md.push_str(&format!(" {} |", v.label()));
+        }
+        md.push_str("\n|---|---|");
+        md.push_str(&"---|".repeat(Variant::ALL.len()));
+        md.push('\n');
+        for counts in ENCODERS {
+            for noise in CURRENT_NOISE {
+                md.push_str(&format!(
+                    "| {} | {} |",
+                    counts_label(counts),
+                    noise_label(noise)
+                ));
+                for v in Variant::ALL {
+                    match find(cells, law, counts, noise, v) {
+                        Some(c) => {
+                            let m = &c.result.metrics;
+                            md.push_str(&format!(" {:.2} / {:.2} |", m.x.max * 1e3, m.y.max * 1e3));
+                        }
+                        None => md.push_str(" – |"),
+                    }
+                }
+                md.push('\n');
+            }
+        }
+    }
+    md
+}
+
+/// A ratio to two or three significant digits.
+fn ratio(r: f64) -> String {
+    if !r.is_finite() {
+        "–".to_string()
+    } else if r >= 10.0 {
+        format!("{r:.0}")
+    } else {
+        format!("{r:.2}")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::cli::{CommonArgs, SensingArg, StyleArg};
+
+    fn factory(sensing: SensingArg, law: Law, afc: bool) -> Scenario {
+        let common = CommonArgs {
+            trajectory: "layout:factory".into(),
+            style: StyleArg::Smooth,
+            duration: None,
+            start_offset: None,
+            alpha: None,
+            params: None,
+            sensing,
+            out: "unused".into(),
+        };
+        crate::cli::scenario(&common, law, afc, DisturbancePreset::Both).unwrap()
+    }
+
+    /// The command digest of `wmr sim` (RMAC-PID, AFC on, both disturbances, the factory
+    /// layout, default parameters) before the sensing options existed (commit 9e61453).
+    const IDEAL_DIGEST_BEFORE: &str = "f1c009c602e3236d";
+
+    #[test]
+    fn ideal_sensors_leave_the_command_digest_unchanged() {
+        let r = crate::sim::simulate(&factory(SensingArg::Ideal, Law::RmacPid, true), false);
+        assert_eq!(r.command_digest.hex(), IDEAL_DIGEST_BEFORE);
+        assert_eq!(r.afc_fallback_cycles, 0);
+    }
+
+    #[test]
+    fn realistic_sensing_afc_with_the_estimator_beats_afc_off_on_the_factory_layout() {
+        // Measured (RMAC-PID, both disturbances): x / y RMS 0.198 / 0.246 mm with the
+        // estimator, 12.2 / 8.7 mm with AFC off, 0.144 / 0.234 mm with AFC on ideal
+        // sensors. Asserted: the issue's goal, 20× and within 2× of ideal, which leaves a
+        // margin of 3× / 1.7× on the benefit and 1.4× / 1.9× on the cost.
+        let on = crate::sim::simulate(&factory(SensingArg::Realistic, Law::RmacPid, true), false);
+        let off = crate::sim::simulate(&factory(SensingArg::Realistic, Law::RmacPid, false), false);
+        let ideal = crate::sim::simulate(&factory(SensingArg::Ideal, Law::RmacPid, true), false);
+        let (m, o, i) = (&on.metrics, &off.metrics, &ideal.metrics);
+        assert!(
+            o.x.rms > 20.0 * m.x.rms,
+            "x: off {} vs on {}",
+            o.x.rms,
+            m.x.rms
+        );
+        assert!(
+            o.y.rms > 20.0 * m.y.rms,
+            "y: off {} vs on {}",
+            o.y.rms,
+            m.y.rms
+        );
+        assert!(
+            m.x.rms < 2.0 * i.x.rms,
+            "x: {} vs ideal {}",
+            m.x.rms,
+            i.x.rms
+        );
+        assert!(
+            m.y.rms < 2.0 * i.y.rms,
+            "y: {} vs ideal {}",
+            m.y.rms,
+            i.y.rms
+        );
+    }
+
+    #[test]
+    fn the_guard_keeps_afc_on_absurd_accelerations_as_good_as_afc_off() {
+        // Acceleration noise of σ = 10⁵ rad/s² (≈ 36 000 N m through IN): raw AFC would
+        // feed that back every cycle. The guard holds it back, and the run tracks like
+        // the one without AFC (within 10 %, the issue's bound).
+        let mut on = factory(SensingArg::Ideal, Law::RmacPid, true);
+        on.params.sensor.noise_wheel_accel = 1e5;
+        let mut off = on.clone();
+        off.afc = false;
+        let (r_on, r_off) = (
+            crate::sim::simulate(&on, false),
+            crate::sim::simulate(&off, false),
+        );
+        assert!(
+            r_on.afc_fallback_cycles > r_on.cycles * 9 / 10,
+            "{}",
+            r_on.afc_fallback_cycles
+        );
+        assert!(r_on.max_abs_torque <= on.params.robot.torque_max);
+        for (a, b) in [
+            (r_on.metrics.x, r_off.metrics.x),
+            (r_on.metrics.y, r_off.metrics.y),
+        ] {
+            assert!(
+                a.rms < 1.1 * b.rms,
+                "with the guard {} vs off {}",
+                a.rms,
+                b.rms
+            );
+        }
+    }
+}
