@@ -103,7 +103,9 @@ impl WheelEstimator {
 
     /// One sample at scenario time `t` (s): the encoder angle `angle` (rad), and the
     /// torque `torque` (N m) applied over the interval that ended at `t`. Returns the
-    /// estimate `[θ, θ̇, d]` after the correction.
+    /// estimate `[θ, θ̇, d]` after the correction. A sample at the time of the last one
+    /// (a repeated measurement) changes nothing; a time that is not after it (or not
+    /// finite) is taken as one nominal period later.
     pub fn step(&mut self, t: f64, angle: f64, torque: f64) -> [f64; 3] {
         let Some(t_prev) = self.last_t else {
             // E6: start on the first reading, at rest, with a wide prior on θ̇ and d.
@@ -117,10 +119,16 @@ impl WheelEstimator {
             self.last_t = Some(t);
             return self.state();
         };
-        let mut h = t - t_prev;
-        if !(h > 0.0 && h.is_finite()) {
-            h = self.s.dt;
+        let h = t - t_prev;
+        if h == 0.0 {
+            // The same instant again (a repeated, stale measurement): nothing new.
+            return self.state();
         }
+        let h = if h > 0.0 && h.is_finite() {
+            h
+        } else {
+            self.s.dt
+        };
         self.last_t = Some(t);
         let (f, b, q) = self.model(h);
         let tau = if torque.is_finite() { torque } else { 0.0 };

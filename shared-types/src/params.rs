@@ -259,6 +259,10 @@ pub enum SensingPreset {
     /// 4096 counts/rev, 1 % current noise, a 1 ms current loop and wheel friction
     /// (0.5 N m Coulomb, 0.05 N m s/rad viscous); the controller uses the estimator.
     Realistic,
+    /// A motor drive's own encoder of this many counts per wheel revolution: the
+    /// defaults with the sensor's speeds from those counts and AFC through the
+    /// estimator (`wmr run --driver odrive` without `--sensing`).
+    Encoder(u32),
 }
 
 impl SensingPreset {
@@ -267,12 +271,17 @@ impl SensingPreset {
         match self {
             SensingPreset::Ideal => "ideal",
             SensingPreset::Realistic => "realistic",
+            SensingPreset::Encoder(_) => "encoder",
         }
     }
 
     /// The parameters of the preset: the defaults with the preset's keys set.
     pub fn params(self) -> Params {
         let mut p = Params::default();
+        if let SensingPreset::Encoder(counts) = self {
+            p.sensor.encoder_counts_per_rev = counts;
+            p.controller.afc_source = AfcSource::Estimator;
+        }
         if self == SensingPreset::Realistic {
             p.sensor.encoder_counts_per_rev = 4096;
             p.sensor.current_noise = 0.01;

@@ -178,6 +178,8 @@ fn bad_input_is_rejected_with_one_line_and_exit_code_2() {
     let unknown = write("u.toml", "[robot]\nmass = 3.0\n");
     let wrong_type = write("w.toml", "[loop]\ndt = \"fast\"\n");
     let zero_rate = write("dt.toml", "[loop]\ndt = 0.0\n");
+    let neg_friction = write("f.toml", "[drive]\nfriction_coulomb = -0.5\n");
+    let bad_source = write("s.toml", "[controller]\nafc_source = \"magic\"\n");
     let missing = dir.join("absent.csv").to_str().unwrap().to_string();
 
     let sim = |extra: &[&str]| {
@@ -241,6 +243,17 @@ fn bad_input_is_rejected_with_one_line_and_exit_code_2() {
         (vec!["--params", &unknown], "u.toml", "unknown field `mass`"),
         (vec!["--params", &wrong_type], "w.toml", "invalid type"),
         (vec!["--params", &zero_rate], "dt.toml", "loop.dt = 0"),
+        (vec!["--sensing", "perfect"], "--sensing", "invalid value"),
+        (
+            vec!["--sensing", "realistic", "--params", &neg_friction],
+            "f.toml",
+            "drive.friction_coulomb = -0.5",
+        ),
+        (
+            vec!["--sensing", "realistic", "--params", &bad_source],
+            "s.toml",
+            "unknown variant `magic`",
+        ),
     ];
     for (args, source, problem) in cases {
         let o = sim(&args);

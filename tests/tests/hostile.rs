@@ -1246,10 +1246,14 @@ const FULL_PARAMS: &str = "[robot]\nwheel_radius = 0.15\nhalf_track = 0.75\ncg_o
     [controller]\nkp = [70.0, 70.0, 70.0]\nkd = [15.0, 15.0, 15.0]\nki = [25.0, 25.0, 25.0]\n\
     virtual_radius = 1.0\nalpha = 1.0\nafc_filter_time_constant = 0.0\nkanayama_kx = 10.0\n\
     kanayama_ky = 64.0\nkanayama_kphi = 16.0\nkanayama_kv = 50.0\n\
+    afc_source = \"estimator\"\nestimator_angle_noise = 0.0\nestimator_disturbance_noise = 20.0\n\
+    estimator_torque_noise = 0.2\nafc_guard_ratio = 2.0\nafc_guard_hold = 0.05\n\
     [loop]\ndt = 0.001\nplant_substeps = 2\n\
     [sensor]\nencoder_counts_per_rev = 0\nnoise_seed = 1\nnoise_position = 0.0\n\
     noise_heading = 0.0\nnoise_wheel_speed = 0.0\nnoise_wheel_accel = 0.0\nnoise_torque = 0.0\n\
-    one_sample_delay = false\n\
+    one_sample_delay = false\ncurrent_noise = 0.01\ncurrent_offset = 0.0\n\
+    [drive]\nfriction_coulomb = 0.5\nfriction_viscous = 0.05\nfriction_smoothing_speed = 0.05\n\
+    current_loop_time_constant = 0.001\n\
     [[disturbance]]\nkind = \"step\"\nonset = 1.0\ntorque = [1.0, -1.0]\n\
     [[disturbance]]\nkind = \"harmonic\"\namplitude = [1.0, 1.0]\nomega = 0.4\nphase = [0.0, 3.14]\n\
     [[disturbance]]\nkind = \"pulse\"\nstart = 1.0\nend = 2.0\ntorque = [1.0, 1.0]\n";

@@ -135,6 +135,7 @@ fn peak_phi_errors(style: StyleArg, cells: &[(DisturbancePreset, Law, bool)]) ->
         alpha: None,
         params: None,
         sensing: wmr::cli::SensingArg::Ideal,
+        drive_encoder_counts: None,
         out: "unused".into(),
     };
     // Plan once: the cells differ only in law, AFC and disturbance.

@@ -150,6 +150,10 @@ pub struct CommonArgs {
     /// friction; AFC through the estimator). Keys the params file sets win.
     #[arg(long, value_enum, default_value = "ideal")]
     pub sensing: SensingArg,
+    /// Not a flag: a motor drive's encoder (counts per wheel revolution) that replaces
+    /// the `--sensing` preset (`wmr run --driver odrive` without `--sensing`).
+    #[arg(skip)]
+    pub drive_encoder_counts: Option<u32>,
     /// Output directory (created if missing).
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,

@@ -98,7 +98,10 @@ pub fn load_params(common: &CommonArgs) -> Result<Params> {
 
 /// [`load_params`], naming the settings as `sources` says.
 pub fn load_params_from(common: &CommonArgs, sources: &Sources) -> Result<Params> {
-    let base = SensingPreset::from(common.sensing).params();
+    let base = match common.drive_encoder_counts {
+        Some(counts) => SensingPreset::Encoder(counts).params(),
+        None => SensingPreset::from(common.sensing).params(),
+    };
     let mut params = match &common.params {
         None => base,
         Some(path) => {

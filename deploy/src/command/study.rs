@@ -323,6 +323,7 @@ mod tests {
             alpha: None,
             params: None,
             sensing,
+            drive_encoder_counts: None,
             out: "unused".into(),
         };
         crate::cli::scenario(&common, law, afc, DisturbancePreset::Both).unwrap()

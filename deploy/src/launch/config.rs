@@ -157,6 +157,9 @@ pub struct DriverSection {
     pub signs: [i8; 2],
     /// Motor turns per wheel turn.
     pub gear: f64,
+    /// Counts per motor turn of the drive's encoder: the controller's estimator noise
+    /// (`docs/afc-estimator.md`, E2) and what the emulated drive reports in.
+    pub encoder_cpr: u32,
     /// The drive's motor torque constant (N m/A); 0: read it from the drive.
     pub torque_constant: f64,
     /// The drive's own watchdog (ms).
@@ -182,6 +185,7 @@ impl Default for DriverSection {
             axes: [0, 1],
             signs: [1, -1],
             gear: 1.0,
+            encoder_cpr: 8192,
             torque_constant: 0.0,
             watchdog_ms: 100,
             reply_timeout_us: 2000,

@@ -105,6 +105,11 @@ pub fn merge(args: &RunArgs) -> Result<RunSettings> {
             .clone()
             .or(sc.params.as_ref().map(|p| cfg_dir.join(p))),
         sensing: args.sensing.or(sc.sensing).unwrap_or(SensingArg::Ideal),
+        // A motor drive reports its encoder's counts: unless a preset is named, AFC runs
+        // through the estimator tuned to them (docs/afc-estimator.md).
+        drive_encoder_counts: (args.sensing.or(sc.sensing).is_none()
+            && args.driver.unwrap_or(cfg.driver.kind) == DriverKind::Odrive)
+            .then(|| wheel_counts(cfg.driver.encoder_cpr, cfg.driver.gear)),
         out: out.clone(),
     };
     let law = args.controller.or(sc.controller).unwrap_or(LawArg::RmacPid);
@@ -361,6 +366,8 @@ impl RunSettings {
             format!("{},{}", d.signs[0], d.signs[1]),
             "--gear".into(),
             format!("{}", d.gear),
+            "--encoder-cpr".into(),
+            d.encoder_cpr.to_string(),
             "--out".into(),
             self.out.display().to_string(),
         ];
@@ -379,5 +386,60 @@ impl RunSettings {
             ModeArg::Realtime => "realtime",
             ModeArg::Lockstep => "lockstep",
         }
+    }
+}
+
+/// Counts per wheel revolution of an encoder of `cpr` counts per motor turn behind a
+/// gear of `gear` motor turns per wheel turn (0 when that is not a whole positive count).
+pub fn wheel_counts(cpr: u32, gear: f64) -> u32 {
+    let c = f64::from(cpr) * gear;
+    if c.is_finite() && c >= 1.0 && c <= f64::from(u32::MAX) {
+        c.round() as u32
+    } else {
+        0
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::cli::{Cli, Command};
+    use clap::Parser;
+    use shared_types::params::{AfcSource, Params};
+
+    fn settings(args: &[&str]) -> RunSettings {
+        let mut argv = vec!["wmr", "run", "--trajectory", "circle", "--duration", "1"];
+        argv.extend_from_slice(args);
+        match Cli::try_parse_from(argv).unwrap().command {
+            Command::Run(r) => merge(&r).unwrap(),
+            _ => unreachable!(),
+        }
+    }
+
+    #[test]
+    fn a_motor_drive_runs_afc_through_the_estimator_tuned_to_its_encoder() {
+        let p = &settings(&["--driver", "odrive", "--emulate"])
+            .scenario
+            .params;
+        assert_eq!(p.controller.afc_source, AfcSource::Estimator);
+        assert_eq!(p.sensor.encoder_counts_per_rev, 8192);
+        // A named preset wins; the simulated robot keeps the paper's path.
+        let p = &settings(&["--driver", "odrive", "--emulate", "--sensing", "ideal"])
+            .scenario
+            .params;
+        assert_eq!(p.controller.afc_source, AfcSource::Measured);
+        assert_eq!(p.sensor.encoder_counts_per_rev, 0);
+        assert_eq!(settings(&[]).scenario.params, Params::default());
+        let p = &settings(&["--sensing", "realistic"]).scenario.params;
+        assert_eq!(p.sensor.encoder_counts_per_rev, 4096);
+        assert_eq!(p.drive.current_loop_time_constant, 0.001);
+    }
+
+    #[test]
+    fn wheel_counts_are_the_motor_counts_times_the_gear() {
+        assert_eq!(wheel_counts(8192, 1.0), 8192);
+        assert_eq!(wheel_counts(2048, 12.5), 25_600);
+        assert_eq!(wheel_counts(8192, f64::NAN), 0);
+        assert_eq!(wheel_counts(0, 3.0), 0);
     }
 }

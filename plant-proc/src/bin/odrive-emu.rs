@@ -61,6 +61,10 @@ struct Cli {
     /// Gear ratio, motor turns per wheel turn.
     #[arg(long, default_value_t = 1.0)]
     gear: f64,
+    /// Counts per motor turn of the emulated encoder: positions are reported in whole
+    /// counts (0: exact positions).
+    #[arg(long, default_value_t = 0, value_name = "N")]
+    encoder_cpr: u32,
     /// The motors' torque constant (N m/A) [default: the robot's wheel torque constant
     /// over the gear ratio, so the motors can give the robot's torque limit].
     #[arg(long, value_name = "NM_PER_A")]
@@ -124,6 +128,8 @@ struct Robot {
     wheel_of_axis: [usize; 2],
     sign: [f64; 2],
     gear: f64,
+    /// Encoder counts per motor turn; 0 = exact positions.
+    cpr: u32,
 }
 
 impl Shafts for Robot {
@@ -133,7 +139,12 @@ impl Shafts for Robot {
         };
         let w = self.wheel_of_axis[axis];
         let k = self.sign[w] * self.gear / std::f64::consts::TAU;
-        (k * p.wheel_angles()[w], k * p.wheel_rates()[w])
+        let turns = k * p.wheel_angles()[w];
+        let turns = match self.cpr {
+            0 => turns,
+            cpr => (turns * f64::from(cpr)).round() / f64::from(cpr),
+        };
+        (turns, k * p.wheel_rates()[w])
     }
 }
 
@@ -257,6 +268,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         wheel_of_axis,
         sign,
         gear: cli.gear,
+        cpr: cli.encoder_cpr,
     };
     let make_plant = |trajectory: &Trajectory| {
         let (mut start, v, w) = trajectory.start_state();
