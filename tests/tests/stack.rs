@@ -64,6 +64,41 @@ fn lockstep_run_equals_wmr_sim_bit_for_bit() {
 }
 
 #[test]
+fn the_realistic_preset_reaches_every_process_and_lockstep_still_equals_sim() {
+    // The friction and the current lag live in the plant, the counts and the current
+    // noise in the sensor, the estimator in the controller: each reads them from the
+    // run's params.toml, so any one missing breaks the equality.
+    let dir = TempDir::new("realistic");
+    let stack = stack_id("real");
+    let scenario = [
+        "--sensing",
+        "realistic",
+        "--duration",
+        "3",
+        "--trajectory",
+        "figure8",
+    ];
+    let (run, sim) = run_lockstep_and_sim(&stack, &scenario, &dir);
+    assert_bit_for_bit(&run, &sim);
+    assert_eq!(sim["params"]["controller"]["afc_source"], "estimator");
+    assert_eq!(sim["params"]["sensor"]["encoder_counts_per_rev"], 4096);
+    assert_eq!(sim["params"]["drive"]["current_loop_time_constant"], 0.001);
+    let ideal_dir = dir.join("ideal");
+    let o = wmr(&[
+        "sim",
+        "--duration",
+        "3",
+        "--trajectory",
+        "figure8",
+        "--out",
+        ideal_dir.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_ne!(summary(&ideal_dir)["command_digest"], sim["command_digest"]);
+    assert_clean(&stack);
+}
+
+#[test]
 fn lockstep_equals_sim_for_other_scenarios_and_two_stacks_do_not_interfere() {
     // Two lockstep stacks at once: a sample from one reaching the other would break
     // its token ring or its digest, so equality with the simulation proves isolation.
