@@ -460,3 +460,39 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     }
     Ok(ExitCode::SUCCESS)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use shared_types::params::WmrParams;
+
+    #[test]
+    fn the_emulated_encoder_reports_whole_counts_within_half_a_count() {
+        let mut plant = Plant::new(
+            WmrParams::default(),
+            1,
+            Disturbance::none(),
+            [0.0; 3],
+            0.3,
+            0.2,
+        );
+        let robot = |plant: &Plant, cpr: u32| Robot {
+            plant: Some(plant.clone()),
+            wheel_of_axis: [0, 1],
+            sign: [1.0, -1.0],
+            gear: 3.0,
+            cpr,
+        };
+        for k in 1..=50 {
+            plant.advance([0.3, -0.1], k as f64 * 0.0013);
+            for axis in 0..2 {
+                let (exact, v_exact) = robot(&plant, 0).shaft(axis);
+                let (turns, v) = robot(&plant, 8192).shaft(axis);
+                let counts = turns * 8192.0;
+                assert!((counts - counts.round()).abs() < 1e-6, "{counts}");
+                assert!((turns - exact).abs() <= 0.5 / 8192.0 + 1e-12);
+                assert_eq!(v, v_exact);
+            }
+        }
+    }
+}
