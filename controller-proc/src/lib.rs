@@ -259,9 +259,12 @@ impl Controller {
         &self.cfg
     }
 
-    /// Back to the initial state (integrals, filters and estimates cleared).
+    /// Back to the initial state (integrals, filters and estimates cleared); the count
+    /// of AFC fallback cycles is kept.
     pub fn reset(&mut self) {
+        let fallback_cycles = self.guard.fallback_cycles;
         *self = Self::new(self.cfg);
+        self.guard.fallback_cycles = fallback_cycles;
     }
 
     /// One control cycle: the reference and the measurement of cycle k give τ_cmd(k).
