@@ -259,9 +259,12 @@ pub enum SensingPreset {
     /// 4096 counts/rev, 1 % current noise, a 1 ms current loop and wheel friction
     /// (0.5 N m Coulomb, 0.05 N m s/rad viscous); the controller uses the estimator.
     Realistic,
-    /// A motor drive's own encoder of this many counts per wheel revolution: the
-    /// defaults with the sensor's speeds from those counts and AFC through the
-    /// estimator (`wmr run --driver odrive` without `--sensing`).
+    /// A motor drive's own encoder of this many counts per wheel revolution (0: none
+    /// stated): the defaults with AFC through the estimator, its angle noise that of
+    /// the counts, `q/√12` (`wmr run --driver odrive` without `--sensing`). The sensor
+    /// keeps the drive's own speed: differencing counts over the jittered intervals
+    /// of a real serial link would give speeds and accelerations the watchdog must
+    /// refuse.
     Encoder(u32),
 }
 
@@ -279,8 +282,11 @@ impl SensingPreset {
     pub fn params(self) -> Params {
         let mut p = Params::default();
         if let SensingPreset::Encoder(counts) = self {
-            p.sensor.encoder_counts_per_rev = counts;
             p.controller.afc_source = AfcSource::Estimator;
+            if counts > 0 {
+                p.controller.estimator_angle_noise =
+                    2.0 * std::f64::consts::PI / f64::from(counts) / 12f64.sqrt();
+            }
         }
         if self == SensingPreset::Realistic {
             p.sensor.encoder_counts_per_rev = 4096;

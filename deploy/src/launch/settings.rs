@@ -422,13 +422,16 @@ mod tests {
             .scenario
             .params;
         assert_eq!(p.controller.afc_source, AfcSource::Estimator);
-        assert_eq!(p.sensor.encoder_counts_per_rev, 8192);
+        let q = 2.0 * std::f64::consts::PI / 8192.0;
+        assert!((p.controller.estimator_angle_noise - q / 12f64.sqrt()).abs() < 1e-15);
+        // The sensor keeps the drive's own speed (no differencing over jittered ticks).
+        assert_eq!(p.sensor.encoder_counts_per_rev, 0);
         // A named preset wins; the simulated robot keeps the paper's path.
         let p = &settings(&["--driver", "odrive", "--emulate", "--sensing", "ideal"])
             .scenario
             .params;
         assert_eq!(p.controller.afc_source, AfcSource::Measured);
-        assert_eq!(p.sensor.encoder_counts_per_rev, 0);
+        assert_eq!(p.controller.estimator_angle_noise, 0.0);
         assert_eq!(settings(&[]).scenario.params, Params::default());
         let p = &settings(&["--sensing", "realistic"]).scenario.params;
         assert_eq!(p.sensor.encoder_counts_per_rev, 4096);
