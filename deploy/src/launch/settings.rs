@@ -186,6 +186,17 @@ pub fn merge(args: &RunArgs) -> Result<RunSettings> {
     if driver == DriverKind::Odrive && mode == ModeArg::Lockstep {
         bail!("--driver odrive: a real drive runs in realtime only, not --mode lockstep");
     }
+    if driver == DriverKind::Odrive && args.sensing.or(sc.sensing) == Some(SensingArg::Realistic) {
+        let name = if args.sensing.is_some() {
+            "--sensing".to_string()
+        } else {
+            key("scenario.sensing")
+        };
+        bail!(
+            "{name} realistic: emulates the simulated robot's sensors; a drive has its own \
+             (leave --sensing out: AFC then runs through the estimator tuned to the drive's encoder)"
+        );
+    }
     if args.emulate && args.port.is_some() {
         bail!("--port: not with --emulate (the emulated drive makes its own device)");
     }
@@ -436,6 +447,25 @@ mod tests {
         let p = &settings(&["--sensing", "realistic"]).scenario.params;
         assert_eq!(p.sensor.encoder_counts_per_rev, 4096);
         assert_eq!(p.drive.current_loop_time_constant, 0.001);
+    }
+
+    #[test]
+    fn the_realistic_preset_is_refused_on_a_motor_drive() {
+        let argv = [
+            "wmr",
+            "run",
+            "--driver",
+            "odrive",
+            "--emulate",
+            "--sensing",
+            "realistic",
+        ];
+        let Command::Run(r) = Cli::try_parse_from(argv).unwrap().command else {
+            unreachable!()
+        };
+        let msg = format!("{:#}", merge(&r).err().unwrap());
+        assert!(msg.starts_with("--sensing realistic: "), "{msg}");
+        assert!(!msg.contains('\n'), "{msg}");
     }
 
     #[test]
