@@ -182,6 +182,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             robot: params.robot,
             gains: params.controller,
             dt: params.loop_.dt,
+            encoder_counts_per_rev: params.sensor.encoder_counts_per_rev,
         },
         watchdog: WatchdogConfig {
             timeout_periods: cli.watchdog_periods,
@@ -216,6 +217,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         samples_missed: n.samples_missed,
         samples_late: n.samples_late,
         saturated_cycles: n.saturated_cycles,
+        afc_fallback_cycles: n.afc_fallback_cycles,
         late_commands: n.late_commands,
         plan_id: plan.plan_id,
         plans_adopted: n.plans_adopted,
@@ -465,6 +467,7 @@ mod tests {
             robot: WmrParams::default(),
             gains: ControllerParams::default(),
             dt: 0.001,
+            encoder_counts_per_rev: 0,
         }))
         .unwrap();
         let mut plan = Box::new(ActivePlan {

@@ -1,7 +1,7 @@
 //! The stack configuration (`deploy/stack.toml`, commented, is the default): its
 //! sections as types, read and checked in one place.
 
-use crate::cli::{DisturbanceArg, LawArg, ModeArg, OnOff, StyleArg};
+use crate::cli::{DisturbanceArg, LawArg, ModeArg, OnOff, SensingArg, StyleArg};
 use anyhow::{Result, bail};
 use serde::Deserialize;
 use shared_types::runtime::files::{MAX_PARAMS_BYTES, read_text};
@@ -35,6 +35,7 @@ pub struct ScenarioSection {
     pub start_offset: Option<[f64; 3]>,
     pub alpha: Option<f64>,
     pub params: Option<PathBuf>,
+    pub sensing: Option<SensingArg>,
 }
 
 /// `[timing]`: the launcher's waits and the plant's lead.
@@ -156,6 +157,9 @@ pub struct DriverSection {
     pub signs: [i8; 2],
     /// Motor turns per wheel turn.
     pub gear: f64,
+    /// Counts per motor turn of the drive's encoder: the controller's estimator noise
+    /// (`docs/afc-estimator.md`, E2) and what the emulated drive reports in.
+    pub encoder_cpr: u32,
     /// The drive's motor torque constant (N m/A); 0: read it from the drive.
     pub torque_constant: f64,
     /// The drive's own watchdog (ms).
@@ -181,6 +185,7 @@ impl Default for DriverSection {
             axes: [0, 1],
             signs: [1, -1],
             gear: 1.0,
+            encoder_cpr: 8192,
             torque_constant: 0.0,
             watchdog_ms: 100,
             reply_timeout_us: 2000,

@@ -61,6 +61,10 @@ struct Cli {
     /// Gear ratio, motor turns per wheel turn.
     #[arg(long, default_value_t = 1.0)]
     gear: f64,
+    /// Counts per motor turn of the emulated encoder: positions are reported in whole
+    /// counts (0: exact positions).
+    #[arg(long, default_value_t = 0, value_name = "N")]
+    encoder_cpr: u32,
     /// The motors' torque constant (N m/A) [default: the robot's wheel torque constant
     /// over the gear ratio, so the motors can give the robot's torque limit].
     #[arg(long, value_name = "NM_PER_A")]
@@ -124,6 +128,8 @@ struct Robot {
     wheel_of_axis: [usize; 2],
     sign: [f64; 2],
     gear: f64,
+    /// Encoder counts per motor turn; 0 = exact positions.
+    cpr: u32,
 }
 
 impl Shafts for Robot {
@@ -133,7 +139,12 @@ impl Shafts for Robot {
         };
         let w = self.wheel_of_axis[axis];
         let k = self.sign[w] * self.gear / std::f64::consts::TAU;
-        (k * p.wheel_angles()[w], k * p.wheel_rates()[w])
+        let turns = k * p.wheel_angles()[w];
+        let turns = match self.cpr {
+            0 => turns,
+            cpr => (turns * f64::from(cpr)).round() / f64::from(cpr),
+        };
+        (turns, k * p.wheel_rates()[w])
     }
 }
 
@@ -257,6 +268,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         wheel_of_axis,
         sign,
         gear: cli.gear,
+        cpr: cli.encoder_cpr,
     };
     let make_plant = |trajectory: &Trajectory| {
         let (mut start, v, w) = trajectory.start_state();
@@ -274,6 +286,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             params.disturbance.iter().map(|&t| DisturbanceTerm::from(t)),
         );
         Plant::new(params.robot, params.loop_.plant_substeps, d, start, v, w)
+            .with_drive(params.drive)
     };
     if stack.is_none() {
         robot.plant = Some(make_plant(&Trajectory::Figure8(Default::default())));
@@ -446,4 +459,40 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         tracing::warn!("odrive-emu: unplugged");
     }
     Ok(ExitCode::SUCCESS)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use shared_types::params::WmrParams;
+
+    #[test]
+    fn the_emulated_encoder_reports_whole_counts_within_half_a_count() {
+        let mut plant = Plant::new(
+            WmrParams::default(),
+            1,
+            Disturbance::none(),
+            [0.0; 3],
+            0.3,
+            0.2,
+        );
+        let robot = |plant: &Plant, cpr: u32| Robot {
+            plant: Some(plant.clone()),
+            wheel_of_axis: [0, 1],
+            sign: [1.0, -1.0],
+            gear: 3.0,
+            cpr,
+        };
+        for k in 1..=50 {
+            plant.advance([0.3, -0.1], k as f64 * 0.0013);
+            for axis in 0..2 {
+                let (exact, v_exact) = robot(&plant, 0).shaft(axis);
+                let (turns, v) = robot(&plant, 8192).shaft(axis);
+                let counts = turns * 8192.0;
+                assert!((counts - counts.round()).abs() < 1e-6, "{counts}");
+                assert!((turns - exact).abs() <= 0.5 / 8192.0 + 1e-12);
+                assert_eq!(v, v_exact);
+            }
+        }
+    }
 }
