@@ -1,7 +1,16 @@
 use std::process::ExitCode;
 
 fn main() -> ExitCode {
-    match wmr::run(wmr::cli::parse()) {
+    let cli = wmr::cli::parse();
+    if !matches!(cli.command, wmr::cli::Command::Run(_)) {
+        // A one-shot command piped into `head` ends quietly when the reader goes, as
+        // Unix tools do. Not `wmr run`: the launcher must brake and stop its processes
+        // in order however its console goes away, so it keeps SIGPIPE ignored (Rust's
+        // default) and a failed write is only a failed write.
+        // SAFETY: setting a signal's disposition to the default has no preconditions.
+        unsafe { libc::signal(libc::SIGPIPE, libc::SIG_DFL) };
+    }
+    match wmr::run(cli) {
         Ok(code) => code,
         Err(err) => {
             eprintln!("wmr: {err:#}");

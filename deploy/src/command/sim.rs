@@ -109,6 +109,15 @@ fn print_result(s: &Scenario, r: &SimResult) {
         s.trajectory_name,
         r.cycles
     );
+    if let Some(line) = sensing_line(&s.params) {
+        println!("{line}");
+    }
+    if r.afc_fallback_cycles > 0 {
+        println!(
+            "AFC guard: {} cycles ran without AFC (an implausible estimate)",
+            r.afc_fallback_cycles
+        );
+    }
     println!("state      RMS        max        IAE    pct_dev");
     for (name, st) in [("x [m]", m.x), ("y [m]", m.y), ("phi [rad]", m.phi)] {
         println!(
@@ -116,4 +125,43 @@ fn print_result(s: &Scenario, r: &SimResult) {
             st.rms, st.max, st.iae, st.pct_dev
         );
     }
+}
+
+/// What the sensors and the drive model are, in a line, where they are not ideal.
+pub fn sensing_line(p: &shared_types::params::Params) -> Option<String> {
+    let (sn, d, c) = (&p.sensor, &p.drive, &p.controller);
+    let mut parts = Vec::new();
+    if sn.encoder_counts_per_rev > 0 {
+        parts.push(format!("encoder {} counts/rev", sn.encoder_counts_per_rev));
+    }
+    if sn.current_noise > 0.0 || sn.current_offset != 0.0 {
+        parts.push(format!(
+            "current noise {} % (offset {} A)",
+            sn.current_noise * 100.0,
+            sn.current_offset
+        ));
+    }
+    if d.current_loop_time_constant > 0.0 {
+        parts.push(format!(
+            "current loop {} ms",
+            d.current_loop_time_constant * 1e3
+        ));
+    }
+    if d.friction_coulomb > 0.0 || d.friction_viscous > 0.0 {
+        parts.push(format!(
+            "friction {} N m + {} N m s/rad",
+            d.friction_coulomb, d.friction_viscous
+        ));
+    }
+    (!parts.is_empty() || c.afc_source != shared_types::params::AfcSource::Measured).then(|| {
+        format!(
+            "sensing: {}; AFC from the {}",
+            if parts.is_empty() {
+                "ideal".to_string()
+            } else {
+                parts.join(", ")
+            },
+            c.afc_source.name()
+        )
+    })
 }
