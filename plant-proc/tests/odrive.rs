@@ -260,3 +260,62 @@ fn garbage_an_axis_error_and_an_unplugged_drive_are_flagged_never_measured() {
     );
     assert_eq!(report(emu.dir.path())["unplugged"], true);
 }
+
+#[test]
+fn a_drive_that_stalls_and_answers_late_is_never_read_for_the_other_wheel() {
+    // The drive stalls (SIGSTOP) for longer than any quiet period, then answers every
+    // request it was sent, in order. The two wheels' angles differ (the emulated robot
+    // drives off, and the mounting mirrors one wheel), so one wheel's answer taken for
+    // the other's shows as a jump.
+    let emu = Emu::start(&[]);
+    let cfg = ODriveConfig {
+        reply_timeout: Duration::from_millis(2),
+        ..config(&emu.link())
+    };
+    let mut d = ODrive::open(cfg, odrive::open_serial).expect("arms");
+    let pid = emu.child.id() as i32;
+    let mut prev = d.measure(0.0);
+    let (mut stale, mut fresh_after_stall) = (0, 0);
+    let mut stalled = false;
+    for k in 1..1500u32 {
+        if k % 150 == 75 {
+            // SAFETY: a PID this test spawned.
+            unsafe { libc::kill(pid, libc::SIGSTOP) };
+            stalled = true;
+        }
+        if k % 150 == 95 {
+            // SAFETY: as above.
+            unsafe { libc::kill(pid, libc::SIGCONT) };
+        }
+        d.set_torque([1.0, 0.0], false);
+        std::thread::sleep(Duration::from_millis(1));
+        let m = d.measure(f64::from(k) * 1e-3);
+        assert_eq!(m.flags & DRIVER_FAULT_FLAGS, 0, "tick {k}: {:#x}", m.flags);
+        if m.flags & DRIVER_FLAG_STALE != 0 {
+            stale += 1;
+            continue;
+        }
+        fresh_after_stall += u32::from(stalled);
+        for w in 0..2 {
+            // Faster than any wheel of this robot turns in the time since the last
+            // fresh reading (about 1 ms, or the stall): 100 rad/s.
+            let jump = (m.wheel_angle[w] - prev.wheel_angle[w]).abs();
+            assert!(
+                jump < 0.05 + 100.0 * 0.03,
+                "tick {k}, wheel {w}: the angle jumped {jump} rad ({:?} → {:?})",
+                prev.wheel_angle,
+                m.wheel_angle
+            );
+        }
+        prev = m;
+    }
+    assert!(stale > 0, "the stalls made no stale ticks");
+    assert!(fresh_after_stall > 100, "the driver did not resynchronise");
+    assert!(
+        (prev.wheel_angle[0]).abs() > 1.0,
+        "the right wheel did not turn: {:?}",
+        prev.wheel_angle
+    );
+    d.shutdown();
+    drop(emu.stop());
+}

@@ -551,7 +551,15 @@ fn recordings_from_before_the_serde_codec_read_the_same_and_are_written_the_same
         );
         let new_file = dir.join(name);
         record_again(&old, &new_file);
-        let new = wmr::record::read(&new_file).unwrap();
+        let mut new = wmr::record::read(&new_file).unwrap();
+        // The run's params are written whole: a recording from before a params key
+        // existed reads with that key's default (compared in `info.params`) and is
+        // written again with it, so only the metadata's text of them differs.
+        let mut old = old;
+        for r in [&mut new, &mut old] {
+            let run = r.metadata.get_mut(wmr::record::RUN_METADATA).unwrap();
+            assert!(run.remove("params").is_some(), "{name}: no params");
+        }
         assert_eq!(new, old, "{name}: the messages read back differ");
 
         // Byte for byte the same JSON on the same channels, schema names unchanged.

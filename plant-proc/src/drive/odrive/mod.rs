@@ -24,10 +24,13 @@
 //! - **Late and bad replies**: a reply not in within the reply timeout makes the tick
 //!   stale (`DRIVER_FLAG_STALE`, the previous values); so does an answer that is not
 //!   the one expected (a number where two were due: the late answer to an earlier
-//!   request). The next tick then only waits for the link to be quiet for a whole
-//!   reply timeout, dropping what comes, and is stale too, so a late answer is not
-//!   taken for the next request's. The tick's first request (`f` of the right wheel,
-//!   two numbers) cannot be mistaken for the answer to the tick's last (one number).
+//!   request). The ASCII protocol numbers no answers, and a drive that stalls for
+//!   longer than any quiet period answers everything it was sent later, in order; so
+//!   the next ticks resynchronise on a marker: one read of a property no ODrive has
+//!   ([`SYNC_PROPERTY`]), whose answer `invalid property` no request of a tick can
+//!   have. Every line before it is a late answer, dropped; the ticks until it comes
+//!   are stale. A late answer is never taken for the next request's (the right
+//!   wheel's angle for the left's).
 //!   More than [`MALFORMED_LIMIT`] unreadable replies in a row, an axis error, the
 //!   drive's watchdog, an axis not in closed loop, and the device gone each set their
 //!   own fault bit, which stays set (the controller has latched its safe stop on it).
@@ -52,6 +55,9 @@ pub const MALFORMED_LIMIT: u32 = 3;
 
 /// Ticks between attempts to open a lost device again (0.5 s at 1 kHz).
 pub const RECONNECT_EVERY_TICKS: u64 = 500;
+
+/// Ticks a resynchronisation waits for its marker's answer before it sends another.
+pub const RESYNC_RETRY_TICKS: u32 = 20;
 
 /// Ticks between the slow polls (errors and state, each axis in turn): every 10 ms at
 /// 1 kHz, so an axis error is seen within 40 ms.
@@ -243,8 +249,15 @@ pub struct ODrive<L: Link> {
     last: Measurement,
     faults: u32,
     malformed_run: u32,
-    /// A reply went missing: drop what is still arriving before the next request.
+    /// A reply went missing: drop what is still arriving, up to the marker's answer,
+    /// before the next request.
     resync: bool,
+    /// The marker of the resynchronisation is on its way.
+    marker_sent: bool,
+    /// Ticks spent waiting for the marker's answer.
+    resync_ticks: u32,
+    /// Answers due and not yet read (each read request has exactly one).
+    pending: u32,
     tick: u64,
     lost_at: u64,
     counters: DriverCounters,
@@ -272,6 +285,9 @@ impl<L: Link> ODrive<L> {
             faults: 0,
             malformed_run: 0,
             resync: false,
+            marker_sent: false,
+            resync_ticks: 0,
+            pending: 0,
             tick: 0,
             lost_at: 0,
             counters: DriverCounters::default(),
@@ -311,6 +327,7 @@ impl<L: Link> ODrive<L> {
     fn query(&mut self, r: Request) -> Result<usize, Failure> {
         let start = monotonic_now().0;
         self.send(r)?;
+        self.pending += 1;
         let timeout = self.cfg.reply_timeout;
         let link = self
             .link
@@ -318,6 +335,7 @@ impl<L: Link> ODrive<L> {
             .ok_or(Failure::Lost(io::ErrorKind::NotConnected.into()))?;
         match link.line(&mut self.line, timeout) {
             Ok(Some(n)) => {
+                self.pending = self.pending.saturating_sub(1);
                 self.rtt.record(monotonic_now().0.saturating_sub(start));
                 if n > protocol::MAX_REPLY_LINE {
                     return Err(Failure::Bad(ReplyError::Overlong));
@@ -486,6 +504,10 @@ impl<L: Link> ODrive<L> {
         }
         self.faults |= DRIVER_FLAG_DEVICE_LOST;
         self.lost_at = self.tick;
+        // A link opened again starts in sync (its configuration pairs every answer).
+        self.resync = false;
+        self.marker_sent = false;
+        self.pending = 0;
     }
 
     fn fault(&mut self, flag: u32, what: &str) {
@@ -514,6 +536,65 @@ impl<L: Link> ODrive<L> {
                     tracing::warn!("{e}");
                     self.link = None;
                 }
+            }
+        }
+    }
+
+    /// Sends the marker and drops every line up to its answer, waiting at most a reply
+    /// timeout for each; in sync once it has come, or once as many lines have come as
+    /// answers were due (the marker's answer garbled). A marker not answered within
+    /// [`RESYNC_RETRY_TICKS`] ticks (lines lost) is sent again: the first one's answer,
+    /// if it comes after all, is an error answer that only starts another
+    /// resynchronisation, never a value. Lines that do not read count as unreadable
+    /// replies (too many in a row are a fault).
+    fn resynchronise(&mut self) {
+        let ck = self.ck();
+        if self.marker_sent && self.resync_ticks >= RESYNC_RETRY_TICKS {
+            // Lines were lost on the way (the count of answers due is off): start over.
+            self.marker_sent = false;
+            self.pending = 0;
+        }
+        if !self.marker_sent {
+            let Ok(r) = protocol::read(format_args!("{SYNC_PROPERTY}"), ck) else {
+                return;
+            };
+            match self.send(r) {
+                Ok(()) => {
+                    self.marker_sent = true;
+                    self.resync_ticks = 0;
+                    self.pending += 1;
+                }
+                Err(Failure::Lost(e)) => return self.lost(&e),
+                Err(_) => return,
+            }
+        }
+        self.resync_ticks += 1;
+        let mut scratch = [0u8; protocol::MAX_REPLY_LINE + 1];
+        loop {
+            let Some(l) = self.link.as_mut() else { return };
+            match l.line(&mut scratch, self.cfg.reply_timeout) {
+                Ok(Some(n)) => {
+                    self.pending = self.pending.saturating_sub(1);
+                    let marker = match protocol::reply_body(&scratch[..n.min(scratch.len())], ck) {
+                        Ok(text) => text.trim() == SYNC_ANSWER,
+                        Err(_) => {
+                            self.malformed();
+                            false
+                        }
+                    };
+                    // The marker's answer, or the last answer due (the marker's, garbled):
+                    // in sync. Anything else is a late answer to an earlier request,
+                    // dropped.
+                    if marker || self.pending == 0 {
+                        self.resync = false;
+                        self.marker_sent = false;
+                        self.pending = 0;
+                        return;
+                    }
+                }
+                // Not yet: the next tick goes on waiting for it.
+                Ok(None) => return,
+                Err(e) => return self.lost(&e),
             }
         }
     }
@@ -633,6 +714,13 @@ impl<L: Link> ODrive<L> {
     }
 }
 
+/// The property the resynchronisation reads: no ODrive firmware has it, so its answer
+/// is [`SYNC_ANSWER`] (`ascii_protocol.cpp`), text no other request of a tick gets.
+pub const SYNC_PROPERTY: &str = "wmr_sync";
+
+/// The firmware's answer to a read of a property it does not have.
+pub const SYNC_ANSWER: &str = "invalid property";
+
 /// The reply timeout at start-up, at least.
 const START_REPLY_TIMEOUT: Duration = Duration::from_millis(100);
 
@@ -739,13 +827,9 @@ impl<L: Link> WheelDrives for ODrive<L> {
             };
         }
         if self.resync {
-            self.resync = false;
-            if let Some(l) = self.link.as_mut() {
-                // An answer still on its way is dropped: the link is quiet for a whole
-                // reply timeout before the next request (this tick is stale).
-                let mut scratch = [0u8; protocol::MAX_REPLY_LINE + 1];
-                while let Ok(Some(_)) = l.line(&mut scratch, self.cfg.reply_timeout) {}
-                let _ = l.discard();
+            self.resynchronise();
+            if self.link.is_some() {
+                // This tick is stale, whether the marker's answer came or not.
                 self.counters.stale_replies += 1;
                 self.counters.flags_seen |= self.faults | DRIVER_FLAG_STALE;
                 return Measurement {

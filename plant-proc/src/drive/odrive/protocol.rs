@@ -172,6 +172,15 @@ pub enum ReplyError {
 /// The text of one answer line (without `\r\n`), its checksum checked and removed when
 /// the request carried one.
 pub fn reply_text(line: &[u8], with_checksum: bool) -> Result<&str, ReplyError> {
+    let text = reply_body(line, with_checksum)?;
+    if is_error_text(text) {
+        return Err(ReplyError::DriveError);
+    }
+    Ok(text)
+}
+
+/// As [`reply_text`], an error answer (`invalid property`, ...) included as text.
+pub fn reply_body(line: &[u8], with_checksum: bool) -> Result<&str, ReplyError> {
     if line.len() > MAX_REPLY_LINE {
         return Err(ReplyError::Overlong);
     }
@@ -190,11 +199,7 @@ pub fn reply_text(line: &[u8], with_checksum: bool) -> Result<&str, ReplyError> 
     } else {
         line
     };
-    let text = std::str::from_utf8(body).map_err(|_| ReplyError::NotText)?;
-    if is_error_text(text) {
-        return Err(ReplyError::DriveError);
-    }
-    Ok(text)
+    std::str::from_utf8(body).map_err(|_| ReplyError::NotText)
 }
 
 /// The firmware's error answers all begin with one of these.
