@@ -1,7 +1,7 @@
 //! The trajectory planner: turns a reference into the samples that travel to the
 //! controller and plant, and plans references on a shop-floor layout:
 //! [`layout`] (TOML format) → [`grid`] (inflated occupancy grid) → [`search`] (A* and
-//! string pulling) → [`smooth`] (clothoid corners or stop-and-turn) → [`timing`]
+//! string pulling) → [`smooth`] (smooth curvature-ramp corners or stop-and-turn) → [`timing`]
 //! (speed profile and sampling of Pc), checked independently by [`validate`](mod@validate);
 //! [`plan()`](fn@plan) runs the chain. [`mapserver`] turns a ROS map_server map
 //! (YAML + PGM/PNG) into a [`Layout`].

@@ -71,6 +71,8 @@ pub struct Replan {
     pub end_t: f64,
     /// Length of P0's new path (m).
     pub path_length: f64,
+    /// The drives and in-place turns of the new motion, from the hand-over on.
+    pub pieces: Vec<Piece>,
 }
 
 /// Plans `route` for a robot standing still at P0 pose `start`, off its reference (after
@@ -111,6 +113,7 @@ pub fn replan_from_rest(
         samples,
         join_t,
         path_length: planned.path_length,
+        pieces: planned.pieces,
     })
 }
 
@@ -199,7 +202,7 @@ pub fn replan(
                 k * (v * v / (2.0 * lim.a_max) + v * lim.window()) + 2.0 * grid.resolution()
             };
             match motion_from(&grid, &lim, style, p0, phi, [v, a], run_on, &targets, d, dt) {
-                Ok((motion, length)) => {
+                Ok((motion, length, pieces)) => {
                     let join_t = i as f64 * dt;
                     let mut samples = Vec::with_capacity(i + motion.len());
                     samples.extend_from_slice(&current[..i.min(current.len())]);
@@ -221,6 +224,7 @@ pub fn replan(
                         join_t,
                         end_t,
                         path_length: length,
+                        pieces,
                     });
                 }
                 Err(Some(ReplanError::Search(e))) => last_search_error = Some(e),
@@ -237,8 +241,8 @@ pub fn replan(
     })
 }
 
-/// The motion from P0 at `p0`, heading `phi`, speed and acceleration `entry` through `targets`, sampled from
-/// 0. `Err(None)`: not from here (the run-on is blocked or too short); `Err(Some)`: the
+/// The motion from P0 at `p0`, heading `phi`, speed and acceleration `entry` through
+/// `targets`, sampled from 0, its length and its pieces. `Err(None)`: not from here (the run-on is blocked or too short); `Err(Some)`: the
 /// search failed, or the motion is too long for a trajectory.
 #[allow(clippy::too_many_arguments)]
 fn motion_from(
@@ -252,7 +256,7 @@ fn motion_from(
     targets: &[(String, Pose)],
     d: f64,
     dt: f64,
-) -> Result<(Vec<RefSample>, f64), Option<ReplanError>> {
+) -> Result<(Vec<RefSample>, f64, Vec<Piece>), Option<ReplanError>> {
     let (sn, cs) = phi.sin_cos();
     let q = [p0[0] + run_on * cs, p0[1] + run_on * sn];
     if run_on > 0.0 && !grid.sweep_clear(p0, q) {
@@ -290,7 +294,7 @@ fn motion_from(
             SampleError::EntrySpeed(_) => None,
             too_long @ SampleError::TooLong { .. } => Some(ReplanError::TooLong(too_long)),
         })?;
-    Ok((samples, length))
+    Ok((samples, length, pieces))
 }
 
 #[cfg(test)]

@@ -1,11 +1,17 @@
 //! From a waypoint polyline to a path of P0: drives along curves (curvature-continuous,
 //! G2, in the smooth style) and turns in place.
 //!
-//! Smooth style: each corner of the polyline becomes a symmetric pair of clothoids
-//! (curvature growing linearly from 0 to κ_max and back to 0), joined by straight
-//! lines, so κ(s) is continuous along a drive. Clothoid positions are Fresnel
-//! integrals, evaluated by numeric integration (Simpson's rule). A corner whose
-//! clothoids would collide (checked every resolution / 4: P0 where the enclosing
+//! Smooth style: each corner of the polyline becomes a symmetric pair of curvature
+//! ramps (κ growing from 0 to κ_max and back to 0), joined by straight lines. Each ramp
+//! follows the smoothstep `κ(s) = κ_max (3u² − 2u³)`, `u = s/L`, rather than a
+//! clothoid's straight line: its slope κ' is 0 at both ends, so κ and κ' are both
+//! continuous along a drive, and so is `ω̇ = κ' v² + κ a` (a clothoid pair's κ' steps
+//! at its three joints, and the wheel torques with it). The ramp turns by the same
+//! κ_max L / 2 as a clothoid of the same length and ends; its peak |κ'| (at u = 1/2)
+//! is 1.5 times the clothoid's, which the speed profile's yaw-acceleration bound
+//! accounts for point by point. Positions are integrals of (cos θ, sin θ) over the
+//! exact heading, evaluated by numeric integration (Simpson's rule). A corner whose
+//! ramps would collide (checked every resolution / 4: P0 where the enclosing
 //! circle fits, or else the footprint at the curve's heading, exactly, with the margin
 //! widened by the most the body moves between two checked points) is shrunk until it
 //! fits; a corner that cannot be fitted (too small, or sharper than
@@ -87,8 +93,20 @@ impl std::str::FromStr for Style {
     }
 }
 
-/// One element of a drive: `κ(s) = kappa0 + sharpness · s` (a line has both zero, a
-/// circular arc zero sharpness).
+/// How the curvature of a [`Segment`] goes from `kappa0` to its end value.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Ramp {
+    /// Linearly (a clothoid; with zero sharpness, a line or a circular arc).
+    Linear,
+    /// Along the smoothstep `κ(s) = κ0 + Δκ (3u² − 2u³)`, `u = s/L`: dκ/ds is 0 at both
+    /// ends (peak 1.5 Δκ/L at the middle), so ramps joined to each other or to lines
+    /// keep dκ/ds continuous.
+    Smooth,
+}
+
+/// One element of a drive: `κ(s) = kappa0 + sharpness · s` for a [`Ramp::Linear`]
+/// segment (a line has both zero, a circular arc zero sharpness), or from `kappa0` to
+/// `kappa0 + sharpness · length` along the smoothstep for a [`Ramp::Smooth`] one.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Segment {
     /// Start point.
@@ -97,16 +115,20 @@ pub struct Segment {
     pub heading: f64,
     /// Curvature at the start (1/m).
     pub kappa0: f64,
-    /// dκ/ds (1/m²).
+    /// Mean dκ/ds over the segment, `(κ(L) − κ(0)) / L` (1/m²): a linear ramp's
+    /// constant sharpness.
     pub sharpness: f64,
     /// Arc length (m).
     pub length: f64,
-    /// Positions every `TABLE_DS` from the start (clothoids only).
+    /// The shape of the curvature's change.
+    pub ramp: Ramp,
+    /// Positions every `TABLE_DS` from the start (curved segments only).
     table: Vec<Point>,
 }
 
-fn integrate(p: Point, h0: f64, k0: f64, c: f64, s0: f64, s1: f64, n: usize) -> Point {
-    // Simpson's rule on (cos θ(s), sin θ(s)), θ(s) = h0 + k0 s + c s²/2.
+/// `∫ (cos θ(s), sin θ(s)) ds` from `s0` to `s1` added to `p` (Simpson's rule, `2n`
+/// intervals).
+fn integrate(p: Point, theta: impl Fn(f64) -> f64, s0: f64, s1: f64, n: usize) -> Point {
     let n = n.max(1) * 2;
     let h = (s1 - s0) / n as f64;
     let mut acc = [0.0; 2];
@@ -119,7 +141,7 @@ fn integrate(p: Point, h0: f64, k0: f64, c: f64, s0: f64, s1: f64, n: usize) -> 
         } else {
             2.0
         };
-        let th = h0 + k0 * s + 0.5 * c * s * s;
+        let th = theta(s);
         acc[0] += w * th.cos();
         acc[1] += w * th.sin();
     }
@@ -135,6 +157,7 @@ impl Segment {
             kappa0: 0.0,
             sharpness: 0.0,
             length,
+            ramp: Ramp::Linear,
             table: Vec::new(),
         }
     }
@@ -147,27 +170,118 @@ impl Segment {
         }
         seg.kappa0 = kappa0;
         seg.sharpness = sharpness;
-        let n = (length / TABLE_DS).floor() as usize;
+        seg.tabulate();
+        seg
+    }
+
+    /// A smoothstep curvature ramp from `kappa0` to `kappa1` over `length`
+    /// (see [`Ramp::Smooth`]).
+    pub fn smooth_ramp(start: Point, heading: f64, kappa0: f64, kappa1: f64, length: f64) -> Self {
+        let mut seg = Self::line(start, heading, length);
+        seg.kappa0 = kappa0;
+        seg.sharpness = (kappa1 - kappa0) / length;
+        seg.ramp = Ramp::Smooth;
+        seg.tabulate();
+        seg
+    }
+
+    fn tabulate(&mut self) {
+        let n = (self.length / TABLE_DS).floor() as usize;
         let mut table = Vec::with_capacity(n + 1);
-        let mut p = start;
+        let mut p = self.start;
         table.push(p);
         for k in 0..n {
             let s0 = k as f64 * TABLE_DS;
-            p = integrate(p, heading, kappa0, sharpness, s0, s0 + TABLE_DS, 2);
+            p = integrate(p, |s| self.heading_at(s), s0, s0 + TABLE_DS, 2);
             table.push(p);
         }
-        seg.table = table;
-        seg
+        self.table = table;
+    }
+
+    /// `u = s / L` of a smooth ramp, clamped to [0, 1].
+    fn unit(&self, s: f64) -> f64 {
+        if self.length > 0.0 {
+            (s / self.length).clamp(0.0, 1.0)
+        } else {
+            0.0
+        }
     }
 
     /// Curvature at arc length `s` from the segment's start.
     pub fn kappa(&self, s: f64) -> f64 {
-        self.kappa0 + self.sharpness * s
+        match self.ramp {
+            Ramp::Linear => self.kappa0 + self.sharpness * s,
+            Ramp::Smooth => {
+                let u = self.unit(s);
+                self.kappa0 + self.sharpness * self.length * u * u * (3.0 - 2.0 * u)
+            }
+        }
+    }
+
+    /// dκ/ds at `s` (1/m²).
+    pub fn dkappa(&self, s: f64) -> f64 {
+        match self.ramp {
+            Ramp::Linear => self.sharpness,
+            Ramp::Smooth => {
+                let u = self.unit(s);
+                6.0 * self.sharpness * u * (1.0 - u)
+            }
+        }
+    }
+
+    /// d²κ/ds² at `s` (1/m³), within the segment (a linear ramp's is 0; where it meets
+    /// a line, its dκ/ds steps instead).
+    pub fn ddkappa(&self, s: f64) -> f64 {
+        match self.ramp {
+            Ramp::Linear => 0.0,
+            Ramp::Smooth => 6.0 * self.sharpness * (1.0 - 2.0 * self.unit(s)) / self.length,
+        }
+    }
+
+    /// Largest |dκ/ds| within the segment (1/m²).
+    pub fn peak_sharpness(&self) -> f64 {
+        match self.ramp {
+            Ramp::Linear => self.sharpness.abs(),
+            Ramp::Smooth => 1.5 * self.sharpness.abs(),
+        }
+    }
+
+    /// Largest |d²κ/ds²| within the segment (1/m³).
+    pub fn peak_sharpness_rate(&self) -> f64 {
+        match self.ramp {
+            Ramp::Linear => 0.0,
+            Ramp::Smooth => 6.0 * self.sharpness.abs() / self.length,
+        }
+    }
+
+    /// Largest |dκ/ds| over `[lo, hi]` (segment coordinates, clamped to the segment):
+    /// a smooth ramp's |κ'| rises to the middle and falls after it.
+    pub fn max_abs_dkappa(&self, lo: f64, hi: f64) -> f64 {
+        match self.ramp {
+            Ramp::Linear => self.sharpness.abs(),
+            Ramp::Smooth => {
+                let lo = lo.clamp(0.0, self.length);
+                let hi = hi.clamp(lo, self.length);
+                self.dkappa((0.5 * self.length).clamp(lo, hi)).abs()
+            }
+        }
     }
 
     /// Heading at `s`.
     pub fn heading_at(&self, s: f64) -> f64 {
-        self.heading + self.kappa0 * s + 0.5 * self.sharpness * s * s
+        match self.ramp {
+            Ramp::Linear => self.heading + self.kappa0 * s + 0.5 * self.sharpness * s * s,
+            Ramp::Smooth => {
+                // ∫ (3u² − 2u³) L du = L (u³ − u⁴/2); past the ends κ is held.
+                let l = self.length;
+                let u = self.unit(s);
+                let beyond = (s - l).max(0.0);
+                self.heading
+                    + self.kappa0 * s
+                    + self.sharpness * l * l * u * u * u * (1.0 - 0.5 * u)
+                    + self.sharpness * l * beyond
+            }
+        }
     }
 
     /// Position at `s` (0 ≤ s ≤ length).
@@ -178,15 +292,7 @@ impl Segment {
         }
         let k = ((s / TABLE_DS).floor().max(0.0) as usize).min(self.table.len() - 1);
         let s0 = k as f64 * TABLE_DS;
-        integrate(
-            self.table[k],
-            self.heading,
-            self.kappa0,
-            self.sharpness,
-            s0,
-            s,
-            2,
-        )
+        integrate(self.table[k], |q| self.heading_at(q), s0, s, 2)
     }
 }
 
@@ -247,11 +353,11 @@ impl Curve {
             p: seg.point(u),
             heading: seg.heading_at(u),
             kappa: seg.kappa(u),
-            dkappa: seg.sharpness,
+            dkappa: seg.dkappa(u),
         }
     }
 
-    /// Largest |κ| over `[a, b]` (κ is linear on each segment, so its ends suffice).
+    /// Largest |κ| over `[a, b]` (κ is monotonic on each segment, so its ends suffice).
     pub fn max_abs_kappa(&self, a: f64, b: f64) -> f64 {
         let mut m: f64 = 0.0;
         for (seg, &o) in self.segments.iter().zip(&self.offsets) {
@@ -263,14 +369,45 @@ impl Curve {
         m
     }
 
-    /// Largest |dκ/ds| over `[a, b]`.
+    /// Largest |dκ/ds| over `[a, b]`, exactly (a smooth ramp's varies along it).
     pub fn max_abs_sharpness(&self, a: f64, b: f64) -> f64 {
         self.segments
             .iter()
             .zip(&self.offsets)
             .filter(|(seg, o)| a.max(**o) <= b.min(**o + seg.length))
-            .map(|(seg, _)| seg.sharpness.abs())
+            .map(|(seg, &o)| seg.max_abs_dkappa(a - o, b - o))
             .fold(0.0, f64::max)
+    }
+
+    /// Largest |dκ/ds| along the curve (1/m²).
+    pub fn peak_sharpness(&self) -> f64 {
+        self.segments
+            .iter()
+            .map(Segment::peak_sharpness)
+            .fold(0.0, f64::max)
+    }
+
+    /// Largest |d²κ/ds²| within the curve's segments (1/m³).
+    pub fn peak_sharpness_rate(&self) -> f64 {
+        self.segments
+            .iter()
+            .map(Segment::peak_sharpness_rate)
+            .fold(0.0, f64::max)
+    }
+
+    /// Largest |d²κ/ds²| over `[a, b]` (1/m³), bounded by each segment's peak.
+    pub fn max_abs_sharpness_rate(&self, a: f64, b: f64) -> f64 {
+        self.segments
+            .iter()
+            .zip(&self.offsets)
+            .filter(|(seg, o)| a.max(**o) <= b.min(**o + seg.length))
+            .map(|(seg, _)| seg.peak_sharpness_rate())
+            .fold(0.0, f64::max)
+    }
+
+    /// Largest |κ| along the curve (1/m).
+    pub fn peak_kappa(&self) -> f64 {
+        self.max_abs_kappa(0.0, self.length())
     }
 
     /// Points every `step` metres (and the end), for plotting and checks.
@@ -299,12 +436,19 @@ pub enum Piece {
     Drive(Curve),
 }
 
-/// Tangent length of a unit-length symmetric clothoid pair turning by |θ|:
+/// Tangent length of a unit-length symmetric pair of smooth ramps turning by |θ|:
 /// each half has length 1, so the corner's tangent length is `L · corner_factor(θ)`.
 fn corner_factor(theta: f64) -> f64 {
     let th = theta.abs();
-    // One clothoid of length 1 from κ = 0 with sharpness c = θ turns by θ/2.
-    let end = integrate([0.0, 0.0], 0.0, 0.0, th, 0.0, 1.0, 200);
+    // One smooth ramp of length 1 from κ = 0 to κ = θ turns by θ/2: its heading is
+    // θ (s³ − s⁴/2) (see `Segment::heading_at`).
+    let end = integrate(
+        [0.0, 0.0],
+        |s| th * s * s * s * (1.0 - 0.5 * s),
+        0.0,
+        1.0,
+        200,
+    );
     end[0] + end[1] * (th / 2.0).tan()
 }
 
@@ -341,14 +485,15 @@ fn curve_free(grid: &Grid, segs: &[Segment], reach: f64) -> bool {
     })
 }
 
-/// The clothoid pair of a corner at `v` with incoming heading `h_in`, deflection
-/// `theta` and tangent length `t`.
+/// The pair of smooth curvature ramps of a corner at `v` with incoming heading `h_in`,
+/// deflection `theta` and tangent length `t`: κ from 0 up to θ/L and back to 0, each
+/// ramp of length L turning by θ/2.
 fn corner(v: Point, h_in: f64, theta: f64, t: f64) -> [Segment; 2] {
     let l = t / corner_factor(theta);
-    let c = theta / (l * l);
-    let first = Segment::clothoid(along(v, h_in + std::f64::consts::PI, t), h_in, 0.0, c, l);
+    let k = theta / l;
+    let first = Segment::smooth_ramp(along(v, h_in + std::f64::consts::PI, t), h_in, 0.0, k, l);
     let mid = first.point(l);
-    let second = Segment::clothoid(mid, h_in + theta / 2.0, theta / l, -c, l);
+    let second = Segment::smooth_ramp(mid, h_in + theta / 2.0, k, 0.0, l);
     [first, second]
 }
 
@@ -494,13 +639,53 @@ mod tests {
     #[test]
     fn numeric_fresnel_integral_matches_a_reference_value() {
         // C(1) = ∫0^1 cos(π s²/2) ds = 0.7798934003768228, S(1) = 0.4382591473903548.
-        let p = integrate([0.0, 0.0], 0.0, 0.0, std::f64::consts::PI, 0.0, 1.0, 200);
+        let th = |s: f64| 0.5 * std::f64::consts::PI * s * s;
+        let p = integrate([0.0, 0.0], th, 0.0, 1.0, 200);
         assert!((p[0] - 0.779_893_400_376_822_8).abs() < 1e-10, "{p:?}");
         assert!((p[1] - 0.438_259_147_390_354_8).abs() < 1e-10, "{p:?}");
     }
 
     #[test]
-    fn clothoid_corner_joins_both_lines_with_matching_heading_and_zero_curvature() {
+    fn smooth_ramp_turns_like_a_clothoid_of_its_length_with_continuous_sharpness() {
+        let (l, k) = (1.3, 0.9);
+        let ramp = Segment::smooth_ramp([1.0, 2.0], 0.3, 0.0, k, l);
+        let clothoid = Segment::clothoid([1.0, 2.0], 0.3, 0.0, k / l, l);
+        assert!((ramp.heading_at(l) - clothoid.heading_at(l)).abs() < 1e-12);
+        assert!((ramp.kappa(l) - k).abs() < 1e-12 && ramp.kappa(0.0) == 0.0);
+        // κ' is 0 at both ends and peaks at 1.5 times the clothoid's in the middle.
+        assert!(ramp.dkappa(0.0).abs() < 1e-12 && ramp.dkappa(l).abs() < 1e-12);
+        assert!((ramp.dkappa(l / 2.0) - 1.5 * k / l).abs() < 1e-12);
+        assert!((ramp.peak_sharpness() - 1.5 * k / l).abs() < 1e-12);
+        assert!((ramp.max_abs_dkappa(0.0, 0.2) - ramp.dkappa(0.2)).abs() < 1e-15);
+        assert!((ramp.max_abs_dkappa(0.2, 1.0) - 1.5 * k / l).abs() < 1e-12);
+        assert!((ramp.peak_sharpness_rate() - ramp.ddkappa(0.0)).abs() < 1e-12);
+        // Heading, curvature and its slopes are each other's derivatives, and the
+        // tabulated positions follow the heading.
+        let h = 1e-5;
+        let diff = |f: &dyn Fn(f64) -> f64, s: f64| (f(s + h) - f(s - h)) / (2.0 * h);
+        for i in 1..20 {
+            let s = l * i as f64 / 20.0;
+            let dh = diff(&|q| ramp.heading_at(q), s);
+            assert!((dh - ramp.kappa(s)).abs() < 1e-8, "s = {s}");
+            let dk = diff(&|q| ramp.kappa(q), s);
+            assert!((dk - ramp.dkappa(s)).abs() < 1e-8, "s = {s}");
+            let ddk = diff(&|q| ramp.dkappa(q), s);
+            assert!((ddk - ramp.ddkappa(s)).abs() < 1e-6, "s = {s}");
+            let (p0, p1) = (ramp.point(s - h), ramp.point(s + h));
+            let th = ramp.heading_at(s);
+            assert!(
+                ((p1[0] - p0[0]) / (2.0 * h) - th.cos()).abs() < 1e-6,
+                "s = {s}"
+            );
+            assert!(
+                ((p1[1] - p0[1]) / (2.0 * h) - th.sin()).abs() < 1e-6,
+                "s = {s}"
+            );
+        }
+    }
+
+    #[test]
+    fn corner_ramps_join_both_lines_with_matching_heading_and_zero_curvature() {
         let v = [5.0, 5.0];
         for theta in [0.3, -1.0, std::f64::consts::FRAC_PI_2, 2.5] {
             let [a, b] = corner(v, 0.2, theta, 1.0);
@@ -513,6 +698,7 @@ mod tests {
             assert!((b.heading_at(b.length) - (0.2 + theta)).abs() < 1e-12);
             assert!(b.kappa(b.length).abs() < 1e-12);
             assert!((a.kappa(a.length) - b.kappa0).abs() < 1e-12);
+            assert!(a.dkappa(a.length).abs() < 1e-12 && b.dkappa(0.0).abs() < 1e-12);
             assert!(dist(a.point(a.length), b.start) < 1e-15);
         }
     }
@@ -538,7 +724,10 @@ mod tests {
             assert!(dist(a.point(a.length), b.start) < 1e-9);
             assert!((a.heading_at(a.length) - b.heading).abs() < 1e-9);
             assert!((a.kappa(a.length) - b.kappa0).abs() < 1e-9);
+            // And κ' (so ω̇ = κ' v² + κ a is continuous at speed).
+            assert!((a.dkappa(a.length) - b.dkappa(0.0)).abs() < 1e-9);
         }
+        assert!(segs.iter().any(|s| s.ramp == Ramp::Smooth), "{segs:?}");
         let end = c.eval(c.length()).p;
         assert!(dist(end, [15.0, 15.0]) < 1e-9, "{end:?}");
         // Ends with a turn to the goal heading 1.0 from π/4.

@@ -3,10 +3,12 @@
 //! Drives: arc length is cut into intervals of about [`PROFILE_DS`]; each node gets a
 //! speed bound from v_max, the lateral limit `|κ| v² ≤ a_lat` and the wheel-speed
 //! limit `(|v| + b |ω|)/r ≤ w_max` with `ω = κ v`, i.e. `v ≤ r w_max / (1 + b |κ|)`,
-//! and, on clothoids, the yaw-acceleration bound `|κ'| v² ≤ a_max / b` (the part of
-//! `ω̇ = κ' v² + κ a` that the curvature change causes, kept within the turn-in-place
-//! limit), using the largest |κ| and |κ'| within one interval of the node (so the
-//! bounds hold between nodes too). A circular arc of the arcs style has κ' = 0, so its
+//! and, on curvature ramps, the yaw-acceleration bound `|κ'| v² ≤ a_max / b` (the part
+//! of `ω̇ = κ' v² + κ a` that the curvature change causes, kept within the turn-in-place
+//! limit) and the yaw-jerk bound `|κ''| v³ ≤ j_max / b` (the part of
+//! `ω̈ = κ'' v³ + 3 κ' v a + κ j` that the sharpness rate causes, kept within the
+//! turn-in-place angular jerk), using the largest |κ|, |κ'| and |κ''| within one
+//! interval of the node (so the bounds hold between nodes too). A circular arc of the arcs style has κ' = 0, so its
 //! curvature step (0 to ±1/R at its ends) is taken at speed, bounded only by the
 //! lateral and wheel-speed limits of the arc's κ: ω = κ v steps there, which is the
 //! point of that style. Forward and backward passes then bound `v²` by `2 a_max` per metre,
@@ -79,6 +81,12 @@ impl Limits {
         self.a_max / self.half_track
     }
 
+    /// Angular jerk limit: `j_max / b` (rad/s³), what a turn in place keeps to and
+    /// what a drive's sharpness rate may cause (`|κ''| v³`).
+    pub fn yaw_jerk_max(&self) -> f64 {
+        self.j_max / self.half_track
+    }
+
     /// Speed bound on a stretch whose largest |κ| is `kappa`.
     pub fn speed_bound(&self, kappa: f64) -> f64 {
         let k = kappa.abs();
@@ -90,6 +98,55 @@ impl Limits {
         }
         v
     }
+}
+
+/// Bound on how fast the wheel torques a sampled trajectory asks for may change:
+/// `|dτ/dt|` (N m/s, each wheel) of the feedforward torque `τ = M̄ θ̈ + V̄(θ̇)` (the
+/// reduced model, `model.md`) along a trajectory of `pieces` sampled by
+/// [`sample_pieces`] or [`sample_pieces_from`] with `lim`. Between two samples `dt`
+/// apart the torque then changes by at most this times `dt`: it is continuous (κ, κ',
+/// the speed and the acceleration are) and piecewise smooth.
+///
+/// The wheels' `θ̈ = (a ± b ω̇)/r`, so
+/// `dτ_r/dt = [(M̄11 + M̄12) j + (M̄11 − M̄12) b ω̈] / r + C (ω̇ θ̇_l + ω θ̈_l)`
+/// (τ_l alike), with the tangential jerk `|j| ≤ j_max` (the averaged profile's slope)
+/// and `ω̈ = κ'' v³ + 3 κ' v a + κ j` on a drive: `|κ'' v³| ≤ j_max / b` (the speed
+/// profile's sharpness-rate bound), `|κ' v| ≤ √(|κ'| a_max / b)` (from its yaw
+/// acceleration bound `|κ'| v² ≤ a_max / b`), `|a| ≤ a_max`; a turn in place keeps
+/// `|ω̈| ≤ j_max / b`. So `|ω̈| ≤ j_max / b + 3 a_max √(κ'_peak a_max / b) + κ_peak j_max`
+/// and `|ω̇| ≤ a_max / b + κ_peak a_max`, with κ_peak and κ'_peak the largest |κ| and
+/// |dκ/ds| of the drives; the Coriolis part (C = r² m_c d / (2b)) is at most
+/// `C w_max (2 |ω̇| + a_max / b)` with the wheel-speed limit w_max. (With a clothoid
+/// pair's linear ramps κ' steps at the joints, ω̇ by Δκ' v², and the torque by
+/// `(M̄11 − M̄12) b Δκ' v² / r` within one sample: no bound of this kind holds.)
+pub fn torque_rate_bound(pieces: &[Piece], lim: &Limits, robot: &WmrParams) -> f64 {
+    let model = shared_types::model::Derived::new(robot);
+    let (m11, m12) = (model.mbar[(0, 0)], model.mbar[(0, 1)]);
+    let (r, b) = (lim.wheel_radius, lim.half_track);
+    let (kappa, _) = peaks(pieces);
+    let yaw_accel = lim.alpha_max() + kappa * lim.a_max;
+    ((m11 + m12) * lim.j_max + (m11 - m12) * b * yaw_jerk_bound(pieces, lim)) / r
+        + model.coriolis.abs() * lim.wheel_speed_max * (2.0 * yaw_accel + lim.a_max / b)
+}
+
+/// Bound on `|ω̈|` (rad/s³) along a trajectory of `pieces` sampled with `lim`:
+/// `j_max / b + 3 a_max √(κ'_peak a_max / b) + κ_peak j_max` (see
+/// [`torque_rate_bound`]); the angular acceleration column changes by at most this
+/// times dt between samples.
+pub fn yaw_jerk_bound(pieces: &[Piece], lim: &Limits) -> f64 {
+    let (kappa, sharp) = peaks(pieces);
+    lim.yaw_jerk_max() + 3.0 * lim.a_max * (sharp * lim.alpha_max()).sqrt() + kappa * lim.j_max
+}
+
+/// The largest |κ| and |dκ/ds| of the drives.
+fn peaks(pieces: &[Piece]) -> (f64, f64) {
+    pieces
+        .iter()
+        .filter_map(|p| match p {
+            Piece::Drive(c) => Some((c.peak_kappa(), c.peak_sharpness())),
+            Piece::Turn { .. } => None,
+        })
+        .fold((0.0f64, 0.0f64), |(k, c), (k1, c1)| (k.max(k1), c.max(c1)))
 }
 
 /// State of P0 at one instant.
@@ -277,9 +334,13 @@ fn drive_profile_from<'a>(
         .map(|i| {
             let s = i as f64 * dsm;
             let sharp = curve.max_abs_sharpness(s - dsm, s + dsm);
+            let rate = curve.max_abs_sharpness_rate(s - dsm, s + dsm);
             let mut bound = lim.speed_bound(curve.max_abs_kappa(s - dsm, s + dsm));
             if sharp > 0.0 {
                 bound = bound.min((lim.alpha_max() / sharp).sqrt());
+            }
+            if rate > 0.0 {
+                bound = bound.min((lim.yaw_jerk_max() / rate).cbrt());
             }
             bound
         })

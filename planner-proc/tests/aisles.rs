@@ -318,6 +318,15 @@ fn acceleration_changes_by_at_most_the_jerk_limit_per_sample() {
         for s in &p.samples {
             assert!(s.acc[0].hypot(s.acc[1]) <= 2.0 * a_max, "{style:?}: {s:?}");
         }
+        if style == Style::Smooth {
+            // Smooth ramps keep κ' continuous: ω̇ changes by at most the yaw-jerk bound.
+            let lim = planner_proc::timing::Limits::new(&layout.planner, &robot);
+            let yaw_jerk = planner_proc::timing::yaw_jerk_bound(&p.pieces, &lim);
+            assert!(
+                steps[2] <= yaw_jerk * DT * (1.0 + 1e-6) + rounding,
+                "{steps:?} (bound {yaw_jerk} rad/s³)"
+            );
+        }
         if style == Style::Crisp {
             // Straight drives and turns in place: every column is jerk-limited, the
             // angular one by j_max / b, Pc's by j_max (its turn terms are d ω̈ ≤ d j / b

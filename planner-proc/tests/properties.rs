@@ -75,12 +75,7 @@ fn max_sharpness(p: &Plan) -> f64 {
     p.pieces
         .iter()
         .filter_map(|q| match q {
-            Piece::Drive(c) => Some(
-                c.segments()
-                    .iter()
-                    .map(|s| s.sharpness.abs())
-                    .fold(0.0, f64::max),
-            ),
+            Piece::Drive(c) => Some(c.peak_sharpness()),
             Piece::Turn { .. } => None,
         })
         .fold(0.0, f64::max)

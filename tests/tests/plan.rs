@@ -185,3 +185,54 @@ fn smooth_corners_give_smaller_peak_orientation_errors_than_arcs_taken_at_speed(
         assert!(c < s, "{cell:?}: crisp {c} rad, smooth {s} rad");
     }
 }
+
+/// The largest change of either commanded wheel torque between neighbouring cycles
+/// (N m) and the time it happens (s).
+fn largest_torque_step(rows: &[Row]) -> (f64, f64) {
+    let mut worst = (0.0, 0.0);
+    for w in rows.windows(2) {
+        let step = (w[1].torque[0] - w[0].torque[0])
+            .abs()
+            .max((w[1].torque[1] - w[0].torque[1]).abs());
+        if step > worst.0 {
+            worst = (step, w[1].t);
+        }
+    }
+    worst
+}
+
+#[test]
+fn factory_run_commanded_torques_have_no_step_larger_than_the_jerk_bound() {
+    // The factory job's controller (RMAC-PID + AFC) in process on the planned factory
+    // trajectory, ideal sensing, no disturbance: what is left of the commanded torques'
+    // steps is the reference's, which the planner bounds by j_max (docs/planning.md).
+    let common = CommonArgs {
+        trajectory: format!("layout:{}", layout_path()),
+        style: StyleArg::Smooth,
+        duration: None,
+        start_offset: None,
+        alpha: None,
+        params: None,
+        sensing: wmr::cli::SensingArg::Ideal,
+        drive_encoder_counts: None,
+        out: "unused".into(),
+    };
+    let s = cli_scenario(&common, Law::RmacPid, true, DisturbancePreset::None).unwrap();
+    let r = simulate(&s, true);
+    let text = std::fs::read_to_string(layout_path()).unwrap();
+    let layout = planner_proc::Layout::from_toml(&text).unwrap();
+    let robot = s.params.robot;
+    let dt = s.params.loop_.dt;
+    let p = planner_proc::plan(&layout, &robot, planner_proc::Style::Smooth, dt).unwrap();
+    let lim = planner_proc::timing::Limits::new(&layout.planner, &robot);
+    let bound = planner_proc::timing::torque_rate_bound(&p.pieces, &lim, &robot) * dt;
+    assert!(
+        r.rows.len() + 1 >= p.samples.len(),
+        "the run covers the plan"
+    );
+    let (step, at) = largest_torque_step(&r.rows);
+    assert!(
+        step <= bound,
+        "the commanded torque steps by {step} N m at t = {at:.3} s (bound {bound} N m)"
+    );
+}

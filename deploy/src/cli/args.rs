@@ -128,7 +128,7 @@ pub struct CommonArgs {
         value_name = "figure8|circle|FILE.csv|layout:FILE"
     )]
     pub trajectory: String,
-    /// Path style of a planned layout: smooth (clothoid corners), crisp (turn in place) or arcs (circular corners taken at speed).
+    /// Path style of a planned layout: smooth (corners of smooth curvature ramps), crisp (turn in place) or arcs (circular corners taken at speed).
     #[arg(long, value_enum, default_value = "smooth")]
     pub style: StyleArg,
     /// Run length in seconds [default: the trajectory's end, 60 s for figure8 and circle].
