@@ -1,5 +1,6 @@
 //! `wmr plan`: plans a layout, writes the trajectory CSV and the floor-plan picture
-//! (the paper's Figure 4: floor, obstacles, inflated obstacles, path, stations).
+//! (the paper's Figure 4: floor, obstacles, where the enclosing circle does not fit, path,
+//! stations).
 
 use crate::cli::PlanArgs;
 use crate::cli::scenario::plan_layout;
@@ -26,7 +27,8 @@ pub fn run(args: &PlanArgs) -> Result<ExitCode> {
 }
 
 /// Draws the floor plan as a PNG 1200 px wide, its plot of the floor's aspect: the
-/// floor, inflated obstacles (the cells the robot's centre may not enter, light red),
+/// floor, where the enclosing circle does not fit (no turning in place there; P0 passes
+/// only where the footprint at its heading clears, light red),
 /// obstacles (grey), P0's path (blue), the waypoints after string pulling (orange),
 /// stations (green) and the start (black), with axes in metres and a legend.
 /// The error does not name `path`: the caller names the picture (it may draw to a

@@ -1,6 +1,7 @@
 //! The floor plan, one drawing for `wmr plan --plot` and for a run's `path.png`: the
-//! floor's outline, the obstacles (grey), the inflated obstacles where P0 may not go
-//! (light red, a plan only), the waypoints after string pulling (orange, a plan only),
+//! floor's outline, the obstacles (grey), where the enclosing circle does not fit, so
+//! the robot may not turn in place and drives only where its footprint at its heading
+//! clears (light red, a plan only), the waypoints after string pulling (orange, a plan only),
 //! the paths (P0's planned path; or a run's planned and actual path of Pc), the
 //! stations (green, named) and P0's start (black), in metres on axes of one scale,
 //! with the legend beside the plot.
@@ -19,7 +20,8 @@ const Y_LABEL_AREA: u32 = 70;
 
 /// Obstacles.
 pub const OBSTACLE: RGBColor = RGBColor(120, 120, 120);
-/// Inflated obstacles: where P0 may not go.
+/// Where the enclosing circle does not fit: no turning in place; P0 may pass only
+/// where the footprint at its heading clears everything.
 pub const INFLATED: RGBColor = RGBColor(250, 205, 205);
 /// Waypoints after string pulling.
 pub const WAYPOINT: RGBColor = RGBColor(240, 150, 40);
@@ -51,7 +53,8 @@ pub struct FloorPlan<'a> {
     pub floor: Option<[f64; 2]>,
     /// Obstacle outlines (m).
     pub obstacles: &'a [Vec<[f64; 2]>],
-    /// The inflated occupancy grid of a plan.
+    /// The occupancy grid of a plan: its blocked cells are where the enclosing circle
+    /// does not fit.
     pub inflated: Option<&'a Grid>,
     /// Waypoint polylines of a plan, one per leg (m).
     pub waypoints: &'a [Vec<[f64; 2]>],
@@ -77,8 +80,8 @@ impl FloorPlan<'_> {
             l.add("obstacle", Key::Swatch(OBSTACLE));
         }
         if self.inflated.is_some() {
-            l.add("inflated obstacle", Key::Swatch(INFLATED));
-            l.add("(P0 may not enter)", Key::Text);
+            l.add("enclosing circle does not fit", Key::Swatch(INFLATED));
+            l.add("(no turn in place)", Key::Text);
         }
         if !self.stations.is_empty() {
             l.add("station", Key::Dot(STATION));
