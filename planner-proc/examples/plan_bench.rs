@@ -7,8 +7,9 @@
 //! Prints (a) the time to plan `deploy/layouts/factory.toml` in both styles, (b) a
 //! 100 m × 100 m floor at 0.05 m with 200 random rectangles, and (c) how planning time
 //! grows with area and with obstacle count, split into grid building, search and
-//! smoothing + timing, as markdown tables. Times are medians; the random layouts are
-//! deterministic (fixed seeds, a tiny inline RNG).
+//! smoothing + timing, as markdown tables, and (d) how the heading-aware search grows
+//! with the number of aisles narrower than the enclosing circle on the way. Times are
+//! medians; the random layouts are deterministic (fixed seeds, a tiny inline RNG).
 
 use planner_proc::grid::Grid;
 use planner_proc::layout::{Floor, Obstacle, PlannerLimits, Pose, Route};
@@ -105,6 +106,50 @@ fn random_layout(size: f64, n: usize, seed: u64) -> Layout {
         planner: PlannerLimits::default(),
     };
     layout.validate().expect("generated layout is valid");
+    layout
+}
+
+/// A floor 12 m high with `k` walls 2 m thick across it, 5 m apart, each with one aisle
+/// `width` wide, alternately low (y = 4 m) and high (y = 8 m), from a start on the left
+/// to a goal on the right: below 2.4 m (the enclosing circle) only the heading-aware
+/// search crosses them.
+fn aisle_layout(k: usize, width: f64) -> Layout {
+    let mut obstacles = Vec::with_capacity(2 * k);
+    for i in 0..k {
+        let x = 4.0 + 7.0 * i as f64;
+        let yc = if i % 2 == 0 { 4.0 } else { 8.0 };
+        let h = width / 2.0;
+        for (y0, y1) in [(0.0, yc - h), (yc + h, 12.0)] {
+            obstacles.push(Obstacle::Rect {
+                x,
+                y: y0,
+                width: 2.0,
+                height: y1 - y0,
+                angle: 0.0,
+            });
+        }
+    }
+    let length = 7.0 * k as f64 + 4.0;
+    let layout = Layout {
+        floor: Floor {
+            width: length,
+            height: 12.0,
+        },
+        obstacles,
+        stations: Vec::new(),
+        start: Pose {
+            x: 2.0,
+            y: 6.0,
+            phi: 0.0,
+        },
+        route: Route::Goal(Pose {
+            x: length - 2.0,
+            y: 6.0,
+            phi: 0.0,
+        }),
+        planner: PlannerLimits::default(),
+    };
+    layout.validate().expect("aisle layout is valid");
     layout
 }
 
@@ -324,5 +369,25 @@ fn main() {
                 &t
             )
         );
+    }
+
+    println!(
+        "\n## (d) heading-aware search: walls with one aisle each, 5 m apart (smooth style, median of {TABLE_RUNS} runs)\n"
+    );
+    println!("{HEADER}");
+    for k in [1, 2, 4, 8] {
+        for width in [2.1, 2.6] {
+            let l = aisle_layout(k, width);
+            let t = measure(&l, &robot, Style::Smooth, TABLE_RUNS);
+            println!(
+                "{}",
+                row(
+                    &format!("{k} aisle(s) {width} m wide, {:.0}×12 m", l.floor.width),
+                    l.obstacles.len(),
+                    Style::Smooth,
+                    &t
+                )
+            );
+        }
     }
 }
