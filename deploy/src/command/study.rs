@@ -330,8 +330,10 @@ mod tests {
     }
 
     /// The command digest of `wmr sim` (RMAC-PID, AFC on, both disturbances, the factory
-    /// layout, default parameters) before the sensing options existed (commit 9e61453).
-    const IDEAL_DIGEST_BEFORE: &str = "f1c009c602e3236d";
+    /// layout, default parameters) before the sensing options existed (commit 9e61453:
+    /// f1c009c602e3236d), re-pinned when the smooth corners became smoothstep ramps:
+    /// that changed the factory plan, and nothing of the sensing or the loop.
+    const IDEAL_DIGEST_BEFORE: &str = "2f156d32a38d0942";
 
     #[test]
     fn ideal_sensors_leave_the_command_digest_unchanged() {
