@@ -83,7 +83,7 @@ pub const DEFAULT_MAX_OUTAGE: f64 = 0.25;
 
 /// How many events (mode changes, latches, e-stop orders) a run keeps; later ones are
 /// counted, not kept, so the cycle never allocates.
-pub const EVENT_CAPACITY: usize = 256;
+pub const EVENT_CAPACITY: usize = 4096;
 
 /// How long a wait lasts when there is no watchdog deadline (before the first sample,
 /// and in lockstep): long enough to cost nothing, short enough to notice a stop request.

@@ -49,6 +49,18 @@ impl Emu {
     }
 }
 
+impl Drop for Emu {
+    /// A test that fails half-way leaves no emulator running (a stopped one included).
+    fn drop(&mut self) {
+        if let Ok(None) = self.child.try_wait() {
+            // SAFETY: a PID this test spawned and has not reaped.
+            unsafe { libc::kill(self.child.id() as i32, libc::SIGCONT) };
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+    }
+}
+
 fn report(dir: &Path) -> Value {
     serde_json::from_str(&std::fs::read_to_string(dir.join("odrive-emu.json")).unwrap()).unwrap()
 }

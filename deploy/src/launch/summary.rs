@@ -134,6 +134,7 @@ pub fn safety_events(
     let mut latched: Option<(f64, String)> = None;
     let mut estop: Option<(f64, u32)> = None;
     let evs: &[ControllerEvent] = c.map_or(&[], |c| &c.events);
+    let dropped = c.map_or(0, |c| c.events_dropped);
     for (i, e) in evs.iter().enumerate() {
         match e {
             ControllerEvent::Mode {
@@ -231,6 +232,13 @@ pub fn safety_events(
                                 Some(false),
                             )
                         }
+                        // The log was full before the stop ended: how it ended is unknown.
+                        None if dropped > 0 && i + 1 == evs.len() => (
+                            format!(
+                                "safe stop: {reason}; how it ended is not logged (the controller's event log was full)"
+                            ),
+                            None,
+                        ),
                         None => (
                             format!("safe stop: {reason}; until the end of the run"),
                             None,
@@ -288,6 +296,23 @@ pub fn safety_events(
             t,
             kind: EventKind::Process,
             text: f.to_string(),
+            duration_s: None,
+            resumed: None,
+        });
+    }
+    if dropped > 0 {
+        let t = evs.last().map(|e| match e {
+            ControllerEvent::Mode { t, .. }
+            | ControllerEvent::Resumed { t, .. }
+            | ControllerEvent::Latched { t, .. }
+            | ControllerEvent::EStop { t, .. } => *t,
+        });
+        events.push(SafetyEvent {
+            t: t.unwrap_or(0.0),
+            kind: EventKind::Process,
+            text: format!(
+                "controller: its event log is full; {dropped} later events are counted, not listed"
+            ),
             duration_s: None,
             resumed: None,
         });
