@@ -285,20 +285,24 @@ fn a_drive_that_stalls_and_answers_late_is_never_read_for_the_other_wheel() {
         ..config(&emu.link())
     };
     let mut d = ODrive::open(cfg, odrive::open_serial).expect("arms");
+    // Ten stalls of 30 ms, 150 ms apart, on their own thread (whatever the ticks cost).
     let pid = emu.child.id() as i32;
-    let mut prev = d.measure(0.0);
-    let (mut stale, mut fresh_after_stall) = (0, 0);
-    let mut stalled = false;
-    for k in 1..1500u32 {
-        if k % 150 == 75 {
+    let staller = std::thread::spawn(move || {
+        for _ in 0..10 {
+            std::thread::sleep(Duration::from_millis(120));
             // SAFETY: a PID this test spawned.
             unsafe { libc::kill(pid, libc::SIGSTOP) };
-            stalled = true;
-        }
-        if k % 150 == 95 {
+            std::thread::sleep(Duration::from_millis(30));
             // SAFETY: as above.
             unsafe { libc::kill(pid, libc::SIGCONT) };
         }
+    });
+    let mut prev = d.measure(0.0);
+    let mut prev_at = Instant::now();
+    let (mut stale, mut fresh) = (0, 0);
+    let mut k = 0u32;
+    while !staller.is_finished() || k < 200 {
+        k += 1;
         d.set_torque([1.0, 0.0], false);
         std::thread::sleep(Duration::from_millis(1));
         let m = d.measure(f64::from(k) * 1e-3);
@@ -307,20 +311,24 @@ fn a_drive_that_stalls_and_answers_late_is_never_read_for_the_other_wheel() {
             stale += 1;
             continue;
         }
-        fresh_after_stall += u32::from(stalled);
+        fresh += 1;
+        // No wheel turns faster than 30 rad/s (4.5 m/s) over the time since the last fresh
+        // reading; the other wheel's angle taken for it (sign-mirrored) would.
+        let dt = prev_at.elapsed().as_secs_f64();
         for w in 0..2 {
-            // Faster than any wheel of this robot turns in the time since the last
-            // fresh reading (about 1 ms, or the stall): 100 rad/s.
             let jump = (m.wheel_angle[w] - prev.wheel_angle[w]).abs();
             assert!(
-                jump < 0.05 + 100.0 * 0.03,
-                "tick {k}, wheel {w}: the angle jumped {jump} rad ({:?} → {:?})",
+                jump < 0.05 + 30.0 * dt,
+                "tick {k}, wheel {w}: the angle jumped {jump} rad in {dt} s ({:?} → {:?})",
                 prev.wheel_angle,
                 m.wheel_angle
             );
         }
         prev = m;
+        prev_at = Instant::now();
     }
+    staller.join().unwrap();
+    let fresh_after_stall = fresh;
     assert!(stale > 0, "the stalls made no stale ticks");
     assert!(fresh_after_stall > 100, "the driver did not resynchronise");
     assert!(

@@ -56,8 +56,9 @@ pub const MALFORMED_LIMIT: u32 = 3;
 /// Ticks between attempts to open a lost device again (0.5 s at 1 kHz).
 pub const RECONNECT_EVERY_TICKS: u64 = 500;
 
-/// Ticks a resynchronisation waits for its marker's answer before it sends another.
-pub const RESYNC_RETRY_TICKS: u32 = 20;
+/// Silence after which a resynchronisation sends another marker (its answer, or lines
+/// before it, garbled into one or dropped).
+pub const RESYNC_REMARK: Duration = Duration::from_millis(100);
 
 /// Ticks between the slow polls (errors and state, each axis in turn): every 10 ms at
 /// 1 kHz, so an axis error is seen within 40 ms.
@@ -254,10 +255,13 @@ pub struct ODrive<L: Link> {
     resync: bool,
     /// The marker of the resynchronisation is on its way.
     marker_sent: bool,
-    /// Ticks spent waiting for the marker's answer.
-    resync_ticks: u32,
+    /// When the resynchronisation last heard a line, or sent its marker (ns).
+    resync_heard_at: u64,
     /// Answers due and not yet read (each read request has exactly one).
     pending: u32,
+    /// Whether `pending` is exact (no line garbled, dropped or taken for another's
+    /// since the link was last in sync).
+    counted: bool,
     tick: u64,
     lost_at: u64,
     counters: DriverCounters,
@@ -286,8 +290,9 @@ impl<L: Link> ODrive<L> {
             malformed_run: 0,
             resync: false,
             marker_sent: false,
-            resync_ticks: 0,
+            resync_heard_at: 0,
             pending: 0,
+            counted: true,
             tick: 0,
             lost_at: 0,
             counters: DriverCounters::default(),
@@ -508,6 +513,7 @@ impl<L: Link> ODrive<L> {
         self.resync = false;
         self.marker_sent = false;
         self.pending = 0;
+        self.counted = true;
     }
 
     fn fault(&mut self, flag: u32, what: &str) {
@@ -540,63 +546,71 @@ impl<L: Link> ODrive<L> {
         }
     }
 
-    /// Sends the marker and drops every line up to its answer, waiting at most a reply
-    /// timeout for each; in sync once it has come, or once as many lines have come as
-    /// answers were due (the marker's answer garbled). A marker not answered within
-    /// [`RESYNC_RETRY_TICKS`] ticks (lines lost) is sent again: the first one's answer,
-    /// if it comes after all, is an error answer that only starts another
-    /// resynchronisation, never a value. Lines that do not read count as unreadable
-    /// replies (too many in a row are a fault).
+    /// Drops every line up to a marker's answer, waiting at most a reply timeout for
+    /// each; in sync once one has come, or, while the count of answers due is exact,
+    /// once every answer due has come. A line that does not read (garbled: it may hold
+    /// the marker's answer, or several answers in one) and a silence of
+    /// [`RESYNC_REMARK`] (lines dropped) send another marker; the answer to one that
+    /// comes after the link is in sync is an error answer to a tick's request, which
+    /// starts another resynchronisation, never a value. Lines that do not read count
+    /// as unreadable replies (too many in a row are a fault).
     fn resynchronise(&mut self) {
         let ck = self.ck();
-        if self.marker_sent && self.resync_ticks >= RESYNC_RETRY_TICKS {
-            // Lines were lost on the way (the count of answers due is off): start over.
-            self.marker_sent = false;
-            self.pending = 0;
-        }
         if !self.marker_sent {
-            let Ok(r) = protocol::read(format_args!("{SYNC_PROPERTY}"), ck) else {
-                return;
-            };
-            match self.send(r) {
-                Ok(()) => {
-                    self.marker_sent = true;
-                    self.resync_ticks = 0;
-                    self.pending += 1;
-                }
-                Err(Failure::Lost(e)) => return self.lost(&e),
-                Err(_) => return,
-            }
+            self.mark();
         }
-        self.resync_ticks += 1;
         let mut scratch = [0u8; protocol::MAX_REPLY_LINE + 1];
         loop {
             let Some(l) = self.link.as_mut() else { return };
             match l.line(&mut scratch, self.cfg.reply_timeout) {
                 Ok(Some(n)) => {
+                    self.resync_heard_at = monotonic_now().0;
                     self.pending = self.pending.saturating_sub(1);
-                    let marker = match protocol::reply_body(&scratch[..n.min(scratch.len())], ck) {
-                        Ok(text) => text.trim() == SYNC_ANSWER,
+                    match protocol::reply_body(&scratch[..n.min(scratch.len())], ck) {
+                        Ok(text) if text.trim() == SYNC_ANSWER => return self.in_sync(),
+                        // A late answer to an earlier request: dropped.
+                        Ok(_) if self.counted && self.pending == 0 => return self.in_sync(),
+                        Ok(_) => {}
                         Err(_) => {
                             self.malformed();
-                            false
+                            self.counted = false;
+                            self.mark();
                         }
-                    };
-                    // The marker's answer, or the last answer due (the marker's, garbled):
-                    // in sync. Anything else is a late answer to an earlier request,
-                    // dropped.
-                    if marker || self.pending == 0 {
-                        self.resync = false;
-                        self.marker_sent = false;
-                        self.pending = 0;
-                        return;
                     }
                 }
                 // Not yet: the next tick goes on waiting for it.
-                Ok(None) => return,
+                Ok(None) => break,
                 Err(e) => return self.lost(&e),
             }
         }
+        let silent = monotonic_now().0.saturating_sub(self.resync_heard_at);
+        if silent >= RESYNC_REMARK.as_nanos() as u64 {
+            self.counted = false;
+            self.mark();
+        }
+    }
+
+    /// Sends a marker: a read of [`SYNC_PROPERTY`].
+    fn mark(&mut self) {
+        let Ok(r) = protocol::read(format_args!("{SYNC_PROPERTY}"), self.ck()) else {
+            return;
+        };
+        match self.send(r) {
+            Ok(()) => {
+                self.marker_sent = true;
+                self.resync_heard_at = monotonic_now().0;
+                self.pending += 1;
+            }
+            Err(Failure::Lost(e)) => self.lost(&e),
+            Err(_) => {}
+        }
+    }
+
+    fn in_sync(&mut self) {
+        self.resync = false;
+        self.marker_sent = false;
+        self.pending = 0;
+        self.counted = true;
     }
 
     /// One reply that does not read: counted; too many in a row are a fault.
@@ -621,10 +635,13 @@ impl<L: Link> ODrive<L> {
                     Some(Ok(v))
                 }
                 // Not the answer expected: possibly the late answer to an earlier
-                // request. The tick is given up and the link resynchronised.
+                // request (or a marker's). The tick is given up and the link
+                // resynchronised; its own answer may still come, so the count of
+                // answers due no longer tells when the link is in sync.
                 Err(_) => {
                     self.malformed();
                     self.resync = true;
+                    self.counted = false;
                     None
                 }
             },
@@ -635,6 +652,7 @@ impl<L: Link> ODrive<L> {
             Err(Failure::Bad(_)) => {
                 self.malformed();
                 self.resync = true;
+                self.counted = false;
                 None
             }
             Err(Failure::Lost(e)) => {
