@@ -372,6 +372,8 @@ pub struct CycleCore {
     outage: Option<Outage>,
     /// Scenario time of the newest sample, and the wake-up it came in.
     last_t: f64,
+    /// Scenario time of the last mode change logged: events are logged in time order.
+    mode_t: f64,
     /// Events so far (capacity fixed up front), and how many did not fit.
     events: Vec<Event>,
     events_dropped: u64,
@@ -413,6 +415,7 @@ impl CycleCore {
             },
             outage: None,
             last_t: 0.0,
+            mode_t: 0.0,
             events: Vec::with_capacity(EVENT_CAPACITY),
             events_dropped: 0,
             measured: MetricsAccumulator::new(cfg.controller.dt),
@@ -476,7 +479,7 @@ impl CycleCore {
             let engaged = e.state == ESTOP_ENGAGED;
             if engaged != self.estop {
                 self.push(Event::EStop {
-                    t: self.last_t,
+                    t: self.last_t.max(self.mode_t),
                     engaged,
                     sender_pid: e.sender_pid,
                 });
@@ -540,7 +543,7 @@ impl CycleCore {
         }
         let mode = self.current_mode();
         if mode != self.mode {
-            self.enter(mode, s.t);
+            self.enter(mode, s.t.max(self.mode_t));
         }
         let out = match verdict {
             // Bad data never reaches the law; the plant's own timeout brakes meanwhile.
@@ -619,6 +622,7 @@ impl CycleCore {
             self.outage = Some(self.last_tracked);
         }
         self.mode = mode;
+        self.mode_t = t;
         self.push(Event::Mode { t, mode });
     }
 
@@ -702,6 +706,10 @@ impl CycleCore {
     /// the position error grew by more than `resume_error` (m) or the heading error by
     /// more than `resume_error` (rad): catching up would be a lunge. When the robot is
     /// held anyway (e-stop, released e-stop, the brake order) it just carries on.
+    ///
+    /// The outcome is logged at the sample's time, or at the stop's if the sample was
+    /// stamped before the watchdog's deadline and came after it (a stall between the
+    /// sensor and this process): the stop then lasted no scenario time.
     fn after_outage(&mut self, reference: &RefSample, s: &SensorSample) {
         // A latched fault outlasts the outage: there is no tracking to resume.
         if self.dog.latched() != REASON_NONE {
@@ -743,7 +751,7 @@ impl CycleCore {
                 self.dog.resume();
                 self.counters.timeouts_resumed += 1;
                 self.push(Event::Resumed {
-                    t: s.t,
+                    t: s.t.max(self.mode_t),
                     outage,
                     growth,
                 });
@@ -751,7 +759,7 @@ impl CycleCore {
             Some(cause) => {
                 self.dog.latch(REASON_SENSOR_TIMEOUT);
                 self.push(Event::Latched {
-                    t: s.t,
+                    t: s.t.max(self.mode_t),
                     cause,
                     outage,
                     growth,
@@ -1190,6 +1198,40 @@ mod tests {
         assert_eq!(kinds(w.core.events().0), "SRT");
         let n = w.core.counters();
         assert_eq!((n.timeouts_resumed, n.safe_stop_cycles), (1, 0));
+    }
+
+    #[test]
+    fn a_sample_stamped_before_the_timeout_that_comes_after_it_ends_the_stop_in_time_order() {
+        // Sample 5 was stamped at 5 ms, in time, but reached the controller only after
+        // its watchdog fired (at 7.1 ms, scenario time 7 ms): the stop, its outcome and
+        // the return to tracking are logged in time order, the stop lasting no time.
+        let mut w = World::new();
+        w.track(0..5);
+        let deadline = EPOCH + 4 * PERIOD + LATENCY + 3 * PERIOD;
+        w.idle(deadline).expect("the timeout is published");
+        let s = w.on_ref(5);
+        let (id, trajectory) = (&w.plans[0].0, &w.plans[0].1);
+        w.core.step(&Wake {
+            now: Nanos(deadline + LATENCY),
+            sample: &s,
+            read: 1,
+            plan: Plan {
+                id: *id,
+                trajectory,
+            },
+            switch: PlanSwitch::None,
+        });
+        let (events, _) = w.core.events();
+        assert_eq!(kinds(events), "SRT", "{events:?}");
+        let times: Vec<f64> = events
+            .iter()
+            .map(|e| match e {
+                Event::Mode { t, .. } | Event::Resumed { t, .. } => *t,
+                e => panic!("{e:?}"),
+            })
+            .collect();
+        assert!((times[0] - 0.007).abs() < 1e-9, "{times:?}");
+        assert!(times.windows(2).all(|w| w[0] <= w[1]), "{times:?}");
     }
 
     #[test]
