@@ -1,7 +1,9 @@
 //! Recordings: `wmr sim` writes DIR/run.mcap that the mcap crate reads (one channel per
 //! topic, each with a JSON Schema, one sensor sample and one command per cycle);
 //! `wmr replay` reproduces a sim run bit for bit and catches a tampered one; `wmr
-//! report` draws its pictures; the stack recorder records a live stack and counts gaps.
+//! report` draws its pictures; the stack recorder records a live stack and counts gaps;
+//! every recording carries the 3D scene in Foxglove's well-known types, which the
+//! Python `mcap` reader opens.
 
 use serde_json::Value;
 use std::borrow::Cow;
@@ -70,7 +72,11 @@ fn sim_recording_has_one_channel_per_topic_and_a_sample_and_command_per_cycle() 
         ("/command", "WmrTorqueCommandV1"),
         ("/controller_status", "WmrControllerStatusV2"),
         ("/driver_state", "WmrDriverStateV1"),
+        ("/scene/floor", "foxglove.SceneUpdate"),
+        ("/scene/plan", "foxglove.SceneUpdate"),
+        ("/scene/robot", "foxglove.SceneUpdate"),
         ("/sensor", "WmrSensorSampleV1"),
+        ("/tf", "foxglove.FrameTransform"),
         ("/trajectory", "WmrTrajectoryChunkV1"),
         ("/truth", "WmrPlantTruthV1"),
     ];
@@ -114,8 +120,16 @@ fn sim_recording_has_one_channel_per_topic_and_a_sample_and_command_per_cycle() 
         .map(|c| c["points"].as_array().unwrap().len())
         .sum();
     assert_eq!(points, 5001);
+    // The scene: the floor and the plan's line once, the robot at 50 Hz (5 s of
+    // stamps), a true and a measured transform each time.
+    let scene = ["/scene/floor", "/scene/plan", "/scene/robot", "/tf"].map(|t| per_topic[t].len());
+    assert_eq!(
+        scene,
+        [1, 1, 250, 499],
+        "no measured pose before the first status"
+    );
     let stats = summary.stats.expect("statistics");
-    assert_eq!(stats.message_count, 5 * n + 6);
+    assert_eq!(stats.message_count, 5 * n + 6 + 751);
 
     // The run is described in the metadata.
     let run_meta = summary
@@ -519,12 +533,21 @@ fn record_again(rec: &wmr::record::Recording, path: &Path) {
 type Channels = BTreeMap<String, (ChannelKey, Vec<(u64, Vec<u8>)>)>;
 type ChannelKey = (String, String, String, BTreeMap<String, String>);
 
+/// Whether `topic` is one of the 3D scene's (which recordings from before it lack).
+fn is_scene(topic: &str) -> bool {
+    topic.starts_with("/scene/") || topic == "/tf"
+}
+
+/// The stack's own channels of a recording (its scene left out).
 fn channels(path: &Path) -> Channels {
     let bytes = std::fs::read(path).unwrap();
     let mut out = Channels::new();
     for m in mcap::MessageStream::new(&bytes).unwrap() {
         let m = m.unwrap();
         let c = &m.channel;
+        if is_scene(&c.topic) {
+            continue;
+        }
         let s = c.schema.as_ref().expect("every channel has a schema");
         let key = (
             s.name.clone(),
@@ -632,15 +655,20 @@ fn a_new_sim_recording_has_the_layout_of_one_from_before_the_serde_codec() {
 }
 
 /// Reads MCAP files with the Python `mcap` package and prints, per file, every message
-/// as `[topic, schema name, log time, message]` grouped by topic in file order.
+/// as `[topic, schema name, log time, message]` grouped by topic in file order; with
+/// `--no-scene` first, the stack's own topics only.
 const PYTHON_READER: &str = r#"
 import json, sys
 from mcap.reader import make_reader
 out = []
-for path in sys.argv[1:]:
+args = sys.argv[1:]
+no_scene = args[:1] == ["--no-scene"]
+for path in args[no_scene:]:
     topics = {}
     with open(path, "rb") as f:
         for schema, channel, message in make_reader(f).iter_messages(log_time_order=False):
+            if no_scene and (channel.topic.startswith("/scene/") or channel.topic == "/tf"):
+                continue
             assert channel.message_encoding == "json" and schema.encoding == "jsonschema"
             json.loads(schema.data)
             topics.setdefault(channel.topic, []).append(
@@ -669,7 +697,7 @@ fn the_python_mcap_reader_reads_old_and_new_recordings_to_the_same_messages() {
         let new_file = dir.join(name);
         record_again(&old, &new_file);
         let o = Command::new("python3")
-            .args(["-c", PYTHON_READER])
+            .args(["-c", PYTHON_READER, "--no-scene"])
             .arg(&old_file)
             .arg(&new_file)
             .output()
@@ -712,4 +740,167 @@ fn the_python_mcap_reader_reads_old_and_new_recordings_to_the_same_messages() {
                 .sum::<usize>();
         assert_eq!(before.len(), total, "{name}: every message");
     }
+}
+
+/// Reads the scene channels of a recording with the Python `mcap` package and prints
+/// `{topic: {schema, schema_encoding, message_encoding, title, messages: [[log time,
+/// message]]}}`.
+const PYTHON_SCENE_READER: &str = r#"
+import json, sys
+from mcap.reader import make_reader
+out = {}
+with open(sys.argv[1], "rb") as f:
+    for schema, channel, message in make_reader(f).iter_messages(log_time_order=False):
+        if not (channel.topic.startswith("/scene/") or channel.topic == "/tf"):
+            continue
+        c = out.setdefault(channel.topic, {
+            "schema": schema.name, "schema_encoding": schema.encoding,
+            "message_encoding": channel.message_encoding,
+            "title": json.loads(schema.data)["title"], "messages": []})
+        c["messages"].append([message.log_time, json.loads(message.data)])
+print(json.dumps(out))
+"#;
+
+/// `[x, y]` of a Foxglove point or position.
+fn xy(p: &Value) -> [f64; 2] {
+    [p["x"].as_f64().unwrap(), p["y"].as_f64().unwrap()]
+}
+
+/// The heading of a Foxglove yaw quaternion.
+fn heading(q: &Value) -> f64 {
+    2.0 * q["z"].as_f64().unwrap().atan2(q["w"].as_f64().unwrap())
+}
+
+/// Checks the scene of the recording at `path` (a run on the factory layout): the
+/// well-known schemas, the floor and stations, the plan's line, and the robot moving
+/// along it at about 50 Hz with its transforms. Returns the robot's updates.
+fn check_scene(path: &Path) -> usize {
+    let o = Command::new("python3")
+        .args(["-c", PYTHON_SCENE_READER])
+        .arg(path)
+        .output()
+        .expect("run python3");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let scene: Value = serde_json::from_slice(&o.stdout).unwrap();
+    for (topic, schema) in [
+        ("/scene/floor", "foxglove.SceneUpdate"),
+        ("/scene/plan", "foxglove.SceneUpdate"),
+        ("/scene/robot", "foxglove.SceneUpdate"),
+        ("/tf", "foxglove.FrameTransform"),
+    ] {
+        let c = &scene[topic];
+        assert_eq!(c["schema"], schema, "{topic}");
+        assert_eq!(c["title"], schema, "{topic}: Foxglove's own schema");
+        assert_eq!(c["schema_encoding"], "jsonschema", "{topic}");
+        assert_eq!(c["message_encoding"], "json", "{topic}");
+    }
+    let msgs = |t: &str| scene[t]["messages"].as_array().unwrap().clone();
+    // The floor: its outline and every obstacle's, and the stations by name.
+    let floor = &msgs("/scene/floor")[0][1]["entities"];
+    assert_eq!(floor[0]["id"], "floor");
+    assert!(floor[0]["lines"].as_array().unwrap().len() >= 2, "{floor}");
+    assert_eq!(floor[0]["lines"][0]["type"], 1, "a line loop");
+    assert_eq!(floor[1]["id"], "stations");
+    let names: Vec<&str> = floor[1]["texts"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|t| t["text"].as_str().unwrap())
+        .collect();
+    assert!(!names.is_empty() && names.iter().all(|n| !n.is_empty()));
+    // The plan's line strip.
+    let plan = &msgs("/scene/plan")[0][1]["entities"][0];
+    assert_eq!(
+        (plan["id"].as_str(), plan["lines"][0]["type"].as_u64()),
+        (Some("plan"), Some(0))
+    );
+    let line: Vec<[f64; 2]> = plan["lines"][0]["points"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(xy)
+        .collect();
+    assert!(line.len() > 100, "{}", line.len());
+    // The robot: at about 50 Hz of stamps, moving, and its Pc (P0 + d along the
+    // heading) near the planned path of Pc throughout.
+    let d = shared_types::params::Params::default().robot.cg_offset;
+    let robot = msgs("/scene/robot");
+    let times: Vec<u64> = robot.iter().map(|m| m[0].as_u64().unwrap()).collect();
+    assert!(
+        times.windows(2).all(|w| w[1] >= w[0] + 20_000_000),
+        "at most 50 Hz"
+    );
+    let mut travelled = 0.0;
+    let mut last: Option<[f64; 2]> = None;
+    for m in &robot {
+        let cube = &m[1]["entities"][0];
+        assert_eq!(cube["id"], "robot");
+        let p = xy(&cube["cubes"][0]["pose"]["position"]);
+        let phi = heading(&cube["cubes"][0]["pose"]["orientation"]);
+        let pc = [p[0] + d * phi.cos(), p[1] + d * phi.sin()];
+        let off = line
+            .iter()
+            .map(|q| (q[0] - pc[0]).hypot(q[1] - pc[1]))
+            .fold(f64::INFINITY, f64::min);
+        assert!(off < 0.3, "Pc {pc:?} is {off} m off the plan");
+        if let Some(l) = last {
+            travelled += (p[0] - l[0]).hypot(p[1] - l[1]);
+        }
+        last = Some(p);
+    }
+    assert!(travelled > 0.5, "the robot moved {travelled} m");
+    // Its transforms: world → base_link at the cube's pose, and the measured one.
+    let tf = msgs("/tf");
+    let true_tf: Vec<&Value> = tf
+        .iter()
+        .filter(|m| m[1]["child_frame_id"] == "base_link")
+        .collect();
+    assert_eq!(true_tf.len(), robot.len());
+    assert!(
+        tf.iter()
+            .any(|m| m[1]["child_frame_id"] == "base_link_measured")
+    );
+    for (t, r) in true_tf.iter().zip(&robot) {
+        assert_eq!(t[0], r[0], "same stamp");
+        assert_eq!(t[1]["parent_frame_id"], "world");
+        let cube = &r[1]["entities"][0]["cubes"][0]["pose"]["position"];
+        assert_eq!(xy(&t[1]["translation"]), xy(cube));
+    }
+    robot.len()
+}
+
+#[test]
+fn sim_and_stack_recordings_carry_the_scene_in_foxgloves_types_that_python_reads() {
+    let has_mcap = Command::new("python3")
+        .args(["-c", "import mcap"])
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if !has_mcap {
+        println!(
+            "skipped: python3 with the mcap package is not installed \
+             (python3 -m pip install mcap)"
+        );
+        return;
+    }
+    // 8 s: the factory plan turns in place for its first 5 s, then drives.
+    let dir = TempDir::new("rec-scene");
+    let run = dir.join("sim");
+    let o = wmr(&["sim", "--duration", "8", "--out", run.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(check_scene(&run.join("run.mcap")), 400, "8 s at 50 Hz");
+    let out = dir.join("stack");
+    let o = wmr(&[
+        "run",
+        "--quiet",
+        "--duration",
+        "8",
+        "--stack",
+        &stack_id("scene"),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let n = check_scene(&out.join("run.mcap"));
+    println!("realtime stack, 8 s: {n} robot updates in the recording");
+    assert!(n > 200, "{n} robot updates in 8 s");
 }

@@ -54,7 +54,7 @@ impl RunMode {
 }
 
 /// The floor plan of a run on a layout, as the report draws it (m, world frame).
-#[derive(Debug, Clone, PartialEq, Default)]
+#[derive(Debug, Clone, PartialEq, Default, serde::Serialize, serde::Deserialize)]
 pub struct LayoutGeometry {
     /// Floor `[width, height]`: the rectangle `[0, width] × [0, height]`.
     pub floor: [f64; 2],

@@ -26,6 +26,10 @@
 //! count and the index of its first point, so no single message grows with the plan
 //! ([`plan`]).
 //!
+//! Beside the stack's topics, the run as a 3D scene in Foxglove's well-known types
+//! (`/scene/floor`, `/scene/plan`, `/scene/robot`, `/tf`), drawn by the [`Recorder`]
+//! from the plans and the plant's and controller's messages it writes ([`scene`]).
+//!
 //! Log time and publish time are the message's own stamp (`stamp_ns`, `sent_ns` for a
 //! command, the plan's `stamp_ns`): scenario time in ns for `wmr sim`, `CLOCK_MONOTONIC`
 //! for the stack (`time_base` in the run's metadata says which). A recorder that drains
@@ -41,7 +45,9 @@
 //!
 //! The modules, each using only those listed before it: [`error`], [`codec`] (the JSON
 //! of a message), [`plan`] (plans in chunks), [`schema`] (the JSON Schema of a
-//! message), [`info`] (the run's metadata), [`salvage`] (a recording that cannot be
+//! message), [`info`] (the run's metadata), [`scene`] (the run as a 3D scene in
+//! Foxglove's well-known types: `/scene/floor`, `/scene/plan`, `/scene/robot`, `/tf`),
+//! [`salvage`] (a recording that cannot be
 //! written to its end keeps what it has), [`writer`] ([`Recorder`], [`record_sim`]), [`reader`]
 //! ([`read`]), [`live`] (the recorder of a running stack, [`StackRecorder`]).
 
@@ -52,6 +58,7 @@ pub mod live;
 pub mod plan;
 pub mod reader;
 pub mod salvage;
+pub mod scene;
 pub mod schema;
 pub mod writer;
 
@@ -60,6 +67,7 @@ pub use info::{FORMAT, LAYOUT_METADATA, LayoutGeometry, RUN_METADATA, RunInfo, R
 pub use live::{StackRecorder, record_stack};
 pub use plan::{PLAN_CHUNK_POINTS, PLAN_CHUNK_SCHEMA, RecordedPlan, plan_chunks};
 pub use reader::{MAX_RECORDING_BYTES, Recording, read};
+pub use scene::{SceneChannel, SceneMessage, SceneSetup, SceneTracker};
 pub use writer::{
     RUN_FILE, RecordStats, Recorder, RecorderUsage, RecordingStopped, TopicStats, channel_topic,
     record_sim,

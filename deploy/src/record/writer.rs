@@ -10,13 +10,17 @@ use super::error::{RecordError, finished};
 use super::info::{LAYOUT_METADATA, RUN_METADATA, RunInfo, RunMode};
 use super::plan::{PLAN_CHUNK_SCHEMA, PlanChunk, plan_chunks};
 use super::salvage::{GuardedFile, salvage};
+use super::scene::{SCENE_RATE_HZ, SceneChannel, SceneMessage, SceneSetup, SceneTracker};
 use super::schema::schema_of;
 use crate::sim::{CycleMessages, Scenario, SimResult};
 use schemars::JsonSchema;
 use serde::Serialize;
 use serde_json::{Map, Value, json};
-use shared_types::messages::{Message, TrajectoryHeader, TrajectoryPoint};
+use shared_types::messages::{
+    ControllerStatus, Message, PlantTruth, TrajectoryHeader, TrajectoryPoint,
+};
 use shared_types::services::Topic;
+use std::any::Any;
 use std::collections::BTreeMap;
 use std::fmt;
 use std::fs::File;
@@ -158,6 +162,12 @@ pub struct Recorder {
     channels: [Option<Channel>; Topic::ALL.len()],
     /// The JSON of the message being written.
     buf: Vec<u8>,
+    /// The 3D scene drawn from what is recorded ([`super::scene`]).
+    scene: SceneTracker,
+    /// Per scene channel, by [`SceneChannel::index`]: its channel, once it has one.
+    scene_channels: [Option<Channel>; SceneChannel::ALL.len()],
+    /// Scene messages due, written after the message that made them.
+    scene_out: Vec<SceneMessage>,
 }
 
 impl fmt::Debug for Recorder {
@@ -205,6 +215,12 @@ impl Recorder {
             mode: info.mode,
             channels: [None; Topic::ALL.len()],
             buf: Vec::with_capacity(4096),
+            scene: SceneTracker::new(
+                SceneSetup::new(&info.params, info.layout.clone()),
+                SCENE_RATE_HZ,
+            ),
+            scene_channels: [None; SceneChannel::ALL.len()],
+            scene_out: Vec::new(),
         };
         rec.add_metadata(RUN_METADATA, info.to_metadata())?;
         if let Some(layout) = &info.layout {
@@ -362,12 +378,85 @@ impl Recorder {
     /// [`Named::TYPE_NAME`](shared_types::messages::Named::TYPE_NAME), at
     /// `log_time` (log and publish time: the message's own stamp, `sent_ns` for a
     /// command; for one without, as `RunControl`, the time the recorder received it).
-    pub fn record<M: Message + Serialize + JsonSchema>(
+    ///
+    /// The plant's true state and the controller's status also move the robot of the
+    /// scene ([`super::scene`]), written after them when due.
+    pub fn record<M: Message + Serialize + JsonSchema + 'static>(
         &mut self,
         m: &M,
         log_time: u64,
     ) -> Result<(), RecordError> {
-        self.write(M::TOPIC, M::TYPE_NAME, schema_of::<M>, m, log_time)
+        self.write(M::TOPIC, M::TYPE_NAME, schema_of::<M>, m, log_time)?;
+        let any: &dyn Any = m;
+        if let Some(s) = any.downcast_ref::<ControllerStatus>() {
+            self.scene.status(s);
+        } else if let Some(t) = any.downcast_ref::<PlantTruth>() {
+            let mut out = std::mem::take(&mut self.scene_out);
+            self.scene.truth(t, &mut out);
+            let written = self.write_scene(&mut out);
+            self.scene_out = out;
+            written?;
+        }
+        Ok(())
+    }
+
+    /// Writes (and empties) `out` on the scene's channels.
+    fn write_scene(&mut self, out: &mut Vec<SceneMessage>) -> Result<(), RecordError> {
+        for m in out.drain(..) {
+            self.write_scene_message(&m)?;
+        }
+        Ok(())
+    }
+
+    /// Writes one scene message on its channel, created on first use with Foxglove's
+    /// schema of its type.
+    pub fn write_scene_message(&mut self, m: &SceneMessage) -> Result<(), RecordError> {
+        if let Some(s) = &mut self.stopped {
+            s.lost += 1;
+            return Ok(());
+        }
+        self.buf.clear();
+        serde_json::to_writer(&mut self.buf, &m.json).map_err(|source| RecordError::Encode {
+            path: self.tmp.clone(),
+            source,
+        })?;
+        let slot = m.channel.index();
+        if self.scene_channels[slot].is_none() {
+            let w = self.writer()?;
+            let id = w
+                .add_schema(
+                    m.channel.schema_name(),
+                    "jsonschema",
+                    m.channel.schema().as_bytes(),
+                )
+                .and_then(|schema_id| {
+                    w.add_channel(schema_id, m.channel.topic(), "json", &BTreeMap::new())
+                });
+            match id {
+                Ok(id) => self.scene_channels[slot] = Some(Channel { id, sequence: 0 }),
+                Err(e) => {
+                    self.stop_here(&e);
+                    return Ok(());
+                }
+            }
+        }
+        let channel = self.scene_channels[slot]
+            .as_mut()
+            .expect("the channel was just added");
+        let header = mcap::records::MessageHeader {
+            channel_id: channel.id,
+            sequence: channel.sequence,
+            log_time: m.log_time,
+            publish_time: m.log_time,
+        };
+        channel.sequence = channel.sequence.wrapping_add(1);
+        let Some(w) = self.writer.as_mut() else {
+            return Err(finished(&self.tmp));
+        };
+        if let Err(e) = w.write_to_known_channel(&header, &self.buf) {
+            self.stop_here(&e);
+        }
+        Ok(())
     }
 
     /// Records a plan on `/trajectory`, in chunks of
@@ -398,7 +487,16 @@ impl Recorder {
             schema_of::<PlanChunk<'static>>,
             &chunk,
             header.stamp_ns,
-        )
+        )?;
+        if index == 0 {
+            // The plan's line (and the floor again) with its first chunk.
+            let mut out = std::mem::take(&mut self.scene_out);
+            self.scene.plan(header, points, &mut out);
+            let written = self.write_scene(&mut out);
+            self.scene_out = out;
+            written?;
+        }
+        Ok(())
     }
 
     /// Records every message of one simulated cycle, in the order the stack publishes
