@@ -5,6 +5,7 @@
 //!   on the rooms below.
 //! - [`launch`]: `wmr run`'s phases (preflight, spawn, connect, epoch, supervise, brake,
 //!   shutdown, summary) over the four process binaries.
+//! - `live` (cargo feature `live`): `wmr live`, the stack served to Foxglove.
 //! - [`operator`]: the one door for commands from outside the loop (goals, e-stop).
 //! - [`report`]: pictures and `report.md` from what a run left on disk.
 //! - [`cli`]: the command line declared, and the scenario flags resolved.
@@ -19,6 +20,8 @@ pub mod cli;
 pub mod command;
 pub mod files;
 pub mod launch;
+#[cfg(feature = "live")]
+pub mod live;
 pub mod operator;
 pub mod record;
 pub mod report;
@@ -42,6 +45,7 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
         Command::Replay(args) => command::replay::run(&args.file),
         Command::Install(args) => command::install::run(&args),
         Command::CheckRt(args) => command::check_rt::run(&args),
+        Command::Live(args) => command::live::run(&args),
         Command::Bench(args) => {
             if !(args.duration.is_finite() && (1.0..=3600.0).contains(&args.duration)) {
                 anyhow::bail!(

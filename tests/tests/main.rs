@@ -8,6 +8,8 @@ mod control;
 mod drives;
 mod goals;
 mod hostile;
+#[cfg(feature = "live")]
+mod live;
 mod plan;
 mod record;
 mod robotpc;

@@ -58,6 +58,38 @@ pub enum Command {
     /// Measure how late this machine wakes a thread at the stack's rate (as cyclictest
     /// does), check the host settings that decide it, and say whether 1 kHz will hold.
     CheckRt(CheckRtArgs),
+    /// Serve a running stack to Foxglove (WebSocket, ws://127.0.0.1:8765): every topic,
+    /// the 3D scene, and with --allow-commands goals and the e-stop from the client
+    /// (built with the `live` feature).
+    Live(LiveArgs),
+}
+
+/// `wmr live`.
+#[derive(Debug, Clone, Args)]
+pub struct LiveArgs {
+    /// The stack to serve.
+    #[arg(long, default_value = "main", value_name = "ID")]
+    pub stack: String,
+    /// Address to listen on; another than loopback exposes the stack to that network
+    /// (the protocol has no authentication: prefer SSH port forwarding).
+    #[arg(long, default_value = "127.0.0.1:8765", value_name = "ADDR:PORT")]
+    pub bind: std::net::SocketAddr,
+    /// Most messages a second on the decimated channels and of the robot in the scene
+    /// (`/sensor/full`, ... carry every message).
+    #[arg(
+        long,
+        default_value_t = 50.0,
+        value_name = "HZ",
+        allow_hyphen_values = true
+    )]
+    pub rate: f64,
+    /// Let clients publish goals (`/goal`) and engage or release the e-stop (`/estop`).
+    #[arg(long)]
+    pub allow_commands: bool,
+    /// The scene's footprint and floor plan (`scene.json` of a `wmr run --live` run)
+    /// [default: the default robot, no floor].
+    #[arg(long, value_name = "FILE.json")]
+    pub scene: Option<PathBuf>,
 }
 
 /// The tracking law.
@@ -381,6 +413,16 @@ pub struct RunArgs {
     /// it: T:drop:MS, T:garbage:N, T:axis-error[:AXIS], T:unplug (repeatable).
     #[arg(long, value_name = "T:KIND", requires = "emulate")]
     pub inject: Vec<String>,
+    /// Serve the stack to Foxglove while it runs (`wmr live` beside it, on
+    /// 127.0.0.1:8765; built with the `live` feature).
+    #[arg(long)]
+    pub live: bool,
+    /// With --live: let Foxglove clients publish goals and the e-stop.
+    #[arg(long, requires = "live")]
+    pub live_commands: bool,
+    /// With --live: the address it listens on [default: 127.0.0.1:8765].
+    #[arg(long, requires = "live", value_name = "ADDR:PORT")]
+    pub live_bind: Option<std::net::SocketAddr>,
 }
 
 /// Arguments of `wmr goal`.

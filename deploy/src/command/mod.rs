@@ -5,6 +5,7 @@ pub mod check_rt;
 pub mod estop;
 pub mod goal;
 pub mod install;
+pub mod live;
 pub mod plan;
 pub mod replay;
 pub mod report;

@@ -12,6 +12,7 @@
 pub mod config;
 pub mod cpu_latency;
 pub mod emulator;
+pub mod live_view;
 pub mod notify;
 pub mod procs;
 pub mod progress;
@@ -64,6 +65,9 @@ impl Console {
 /// Runs the stack; the exit code is non-zero if any process failed.
 pub fn run(args: &RunArgs) -> Result<ExitCode> {
     let console = Console { quiet: args.quiet };
+    if args.live {
+        live_view::check_available()?;
+    }
     let (settings, dir, params) = preflight(args, &console)?;
     let (dma_hold, dma) = hold_cpu_latency(&settings);
     let mut launcher = join(&settings)?;
@@ -85,6 +89,13 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
             Err(e) => failure = Some(format!("the recorder did not start: {e:#}")),
         }
     }
+    let mut live = None;
+    if failure.is_none() && args.live {
+        match live_view::LiveView::start(&settings, args.live_bind, args.live_commands) {
+            Ok(l) => live = Some(l),
+            Err(e) => failure = Some(format!("the live view did not start: {e:#}")),
+        }
+    }
     let started = Instant::now();
     if failure.is_none() {
         give_epoch(&settings, &mut launcher, &console)?;
@@ -103,6 +114,9 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
     });
     let brake = brake(&settings, &mut launcher, &mut procs, &mut failure, &console);
     let elapsed = started.elapsed();
+    if let Some(note) = live.and_then(live_view::LiveView::stop) {
+        eprintln!("wmr run: warning: {note}");
+    }
     let stop_notes = procs.stop_all();
     // The drive goes last: the plant process has let go of it.
     if let Some(e) = emulator.as_mut() {

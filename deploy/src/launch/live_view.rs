@@ -1,0 +1,113 @@
+//! `wmr run --live`: `wmr live` beside the stack, a process of its own (never one of
+//! the loop's), started once the stack is connected and stopped with it.
+
+use super::settings::RunSettings;
+use crate::files::write_atomic;
+use crate::record::{RunMode, SceneSetup};
+use anyhow::{Context, Result, bail};
+use std::io::{BufRead, BufReader};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// The scene file `wmr live` reads, in the run's directory.
+pub const SCENE_FILE: &str = "scene.json";
+/// How long `wmr live` may take to listen.
+const START_TIMEOUT: Duration = Duration::from_secs(15);
+
+/// The running `wmr live`.
+#[derive(Debug)]
+pub struct LiveView {
+    child: Child,
+}
+
+/// Refuses `--live` in a `wmr` built without the live view (before anything starts).
+pub fn check_available() -> Result<()> {
+    if !cfg!(feature = "live") {
+        bail!("--live: {}", crate::command::live::BUILD_HINT);
+    }
+    Ok(())
+}
+
+impl LiveView {
+    /// Writes the run's scene and starts `wmr live` on its stack; returns once it
+    /// listens (its first line, passed on), or why it did not.
+    pub fn start(
+        settings: &RunSettings,
+        bind: Option<std::net::SocketAddr>,
+        allow_commands: bool,
+    ) -> Result<Self> {
+        let info = crate::cli::scenario::run_info(
+            &settings.scenario,
+            RunMode::Realtime,
+            &settings.stack,
+            "wmr run",
+            settings.common.style.into(),
+        )?;
+        let scene = SceneSetup::new(&info.params, info.layout);
+        let path = settings.out.join(SCENE_FILE);
+        write_atomic(&path, serde_json::to_string_pretty(&scene)?.as_bytes())?;
+        let wmr = std::env::current_exe().context("cannot locate the wmr binary")?;
+        let mut cmd = Command::new(wmr);
+        cmd.args(["live", "--stack", &settings.stack, "--scene"])
+            .arg(&path)
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit());
+        if allow_commands {
+            cmd.arg("--allow-commands");
+        }
+        if let Some(addr) = bind {
+            cmd.args(["--bind", &addr.to_string()]);
+        }
+        let mut child = cmd.spawn().context("starting wmr live")?;
+        let stdout = child.stdout.take().context("wmr live's output")?;
+        let (tx, rx) = crossbeam::channel::unbounded::<String>();
+        std::thread::Builder::new()
+            .name("live-output".into())
+            .spawn(move || {
+                for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+                    eprintln!("{line}");
+                    let _ = tx.send(line);
+                }
+            })
+            .context("reading wmr live's output")?;
+        let deadline = Instant::now() + START_TIMEOUT;
+        loop {
+            if let Ok(line) = rx.recv_timeout(Duration::from_millis(50))
+                && line.contains("serving")
+            {
+                return Ok(Self { child });
+            }
+            if let Some(status) = child.try_wait()? {
+                bail!("wmr live exited ({status}) before it listened");
+            }
+            if Instant::now() > deadline {
+                let _ = child.kill();
+                let _ = child.wait();
+                bail!(
+                    "wmr live did not listen within {} s",
+                    START_TIMEOUT.as_secs()
+                );
+            }
+        }
+    }
+
+    /// Stops it (SIGTERM, then SIGKILL after 2 s); a note if it had failed on its own.
+    pub fn stop(mut self) -> Option<String> {
+        if let Ok(Some(status)) = self.child.try_wait() {
+            return (!status.success()).then(|| format!("wmr live ended early ({status})"));
+        }
+        // SAFETY: kill(2) on the pid of a child this process has not yet waited for.
+        unsafe { libc::kill(self.child.id() as libc::pid_t, libc::SIGTERM) };
+        let deadline = Instant::now() + Duration::from_secs(2);
+        while Instant::now() < deadline {
+            if let Ok(Some(_)) = self.child.try_wait() {
+                return None;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+        Some("wmr live did not stop on SIGTERM; killed".into())
+    }
+}

@@ -1,0 +1,562 @@
+//! `wmr live`: a running stack served to Foxglove over its WebSocket protocol
+//! (`foxglove.sdk.v1`, the `foxglove` crate's server), from a process of its own that
+//! joins the stack as one more subscriber, as the recorder does: nothing here runs in
+//! the loop's processes, and a slow or stalled client costs this process only (each
+//! client's queue drops its oldest messages when full; the stack's subscriptions
+//! overwrite their oldest sample, never wait).
+//!
+//! Channels (JSON, the recording's schemas, [`crate::record::schema`]):
+//!
+//! - `/sensor`, `/command`, `/driver_state`, `/truth`, `/controller_status`: at most
+//!   `--rate` messages a second of the stack's stamps (default 50); the same topic with
+//!   `/full` appended (`/sensor/full`, ...) carries every message (1 kHz).
+//! - `/run_control`, `/planner_status`, `/estop`: every message; `/trajectory`: each
+//!   plan in chunks, as recorded.
+//! - The 3D scene ([`crate::record::scene`]): `/scene/floor`, `/scene/plan`,
+//!   `/scene/robot`, `/tf` (the robot and its transforms at `--rate`). The floor, the
+//!   plan's line and the plan are latched: a client that subscribes gets the newest.
+//! - `/live/reply`: the answer to each command a client published ([`LiveReply`]).
+//!
+//! Commands ([`commands`]) are off unless `--allow-commands`: only then does the server
+//! advertise the `clientPublish` capability (the SDK refuses a client's advertisement
+//! otherwise, and this process logs each refusal). A goal goes to `/goal`, an e-stop to
+//! `/estop`; each goes through [`crate::operator`], with exactly the checks of
+//! `wmr goal` and `wmr estop`.
+
+pub mod commands;
+
+use crate::record::scene::{SceneChannel, SceneMessage, SceneSetup, SceneTracker};
+use crate::record::{PLAN_CHUNK_SCHEMA, codec, plan::PlanChunk, plan_chunks, schema::schema_of};
+use anyhow::{Context as _, Result, bail};
+use commands::{Command, LiveReply};
+use foxglove::websocket::{Capability, ChannelView, Client, ClientChannel, ServerListener};
+use foxglove::{ChannelBuilder, ChannelId, Context, PartialMetadata, RawChannel, Schema};
+use schemars::JsonSchema;
+use serde::Serialize;
+use shared_types::messages::*;
+use shared_types::runtime::ipc::{self, Receiver, Stack, TrajectorySubscriber};
+use shared_types::runtime::{monotonic_now, rt};
+use shared_types::services::Topic;
+use std::collections::HashMap;
+use std::net::SocketAddr;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::time::{Duration, Instant};
+
+/// How long the forwarding loop sleeps between drains (the stack's subscriber buffers
+/// hold 16 samples, 16 ms at 1 kHz).
+const POLL: Duration = Duration::from_millis(2);
+/// Topic of the answers to commands.
+pub const REPLY_TOPIC: &str = "/live/reply";
+/// What a decimated channel's full-rate twin appends to its topic.
+pub const FULL_SUFFIX: &str = "/full";
+
+/// What `wmr live` serves, and how.
+#[derive(Debug, Clone)]
+pub struct LiveOptions {
+    /// The stack.
+    pub stack: String,
+    /// Where the server listens.
+    pub bind: SocketAddr,
+    /// Most messages a second on the decimated channels (and of the robot in the scene).
+    pub rate: f64,
+    /// Whether clients may publish goals and e-stops.
+    pub allow_commands: bool,
+    /// The robot's footprint and the floor plan.
+    pub scene: SceneSetup,
+}
+
+/// A channel and whether any client subscribes to it.
+#[derive(Clone)]
+struct Out {
+    channel: Arc<RawChannel>,
+    subscribers: Arc<AtomicUsize>,
+    /// Set when a client subscribes: a latched channel sends its newest message again.
+    fresh: Arc<AtomicBool>,
+}
+
+impl Out {
+    fn new(
+        ctx: &Arc<Context>,
+        topic: &str,
+        schema_name: &str,
+        schema: String,
+        service: Option<String>,
+    ) -> Result<Self> {
+        let mut b = ChannelBuilder::new(topic)
+            .context(ctx)
+            .message_encoding("json")
+            .schema(Schema::new(schema_name, "jsonschema", schema.into_bytes()));
+        if let Some(s) = service {
+            b = b.add_metadata("service", &s);
+        }
+        Ok(Self {
+            channel: b.build_raw().with_context(|| format!("channel {topic}"))?,
+            subscribers: Arc::new(AtomicUsize::new(0)),
+            fresh: Arc::new(AtomicBool::new(false)),
+        })
+    }
+
+    fn wanted(&self) -> bool {
+        self.subscribers.load(Ordering::Relaxed) > 0
+    }
+
+    fn log(&self, json: &[u8], log_time: u64) {
+        self.channel
+            .log_with_meta(json, PartialMetadata::with_log_time(log_time));
+    }
+}
+
+/// One of the stack's per-cycle topics: its receiver, the decimated and the full
+/// channel, and when the next decimated message is due.
+struct Fast<M: Tapped> {
+    rx: Receiver<M>,
+    every: Out,
+    full: Out,
+    next_ns: u64,
+    period_ns: u64,
+    next_seq: Option<u64>,
+    gaps: u64,
+}
+
+/// A topic `wmr live` serves: its log time.
+trait Tapped: ipc::Message + Serialize + JsonSchema + Copy + 'static {
+    /// Its own stamp (ns; 0 for one without, logged when received).
+    fn stamp(&self) -> u64;
+    /// Its `seq` (0 for one without).
+    fn seq(&self) -> u64;
+}
+
+macro_rules! tapped {
+    ($($t:ty: $stamp:expr, $seq:expr;)*) => {$(
+        impl Tapped for $t {
+            fn stamp(&self) -> u64 {
+                let f: fn(&Self) -> u64 = $stamp;
+                f(self)
+            }
+            fn seq(&self) -> u64 {
+                let f: fn(&Self) -> u64 = $seq;
+                f(self)
+            }
+        }
+    )*};
+}
+
+tapped! {
+    SensorSample: |m| m.stamp_ns, |m| m.seq;
+    TorqueCommand: |m| m.sent_ns, |m| m.seq;
+    DriverState: |m| m.stamp_ns, |m| m.seq;
+    PlantTruth: |m| m.stamp_ns, |m| m.seq;
+    ControllerStatus: |m| m.stamp_ns, |m| m.seq;
+    RunControl: |_| 0, |m| m.seq;
+    PlannerStatus: |m| m.stamp_ns, |_| 0;
+    EStop: |m| m.stamp_ns, |m| m.seq;
+}
+
+fn channel_for<M: Tapped>(ctx: &Arc<Context>, topic: &str, stack: &str) -> Result<Out> {
+    Out::new(
+        ctx,
+        topic,
+        M::TYPE_NAME,
+        schema_of::<M>(M::TYPE_NAME).to_string(),
+        Some(M::TOPIC.service_name(stack)),
+    )
+}
+
+fn topic_of<M: Tapped>() -> String {
+    crate::record::channel_topic(M::TOPIC)
+}
+
+impl<M: Tapped> Fast<M> {
+    fn new(stack: &Stack, ctx: &Arc<Context>, id: &str, rate: f64) -> Result<Self> {
+        let topic = topic_of::<M>();
+        Ok(Self {
+            rx: stack.quiet_receiver()?,
+            every: channel_for::<M>(ctx, &topic, id)?,
+            full: channel_for::<M>(ctx, &format!("{topic}{FULL_SUFFIX}"), id)?,
+            next_ns: 0,
+            period_ns: (1e9 / rate) as u64,
+            next_seq: None,
+            gaps: 0,
+        })
+    }
+
+    /// Forwards everything unread; shows each message to `seen`.
+    fn drain(&mut self, buf: &mut Vec<u8>, mut seen: impl FnMut(&M)) -> Result<()> {
+        while let Some(m) = self.rx.receive()? {
+            let seq = m.seq();
+            if let Some(next) = self.next_seq
+                && seq > next
+            {
+                self.gaps += seq - next;
+            }
+            self.next_seq = Some(seq + 1);
+            seen(&m);
+            let due = m.stamp() >= self.next_ns;
+            if due {
+                self.next_ns = m.stamp().saturating_add(self.period_ns);
+            }
+            let (full, every) = (self.full.wanted(), due && self.every.wanted());
+            if full || every {
+                buf.clear();
+                codec::to_writer(&mut *buf, &m)?;
+                if full {
+                    self.full.log(buf, m.stamp());
+                }
+                if every {
+                    self.every.log(buf, m.stamp());
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// A topic forwarded whole.
+struct Slow<M: Tapped> {
+    rx: Receiver<M>,
+    out: Out,
+    newest: Option<M>,
+}
+
+impl<M: Tapped> Slow<M> {
+    fn new(stack: &Stack, ctx: &Arc<Context>, id: &str) -> Result<Self> {
+        Ok(Self {
+            rx: stack.quiet_receiver()?,
+            out: channel_for::<M>(ctx, &topic_of::<M>(), id)?,
+            newest: None,
+        })
+    }
+
+    /// Forwards everything unread, and the newest again to a new subscriber.
+    fn drain(&mut self, buf: &mut Vec<u8>) -> Result<()> {
+        let send = |m: &M, buf: &mut Vec<u8>| -> Result<()> {
+            buf.clear();
+            codec::to_writer(&mut *buf, m)?;
+            let t = if m.stamp() > 0 {
+                m.stamp()
+            } else {
+                monotonic_now().0
+            };
+            self.out.log(buf, t);
+            Ok(())
+        };
+        if self.out.fresh.swap(false, Ordering::Relaxed)
+            && let Some(m) = &self.newest
+        {
+            send(m, buf)?;
+        }
+        while let Some(m) = self.rx.receive()? {
+            send(&m, buf)?;
+            self.newest = Some(m);
+        }
+        Ok(())
+    }
+}
+
+/// Counts each channel's subscribers (nothing is encoded for a channel nobody reads),
+/// and takes the clients' commands.
+struct Listener {
+    outs: HashMap<ChannelId, Out>,
+    allow_commands: bool,
+    commands: crossbeam::channel::Sender<(Command, Client)>,
+}
+
+impl ServerListener for Listener {
+    fn on_subscribe(&self, _client: Client, channel: ChannelView) {
+        if let Some(o) = self.outs.get(&channel.id()) {
+            o.subscribers.fetch_add(1, Ordering::Relaxed);
+            o.fresh.store(true, Ordering::Relaxed);
+        }
+    }
+
+    fn on_unsubscribe(&self, _client: Client, channel: ChannelView) {
+        if let Some(o) = self.outs.get(&channel.id()) {
+            let _ = o
+                .subscribers
+                .fetch_update(Ordering::Relaxed, Ordering::Relaxed, |n| n.checked_sub(1));
+        }
+    }
+
+    fn on_client_advertise(&self, client: Client, channel: &ClientChannel) {
+        eprintln!(
+            "wmr live: client {} advertises {} ({})",
+            client.id(),
+            channel.topic,
+            channel.schema_name
+        );
+    }
+
+    fn on_message_data(&self, client: Client, channel: &ClientChannel, payload: &[u8]) {
+        if !self.allow_commands {
+            // Not reached (without the capability the server refuses the advertisement),
+            // but a command must never slip through.
+            eprintln!(
+                "wmr live: refused a message from client {} on {}: commands are off (--allow-commands)",
+                client.id(),
+                channel.topic
+            );
+            return;
+        }
+        match commands::parse(&channel.topic, payload) {
+            Ok(cmd) => {
+                if self.commands.try_send((cmd, client.clone())).is_err() {
+                    let msg = "busy: another command is being answered";
+                    eprintln!(
+                        "wmr live: refused a command from client {}: {msg}",
+                        client.id()
+                    );
+                    client.send_status(foxglove::websocket::Status::error(msg));
+                }
+            }
+            Err(e) => {
+                eprintln!(
+                    "wmr live: refused a message from client {} on {}: {e}",
+                    client.id(),
+                    channel.topic
+                );
+                client.send_status(foxglove::websocket::Status::error(format!(
+                    "{}: {e}",
+                    channel.topic
+                )));
+            }
+        }
+    }
+}
+
+/// Logs the refusals the SDK makes itself (a client advertising without the
+/// `clientPublish` capability, a message on a channel it never advertised).
+fn log_sdk_refusals() {
+    use tracing_subscriber::EnvFilter;
+    let filter = EnvFilter::new("warn,foxglove::websocket::connected_client=debug");
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .without_time()
+        .try_init();
+}
+
+/// Serves stack `opts.stack` until SIGINT/SIGTERM or the stack stops; `ready` gets
+/// the address the server listens on once every topic is subscribed.
+pub fn serve(opts: &LiveOptions, ready: impl FnOnce(SocketAddr)) -> Result<()> {
+    if !(opts.rate.is_finite() && (0.1..=1000.0).contains(&opts.rate)) {
+        bail!(
+            "--rate {}: out of range (expected 0.1 to 1000 Hz)",
+            opts.rate
+        );
+    }
+    if !shared_types::services::valid_stack_id(&opts.stack) {
+        bail!(
+            "--stack {}: must be 1-32 characters of [A-Za-z0-9_-]",
+            opts.stack
+        );
+    }
+    if ipc::count_nodes(&opts.stack)? == 0 {
+        bail!("--stack {}: no stack of that id is running", opts.stack);
+    }
+    rt::install_stop_handler();
+    log_sdk_refusals();
+    let id = opts.stack.as_str();
+    let stack = Stack::join(id, &format!("live-{}", std::process::id()))?;
+    let ctx = Context::new();
+    let mut buf = Vec::with_capacity(4096);
+
+    let mut sensor = Fast::<SensorSample>::new(&stack, &ctx, id, opts.rate)?;
+    let mut command = Fast::<TorqueCommand>::new(&stack, &ctx, id, opts.rate)?;
+    let mut driver = Fast::<DriverState>::new(&stack, &ctx, id, opts.rate)?;
+    let mut truth = Fast::<PlantTruth>::new(&stack, &ctx, id, opts.rate)?;
+    let mut status = Fast::<ControllerStatus>::new(&stack, &ctx, id, opts.rate)?;
+    let mut run_control = Slow::<RunControl>::new(&stack, &ctx, id)?;
+    let mut planner = Slow::<PlannerStatus>::new(&stack, &ctx, id)?;
+    let mut estop = Slow::<EStop>::new(&stack, &ctx, id)?;
+    let plans: TrajectorySubscriber = stack.trajectory_subscriber()?;
+    let trajectory = Out::new(
+        &ctx,
+        &crate::record::channel_topic(Topic::Trajectory),
+        PLAN_CHUNK_SCHEMA,
+        schema_of::<PlanChunk<'static>>(PLAN_CHUNK_SCHEMA).to_string(),
+        Some(Topic::Trajectory.service_name(id)),
+    )?;
+    let scene_outs: Vec<Out> = SceneChannel::ALL
+        .iter()
+        .map(|c| Out::new(&ctx, c.topic(), c.schema_name(), c.schema().into(), None))
+        .collect::<Result<_>>()?;
+    let reply = Out::new(
+        &ctx,
+        REPLY_TOPIC,
+        LiveReply::SCHEMA_NAME,
+        schema_of::<LiveReply>(LiveReply::SCHEMA_NAME).to_string(),
+        None,
+    )?;
+
+    let mut outs: Vec<&Out> = vec![
+        &sensor.every,
+        &sensor.full,
+        &command.every,
+        &command.full,
+        &driver.every,
+        &driver.full,
+        &truth.every,
+        &truth.full,
+        &status.every,
+        &status.full,
+        &run_control.out,
+        &planner.out,
+        &estop.out,
+        &trajectory,
+        &reply,
+    ];
+    outs.extend(scene_outs.iter());
+    let (cmd_tx, cmd_rx) = crossbeam::channel::bounded(1);
+    let listener = Listener {
+        outs: outs
+            .iter()
+            .map(|o| (o.channel.id(), (*o).clone()))
+            .collect(),
+        allow_commands: opts.allow_commands,
+        commands: cmd_tx,
+    };
+    let capabilities: Vec<Capability> = if opts.allow_commands {
+        vec![Capability::ClientPublish]
+    } else {
+        vec![]
+    };
+    let server = foxglove::WebSocketServer::new()
+        .name(format!("wmr live ({id})"))
+        .bind(opts.bind.ip().to_string(), opts.bind.port())
+        .context(&ctx)
+        .capabilities(capabilities)
+        .supported_encodings(["json"])
+        .listener(Arc::new(listener))
+        .start_blocking()
+        .map_err(|e| anyhow::anyhow!("--bind {}: {e}", opts.bind))?;
+    let bound = SocketAddr::new(opts.bind.ip(), server.port());
+
+    // Commands are answered on a thread of their own: a goal waits up to 10 s for the
+    // planner and the controller, and the forwarding goes on meanwhile.
+    let commands = {
+        let (stack_id, reply) = (opts.stack.clone(), reply.clone());
+        std::thread::Builder::new()
+            .name("live-commands".into())
+            .spawn(move || {
+                for (cmd, client) in cmd_rx {
+                    let r = commands::execute(&stack_id, &cmd, client.id().into());
+                    let line = format!("wmr live: client {}: {}", client.id(), r.text);
+                    eprintln!("{line}");
+                    let status = if r.accepted {
+                        foxglove::websocket::Status::info(r.text.clone())
+                    } else {
+                        foxglove::websocket::Status::error(r.text.clone())
+                    };
+                    client.send_status(status);
+                    if let Ok(json) = serde_json::to_vec(&r) {
+                        reply.log(&json, monotonic_now().0);
+                    }
+                }
+            })
+            .context("starting the command thread")?
+    };
+
+    let mut tracker = SceneTracker::new(opts.scene.clone(), opts.rate);
+    let mut scene = Vec::<SceneMessage>::new();
+    let mut newest_plan: Option<(TrajectoryHeader, Vec<TrajectoryPoint>)> = None;
+    let mut latched: [Option<SceneMessage>; 2] = [None, None];
+    tracker.start(monotonic_now().0, &mut scene);
+    ready(bound);
+    let mut last_check = Instant::now();
+    let mut alone_since: Option<Instant> = None;
+    let result = loop {
+        if rt::stop_requested() {
+            break Ok(());
+        }
+        // The stack stopped: every node but this one has gone for a second.
+        if last_check.elapsed() > Duration::from_millis(250) {
+            last_check = Instant::now();
+            let others = ipc::count_nodes(id).unwrap_or(0).saturating_sub(1);
+            if others == 0 {
+                let since = *alone_since.get_or_insert_with(Instant::now);
+                if since.elapsed() > Duration::from_secs(1) {
+                    eprintln!("wmr live: stack '{id}' stopped");
+                    break Ok(());
+                }
+            } else {
+                alone_since = None;
+            }
+        }
+        let drained = (|| -> Result<()> {
+            if let Some((header, points)) = plans.receive()?
+                && newest_plan
+                    .as_ref()
+                    .is_none_or(|(h, _)| header.plan_id > h.plan_id)
+            {
+                tracker.plan(&header, &points, &mut scene);
+                trajectory.fresh.store(true, Ordering::Relaxed);
+                newest_plan = Some((header, points));
+            }
+            if trajectory.fresh.swap(false, Ordering::Relaxed)
+                && let Some((header, points)) = &newest_plan
+            {
+                for index in 0..plan_chunks(points.len()) {
+                    buf.clear();
+                    codec::to_writer(&mut buf, &PlanChunk::of(header, points, index))?;
+                    trajectory.log(&buf, header.stamp_ns);
+                }
+            }
+            status.drain(&mut buf, |s| tracker.status(s))?;
+            truth.drain(&mut buf, |t| tracker.truth(t, &mut scene))?;
+            sensor.drain(&mut buf, |_| {})?;
+            command.drain(&mut buf, |_| {})?;
+            driver.drain(&mut buf, |_| {})?;
+            run_control.drain(&mut buf)?;
+            planner.drain(&mut buf)?;
+            estop.drain(&mut buf)?;
+            Ok(())
+        })();
+        if let Err(e) = drained {
+            break Err(e);
+        }
+        for m in scene.drain(..) {
+            let out = &scene_outs[m.channel.index()];
+            if out.wanted()
+                && let Ok(json) = serde_json::to_vec(&m.json)
+            {
+                out.log(&json, m.log_time);
+            }
+            if matches!(m.channel, SceneChannel::Floor | SceneChannel::Plan) {
+                let slot = m.channel.index();
+                latched[slot] = Some(m);
+            }
+        }
+        // The floor and the plan's line again for a client that just subscribed.
+        for (k, m) in latched.iter().enumerate() {
+            if scene_outs[k].fresh.swap(false, Ordering::Relaxed)
+                && let Some(m) = m
+                && let Ok(json) = serde_json::to_vec(&m.json)
+            {
+                scene_outs[k].log(&json, m.log_time);
+            }
+        }
+        std::thread::sleep(POLL);
+    };
+    let gaps: Vec<String> = [
+        ("/sensor", sensor.gaps),
+        ("/command", command.gaps),
+        ("/driver_state", driver.gaps),
+        ("/truth", truth.gaps),
+        ("/controller_status", status.gaps),
+    ]
+    .iter()
+    .filter(|(_, g)| *g > 0)
+    .map(|(t, g)| format!("{t} {g}"))
+    .collect();
+    if !gaps.is_empty() {
+        eprintln!(
+            "wmr live: samples the stack overwrote before this process read them: {}",
+            gaps.join(", ")
+        );
+    }
+    server.stop().wait_blocking();
+    drop(commands);
+    result
+}
