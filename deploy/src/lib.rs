@@ -11,6 +11,7 @@
 //! - [`record`]: the MCAP recording, its writer, live recorder and reader.
 //! - [`sim`]: the in-process simulation (the same libraries as the stack).
 //! - [`summary`], [`files`]: what runs leave on disk, and how it is written.
+//! - [`watch`]: `wmr top` and `wmr topic`, watching a running stack from outside the loop.
 //!
 //! A room uses only rooms below it.
 
@@ -24,6 +25,7 @@ pub mod record;
 pub mod report;
 pub mod sim;
 pub mod summary;
+pub mod watch;
 
 use anyhow::Result;
 use cli::{Cli, Command};
@@ -42,6 +44,8 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
         Command::Replay(args) => command::replay::run(&args.file),
         Command::Install(args) => command::install::run(&args),
         Command::CheckRt(args) => command::check_rt::run(&args),
+        Command::Top(args) => command::top::run(&args),
+        Command::Topic(args) => command::topic::run(&args),
         Command::Bench(args) => {
             if !(args.duration.is_finite() && (1.0..=3600.0).contains(&args.duration)) {
                 anyhow::bail!(

@@ -58,6 +58,16 @@ pub enum Command {
     /// Measure how late this machine wakes a thread at the stack's rate (as cyclictest
     /// does), check the host settings that decide it, and say whether 1 kHz will hold.
     CheckRt(CheckRtArgs),
+    /// Watch a running stack in the terminal, refreshed 10 times a second (read-only;
+    /// q or Ctrl-C quits): per process its PID, liveness, CPU, rate, cycles, gaps,
+    /// latency and deadline misses over the last second and since the view started,
+    /// the controller's state, the driver, the tracking error, the plan and the e-stop.
+    /// Process rows come from iceoryx2's node registry and /proc; the figures from the
+    /// topics' own fields (README, "Watching a running stack", says which from where).
+    Top(TopArgs),
+    /// Inspect a running stack's topics (read-only): list them with their types,
+    /// publishers and subscribers; echo their samples decoded; measure their rate.
+    Topic(TopicArgs),
 }
 
 /// The tracking law.
@@ -493,6 +503,89 @@ pub struct CheckRtArgs {
     #[arg(long, default_value = "runs/check-rt", value_name = "DIR")]
     pub out: PathBuf,
     /// Print the report as JSON on stdout (for scripts) instead of text.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `wmr top`.
+#[derive(Debug, Clone, Args)]
+pub struct TopArgs {
+    /// The stack to watch.
+    #[arg(long, default_value = "main", value_name = "ID")]
+    pub stack: String,
+    /// Watch for about 1 s, print one plain-text snapshot and exit (for scripts).
+    #[arg(long)]
+    pub once: bool,
+    /// With --once: the snapshot as one JSON object.
+    #[arg(long, requires = "once")]
+    pub json: bool,
+}
+
+/// `wmr topic`.
+#[derive(Debug, Clone, Args)]
+pub struct TopicArgs {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: TopicCommand,
+}
+
+/// The verbs of `wmr topic`.
+#[derive(Debug, Clone, Subcommand)]
+pub enum TopicCommand {
+    /// Every topic of the stack: its service, the type it declares, the nodes that
+    /// publish and subscribe (iceoryx2's service registry).
+    List {
+        /// The stack.
+        #[arg(long, default_value = "main", value_name = "ID")]
+        stack: String,
+        /// One JSON array instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Print each sample of a topic, decoded: `name=value` pairs, or the recording's
+    /// JSON (the same field names as run.mcap), one sample a line.
+    Echo(EchoArgs),
+    /// Once a second: the topic's rate (from the samples' own seq and stamp_ns), the
+    /// gaps in seq, and the latency from stamp_ns to this reader.
+    Hz(HzArgs),
+}
+
+/// `wmr topic echo`.
+#[derive(Debug, Clone, Args)]
+pub struct EchoArgs {
+    /// The stack.
+    #[arg(long, default_value = "main", value_name = "ID")]
+    pub stack: String,
+    /// The topic (`wmr topic list` names them).
+    #[arg(value_name = "TOPIC")]
+    pub topic: String,
+    /// At most this many samples a second (the others are skipped) [default: every one].
+    #[arg(long, value_name = "HZ", allow_hyphen_values = true)]
+    pub rate: Option<f64>,
+    /// One JSON object a line.
+    #[arg(long)]
+    pub json: bool,
+    /// Exit after this many samples.
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
+    pub count: Option<u64>,
+}
+
+/// `wmr topic hz`.
+#[derive(Debug, Clone, Args)]
+pub struct HzArgs {
+    /// The stack.
+    #[arg(long, default_value = "main", value_name = "ID")]
+    pub stack: String,
+    /// The topic (`wmr topic list` names them).
+    #[arg(value_name = "TOPIC")]
+    pub topic: String,
+    /// Exit after this long (s) [default: until Ctrl-C].
+    #[arg(long, value_name = "S", allow_hyphen_values = true)]
+    pub duration: Option<f64>,
+    /// Exit after this many one-second reports.
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
+    pub count: Option<u64>,
+    /// One JSON object a report.
     #[arg(long)]
     pub json: bool,
 }

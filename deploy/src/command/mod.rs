@@ -12,3 +12,5 @@ pub mod run;
 pub mod sim;
 pub mod study;
 pub mod table;
+pub mod top;
+pub mod topic;

@@ -334,6 +334,8 @@ fn supervise(
         }
         let all_alive = Role::START_ORDER.into_iter().all(|r| procs.alive(r));
         launcher.notify.tick(all_alive);
+        // The newest order reaches a node that joins later too (history 1: `wmr top`).
+        launcher.control.update_connections();
         let now = monotonic_now().0;
         match settings.mode {
             ModeArg::Realtime => {
