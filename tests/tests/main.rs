@@ -14,3 +14,4 @@ mod robotpc;
 mod safety;
 mod stack;
 mod stops;
+mod watch;
