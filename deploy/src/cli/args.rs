@@ -58,12 +58,29 @@ pub enum Command {
     /// Measure how late this machine wakes a thread at the stack's rate (as cyclictest
     /// does), check the host settings that decide it, and say whether 1 kHz will hold.
     CheckRt(CheckRtArgs),
-    /// Watch a running stack in the terminal, refreshed 10 times a second (read-only;
-    /// q or Ctrl-C quits): per process its PID, liveness, CPU, rate, cycles, gaps,
-    /// latency and deadline misses over the last second and since the view started,
-    /// the controller's state, the driver, the tracking error, the plan and the e-stop.
-    /// Process rows come from iceoryx2's node registry and /proc; the figures from the
-    /// topics' own fields (README, "Watching a running stack", says which from where).
+    /// Watch a running stack in the terminal (read-only; q quits), or print one snapshot.
+    ///
+    /// Redrawn 10 times a second. Where each figure comes from:
+    ///   pid, alive     iceoryx2's node registry (each process's node is named by its role)
+    ///                  and /proc/<pid> (alive: the node lives and the process is no zombie)
+    ///   state, cpu%    /proc/<pid>/stat (cpu% over the last second; 100 = one core)
+    ///   rate/s,        the process's output topic (sensor: sensor, controller:
+    ///   cycles, gaps   controller_status, plant: driver_state): seq per second of
+    ///                  stamp_ns; the newest seq + 1; samples missing in seq
+    ///   latency        sensor: tick lag, stamp_ns - (epoch_ns + seq * period_ns) of
+    ///                  run_control; controller: compute_ns of its status
+    ///   misses         sensor: samples flagged stale; controller: the growth of its
+    ///                  status's deadline_misses; plant: reports of tick j whose cmd_seq
+    ///                  is older than j - 1 (the command came late)
+    ///   1 s / all      the last complete second / since this view started
+    ///   controller     controller_status (state, reason, plan, period); command
+    ///                  (sample -> command: sent_ns - sensor_stamp_ns)
+    ///   plant          driver_state flags, the newest command's mode, truth's velocity
+    ///   tracking       controller_status error (reference - measured at Pc), and its
+    ///                  largest magnitude over the last second
+    ///   plan, e-stop   controller_status plan_id, planner_status, trajectory; the
+    ///                  newest estop order, or the controller in its emergency stop
+    #[command(verbatim_doc_comment)]
     Top(TopArgs),
     /// Inspect a running stack's topics (read-only): list them with their types,
     /// publishers and subscribers; echo their samples decoded; measure their rate.

@@ -386,7 +386,8 @@ mod tests {
     #[test]
     fn this_process_has_a_stat() {
         let s = proc_stat(std::process::id()).expect("own stat");
-        assert_eq!(s.state, 'R');
+        // The main thread's state: running, or sleeping while a test thread reads it.
+        assert!(['R', 'S'].contains(&s.state), "{s:?}");
         assert!(s.cpu_s >= 0.0);
         assert!(proc_stat(u32::MAX).is_none());
     }

@@ -12,7 +12,7 @@ use anyhow::{Context, Result, anyhow, bail};
 use iceoryx2::prelude::*;
 use iceoryx2::service::static_config::messaging_pattern::MessagingPattern;
 use serde::Serialize;
-use serde::de::{Deserializer, MapAccess, Visitor};
+use serde::de::{Deserializer, MapAccess, SeqAccess, Visitor};
 use shared_types::messages::*;
 use shared_types::runtime::ipc::{self, Ipc};
 use shared_types::runtime::monotonic_now;
@@ -322,60 +322,89 @@ pub fn sample_line<M: Serialize>(m: &M, json: bool) -> Result<String> {
     if json {
         return Ok(text);
     }
-    let fields = Ordered::from_json(&text)?;
-    Ok(fields
-        .0
-        .iter()
-        .map(|(k, v)| format!("{k}={}", plain(v)))
-        .collect::<Vec<_>>()
-        .join(" "))
+    let value: Plain = serde_json::from_str(&text).context("reading a sample back")?;
+    Ok(match value {
+        Plain::Object(fields) => fields
+            .iter()
+            .map(|(k, v)| format!("{k}={v}"))
+            .collect::<Vec<_>>()
+            .join(" "),
+        other => other.to_string(),
+    })
 }
 
-/// A JSON object's fields in their order.
-struct Ordered(Vec<(String, serde_json::Value)>);
+/// A JSON value with its objects' fields in their order, shown as plain text: numbers
+/// with at most 6 decimals, arrays `[a, b]`, objects `{k=v ...}`, strings as they are.
+enum Plain {
+    Text(String),
+    Float(f64),
+    Object(Vec<(String, Plain)>),
+    Array(Vec<Plain>),
+}
 
-impl Ordered {
-    fn from_json(text: &str) -> Result<Self> {
+impl<'de> serde::Deserialize<'de> for Plain {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
         struct V;
         impl<'de> Visitor<'de> for V {
-            type Value = Ordered;
+            type Value = Plain;
             fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-                f.write_str("a JSON object")
+                f.write_str("a JSON value")
             }
-            fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> Result<Ordered, A::Error> {
+            fn visit_bool<E>(self, v: bool) -> Result<Plain, E> {
+                Ok(Plain::Text(v.to_string()))
+            }
+            fn visit_u64<E>(self, v: u64) -> Result<Plain, E> {
+                Ok(Plain::Text(v.to_string()))
+            }
+            fn visit_i64<E>(self, v: i64) -> Result<Plain, E> {
+                Ok(Plain::Text(v.to_string()))
+            }
+            fn visit_f64<E>(self, v: f64) -> Result<Plain, E> {
+                Ok(Plain::Float(v))
+            }
+            fn visit_str<E>(self, v: &str) -> Result<Plain, E> {
+                Ok(Plain::Text(v.to_string()))
+            }
+            fn visit_unit<E>(self) -> Result<Plain, E> {
+                Ok(Plain::Text("null".into()))
+            }
+            fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Plain, A::Error> {
                 let mut v = Vec::new();
-                while let Some(entry) = map.next_entry::<String, serde_json::Value>()? {
+                while let Some(x) = seq.next_element()? {
+                    v.push(x);
+                }
+                Ok(Plain::Array(v))
+            }
+            fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> Result<Plain, A::Error> {
+                let mut v = Vec::new();
+                while let Some(entry) = map.next_entry::<String, Plain>()? {
                     v.push(entry);
                 }
-                Ok(Ordered(v))
+                Ok(Plain::Object(v))
             }
         }
-        let mut de = serde_json::Deserializer::from_str(text);
-        Ok(de.deserialize_map(V)?)
+        d.deserialize_any(V)
     }
 }
 
-/// A JSON value as plain text: numbers with at most 6 decimals, arrays `[a, b]`,
-/// objects `{k=v ...}`, strings as they are.
-fn plain(v: &serde_json::Value) -> String {
-    use serde_json::Value;
-    match v {
-        Value::Number(n) if n.is_f64() => {
-            let x = n.as_f64().unwrap_or(f64::NAN);
-            let s = format!("{x:.6}");
-            let s = s.trim_end_matches('0').trim_end_matches('.');
-            if s == "-0" { "0".into() } else { s.into() }
+impl std::fmt::Display for Plain {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Plain::Text(s) => f.write_str(s),
+            Plain::Float(x) => {
+                let s = format!("{x:.6}");
+                let s = s.trim_end_matches('0').trim_end_matches('.');
+                f.write_str(if s == "-0" { "0" } else { s })
+            }
+            Plain::Array(a) => {
+                let items: Vec<String> = a.iter().map(|x| x.to_string()).collect();
+                write!(f, "[{}]", items.join(", "))
+            }
+            Plain::Object(o) => {
+                let items: Vec<String> = o.iter().map(|(k, v)| format!("{k}={v}")).collect();
+                write!(f, "{{{}}}", items.join(" "))
+            }
         }
-        Value::Array(a) => format!("[{}]", a.iter().map(plain).collect::<Vec<_>>().join(", ")),
-        Value::Object(o) => format!(
-            "{{{}}}",
-            o.iter()
-                .map(|(k, v)| format!("{k}={}", plain(v)))
-                .collect::<Vec<_>>()
-                .join(" ")
-        ),
-        Value::String(s) => s.clone(),
-        other => other.to_string(),
     }
 }
 
@@ -628,6 +657,19 @@ mod tests {
             ..PlannerStatus::default()
         };
         assert!(sample_line(&p, false).unwrap().ends_with("reason=no path"));
+        // A nested object keeps its order too.
+        let plan = PlanEcho {
+            header: TrajectoryHeader {
+                plan_id: 3,
+                sample_count: 10,
+                ..TrajectoryHeader::default()
+            },
+            points: 10,
+        };
+        assert_eq!(
+            sample_line(&plan, false).unwrap(),
+            "header={plan_id=3 sample_count=10 stamp_ns=0 join_t=0 goal_id=0} points=10"
+        );
     }
 
     #[test]
