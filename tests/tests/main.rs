@@ -16,3 +16,4 @@ mod robotpc;
 mod safety;
 mod stack;
 mod stops;
+mod watch;

@@ -58,6 +58,33 @@ pub enum Command {
     /// Measure how late this machine wakes a thread at the stack's rate (as cyclictest
     /// does), check the host settings that decide it, and say whether 1 kHz will hold.
     CheckRt(CheckRtArgs),
+    /// Watch a running stack in the terminal (read-only; q quits), or print one snapshot.
+    ///
+    /// Redrawn 10 times a second. Where each figure comes from:
+    ///   pid, alive     iceoryx2's node registry (each process's node is named by its role)
+    ///                  and /proc/<pid> (alive: the node lives and the process is no zombie)
+    ///   state, cpu%    /proc/<pid>/stat (cpu% over the last second; 100 = one core)
+    ///   rate/s,        the process's output topic (sensor: sensor, controller:
+    ///   cycles, gaps   controller_status, plant: driver_state): seq per second of
+    ///                  stamp_ns; the newest seq + 1; samples missing in seq
+    ///   latency        sensor: tick lag, stamp_ns - (epoch_ns + seq * period_ns) of
+    ///                  run_control; controller: compute_ns of its status
+    ///   misses         sensor: samples flagged stale; controller: the growth of its
+    ///                  status's deadline_misses; plant: reports of tick j whose cmd_seq
+    ///                  is older than j - 1 (the command came late)
+    ///   1 s / all      the last complete second / since this view started
+    ///   controller     controller_status (state, reason, plan, period); command
+    ///                  (sample -> command: sent_ns - sensor_stamp_ns)
+    ///   plant          driver_state flags, the newest command's mode, truth's velocity
+    ///   tracking       controller_status error (reference - measured at Pc), and its
+    ///                  largest magnitude over the last second
+    ///   plan, e-stop   controller_status plan_id, planner_status, trajectory; the
+    ///                  newest estop order, or the controller in its emergency stop
+    #[command(verbatim_doc_comment)]
+    Top(TopArgs),
+    /// Inspect a running stack's topics (read-only): list them with their types,
+    /// publishers and subscribers; echo their samples decoded; measure their rate.
+    Topic(TopicArgs),
     /// Serve a running stack to Foxglove (WebSocket, ws://127.0.0.1:8765): every topic,
     /// the 3D scene, and with --allow-commands goals and the e-stop from the client
     /// (built with the `live` feature).
@@ -535,6 +562,89 @@ pub struct CheckRtArgs {
     #[arg(long, default_value = "runs/check-rt", value_name = "DIR")]
     pub out: PathBuf,
     /// Print the report as JSON on stdout (for scripts) instead of text.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `wmr top`.
+#[derive(Debug, Clone, Args)]
+pub struct TopArgs {
+    /// The stack to watch.
+    #[arg(long, default_value = "main", value_name = "ID")]
+    pub stack: String,
+    /// Watch for about 1 s, print one plain-text snapshot and exit (for scripts).
+    #[arg(long)]
+    pub once: bool,
+    /// With --once: the snapshot as one JSON object.
+    #[arg(long, requires = "once")]
+    pub json: bool,
+}
+
+/// `wmr topic`.
+#[derive(Debug, Clone, Args)]
+pub struct TopicArgs {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: TopicCommand,
+}
+
+/// The verbs of `wmr topic`.
+#[derive(Debug, Clone, Subcommand)]
+pub enum TopicCommand {
+    /// Every topic of the stack: its service, the type it declares, the nodes that
+    /// publish and subscribe (iceoryx2's service registry).
+    List {
+        /// The stack.
+        #[arg(long, default_value = "main", value_name = "ID")]
+        stack: String,
+        /// One JSON array instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Print each sample of a topic, decoded: `name=value` pairs, or the recording's
+    /// JSON (the same field names as run.mcap), one sample a line.
+    Echo(EchoArgs),
+    /// Once a second: the topic's rate (from the samples' own seq and stamp_ns), the
+    /// gaps in seq, and the latency from stamp_ns to this reader.
+    Hz(HzArgs),
+}
+
+/// `wmr topic echo`.
+#[derive(Debug, Clone, Args)]
+pub struct EchoArgs {
+    /// The stack.
+    #[arg(long, default_value = "main", value_name = "ID")]
+    pub stack: String,
+    /// The topic (`wmr topic list` names them).
+    #[arg(value_name = "TOPIC")]
+    pub topic: String,
+    /// At most this many samples a second (the others are skipped) [default: every one].
+    #[arg(long, value_name = "HZ", allow_hyphen_values = true)]
+    pub rate: Option<f64>,
+    /// One JSON object a line.
+    #[arg(long)]
+    pub json: bool,
+    /// Exit after this many samples.
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
+    pub count: Option<u64>,
+}
+
+/// `wmr topic hz`.
+#[derive(Debug, Clone, Args)]
+pub struct HzArgs {
+    /// The stack.
+    #[arg(long, default_value = "main", value_name = "ID")]
+    pub stack: String,
+    /// The topic (`wmr topic list` names them).
+    #[arg(value_name = "TOPIC")]
+    pub topic: String,
+    /// Exit after this long (s) [default: until Ctrl-C].
+    #[arg(long, value_name = "S", allow_hyphen_values = true)]
+    pub duration: Option<f64>,
+    /// Exit after this many one-second reports.
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
+    pub count: Option<u64>,
+    /// One JSON object a report.
     #[arg(long)]
     pub json: bool,
 }
