@@ -5,6 +5,8 @@
 //!   on the rooms below.
 //! - [`launch`]: `wmr run`'s phases (preflight, spawn, connect, epoch, supervise, brake,
 //!   shutdown, summary) over the four process binaries.
+//! - [`fleet`]: the Zenoh bridge of a stack (`wmr bridge`) and the operator's side
+//!   (`wmr fleet`), behind the `fleet` feature.
 //! - [`operator`]: the one door for commands from outside the loop (goals, e-stop).
 //! - [`report`]: pictures and `report.md` from what a run left on disk.
 //! - [`cli`]: the command line declared, and the scenario flags resolved.
@@ -18,6 +20,7 @@ pub mod bench;
 pub mod cli;
 pub mod command;
 pub mod files;
+pub mod fleet;
 pub mod launch;
 pub mod operator;
 pub mod record;
@@ -42,6 +45,8 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
         Command::Replay(args) => command::replay::run(&args.file),
         Command::Install(args) => command::install::run(&args),
         Command::CheckRt(args) => command::check_rt::run(&args),
+        Command::Bridge(args) => command::fleet::bridge(&args),
+        Command::Fleet(args) => command::fleet::fleet(&args),
         Command::Bench(args) => {
             if !(args.duration.is_finite() && (1.0..=3600.0).contains(&args.duration)) {
                 anyhow::bail!(

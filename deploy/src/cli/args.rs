@@ -58,6 +58,13 @@ pub enum Command {
     /// Measure how late this machine wakes a thread at the stack's rate (as cyclictest
     /// does), check the host settings that decide it, and say whether 1 kHz will hold.
     CheckRt(CheckRtArgs),
+    /// Bridge a running stack to Zenoh as robot NAME (status, events, plans; goals and
+    /// e-stops as queries with --commands), for `wmr fleet` on other hosts. Needs a wmr
+    /// built with the `fleet` feature.
+    Bridge(super::fleet::BridgeArgs),
+    /// The robots on Zenoh, from any host: list, status, goal, estop, watch, plan
+    /// (through their `wmr bridge`). Needs a wmr built with the `fleet` feature.
+    Fleet(super::fleet::FleetArgs),
 }
 
 /// The tracking law.

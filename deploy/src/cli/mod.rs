@@ -2,9 +2,11 @@
 //! the scenario flags into a validated [`crate::sim::Scenario`].
 
 pub mod args;
+pub mod fleet;
 pub mod scenario;
 
 pub use args::*;
+pub use fleet::{BridgeArgs, FleetAction, FleetArgs, ZenohArgs};
 pub use scenario::{MAX_DURATION, Sources, load_params, load_params_from, scenario, scenario_from};
 
 use shared_types::runtime::boot;

@@ -3,6 +3,7 @@
 
 pub mod check_rt;
 pub mod estop;
+pub mod fleet;
 pub mod goal;
 pub mod install;
 pub mod plan;

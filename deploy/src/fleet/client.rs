@@ -1,0 +1,580 @@
+//! `wmr fleet`: an operator's view of the robots on Zenoh, from any host.
+//!
+//! Each verb opens a Zenoh session (a peer; the endpoints and TLS of its config), waits
+//! until it reaches a peer (at most the timeout), does one thing and exits: `list` asks
+//! for the liveliness tokens, `status` for the newest status of each robot, `goal` and
+//! `estop` send their query to one robot and print its answer, `plan` fetches a whole
+//! plan; `watch` subscribes and prints a table every second and each safety event,
+//! planner answer and change of liveliness as it comes.
+//!
+//! A command the robot's access control refuses never reaches its bridge, and Zenoh
+//! gives the sender no reply at all: it ends as "no answer", exit 1.
+
+use super::*;
+use crate::record::codec;
+use crate::record::plan::PlanChunk;
+use anyhow::{Result, anyhow, bail};
+use shared_types::runtime::{monotonic_now, rt};
+use shared_types::trajectory::{RefSample, write_csv};
+use std::collections::BTreeMap;
+use std::io::IsTerminal;
+use std::path::Path;
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+use zenoh::Session;
+use zenoh::Wait;
+use zenoh::query::{ConsolidationMode, QueryTarget, Reply};
+use zenoh::sample::SampleKind;
+
+/// Longest `--timeout` (s).
+const MAX_TIMEOUT_S: f64 = 600.0;
+
+fn zerr(what: &str) -> impl Fn(zenoh::Error) -> anyhow::Error + '_ {
+    move |e| anyhow!("{what}: {e}")
+}
+
+/// Checks `--timeout`.
+pub fn check_timeout(t: f64) -> Result<()> {
+    if !(t.is_finite() && t > 0.0 && t <= MAX_TIMEOUT_S) {
+        bail!("--timeout {t}: out of range (expected (0, {MAX_TIMEOUT_S}] s)");
+    }
+    Ok(())
+}
+
+/// Opens the session and waits up to `timeout` for its first peer; whether one came.
+pub fn connect(c: zenoh::Config, timeout: Duration) -> Result<(Session, bool)> {
+    let s = super::session::open(c)?;
+    let until = Instant::now() + timeout;
+    loop {
+        if s.info().peers_zid().wait().next().is_some() {
+            // The peer's declarations (tokens, queryables) follow the link at once.
+            std::thread::sleep(Duration::from_millis(200));
+            return Ok((s, true));
+        }
+        if Instant::now() >= until {
+            return Ok((s, false));
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// One reply: the key it came on and its payload, or an error reply's payload.
+type Answer = (String, std::result::Result<Vec<u8>, Vec<u8>>);
+
+/// Sends query `key` (with `payload`) to every matching queryable and collects the
+/// replies until `timeout`: `(key, Ok(payload))` or `(key, Err(error payload))`.
+fn ask(s: &Session, key: &str, payload: Option<Vec<u8>>, timeout: Duration) -> Result<Vec<Answer>> {
+    let mut get = s
+        .get(key)
+        .target(QueryTarget::All)
+        .consolidation(ConsolidationMode::None)
+        .timeout(timeout);
+    if let Some(p) = payload {
+        get = get.payload(p);
+    }
+    let replies = get.wait().map_err(zerr("sending the query"))?;
+    let mut out = Vec::new();
+    while let Ok(r) = replies.recv() {
+        out.push(reply_of(&r));
+    }
+    Ok(out)
+}
+
+fn reply_of(r: &Reply) -> Answer {
+    match r.result() {
+        Ok(sample) => (
+            sample.key_expr().to_string(),
+            Ok(sample.payload().to_bytes().into_owned()),
+        ),
+        Err(e) => (String::new(), Err(e.payload().to_bytes().into_owned())),
+    }
+}
+
+fn error_text(p: &[u8]) -> String {
+    codec::from_slice::<ErrorReply>(p)
+        .map(|e| e.error)
+        .unwrap_or_else(|_| String::from_utf8_lossy(p).into_owned())
+}
+
+/// The robots whose liveliness tokens are up, sorted.
+pub fn alive(s: &Session, timeout: Duration) -> Result<Vec<String>> {
+    let replies = s
+        .liveliness()
+        .get(Keys::of("*").alive())
+        .timeout(timeout)
+        .wait()
+        .map_err(zerr("asking for the liveliness tokens"))?;
+    let mut robots = Vec::new();
+    while let Ok(r) = replies.recv() {
+        if let Ok(sample) = r.result()
+            && let Some(name) = robot_of(sample.key_expr().as_str())
+        {
+            robots.push(name.to_string());
+        }
+    }
+    robots.sort();
+    robots.dedup();
+    Ok(robots)
+}
+
+fn no_peer(timeout: f64) -> ExitCode {
+    eprintln!(
+        "wmr fleet: no Zenoh peer reached within {timeout} s (check --connect or the \
+         Zenoh config's endpoints, and that a bridge runs there)"
+    );
+    ExitCode::from(1)
+}
+
+/// `wmr fleet list`.
+pub fn list(c: zenoh::Config, timeout_s: f64) -> Result<ExitCode> {
+    let timeout = Duration::from_secs_f64(timeout_s);
+    let (s, reached) = connect(c, timeout)?;
+    if !reached {
+        return Ok(no_peer(timeout_s));
+    }
+    let robots = alive(&s, timeout)?;
+    for r in &robots {
+        println!("{r}");
+    }
+    if robots.is_empty() {
+        eprintln!("wmr fleet: no robot alive");
+        return Ok(ExitCode::from(1));
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// One line of the status table.
+fn status_line(m: &StatusMsg) -> String {
+    let c = m.controller.unwrap_or_default();
+    format!(
+        "{:<12} {:<10} {:>9.3} {:>6} {:>10.2} {:>10.1} {:>8} {:>11.1}",
+        m.robot,
+        m.state,
+        c.t,
+        c.plan_id,
+        m.summary.position_error_max_m * 1e3,
+        m.summary.compute_max_ns as f64 / 1e3,
+        c.deadline_misses,
+        m.summary.latency_max_ns as f64 / 1e3,
+    )
+}
+
+const STATUS_HEADER: &str =
+    "robot        state           t [s]   plan  |e| [mm] compute[µs]   misses latency[µs]";
+
+/// `wmr fleet status [ROBOT]`.
+pub fn status(c: zenoh::Config, robot: Option<&str>, timeout_s: f64) -> Result<ExitCode> {
+    if let Some(r) = robot {
+        check_robot("ROBOT", r)?;
+    }
+    let timeout = Duration::from_secs_f64(timeout_s);
+    let (s, reached) = connect(c, timeout)?;
+    if !reached {
+        return Ok(no_peer(timeout_s));
+    }
+    let replies = ask(&s, &Keys::of(robot.unwrap_or("*")).status(), None, timeout)?;
+    let mut rows = BTreeMap::new();
+    for (key, r) in replies {
+        match r {
+            Ok(p) => match codec::from_slice::<StatusMsg>(&p) {
+                Ok(m) => {
+                    rows.insert(m.robot.clone(), m);
+                }
+                Err(e) => eprintln!("wmr fleet: {key}: unreadable status: {e}"),
+            },
+            Err(p) => eprintln!("wmr fleet: a robot answered: {}", error_text(&p)),
+        }
+    }
+    if rows.is_empty() {
+        eprintln!(
+            "wmr fleet: no status from {} within {timeout_s} s",
+            robot.map_or("any robot".to_string(), |r| format!("robot '{r}'"))
+        );
+        return Ok(ExitCode::from(1));
+    }
+    println!("{STATUS_HEADER}");
+    for m in rows.values() {
+        println!("{}", status_line(m));
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Sends one command query to `robot` and returns its reply payload (or prints why
+/// there is none and returns the exit code).
+fn command(
+    c: zenoh::Config,
+    robot: &str,
+    key: &str,
+    payload: Vec<u8>,
+    wait_s: f64,
+    timeout_s: f64,
+) -> Result<std::result::Result<Vec<u8>, ExitCode>> {
+    check_robot("ROBOT", robot)?;
+    let (s, reached) = connect(c, Duration::from_secs_f64(timeout_s))?;
+    if !reached {
+        return Ok(Err(no_peer(timeout_s)));
+    }
+    // The robot waits up to `wait_s` for its stack; the network gets the timeout on top.
+    let replies = ask(
+        &s,
+        key,
+        Some(payload),
+        Duration::from_secs_f64(wait_s + timeout_s),
+    )?;
+    match replies.into_iter().next() {
+        None => {
+            eprintln!(
+                "wmr fleet: no answer from robot '{robot}' within {} s (its access control \
+                 refused the command, or it is not reachable)",
+                wait_s + timeout_s
+            );
+            Ok(Err(ExitCode::from(1)))
+        }
+        Some((_, Err(p))) => {
+            eprintln!("wmr fleet: robot '{robot}' refused: {}", error_text(&p));
+            Ok(Err(ExitCode::from(1)))
+        }
+        Some((_, Ok(p))) => Ok(Ok(p)),
+    }
+}
+
+/// `wmr fleet goal ROBOT …`.
+pub fn goal(
+    c: zenoh::Config,
+    robot: &str,
+    pose: &[f64],
+    stations: &[String],
+    timeout_s: f64,
+) -> Result<ExitCode> {
+    let q = if stations.is_empty() {
+        let [x, y, phi] = pose else {
+            bail!("goal: give X Y PHI or --station");
+        };
+        GoalQuery {
+            pose: Some([*x, *y, *phi]),
+            stations: None,
+            timeout_s: Some(timeout_s),
+        }
+    } else {
+        GoalQuery {
+            pose: None,
+            stations: Some(stations.to_vec()),
+            timeout_s: Some(timeout_s),
+        }
+    };
+    // The checks every door applies, here too: a bad goal sends nothing.
+    let g = match (&q.pose, &q.stations) {
+        (Some(p), _) => crate::operator::Goal::Pose(*p),
+        (_, Some(s)) => crate::operator::Goal::Stations(s.clone()),
+        _ => unreachable!("one of them is set above"),
+    };
+    crate::operator::goal_request(&g)?;
+    let key = Keys::of(robot).goal();
+    let p = match command(c, robot, &key, json(&q), timeout_s, timeout_s)? {
+        Ok(p) => p,
+        Err(code) => return Ok(code),
+    };
+    let r: GoalReply = codec::from_slice(&p).map_err(|e| anyhow!("{key}: reply: {e}"))?;
+    match r.outcome.as_str() {
+        "accepted" => {
+            let a = r.answer.unwrap_or_default();
+            println!(
+                "wmr fleet: robot '{robot}' accepted: plan {} takes over at t = {:.3} s and \
+                 ends at rest at t = {:.3} s",
+                a.plan_id, a.join_t, a.end_t
+            );
+            match r.uptake.as_deref() {
+                Some("following") => {
+                    println!(
+                        "wmr fleet: robot '{robot}' follows plan {} (t = {:.3} s)",
+                        r.plan_id.unwrap_or_default(),
+                        r.t.unwrap_or_default()
+                    );
+                    Ok(ExitCode::SUCCESS)
+                }
+                Some("not_cycling") => {
+                    println!(
+                        "wmr fleet: robot '{robot}' is not cycling yet; it will start on the new plan"
+                    );
+                    Ok(ExitCode::SUCCESS)
+                }
+                other => {
+                    eprintln!(
+                        "wmr fleet: robot '{robot}' did not take plan {} up ({})",
+                        a.plan_id,
+                        other.unwrap_or("?")
+                    );
+                    Ok(ExitCode::from(1))
+                }
+            }
+        }
+        "refused" => {
+            eprintln!(
+                "wmr fleet: robot '{robot}' refused the goal: {}",
+                r.reason.unwrap_or_default()
+            );
+            Ok(ExitCode::from(1))
+        }
+        _ => {
+            eprintln!(
+                "wmr fleet: robot '{robot}': no answer from its planner within {timeout_s} s"
+            );
+            Ok(ExitCode::from(1))
+        }
+    }
+}
+
+fn json<T: serde::Serialize>(v: &T) -> Vec<u8> {
+    let mut out = Vec::new();
+    let _ = codec::to_writer(&mut out, v);
+    out
+}
+
+/// `wmr fleet estop ROBOT [--reset]`.
+pub fn estop(c: zenoh::Config, robot: &str, reset: bool, timeout_s: f64) -> Result<ExitCode> {
+    let keys = Keys::of(robot);
+    let key = if reset {
+        keys.estop_release()
+    } else {
+        keys.estop_engage()
+    };
+    let q = EStopQuery {
+        timeout_s: Some(timeout_s),
+    };
+    let p = match command(c, robot, &key, json(&q), timeout_s, timeout_s)? {
+        Ok(p) => p,
+        Err(code) => return Ok(code),
+    };
+    let r: EStopReply = codec::from_slice(&p).map_err(|e| anyhow!("{key}: reply: {e}"))?;
+    let what = if reset { "released" } else { "engaged" };
+    match r.outcome.as_str() {
+        "confirmed" => {
+            println!(
+                "wmr fleet: robot '{robot}': {what} (controller at t = {:.3} s: {})",
+                r.t.unwrap_or_default(),
+                r.reason_text.unwrap_or_default()
+            );
+            Ok(ExitCode::SUCCESS)
+        }
+        "no_controller" => {
+            println!(
+                "wmr fleet: robot '{robot}': {what} (no controller is cycling; the plant obeys it)"
+            );
+            Ok(ExitCode::SUCCESS)
+        }
+        _ => {
+            eprintln!(
+                "wmr fleet: robot '{robot}': the controller did not confirm within {timeout_s} s"
+            );
+            Ok(ExitCode::from(1))
+        }
+    }
+}
+
+/// `wmr fleet plan ROBOT --out FILE`.
+pub fn plan(c: zenoh::Config, robot: &str, out: &Path, timeout_s: f64) -> Result<ExitCode> {
+    check_robot("ROBOT", robot)?;
+    let timeout = Duration::from_secs_f64(timeout_s);
+    let (s, reached) = connect(c, timeout)?;
+    if !reached {
+        return Ok(no_peer(timeout_s));
+    }
+    let mut chunks = Vec::new();
+    for (_, r) in ask(&s, &Keys::of(robot).plan_full(), None, timeout)? {
+        match r {
+            Ok(p) => {
+                let chunk: PlanChunk<'static> =
+                    codec::from_slice(&p).map_err(|e| anyhow!("plan chunk: {e}"))?;
+                chunks.push(chunk);
+            }
+            Err(p) => {
+                eprintln!("wmr fleet: robot '{robot}': {}", error_text(&p));
+                return Ok(ExitCode::from(1));
+            }
+        }
+    }
+    let Some(first) = chunks.first() else {
+        eprintln!("wmr fleet: no plan from robot '{robot}' within {timeout_s} s");
+        return Ok(ExitCode::from(1));
+    };
+    let (id, count) = (first.header.plan_id, first.chunk_count as usize);
+    chunks.retain(|c| c.header.plan_id == id);
+    chunks.sort_by_key(|c| c.chunk_index);
+    chunks.dedup_by_key(|c| c.chunk_index);
+    if chunks.len() != count {
+        eprintln!(
+            "wmr fleet: robot '{robot}': {} of the {count} chunks of plan {id} came",
+            chunks.len()
+        );
+        return Ok(ExitCode::from(1));
+    }
+    let samples: Vec<RefSample> = chunks
+        .iter()
+        .flat_map(|c| c.points.iter().map(|p| RefSample::from_row(p.v)))
+        .collect();
+    let mut text = String::new();
+    write_csv(&samples, &mut text)?;
+    crate::files::write_atomic(out, text.as_bytes())?;
+    println!(
+        "wmr fleet: robot '{robot}': plan {id}, {} points, written to {}",
+        samples.len(),
+        out.display()
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+/// A robot's figures over a watch.
+#[derive(Default)]
+struct Seen {
+    newest: Option<StatusMsg>,
+    alive: bool,
+    updates: u64,
+    /// Delay of each status update (receive − send), on one host's monotonic clock.
+    delays_ns: Vec<u64>,
+}
+
+fn clock() -> String {
+    let t = monotonic_now().0;
+    format!("{:.3}", t as f64 / 1e9)
+}
+
+/// `wmr fleet watch [--duration S]`.
+pub fn watch(c: zenoh::Config, duration: Option<f64>, timeout_s: f64) -> Result<ExitCode> {
+    if let Some(d) = duration
+        && !(d.is_finite() && d > 0.0 && d <= 86_400.0)
+    {
+        bail!("--duration {d}: out of range (expected (0, 86400] s)");
+    }
+    rt::install_stop_handler();
+    let (s, reached) = connect(c, Duration::from_secs_f64(timeout_s))?;
+    if !reached {
+        eprintln!("wmr fleet: no Zenoh peer yet; watching anyway (Zenoh keeps trying)");
+    }
+    let all = Keys::of("*");
+    let live = s
+        .liveliness()
+        .declare_subscriber(all.alive())
+        .history(true)
+        .wait()
+        .map_err(zerr("subscribing to liveliness"))?;
+    let statuses = sub(&s, &all.status())?;
+    let events = sub(&s, &all.event())?;
+    let planner = sub(&s, &all.planner())?;
+    let tty = std::io::stdout().is_terminal();
+    let start = Instant::now();
+    let mut robots: BTreeMap<String, Seen> = BTreeMap::new();
+    let mut next_table = Instant::now() + Duration::from_secs(1);
+    loop {
+        if rt::stop_requested() || duration.is_some_and(|d| start.elapsed().as_secs_f64() >= d) {
+            break;
+        }
+        let mut idle = true;
+        while let Ok(Some(sample)) = live.try_recv() {
+            idle = false;
+            let Some(r) = robot_of(sample.key_expr().as_str()) else {
+                continue;
+            };
+            let up = sample.kind() == SampleKind::Put;
+            robots.entry(r.to_string()).or_default().alive = up;
+            println!(
+                "[{}] robot {r}: {}",
+                clock(),
+                if up { "alive" } else { "lost" }
+            );
+        }
+        while let Ok(Some(sample)) = statuses.try_recv() {
+            idle = false;
+            let now = monotonic_now().0;
+            if let Ok(m) = codec::from_slice::<StatusMsg>(&sample.payload().to_bytes()) {
+                let seen = robots.entry(m.robot.clone()).or_default();
+                seen.updates += 1;
+                seen.delays_ns.push(now.saturating_sub(m.sent_ns));
+                seen.newest = Some(m);
+            }
+        }
+        while let Ok(Some(sample)) = events.try_recv() {
+            idle = false;
+            if let Ok(e) = codec::from_slice::<EventMsg>(&sample.payload().to_bytes()) {
+                println!(
+                    "[{}] robot {}: event at t = {:.3} s: {} ({})",
+                    clock(),
+                    e.robot,
+                    e.t,
+                    e.text,
+                    e.kind
+                );
+            }
+        }
+        while let Ok(Some(sample)) = planner.try_recv() {
+            idle = false;
+            if let Ok(p) = codec::from_slice::<PlannerMsg>(&sample.payload().to_bytes()) {
+                let st = &p.status;
+                let what = if st.state == PLANNER_ACCEPTED {
+                    format!(
+                        "plan {} accepted, from t = {:.3} s to {:.3} s",
+                        st.plan_id, st.join_t, st.end_t
+                    )
+                } else {
+                    format!("goal refused: {}", get_text(&st.reason))
+                };
+                println!("[{}] robot {}: planner: {what}", clock(), p.robot);
+            }
+        }
+        if Instant::now() >= next_table {
+            next_table += Duration::from_secs(1);
+            if tty {
+                print!("\x1b[2J\x1b[H");
+            }
+            println!("[{}] {STATUS_HEADER} alive", clock());
+            for (name, seen) in &robots {
+                match &seen.newest {
+                    Some(m) => println!(
+                        "[{}] {} {}",
+                        clock(),
+                        status_line(m),
+                        if seen.alive { "yes" } else { "no" }
+                    ),
+                    None => println!("[{}] {name:<12} (no status yet)", clock()),
+                }
+            }
+        }
+        if idle {
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
+    if duration.is_some() {
+        let secs = start.elapsed().as_secs_f64();
+        println!(
+            "watch figures over {secs:.1} s (status delay: receive - send, one host's clock):"
+        );
+        for (name, seen) in &mut robots {
+            seen.delays_ns.sort_unstable();
+            let q = |p: f64| {
+                let d = &seen.delays_ns;
+                if d.is_empty() {
+                    0.0
+                } else {
+                    d[((d.len() - 1) as f64 * p).round() as usize] as f64 / 1e6
+                }
+            };
+            println!(
+                "  {name}: {} updates ({:.1} Hz), delay p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms",
+                seen.updates,
+                seen.updates as f64 / secs,
+                q(0.5),
+                q(0.99),
+                q(1.0)
+            );
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn sub(
+    s: &Session,
+    key: &str,
+) -> Result<zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>> {
+    s.declare_subscriber(key.to_string())
+        .wait()
+        .map_err(zerr("subscribing"))
+}
