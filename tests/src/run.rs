@@ -214,6 +214,14 @@ impl Proc {
         self.child.try_wait().ok().flatten().is_some()
     }
 
+    /// What the process has written to its captured stdout so far.
+    pub fn stdout_so_far(&self) -> String {
+        self.stdout
+            .as_ref()
+            .map(Capture::so_far)
+            .unwrap_or_default()
+    }
+
     /// Sends `sig` to the process.
     pub fn signal(&self, sig: i32) {
         signal(self.id(), sig);

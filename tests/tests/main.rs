@@ -6,6 +6,8 @@ mod cli;
 mod constrained_model;
 mod control;
 mod drives;
+#[cfg(feature = "fleet")]
+mod fleet;
 mod goals;
 mod hostile;
 mod plan;

@@ -49,7 +49,7 @@ pub struct FleetArgs {
     #[command(subcommand)]
     pub action: FleetAction,
     /// How long to wait for the robots' answers (s).
-    #[arg(long, default_value_t = 5.0, value_name = "SECONDS", global = true)]
+    #[arg(long, default_value_t = 10.0, value_name = "SECONDS", global = true)]
     pub timeout: f64,
     /// The Zenoh session.
     #[command(flatten)]

@@ -118,6 +118,8 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
     });
     let ran = launcher.rc.epoch_ns > 0;
     drop(launcher);
+    // A tool killed mid-run (a bridge, `wmr goal`) leaves its node's resources behind.
+    let _ = ipc::cleanup_dead_nodes(&settings.stack);
     let _ = ipc::remove_stack_leftovers(&settings.stack);
     let mut summary = summary::merge(&settings, &procs, brake, elapsed, failure.as_deref(), ran);
     summary.recording = recording;

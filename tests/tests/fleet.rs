@@ -1,0 +1,407 @@
+//! The fleet rehearsal over a real network link: two network namespaces joined by a
+//! veth pair the test creates (private addresses on that pair only), the "robot" one
+//! running a stack and its `wmr bridge` with the shipped Zenoh config (mutual TLS,
+//! access control), the "operator" one running `wmr fleet` with the shipped operator
+//! config and with a second, unauthorised certificate of the same CA. Certificates come
+//! from the shipped `deploy/zenoh/make-certs.sh`. Skipped, with the reason printed,
+//! only where network namespaces cannot be created.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::time::Duration;
+use wmr_tests::prelude::*;
+
+/// The robot's address on the pair (the operator has .2).
+const ROBOT_IP: &str = "10.213.0.1";
+/// How long a test waits for what must happen over the link: a bound against hanging
+/// only (a lost peer shows after the configs' 3 s lease; reconnecting takes Zenoh's
+/// retry period).
+const LINK_WAIT: Duration = Duration::from_secs(60);
+
+/// Two network namespaces and the veth pair between them, removed when dropped (also
+/// when the test fails half-way).
+struct Netns {
+    robot: String,
+    operator: String,
+    veth: String,
+}
+
+fn ip(args: &[&str]) -> Result<(), String> {
+    let o = Command::new("ip")
+        .args(args)
+        .output()
+        .map_err(|e| format!("ip: {e}"))?;
+    if o.status.success() {
+        Ok(())
+    } else {
+        Err(format!("ip {}: {}", args.join(" "), stderr(&o).trim()))
+    }
+}
+
+impl Netns {
+    /// Creates the pair, or says why it cannot.
+    fn create() -> Result<Self, String> {
+        use std::sync::atomic::{AtomicU32, Ordering};
+        static N: AtomicU32 = AtomicU32::new(0);
+        let n = N.fetch_add(1, Ordering::Relaxed);
+        let pid = std::process::id();
+        let ns = Netns {
+            robot: format!("wmr-robot-{pid}-{n}"),
+            operator: format!("wmr-op-{pid}-{n}"),
+            // Interface names are at most 15 bytes.
+            veth: format!("wr{:x}{n}", pid),
+        };
+        let peer = format!("wo{:x}{n}", pid);
+        ip(&["netns", "add", &ns.robot])?;
+        // From here on, dropping `ns` removes what exists.
+        ip(&["netns", "add", &ns.operator])?;
+        ip(&[
+            "link",
+            "add",
+            &ns.veth,
+            "netns",
+            &ns.robot,
+            "type",
+            "veth",
+            "peer",
+            "name",
+            &peer,
+            "netns",
+            &ns.operator,
+        ])?;
+        let robot_addr = format!("{ROBOT_IP}/30");
+        ip(&["-n", &ns.robot, "addr", "add", &robot_addr, "dev", &ns.veth])?;
+        ip(&[
+            "-n",
+            &ns.operator,
+            "addr",
+            "add",
+            "10.213.0.2/30",
+            "dev",
+            &peer,
+        ])?;
+        for (n, dev) in [(&ns.robot, &ns.veth), (&ns.operator, &peer)] {
+            ip(&["-n", n, "link", "set", dev, "up"])?;
+            ip(&["-n", n, "link", "set", "lo", "up"])?;
+        }
+        Ok(ns)
+    }
+
+    /// Takes the robot's end of the link down or up.
+    fn link(&self, up: bool) {
+        ip(&[
+            "-n",
+            &self.robot,
+            "link",
+            "set",
+            &self.veth,
+            if up { "up" } else { "down" },
+        ])
+        .expect("set the link");
+    }
+
+    /// `wmr ARGS` in namespace `ns`.
+    fn wmr(ns: &str, args: &[&str]) -> Command {
+        let mut c = Command::new("ip");
+        c.args(["netns", "exec", ns]).arg(bin("wmr")).args(args);
+        c
+    }
+}
+
+impl Drop for Netns {
+    fn drop(&mut self) {
+        // Removing a namespace removes its end of the pair, and with it the other.
+        let _ = ip(&["netns", "del", &self.robot]);
+        let _ = ip(&["netns", "del", &self.operator]);
+    }
+}
+
+/// The fleet's certificates and the shipped configs pointed at them.
+struct Certs {
+    robot: PathBuf,
+    operator: PathBuf,
+    viewer: PathBuf,
+}
+
+fn make_certs(dir: &Path) -> Certs {
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/zenoh/make-certs.sh");
+    let run = |args: &[&str]| {
+        let o = Proc::output(Command::new(&script).arg(dir).args(args));
+        assert!(o.status.success(), "make-certs.sh {args:?}: {}", stderr(&o));
+    };
+    run(&["ca"]);
+    run(&["robot", "robot", ROBOT_IP]);
+    run(&["client", "operator"]);
+    run(&["client", "viewer"]);
+    let shipped = |name: &str| {
+        let p = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../deploy/zenoh")
+            .join(name);
+        std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+    };
+    let at = format!("{}/", dir.display());
+    let write = |name: &str, text: String| {
+        let p = dir.join(name);
+        std::fs::write(&p, text).unwrap();
+        p
+    };
+    let operator = shipped("operator.json5").replace("/etc/wmr/zenoh/", &at);
+    Certs {
+        robot: write(
+            "robot.json5",
+            shipped("robot.json5").replace("/etc/wmr/zenoh/", &at),
+        ),
+        viewer: write("viewer.json5", operator.replace("operator.", "viewer.")),
+        operator: write("operator.json5", operator),
+    }
+}
+
+/// `wmr fleet --zenoh-config CONFIG --connect tls/ROBOT:7447 ARGS` in the operator's
+/// namespace, to completion.
+fn fleet(ns: &Netns, config: &Path, args: &[&str]) -> Output {
+    let endpoint = format!("tls/{ROBOT_IP}:7447");
+    let config = config.to_str().unwrap();
+    let mut all = vec!["fleet", "--zenoh-config", config, "--connect", &endpoint];
+    all.extend_from_slice(args);
+    Proc::output(&mut Netns::wmr(&ns.operator, &all))
+}
+
+/// The controller's newest status (waits for one).
+fn newest(rx: &Receiver<ControllerStatus>) -> ControllerStatus {
+    let mut last = None;
+    let got = wait_until(Duration::from_secs(30), || {
+        while let Ok(Some(s)) = rx.receive() {
+            last = Some(s);
+        }
+        last.is_some()
+    });
+    assert!(got, "no controller status");
+    last.unwrap()
+}
+
+#[test]
+fn an_operator_in_another_namespace_lists_watches_and_commands_the_robot_over_tls() {
+    let ns = match Netns::create() {
+        Ok(ns) => ns,
+        Err(why) => {
+            eprintln!("skipped: network namespaces cannot be created here: {why}");
+            return;
+        }
+    };
+    let dir = TempDir::new("fleet");
+    let certs = make_certs(&dir.0);
+    let robot_ns = ns.robot.clone();
+    let mut stack = RunningStack::start_with(
+        "fleet",
+        &dir.join("run"),
+        &[],
+        &["ip", "netns", "exec", &robot_ns],
+        &[],
+    );
+    let listen = format!("tls/{ROBOT_IP}:7447");
+    let mut bridge = Proc::capture(
+        &mut Netns::wmr(
+            &ns.robot,
+            &[
+                "bridge",
+                "--stack",
+                stack.id(),
+                "--robot",
+                "r1",
+                "--commands",
+                "--zenoh-config",
+                certs.robot.to_str().unwrap(),
+                "--listen",
+                &listen,
+            ],
+        ),
+        libc::SIGINT,
+    );
+    let status_rx: Receiver<ControllerStatus> = stack
+        .node()
+        .quiet_receiver()
+        .expect("subscribe to the status");
+
+    // `list` sees the robot once its bridge is up.
+    let mut last = None;
+    let listed = wait_until(LINK_WAIT, || {
+        let o = fleet(&ns, &certs.operator, &["--timeout", "3", "list"]);
+        let ok = o.status.success() && stdout(&o).lines().any(|l| l == "r1");
+        last = Some(o);
+        ok
+    });
+    let o = last.unwrap();
+    assert!(listed, "list: {}{}", stdout(&o), stderr(&o));
+
+    // `status` shows it tracking its first plan (a loaded machine may catch it in a
+    // short safe stop: asked again then).
+    let mut row = String::new();
+    let tracking = wait_until(LINK_WAIT, || {
+        let o = fleet(&ns, &certs.operator, &["status", "r1"]);
+        assert!(o.status.success(), "status: {}", stderr(&o));
+        row = stdout(&o)
+            .lines()
+            .find(|l| l.starts_with("r1 "))
+            .map(str::to_string)
+            .unwrap_or_else(|| panic!("no row for r1: {}", stdout(&o)));
+        row.contains("tracking")
+    });
+    assert!(tracking, "{row}");
+
+    // A goal from the operator is planned and followed.
+    let plan_before = newest(&status_rx).plan_id;
+    let o = fleet(
+        &ns,
+        &certs.operator,
+        &["--timeout", "30", "goal", "r1", "--station", "press"],
+    );
+    let out = stdout(&o);
+    assert!(o.status.success(), "goal: {out}{}", stderr(&o));
+    assert!(out.contains("accepted: plan"), "{out}");
+    let plan = newest(&status_rx).plan_id;
+    assert!(plan > plan_before, "the controller follows plan {plan}");
+    assert!(out.contains(&format!("follows plan {plan}")), "{out}");
+
+    // The second certificate of the same CA may not send goals: the robot's access
+    // control drops the query, the sender hears nothing, the robot keeps its plan.
+    let o = fleet(
+        &ns,
+        &certs.viewer,
+        &["--timeout", "2", "goal", "r1", "--station", "dock"],
+    );
+    assert_eq!(o.status.code(), Some(1), "viewer goal: {}", stdout(&o));
+    assert!(
+        stderr(&o).contains("no answer from robot 'r1'"),
+        "{}",
+        stderr(&o)
+    );
+    assert_eq!(
+        newest(&status_rx).plan_id,
+        plan,
+        "the refused goal changed the plan"
+    );
+
+    // Anyone authenticated may engage the e-stop: it brakes the robot.
+    let o = fleet(&ns, &certs.viewer, &["estop", "r1"]);
+    assert!(o.status.success(), "viewer estop: {}", stderr(&o));
+    assert!(stdout(&o).contains("engaged"), "{}", stdout(&o));
+    assert_eq!(newest(&status_rx).state, STATE_ESTOP);
+    // Only the operator may release it.
+    let o = fleet(
+        &ns,
+        &certs.viewer,
+        &["--timeout", "2", "estop", "r1", "--reset"],
+    );
+    assert_eq!(o.status.code(), Some(1), "viewer release: {}", stdout(&o));
+    std::thread::sleep(Duration::from_millis(300));
+    assert_eq!(
+        newest(&status_rx).state,
+        STATE_ESTOP,
+        "the viewer released the e-stop"
+    );
+    let o = fleet(&ns, &certs.operator, &["estop", "r1", "--reset"]);
+    assert!(o.status.success(), "operator release: {}", stderr(&o));
+    assert!(stdout(&o).contains("released"), "{}", stdout(&o));
+    assert_ne!(newest(&status_rx).state, STATE_ESTOP);
+    // After the release, a new goal from the operator sets it tracking again.
+    let o = fleet(
+        &ns,
+        &certs.operator,
+        &["--timeout", "30", "goal", "r1", "--station", "rack"],
+    );
+    assert!(o.status.success(), "goal after release: {}", stderr(&o));
+    let resumed = wait_until(Duration::from_secs(10), || {
+        newest(&status_rx).state == STATE_TRACKING
+    });
+    assert!(resumed, "not tracking after the new goal");
+
+    // The link goes down mid-run: the operator sees the robot lost, then back once the
+    // link returns; the robot tracks on throughout.
+    let endpoint = format!("tls/{ROBOT_IP}:7447");
+    let watch = Proc::capture(
+        &mut Netns::wmr(
+            &ns.operator,
+            &[
+                "fleet",
+                "--zenoh-config",
+                certs.operator.to_str().unwrap(),
+                "--connect",
+                &endpoint,
+                "watch",
+            ],
+        ),
+        libc::SIGINT,
+    );
+    let count = |what: &str| watch.stdout_so_far().matches(what).count();
+    assert!(
+        wait_until(LINK_WAIT, || count("robot r1: alive") >= 1),
+        "watch never saw r1: {}",
+        watch.stdout_so_far()
+    );
+    let before = newest(&status_rx);
+    ns.link(false);
+    assert!(
+        wait_until(LINK_WAIT, || count("robot r1: lost") >= 1),
+        "watch did not see r1 lost: {}",
+        watch.stdout_so_far()
+    );
+    let during = newest(&status_rx);
+    ns.link(true);
+    assert!(
+        wait_until(LINK_WAIT, || count("robot r1: alive") >= 2),
+        "watch did not see r1 back: {}",
+        watch.stdout_so_far()
+    );
+    let after = newest(&status_rx);
+    // The controller cycled on, on the same plan, and the outage caused no stop.
+    assert!(during.seq > before.seq && after.seq > during.seq);
+    assert_eq!(
+        (during.plan_id, after.plan_id),
+        (before.plan_id, before.plan_id)
+    );
+    for s in [during, after] {
+        assert!(
+            s.state != STATE_ESTOP && s.reason != REASON_RUN_BRAKE,
+            "the robot stopped during the outage: {s:?}"
+        );
+    }
+    drop(watch);
+
+    // Killing the bridge changes nothing for the stack: it runs on, on its plan.
+    let t = newest(&status_rx);
+    bridge.kill();
+    stack.wait_for_time(t.t + 2.0);
+    assert!(!stack.has_exited(), "the stack ended with its bridge");
+    let later = newest(&status_rx);
+    assert_eq!(later.plan_id, t.plan_id);
+    assert_ne!(later.state, STATE_ESTOP);
+    drop(status_rx);
+    let o = stack.stop();
+    assert!(
+        o.status.success(),
+        "the run failed: {}{}",
+        stdout(&o),
+        stderr(&o)
+    );
+}
+
+#[test]
+fn a_bridge_refuses_a_stack_that_is_not_running_and_bad_arguments() {
+    let id = stack_id("nobridge");
+    let o = wmr(&["bridge", "--stack", &id, "--robot", "r1"]);
+    assert_eq!(o.status.code(), Some(2));
+    let e = stderr(&o);
+    assert!(e.contains("no stack of that id is running"), "{e}");
+    assert_eq!(e.trim().lines().count(), 1, "{e}");
+    let o = wmr(&["bridge", "--stack", &id, "--robot", "a/b"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("--robot a/b"), "{}", stderr(&o));
+    let o = wmr(&["fleet", "--connect", "udp/1.2.3.4:5", "list"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).contains("--connect udp/1.2.3.4:5"),
+        "{}",
+        stderr(&o)
+    );
+    assert!(leftovers(&id).is_empty(), "{:?}", leftovers(&id));
+}
