@@ -405,3 +405,51 @@ fn a_bridge_refuses_a_stack_that_is_not_running_and_bad_arguments() {
     );
     assert!(leftovers(&id).is_empty(), "{:?}", leftovers(&id));
 }
+
+#[test]
+fn wmr_run_starts_the_bridge_of_its_config_and_ends_it_with_the_run() {
+    let dir = TempDir::new("fleet-run");
+    // A loopback port of this test process's own, so parallel runs do not meet.
+    let port = 20_000 + std::process::id() % 20_000;
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let config =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/stack.toml"))
+            .unwrap()
+            .replace("\nenabled = false", "\nenabled = true")
+            .replace("robot = \"robot-1\"", "robot = \"cell-7\"")
+            .replace("\nlisten = []", &format!("\nlisten = [\"{endpoint}\"]"));
+    let path = dir.join("stack.toml");
+    std::fs::write(&path, config).unwrap();
+    let stack = RunningStack::start(
+        "fleetrun",
+        &dir.join("run"),
+        &["--config", path.to_str().unwrap()],
+    );
+    let status_rx: Receiver<ControllerStatus> = stack
+        .node()
+        .quiet_receiver()
+        .expect("subscribe to the status");
+    let fleet = |args: &[&str]| {
+        let mut all = vec!["fleet", "--connect", &endpoint, "--timeout", "3"];
+        all.extend_from_slice(args);
+        wmr(&all)
+    };
+    let listed = wait_until(LINK_WAIT, || {
+        stdout(&fleet(&["list"])).lines().any(|l| l == "cell-7")
+    });
+    assert!(listed, "the launcher's bridge never came up");
+    // Commands are off unless the config turns them on: the bridge says so, and the
+    // robot is untouched.
+    let o = fleet(&["estop", "cell-7"]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(
+        stderr(&o).contains("does not accept commands"),
+        "{}",
+        stderr(&o)
+    );
+    assert_ne!(newest(&status_rx).state, STATE_ESTOP);
+    drop(status_rx);
+    // Dropping the stack stops it and checks that no process of it is left: the
+    // bridge (it names the stack) too.
+    drop(stack);
+}

@@ -205,6 +205,39 @@ pub struct RtSection {
     pub cpu_dma_latency_us: super::cpu_latency::DmaLatency,
 }
 
+/// `[bridge]`: the Zenoh bridge the launcher starts once the stack runs (`wmr bridge`,
+/// in a wmr built with the `fleet` feature). Off by default.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BridgeSection {
+    pub enabled: bool,
+    /// The robot's name on Zenoh (`wmr/<robot>/...`).
+    pub robot: String,
+    /// The Zenoh config file (TLS, access control); none: loopback only.
+    pub zenoh_config: Option<PathBuf>,
+    /// Endpoints replacing the config's.
+    pub listen: Vec<String>,
+    pub connect: Vec<String>,
+    /// Status messages per second.
+    pub rate_hz: f64,
+    /// Whether goals and e-stops from Zenoh are carried out.
+    pub commands: bool,
+}
+
+impl Default for BridgeSection {
+    fn default() -> Self {
+        Self {
+            enabled: false,
+            robot: "robot-1".into(),
+            zenoh_config: None,
+            listen: Vec::new(),
+            connect: Vec::new(),
+            rate_hz: 20.0,
+            commands: false,
+        }
+    }
+}
+
 /// The stack configuration file.
 #[derive(Debug, Clone, Default, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -216,6 +249,7 @@ pub struct StackConfig {
     pub process: ProcessesSection,
     pub driver: DriverSection,
     pub rt: RtSection,
+    pub bridge: BridgeSection,
 }
 
 /// Reads and checks the stack config; returns it with the name messages give it
@@ -347,6 +381,25 @@ pub fn load_config(path: Option<&Path>) -> Result<(StackConfig, String)> {
                 rt::CPU_SETSIZE - 1
             );
         }
+    }
+    let b = &cfg.bridge;
+    if !shared_types::services::valid_stack_id(&b.robot) {
+        bail!(
+            "{source}: bridge.robot {:?}: must be 1-32 characters of [A-Za-z0-9_-]",
+            b.robot
+        );
+    }
+    if !(b.rate_hz.is_finite() && (0.1..=200.0).contains(&b.rate_hz)) {
+        bail!(
+            "{source}: bridge.rate_hz {:?}: out of range (expected 0.1 to 200 Hz)",
+            b.rate_hz
+        );
+    }
+    if b.enabled && !cfg!(feature = "fleet") {
+        bail!(
+            "{source}: bridge.enabled: this wmr was built without Zenoh; build it with \
+             `cargo build --release -p deploy --features fleet`"
+        );
     }
     Ok((cfg, source))
 }

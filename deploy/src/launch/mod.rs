@@ -9,6 +9,7 @@
 //! A failure in any phase after the spawn still runs the brake and the shutdown: the
 //! processes still running bring the robot to a stop, the plant last.
 
+pub mod bridge;
 pub mod config;
 pub mod cpu_latency;
 pub mod emulator;
@@ -86,6 +87,7 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
         }
     }
     let started = Instant::now();
+    let mut bridge = None;
     if failure.is_none() {
         give_epoch(&settings, &mut launcher, &console)?;
         launcher.notify.ready(&format!(
@@ -94,6 +96,7 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
             settings.mode_name(),
             settings.scenario.law.name()
         ));
+        bridge = bridge::spawn(&settings, &dir);
         failure = supervise(&settings, &mut launcher, &mut procs, args.quiet);
     }
     launcher.notify.stopping(match &failure {
@@ -103,6 +106,9 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
     });
     let brake = brake(&settings, &mut launcher, &mut procs, &mut failure, &console);
     let elapsed = started.elapsed();
+    if let Some(b) = bridge {
+        b.stop();
+    }
     let stop_notes = procs.stop_all();
     // The drive goes last: the plant process has let go of it.
     if let Some(e) = emulator.as_mut() {
