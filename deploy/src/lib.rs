@@ -6,6 +6,8 @@
 //! - [`launch`]: `wmr run`'s phases (preflight, spawn, connect, epoch, supervise, brake,
 //!   shutdown, summary) over the four process binaries.
 //! - `live` (cargo feature `live`): `wmr live`, the stack served to Foxglove.
+//! - [`fleet`]: the Zenoh bridge of a stack (`wmr bridge`) and the operator's side
+//!   (`wmr fleet`), behind the `fleet` feature.
 //! - [`operator`]: the one door for commands from outside the loop (goals, e-stop).
 //! - [`report`]: pictures and `report.md` from what a run left on disk.
 //! - [`cli`]: the command line declared, and the scenario flags resolved.
@@ -20,6 +22,7 @@ pub mod bench;
 pub mod cli;
 pub mod command;
 pub mod files;
+pub mod fleet;
 pub mod launch;
 #[cfg(feature = "live")]
 pub mod live;
@@ -50,6 +53,8 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
         Command::Live(args) => command::live::run(&args),
         Command::Top(args) => command::top::run(&args),
         Command::Topic(args) => command::topic::run(&args),
+        Command::Bridge(args) => command::fleet::bridge(&args),
+        Command::Fleet(args) => command::fleet::fleet(&args),
         Command::Bench(args) => {
             if !(args.duration.is_finite() && (1.0..=3600.0).contains(&args.duration)) {
                 anyhow::bail!(

@@ -9,6 +9,7 @@
 //! A failure in any phase after the spawn still runs the brake and the shutdown: the
 //! processes still running bring the robot to a stop, the plant last.
 
+pub mod bridge;
 pub mod config;
 pub mod cpu_latency;
 pub mod emulator;
@@ -97,6 +98,7 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
         }
     }
     let started = Instant::now();
+    let mut bridge = None;
     if failure.is_none() {
         give_epoch(&settings, &mut launcher, &console)?;
         launcher.notify.ready(&format!(
@@ -105,6 +107,7 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
             settings.mode_name(),
             settings.scenario.law.name()
         ));
+        bridge = bridge::spawn(&settings, &dir);
         failure = supervise(&settings, &mut launcher, &mut procs, args.quiet);
     }
     launcher.notify.stopping(match &failure {
@@ -116,6 +119,9 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
     let elapsed = started.elapsed();
     if let Some(note) = live.and_then(live_view::LiveView::stop) {
         eprintln!("wmr run: warning: {note}");
+    }
+    if let Some(b) = bridge {
+        b.stop();
     }
     let stop_notes = procs.stop_all();
     // The drive goes last: the plant process has let go of it.
@@ -132,6 +138,8 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
     });
     let ran = launcher.rc.epoch_ns > 0;
     drop(launcher);
+    // A tool killed mid-run (a bridge, `wmr goal`) leaves its node's resources behind.
+    let _ = ipc::cleanup_dead_nodes(&settings.stack);
     let _ = ipc::remove_stack_leftovers(&settings.stack);
     let mut summary = summary::merge(&settings, &procs, brake, elapsed, failure.as_deref(), ran);
     summary.recording = recording;
