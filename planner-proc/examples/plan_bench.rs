@@ -8,13 +8,15 @@
 //! 100 m × 100 m floor at 0.05 m with 200 random rectangles, and (c) how planning time
 //! grows with area and with obstacle count, split into grid building, search and
 //! smoothing + timing, as markdown tables, and (d) how the heading-aware search grows
-//! with the number of aisles narrower than the enclosing circle on the way. Times are
-//! medians; the random layouts are deterministic (fixed seeds, a tiny inline RNG).
+//! with the number of aisles narrower than the enclosing circle on the way, and (e)
+//! L-shaped aisles whose corner is turned while driving. Times are medians; the random
+//! layouts are deterministic (fixed seeds, a tiny inline RNG). With the argument
+//! `quick`, only (a) and (e) run.
 
 use planner_proc::grid::Grid;
 use planner_proc::layout::{Floor, Obstacle, PlannerLimits, Pose, Route};
 use planner_proc::search::find_leg;
-use planner_proc::smooth::{Piece, leg_pieces};
+use planner_proc::smooth::{Piece, leg_pieces_with};
 use planner_proc::timing::{Limits, sample_pieces};
 use planner_proc::{Layout, Style, plan};
 use shared_types::WmrParams;
@@ -226,7 +228,8 @@ fn measure(layout: &Layout, robot: &WmrParams, style: Style, runs: usize) -> Tim
         let mut phi = layout.start.phi;
         let mut pieces = Vec::new();
         for (line, phi_end) in &legs {
-            let (leg, end) = leg_pieces(&grid, line, phi, *phi_end, style);
+            let (leg, end) =
+                leg_pieces_with(&grid, &line.points, &line.fixed, phi, *phi_end, style);
             phi = end;
             pieces.extend(leg);
         }
@@ -305,6 +308,11 @@ fn main() {
             "MISSED"
         }
     );
+
+    if std::env::args().nth(1).as_deref() == Some("quick") {
+        l_aisles(&robot);
+        return;
+    }
 
     println!("## (b) 100 m × 100 m, 0.05 m, 200 random rectangles, median of {RUNS} runs\n");
     println!("{HEADER}");
@@ -389,5 +397,54 @@ fn main() {
                 )
             );
         }
+    }
+    l_aisles(&robot);
+}
+
+/// The L-shaped aisle of `planner-proc/tests/aisles.rs` (at 0°), `width` wide: along x
+/// from a bay round the start to a corner, then up along y to a bay round the goal.
+fn l_layout(width: f64) -> Layout {
+    let h = width / 2.0;
+    let rects = [
+        [4.0, 15.0, -4.0, -h],
+        [-1.0, 4.0, -4.0, -2.5],
+        [-1.0, 4.0, 2.5, 13.0],
+        [4.0, 10.0 - h, h, 8.0],
+        [4.0, 7.5, 8.0, 13.0],
+        [10.0 + h, 15.0, -4.0, 8.0],
+        [12.5, 15.0, 8.0, 13.0],
+        [-1.0, 15.0, 12.0, 13.0],
+    ];
+    let mut text = String::from("[floor]\nwidth = 16.0\nheight = 17.0\n");
+    for r in rects {
+        text += &format!(
+            "[[obstacle]]\nkind = \"rect\"\nx = {}\ny = {}\nwidth = {}\nheight = {}\n",
+            r[0] + 1.0,
+            r[2] + 4.0,
+            r[1] - r[0],
+            r[3] - r[2]
+        );
+    }
+    text += "[start]\nx = 3.0\ny = 4.0\nphi = 0.0\n[goal]\nx = 11.0\ny = 14.0\nphi = 1.5707963\n";
+    Layout::from_toml(&text).expect("L layout parses")
+}
+
+/// (e): L-shaped aisles, 2.2 m (the corner only while driving), 2.3 m (rays, turning
+/// in place at the corner) and 2.5 m (the circle fits).
+fn l_aisles(robot: &WmrParams) {
+    println!("\n## (e) L-shaped aisle, 16×17 m (smooth style, median of {TABLE_RUNS} runs)\n");
+    println!("{HEADER}");
+    for width in [2.2, 2.3, 2.5] {
+        let l = l_layout(width);
+        let t = measure(&l, robot, Style::Smooth, TABLE_RUNS);
+        println!(
+            "{}",
+            row(
+                &format!("L aisle {width} m wide"),
+                l.obstacles.len(),
+                Style::Smooth,
+                &t
+            )
+        );
     }
 }

@@ -134,6 +134,11 @@ impl Grid {
         self.half[0].hypot(self.half[1])
     }
 
+    /// Half the body's smaller side: the inscribed radius of the footprint (m).
+    pub fn inscribed(&self) -> f64 {
+        self.half[0].min(self.half[1])
+    }
+
     /// The clearance margin (m).
     pub fn margin(&self) -> f64 {
         self.margin

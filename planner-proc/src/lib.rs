@@ -15,6 +15,7 @@
 
 #![warn(missing_docs)]
 
+pub mod corners;
 pub mod geom;
 pub mod grid;
 pub mod layout;

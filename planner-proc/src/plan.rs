@@ -4,7 +4,7 @@ use crate::geom::Point;
 use crate::grid::Grid;
 use crate::layout::{Layout, Station};
 use crate::search::{SearchError, find_leg};
-use crate::smooth::{Piece, Style, leg_pieces};
+use crate::smooth::{Piece, Style, leg_pieces_with};
 use crate::timing::{Limits, SampleError, sample_pieces};
 use shared_types::{RefSample, WmrParams};
 
@@ -84,10 +84,10 @@ pub fn plan(layout: &Layout, robot: &WmrParams, style: Style, dt: f64) -> Result
     for (name, target) in layout.targets() {
         let to = [target.x, target.y];
         let line = find_leg(&grid, from, phi, to, target.phi, &name)?;
-        let (leg, end) = leg_pieces(&grid, &line, phi, target.phi, style);
+        let (leg, end) = leg_pieces_with(&grid, &line.points, &line.fixed, phi, target.phi, style);
         phi = end;
         pieces.extend(leg);
-        waypoints.push(line);
+        waypoints.push(line.points);
         from = to;
     }
     let lim = Limits::new(&layout.planner, robot);

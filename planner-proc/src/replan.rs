@@ -17,7 +17,7 @@ use crate::grid::Grid;
 use crate::layout::{Layout, Pose, Route};
 use crate::plan::PlanError;
 use crate::search::{SearchError, find_leg};
-use crate::smooth::{Piece, Style, leg_pieces};
+use crate::smooth::{Piece, Style, leg_pieces_with};
 use crate::timing::{Limits, SampleError, sample_pieces_from};
 use crate::validate::{Violation, validate};
 use shared_types::{RefSample, WmrParams};
@@ -272,9 +272,12 @@ fn motion_from(
             other => Some(ReplanError::Search(other)),
         })?;
         if n == 0 && run_on > 0.0 {
-            line.insert(0, p0);
+            line.points.insert(0, p0);
+            if !line.fixed.is_empty() {
+                line.fixed.insert(0, None);
+            }
         }
-        let (leg, end) = leg_pieces(grid, &line, heading, t.phi, style);
+        let (leg, end) = leg_pieces_with(grid, &line.points, &line.fixed, heading, t.phi, style);
         heading = end;
         pieces.extend(leg);
         from = to;

@@ -12,12 +12,40 @@
 //! A start (or target) where the circle does not fit is left (or reached) straight
 //! along its own heading, up to the first turnable point. String pulling then keeps
 //! only turnable corners, joined by drives whose swept footprint is clear.
+//!
+//! When the rays find nothing, the way between the landings is searched once more with
+//! corners taken while driving ([`corners`](crate::corners)); those corners come back
+//! fixed in the [`Leg`], and string pulling leaves them and the straight runs into and
+//! out of them alone.
 
+use crate::corners;
 use crate::geom::Point;
 use crate::grid::{COMFORT_SLACK, Grid};
 use pathfinding::prelude::astar;
 use std::cell::RefCell;
 use std::collections::{BinaryHeap, HashMap};
+
+/// One leg's waypoints: a polyline of P0 from the start to the target, both included,
+/// and the corners the search fixed.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Leg {
+    /// The polyline.
+    pub points: Vec<Point>,
+    /// Per point, `Some(t)` where the search took the corner while driving (a pair of
+    /// smooth ramps of tangent length `t`, swept footprint checked; the robot may not
+    /// turn in place there); empty or `None` elsewhere.
+    pub fixed: Vec<Option<f64>>,
+}
+
+impl Leg {
+    /// A leg without fixed corners.
+    pub fn free(points: Vec<Point>) -> Self {
+        Self {
+            points,
+            fixed: Vec::new(),
+        }
+    }
+}
 
 /// Directions a ray of the heading-aware search takes (every 3°).
 pub const HEADINGS: usize = 120;
@@ -177,9 +205,10 @@ pub fn off_floor(grid: &Grid, name: &str, p: Point) -> SearchError {
 /// One leg's collision-free polyline from `from` (P0 at rest, heading `phi_from`) to
 /// `to` (to be reached at heading `phi_to`), both included. Searches first on the cells
 /// where the enclosing circle fits, with [`COMFORT_SLACK`] extra clearance, then with
-/// none, then heading-aware (see the module documentation). Every corner of the
-/// result is a point where the robot may turn in place; a start or target where it
-/// may not is left or reached along its own heading.
+/// none, then heading-aware (see the module documentation), and last with corners
+/// taken while driving ([`corners`](crate::corners)). Every corner of the result
+/// that is not fixed is a point where the robot may turn in place; a start or target
+/// where it may not is left or reached along its own heading.
 pub fn find_leg(
     grid: &Grid,
     from: Point,
@@ -187,7 +216,7 @@ pub fn find_leg(
     to: Point,
     phi_to: f64,
     to_name: &str,
-) -> Result<Vec<Point>, SearchError> {
+) -> Result<Leg, SearchError> {
     for (name, p) in [("start", from), (to_name, to)] {
         if grid.cell_of(p).is_none() {
             return Err(off_floor(grid, name, p));
@@ -220,18 +249,20 @@ pub fn find_leg(
             pts.push(to);
             let mut line = shorten(grid, &pts, extra);
             line.dedup_by(|a, b| (a[0] - b[0]).hypot(a[1] - b[1]) < 1e-9);
-            return Ok(line);
+            return Ok(Leg::free(line));
         }
     }
-    if let Some(line) = heading_aware(grid, from, phi_from, to, phi_to) {
-        return Ok(line);
+    for turn_corners in [false, true] {
+        if let Some(leg) = heading_aware(grid, from, phi_from, to, phi_to, turn_corners) {
+            return Ok(leg);
+        }
     }
     Err(refusal(grid, start, goal, from, to_name))
 }
 
 /// Whether the cell's centre lets the robot turn there and reach any point of the cell
 /// on the spot: the circle clears it by half a cell diagonal more than it needs.
-fn landing(grid: &Grid, cell: (usize, usize)) -> bool {
+pub(crate) fn landing(grid: &Grid, cell: (usize, usize)) -> bool {
     grid.clearance_at(cell) >= grid.radius() + grid.resolution() * std::f64::consts::FRAC_1_SQRT_2
 }
 
@@ -279,17 +310,17 @@ fn cast(
 
 const GOAL_NODE: u32 = u32::MAX;
 
-/// The heading-aware search (see the module documentation).
+/// The heading-aware search (see the module documentation); with `turn_corners`, the
+/// way between the landings is searched with corners taken while driving
+/// ([`corners::search`]).
 fn heading_aware(
     grid: &Grid,
     from: Point,
     phi_from: f64,
     to: Point,
     phi_to: f64,
-) -> Option<Vec<Point>> {
-    let cols = grid.cols();
-    let idx = |c: (usize, usize)| (c.1 * cols + c.0) as u32;
-    let cell = |n: u32| ((n as usize) % cols, (n as usize) / cols);
+    turn_corners: bool,
+) -> Option<Leg> {
     let back = phi_to + std::f64::consts::PI;
     // The way out of the start: from its own cell, or straight ahead to a landing.
     let mut head: Vec<Point> = vec![from];
@@ -301,7 +332,7 @@ fn heading_aware(
         if q == to {
             // The target lies straight ahead at the start's heading.
             return ((phi_to - phi_from).sin().abs() < 1e-9 && (phi_to - phi_from).cos() > 0.0)
-                .then(|| vec![from, to]);
+                .then(|| Leg::free(vec![from, to]));
         }
         head.push(q);
         c
@@ -316,6 +347,83 @@ fn heading_aware(
         tail.push(q);
         c
     };
+    let middle = if turn_corners {
+        corners::search(grid, first, last)?
+    } else {
+        rays(grid, first, last)?
+    };
+    let mut pts: Vec<Point> = head.clone();
+    let mut fixed: Vec<Option<f64>> = vec![None; head.len()];
+    for (q, f) in middle
+        .into_iter()
+        .chain(tail.iter().rev().map(|&q| (q, None)))
+    {
+        if let Some(last_pt) = pts.last()
+            && (q[0] - last_pt[0]).hypot(q[1] - last_pt[1]) < 1e-9
+        {
+            let k = fixed.len() - 1;
+            fixed[k] = fixed[k].or(f);
+            continue;
+        }
+        pts.push(q);
+        fixed.push(f);
+    }
+    // String pulling between the fixed ends: the way out of the start and into the
+    // target keep their headings, and so do the ways into and out of a fixed corner
+    // (its neighbours stay, and the segments to it).
+    let is_fixed = |i: usize| fixed.get(i).copied().flatten().is_some();
+    let hard = |i: usize| is_fixed(i) || (i > 0 && is_fixed(i - 1)) || is_fixed(i + 1);
+    let lo = head.len() - 1;
+    let hi = pts.len() - tail.len();
+    let mut line: Vec<Point> = pts[..lo].to_vec();
+    let mut line_fixed: Vec<Option<f64>> = fixed[..lo].to_vec();
+    let mut anchor = lo;
+    line.push(pts[anchor]);
+    line_fixed.push(fixed[anchor]);
+    while anchor < hi {
+        let mut next = anchor + 1;
+        if !(is_fixed(anchor) || is_fixed(anchor + 1)) {
+            while next < hi && !hard(next) && grid.sweep_clear(pts[anchor], pts[next + 1]) {
+                next += 1;
+            }
+        }
+        line.push(pts[next]);
+        line_fixed.push(fixed[next]);
+        anchor = next;
+    }
+    line.extend_from_slice(&pts[hi + 1..]);
+    line_fixed.extend_from_slice(&fixed[hi + 1..]);
+    let mut leg = Leg {
+        points: Vec::with_capacity(line.len()),
+        fixed: Vec::with_capacity(line.len()),
+    };
+    for (q, f) in line.into_iter().zip(line_fixed) {
+        if let Some(last_pt) = leg.points.last()
+            && (q[0] - last_pt[0]).hypot(q[1] - last_pt[1]) < 1e-9
+        {
+            let k = leg.fixed.len() - 1;
+            leg.fixed[k] = leg.fixed[k].or(f);
+            continue;
+        }
+        leg.points.push(q);
+        leg.fixed.push(f);
+    }
+    if leg.fixed.iter().all(Option::is_none) {
+        leg.fixed.clear();
+    }
+    Some(leg)
+}
+
+/// The straight rays' search between the landings `first` and `last` (see the module
+/// documentation): the points from the centre of `first` to the centre of `last`.
+fn rays(
+    grid: &Grid,
+    first: (usize, usize),
+    last: (usize, usize),
+) -> Option<Vec<(Point, Option<f64>)>> {
+    let cols = grid.cols();
+    let idx = |c: (usize, usize)| (c.1 * cols + c.0) as u32;
+    let cell = |n: u32| ((n as usize) % cols, (n as usize) / cols);
     let target = grid.centre(last);
     let vias: RefCell<HashMap<(u32, u32), Point>> = RefCell::new(HashMap::new());
     let cost = |a: Point, b: Point| ((b[0] - a[0]).hypot(b[1] - a[1]) * 1000.0).round() as u64;
@@ -378,35 +486,16 @@ fn heading_aware(
     };
     let (nodes, _) = astar(&idx(first), successors, heuristic, |&n| n == GOAL_NODE)?;
     let vias = vias.into_inner();
-    let mut pts = head.clone();
+    let mut pts = Vec::new();
     let mut prev: Option<u32> = None;
     for &n in nodes.iter().filter(|&&n| n != GOAL_NODE) {
         if let Some(q) = prev.and_then(|p| vias.get(&(p, n))) {
-            pts.push(*q);
+            pts.push((*q, None));
         }
-        pts.push(grid.centre(cell(n)));
+        pts.push((grid.centre(cell(n)), None));
         prev = Some(n);
     }
-    pts.extend(tail.iter().rev());
-    pts.dedup_by(|a, b| (a[0] - b[0]).hypot(a[1] - b[1]) < 1e-9);
-    // String pulling between the fixed ends: the way out of the start and into the
-    // target keep their headings.
-    let lo = head.len() - 1;
-    let hi = pts.len() - tail.len();
-    let mut line: Vec<Point> = pts[..lo].to_vec();
-    let mut anchor = lo;
-    line.push(pts[anchor]);
-    while anchor < hi {
-        let mut next = anchor + 1;
-        while next < hi && grid.sweep_clear(pts[anchor], pts[next + 1]) {
-            next += 1;
-        }
-        line.push(pts[next]);
-        anchor = next;
-    }
-    line.extend_from_slice(&pts[hi + 1..]);
-    line.dedup_by(|a, b| (a[0] - b[0]).hypot(a[1] - b[1]) < 1e-9);
-    Some(line)
+    Some(pts)
 }
 
 /// Why no path exists: the narrowest gap on the widest way between the two cells (a
@@ -564,13 +653,16 @@ mod tests {
     fn open_floor_gives_a_straight_line() {
         let g = grid("");
         let p = find_leg(&g, [2.0, 4.0], 0.0, [10.0, 4.0], 0.0, "goal").unwrap();
-        assert_eq!(p, vec![[2.0, 4.0], [10.0, 4.0]]);
+        assert_eq!(p.points, vec![[2.0, 4.0], [10.0, 4.0]]);
+        assert!(p.fixed.is_empty());
     }
 
     #[test]
     fn path_goes_around_an_obstacle_and_every_segment_is_free() {
         let g = grid(WALL);
-        let p = find_leg(&g, [2.0, 3.0], 0.0, [10.0, 3.0], 0.0, "goal").unwrap();
+        let p = find_leg(&g, [2.0, 3.0], 0.0, [10.0, 3.0], 0.0, "goal")
+            .unwrap()
+            .points;
         assert!(p.len() >= 3, "{p:?}");
         assert!(p.windows(2).all(|w| g.segment_free(w[0], w[1], 0.0)));
         assert!(p.iter().any(|q| q[1] > 6.0), "{p:?}");

@@ -467,7 +467,7 @@ fn along(p: Point, heading: f64, t: f64) -> Point {
 /// Whether the footprint stays clear along the curve: at points every resolution / 4,
 /// P0 in a free cell (the circle fits) or the footprint at the curve's heading clear by
 /// the most any point of the body can move to the next checked point.
-fn curve_free(grid: &Grid, segs: &[Segment], reach: f64) -> bool {
+pub(crate) fn curve_free(grid: &Grid, segs: &[Segment], reach: f64) -> bool {
     let step = grid.resolution() / 4.0;
     segs.iter().all(|seg| {
         let n = (seg.length / step).ceil().max(1.0) as usize;
@@ -488,7 +488,7 @@ fn curve_free(grid: &Grid, segs: &[Segment], reach: f64) -> bool {
 /// The pair of smooth curvature ramps of a corner at `v` with incoming heading `h_in`,
 /// deflection `theta` and tangent length `t`: κ from 0 up to θ/L and back to 0, each
 /// ramp of length L turning by θ/2.
-fn corner(v: Point, h_in: f64, theta: f64, t: f64) -> [Segment; 2] {
+pub(crate) fn corner(v: Point, h_in: f64, theta: f64, t: f64) -> [Segment; 2] {
     let l = t / corner_factor(theta);
     let k = theta / l;
     let first = Segment::smooth_ramp(along(v, h_in + std::f64::consts::PI, t), h_in, 0.0, k, l);
@@ -521,6 +521,23 @@ pub fn leg_pieces(
     phi_end: f64,
     style: Style,
 ) -> (Vec<Piece>, f64) {
+    leg_pieces_with(grid, points, &[], phi_start, phi_end, style)
+}
+
+/// [`leg_pieces`] with corners fixed by the search: `fixed[k] = Some(t)` makes the
+/// corner at `points[k]` the pair of smooth ramps of tangent length `t` in every style
+/// (the search checked its swept footprint; it lies where the robot may not turn in
+/// place). Missing entries are free corners. The other corners leave a fixed one's
+/// tangent length on their shared segment.
+pub fn leg_pieces_with(
+    grid: &Grid,
+    points: &[Point],
+    fixed: &[Option<f64>],
+    phi_start: f64,
+    phi_end: f64,
+    style: Style,
+) -> (Vec<Piece>, f64) {
+    let fixed_at = |k: usize| fixed.get(k).copied().flatten();
     let mut pieces = Vec::new();
     let mut heading = phi_start;
     let turn = |pieces: &mut Vec<Piece>, at: Point, heading: &mut f64, target: f64| {
@@ -548,8 +565,18 @@ pub fn leg_pieces(
         let mut tangent: Vec<Option<f64>> = vec![None; n];
         // The corner's curve: a clothoid pair (smooth) or one circular arc (arcs).
         let mut corners: Vec<Option<Vec<Segment>>> = vec![None; n];
+        for k in 1..n - 1 {
+            if let Some(t) = fixed_at(k) {
+                let theta = hs[k] - hs[k - 1];
+                tangent[k] = Some(t);
+                corners[k] = Some(corner(points[k], hs[k - 1], theta, t).to_vec());
+            }
+        }
         if matches!(style, Style::Smooth | Style::Arcs) {
             for k in 1..n - 1 {
+                if fixed_at(k).is_some() {
+                    continue;
+                }
                 let theta = hs[k] - hs[k - 1];
                 if theta.abs() < 1e-9 {
                     tangent[k] = Some(0.0);
@@ -558,8 +585,15 @@ pub fn leg_pieces(
                 if theta.abs() > MAX_DEFLECTION {
                     continue;
                 }
-                let share = |i: usize, at_end: bool| if at_end { lens[i] } else { lens[i] / 2.0 };
-                let mut t = share(k - 1, k == 1).min(share(k, k == n - 2));
+                // The share of segment i (from points[i] to points[i + 1]) this corner
+                // may take: all of it at the leg's ends, what a fixed corner at its other
+                // end leaves, else half.
+                let share = |i: usize, other: usize, at_end: bool| match fixed_at(other) {
+                    Some(t) => lens[i] - t,
+                    None if at_end => lens[i],
+                    None => lens[i] / 2.0,
+                };
+                let mut t = share(k - 1, k - 1, k == 1).min(share(k, k + 1, k == n - 2));
                 while t >= MIN_CORNER {
                     let curve = if style == Style::Arcs {
                         vec![arc_corner(points[k], hs[k - 1], theta, t)]
@@ -821,6 +855,39 @@ mod tests {
             })
             .collect();
         assert_eq!(kinds, vec!['D', 'T', 'D', 'T']);
+    }
+
+    #[test]
+    fn a_fixed_corner_is_driven_in_every_style_with_the_given_tangent_length() {
+        let g = open_grid();
+        let pts = [[3.0, 3.0], [10.0, 3.0], [10.0, 10.0], [15.0, 10.0]];
+        let fixed = [None, Some(1.3), None, None];
+        for style in Style::ALL {
+            let (pieces, _) = leg_pieces_with(&g, &pts, &fixed, 0.0, 0.0, style);
+            // Crisp stops at the free corner (10, 10) only; the fixed one is a ramp pair
+            // from 1.3 m before the vertex to 1.3 m after it.
+            let drives: Vec<&Curve> = pieces
+                .iter()
+                .filter_map(|p| match p {
+                    Piece::Drive(c) => Some(c),
+                    Piece::Turn { .. } => None,
+                })
+                .collect();
+            let first = drives[0];
+            let ramps: Vec<&Segment> = first
+                .segments()
+                .iter()
+                .filter(|s| s.ramp == Ramp::Smooth)
+                .collect();
+            assert!(ramps.len() >= 2, "{style:?}: {first:?}");
+            assert!(dist(ramps[0].start, [8.7, 3.0]) < 1e-9, "{style:?}");
+            let end = ramps[1].point(ramps[1].length);
+            assert!(dist(end, [10.0, 4.3]) < 1e-9, "{style:?}: {end:?}");
+            let turns_at_fixed = pieces
+                .iter()
+                .any(|p| matches!(p, Piece::Turn { at, .. } if dist(*at, [10.0, 3.0]) < 1e-9));
+            assert!(!turns_at_fixed, "{style:?}");
+        }
     }
 
     #[test]

@@ -216,8 +216,104 @@ fn narrow_aisle_refusal_says_how_wide_it_is_and_must_be() {
     assert!(!text.contains('\n'));
 }
 
+/// Whether the robot drives round the corner of `l_aisle(width, 0)` along one
+/// symmetric pair of smoothstep curvature ramps turning by 90° (the smooth style's
+/// corner), with tangent length `t`, entering along y = `y0` and leaving along
+/// x = 10 + `x1`, the footprint keeping `margin` at every one of 800 poses along it
+/// (and, `between`, also between them: the margin widened by half the most a body
+/// point moves from one pose to the next). Computed here from the geometry alone:
+/// heading `θ(s) = (π/2) (u³ − u⁴/2)` on the first ramp (`u = s / L`), mirrored on the
+/// second, positions by the midpoint rule.
+fn pair_clears_the_corner(width: f64, t: f64, y0: f64, x1: f64, between: bool) -> bool {
+    let h = width / 2.0;
+    let blocks: Vec<Vec<Point>> = [
+        [4.0, 15.0, -4.0, -h],
+        [10.0 + h, 15.0, -4.0, 8.0],
+        [4.0, 10.0 - h, h, 8.0],
+    ]
+    .iter()
+    .map(|r| vec![[r[0], r[2]], [r[1], r[2]], [r[1], r[3]], [r[0], r[3]]])
+    .collect();
+    let quarter = std::f64::consts::FRAC_PI_2;
+    let ramp = |u: f64| quarter * (u * u * u - 0.5 * u * u * u * u);
+    let heading = |s: f64| {
+        if s <= 1.0 {
+            ramp(s)
+        } else {
+            quarter - ramp(2.0 - s)
+        }
+    };
+    // The unit pair (ramps of length 1), from the origin.
+    let n = 800;
+    let ds = 2.0 / n as f64;
+    let mut poses = Vec::with_capacity(n + 1);
+    let mut p = [0.0, 0.0];
+    for k in 0..=n {
+        let s = k as f64 * ds;
+        poses.push((p, heading(s)));
+        let hm = heading(s + ds / 2.0);
+        p = [p[0] + ds * hm.cos(), p[1] + ds * hm.sin()];
+    }
+    // It ends at (f, f): its tangent length is f; scale it to t and place its vertex.
+    let scale = t / poses[n].0[0];
+    let robot = WmrParams::default();
+    // |dθ/ds| ≤ π/2 on the unit pair; the body reaches 1 m from P0.
+    let reach = (robot.body_length / 2.0).hypot(robot.body_width / 2.0);
+    let step = ds * scale + reach * quarter * ds;
+    let margin = 0.2 + if between { step / 2.0 } else { 0.0 };
+    // The middle first: most pairs that collide do so there.
+    let order = (0..=n).step_by(n / 8).chain(0..=n);
+    order.into_iter().all(|k| {
+        let (q, phi) = poses[k];
+        let at = [10.0 + x1 - t + scale * q[0], y0 + scale * q[1]];
+        let fp = footprint(at, phi, &robot);
+        blocks
+            .iter()
+            .all(|b| polygon_polygon_dist(&fp, b) >= margin)
+    })
+}
+
 #[test]
-fn l_shaped_aisles_plan_where_the_robot_can_turn_and_refuse_where_it_cannot_fit() {
+fn the_l_corner_can_be_driven_round_along_one_smooth_pair_from_2_095_m_not_at_2_085_m() {
+    // Tangent lengths 0.3–3.0 m every 1 cm, entry and exit lines anywhere the
+    // straight aisles leave room for (9 × 9 offsets across the room either side).
+    let fits = |width: f64, between: bool| {
+        let e = width / 2.0 - 1.0;
+        (0..=270).find_map(|i| {
+            let t = 0.3 + 0.01 * i as f64;
+            (0..81).find_map(|ab| {
+                let (y0, x1) = (
+                    -e + e * (ab / 9) as f64 / 4.0,
+                    -e + e * (ab % 9) as f64 / 4.0,
+                );
+                pair_clears_the_corner(width, t, y0, x1, between).then_some((t, y0, x1))
+            })
+        })
+    };
+    // At 2.095 m some pair clears it, between the checked poses too.
+    assert!(fits(L_CORNER, true).is_some());
+    // At 2.085 m none does, even checked at the poses only.
+    assert_eq!(fits(L_CORNER - 0.01, false), None);
+}
+
+/// The narrowest L-shaped aisle whose corner the robot can drive round along one
+/// smooth pair, to within 1 cm (the test above pins it; docs/planning.md has the
+/// reasoning).
+const L_CORNER: f64 = 2.095;
+
+/// Whether some drive of the plan turns by at least `angle` (rad).
+fn turns_while_driving(p: &Plan, angle: f64) -> bool {
+    p.pieces.iter().any(|q| match q {
+        Piece::Drive(c) => {
+            let (a, b) = (c.eval(0.0).heading, c.eval(c.length()).heading);
+            (b - a).abs() >= angle
+        }
+        Piece::Turn { .. } => false,
+    })
+}
+
+#[test]
+fn l_shaped_aisles_plan_where_the_footprint_can_be_driven_round_the_corner() {
     let robot = WmrParams::default();
     for angle in [0.0, 30f64.to_radians()] {
         for k in 0..12 {
@@ -225,7 +321,6 @@ fn l_shaped_aisles_plan_where_the_robot_can_turn_and_refuse_where_it_cannot_fit(
             let layout = Layout::from_toml(&l_aisle(width, angle)).unwrap();
             let res = layout.planner.resolution;
             let needed = robot.body_width + 2.0 * layout.planner.clearance;
-            let circle = 2.0 * inflation_radius(&robot, layout.planner.clearance);
             let case = format!("L aisle {width:.1} m at {:.0}°", angle.to_degrees());
             match plan(&layout, &robot, Style::Smooth, DT) {
                 Ok(p) => {
@@ -234,8 +329,17 @@ fn l_shaped_aisles_plan_where_the_robot_can_turn_and_refuse_where_it_cannot_fit(
                         "{case}: planned, footprint does not fit"
                     );
                     check_plan(&layout, &robot, &p);
+                    // Turning in place at the corner needs 2.2 m exactly (the circle
+                    // of 1.2 m at (10 − e, e), e = w/2 − 1 the room either side): below
+                    // that plus a cell, the corner is taken while driving.
+                    if width < 2.2 + res {
+                        assert!(
+                            turns_while_driving(&p, 80f64.to_radians()),
+                            "{case}: {:?}",
+                            p.waypoints
+                        );
+                    }
                 }
-                // Narrower than the footprint: the aisle's width named.
                 Err(PlanError::Search(SearchError::NarrowAisle { width: w, .. })) => {
                     assert!(
                         width < needed + res,
@@ -243,13 +347,10 @@ fn l_shaped_aisles_plan_where_the_robot_can_turn_and_refuse_where_it_cannot_fit(
                     );
                     assert!((w - width).abs() <= res + 1e-9, "{case}: said {w} m wide");
                 }
-                // Wide enough to drive, too narrow to turn the corner in place.
+                // Wide enough to drive straight, too narrow to drive round the corner.
                 Err(PlanError::Search(SearchError::NoPath { .. })) => {
                     assert!(width >= needed - res, "{case}: no reason given");
-                    assert!(
-                        width < circle + 2.0 * res,
-                        "{case}: the circle fits the corner"
-                    );
+                    assert!(width < L_CORNER + res, "{case}: the corner can be driven");
                 }
                 Err(e) => panic!("{case}: {e}"),
             }
