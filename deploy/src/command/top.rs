@@ -80,7 +80,7 @@ fn interactive(stack: &str) -> Result<ExitCode> {
             watch::background_thread();
             let mut drawn = Instant::now() - REFRESH;
             while !stop_c.load(Ordering::Relaxed) {
-                c.poll()?;
+                c.poll(false)?;
                 c.maybe_roll();
                 if drawn.elapsed() >= REFRESH {
                     let snap = c.snapshot();

@@ -50,6 +50,8 @@ use std::time::{Duration, Instant};
 
 /// Length of the "last second" window.
 pub const WINDOW: Duration = Duration::from_secs(1);
+/// How often the node registry is read (liveness and PIDs).
+pub const NODES_EVERY: Duration = Duration::from_millis(250);
 
 /// A count over the last second and since the view started.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
@@ -217,6 +219,10 @@ pub struct Collector {
     plan: Option<(TrajectoryHeader, u64)>,
     /// CPU time (s) of each pid at the window's start, and the % over the last window.
     cpu: HashMap<u32, (f64, Option<f64>)>,
+    /// The stack's nodes, and when they were listed.
+    nodes: (Instant, Vec<NodeEntry>),
+    /// Calls of `poll` so far.
+    polls: u64,
 }
 
 impl std::fmt::Debug for Collector {
@@ -271,6 +277,8 @@ impl Collector {
             estop: None,
             plan: None,
             cpu: HashMap::new(),
+            nodes: (now, Vec::new()),
+            polls: 0,
         };
         c.sample_cpu();
         // The windows open once everything is subscribed.
@@ -280,14 +288,24 @@ impl Collector {
     }
 
     /// Reads everything unread.
-    pub fn poll(&mut self) -> Result<()> {
-        drain(&self.run_rx, |m| self.run = Some(m))?;
-        drain(&self.estop_rx, |m| self.estop = Some(m))?;
-        drain(&self.planner_rx, |m| self.planner = Some(m))?;
-        if let Some(plans) = &self.plans
-            && let Some((h, points)) = plans.receive()?
-        {
-            self.plan = Some((h, points.len() as u64));
+    ///
+    /// Called every [`POLL`]: the cycle topics with 16-sample buffers (sensor, command,
+    /// driver state) at every call, the 64-sample ones (controller status, truth) at
+    /// every 5th, the topics that change now and then at every 25th; `all` drains
+    /// every topic.
+    pub fn poll(&mut self, all: bool) -> Result<()> {
+        let n = self.polls;
+        self.polls = self.polls.wrapping_add(1);
+        let (often, rarely) = (all || n.is_multiple_of(5), all || n.is_multiple_of(25));
+        if rarely {
+            drain(&self.run_rx, |m| self.run = Some(m))?;
+            drain(&self.estop_rx, |m| self.estop = Some(m))?;
+            drain(&self.planner_rx, |m| self.planner = Some(m))?;
+            if let Some(plans) = &self.plans
+                && let Some((h, points)) = plans.receive()?
+            {
+                self.plan = Some((h, points.len() as u64));
+            }
         }
         let schedule = self
             .run
@@ -305,6 +323,14 @@ impl Collector {
             }
         })?;
         self.sensor.misses.add(*stale);
+        self.poll_commands()?;
+        if often {
+            self.poll_status_and_truth()?;
+        }
+        Ok(())
+    }
+
+    fn poll_status_and_truth(&mut self) -> Result<()> {
         let mut status = self.status;
         let (controller, period, last_misses, max_error) = (
             &mut self.controller,
@@ -336,6 +362,13 @@ impl Collector {
             status = Some(m);
         })?;
         self.status = status;
+        let mut truth = self.truth;
+        drain(&self.truth_rx, |m| truth = Some(m))?;
+        self.truth = truth;
+        Ok(())
+    }
+
+    fn poll_commands(&mut self) -> Result<()> {
         let mut command = self.command;
         let s2c = &mut self.sample_to_command;
         drain(&self.command_rx, |m| {
@@ -360,9 +393,6 @@ impl Collector {
             driver = Some(m);
         })?;
         self.driver = driver;
-        let mut truth = self.truth;
-        drain(&self.truth_rx, |m| truth = Some(m))?;
-        self.truth = truth;
         Ok(())
     }
 
@@ -391,8 +421,8 @@ impl Collector {
     /// Takes each known process's CPU time; the % over the window since the last call.
     fn sample_cpu(&mut self) {
         let window = self.window_len.unwrap_or(0.0);
-        let pids: Vec<u32> = nodes(&self.stack)
-            .unwrap_or_default()
+        let pids: Vec<u32> = self
+            .nodes()
             .iter()
             .filter(|n| n.life == Life::Alive)
             .filter_map(|n| n.pid)
@@ -416,9 +446,17 @@ impl Collector {
         self.started.elapsed().as_secs_f64()
     }
 
+    /// The stack's nodes, listed at most every [`NODES_EVERY`].
+    fn nodes(&mut self) -> Vec<NodeEntry> {
+        if self.nodes.1.is_empty() || self.nodes.0.elapsed() >= NODES_EVERY {
+            self.nodes = (Instant::now(), nodes(&self.stack).unwrap_or_default());
+        }
+        self.nodes.1.clone()
+    }
+
     /// What the view shows now.
-    pub fn snapshot(&self) -> Snapshot {
-        let all = nodes(&self.stack).unwrap_or_default();
+    pub fn snapshot(&mut self) -> Snapshot {
+        let all = self.nodes();
         let window_s = self
             .window_len
             .unwrap_or_else(|| self.window_start.elapsed().as_secs_f64());
@@ -749,10 +787,10 @@ pub fn collect_for(joined: &Joined, duration: Duration) -> Result<Snapshot> {
     super::background_thread();
     let end = Instant::now() + duration;
     while Instant::now() < end {
-        c.poll()?;
+        c.poll(false)?;
         std::thread::sleep(POLL);
     }
-    c.poll()?;
+    c.poll(true)?;
     c.roll();
     Ok(c.snapshot())
 }
