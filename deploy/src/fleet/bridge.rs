@@ -1,7 +1,7 @@
 //! `wmr bridge`: one robot's stack on Zenoh.
 //!
-//! A process of its own on the robot PC, at a lower priority than anything of the stack
-//! (nice 10, its Zenoh threads too). Three threads, none of them in the 1 kHz path:
+//! A process of its own on the robot PC, in the background (`SCHED_IDLE`, its Zenoh
+//! threads too: it runs only on CPU time nothing else wants). Three threads, none of them in the 1 kHz path:
 //!
 //! - the tap (the main thread) joins the stack as node `wmr-bridge-<pid>` with quiet
 //!   receivers (no listener, so no publisher of the stack ever wakes it), reads every
@@ -100,12 +100,20 @@ fn error_reply(msg: impl Into<String>) -> Vec<u8> {
     json(&ErrorReply { error: msg.into() })
 }
 
-/// Puts this process in the background: nice 10, inherited by every thread it starts
-/// afterwards (so Zenoh's threads too). Best effort.
+/// Puts this process in the background: `SCHED_IDLE` (it runs only when no other
+/// thread wants the CPU, so it never preempts the stack's processes, whatever their
+/// policy), else nice 19; inherited by every thread it starts afterwards (so Zenoh's
+/// threads too). On a saturated machine the bridge starves, not the robot: its updates
+/// come late, or its peers see it lost.
 fn lower_priority() {
-    // SAFETY: on Linux, PRIO_PROCESS with who = 0 names the calling thread; threads
-    // created later inherit its nice value.
-    let _ = unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, 10) };
+    let param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: pid 0 is the calling thread; `param` is a valid sched_param. Threads
+    // created later inherit its policy and nice value.
+    let idle = unsafe { libc::sched_setscheduler(0, libc::SCHED_IDLE, &param) } == 0;
+    if !idle {
+        // SAFETY: on Linux, PRIO_PROCESS with who = 0 names the calling thread.
+        let _ = unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, 19) };
+    }
 }
 
 /// Runs the bridge until the run ends or a stop is asked for.
