@@ -1,7 +1,8 @@
 //! `wmr bridge`: one robot's stack on Zenoh.
 //!
-//! A process of its own on the robot PC, in the background (`SCHED_IDLE`, its Zenoh
-//! threads too: it runs only on CPU time nothing else wants). Three threads, none of them in the 1 kHz path:
+//! A process of its own on the robot PC, in the background: the tap runs `SCHED_IDLE`
+//! (only on CPU time nothing else wants), Zenoh's threads and the others at nice 10 (so
+//! links stay up on a busy PC, always yielding to the stack's processes). Three threads, none of them in the 1 kHz path:
 //!
 //! - the tap (the main thread) joins the stack as node `wmr-bridge-<pid>` with quiet
 //!   receivers (no listener, so no publisher of the stack ever wakes it), reads every
@@ -100,15 +101,22 @@ fn error_reply(msg: impl Into<String>) -> Vec<u8> {
     json(&ErrorReply { error: msg.into() })
 }
 
-/// Puts this process in the background: `SCHED_IDLE` (it runs only when no other
-/// thread wants the CPU, so it never preempts the stack's processes, whatever their
-/// policy), else nice 19; inherited by every thread it starts afterwards (so Zenoh's
-/// threads too). On a saturated machine the bridge starves, not the robot: its updates
-/// come late, or its peers see it lost.
-fn lower_priority() {
+/// Puts the calling thread, and every thread it starts afterwards, at nice 10: Zenoh's
+/// threads (links, keep-alives, replies) and the command and plan threads get a tenth of
+/// a contended CPU, so a busy robot PC keeps its links up, and always yield to the
+/// stack's processes (nice 0 or `SCHED_FIFO`). Best effort.
+fn nice_thread() {
+    // SAFETY: on Linux, PRIO_PROCESS with who = 0 names the calling thread; threads
+    // created later inherit its nice value.
+    let _ = unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, 10) };
+}
+
+/// Puts the calling thread (the tap: reading the stack, encoding, publishing) at
+/// `SCHED_IDLE`: it runs only on CPU time nothing else wants, so on a saturated PC the
+/// updates come late, never the robot's cycle. Else nice 19.
+fn idle_thread() {
     let param = libc::sched_param { sched_priority: 0 };
-    // SAFETY: pid 0 is the calling thread; `param` is a valid sched_param. Threads
-    // created later inherit its policy and nice value.
+    // SAFETY: pid 0 is the calling thread; `param` is a valid sched_param.
     let idle = unsafe { libc::sched_setscheduler(0, libc::SCHED_IDLE, &param) } == 0;
     if !idle {
         // SAFETY: on Linux, PRIO_PROCESS with who = 0 names the calling thread.
@@ -122,7 +130,7 @@ pub fn run(opts: Options) -> Result<ExitCode> {
         bail!("--stack {}: no stack of that id is running", opts.stack);
     }
     rt::install_stop_handler();
-    lower_priority();
+    nice_thread();
     let keys = Keys::of(&opts.robot);
     // The tap joins first: a stack that refuses it is refused before the network.
     let node = Stack::join(&opts.stack, &format!("wmr-bridge-{}", std::process::id()))?;
@@ -230,6 +238,8 @@ pub fn run(opts: Options) -> Result<ExitCode> {
         }
     );
 
+    // Every other thread is started: the tap itself runs only on idle CPU time.
+    idle_thread();
     let mut state = TapState::new(&opts.robot, &opts.stack, opts.rate_hz);
     let ended = loop {
         if rt::stop_requested() {

@@ -62,13 +62,29 @@ pub fn connect(c: zenoh::Config, timeout: Duration) -> Result<(Session, bool)> {
 type Answer = (String, std::result::Result<Vec<u8>, Vec<u8>>);
 
 /// Sends query `key` (with `payload`) to every matching queryable and collects the
-/// replies until `timeout`: `(key, Ok(payload))` or `(key, Err(error payload))`.
+/// replies until `timeout`: `(key, Ok(payload))` or `(key, Err(error payload))`. It
+/// first waits (within the timeout) until a queryable of `key` is known: a peer just
+/// reached may not have declared its queryables yet, and a query sent then would find
+/// nobody and end at once.
 fn ask(s: &Session, key: &str, payload: Option<Vec<u8>>, timeout: Duration) -> Result<Vec<Answer>> {
-    let mut get = s
-        .get(key)
+    let until = Instant::now() + timeout;
+    let querier = s
+        .declare_querier(key.to_string())
         .target(QueryTarget::All)
         .consolidation(ConsolidationMode::None)
-        .timeout(timeout);
+        .timeout(timeout)
+        .wait()
+        .map_err(zerr("declaring the query"))?;
+    while !querier
+        .matching_status()
+        .wait()
+        .map_err(zerr("asking for matching queryables"))?
+        .matching()
+        && Instant::now() < until
+    {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let mut get = querier.get();
     if let Some(p) = payload {
         get = get.payload(p);
     }
@@ -132,7 +148,15 @@ pub fn list(c: zenoh::Config, timeout_s: f64) -> Result<ExitCode> {
     if !reached {
         return Ok(no_peer(timeout_s));
     }
-    let robots = alive(&s, timeout)?;
+    // Tokens follow the link's set-up: ask again until one comes or the time is up.
+    let until = Instant::now() + timeout;
+    let robots = loop {
+        let robots = alive(&s, Duration::from_secs(1).min(timeout))?;
+        if !robots.is_empty() || Instant::now() >= until {
+            break robots;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    };
     for r in &robots {
         println!("{r}");
     }

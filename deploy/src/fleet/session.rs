@@ -2,9 +2,9 @@
 //! Zenoh documents it) or the built-in one, with `--listen`/`--connect` on top.
 //!
 //! Built in, a bridge is a Zenoh peer listening on `tcp/127.0.0.1:7447` only and a
-//! client a peer that listens nowhere and connects to that endpoint; neither scouts by
-//! multicast. So without a config nothing leaves the host. A config file is taken as
-//! written (its mode, TLS, access control, scouting); the flags replace only its
+//! client a peer that listens nowhere and connects to that endpoint; neither scouts (no
+//! multicast, no gossip: robots do not mesh with each other). So without a config
+//! nothing leaves the host. A config file is taken as written (its mode, TLS, access control, scouting); the flags replace only its
 //! endpoints.
 
 use super::DEFAULT_PORT;
@@ -72,6 +72,7 @@ pub fn config(
             let mut c = Config::default();
             set(&mut c, "mode", "\"peer\"")?;
             set(&mut c, "scouting/multicast/enabled", "false")?;
+            set(&mut c, "scouting/gossip/enabled", "false")?;
             let local = vec![format!("tcp/127.0.0.1:{DEFAULT_PORT}")];
             let (l, k) = match side {
                 Side::Bridge => (local, Vec::new()),
