@@ -76,6 +76,14 @@ mod tests {
         let e = super::run(&args).unwrap_err().to_string();
         assert!(e.contains("--features deploy/live"), "{e}");
         assert!(!e.contains('\n'));
+        // `wmr run --live` refuses before anything starts.
+        let e = crate::launch::live_view::check_available()
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.starts_with("--live: ") && e.contains("--features deploy/live"),
+            "{e}"
+        );
     }
 
     #[cfg(feature = "live")]
