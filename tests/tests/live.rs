@@ -384,13 +384,12 @@ fn live_serves_every_topic_and_the_scene_and_refuses_commands_by_default() {
 
     check_layout(&c.channels);
 
-    c.subscribe(&[
-        "/controller_status",
-        "/scene/robot",
-        "/tf",
-        "/scene/plan",
-        "/sensor/full",
-    ]);
+    // Once the controller tracks (a loaded machine may take a while to start it).
+    c.subscribe(&["/controller_status"]);
+    c.wait_for("/controller_status", Duration::from_secs(20), |s| {
+        s["state"] == STATE_TRACKING
+    });
+    c.subscribe(&["/scene/robot", "/tf", "/scene/plan", "/sensor/full"]);
     let msgs = c.collect(Duration::from_secs(3));
     // The controller's status at no more than 50 a second of its stamps, its seq
     // increasing, the log time its stamp.
@@ -407,7 +406,6 @@ fn live_serves_every_topic_and_the_scene_and_refuses_commands_by_default() {
             .iter()
             .all(|(t, s)| s["stamp_ns"].as_u64() == Some(*t))
     );
-    assert!(status.iter().any(|(_, s)| s["state"] == STATE_TRACKING));
     // The full channel: every sample, mostly one seq after another.
     let sensor = topics(&msgs, "/sensor/full");
     let steps: Vec<u64> = sensor
