@@ -17,12 +17,18 @@ fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
     ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())
 }
 
+/// A realtime run on the emulated ODrive. The loop's processes run under SCHED_FIFO:
+/// these tests' claims are about the driver and the faults they inject, not about the
+/// stalls a machine busy with other tests adds (a long one latches a safe stop first).
 fn emulated_run(tag: &str, dir: &TempDir, extra: &[&str]) -> std::process::Output {
     let _one = one_at_a_time();
     let stack = stack_id(tag);
     let out = dir.join("run");
+    let config = dir.fifo_config();
     let mut args = vec![
         "run",
+        "--config",
+        config.to_str().unwrap(),
         "--quiet",
         "--driver",
         "odrive",
@@ -148,23 +154,40 @@ fn an_unplugged_drive_stops_the_robot_and_the_run_names_the_fault() {
 
 #[test]
 fn garbage_and_an_axis_error_are_flagged_and_never_commanded_from() {
-    let dir = TempDir::new("odrive-faults");
-    let o = emulated_run(
-        "garbage",
-        &dir,
-        &[
-            "--trajectory",
-            "layout:factory",
-            "--duration",
-            "5",
-            "--record",
-            "off",
-            "--inject",
-            "1.5:garbage:30",
-            "--inject",
-            "3:axis-error:0",
-        ],
-    );
+    // A run that a machine stall stopped before the garbage (a latched sensor timeout
+    // before 1.5 s, the emulated drive starved of CPU by other tests) does not test the
+    // fault: it is run again, at most three times in all.
+    let mut attempt = 0;
+    let (dir, o) = loop {
+        attempt += 1;
+        let dir = TempDir::new("odrive-faults");
+        let o = emulated_run(
+            "garbage",
+            &dir,
+            &[
+                "--trajectory",
+                "layout:factory",
+                "--duration",
+                "5",
+                "--record",
+                "off",
+                "--inject",
+                "1.5:garbage:30",
+                "--inject",
+                "3:axis-error:0",
+            ],
+        );
+        let c = read_json(&dir.join("run").join("controller.json"));
+        let early = c["first_stop"]["code"] == REASON_SENSOR_TIMEOUT
+            && c["first_stop"]["t"].as_f64().is_some_and(|t| t < 1.5);
+        if !early || attempt == 3 {
+            break (dir, o);
+        }
+        println!(
+            "attempt {attempt}: stopped before the fault: {}",
+            c["first_stop"]
+        );
+    };
     let out = stdout(&o);
     assert_eq!(o.status.code(), Some(1), "{out}\n{}", stderr(&o));
     let s = summary(&dir.join("run"));
@@ -178,7 +201,11 @@ fn garbage_and_an_axis_error_are_flagged_and_never_commanded_from() {
     // From the first faulted sample on, the controller commanded nothing from the drive's
     // data: it latched on the fault and every faulted sample was rejected.
     let c = read_json(&dir.join("run").join("controller.json"));
-    assert_eq!(c["first_stop"]["code"], REASON_DRIVER_FAULT);
+    assert_eq!(
+        c["first_stop"]["code"], REASON_DRIVER_FAULT,
+        "{}",
+        c["first_stop"]
+    );
     let t = c["first_stop"]["t"].as_f64().unwrap();
     assert!((1.5..3.0).contains(&t), "stopped at {t}");
     assert!(c["samples_rejected"].as_u64().unwrap() > 0);

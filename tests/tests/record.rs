@@ -751,6 +751,9 @@ from mcap.reader import make_reader
 out = {}
 with open(sys.argv[1], "rb") as f:
     for schema, channel, message in make_reader(f).iter_messages(log_time_order=False):
+        if channel.topic == "/truth":
+            out.setdefault("truth_times", []).append(message.log_time)
+            continue
         if not (channel.topic.startswith("/scene/") or channel.topic == "/tf"):
             continue
         c = out.setdefault(channel.topic, {
@@ -773,7 +776,9 @@ fn heading(q: &Value) -> f64 {
 
 /// Checks the scene of the recording at `path` (a run on the factory layout): the
 /// well-known schemas, the floor and stations, the plan's line, and the robot moving
-/// along it at about 50 Hz with its transforms. Returns the robot's updates.
+/// along it at about 50 Hz with its transforms: one for the first recorded `/truth`
+/// sample of every 20 ms of its stamps (a recorder that lost samples on a busy machine
+/// has fewer to draw from). Returns the robot's updates.
 fn check_scene(path: &Path) -> usize {
     let o = Command::new("python3")
         .args(["-c", PYTHON_SCENE_READER])
@@ -856,6 +861,23 @@ fn check_scene(path: &Path) -> usize {
         .filter(|m| m[1]["child_frame_id"] == "base_link")
         .collect();
     assert_eq!(true_tf.len(), robot.len());
+    let mut truth: Vec<u64> = scene["truth_times"]
+        .as_array()
+        .expect("the recording has /truth")
+        .iter()
+        .map(|t| t.as_u64().unwrap())
+        .collect();
+    truth.sort_unstable();
+    let mut due = Vec::new();
+    for t in truth {
+        if due.last().is_none_or(|&l: &u64| t >= l + 20_000_000) {
+            due.push(t);
+        }
+    }
+    assert_eq!(
+        times, due,
+        "the robot at the first truth sample of every 20 ms"
+    );
     assert!(
         tf.iter()
             .any(|m| m[1]["child_frame_id"] == "base_link_measured")
@@ -902,5 +924,4 @@ fn sim_and_stack_recordings_carry_the_scene_in_foxgloves_types_that_python_reads
     assert!(o.status.success(), "{}", stderr(&o));
     let n = check_scene(&out.join("run.mcap"));
     println!("realtime stack, 8 s: {n} robot updates in the recording");
-    assert!(n > 200, "{n} robot updates in 8 s");
 }

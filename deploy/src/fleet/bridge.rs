@@ -1,8 +1,9 @@
 //! `wmr bridge`: one robot's stack on Zenoh.
 //!
-//! A process of its own on the robot PC, in the background: the tap runs `SCHED_IDLE`
-//! (only on CPU time nothing else wants), Zenoh's threads and the others at nice 10 (so
-//! links stay up on a busy PC, always yielding to the stack's processes). Three threads, none of them in the 1 kHz path:
+//! A process of its own on the robot PC, in the background: every thread (the tap,
+//! Zenoh's, the others) at nice 10, so a busy PC keeps its links up and its status
+//! flowing while the stack's processes (nice 0 or, on a robot PC, `SCHED_FIFO`) come
+//! first. Three threads, none of them in the 1 kHz path:
 //!
 //! - the tap (the main thread) joins the stack as node `wmr-bridge-<pid>` with quiet
 //!   receivers (no listener, so no publisher of the stack ever wakes it), reads every
@@ -109,19 +110,6 @@ fn nice_thread() {
     // SAFETY: on Linux, PRIO_PROCESS with who = 0 names the calling thread; threads
     // created later inherit its nice value.
     let _ = unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, 10) };
-}
-
-/// Puts the calling thread (the tap: reading the stack, encoding, publishing) at
-/// `SCHED_IDLE`: it runs only on CPU time nothing else wants, so on a saturated PC the
-/// updates come late, never the robot's cycle. Else nice 19.
-fn idle_thread() {
-    let param = libc::sched_param { sched_priority: 0 };
-    // SAFETY: pid 0 is the calling thread; `param` is a valid sched_param.
-    let idle = unsafe { libc::sched_setscheduler(0, libc::SCHED_IDLE, &param) } == 0;
-    if !idle {
-        // SAFETY: on Linux, PRIO_PROCESS with who = 0 names the calling thread.
-        let _ = unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, 19) };
-    }
 }
 
 /// Runs the bridge until the run ends or a stop is asked for.
@@ -239,7 +227,6 @@ pub fn run(opts: Options) -> Result<ExitCode> {
     );
 
     // Every other thread is started: the tap itself runs only on idle CPU time.
-    idle_thread();
     let mut state = TapState::new(&opts.robot, &opts.stack, opts.rate_hz);
     let ended = loop {
         if rt::stop_requested() {
