@@ -49,10 +49,10 @@
 //!   and tracks afresh. After a sensor timeout, the first sample the watchdog passes
 //!   resumes tracking if the outage lasted at most `max_outage` (0.25 s) and the
 //!   tracking error grew over it by at most `resume_error` (0.02 m in position, 0.02 rad
-//!   in heading) — compared with the error at the last sample tracked before the stop,
+//!   in heading) — compared with the error at the last sample used before the stop,
 //!   so a reference the robot cannot follow exactly does not make every stall
 //!   permanent — or if the robot is held anyway (e-stop, released e-stop, brake
-//!   order); otherwise the safe stop latches. A latched stop (a fault, or a timeout
+//!   order), or was when the outage began; otherwise the safe stop latches. A latched stop (a fault, or a timeout
 //!   latched so) is never resumed, and counts no resumed timeout.
 //! - **Events**: every change of mode, every resumed or latched outage and every e-stop
 //!   order is logged with its scenario time (up to [`EVENT_CAPACITY`]; more are counted).
@@ -304,6 +304,8 @@ struct Outage {
     t: f64,
     /// The tracking error then (`reference − actual`, m, m, rad).
     error: [f64; 3],
+    /// The robot was held then (e-stop, released e-stop, brake order), not tracking.
+    held: bool,
 }
 
 /// The run's counters, named as in `ControllerReport`.
@@ -366,8 +368,9 @@ pub struct CycleCore {
     answered: Option<u64>,
     counters: Counters,
     max_outage: f64,
-    /// The last sample used while tracking: its time and tracking error.
-    last_tracked: Outage,
+    /// The last sample used (tracking or held): its time, its tracking error, and
+    /// whether the robot was held. An outage is measured from it.
+    last_used: Outage,
     /// The outage in progress (a sensor timeout not yet resumed or latched).
     outage: Option<Outage>,
     /// Scenario time of the newest sample, and the wake-up it came in.
@@ -409,9 +412,10 @@ impl CycleCore {
             answered: None,
             counters: Counters::default(),
             max_outage: cfg.max_outage,
-            last_tracked: Outage {
+            last_used: Outage {
                 t: 0.0,
                 error: [0.0; 3],
+                held: false,
             },
             outage: None,
             last_t: 0.0,
@@ -556,13 +560,21 @@ impl CycleCore {
                 None
             }
             Verdict::Use if self.mode.state == STATE_TRACKING => {
-                self.last_tracked = Outage {
+                self.last_used = Outage {
                     t: s.t,
                     error: self.measured.add(reference.pose, s.pose),
+                    held: false,
                 };
                 Some(self.controller.step(&reference, s))
             }
-            Verdict::Use => Some(self.controller.brake(s, self.brake_decel)),
+            Verdict::Use => {
+                self.last_used = Outage {
+                    t: s.t,
+                    error: tracking_error(reference.pose, s.pose),
+                    held: true,
+                };
+                Some(self.controller.brake(s, self.brake_decel))
+            }
         };
         let command = out.map(|out| {
             self.counters.saturated_cycles += u64::from(out.saturated);
@@ -619,7 +631,7 @@ impl CycleCore {
     /// Enters `mode` at scenario time `t`: logs it, and marks the start of an outage.
     fn enter(&mut self, mode: Mode, t: f64) {
         if mode.reason == REASON_SENSOR_TIMEOUT && self.outage.is_none() {
-            self.outage = Some(self.last_tracked);
+            self.outage = Some(self.last_used);
         }
         self.mode = mode;
         self.mode_t = t;
@@ -705,7 +717,9 @@ impl CycleCore {
     /// the time). It latches when the outage lasted longer than `max_outage`, or when
     /// the position error grew by more than `resume_error` (m) or the heading error by
     /// more than `resume_error` (rad): catching up would be a lunge. When the robot is
-    /// held anyway (e-stop, released e-stop, the brake order) it just carries on.
+    /// held anyway (e-stop, released e-stop, the brake order), or was when the outage
+    /// began, it just carries on. The outage is measured from the last sample used,
+    /// held or tracking: a stall while held lasts as long as the stall.
     ///
     /// The outcome is logged at the sample's time, or at the stop's if the sample was
     /// stamped before the watchdog's deadline and came after it (a stall between the
@@ -715,7 +729,7 @@ impl CycleCore {
         if self.dog.latched() != REASON_NONE {
             return;
         }
-        let start = self.outage.take().unwrap_or(self.last_tracked);
+        let start = self.outage.take().unwrap_or(self.last_used);
         if self.mode.state == STATE_TRACKING {
             // Noticed only now, by a gap in `seq` (the clock's deadline never woke this
             // process within the outage): the stop began at the last sample tracked, and
@@ -735,7 +749,9 @@ impl CycleCore {
             e[0].hypot(e[1]) - start.error[0].hypot(start.error[1]),
             e[2].abs() - start.error[2].abs(),
         ];
-        let holding = self.estop || self.released || self.run_brake;
+        // Held when the outage began (a plan adopted since, after an e-stop's release,
+        // starts afresh from where the robot stands) or held now.
+        let holding = start.held || self.estop || self.released || self.run_brake;
         let fell_behind = growth[0] > self.resume_error || growth[1] > self.resume_error;
         let cause = if holding {
             None
@@ -1426,6 +1442,68 @@ mod tests {
                 t: 0.005
             })
         );
+    }
+
+    #[test]
+    fn a_stall_while_held_after_an_e_stop_lasts_as_long_as_the_stall_and_a_new_plan_resumes() {
+        // Tracking, an e-stop at 5 ms, released: the robot is held at rest while the old
+        // reference runs on. Stalls of the machine while it is held are measured from the
+        // last sample used (held), not from the last one tracked seconds before, and one
+        // that ends on the sample where a new plan is adopted resumes on that plan.
+        let mut w = World::new();
+        w.track(0..5);
+        let rest = |w: &World, k: u64| SensorSample {
+            pose: w.plans[0].1.sample(0.004).pose,
+            velocity: [0.0; 3],
+            wheel_speed: [0.0; 2],
+            ..w.on_ref(k)
+        };
+        w.estop(ESTOP_ENGAGED);
+        for k in 5..10 {
+            commanded(w.cycle(rest(&w, k)).0, MODE_ESTOP);
+        }
+        w.estop(ESTOP_RELEASED);
+        for k in 10..3000 {
+            commanded(w.cycle(rest(&w, k)).0, MODE_SAFE_STOP);
+        }
+        // A 5 ms stall while held: a short stop, resumed, and the hold goes on.
+        let deadline = w.core.deadline().unwrap();
+        in_state(
+            &w.idle(deadline.0).unwrap(),
+            STATE_SAFE_STOP,
+            REASON_SENSOR_TIMEOUT,
+        );
+        let (c, st) = w.cycle(rest(&w, 3005));
+        commanded(c, MODE_SAFE_STOP);
+        in_state(&st, STATE_SAFE_STOP, REASON_ESTOP_RELEASED);
+        for k in 3006..4000 {
+            commanded(w.cycle(rest(&w, k)).0, MODE_SAFE_STOP);
+        }
+        // Another stall, ended by the sample at which the goal's plan is adopted.
+        let deadline = w.core.deadline().unwrap();
+        in_state(
+            &w.idle(deadline.0).unwrap(),
+            STATE_SAFE_STOP,
+            REASON_SENSOR_TIMEOUT,
+        );
+        w.plan = 1;
+        w.switch = PlanSwitch::Adopted;
+        let (c, st) = w.cycle(w.on_ref(4004));
+        commanded(c, MODE_TRACKING);
+        in_state(&st, STATE_TRACKING, REASON_NONE);
+        let (events, _) = w.core.events();
+        let outages: Vec<f64> = events
+            .iter()
+            .filter_map(|e| match e {
+                Event::Resumed { outage, .. } => Some(*outage),
+                Event::Latched { .. } => panic!("latched: {events:?}"),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(outages.len(), 2, "{events:?}");
+        assert!((outages[0] - 0.006).abs() < 1e-9, "{outages:?}");
+        assert!((outages[1] - 0.005).abs() < 1e-9, "{outages:?}");
+        assert_eq!(w.core.counters().timeouts_resumed, 2);
     }
 
     #[test]

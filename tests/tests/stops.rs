@@ -189,6 +189,91 @@ fn an_e_stop_released_mid_run_is_listed_and_its_held_cycles_stay_out_of_the_tabl
 }
 
 #[test]
+fn a_stall_while_the_robot_is_held_after_an_e_stop_is_a_short_stop_and_a_goal_tracks_again() {
+    // Engaged, released, and while the robot is held waiting for a goal the machine
+    // stalls the sensor twice: each stall lasts what it lasts (not the seconds since the
+    // robot last tracked), and the goal after them is tracked, not a latched stop.
+    let dir = TempDir::new("estop-stall");
+    let config = dir.fifo_config();
+    let args = [
+        "--config",
+        config.to_str().unwrap(),
+        "--trajectory",
+        "layout:factory",
+        "--record",
+        "off",
+    ];
+    let mut stack = RunningStack::start("estops", &dir.0, &args);
+    let id = stack.id().to_string();
+    stack.wait_for_time(1.5);
+    let engage = wmr(&["estop", "--stack", &id]);
+    assert!(engage.status.success(), "{}", stderr(&engage));
+    stack.wait_for_time(2.5);
+    let release = wmr(&["estop", "--stack", &id, "--reset"]);
+    assert!(release.status.success(), "{}", stderr(&release));
+    stack.wait_for_time(3.0);
+    stall_sensor(&stack, 15);
+    stack.wait_for_time(3.5);
+    stall_sensor(&stack, 15);
+    let goal = wmr(&["goal", "--stack", &id, "--station", "lathe"]);
+    assert_eq!(
+        goal.status.code(),
+        Some(0),
+        "{}{}",
+        stdout(&goal),
+        stderr(&goal)
+    );
+    let after = stack.wait_for_time(4.0).t;
+    stack.wait_for_time(after + 2.0);
+    let o = stack.stop();
+    let out = stdout(&o);
+    assert!(
+        o.status.success(),
+        "exit {:?}\n{out}\n{}",
+        o.status,
+        stderr(&o)
+    );
+    let s = summary(&dir.0);
+    assert_eq!(verdict(&s), "completed", "{out}");
+    let released = events(&s, "estop_released")[0]["t"].as_f64().unwrap();
+    let stops = events(&s, "safe_stop");
+    let held_stalls: Vec<&Value> = stops
+        .iter()
+        .filter(|e| {
+            e["t"].as_f64().unwrap() > released && e["text"].as_str().unwrap().contains("timeout")
+        })
+        .collect();
+    assert!(held_stalls.len() >= 2, "{out}");
+    for e in &held_stalls {
+        assert_eq!(e["resumed"], true, "{out}");
+        // "…; resumed after N ms (the robot held at rest)": the outage as measured.
+        let text = e["text"].as_str().unwrap();
+        let ms: f64 = text
+            .split_once("resumed after ")
+            .and_then(|(_, rest)| rest.split_once(" ms"))
+            .and_then(|(n, _)| n.parse().ok())
+            .unwrap_or_else(|| panic!("{text}"));
+        assert!(
+            ms < 250.0,
+            "a stall while held listed as lasting {ms} ms\n{out}"
+        );
+        let d = e["duration_s"].as_f64().unwrap();
+        assert!(
+            d < 0.25,
+            "a stall while held listed as lasting {d} s\n{out}"
+        );
+    }
+    assert!(out.contains("(the robot held at rest)"), "{out}");
+    assert_eq!(
+        out.matches("held after the e-stop's release").count(),
+        1,
+        "the hold is listed once\n{out}"
+    );
+    assert!(out.contains("tracking again, on a new plan"), "{out}");
+    assert!(!out.contains("latched"), "{out}");
+}
+
+#[test]
 fn an_e_stop_never_released_ends_the_run_with_exit_code_1() {
     let dir = TempDir::new("estop-kept");
     let mut stack = start_fifo("estopk", &dir);

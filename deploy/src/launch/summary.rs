@@ -118,6 +118,11 @@ fn is_data_fault(code: u32) -> bool {
     )
 }
 
+/// A length in m as mm to 0.1 mm, without a negative zero.
+fn mm1(m: f64) -> String {
+    format!("{:.1}", (m * 1e4).round() / 10.0 + 0.0)
+}
+
 /// Every safety event of the run in time order, and how the run ended: each safe stop
 /// (when, why, how long, resumed or latched), each e-stop order (when, by whom), each
 /// transition of the plant's command watch, and a process that ended early.
@@ -133,6 +138,8 @@ pub fn safety_events(
     let mut short_stops = 0;
     let mut latched: Option<(f64, String)> = None;
     let mut estop: Option<(f64, u32)> = None;
+    // The robot is held after an e-stop's release, listed once until it tracks again.
+    let mut holding_after_release = false;
     let evs: &[ControllerEvent] = c.map_or(&[], |c| &c.events);
     let dropped = c.map_or(0, |c| c.events_dropped);
     for (i, e) in evs.iter().enumerate() {
@@ -149,11 +156,7 @@ pub fn safety_events(
                     _ => None,
                 });
                 if state == "tracking" {
-                    let after_release = evs[..i].iter().rev().find_map(|e| match e {
-                        ControllerEvent::Mode { code, .. } => Some(*code),
-                        _ => None,
-                    });
-                    if after_release == Some(REASON_ESTOP_RELEASED) {
+                    if std::mem::take(&mut holding_after_release) {
                         events.push(SafetyEvent {
                             t: *t,
                             kind: EventKind::Tracking,
@@ -166,11 +169,29 @@ pub fn safety_events(
                 }
                 // The launcher's brake order is the end of the run; an e-stop is listed
                 // by its order.
+                if *code == REASON_ESTOP {
+                    holding_after_release = false;
+                }
                 if *code == REASON_RUN_BRAKE || *code == REASON_ESTOP {
                     continue;
                 }
                 let duration_s = next_mode.map(|n| n - t);
+                // The mode before this one: a stop that interrupts a hold (a machine stall
+                // while the robot is held) is a stall of a robot at rest, and the hold it
+                // returns to is the same hold.
+                let before = evs[..i].iter().rev().find_map(|e| match e {
+                    ControllerEvent::Mode { code, .. } => Some(*code),
+                    _ => None,
+                });
+                let held = matches!(
+                    before,
+                    Some(REASON_ESTOP_RELEASED | REASON_RUN_BRAKE | REASON_ESTOP)
+                );
                 if *code == REASON_ESTOP_RELEASED {
+                    if holding_after_release {
+                        continue;
+                    }
+                    holding_after_release = true;
                     events.push(SafetyEvent {
                         t: *t,
                         kind: EventKind::SafeStop,
@@ -210,13 +231,23 @@ pub fn safety_events(
                     )
                 } else {
                     match outcome {
+                        Some((true, outage, _, _)) if held => {
+                            short_stops += 1;
+                            (
+                                format!(
+                                    "safe stop: {reason}; resumed after {:.0} ms (the robot held at rest)",
+                                    outage * 1e3,
+                                ),
+                                Some(true),
+                            )
+                        }
                         Some((true, outage, growth, _)) => {
                             short_stops += 1;
                             (
                                 format!(
-                                    "safe stop: {reason}; resumed after {:.0} ms (error grew {:.1} mm)",
+                                    "safe stop: {reason}; resumed after {:.0} ms (error grew {} mm)",
                                     outage * 1e3,
-                                    growth * 1e3
+                                    mm1(growth)
                                 ),
                                 Some(true),
                             )
@@ -225,9 +256,9 @@ pub fn safety_events(
                             latched.get_or_insert((*t, format!("{reason} ({why})")));
                             (
                                 format!(
-                                    "safe stop: {reason}; latched after {:.0} ms: {why} (error grew {:.1} mm)",
+                                    "safe stop: {reason}; latched after {:.0} ms: {why} (error grew {} mm)",
                                     outage * 1e3,
-                                    growth * 1e3
+                                    mm1(growth)
                                 ),
                                 Some(false),
                             )
