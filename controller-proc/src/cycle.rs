@@ -356,6 +356,9 @@ pub struct CycleCore {
     run_brake: bool,
     /// The run is in lockstep: no clocks, so no timeout either.
     lockstep: bool,
+    /// The run's tracking cycles (0: until stopped): the measured figures cover the
+    /// samples of ticks before it, as the plant's true ones do.
+    run_cycles: u64,
     last_seq: Option<u64>,
     last_wake: Option<Nanos>,
     /// When the timeout started to run: the last fresh sample, or the last timeout.
@@ -401,6 +404,7 @@ impl CycleCore {
             released: false,
             run_brake: false,
             lockstep: false,
+            run_cycles: 0,
             last_seq: None,
             last_wake: None,
             last_fresh: Nanos(0),
@@ -478,6 +482,7 @@ impl CycleCore {
         if let Some(rc) = orders.run_control {
             self.run_brake |= rc.state == RUN_BRAKE;
             self.lockstep = rc.mode == MODE_LOCKSTEP;
+            self.run_cycles = rc.cycles;
         }
         if let Some(e) = orders.estop {
             let engaged = e.state == ESTOP_ENGAGED;
@@ -560,9 +565,17 @@ impl CycleCore {
                 None
             }
             Verdict::Use if self.mode.state == STATE_TRACKING => {
+                // Past the run's end (the launcher's brake order is on its way) the
+                // reference holds its end pose: not the run's figures.
+                let in_run = self.run_cycles == 0 || s.seq < self.run_cycles;
+                let error = if in_run {
+                    self.measured.add(reference.pose, s.pose)
+                } else {
+                    tracking_error(reference.pose, s.pose)
+                };
                 self.last_used = Outage {
                     t: s.t,
-                    error: self.measured.add(reference.pose, s.pose),
+                    error,
                     held: false,
                 };
                 Some(self.controller.step(&reference, s))
@@ -1504,6 +1517,35 @@ mod tests {
         assert!((outages[0] - 0.006).abs() < 1e-9, "{outages:?}");
         assert!((outages[1] - 0.005).abs() < 1e-9, "{outages:?}");
         assert_eq!(w.core.counters().timeouts_resumed, 2);
+    }
+
+    #[test]
+    fn the_measured_figures_cover_the_runs_cycles_and_not_the_ticks_before_the_brake_order() {
+        // A run of 10 cycles: the samples of ticks 10 on (the brake order still on its
+        // way, the reference at its end) are tracked but are not the run's figures.
+        let mut w = World::new();
+        w.core.orders(Orders {
+            run_control: Some(RunControl {
+                state: RUN_GO,
+                cycles: 10,
+                ..RunControl::default()
+            }),
+            ..Orders::default()
+        });
+        w.track(0..10);
+        for k in 10..15 {
+            commanded(w.cycle(w.off_ref(k, 0.005)).0, MODE_TRACKING);
+        }
+        assert_eq!(w.core.measured_tracking_cycles(), 10);
+        assert_eq!(w.core.measured_tracking().x.max, 0.0);
+        // Until stopped (0 cycles), every tracked sample counts.
+        let mut w = World::new();
+        w.track(0..10);
+        for k in 10..15 {
+            commanded(w.cycle(w.off_ref(k, 0.005)).0, MODE_TRACKING);
+        }
+        assert_eq!(w.core.measured_tracking_cycles(), 15);
+        assert!((w.core.measured_tracking().x.max - 0.005).abs() < 1e-12);
     }
 
     #[test]

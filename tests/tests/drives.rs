@@ -48,24 +48,64 @@ fn emu_report(dir: &TempDir) -> Value {
     read_json(&dir.join("run").join("odrive-emu.json"))
 }
 
+/// Tracking RMS of x, y, φ in a run's `summary.json`.
+fn rms(s: &Value) -> [f64; 3] {
+    ["x", "y", "phi"].map(|k| s["tracking"][k]["rms"].as_f64().unwrap())
+}
+
 #[test]
 fn a_rehearsal_on_the_emulated_odrive_tracks_the_factory_layout_as_the_simulation_does() {
-    let dir = TempDir::new("odrive-run");
-    let o = emulated_run(
-        "odrv",
-        &dir,
-        &["--trajectory", "layout:factory", "--duration", "12"],
-    );
-    // (The recording is on: the emulator's ground truth goes into it.)
+    // The simulated plant's figures for the same scenario: `wmr sim`, in one process.
+    let sim_dir = TempDir::new("odrive-sim");
+    let sim = wmr(&[
+        "sim",
+        "--trajectory",
+        "layout:factory",
+        "--duration",
+        "12",
+        "--out",
+        sim_dir.0.to_str().unwrap(),
+    ]);
+    assert!(sim.status.success(), "{}", stderr(&sim));
+    let simulated = rms(&summary(&sim_dir.0));
+    // Through the drive: within twice the simulated plant's RMS, as the issue of real
+    // drives asks. A stall of the whole machine (a short stop, resumed, in the run's
+    // summary) leaves a transient of a few millimetres that a 12 s RMS of 0.1 mm feels;
+    // a run with one may run again, up to 3 in all. A run without one must meet it, and
+    // a wrong sign, axis or gear ratio diverges within a second in every run.
+    let mut attempt = 0;
+    let (dir, o, s) = loop {
+        attempt += 1;
+        let dir = TempDir::new("odrive-run");
+        let o = emulated_run(
+            "odrv",
+            &dir,
+            &["--trajectory", "layout:factory", "--duration", "12"],
+        );
+        // (The recording is on: the emulator's ground truth goes into it.)
+        assert_eq!(o.status.code(), Some(0), "{}\n{}", stdout(&o), stderr(&o));
+        let s = summary(&dir.join("run"));
+        let ratios: Vec<f64> = rms(&s).iter().zip(simulated).map(|(a, b)| a / b).collect();
+        eprintln!("attempt {attempt}: RMS x/y/phi over the simulated plant's: {ratios:.2?}");
+        if ratios.iter().all(|&r| r <= 2.0) {
+            break (dir, o, s);
+        }
+        let stalls = s["safety"]["verdict"]["short_stops"].as_u64().unwrap_or(0);
+        assert!(
+            stalls > 0 && attempt < 3,
+            "attempt {attempt}: RMS {:?} against the simulated plant's {simulated:?} \
+             ({ratios:.2?}), {stalls} short stops\n{}",
+            rms(&s),
+            stdout(&o)
+        );
+    };
     let out = stdout(&o);
-    assert_eq!(o.status.code(), Some(0), "{out}\n{}", stderr(&o));
     assert!(
         out.contains("driver: odrive on ") && out.contains("(emulated)"),
         "{out}"
     );
     assert!(out.contains("measured at Pc"), "{out}");
     assert!(out.contains("drive_round_trip"), "{out}");
-    let s = summary(&dir.join("run"));
     assert_eq!(s["tracking_of"], "measured");
     assert_eq!(s["driver"]["kind"], "odrive");
     assert_eq!(s["driver"]["faults"], "none");
@@ -99,19 +139,6 @@ fn a_rehearsal_on_the_emulated_odrive_tracks_the_factory_layout_as_the_simulatio
     );
     // The recording holds the emulator's ground truth.
     assert!(dir.join("run").join("run.mcap").is_file());
-    // Tracked through the drive: the robot followed the plan to the end (a wrong sign,
-    // axis or gear ratio diverges within a second). Each tick costs the driver two to
-    // five serial round trips; a tick whose answers come after the sensor's tick is a
-    // stale sample, and in a debug build on a loaded 2-core machine, with other stacks
-    // beside it, that is 10-40 % of the ticks: so the bound here is what any tracking
-    // robot meets (max |e| under 5 cm), and the comparison with the simulated plant
-    // (within twice its figures) is a benchmark, measured in a release build
-    // (docs/drivers.md), not an assertion on this machine's timing.
-    for k in ["x", "y"] {
-        let max = s["tracking"][k]["max"].as_f64().unwrap();
-        assert!(max < 0.05, "{k}: max |e| {max} m\n{out}");
-    }
-    assert!(s["tracking"]["phi"]["max"].as_f64().unwrap() < 0.1, "{out}");
     assert!(s["cycles"].as_u64().unwrap() > 6000, "{out}");
 }
 
