@@ -155,6 +155,9 @@ pub struct BrakeOutcome {
     /// When the failure that ended the run happened (scenario s), if one did.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub failure_t: Option<f64>,
+    /// When the launcher ordered the brake (scenario s).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub order_t: Option<f64>,
 }
 
 /// What kind of safety event it is.

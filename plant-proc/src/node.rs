@@ -383,8 +383,11 @@ impl<D: WheelDrives> Run<D> {
             self.track(k);
             return Ok(());
         }
-        // The command answering sample k−1 must have come before the state at t_k.
-        if k > 0 && last_cmd.is_none_or(|s| s + 1 < k) {
+        // The command answering sample k−1 must have come before the state at t_k. Once
+        // the watch brakes on its own (a fault upstream: no commands come on purpose),
+        // a missing command is no missed deadline.
+        let tracking = self.watch.state().phase() == Phase::Tracking;
+        if k > 0 && tracking && last_cmd.is_none_or(|s| s + 1 < k) {
             self.deadline_misses += 1;
             if self.first_misses.len() < FIRST_MISSES {
                 self.first_misses.push(k);

@@ -400,6 +400,7 @@ fn brake(
     if settings.mode != ModeArg::Realtime || !procs.alive(Role::Plant) || rc.state != RUN_GO {
         return None;
     }
+    let order_t = monotonic_now().0.saturating_sub(rc.epoch_ns) as f64 * 1e-9;
     rc.seq += 1;
     rc.state = RUN_BRAKE;
     let _ = launcher.control.send(*rc);
@@ -422,6 +423,7 @@ fn brake(
         }
     }
     outcome.failure_t = failed_at.map(|t0| t0.saturating_sub(rc.epoch_ns) as f64 * 1e-9);
+    outcome.order_t = Some(order_t);
     Some(outcome)
 }
 
@@ -469,6 +471,7 @@ fn wait_for_rest(
         brake_time_s: start.elapsed().as_secs_f64(),
         body_velocity: last,
         failure_t: None,
+        order_t: None,
     }
 }
 
@@ -501,7 +504,9 @@ fn finish(
             EXIT_FAULT
         }
         None if !procs.all_succeeded() => {
-            eprintln!("wmr run: a process did not exit cleanly (see summary.json \"processes\")");
+            for line in procs.unclean() {
+                eprintln!("wmr run: {line}");
+            }
             EXIT_FAULT
         }
         None if !summary

@@ -206,6 +206,25 @@ impl Procs {
         notes
     }
 
+    /// A line for each process that did not exit with 0: its name, pid, exit and, for
+    /// an exit code, the last line of its log (its own error).
+    pub fn unclean(&self) -> Vec<String> {
+        self.list
+            .iter()
+            .filter(|p| !p.status.is_some_and(|s| s.success()))
+            .map(|p| {
+                let exit = p.status.map_or("no exit seen".to_string(), describe);
+                let why = p
+                    .status
+                    .filter(|s| s.code().is_some_and(|c| c != 0))
+                    .and_then(|_| last_line(&p.log))
+                    .map(|l| format!(": {l}"))
+                    .unwrap_or_default();
+                format!("{} (pid {}) ended with {exit}{why}", p.role, p.child.id())
+            })
+            .collect()
+    }
+
     /// How each process ended, in start order.
     pub fn exits(&self) -> Vec<ProcessExit> {
         self.list

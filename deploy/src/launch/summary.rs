@@ -151,10 +151,13 @@ pub fn safety_events(
                 code,
                 ..
             } => {
-                let next_mode = evs[i + 1..].iter().find_map(|e| match e {
-                    ControllerEvent::Mode { t, .. } => Some(*t),
-                    _ => None,
-                });
+                let (next_mode, next_code) = evs[i + 1..]
+                    .iter()
+                    .find_map(|e| match e {
+                        ControllerEvent::Mode { t, code, .. } => Some((*t, *code)),
+                        _ => None,
+                    })
+                    .unzip();
                 if state == "tracking" {
                     if std::mem::take(&mut holding_after_release) {
                         events.push(SafetyEvent {
@@ -270,6 +273,11 @@ pub fn safety_events(
                             ),
                             None,
                         ),
+                        // Another stop took over before this one ended (a fault
+                        // found while the samples were missing).
+                        None if next_code.is_some_and(|c| c != REASON_RUN_BRAKE) => {
+                            (format!("safe stop: {reason}; until the stop below"), None)
+                        }
                         None => (
                             format!("safe stop: {reason}; until the end of the run"),
                             None,
@@ -351,10 +359,14 @@ pub fn safety_events(
     events.sort_by(|a, b| a.t.total_cmp(&b.t));
     // The launcher's brake order ends the run's tracking: what happens after it is the
     // shutdown (the processes stopping in order), summed up by the brake's outcome.
-    let brake_t = evs.iter().find_map(|e| match e {
-        ControllerEvent::Mode { t, code, .. } if *code == REASON_RUN_BRAKE => Some(*t),
-        _ => None,
-    });
+    // (A controller in a latched stop logs no brake mode: the order's own time then.)
+    let brake_t = evs
+        .iter()
+        .find_map(|e| match e {
+            ControllerEvent::Mode { t, code, .. } if *code == REASON_RUN_BRAKE => Some(*t),
+            _ => None,
+        })
+        .or(brake.and_then(|b| b.order_t));
     if let Some(tb) = brake_t {
         events.retain(|e| e.t <= tb || e.kind == EventKind::Process);
         if let Some(b) = brake {
@@ -368,8 +380,11 @@ pub fn safety_events(
                     )
                 } else {
                     format!(
-                        "brake order (the run's end): NOT seen at rest within {:.2} s",
-                        b.brake_time_s
+                        "brake order (the run's end): NOT seen at rest within {:.2} s{}",
+                        b.brake_time_s,
+                        b.body_velocity.map_or(String::new(), |[v, w]| format!(
+                            " (the last reading: v {v:.3} m/s, ω {w:.3} rad/s)"
+                        ))
                     )
                 },
                 duration_s: None,
@@ -500,10 +515,19 @@ pub fn print(v: &RunSummary, ran: bool) {
         );
     }
     if let Some(st) = v.stopped.filter(|s| s.cycles > 0) {
-        println!(
-            "  not in the table: {} cycles in safe stop or e-stop (max |e| there: x {:.5} m, y {:.5} m, phi {:.5} rad)",
-            st.cycles, st.tracking.x.max, st.tracking.y.max, st.tracking.phi.max
-        );
+        if v.tracking_of == "measured" {
+            // The error while stopped comes from the ground truth, which a real drive has
+            // not.
+            println!(
+                "  not in the table: {} cycles in safe stop or e-stop",
+                st.cycles
+            );
+        } else {
+            println!(
+                "  not in the table: {} cycles in safe stop or e-stop (max |e| there: x {:.5} m, y {:.5} m, phi {:.5} rad)",
+                st.cycles, st.tracking.x.max, st.tracking.y.max, st.tracking.phi.max
+            );
+        }
     }
     println!();
     let table = latency_table(&v.latency_ns.rows(), TableStyle::Console);
