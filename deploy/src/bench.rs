@@ -18,6 +18,8 @@ use std::ffi::OsString;
 use std::path::{Path, PathBuf};
 use std::process::{Command, ExitCode, Stdio};
 
+use crate::launch::cpu_latency::{self, DmaLatency};
+
 /// The paper's scenario: RMAC-PID + AFC, both disturbances, figure8, 60 s.
 pub fn paper_scenario() -> Scenario {
     Scenario {
@@ -160,8 +162,12 @@ enum Variant {
     StackRt,
     /// Our stack driving the emulated ODrive over its serial protocol on a PTY.
     StackODrive,
+    /// Our stack with `[rt] cpu_dma_latency_us = "off"`: the host's idle states left alone.
+    StackDmaOff,
     /// Bare iceoryx2 publish + event, two hops.
     Iceoryx2,
+    /// Bare iceoryx2 with `/dev/cpu_dma_latency` left alone.
+    Iceoryx2DmaOff,
     /// UDP over loopback, two hops.
     Udp,
 }
@@ -173,7 +179,9 @@ impl Variant {
             Variant::StackRecording => "stack e2e (recording)",
             Variant::StackRt => "stack e2e (SCHED_FIFO)",
             Variant::StackODrive => "stack e2e (emulated ODrive)",
+            Variant::StackDmaOff => "stack e2e (cpu_dma_latency off)",
             Variant::Iceoryx2 => "bare iceoryx2 2-hop",
+            Variant::Iceoryx2DmaOff => "bare iceoryx2 (cpu_dma_latency off)",
             Variant::Udp => "UDP loopback 2-hop",
         }
     }
@@ -183,7 +191,9 @@ impl Variant {
             Variant::StackRecording => "stack_recording",
             Variant::StackRt => "stack_rt",
             Variant::StackODrive => "stack_odrive",
+            Variant::StackDmaOff => "stack_dma_off",
             Variant::Iceoryx2 => "iceoryx2",
+            Variant::Iceoryx2DmaOff => "iceoryx2_dma_off",
             Variant::Udp => "udp",
         }
     }
@@ -194,6 +204,9 @@ impl Variant {
 pub const RT_CONFIG: &str = "[process.sensor]\nrt_priority = 80\nmlockall = true\n\
 [process.controller]\nrt_priority = 79\nmlockall = true\n\
 [process.plant]\nrt_priority = 78\nmlockall = true\n";
+
+/// The stack configuration of the variant that leaves `/dev/cpu_dma_latency` alone.
+const DMA_OFF_CONFIG: &str = "[rt]\ncpu_dma_latency_us = \"off\"\n";
 
 fn run_stack(
     exe: &Path,
@@ -251,13 +264,16 @@ fn run_stack(
 }
 
 /// One baseline run through the benchmark binary `bin`; its report lands in `out`.
+/// `dma` is held on `/dev/cpu_dma_latency` while it runs, as a stack's run holds it.
 fn run_baseline(
     bin: &Path,
     transport: Transport,
     duration: f64,
     tag: &str,
     out: &Path,
+    dma: DmaLatency,
 ) -> Result<PathRun> {
+    let (_held, _) = cpu_latency::hold(dma, Path::new(cpu_latency::DEVICE));
     let status = Command::new(bin)
         .args(baseline_args(transport, duration, tag, out))
         .stdout(Stdio::null())
@@ -292,13 +308,15 @@ fn median_u64(mut v: Vec<u64>) -> u64 {
 
 /// `wmr bench`: the stack in realtime mode against bare iceoryx2 and UDP two-hop chains
 /// at the same rate and message sizes, interleaved `runs` times; prints one table and
-/// the ratios, and writes `DIR/bench.json`.
+/// the ratios, and writes `DIR/bench.json`. Every path holds `/dev/cpu_dma_latency` at 0
+/// as a stack's run does, except the `cpu_dma_latency off` variants (`with_dma`).
 pub fn bench_stack(
     stack: &str,
     duration: f64,
     runs: u32,
     with_rt: bool,
     with_odrive: bool,
+    with_dma: bool,
     out: &Path,
 ) -> Result<()> {
     let exe = std::env::current_exe().context("cannot locate the wmr binary")?;
@@ -307,6 +325,14 @@ pub fn bench_stack(
     crate::files::create_out_dir(out)?;
     let rt_config = out.join("stack-rt.toml");
     crate::files::write_atomic(&rt_config, RT_CONFIG.as_bytes())?;
+    let dma_off_config = out.join("stack-dma-off.toml");
+    crate::files::write_atomic(&dma_off_config, DMA_OFF_CONFIG.as_bytes())?;
+    // Said once: a host that refuses the hold measures every path without it.
+    let (probe, held) = cpu_latency::hold(DmaLatency::Us(0), Path::new(cpu_latency::DEVICE));
+    drop(probe);
+    if let Some(why) = &held.refused {
+        eprintln!("wmr bench: /dev/cpu_dma_latency cannot be held ({why}): no path holds it");
+    }
     let mut variants = vec![
         Variant::Stack,
         Variant::StackRecording,
@@ -318,6 +344,14 @@ pub fn bench_stack(
     }
     if with_odrive {
         variants.insert(1, Variant::StackODrive);
+    }
+    if with_dma {
+        variants.insert(1, Variant::StackDmaOff);
+        let iox = variants
+            .iter()
+            .position(|&v| v == Variant::Iceoryx2)
+            .unwrap_or(0);
+        variants.insert(iox + 1, Variant::Iceoryx2DmaOff);
     }
     let mut results: Vec<(Variant, Vec<PathRun>)> =
         variants.iter().map(|&v| (v, Vec::new())).collect();
@@ -353,16 +387,35 @@ pub fn bench_stack(
                     false,
                     &[],
                 )?,
-                Variant::Iceoryx2 => run_baseline(
+                Variant::StackDmaOff => run_stack(
+                    &exe,
+                    &tag,
+                    duration,
+                    &out.join(&tag),
+                    Some(&dma_off_config),
+                    false,
+                    &[],
+                )?,
+                Variant::Iceoryx2 | Variant::Iceoryx2DmaOff => run_baseline(
                     &bench_bin,
                     Transport::Iceoryx2,
                     duration,
                     &tag,
                     &out.join(&tag),
+                    if v == Variant::Iceoryx2 {
+                        DmaLatency::Us(0)
+                    } else {
+                        DmaLatency::Off
+                    },
                 )?,
-                Variant::Udp => {
-                    run_baseline(&bench_bin, Transport::Udp, duration, &tag, &out.join(&tag))?
-                }
+                Variant::Udp => run_baseline(
+                    &bench_bin,
+                    Transport::Udp,
+                    duration,
+                    &tag,
+                    &out.join(&tag),
+                    DmaLatency::Us(0),
+                )?,
             };
             if let Some(entry) = results.iter_mut().find(|(k, _)| *k == v) {
                 entry.1.push(r);
@@ -382,7 +435,7 @@ pub fn bench_stack(
         "\nmedian over {runs} interleaved runs of {duration} s each (µs; [min-max] over runs)"
     );
     println!(
-        "{:<24} {:>22} {:>22} {:>22} {:>24} {:>8} {:>8}",
+        "{:<36} {:>22} {:>22} {:>22} {:>24} {:>8} {:>8}",
         "path", "p50", "p99", "p99.9", "max", "misses", "skipped"
     );
     let mut json_paths = serde_json::Map::new();
@@ -399,7 +452,7 @@ pub fn bench_stack(
         let misses: u64 = rs.iter().map(|r| r.deadline_misses).sum();
         let skipped: u64 = rs.iter().map(|r| r.skipped).sum();
         println!(
-            "{:<24} {:>22} {:>22} {:>22} {:>24} {:>8} {:>8}",
+            "{:<36} {:>22} {:>22} {:>22} {:>24} {:>8} {:>8}",
             v.name(),
             fmt(cells[0]),
             fmt(cells[1]),
@@ -455,6 +508,41 @@ pub fn bench_stack(
             );
             m.insert("stale_reports".into(), serde_json::json!(stale.0));
         }
+    }
+    let median_of = |v: Variant, f: fn(&PathRun) -> u64| {
+        results
+            .iter()
+            .find(|(k, _)| *k == v)
+            .map_or(0, |(_, rs)| summarise(rs, f).0)
+    };
+    let mut dma_effect = serde_json::Value::Null;
+    if with_dma {
+        // Left alone against held at 0, for the stack and for bare iceoryx2 alike.
+        let mut effect = serde_json::Map::new();
+        for (on, off, what) in [
+            (Variant::Stack, Variant::StackDmaOff, "stack e2e"),
+            (Variant::Iceoryx2, Variant::Iceoryx2DmaOff, "bare iceoryx2"),
+        ] {
+            let pair = |f: fn(&PathRun) -> u64| (median_of(off, f), median_of(on, f));
+            let (p50, p99, p999) = (pair(|r| r.p50), pair(|r| r.p99), pair(|r| r.p999));
+            println!(
+                "cpu_dma_latency off → held at 0, {what}: p50 {:.1} → {:.1} µs, p99 {:.1} → {:.1} µs, p99.9 {:.1} → {:.1} µs",
+                us(p50.0),
+                us(p50.1),
+                us(p99.0),
+                us(p99.1),
+                us(p999.0),
+                us(p999.1)
+            );
+            effect.insert(
+                on.key().into(),
+                serde_json::json!({
+                    "off_ns": {"p50": p50.0, "p99": p99.0, "p999": p999.0},
+                    "held_ns": {"p50": p50.1, "p99": p99.1, "p999": p999.1},
+                }),
+            );
+        }
+        dma_effect = serde_json::Value::Object(effect);
     }
     let r_iox = ratio("stack", "iceoryx2");
     let r_udp = ratio("stack", "udp");
@@ -545,6 +633,8 @@ pub fn bench_stack(
         "p99_ratio_recording_over_not": r_rec,
         "compute_p99_ratio_recording_over_not": r_compute,
         "recording_over_not_by_round": paired,
+        "cpu_dma_latency": {"held_us": held.held_us, "refused": held.refused},
+        "cpu_dma_latency_effect": dma_effect,
     });
     crate::files::write_atomic(
         &out.join("bench.json"),

@@ -74,6 +74,7 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
                 args.runs,
                 args.with_rt,
                 args.with_odrive,
+                args.with_dma,
                 &args.out,
             )?;
             Ok(ExitCode::SUCCESS)

@@ -508,3 +508,58 @@ fn a_run_where_the_cpus_cannot_be_held_awake_runs_normally() {
     );
     assert!(s["cycles"].as_u64().unwrap_or(0) > 0, "the run did not run");
 }
+
+#[test]
+fn wmr_bench_measures_the_stack_and_bare_iceoryx2_with_and_without_the_cpus_held_awake() {
+    let tmp = TempDir::new("benchdma");
+    let prefix = stack_id("bd");
+    let out = tmp.join("bench");
+    let o = wmr(&[
+        "bench",
+        "--with-dma",
+        "--duration",
+        "1",
+        "--runs",
+        "1",
+        "--stack",
+        &prefix,
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}\n{}", stdout(&o), stderr(&o));
+    let text = stdout(&o);
+    for line in [
+        "cpu_dma_latency off → held at 0, stack e2e: p50",
+        "cpu_dma_latency off → held at 0, bare iceoryx2: p50",
+    ] {
+        assert!(text.contains(line), "{line} not printed:\n{text}");
+    }
+    let doc = read_json(&out.join("bench.json"));
+    for key in [
+        "stack",
+        "stack_dma_off",
+        "stack_recording",
+        "iceoryx2",
+        "iceoryx2_dma_off",
+        "udp",
+    ] {
+        let p50 = doc["paths"][key]["p50_ns"]["median"].as_u64();
+        assert!(p50.is_some_and(|p| p > 0), "{key}: {}", doc["paths"][key]);
+    }
+    for key in ["stack", "iceoryx2"] {
+        let e = &doc["cpu_dma_latency_effect"][key];
+        assert!(
+            e["off_ns"]["p99"].as_u64().is_some() && e["held_ns"]["p99"].as_u64().is_some(),
+            "{e}"
+        );
+    }
+    // Each stack run says what it held: 0 by default, nothing in the variant left alone.
+    let run = |key: &str| summary(&out.join(format!("{prefix}-{key}-0")));
+    assert_eq!(run("stack")["cpu_dma_latency"]["requested"], "0");
+    let off = run("stack_dma_off");
+    assert_eq!(off["cpu_dma_latency"]["requested"], "off", "{off}");
+    assert!(off["cpu_dma_latency"]["held_us"].is_null(), "{off}");
+    for key in ["stack", "stack_dma_off", "stack_recording"] {
+        assert_clean(&format!("{prefix}-{key}-0"));
+    }
+}

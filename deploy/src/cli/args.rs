@@ -356,6 +356,10 @@ pub struct BenchArgs {
     /// the serial round trip and the tick's budget left.
     #[arg(long)]
     pub with_odrive: bool,
+    /// Also run the stack and bare iceoryx2 with /dev/cpu_dma_latency left alone (every
+    /// other path holds it at 0, as a run does), so its effect is measured side by side.
+    #[arg(long)]
+    pub with_dma: bool,
     /// Output directory.
     #[arg(long, default_value = "runs/bench", value_name = "DIR")]
     pub out: PathBuf,
