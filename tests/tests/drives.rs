@@ -365,4 +365,15 @@ fn bad_driver_settings_are_refused_with_one_line_and_exit_code_2() {
         assert!(err.contains(want), "{args:?}: {err}");
         assert_eq!(err.trim().lines().count(), 1, "{args:?}: {err}");
     }
+    // A report directory that cannot be made is refused before the device exists (not
+    // found out at the end, with the report lost).
+    let dir = TempDir::new("emu-out");
+    let file = dir.join("taken");
+    std::fs::write(&file, "").unwrap();
+    let o = Proc::output(Command::new(bin("odrive-emu")).arg("--out").arg(&file));
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains(&format!("--out {}", file.display())), "{err}");
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    assert!(!stdout(&o).contains("device"), "{}", stdout(&o));
 }

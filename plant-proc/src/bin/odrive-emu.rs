@@ -229,6 +229,11 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Some(p) => files::load_params(Some(p.as_path())).map_err(|e| usage(e.to_string()))?,
         None => Params::default(),
     };
+    // The report's directory is made before anything runs, so the report is not lost
+    // at the end.
+    if let Some(dir) = &cli.out {
+        std::fs::create_dir_all(dir).map_err(|e| usage(format!("--out {}: {e}", dir.display())))?;
+    }
     rt::install_stop_handler();
     boot::init_logging();
 
