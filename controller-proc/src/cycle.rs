@@ -922,6 +922,14 @@ mod tests {
             self.core.idle(Nanos(now), self.plans[self.plan].0)
         }
 
+        /// Wakes the core at its watchdog's deadline: the sensor timeout is published.
+        #[track_caller]
+        fn time_out(&mut self) {
+            let deadline = self.core.deadline().expect("a deadline");
+            let st = self.idle(deadline.0).expect("the timeout is published");
+            in_state(&st, STATE_SAFE_STOP, REASON_SENSOR_TIMEOUT);
+        }
+
         fn estop(&mut self, state: u32) {
             self.core.orders(Orders {
                 estop: Some(EStop {
@@ -1046,12 +1054,7 @@ mod tests {
     fn a_short_outage_resumes_tracking_when_the_robot_is_near_its_reference() {
         let mut w = World::new();
         w.track(0..5);
-        let deadline = w.core.deadline().unwrap();
-        in_state(
-            &w.idle(deadline.0).unwrap(),
-            STATE_SAFE_STOP,
-            REASON_SENSOR_TIMEOUT,
-        );
+        w.time_out();
         // 1 cm off: within the resume error.
         let (c, st) = w.cycle(w.off_ref(8, 0.01));
         commanded(c, MODE_TRACKING);
@@ -1072,12 +1075,7 @@ mod tests {
             let (c, _) = w.cycle(w.off_ref(k, d));
             commanded(c, MODE_TRACKING);
         }
-        let deadline = w.core.deadline().unwrap();
-        in_state(
-            &w.idle(deadline.0).unwrap(),
-            STATE_SAFE_STOP,
-            REASON_SENSOR_TIMEOUT,
-        );
+        w.time_out();
     }
 
     #[test]
@@ -1480,12 +1478,7 @@ mod tests {
             commanded(w.cycle(rest(&w, k)).0, MODE_SAFE_STOP);
         }
         // A 5 ms stall while held: a short stop, resumed, and the hold goes on.
-        let deadline = w.core.deadline().unwrap();
-        in_state(
-            &w.idle(deadline.0).unwrap(),
-            STATE_SAFE_STOP,
-            REASON_SENSOR_TIMEOUT,
-        );
+        w.time_out();
         let (c, st) = w.cycle(rest(&w, 3005));
         commanded(c, MODE_SAFE_STOP);
         in_state(&st, STATE_SAFE_STOP, REASON_ESTOP_RELEASED);
@@ -1493,12 +1486,7 @@ mod tests {
             commanded(w.cycle(rest(&w, k)).0, MODE_SAFE_STOP);
         }
         // Another stall, ended by the sample at which the goal's plan is adopted.
-        let deadline = w.core.deadline().unwrap();
-        in_state(
-            &w.idle(deadline.0).unwrap(),
-            STATE_SAFE_STOP,
-            REASON_SENSOR_TIMEOUT,
-        );
+        w.time_out();
         w.plan = 1;
         w.switch = PlanSwitch::Adopted;
         let (c, st) = w.cycle(w.on_ref(4004));

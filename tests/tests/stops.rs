@@ -44,6 +44,21 @@ fn figure8_fifo(dir: &TempDir) -> Vec<String> {
     args
 }
 
+/// The shipped shop floor with stack config `config`, not recorded.
+fn factory(config: &std::path::Path) -> Vec<String> {
+    let config = config.to_str().unwrap();
+    [
+        "--config",
+        config,
+        "--trajectory",
+        "layout:factory",
+        "--record",
+        "off",
+    ]
+    .map(String::from)
+    .to_vec()
+}
+
 /// Starts a figure8 stack under SCHED_FIFO.
 fn start_fifo(tag: &str, dir: &TempDir) -> RunningStack {
     let args = figure8_fifo(dir);
@@ -195,14 +210,8 @@ fn a_stall_while_the_robot_is_held_after_an_e_stop_is_a_short_stop_and_a_goal_tr
     // robot last tracked), and the goal after them is tracked, not a latched stop.
     let dir = TempDir::new("estop-stall");
     let config = dir.fifo_config();
-    let args = [
-        "--config",
-        config.to_str().unwrap(),
-        "--trajectory",
-        "layout:factory",
-        "--record",
-        "off",
-    ];
+    let args = factory(&config);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
     let mut stack = RunningStack::start("estops", &dir.0, &args);
     let id = stack.id().to_string();
     stack.wait_for_time(1.5);
@@ -481,14 +490,8 @@ fn a_goal_sent_during_a_short_stall_is_answered_once_tracking_resumes() {
         "[safety]\nmax_outage_s = 0.9\nresume_error = 2.0\n",
     )
     .unwrap();
-    let args = [
-        "--config",
-        config.to_str().unwrap(),
-        "--trajectory",
-        "layout:factory",
-        "--record",
-        "off",
-    ];
+    let args = factory(&config);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
     let mut stack = RunningStack::start("stallgoal", &dir.0, &args);
     let id = stack.id().to_string();
     let goals: Receiver<GoalRequest> = stack.node().quiet_receiver().expect("subscribe");
