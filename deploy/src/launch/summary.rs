@@ -467,8 +467,9 @@ pub fn failure_story(summary: &RunSummary, ran: bool) -> Vec<String> {
     lines
 }
 
+/// A count, or `unknown` where the process that keeps it left no report (it died).
 fn opt<T: std::fmt::Display>(v: Option<T>) -> String {
-    v.map_or_else(|| "null".to_string(), |v| v.to_string())
+    v.map_or_else(|| "unknown".to_string(), |v| v.to_string())
 }
 
 /// The console summary: tracking, latency and deadline misses.
