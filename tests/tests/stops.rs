@@ -59,6 +59,23 @@ fn factory(config: &std::path::Path) -> Vec<String> {
     .to_vec()
 }
 
+/// Stops `stack` and checks that its run completed: exit code 0 and the verdict
+/// `completed` in the summary in `dir`. Returns the console output and the summary.
+#[track_caller]
+fn stop_completed(stack: &mut RunningStack, dir: &std::path::Path) -> (String, Value) {
+    let o = stack.stop();
+    let out = stdout(&o);
+    assert!(
+        o.status.success(),
+        "exit {:?}\n{out}\n{}",
+        o.status,
+        stderr(&o)
+    );
+    let s = summary(dir);
+    assert_eq!(verdict(&s), "completed", "{out}");
+    (out, s)
+}
+
 /// Starts a figure8 stack under SCHED_FIFO.
 fn start_fifo(tag: &str, dir: &TempDir) -> RunningStack {
     let args = figure8_fifo(dir);
@@ -79,16 +96,7 @@ fn a_short_sensor_stall_resumes_and_the_run_tracks_to_its_end() {
         speed > 0.3,
         "the robot should be moving at the end: v = {speed} m/s"
     );
-    let o = stack.stop();
-    let out = stdout(&o);
-    assert!(
-        o.status.success(),
-        "exit {:?}\n{out}\n{}",
-        o.status,
-        stderr(&o)
-    );
-    let s = summary(&dir.0);
-    assert_eq!(verdict(&s), "completed", "{out}");
+    let (out, s) = stop_completed(&mut stack, &dir.0);
     // The stall is listed as a short stop that resumed (others may come from the load).
     let stops = events(&s, "safe_stop");
     assert!(
@@ -164,12 +172,8 @@ fn an_e_stop_released_mid_run_is_listed_and_its_held_cycles_stay_out_of_the_tabl
     let release = wmr(&["estop", "--stack", &id, "--reset"]);
     assert!(release.status.success(), "{}", stderr(&release));
     stack.wait_for_time(3.5);
-    let o = stack.stop();
-    let out = stdout(&o);
     // Released: the run completed (the robot is held until a new goal, which is no fault).
-    assert!(o.status.success(), "{out}\n{}", stderr(&o));
-    let s = summary(&dir.0);
-    assert_eq!(verdict(&s), "completed", "{out}");
+    let (out, s) = stop_completed(&mut stack, &dir.0);
     let (engaged, released) = (events(&s, "estop_engaged"), events(&s, "estop_released"));
     assert_eq!((engaged.len(), released.len()), (1, 1), "{out}");
     let (t0, t1) = (
@@ -234,16 +238,7 @@ fn a_stall_while_the_robot_is_held_after_an_e_stop_is_a_short_stop_and_a_goal_tr
     );
     let after = stack.wait_for_time(4.0).t;
     stack.wait_for_time(after + 2.0);
-    let o = stack.stop();
-    let out = stdout(&o);
-    assert!(
-        o.status.success(),
-        "exit {:?}\n{out}\n{}",
-        o.status,
-        stderr(&o)
-    );
-    let s = summary(&dir.0);
-    assert_eq!(verdict(&s), "completed", "{out}");
+    let (out, s) = stop_completed(&mut stack, &dir.0);
     let released = events(&s, "estop_released")[0]["t"].as_f64().unwrap();
     let stops = events(&s, "safe_stop");
     let held_stalls: Vec<&Value> = stops
@@ -520,11 +515,7 @@ fn a_goal_sent_during_a_short_stall_is_answered_once_tracking_resumes() {
     assert_eq!(sent.status.code(), Some(0), "{said}{}", stderr(&sent));
     assert!(said.contains("accepted: plan 2"), "{said}");
     drop((goals, status));
-    let o = stack.stop();
-    let out = stdout(&o);
-    assert!(o.status.success(), "{out}\n{}", stderr(&o));
-    let s = summary(&dir.0);
-    assert_eq!(verdict(&s), "completed", "{out}");
+    let (_, s) = stop_completed(&mut stack, &dir.0);
     let stops = events(&s, "safe_stop");
     assert!(
         !stops.is_empty() && stops.iter().all(|e| e["resumed"] == true),
