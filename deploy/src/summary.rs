@@ -158,6 +158,11 @@ pub struct BrakeOutcome {
     /// When the launcher ordered the brake (scenario s).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub order_t: Option<f64>,
+    /// Set when the launcher stopped waiting because the drive gave no fresh reading
+    /// (the device gone, its replies missing) for this long (s): the robot could not be
+    /// seen, and the drive's own watchdog had disarmed it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub drive_unread_s: Option<f64>,
 }
 
 /// What kind of safety event it is.

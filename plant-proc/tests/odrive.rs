@@ -250,11 +250,22 @@ fn garbage_an_axis_error_and_an_unplugged_drive_are_flagged_never_measured() {
     let mut d = ODrive::open(cfg, odrive::open_serial).expect("arms");
     let start = Instant::now();
     let mut seen = 0u32;
+    let mut last = None;
     while start.elapsed() < Duration::from_secs(4) {
         d.set_torque([0.5, 0.5], false);
-        seen |= d.measure(0.0).flags;
+        let m = d.measure(0.0);
+        seen |= m.flags;
+        last = Some(m);
         std::thread::sleep(Duration::from_millis(1));
     }
+    // Long after the unplug, a report repeats the last reading: stale as well as lost.
+    let last = last.expect("measured");
+    assert_eq!(
+        last.flags & (DRIVER_FLAG_DEVICE_LOST | DRIVER_FLAG_STALE),
+        DRIVER_FLAG_DEVICE_LOST | DRIVER_FLAG_STALE,
+        "{:#x}",
+        last.flags
+    );
     for flag in [
         DRIVER_FLAG_MALFORMED,
         DRIVER_FLAG_AXIS_ERROR,

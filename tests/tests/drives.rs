@@ -177,6 +177,17 @@ fn an_unplugged_drive_stops_the_robot_and_the_run_names_the_fault() {
             .unwrap()
             > 0
     );
+    // The launcher did not take the lost drive's repeated last reading for one: it
+    // stopped waiting for rest once the drive had given no reading for a second, and
+    // says the robot was not seen at rest.
+    let b = &s["brake"];
+    assert_eq!(b["at_rest"], false, "{out}");
+    assert!(b["drive_unread_s"].as_f64().unwrap() >= 1.0, "{out}");
+    assert!(
+        out.contains("NOT seen at rest: the drive gave no reading")
+            && out.contains("the wheels coast"),
+        "{out}"
+    );
 }
 
 #[test]

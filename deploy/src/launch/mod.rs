@@ -427,9 +427,17 @@ fn brake(
     Some(outcome)
 }
 
+/// A drive whose plant keeps reporting but gives no fresh reading for this long (the
+/// device gone, its replies missing) is not waited for any longer: nothing it reports
+/// can show the robot at rest, and its own watchdog disarmed it long before (it fires
+/// `[driver] watchdog_ms` after the last command it received; the driver reopens a
+/// lost device every 0.5 s, so a device back within the second is still read).
+const UNREAD_DRIVE_GIVE_UP: Duration = Duration::from_secs(1);
+
 /// Waits until the true body velocity is near zero for `confirm`; returns what was seen.
 /// Without a ground truth (a real drive) the body velocity is the drive's, from its
-/// measured wheel speeds.
+/// measured wheel speeds; a stale report (no fresh reading: a late reply, a device
+/// gone) is not a reading, neither of rest nor of motion.
 fn wait_for_rest(
     truth: &Receiver<PlantTruth>,
     driver: &Receiver<DriverState>,
@@ -441,6 +449,8 @@ fn wait_for_rest(
 ) -> BrakeOutcome {
     let start = Instant::now();
     let mut still_since: Option<Instant> = None;
+    let mut unread_since: Option<Instant> = None;
+    let mut gave_up = false;
     let mut last: Option<[f64; 2]> = None;
     while start.elapsed() < timeout {
         if let Some(msg) = procs.reap() {
@@ -449,8 +459,18 @@ fn wait_for_rest(
         }
         let latest_truth = truth.receive_latest().unwrap_or((None, 0)).0;
         let measured = driver.receive_latest().unwrap_or((None, 0)).0;
+        let fresh = measured.filter(|d| d.flags & DRIVER_FLAG_STALE == 0);
+        if latest_truth.is_some() || fresh.is_some() {
+            unread_since = None;
+        } else if measured.is_some() {
+            let since = *unread_since.get_or_insert_with(Instant::now);
+            if since.elapsed() >= UNREAD_DRIVE_GIVE_UP {
+                gave_up = true;
+                break;
+            }
+        }
         let seen = latest_truth.map(|t| t.body_velocity).or_else(|| {
-            measured.map(|d| {
+            fresh.map(|d| {
                 let (v, w) = shared_types::model::body_from_wheels(robot, d.wheel_speed);
                 [v, w]
             })
@@ -467,11 +487,14 @@ fn wait_for_rest(
         std::thread::sleep(Duration::from_millis(5));
     }
     BrakeOutcome {
-        at_rest: still_since.is_some_and(|s| s.elapsed() >= confirm),
+        at_rest: !gave_up && still_since.is_some_and(|s| s.elapsed() >= confirm),
         brake_time_s: start.elapsed().as_secs_f64(),
         body_velocity: last,
         failure_t: None,
         order_t: None,
+        drive_unread_s: unread_since
+            .filter(|_| gave_up)
+            .map(|s| s.elapsed().as_secs_f64()),
     }
 }
 

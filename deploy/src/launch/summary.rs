@@ -379,13 +379,20 @@ pub fn safety_events(
                         b.brake_time_s
                     )
                 } else {
-                    format!(
-                        "brake order (the run's end): NOT seen at rest within {:.2} s{}",
-                        b.brake_time_s,
-                        b.body_velocity.map_or(String::new(), |[v, w]| format!(
-                            " (the last reading: v {v:.3} m/s, ω {w:.3} rad/s)"
-                        ))
-                    )
+                    let last = b.body_velocity.map_or(String::new(), |[v, w]| {
+                        format!(" (the last reading: v {v:.3} m/s, ω {w:.3} rad/s)")
+                    });
+                    match b.drive_unread_s {
+                        Some(unread) => format!(
+                            "brake order (the run's end): NOT seen at rest: the drive gave no \
+                             reading for {unread:.2} s{last}; its own watchdog has disarmed it \
+                             and the wheels coast"
+                        ),
+                        None => format!(
+                            "brake order (the run's end): NOT seen at rest within {:.2} s{last}",
+                            b.brake_time_s
+                        ),
+                    }
                 },
                 duration_s: None,
                 resumed: None,
@@ -449,6 +456,11 @@ pub fn failure_story(summary: &RunSummary, ran: bool) -> Vec<String> {
             "the robot was at rest {:.2} s after the brake order",
             b.brake_time_s
         )),
+        Some(b) if b.drive_unread_s.is_some() => lines.push(
+            "the robot was NOT seen at rest: the drive could not be read; its own watchdog \
+             disarmed it, and the wheels coast"
+                .into(),
+        ),
         Some(_) => lines.push("the robot was NOT seen at rest before the plant stopped".into()),
         None => lines.push("no plant was left to brake the robot".into()),
     }

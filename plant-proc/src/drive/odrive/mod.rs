@@ -35,7 +35,9 @@
 //!   drive's watchdog, an axis not in closed loop, and the device gone each set their
 //!   own fault bit, which stays set (the controller has latched its safe stop on it).
 //!   A lost device is opened again every [`RECONNECT_EVERY_TICKS`] ticks, and the
-//!   console says so; nothing spins.
+//!   console says so; nothing spins. While it is gone every report repeats the last
+//!   reading, so it is stale as well as faulted: nobody takes it for a reading (the
+//!   launcher waiting for the robot to come to rest does not).
 //! - **Stop** ([`WheelDrives::shutdown`]): torques to zero, `w axisN.requested_state 1`.
 
 pub mod device;
@@ -837,10 +839,11 @@ impl<L: Link> WheelDrives for ODrive<L> {
             self.reconnect();
         }
         if self.link.is_none() {
+            // No device, no reading: the previous values, stale as well as faulted.
             self.counters.device_lost_ticks += 1;
-            self.counters.flags_seen |= self.faults;
+            self.counters.flags_seen |= self.faults | DRIVER_FLAG_STALE;
             return Measurement {
-                flags: self.faults,
+                flags: self.faults | DRIVER_FLAG_STALE,
                 ..self.last
             };
         }
@@ -867,7 +870,7 @@ impl<L: Link> WheelDrives for ODrive<L> {
             None if self.link.is_none() => {
                 self.counters.device_lost_ticks += 1;
                 Measurement {
-                    flags: self.faults,
+                    flags: self.faults | DRIVER_FLAG_STALE,
                     ..self.last
                 }
             }
