@@ -94,6 +94,20 @@ pub fn signal(pid: u32, signal: i32) {
     unsafe { libc::kill(pid as i32, signal) };
 }
 
+/// Whether process `pid` ignores SIGPIPE (`SigIgn` in its `/proc` status): a process
+/// that holds network links or a stack's node must, or a peer that vanished would end
+/// it with the signal at its next write.
+pub fn ignores_sigpipe(pid: u32) -> bool {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status"))
+        .unwrap_or_else(|e| panic!("/proc/{pid}/status: {e}"));
+    let mask = status
+        .lines()
+        .find_map(|l| l.strip_prefix("SigIgn:"))
+        .and_then(|m| u64::from_str_radix(m.trim(), 16).ok())
+        .unwrap_or_else(|| panic!("no SigIgn in /proc/{pid}/status"));
+    mask & (1 << (libc::SIGPIPE - 1)) != 0
+}
+
 /// Ends `child` by its PID: `signal`, then SIGKILL if it has not exited within
 /// `grace`; returns how it ended (reaped).
 pub fn end(child: &mut Child, sig: i32, grace: Duration) -> Option<ExitStatus> {
@@ -217,6 +231,14 @@ impl Proc {
     /// What the process has written to its captured stdout so far.
     pub fn stdout_so_far(&self) -> String {
         self.stdout
+            .as_ref()
+            .map(Capture::so_far)
+            .unwrap_or_default()
+    }
+
+    /// What the process has written to its captured stderr so far.
+    pub fn stderr_so_far(&self) -> String {
+        self.stderr
             .as_ref()
             .map(Capture::so_far)
             .unwrap_or_default()

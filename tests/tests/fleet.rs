@@ -326,22 +326,42 @@ fn an_operator_in_another_namespace_lists_watches_and_commands_the_robot_over_tl
     let count = |what: &str| watch.stdout_so_far().matches(what).count();
     assert!(
         wait_until(LINK_WAIT, || count("robot r1: alive") >= 1),
-        "watch never saw r1: {}",
-        watch.stdout_so_far()
+        "watch never saw r1: {}\nits log: {}\nthe bridge's log: {}",
+        watch.stdout_so_far(),
+        watch.stderr_so_far(),
+        bridge.stderr_so_far()
     );
+    // A peer that vanished (the link down, the other side's connection closed) makes
+    // the next write to it raise SIGPIPE: neither side may die of it. (Both are `wmr`
+    // by now: `ip netns exec` has exec'd it, and the watch has printed.)
+    for (name, pid) in [("wmr bridge", bridge.id()), ("wmr fleet watch", watch.id())] {
+        assert!(ignores_sigpipe(pid), "{name} does not ignore SIGPIPE");
+    }
     let before = newest(&status_rx);
     ns.link(false);
     assert!(
         wait_until(LINK_WAIT, || count("robot r1: lost") >= 1),
-        "watch did not see r1 lost: {}",
-        watch.stdout_so_far()
+        "watch did not see r1 lost: {}\nits log: {}\nthe bridge's log: {}",
+        watch.stdout_so_far(),
+        watch.stderr_so_far(),
+        bridge.stderr_so_far()
     );
     let during = newest(&status_rx);
     ns.link(true);
+    let back = wait_until(LINK_WAIT, || {
+        count("robot r1: alive") >= 2 || bridge.has_exited()
+    });
     assert!(
-        wait_until(LINK_WAIT, || count("robot r1: alive") >= 2),
-        "watch did not see r1 back: {}",
-        watch.stdout_so_far()
+        !bridge.has_exited(),
+        "the bridge ended during the link outage: {}",
+        bridge.stderr_so_far()
+    );
+    assert!(
+        back,
+        "watch did not see r1 back: {}\nits log: {}\nthe bridge's log: {}",
+        watch.stdout_so_far(),
+        watch.stderr_so_far(),
+        bridge.stderr_so_far()
     );
     let after = newest(&status_rx);
     // The controller cycled on, on the same plan, and the outage caused no stop.

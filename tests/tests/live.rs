@@ -633,6 +633,12 @@ fn a_client_that_never_reads_does_not_slow_the_stack() {
         &["--trajectory", "figure8", "--record", "off"],
     );
     let live = Live::start(stack.id(), &[]);
+    // A client that vanishes makes the server's next write to it raise SIGPIPE: the
+    // server must not die of it.
+    assert!(
+        ignores_sigpipe(live.child.id()),
+        "wmr live does not ignore SIGPIPE"
+    );
     let status: Receiver<ControllerStatus> = stack.node().quiet_receiver().expect("subscribe");
     let (p99_before, cycles_before, misses_before) =
         controller_figures(&status, Duration::from_secs(4));

@@ -20,6 +20,15 @@ pub fn fleet(_: &FleetArgs) -> Result<ExitCode> {
     anyhow::bail!("fleet: {NOT_BUILT}")
 }
 
+/// With `RUST_LOG` set, logs to stderr as it asks (`RUST_LOG=zenoh=debug` shows the
+/// Zenoh session's links and retries); without it, only the command's own lines.
+#[cfg(feature = "fleet")]
+fn log_if_asked() {
+    if std::env::var_os("RUST_LOG").is_some() {
+        shared_types::runtime::boot::init_logging();
+    }
+}
+
 /// `wmr bridge`: checks the arguments, then bridges until the run ends.
 #[cfg(feature = "fleet")]
 pub fn bridge(args: &BridgeArgs) -> Result<ExitCode> {
@@ -37,6 +46,7 @@ pub fn bridge(args: &BridgeArgs) -> Result<ExitCode> {
             args.rate
         );
     }
+    log_if_asked();
     let z = &args.zenoh;
     let config = session::config(
         session::Side::Bridge,
@@ -59,6 +69,7 @@ pub fn fleet(args: &FleetArgs) -> Result<ExitCode> {
     use crate::cli::FleetAction;
     use crate::fleet::{client, session};
     client::check_timeout(args.timeout)?;
+    log_if_asked();
     let z = &args.zenoh;
     let c = session::config(
         session::Side::Client,

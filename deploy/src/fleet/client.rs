@@ -17,7 +17,7 @@ use anyhow::{Result, anyhow, bail};
 use shared_types::runtime::{monotonic_now, rt};
 use shared_types::trajectory::{RefSample, write_csv};
 use std::collections::BTreeMap;
-use std::io::IsTerminal;
+use std::io::{IsTerminal, Write};
 use std::path::Path;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
@@ -488,7 +488,20 @@ pub fn watch(c: zenoh::Config, duration: Option<f64>, timeout_s: f64) -> Result<
     let start = Instant::now();
     let mut robots: BTreeMap<String, Seen> = BTreeMap::new();
     let mut next_table = Instant::now() + Duration::from_secs(1);
-    loop {
+    // Its output may be a pipe whose reader goes (`wmr fleet watch | head`): then the
+    // watch ends quietly, as it does on SIGINT (SIGPIPE stays ignored: the session's
+    // links must not die of it).
+    let mut out = std::io::stdout().lock();
+    let mut closed = false;
+    macro_rules! say {
+        ($end:lifetime, $($arg:tt)*) => {
+            if writeln!(out, $($arg)*).is_err() {
+                closed = true;
+                break $end;
+            }
+        };
+    }
+    'watch: loop {
         if rt::stop_requested() || duration.is_some_and(|d| start.elapsed().as_secs_f64() >= d) {
             break;
         }
@@ -500,7 +513,8 @@ pub fn watch(c: zenoh::Config, duration: Option<f64>, timeout_s: f64) -> Result<
             };
             let up = sample.kind() == SampleKind::Put;
             robots.entry(r.to_string()).or_default().alive = up;
-            println!(
+            say!(
+                'watch,
                 "[{}] robot {r}: {}",
                 clock(),
                 if up { "alive" } else { "lost" }
@@ -519,7 +533,8 @@ pub fn watch(c: zenoh::Config, duration: Option<f64>, timeout_s: f64) -> Result<
         while let Ok(Some(sample)) = events.try_recv() {
             idle = false;
             if let Ok(e) = codec::from_slice::<EventMsg>(&sample.payload().to_bytes()) {
-                println!(
+                say!(
+                    'watch,
                     "[{}] robot {}: event at t = {:.3} s: {} ({})",
                     clock(),
                     e.robot,
@@ -541,24 +556,26 @@ pub fn watch(c: zenoh::Config, duration: Option<f64>, timeout_s: f64) -> Result<
                 } else {
                     format!("goal refused: {}", get_text(&st.reason))
                 };
-                println!("[{}] robot {}: planner: {what}", clock(), p.robot);
+                say!('watch, "[{}] robot {}: planner: {what}", clock(), p.robot);
             }
         }
         if Instant::now() >= next_table {
             next_table += Duration::from_secs(1);
-            if tty {
-                print!("\x1b[2J\x1b[H");
+            if tty && write!(out, "\x1b[2J\x1b[H").is_err() {
+                closed = true;
+                break;
             }
-            println!("[{}] {STATUS_HEADER} alive", clock());
+            say!('watch, "[{}] {STATUS_HEADER} alive", clock());
             for (name, seen) in &robots {
                 match &seen.newest {
-                    Some(m) => println!(
+                    Some(m) => say!(
+                        'watch,
                         "[{}] {} {}",
                         clock(),
                         status_line(m),
                         if seen.alive { "yes" } else { "no" }
                     ),
-                    None => println!("[{}] {name:<12} (no status yet)", clock()),
+                    None => say!('watch, "[{}] {name:<12} (no status yet)", clock()),
                 }
             }
         }
@@ -566,9 +583,16 @@ pub fn watch(c: zenoh::Config, duration: Option<f64>, timeout_s: f64) -> Result<
             std::thread::sleep(Duration::from_millis(5));
         }
     }
-    if duration.is_some() {
+    macro_rules! say_after {
+        ($($arg:tt)*) => {
+            if writeln!(out, $($arg)*).is_err() {
+                return Ok(ExitCode::SUCCESS);
+            }
+        };
+    }
+    if duration.is_some() && !closed {
         let secs = start.elapsed().as_secs_f64();
-        println!(
+        say_after!(
             "watch figures over {secs:.1} s (status delay: receive - send, one host's clock):"
         );
         for (name, seen) in &mut robots {
@@ -581,7 +605,7 @@ pub fn watch(c: zenoh::Config, duration: Option<f64>, timeout_s: f64) -> Result<
                     d[((d.len() - 1) as f64 * p).round() as usize] as f64 / 1e6
                 }
             };
-            println!(
+            say_after!(
                 "  {name}: {} updates ({:.1} Hz), delay p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms",
                 seen.updates,
                 seen.updates as f64 / secs,
