@@ -583,39 +583,45 @@ pub fn watch(c: zenoh::Config, duration: Option<f64>, timeout_s: f64) -> Result<
             std::thread::sleep(Duration::from_millis(5));
         }
     }
-    macro_rules! say_after {
-        ($($arg:tt)*) => {
-            if writeln!(out, $($arg)*).is_err() {
-                return Ok(ExitCode::SUCCESS);
-            }
-        };
-    }
     if duration.is_some() && !closed {
-        let secs = start.elapsed().as_secs_f64();
-        say_after!(
-            "watch figures over {secs:.1} s (status delay: receive - send, one host's clock):"
-        );
-        for (name, seen) in &mut robots {
-            seen.delays_ns.sort_unstable();
-            let q = |p: f64| {
-                let d = &seen.delays_ns;
-                if d.is_empty() {
-                    0.0
-                } else {
-                    d[((d.len() - 1) as f64 * p).round() as usize] as f64 / 1e6
-                }
-            };
-            say_after!(
-                "  {name}: {} updates ({:.1} Hz), delay p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms",
-                seen.updates,
-                seen.updates as f64 / secs,
-                q(0.5),
-                q(0.99),
-                q(1.0)
-            );
-        }
+        // A reader gone by now misses the figures, nothing more.
+        let _ = watch_figures(&mut out, start.elapsed().as_secs_f64(), &mut robots);
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// The figures `wmr fleet watch --duration` ends with: per robot, its updates and the
+/// status delay's percentiles.
+fn watch_figures(
+    out: &mut impl Write,
+    secs: f64,
+    robots: &mut BTreeMap<String, Seen>,
+) -> std::io::Result<()> {
+    writeln!(
+        out,
+        "watch figures over {secs:.1} s (status delay: receive - send, one host's clock):"
+    )?;
+    for (name, seen) in robots {
+        seen.delays_ns.sort_unstable();
+        let q = |p: f64| {
+            let d = &seen.delays_ns;
+            if d.is_empty() {
+                0.0
+            } else {
+                d[((d.len() - 1) as f64 * p).round() as usize] as f64 / 1e6
+            }
+        };
+        writeln!(
+            out,
+            "  {name}: {} updates ({:.1} Hz), delay p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms",
+            seen.updates,
+            seen.updates as f64 / secs,
+            q(0.5),
+            q(0.99),
+            q(1.0)
+        )?;
+    }
+    Ok(())
 }
 
 fn sub(
