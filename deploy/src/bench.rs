@@ -331,7 +331,7 @@ pub fn bench_stack(
     let (probe, held) = cpu_latency::hold(DmaLatency::Us(0), Path::new(cpu_latency::DEVICE));
     drop(probe);
     if let Some(why) = &held.refused {
-        eprintln!("wmr bench: /dev/cpu_dma_latency cannot be held ({why}): no path holds it");
+        crate::errln!("wmr bench: /dev/cpu_dma_latency cannot be held ({why}): no path holds it");
     }
     let mut variants = vec![
         Variant::Stack,
@@ -361,7 +361,7 @@ pub fn bench_stack(
         for i in 0..n {
             let v = variants[(i + round as usize) % n];
             let tag = format!("{stack}-{}-{round}", v.key());
-            eprintln!("wmr bench: round {}/{runs}: {}", round + 1, v.name());
+            crate::errln!("wmr bench: round {}/{runs}: {}", round + 1, v.name());
             let r = match v {
                 Variant::Stack => {
                     run_stack(&exe, &tag, duration, &out.join(&tag), None, false, &[])?
@@ -431,12 +431,18 @@ pub fn bench_stack(
         (median_u64(vals), lo, hi)
     };
     let us = |ns: u64| ns as f64 / 1000.0;
-    println!(
+    crate::outln!(
         "\nmedian over {runs} interleaved runs of {duration} s each (µs; [min-max] over runs)"
     );
-    println!(
+    crate::outln!(
         "{:<36} {:>22} {:>22} {:>22} {:>24} {:>8} {:>8}",
-        "path", "p50", "p99", "p99.9", "max", "misses", "skipped"
+        "path",
+        "p50",
+        "p99",
+        "p99.9",
+        "max",
+        "misses",
+        "skipped"
     );
     let mut json_paths = serde_json::Map::new();
     let mut p99_of = std::collections::HashMap::new();
@@ -451,7 +457,7 @@ pub fn bench_stack(
         let fmt = |c: (u64, u64, u64)| format!("{:.1} [{:.1}-{:.1}]", us(c.0), us(c.1), us(c.2));
         let misses: u64 = rs.iter().map(|r| r.deadline_misses).sum();
         let skipped: u64 = rs.iter().map(|r| r.skipped).sum();
-        println!(
+        crate::outln!(
             "{:<36} {:>22} {:>22} {:>22} {:>24} {:>8} {:>8}",
             v.name(),
             fmt(cells[0]),
@@ -493,7 +499,7 @@ pub fn bench_stack(
         // The plant starts measuring 400 µs before the tick and the sensor waits 300 µs
         // past it: the serial requests of a tick have 700 µs.
         let budget_us = 700.0;
-        println!(
+        crate::outln!(
             "emulated ODrive: serial round trip p50 {:.1} µs, p99 {:.1} µs; a common tick (two requests) leaves {:.0} µs of its {budget_us:.0} µs at p50, {:.0} µs at p99; stale ticks {:.1} %",
             us(rtt50.0),
             us(rtt99.0),
@@ -525,7 +531,7 @@ pub fn bench_stack(
         ] {
             let pair = |f: fn(&PathRun) -> u64| (median_of(off, f), median_of(on, f));
             let (p50, p99, p999) = (pair(|r| r.p50), pair(|r| r.p99), pair(|r| r.p999));
-            println!(
+            crate::outln!(
                 "cpu_dma_latency off → held at 0, {what}: p50 {:.1} → {:.1} µs, p99 {:.1} → {:.1} µs, p99.9 {:.1} → {:.1} µs",
                 us(p50.0),
                 us(p50.1),
@@ -547,9 +553,9 @@ pub fn bench_stack(
     let r_iox = ratio("stack", "iceoryx2");
     let r_udp = ratio("stack", "udp");
     let r_rec = ratio("stack_recording", "stack");
-    println!("\np99 ratio, stack e2e / bare iceoryx2 2-hop: {r_iox:.2} (goal ≤ 1.5)");
-    println!("p99 ratio, stack e2e / UDP loopback 2-hop: {r_udp:.2}");
-    println!("p99 ratio, stack e2e recording / not recording: {r_rec:.2} (goal ≤ 1.10)");
+    crate::outln!("\np99 ratio, stack e2e / bare iceoryx2 2-hop: {r_iox:.2} (goal ≤ 1.5)");
+    crate::outln!("p99 ratio, stack e2e / UDP loopback 2-hop: {r_udp:.2}");
+    crate::outln!("p99 ratio, stack e2e recording / not recording: {r_rec:.2} (goal ≤ 1.10)");
     let compute_of = |v: Variant| {
         results
             .iter()
@@ -561,7 +567,7 @@ pub fn bench_stack(
         compute_of(Variant::Stack),
     ) {
         (Some(a), Some(b)) => {
-            println!(
+            crate::outln!(
                 "controller compute p99 (µs), not recording {:.1} [{:.1}-{:.1}], recording {:.1} [{:.1}-{:.1}]: ratio {:.2} (goal ≤ 1.10)",
                 us(b.0),
                 us(b.1),
@@ -590,9 +596,14 @@ pub fn bench_stack(
             (v[v.len() / 2], v[0], v[v.len() - 1])
         };
         let (c, e) = (ratios(|r| r.compute_p99), ratios(|r| r.p99));
-        println!(
+        crate::outln!(
             "recording / not, round by round: compute p99 {:.2} [{:.2}-{:.2}], e2e p99 {:.2} [{:.2}-{:.2}]",
-            c.0, c.1, c.2, e.0, e.1, e.2
+            c.0,
+            c.1,
+            c.2,
+            e.0,
+            e.1,
+            e.2
         );
         let t = |x: (f64, f64, f64)| serde_json::json!({"median": x.0, "min": x.1, "max": x.2});
         paired = serde_json::json!({"compute_p99": t(c), "e2e_p99": t(e)});
@@ -603,7 +614,7 @@ pub fn bench_stack(
             };
             let floor = |f: fn(&PathRun) -> u64| half(f, 0) / half(f, 1).max(1.0);
             let (fc, fe) = (floor(|r| r.compute_p99), floor(|r| r.p99));
-            println!(
+            crate::outln!(
                 "noise floor (not recording, even rounds / odd rounds): compute p99 {fc:.2}, e2e p99 {fe:.2}"
             );
             paired["noise_floor"] = serde_json::json!({"compute_p99": fc, "e2e_p99": fe});
@@ -612,7 +623,7 @@ pub fn bench_stack(
     if let Some((_, rs)) = results.iter().find(|(k, _)| *k == Variant::StackRecording) {
         let cpu = summarise(rs, |r| r.recorder_cpu_us_per_s);
         let sw = summarise(rs, |r| r.recorder_switches_per_s);
-        println!(
+        crate::outln!(
             "recorder: {:.1} ms CPU [{:.1}-{:.1}] and {} context switches [{}-{}] per second of run",
             cpu.0 as f64 / 1e3,
             cpu.1 as f64 / 1e3,
@@ -640,6 +651,6 @@ pub fn bench_stack(
         &out.join("bench.json"),
         serde_json::to_string_pretty(&doc)?.as_bytes(),
     )?;
-    println!("wrote {}", out.join("bench.json").display());
+    crate::outln!("wrote {}", out.join("bench.json").display());
     Ok(())
 }

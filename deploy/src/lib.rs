@@ -15,12 +15,14 @@
 //! - [`sim`]: the in-process simulation (the same libraries as the stack).
 //! - [`summary`], [`files`]: what runs leave on disk, and how it is written.
 //! - [`watch`]: `wmr top` and `wmr topic`, watching a running stack from outside the loop.
+//! - [`console`]: lines to the console that never end the process when it goes away.
 //!
 //! A room uses only rooms below it.
 
 pub mod bench;
 pub mod cli;
 pub mod command;
+pub mod console;
 pub mod files;
 pub mod fleet;
 pub mod launch;

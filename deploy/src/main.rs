@@ -31,7 +31,7 @@ fn main() -> ExitCode {
     match wmr::run(cli) {
         Ok(code) => code,
         Err(err) => {
-            eprintln!("wmr: {err:#}");
+            wmr::errln!("wmr: {err:#}");
             ExitCode::from(wmr::summary::EXIT_USAGE)
         }
     }

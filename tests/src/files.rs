@@ -33,6 +33,20 @@ impl TempDir {
         std::fs::write(&path, wmr::bench::RT_CONFIG).expect("write the SCHED_FIFO config");
         path
     }
+
+    /// As [`fifo_config`](Self::fifo_config), with a resume rule generous enough that
+    /// the stalls of a machine busy with other stacks (bursts of 0.2 s and more there)
+    /// end as short stops, not in the latched one that rightly makes the exit code 1:
+    /// for tests whose subject is not the safety rule but a run that completes.
+    pub fn fifo_tolerant_config(&self) -> PathBuf {
+        let path = self.0.join("fifo-tolerant.toml");
+        let text = format!(
+            "{}[safety]\nmax_outage_s = 5.0\nresume_error = 2.0\n",
+            wmr::bench::RT_CONFIG
+        );
+        std::fs::write(&path, text).expect("write the SCHED_FIFO config");
+        path
+    }
 }
 
 impl Drop for TempDir {

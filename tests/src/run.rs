@@ -1,8 +1,10 @@
 //! Running the workspace's binaries: finding them, running one to completion, and
-//! processes a test starts and must always end (by their PID, never by name).
+//! processes a test starts and must always end (by their PID, never by name), and a
+//! pseudo-terminal to run them on.
 
 use crate::prelude::READY_LINE;
 use std::io::{BufRead, BufReader, Read};
+use std::os::fd::{FromRawFd, OwnedFd};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Output, Stdio};
 use std::sync::{Arc, Mutex};
@@ -106,6 +108,54 @@ pub fn ignores_sigpipe(pid: u32) -> bool {
         .and_then(|m| u64::from_str_radix(m.trim(), 16).ok())
         .unwrap_or_else(|| panic!("no SigIgn in /proc/{pid}/status"));
     mask & (1 << (libc::SIGPIPE - 1)) != 0
+}
+
+/// A pseudo-terminal pair 140 × 40: (master, slave). Both are close-on-exec from the
+/// start, so no process another test spawns meanwhile holds them open (a terminal
+/// hangs up only when the last descriptor of its master side is closed).
+pub fn pty() -> (OwnedFd, OwnedFd) {
+    let last = || std::io::Error::last_os_error();
+    // SAFETY: posix_openpt has no preconditions; its result is checked.
+    let m = unsafe { libc::posix_openpt(libc::O_RDWR | libc::O_NOCTTY | libc::O_CLOEXEC) };
+    assert!(m >= 0, "posix_openpt: {}", last());
+    // SAFETY: `m` is an open descriptor that nothing else owns.
+    let master = unsafe { OwnedFd::from_raw_fd(m) };
+    let mut name = [0 as libc::c_char; 64];
+    // SAFETY: a master pseudo-terminal; ptsname_r writes at most `name.len()` bytes.
+    unsafe {
+        assert_eq!(libc::grantpt(m), 0, "grantpt: {}", last());
+        assert_eq!(libc::unlockpt(m), 0, "unlockpt: {}", last());
+        assert_eq!(
+            libc::ptsname_r(m, name.as_mut_ptr(), name.len()),
+            0,
+            "ptsname_r: {}",
+            last()
+        );
+    }
+    // SAFETY: `name` holds the NUL-terminated path ptsname_r wrote.
+    let s = unsafe {
+        libc::open(
+            name.as_ptr(),
+            libc::O_RDWR | libc::O_NOCTTY | libc::O_CLOEXEC,
+        )
+    };
+    assert!(s >= 0, "open the slave side: {}", last());
+    // SAFETY: `s` is an open descriptor that nothing else owns.
+    let slave = unsafe { OwnedFd::from_raw_fd(s) };
+    let size = libc::winsize {
+        ws_row: 40,
+        ws_col: 140,
+        ws_xpixel: 0,
+        ws_ypixel: 0,
+    };
+    // SAFETY: a valid descriptor and winsize.
+    assert_eq!(
+        unsafe { libc::ioctl(m, libc::TIOCSWINSZ, &size) },
+        0,
+        "TIOCSWINSZ: {}",
+        last()
+    );
+    (master, slave)
 }
 
 /// Ends `child` by its PID: `signal`, then SIGKILL if it has not exited within

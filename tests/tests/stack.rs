@@ -229,6 +229,99 @@ fn sigint_to_until_stopped_brakes_the_robot_and_writes_the_figures() {
     stack.assert_clean();
 }
 
+/// What a run that ended in order leaves: the robot braked to rest, every process ended
+/// with exit code 0, the figures and the report written.
+fn assert_ended_in_order(out: &std::path::Path) {
+    let s = summary(out);
+    assert_eq!(
+        s["safety"]["verdict"]["outcome"], "completed",
+        "{}",
+        s["safety"]
+    );
+    assert_eq!(s["brake"]["at_rest"], true, "{}", s["brake"]);
+    assert!(s["cycles"].as_u64().unwrap() > 1000, "{}", s["cycles"]);
+    for p in s["processes"].as_array().unwrap() {
+        assert_eq!(p["exit"], "exit code 0", "{p}");
+    }
+    for f in ["e2e.hgrm", "run.mcap", "report.md"] {
+        assert!(out.join(f).is_file(), "{f} missing");
+    }
+}
+
+#[test]
+fn a_run_whose_console_went_away_runs_to_its_end_and_writes_everything() {
+    let dir = TempDir::new("noconsole");
+    let stack = stack_id("nocons");
+    let out = dir.join("run");
+    let config = dir.fifo_tolerant_config();
+    // Its stdout and stderr are pipes whose reader has gone, as `wmr run | head -1`
+    // leaves them once head has its line: every write the launcher makes fails.
+    let mut child = Command::new(bin("wmr"))
+        .args(["run", "--trajectory", "figure8", "--duration", "3"])
+        .arg("--config")
+        .arg(&config)
+        .args(["--stack", &stack, "--out"])
+        .arg(&out)
+        .stdin(std::process::Stdio::null())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop((child.stdout.take(), child.stderr.take()));
+    let exited = wait_until(EXIT_TIMEOUT, || matches!(child.try_wait(), Ok(Some(_))));
+    let status = end(&mut child, libc::SIGINT, GRACE);
+    assert!(exited, "wmr run did not end");
+    assert_eq!(status.and_then(|s| s.code()), Some(0), "{status:?}");
+    assert_ended_in_order(&out);
+    assert_clean(&stack);
+}
+
+/// Field `n` (1-based, as in proc(5)) of `/proc/PID/stat`.
+fn stat_field(pid: u32, n: usize) -> i64 {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap();
+    // The command name, field 2, is in parentheses and may hold spaces.
+    let rest = &stat[stat.rfind(')').unwrap() + 2..];
+    rest.split(' ').nth(n - 3).unwrap().parse().unwrap()
+}
+
+#[test]
+fn a_terminal_that_hangs_up_stops_the_run_in_order() {
+    use std::os::fd::AsRawFd;
+    let dir = TempDir::new("hangup");
+    let out = dir.join("run");
+    let config = dir.fifo_tolerant_config();
+    // The launcher runs in a session of its own with a pseudo-terminal as its
+    // controlling terminal, as the command of a login shell or an SSH session does.
+    let (master, slave) = pty();
+    let tty = std::fs::read_link(format!("/proc/self/fd/{}", slave.as_raw_fd())).unwrap();
+    drop(slave);
+    let script = format!("exec setsid --ctty \"$@\" <>{} >&0 2>&0", tty.display());
+    let mut stack = RunningStack::start_with(
+        "hup",
+        &out,
+        &[
+            "--trajectory",
+            "figure8",
+            "--config",
+            config.to_str().unwrap(),
+        ],
+        &["sh", "-c", &script, "sh"],
+        &[],
+    );
+    let launcher = stack.launcher_pid();
+    assert_eq!(stat_field(launcher, 6), launcher as i64, "a session leader");
+    assert_ne!(stat_field(launcher, 7), 0, "with a controlling terminal");
+    stack.wait_for_time(1.5);
+    // The terminal goes away: the kernel sends SIGHUP to the session's leader, the
+    // launcher, and every write to the terminal fails from now on. The launcher brakes
+    // and stops as on Ctrl-C, writes every figure, and drops its console lines.
+    drop(master);
+    let o = stack.wait_exit();
+    assert_eq!(o.status.code(), Some(0), "{:?}", o.status);
+    assert_ended_in_order(&out);
+    stack.assert_clean();
+}
+
 #[test]
 fn a_process_that_fails_is_named_with_its_own_error() {
     // A driver standing in for the plant that cannot reach its hardware: the launcher

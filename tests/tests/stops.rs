@@ -364,20 +364,10 @@ fn a_full_disk_stops_the_recording_keeps_what_it_wrote_and_the_run_exits_3() {
     };
     let out = disk.dir.join("run");
     std::fs::create_dir_all(&out).unwrap();
-    // The config lives off the small disk. This test is about the recorder: the loop runs
-    // under SCHED_FIFO, and its resume rule is generous enough that stalls of a machine
-    // busy with other stacks (they come in bursts of 0.2 s and more there) end as short
-    // stops, not as the latched one that would rightly make the exit code 1.
+    // The config lives off the small disk. This test is about the recorder: stalls of
+    // a busy machine must not latch its run.
     let config_dir = TempDir::new("disk-config");
-    let config = config_dir.join("stack.toml");
-    std::fs::write(
-        &config,
-        format!(
-            "{}[safety]\nmax_outage_s = 5.0\nresume_error = 2.0\n",
-            wmr::bench::RT_CONFIG
-        ),
-    )
-    .unwrap();
+    let config = config_dir.fifo_tolerant_config();
     let mut stack = RunningStack::start(
         "disk",
         &out,

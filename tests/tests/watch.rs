@@ -9,7 +9,6 @@
 
 use serde_json::Value;
 use std::io::{BufRead, BufReader, Read};
-use std::os::fd::{FromRawFd, OwnedFd};
 use std::process::{Command, Stdio};
 use std::time::Duration;
 use wmr_tests::prelude::*;
@@ -246,30 +245,6 @@ fn echo_into_a_closed_pipe(stack: &RunningStack) {
         .unwrap();
     assert!(status.is_some_and(|s| s.success()), "{status:?}: {err}");
     assert!(err.is_empty(), "quiet: {err}");
-}
-
-/// A pseudo-terminal pair 140 × 40: (master, slave).
-fn pty() -> (OwnedFd, OwnedFd) {
-    let (mut master, mut slave) = (-1, -1);
-    let size = libc::winsize {
-        ws_row: 40,
-        ws_col: 140,
-        ws_xpixel: 0,
-        ws_ypixel: 0,
-    };
-    // SAFETY: valid out pointers; no name buffer; a valid winsize.
-    let r = unsafe {
-        libc::openpty(
-            &mut master,
-            &mut slave,
-            std::ptr::null_mut(),
-            std::ptr::null(),
-            &size,
-        )
-    };
-    assert_eq!(r, 0, "openpty: {}", std::io::Error::last_os_error());
-    // SAFETY: openpty returned two open descriptors that nothing else owns.
-    unsafe { (OwnedFd::from_raw_fd(master), OwnedFd::from_raw_fd(slave)) }
 }
 
 /// The terminal view on a pseudo-terminal draws the processes and quits on `q`,

@@ -395,7 +395,7 @@ pub struct RunArgs {
         conflicts_with = "until_stopped"
     )]
     pub duration: Option<f64>,
-    /// Run until SIGINT/SIGTERM (realtime only); then brake and write every figure.
+    /// Run until SIGINT, SIGTERM or SIGHUP (realtime only); then brake and write every figure.
     #[arg(long)]
     pub until_stopped: bool,
     /// Tracking law [default: rmac-pid].

@@ -537,7 +537,7 @@ pub fn run(args: &CheckRtArgs) -> Result<ExitCode> {
     crate::files::create_out_dir(&args.out)?;
     let (hold, dma) = cpu_latency::hold(args.cpu_dma_latency, Path::new(cpu_latency::DEVICE));
     if !args.json {
-        eprintln!(
+        crate::errln!(
             "wmr check-rt: measuring {} s of wake-ups every {} us ({}) ...",
             args.duration,
             args.period_us,
@@ -576,7 +576,7 @@ pub fn run(args: &CheckRtArgs) -> Result<ExitCode> {
     let text = serde_json::to_string_pretty(&report).context(REPORT_FILE)?;
     crate::files::write_atomic(&args.out.join(REPORT_FILE), text.as_bytes())?;
     if args.json {
-        println!("{text}");
+        crate::outln!("{text}");
     } else {
         print_report(&report, &args.out);
     }
@@ -590,17 +590,17 @@ fn print_report(r: &CheckRtReport, out: &Path) {
     let w = &r.wakeup_latency_ns;
     let us = |ns: u64| ns as f64 / 1e3;
     for note in &r.refused {
-        println!("refused: {note}");
+        crate::outln!("refused: {note}");
     }
-    println!(
+    crate::outln!(
         "wake-up latency [us], every {} us for {} s, {}{}",
         r.period_us,
         r.duration_s,
         r.policy,
         r.cpu.map_or(String::new(), |c| format!(", cpu {c}"))
     );
-    println!("      count  missed      min      p50      p99    p99.9      max");
-    println!(
+    crate::outln!("      count  missed      min      p50      p99    p99.9      max");
+    crate::outln!(
         "  {:>9} {:>7} {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>8.1}",
         w.count,
         w.missed_periods,
@@ -610,17 +610,17 @@ fn print_report(r: &CheckRtReport, out: &Path) {
         us(w.p999),
         us(w.max)
     );
-    println!();
-    println!("host");
+    crate::outln!();
+    crate::outln!("host");
     for c in &r.host {
-        println!("  {:<5} {:<16} {}", c.level.word(), c.name, c.found);
+        crate::outln!("  {:<5} {:<16} {}", c.level.word(), c.name, c.found);
         if !c.advice.is_empty() && matches!(c.level, Level::Warn | Level::Bad) {
-            println!("        {:<16} -> {}", "", c.advice);
+            crate::outln!("        {:<16} -> {}", "", c.advice);
         }
     }
-    println!();
+    crate::outln!();
     let v = &r.verdict;
-    println!(
+    crate::outln!(
         "verdict: {} -- {}",
         match v.answer {
             Answer::Yes => "yes, 1 kHz holds",
@@ -629,17 +629,19 @@ fn print_report(r: &CheckRtReport, out: &Path) {
         },
         v.why
     );
-    println!(
+    crate::outln!(
         "  the controller is left {:.0} us at the p99.9 wake-up and {:.0} us at the latest (period - plant lead {} us - wake-up)",
-        v.controller_left_p999_us, v.controller_left_max_us, v.plant_lead_us
+        v.controller_left_p999_us,
+        v.controller_left_max_us,
+        v.plant_lead_us
     );
     if v.answer != Answer::Yes {
-        println!(
+        crate::outln!(
             "  what helps, most first: a PREEMPT_RT kernel; isolcpus/nohz_full for the loop's CPUs; cpu_dma_latency held (the default); the performance governor; no SMT sibling; SCHED_FIFO for sensor, controller and plant pinned to different CPUs (measure with `wmr bench --with-rt`)"
         );
     }
-    println!("wrote {}", r.hgrm.display());
-    println!("wrote {}", out.join(REPORT_FILE).display());
+    crate::outln!("wrote {}", r.hgrm.display());
+    crate::outln!("wrote {}", out.join(REPORT_FILE).display());
 }
 
 #[cfg(test)]

@@ -15,7 +15,7 @@ pub fn run(args: &EStopArgs) -> Result<ExitCode> {
     let what = if args.reset { "released" } else { "engaged" };
     match op.set_estop(!args.reset, Duration::from_secs_f64(args.timeout))? {
         EStopOutcome::Confirmed { t, reason } => {
-            println!(
+            crate::outln!(
                 "wmr estop: stack '{}': {what} (controller at t = {t:.3} s: {})",
                 args.stack,
                 reason_text(reason)
@@ -23,16 +23,17 @@ pub fn run(args: &EStopArgs) -> Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         EStopOutcome::NoController => {
-            println!(
+            crate::outln!(
                 "wmr estop: stack '{}': {what} (no controller is cycling; the plant obeys it)",
                 args.stack
             );
             Ok(ExitCode::SUCCESS)
         }
         EStopOutcome::NotConfirmed => {
-            eprintln!(
+            crate::errln!(
                 "wmr estop: the controller of stack '{}' did not confirm within {} s",
-                args.stack, args.timeout
+                args.stack,
+                args.timeout
             );
             Ok(ExitCode::from(1))
         }

@@ -20,42 +20,46 @@ pub fn run(args: &GoalArgs) -> Result<ExitCode> {
     let op = Operator::join(&args.stack, "wmr-goal")?;
     match op.send_goal(request, Duration::from_secs_f64(args.timeout))? {
         GoalOutcome::NoAnswer => {
-            eprintln!(
+            crate::errln!(
                 "wmr goal: no answer from the planner of stack '{}' within {} s",
-                args.stack, args.timeout
+                args.stack,
+                args.timeout
             );
             Ok(ExitCode::from(1))
         }
         GoalOutcome::Refused { reason } => {
-            eprintln!("wmr goal: refused: {reason}");
+            crate::errln!("wmr goal: refused: {reason}");
             Ok(ExitCode::from(1))
         }
         GoalOutcome::Accepted { answer, uptake } => {
-            println!(
+            crate::outln!(
                 "wmr goal: accepted: plan {} takes over at t = {:.3} s and ends at rest at t = {:.3} s",
-                answer.plan_id, answer.join_t, answer.end_t
+                answer.plan_id,
+                answer.join_t,
+                answer.end_t
             );
             match uptake {
                 Uptake::Following { plan_id, t } => {
-                    println!("wmr goal: the controller follows plan {plan_id} (t = {t:.3} s)");
+                    crate::outln!("wmr goal: the controller follows plan {plan_id} (t = {t:.3} s)");
                     Ok(ExitCode::SUCCESS)
                 }
                 Uptake::NotCycling => {
-                    println!(
+                    crate::outln!(
                         "wmr goal: the controller is not cycling yet; it will start on the new plan"
                     );
                     Ok(ExitCode::SUCCESS)
                 }
                 Uptake::Late => {
-                    eprintln!(
+                    crate::errln!(
                         "wmr goal: the controller did not take plan {} before t = {:.3} s \
                          (it arrived late; see controller.json \"plans_late\")",
-                        answer.plan_id, answer.join_t
+                        answer.plan_id,
+                        answer.join_t
                     );
                     Ok(ExitCode::from(1))
                 }
                 Uptake::TimedOut => {
-                    eprintln!(
+                    crate::errln!(
                         "wmr goal: the controller did not switch within {} s",
                         args.timeout
                     );

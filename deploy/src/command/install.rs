@@ -327,7 +327,7 @@ impl Install {
         } else {
             verb.to_string()
         };
-        println!("{verb:<16} {}{extra}", self.staged(path).display());
+        crate::outln!("{verb:<16} {}{extra}", self.staged(path).display());
     }
 
     /// Creates the parents of `path` on the target, recording those it created.
@@ -382,7 +382,7 @@ impl Install {
         let entries = self.entries()?;
         let mut manifest = self.read_manifest()?.unwrap_or_default();
         if let Some(root) = &self.root {
-            println!("staging into {}", root.display());
+            crate::outln!("staging into {}", root.display());
             if !self.dry_run {
                 std::fs::create_dir_all(root)
                     .with_context(|| format!("--root {}: cannot create", root.display()))?;
@@ -419,7 +419,7 @@ impl Install {
                         self.write(&new, &e.bytes, e.mode)?;
                         self.say("write", &new, "");
                     }
-                    println!(
+                    crate::outln!(
                         "kept             {} (changed since it was installed); the new version is {}",
                         staged.display(),
                         staged_new.display()
@@ -451,21 +451,23 @@ impl Install {
     fn next_steps(&self) {
         let bin = self.prefix.join("bin/wmr");
         let cfg = self.config_dir.join("main.toml");
-        println!();
-        println!("next, on the robot PC (as root):");
-        println!(
+        crate::outln!();
+        crate::outln!("next, on the robot PC (as root):");
+        crate::outln!(
             "  systemd-sysusers                  # creates the user {}",
             self.user
         );
-        println!("  udevadm control --reload && udevadm trigger --sysname-match=cpu_dma_latency");
-        println!("  $EDITOR {}            # your stack", cfg.display());
-        println!(
+        crate::outln!(
+            "  udevadm control --reload && udevadm trigger --sysname-match=cpu_dma_latency"
+        );
+        crate::outln!("  $EDITOR {}            # your stack", cfg.display());
+        crate::outln!(
             "  sudo -u {} {} check-rt --duration 30   # can this PC hold 1 kHz?",
             self.user,
             bin.display()
         );
-        println!("  systemctl daemon-reload && systemctl enable --now wmr@main");
-        println!("  journalctl -u wmr@main -f");
+        crate::outln!("  systemctl daemon-reload && systemctl enable --now wmr@main");
+        crate::outln!("  journalctl -u wmr@main -f");
     }
 
     fn uninstall(&self) -> Result<()> {
@@ -486,7 +488,7 @@ impl Install {
                 Err(e) => bail!("{}: cannot read: {e}", staged.display()),
             };
             if f.kind == Kind::Config && fingerprint(&cur) != f.fingerprint {
-                println!(
+                crate::outln!(
                     "kept             {} (changed since it was installed)",
                     staged.display()
                 );

@@ -32,7 +32,7 @@ pub fn run(args: &LiveArgs) -> Result<ExitCode> {
     };
     let loopback = args.bind.ip().is_loopback();
     crate::live::serve(&opts, |addr| {
-        println!(
+        crate::outln!(
             "wmr live: serving stack '{}' on ws://{addr} (Foxglove: Open connection, Foxglove WebSocket); commands {}",
             args.stack,
             if args.allow_commands {
@@ -42,7 +42,7 @@ pub fn run(args: &LiveArgs) -> Result<ExitCode> {
             }
         );
         if !loopback {
-            println!(
+            crate::outln!(
                 "wmr live: warning: listening beyond loopback on {addr}; anyone who reaches it sees the stack{}",
                 if args.allow_commands {
                     " and can steer it"

@@ -128,16 +128,16 @@ pub fn run_plan(
         let _ = std::fs::remove_file(tmp);
     }
     written?;
-    println!(
+    crate::outln!(
         "planned {file} ({}): path {:.2} m, {:.2} s, {} samples",
         style.name(),
         planned.path_length,
         planned.duration,
         planned.samples.len()
     );
-    println!("wrote {}", out.display());
+    crate::outln!("wrote {}", out.display());
     if let Some(p) = plot {
-        println!("wrote {}", p.display());
+        crate::outln!("wrote {}", p.display());
     }
     Ok(())
 }

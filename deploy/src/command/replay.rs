@@ -161,7 +161,7 @@ pub fn run(file: &Path) -> Result<ExitCode> {
     match outcome {
         Outcome::Match { commands } => {
             let braking = rec.commands.iter().filter(|c| c.mode != MODE_TRACKING);
-            println!(
+            crate::outln!(
                 "replay: {} reproduced all {commands} commands bit for bit ({} afc={}, {} braking)",
                 file.display(),
                 info.law.name(),
@@ -171,7 +171,7 @@ pub fn run(file: &Path) -> Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Outcome::Mismatch(m) => {
-            println!("replay: {}: first mismatch at {m}", file.display());
+            crate::outln!("replay: {}: first mismatch at {m}", file.display());
             Ok(ExitCode::from(1))
         }
     }

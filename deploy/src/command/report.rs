@@ -6,7 +6,7 @@ use std::process::ExitCode;
 
 /// Runs `wmr report`.
 pub fn run(args: &ReportArgs) -> Result<ExitCode> {
-    println!(
+    crate::outln!(
         "wrote {}",
         crate::report::write_report(&args.dir)?.display()
     );

@@ -29,17 +29,17 @@ pub fn run(args: &SimArgs) -> Result<ExitCode> {
     )?;
     create_out_dir(out)?;
     if let Some(w) = crate::files::space_warning(out, Some(scenario.duration)) {
-        eprintln!("wmr sim: warning: --out {w}");
+        crate::errln!("wmr sim: warning: --out {w}");
     }
     let mcap = out.join(record::RUN_FILE);
     let (result, stats) = record::record_sim(&scenario, &info, &mcap)?;
     write_run(out, &scenario, &result)?;
     print_result(&scenario, &result);
-    println!("wrote {}", out.join(SUMMARY_FILE).display());
-    println!("wrote {}", mcap.display());
+    crate::outln!("wrote {}", out.join(SUMMARY_FILE).display());
+    crate::outln!("wrote {}", mcap.display());
     let mut code = ExitCode::SUCCESS;
     if let Some(st) = &stats.stopped {
-        eprintln!(
+        crate::errln!(
             "wmr sim: the recording stopped {}: {}; {} keeps every message before (the simulation ran to its end)",
             st.last_log_time.map_or_else(
                 || "at its start".to_string(),
@@ -51,9 +51,9 @@ pub fn run(args: &SimArgs) -> Result<ExitCode> {
         code = ExitCode::from(crate::summary::EXIT_RECORDING);
     }
     match crate::report::write_report(out) {
-        Ok(path) => println!("wrote {}", path.display()),
+        Ok(path) => crate::outln!("wrote {}", path.display()),
         Err(e) => {
-            eprintln!("wmr sim: no report: {e:#}");
+            crate::errln!("wmr sim: no report: {e:#}");
             code = ExitCode::from(crate::summary::EXIT_RECORDING);
         }
     }
@@ -101,7 +101,7 @@ pub fn write_run(dir: &Path, s: &Scenario, r: &SimResult) -> Result<()> {
 
 fn print_result(s: &Scenario, r: &SimResult) {
     let m = &r.metrics;
-    println!(
+    crate::outln!(
         "{} afc={} disturbance={} trajectory={} cycles={}",
         s.law.name(),
         if s.afc { "on" } else { "off" },
@@ -110,19 +110,22 @@ fn print_result(s: &Scenario, r: &SimResult) {
         r.cycles
     );
     if let Some(line) = sensing_line(&s.params) {
-        println!("{line}");
+        crate::outln!("{line}");
     }
     if r.afc_fallback_cycles > 0 {
-        println!(
+        crate::outln!(
             "AFC guard: {} cycles ran without AFC (an implausible estimate)",
             r.afc_fallback_cycles
         );
     }
-    println!("state      RMS        max        IAE    pct_dev");
+    crate::outln!("state      RMS        max        IAE    pct_dev");
     for (name, st) in [("x [m]", m.x), ("y [m]", m.y), ("phi [rad]", m.phi)] {
-        println!(
+        crate::outln!(
             "{name:<9} {:>9.5} {:>10.5} {:>10.5} {:>9.3}",
-            st.rms, st.max, st.iae, st.pct_dev
+            st.rms,
+            st.max,
+            st.iae,
+            st.pct_dev
         );
     }
 }

@@ -127,7 +127,7 @@ pub fn run(args: &TableArgs) -> Result<ExitCode> {
                 for variant in Variant::ALL {
                     let scenario = cell_scenario(&base, law, counts, noise, variant);
                     let result = crate::sim::simulate(&scenario, false);
-                    eprintln!(
+                    crate::errln!(
                         "[{}/{total}] {} {} {} {}: x RMS {:.6} m, y RMS {:.6} m",
                         cells.len() + 1,
                         law.name(),
@@ -163,10 +163,10 @@ pub fn run(args: &TableArgs) -> Result<ExitCode> {
     let json = serde_json::to_string_pretty(&summary).context("sensing.json")?;
     write_atomic(&out.join("sensing.json"), json.as_bytes())?;
     let png = crate::report::sensing::draw_sensing(out, &cells)?;
-    print!("{md}");
-    println!("\nwrote {}", out.join("sensing.md").display());
-    println!("wrote {}", out.join("sensing.json").display());
-    println!("wrote {}", png.display());
+    crate::out!("{md}");
+    crate::outln!("\nwrote {}", out.join("sensing.md").display());
+    crate::outln!("wrote {}", out.join("sensing.json").display());
+    crate::outln!("wrote {}", png.display());
     Ok(ExitCode::SUCCESS)
 }
 

@@ -32,9 +32,9 @@ pub fn run(args: &TableArgs) -> Result<ExitCode> {
     write_atomic(&out.join("table.md"), md.as_bytes())?;
     let json = serde_json::to_string_pretty(&table_summary(&entries))?;
     write_atomic(&out.join("table.json"), json.as_bytes())?;
-    print!("{md}");
-    println!("\nwrote {}", out.join("table.md").display());
-    println!("wrote {}", crate::report::write_report(out)?.display());
+    crate::out!("{md}");
+    crate::outln!("\nwrote {}", out.join("table.md").display());
+    crate::outln!("wrote {}", crate::report::write_report(out)?.display());
     Ok(ExitCode::SUCCESS)
 }
 

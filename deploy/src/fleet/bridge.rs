@@ -213,7 +213,7 @@ pub fn run(opts: Options) -> Result<ExitCode> {
         .declare_token(keys.alive())
         .wait()
         .map_err(zerr("declaring the liveliness token"))?;
-    eprintln!(
+    crate::errln!(
         "wmr bridge: robot '{}' (stack '{}') on Zenoh as {}, listening on {}; commands {}",
         opts.robot,
         opts.stack,
@@ -266,19 +266,19 @@ pub fn run(opts: Options) -> Result<ExitCode> {
     let _ = ipc::remove_stack_leftovers(&opts.stack);
     let n = dropped.load(Ordering::Relaxed);
     if n > 0 {
-        eprintln!("wmr bridge: {n} queries dropped unanswered (the queue was full)");
+        crate::errln!("wmr bridge: {n} queries dropped unanswered (the queue was full)");
     }
     match ended? {
         None => {
-            eprintln!("wmr bridge: stopped");
+            crate::errln!("wmr bridge: stopped");
             Ok(ExitCode::SUCCESS)
         }
         Some(why) if why.starts_with("the run ended") => {
-            eprintln!("wmr bridge: {why}");
+            crate::errln!("wmr bridge: {why}");
             Ok(ExitCode::SUCCESS)
         }
         Some(why) => {
-            eprintln!("wmr bridge: {why}");
+            crate::errln!("wmr bridge: {why}");
             Ok(ExitCode::from(1))
         }
     }

@@ -134,7 +134,7 @@ pub fn alive(s: &Session, timeout: Duration) -> Result<Vec<String>> {
 }
 
 fn no_peer(timeout: f64) -> ExitCode {
-    eprintln!(
+    crate::errln!(
         "wmr fleet: no Zenoh peer reached within {timeout} s (check --connect or the \
          Zenoh config's endpoints, and that a bridge runs there)"
     );
@@ -158,10 +158,10 @@ pub fn list(c: zenoh::Config, timeout_s: f64) -> Result<ExitCode> {
         std::thread::sleep(Duration::from_millis(100));
     };
     for r in &robots {
-        println!("{r}");
+        crate::outln!("{r}");
     }
     if robots.is_empty() {
-        eprintln!("wmr fleet: no robot alive");
+        crate::errln!("wmr fleet: no robot alive");
         return Ok(ExitCode::from(1));
     }
     Ok(ExitCode::SUCCESS)
@@ -204,21 +204,21 @@ pub fn status(c: zenoh::Config, robot: Option<&str>, timeout_s: f64) -> Result<E
                 Ok(m) => {
                     rows.insert(m.robot.clone(), m);
                 }
-                Err(e) => eprintln!("wmr fleet: {key}: unreadable status: {e}"),
+                Err(e) => crate::errln!("wmr fleet: {key}: unreadable status: {e}"),
             },
-            Err(p) => eprintln!("wmr fleet: a robot answered: {}", error_text(&p)),
+            Err(p) => crate::errln!("wmr fleet: a robot answered: {}", error_text(&p)),
         }
     }
     if rows.is_empty() {
-        eprintln!(
+        crate::errln!(
             "wmr fleet: no status from {} within {timeout_s} s",
             robot.map_or("any robot".to_string(), |r| format!("robot '{r}'"))
         );
         return Ok(ExitCode::from(1));
     }
-    println!("{STATUS_HEADER}");
+    crate::outln!("{STATUS_HEADER}");
     for m in rows.values() {
-        println!("{}", status_line(m));
+        crate::outln!("{}", status_line(m));
     }
     Ok(ExitCode::SUCCESS)
 }
@@ -247,7 +247,7 @@ fn command(
     )?;
     match replies.into_iter().next() {
         None => {
-            eprintln!(
+            crate::errln!(
                 "wmr fleet: no answer from robot '{robot}' within {} s (its access control \
                  refused the command, or it is not reachable)",
                 wait_s + timeout_s
@@ -255,7 +255,7 @@ fn command(
             Ok(Err(ExitCode::from(1)))
         }
         Some((_, Err(p))) => {
-            eprintln!("wmr fleet: robot '{robot}' refused: {}", error_text(&p));
+            crate::errln!("wmr fleet: robot '{robot}' refused: {}", error_text(&p));
             Ok(Err(ExitCode::from(1)))
         }
         Some((_, Ok(p))) => Ok(Ok(p)),
@@ -302,14 +302,16 @@ pub fn goal(
     match r.outcome.as_str() {
         "accepted" => {
             let a = r.answer.unwrap_or_default();
-            println!(
+            crate::outln!(
                 "wmr fleet: robot '{robot}' accepted: plan {} takes over at t = {:.3} s and \
                  ends at rest at t = {:.3} s",
-                a.plan_id, a.join_t, a.end_t
+                a.plan_id,
+                a.join_t,
+                a.end_t
             );
             match r.uptake.as_deref() {
                 Some("following") => {
-                    println!(
+                    crate::outln!(
                         "wmr fleet: robot '{robot}' follows plan {} (t = {:.3} s)",
                         r.plan_id.unwrap_or_default(),
                         r.t.unwrap_or_default()
@@ -317,13 +319,13 @@ pub fn goal(
                     Ok(ExitCode::SUCCESS)
                 }
                 Some("not_cycling") => {
-                    println!(
+                    crate::outln!(
                         "wmr fleet: robot '{robot}' is not cycling yet; it will start on the new plan"
                     );
                     Ok(ExitCode::SUCCESS)
                 }
                 other => {
-                    eprintln!(
+                    crate::errln!(
                         "wmr fleet: robot '{robot}' did not take plan {} up ({})",
                         a.plan_id,
                         other.unwrap_or("?")
@@ -333,14 +335,14 @@ pub fn goal(
             }
         }
         "refused" => {
-            eprintln!(
+            crate::errln!(
                 "wmr fleet: robot '{robot}' refused the goal: {}",
                 r.reason.unwrap_or_default()
             );
             Ok(ExitCode::from(1))
         }
         _ => {
-            eprintln!(
+            crate::errln!(
                 "wmr fleet: robot '{robot}': no answer from its planner within {timeout_s} s"
             );
             Ok(ExitCode::from(1))
@@ -373,7 +375,7 @@ pub fn estop(c: zenoh::Config, robot: &str, reset: bool, timeout_s: f64) -> Resu
     let what = if reset { "released" } else { "engaged" };
     match r.outcome.as_str() {
         "confirmed" => {
-            println!(
+            crate::outln!(
                 "wmr fleet: robot '{robot}': {what} (controller at t = {:.3} s: {})",
                 r.t.unwrap_or_default(),
                 r.reason_text.unwrap_or_default()
@@ -381,13 +383,13 @@ pub fn estop(c: zenoh::Config, robot: &str, reset: bool, timeout_s: f64) -> Resu
             Ok(ExitCode::SUCCESS)
         }
         "no_controller" => {
-            println!(
+            crate::outln!(
                 "wmr fleet: robot '{robot}': {what} (no controller is cycling; the plant obeys it)"
             );
             Ok(ExitCode::SUCCESS)
         }
         _ => {
-            eprintln!(
+            crate::errln!(
                 "wmr fleet: robot '{robot}': the controller did not confirm within {timeout_s} s"
             );
             Ok(ExitCode::from(1))
@@ -412,13 +414,13 @@ pub fn plan(c: zenoh::Config, robot: &str, out: &Path, timeout_s: f64) -> Result
                 chunks.push(chunk);
             }
             Err(p) => {
-                eprintln!("wmr fleet: robot '{robot}': {}", error_text(&p));
+                crate::errln!("wmr fleet: robot '{robot}': {}", error_text(&p));
                 return Ok(ExitCode::from(1));
             }
         }
     }
     let Some(first) = chunks.first() else {
-        eprintln!("wmr fleet: no plan from robot '{robot}' within {timeout_s} s");
+        crate::errln!("wmr fleet: no plan from robot '{robot}' within {timeout_s} s");
         return Ok(ExitCode::from(1));
     };
     let (id, count) = (first.header.plan_id, first.chunk_count as usize);
@@ -426,7 +428,7 @@ pub fn plan(c: zenoh::Config, robot: &str, out: &Path, timeout_s: f64) -> Result
     chunks.sort_by_key(|c| c.chunk_index);
     chunks.dedup_by_key(|c| c.chunk_index);
     if chunks.len() != count {
-        eprintln!(
+        crate::errln!(
             "wmr fleet: robot '{robot}': {} of the {count} chunks of plan {id} came",
             chunks.len()
         );
@@ -439,7 +441,7 @@ pub fn plan(c: zenoh::Config, robot: &str, out: &Path, timeout_s: f64) -> Result
     let mut text = String::new();
     write_csv(&samples, &mut text)?;
     crate::files::write_atomic(out, text.as_bytes())?;
-    println!(
+    crate::outln!(
         "wmr fleet: robot '{robot}': plan {id}, {} points, written to {}",
         samples.len(),
         out.display()
@@ -472,7 +474,7 @@ pub fn watch(c: zenoh::Config, duration: Option<f64>, timeout_s: f64) -> Result<
     rt::install_stop_handler();
     let (s, reached) = connect(c, Duration::from_secs_f64(timeout_s))?;
     if !reached {
-        eprintln!("wmr fleet: no Zenoh peer yet; watching anyway (Zenoh keeps trying)");
+        crate::errln!("wmr fleet: no Zenoh peer yet; watching anyway (Zenoh keeps trying)");
     }
     let all = Keys::of("*");
     let live = s

@@ -44,7 +44,7 @@ pub fn spawn(settings: &RunSettings, dir: &Path) -> Option<Bridge> {
     match cmd.stdin(std::process::Stdio::null()).spawn() {
         Ok(child) => Some(Bridge { child }),
         Err(e) => {
-            eprintln!("wmr run: the Zenoh bridge did not start: {e}");
+            crate::errln!("wmr run: the Zenoh bridge did not start: {e}");
             None
         }
     }
@@ -59,7 +59,7 @@ impl Bridge {
             match self.child.try_wait() {
                 Ok(Some(status)) => {
                     if !status.success() {
-                        eprintln!("wmr run: the Zenoh bridge ended with {status}");
+                        crate::errln!("wmr run: the Zenoh bridge ended with {status}");
                     }
                     return;
                 }
@@ -70,7 +70,7 @@ impl Bridge {
                 if signalled {
                     let _ = self.child.kill();
                     let _ = self.child.wait();
-                    eprintln!("wmr run: the Zenoh bridge did not stop; killed");
+                    crate::errln!("wmr run: the Zenoh bridge did not stop; killed");
                     return;
                 }
                 // SAFETY: kill(2) on our own child's PID, which is not yet reaped.

@@ -66,7 +66,7 @@ impl LiveView {
             .name("live-output".into())
             .spawn(move || {
                 for line in BufReader::new(stdout).lines().map_while(Result::ok) {
-                    eprintln!("{line}");
+                    crate::errln!("{line}");
                     let _ = tx.send(line);
                 }
             })

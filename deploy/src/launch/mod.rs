@@ -58,7 +58,7 @@ struct Console {
 impl Console {
     fn say(&self, msg: String) {
         if !self.quiet {
-            eprintln!("{msg}");
+            crate::errln!("{msg}");
         }
     }
 }
@@ -118,7 +118,7 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
     let brake = brake(&settings, &mut launcher, &mut procs, &mut failure, &console);
     let elapsed = started.elapsed();
     if let Some(note) = live.and_then(live_view::LiveView::stop) {
-        eprintln!("wmr run: warning: {note}");
+        crate::errln!("wmr run: warning: {note}");
     }
     if let Some(b) = bridge {
         b.stop();
@@ -181,7 +181,7 @@ fn preflight(args: &RunArgs, console: &Console) -> Result<(RunSettings, PathBuf,
     if settings.record {
         let seconds = (!settings.until_stopped).then_some(settings.scenario.duration);
         if let Some(w) = crate::files::space_warning(&settings.out, seconds) {
-            eprintln!("wmr run: warning: --out {w}");
+            crate::errln!("wmr run: warning: --out {w}");
         }
     }
     if cleaned > 0 {
@@ -208,7 +208,7 @@ fn hold_cpu_latency(
     };
     let (hold, report) = cpu_latency::hold(setting, Path::new(cpu_latency::DEVICE));
     if let Some(why) = &report.refused {
-        eprintln!(
+        crate::errln!(
             "wmr run: warning: cpu_dma_latency not held ({why}); idle CPUs may sleep deeply between cycles"
         );
     }
@@ -510,25 +510,25 @@ fn finish(
     let out = &settings.out;
     if summary.failure.is_some() {
         for line in summary::failure_story(summary, ran) {
-            eprintln!("wmr run: {line}");
+            crate::errln!("wmr run: {line}");
         }
     }
     let text = serde_json::to_string_pretty(summary).context(SUMMARY_FILE)?;
     write_atomic(&out.join(SUMMARY_FILE), text.as_bytes())?;
     summary::print(summary, ran);
     summary::print_safety(summary);
-    println!("wrote {}", out.join(SUMMARY_FILE).display());
+    crate::outln!("wrote {}", out.join(SUMMARY_FILE).display());
     for line in stop_notes {
-        eprintln!("wmr run: {line}");
+        crate::errln!("wmr run: {line}");
     }
     let mut code = match &summary.failure {
         Some(msg) => {
-            eprintln!("wmr run: {msg}");
+            crate::errln!("wmr run: {msg}");
             EXIT_FAULT
         }
         None if !procs.all_succeeded() => {
             for line in procs.unclean() {
-                eprintln!("wmr run: {line}");
+                crate::errln!("wmr run: {line}");
             }
             EXIT_FAULT
         }
@@ -547,7 +547,7 @@ fn finish(
     match &summary.recording {
         Some(Recording::Written { stopped, .. }) if mcap.is_file() => {
             if let Some(st) = stopped {
-                eprintln!(
+                crate::errln!(
                     "wmr run: the recording stopped {}: {}; {} keeps every message before (the control run went on)",
                     st.last_message_t.map_or_else(
                         || "at its start".to_string(),
@@ -560,11 +560,11 @@ fn finish(
                     code = EXIT_RECORDING;
                 }
             }
-            println!("wrote {}", mcap.display());
+            crate::outln!("wrote {}", mcap.display());
             match crate::report::write_report(out) {
-                Ok(path) => println!("report: {}", path.display()),
+                Ok(path) => crate::outln!("report: {}", path.display()),
                 Err(e) => {
-                    eprintln!("wmr run: no report: {e:#}");
+                    crate::errln!("wmr run: no report: {e:#}");
                     if code == EXIT_COMPLETED {
                         code = EXIT_RECORDING;
                     }
@@ -572,7 +572,7 @@ fn finish(
             }
         }
         Some(Recording::Failed { error }) => {
-            eprintln!("wmr run: the recording failed: {error}");
+            crate::errln!("wmr run: the recording failed: {error}");
             if code == EXIT_COMPLETED {
                 code = EXIT_RECORDING;
             }

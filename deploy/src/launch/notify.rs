@@ -8,7 +8,7 @@
 //!     WATCHDOG=1           every WATCHDOG_USEC/2, only while every process is alive
 //!                          and the controller has published a newer status since the
 //!                          last ping (it is cycling)
-//!   SIGINT/SIGTERM, the run's end or a failure ──► STOPPING=1 + STATUS=stopping: why
+//!   SIGINT/TERM/HUP, the run's end or a failure ──► STOPPING=1 + STATUS=stopping: why
 //! ```
 //!
 //! The launcher is outside the loop: a notification is one non-blocking datagram from
@@ -138,7 +138,9 @@ impl Notifier {
             && !self.warned
         {
             self.warned = true;
-            eprintln!("wmr run: warning: NOTIFY_SOCKET: {e}; notifications to systemd are dropped");
+            crate::errln!(
+                "wmr run: warning: NOTIFY_SOCKET: {e}; notifications to systemd are dropped"
+            );
         }
     }
 

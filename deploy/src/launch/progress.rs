@@ -44,9 +44,9 @@ impl Progress {
             None if !self.quiet && t - self.last_line.get() >= 10.0 => {
                 self.last_line.set(t);
                 if self.total > 0.0 {
-                    eprintln!("wmr run: t = {t:.0} s of {:.0} s", self.total);
+                    crate::errln!("wmr run: t = {t:.0} s of {:.0} s", self.total);
                 } else {
-                    eprintln!("wmr run: t = {t:.0} s");
+                    crate::errln!("wmr run: t = {t:.0} s");
                 }
             }
             None => {}

@@ -22,7 +22,7 @@ pub struct RunSettings {
     pub mode: ModeArg,
     /// The output directory.
     pub out: PathBuf,
-    /// Whether it runs until SIGINT/SIGTERM.
+    /// Whether it runs until SIGINT, SIGTERM or SIGHUP.
     pub until_stopped: bool,
     /// The validated scenario.
     pub scenario: Scenario,

@@ -417,18 +417,18 @@ pub fn safety_events(
 pub fn print_safety(v: &RunSummary) {
     let s = &v.safety;
     if !s.events.is_empty() {
-        println!();
-        println!("safety events (scenario time):");
+        crate::outln!();
+        crate::outln!("safety events (scenario time):");
         for e in &s.events {
-            println!("  t = {:>8.3} s  {}", e.t, e.text);
+            crate::outln!("  t = {:>8.3} s  {}", e.t, e.text);
         }
     }
     if let Some(n) = s.samples_rejected.filter(|&n| n > 0) {
-        println!("samples rejected (never commanded from): {n}");
+        crate::outln!("samples rejected (never commanded from): {n}");
     }
     if let Some(verdict) = &s.verdict {
-        println!();
-        println!("{}", verdict.line());
+        crate::outln!();
+        crate::outln!("{}", verdict.line());
     }
 }
 
@@ -486,9 +486,9 @@ fn opt<T: std::fmt::Display>(v: Option<T>) -> String {
 
 /// The console summary: tracking, latency and deadline misses.
 pub fn print(v: &RunSummary, ran: bool) {
-    println!();
+    crate::outln!();
     if !ran {
-        println!("no figures: the run did not start");
+        crate::outln!("no figures: the run did not start");
         return;
     }
     let tracked = v
@@ -496,7 +496,7 @@ pub fn print(v: &RunSummary, ran: bool) {
         .map_or_else(String::new, |n| format!(", {n} cycles tracking"));
     if let Some(d) = v.driver.as_ref().filter(|d| d.kind != "sim") {
         let c = &d.counters;
-        println!(
+        crate::outln!(
             "driver: {} on {}{}: faults: {}; {} requests, {} late replies, {} unreadable",
             d.kind,
             d.device,
@@ -508,18 +508,18 @@ pub fn print(v: &RunSummary, ran: bool) {
         );
     }
     if v.tracking_of == "measured" {
-        println!(
+        crate::outln!(
             "tracking (reference - measured at Pc, the controller's samples: no ground truth with a real drive{tracked})"
         );
     } else {
-        println!("tracking (reference - actual at Pc{tracked})");
+        crate::outln!("tracking (reference - actual at Pc{tracked})");
     }
-    println!("                                        RMS        max    pct_dev");
+    crate::outln!("                                        RMS        max    pct_dev");
     let t = v.tracking.unwrap_or_default();
     let none = v.tracking.is_none();
     for (k, unit, m) in [("x", "m", t.x), ("y", "m", t.y), ("phi", "rad", t.phi)] {
         let f = |x: f64| if none { f64::NAN } else { x };
-        println!(
+        crate::outln!(
             "  {:<6} [{unit:>3}]                  {:>10.5} {:>10.5} {:>9.3}",
             k,
             f(m.rms),
@@ -531,33 +531,36 @@ pub fn print(v: &RunSummary, ran: bool) {
         if v.tracking_of == "measured" {
             // The error while stopped comes from the ground truth, which a real drive has
             // not.
-            println!(
+            crate::outln!(
                 "  not in the table: {} cycles in safe stop or e-stop",
                 st.cycles
             );
         } else {
-            println!(
+            crate::outln!(
                 "  not in the table: {} cycles in safe stop or e-stop (max |e| there: x {:.5} m, y {:.5} m, phi {:.5} rad)",
-                st.cycles, st.tracking.x.max, st.tracking.y.max, st.tracking.phi.max
+                st.cycles,
+                st.tracking.x.max,
+                st.tracking.y.max,
+                st.tracking.phi.max
             );
         }
     }
-    println!();
+    crate::outln!();
     let table = latency_table(&v.latency_ns.rows(), TableStyle::Console);
     if table.is_empty() {
-        println!(
+        crate::outln!(
             "latency [us]            count      p50      p90      p99    p99.9   p99.99      max"
         );
     }
-    print!("{table}");
-    println!(
+    crate::out!("{table}");
+    crate::outln!(
         "deadline misses: {}   sensor ticks: {} published, {} skipped",
         opt(v.deadline_misses),
         opt(v.samples.published),
         opt(v.samples.skipped_ticks)
     );
     if let Some(d) = &v.cpu_dma_latency {
-        println!("cpu_dma_latency: {}", dma_latency_line(d));
+        crate::outln!("cpu_dma_latency: {}", dma_latency_line(d));
     }
 }
 

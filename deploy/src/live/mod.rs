@@ -279,7 +279,7 @@ impl ServerListener for Listener {
     }
 
     fn on_client_advertise(&self, client: Client, channel: &ClientChannel) {
-        eprintln!(
+        crate::errln!(
             "wmr live: client {} advertises {} ({})",
             client.id(),
             channel.topic,
@@ -291,7 +291,7 @@ impl ServerListener for Listener {
         if !self.allow_commands {
             // Not reached (without the capability the server refuses the advertisement),
             // but a command must never slip through.
-            eprintln!(
+            crate::errln!(
                 "wmr live: refused a message from client {} on {}: commands are off (--allow-commands)",
                 client.id(),
                 channel.topic
@@ -302,7 +302,7 @@ impl ServerListener for Listener {
             Ok(cmd) => {
                 if self.commands.try_send((cmd, client.clone())).is_err() {
                     let msg = "busy: another command is being answered";
-                    eprintln!(
+                    crate::errln!(
                         "wmr live: refused a command from client {}: {msg}",
                         client.id()
                     );
@@ -310,7 +310,7 @@ impl ServerListener for Listener {
                 }
             }
             Err(e) => {
-                eprintln!(
+                crate::errln!(
                     "wmr live: refused a message from client {} on {}: {e}",
                     client.id(),
                     channel.topic
@@ -443,7 +443,7 @@ pub fn serve(opts: &LiveOptions, ready: impl FnOnce(SocketAddr)) -> Result<()> {
                 for (cmd, client) in cmd_rx {
                     let r = commands::execute(&stack_id, &cmd, client.id().into());
                     let line = format!("wmr live: client {}: {}", client.id(), r.text);
-                    eprintln!("{line}");
+                    crate::errln!("{line}");
                     let status = if r.accepted {
                         foxglove::websocket::Status::info(r.text.clone())
                     } else {
@@ -477,7 +477,7 @@ pub fn serve(opts: &LiveOptions, ready: impl FnOnce(SocketAddr)) -> Result<()> {
             if others == 0 {
                 let since = *alone_since.get_or_insert_with(Instant::now);
                 if since.elapsed() > Duration::from_secs(1) {
-                    eprintln!("wmr live: stack '{id}' stopped");
+                    crate::errln!("wmr live: stack '{id}' stopped");
                     break Ok(());
                 }
             } else {
@@ -551,7 +551,7 @@ pub fn serve(opts: &LiveOptions, ready: impl FnOnce(SocketAddr)) -> Result<()> {
     .map(|(t, g)| format!("{t} {g}"))
     .collect();
     if !gaps.is_empty() {
-        eprintln!(
+        crate::errln!(
             "wmr live: samples the stack overwrote before this process read them: {}",
             gaps.join(", ")
         );

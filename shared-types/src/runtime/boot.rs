@@ -225,7 +225,7 @@ pub fn init_logging() {
 
 /// The first half of [`boot`], for a process that checks more of its inputs before
 /// it joins the stack: checks the stack id, logs to stderr (`RUST_LOG`, default
-/// `info`), turns SIGINT/SIGTERM into the stop flag, arms the parent-death signal
+/// `info`), turns SIGINT/SIGTERM/SIGHUP into the stop flag, arms the parent-death signal
 /// when launched, applies the real-time settings (a refusal is logged once and
 /// ignored) and reads the parameter file.
 pub fn start(role: Role, args: &ProcArgs) -> Result<Params, BootError> {

@@ -195,7 +195,7 @@ impl fmt::Debug for Stack {
 
 impl Stack {
     /// Joins stack `id` as node `name`. iceoryx2's own signal handling is off: each
-    /// process handles SIGINT/SIGTERM itself (see `runtime::rt::install_stop_handler`).
+    /// process handles SIGINT/SIGTERM/SIGHUP itself (see `runtime::rt::install_stop_handler`).
     pub fn join(id: &str, name: &str) -> Result<Self, IpcError> {
         let config = stack_config(id)?;
         let node_name = NodeName::new(name).map_err(|e| err("node name", e))?;

@@ -1,6 +1,6 @@
 //! Process-level real-time plumbing: optional SCHED_FIFO, `mlockall` and CPU affinity
 //! (each refused request is reported, never fatal), the 1 ns timer slack, parent-death
-//! signal, and a SIGINT/SIGTERM flag.
+//! signal, and a SIGINT/SIGTERM/SIGHUP flag.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, OnceLock};
@@ -88,17 +88,22 @@ fn stop_flag() -> &'static Arc<AtomicBool> {
     STOP.get_or_init(|| Arc::new(AtomicBool::new(false)))
 }
 
-/// Turns SIGINT and SIGTERM into [`stop_requested`] (through `signal-hook`, whose
-/// handler only stores to the flag). Blocking waits in the stack use timeouts, and a
+/// Turns SIGINT, SIGTERM and SIGHUP into [`stop_requested`] (through `signal-hook`,
+/// whose handler only stores to the flag). SIGHUP is a terminal or an SSH session that
+/// went away: a stop in order, like Ctrl-C, not a kill. Blocking waits in the stack use timeouts, and a
 /// signal ends a `ppoll` or `clock_nanosleep` early, so the flag is seen at once or
 /// within one timeout. A failure to install is reported by the caller's first use.
 pub fn install_stop_handler() {
-    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+    for sig in [
+        signal_hook::consts::SIGINT,
+        signal_hook::consts::SIGTERM,
+        signal_hook::consts::SIGHUP,
+    ] {
         let _ = signal_hook::flag::register(sig, Arc::clone(stop_flag()));
     }
 }
 
-/// Whether SIGINT or SIGTERM has arrived since [`install_stop_handler`].
+/// Whether SIGINT, SIGTERM or SIGHUP has arrived since [`install_stop_handler`].
 pub fn stop_requested() -> bool {
     stop_flag().load(Ordering::Relaxed)
 }
