@@ -315,6 +315,10 @@ pub struct RecorderCost {
     pub cpu_ms: f64,
     /// Context switches.
     pub context_switches: u64,
+    /// How its realtime thread was scheduled: `idle` (SCHED_IDLE) or `shared` (nice 10,
+    /// beside a loop under SCHED_FIFO).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub priority: Option<crate::record::RecorderPriority>,
 }
 
 /// The recording of a stack run.
@@ -358,6 +362,21 @@ pub struct RecordingStop {
 }
 
 impl Recording {
+    /// Sensor samples of the `published` ones that a whole recording does not hold:
+    /// what the recorder lost (realtime: its thread takes only what the machine leaves
+    /// idle). `None` for a recording that failed or stopped early (its own line says
+    /// so) or when a count is missing.
+    pub fn sensor_loss(&self, published: Option<u64>) -> Option<u64> {
+        match self {
+            Recording::Written {
+                topics,
+                stopped: None,
+                ..
+            } => Some(published?.saturating_sub(topics.get("/sensor")?.recorded)),
+            _ => None,
+        }
+    }
+
     /// The summary of a finished recording whose log times are `epoch_ns` plus
     /// scenario time (0 for `wmr sim`, which logs scenario time).
     pub fn from_stats(s: &RecordStats, epoch_ns: u64) -> Self {
@@ -398,6 +417,7 @@ impl From<&RecordStats> for Recording {
             recorder: s.recorder.map(|u| RecorderCost {
                 cpu_ms: u.cpu_ns as f64 / 1e6,
                 context_switches: u.context_switches,
+                priority: u.priority,
             }),
             stopped: None,
         }
@@ -619,6 +639,36 @@ mod tests {
         assert_eq!(seconds(60.0), "60");
         assert_eq!(seconds(0.5), "0.5");
         assert_eq!(seconds(-0.0001), "0");
+    }
+
+    #[test]
+    fn a_recording_loses_the_sensor_samples_it_does_not_hold() {
+        let written = |recorded, stopped| Recording::Written {
+            path: "run.mcap".into(),
+            bytes: 1,
+            topics: BTreeMap::from([(
+                "/sensor".to_string(),
+                TopicRecord {
+                    recorded,
+                    gaps: 0,
+                    out_of_order: 0,
+                },
+            )]),
+            recorder: None,
+            stopped,
+        };
+        assert_eq!(written(224, None).sensor_loss(Some(20_797)), Some(20_573));
+        assert_eq!(written(69_795, None).sensor_loss(Some(69_795)), Some(0));
+        assert_eq!(written(1, None).sensor_loss(None), None);
+        let stop = RecordingStop {
+            error: "No space left on device (os error 28)".into(),
+            last_message_t: Some(1.0),
+            chunks: 1,
+            lost: 5,
+        };
+        assert_eq!(written(1000, Some(stop)).sensor_loss(Some(5000)), None);
+        let failed = Recording::Failed { error: "e".into() };
+        assert_eq!(failed.sensor_loss(Some(5000)), None);
     }
 
     #[test]

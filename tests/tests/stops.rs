@@ -381,7 +381,8 @@ fn a_full_disk_stops_the_recording_keeps_what_it_wrote_and_the_run_exits_3() {
     // The recorder writes its file in bursts of 1 MiB. Once the first is on the disk,
     // the disk shrinks to hold 512 KiB more: the next burst fills it, mid-run, at a
     // moment that does not depend on how fast this machine is.
-    let first_burst = wait_until(Duration::from_secs(60), || {
+    // (Bounds against hanging only: a recorder on a loaded machine is slow.)
+    let first_burst = wait_until(Duration::from_secs(180), || {
         recording_in_progress(&out).is_some_and(|n| n >= 1 << 20)
     });
     assert!(
@@ -392,7 +393,7 @@ fn a_full_disk_stops_the_recording_keeps_what_it_wrote_and_the_run_exits_3() {
     disk.shrink(disk.used_kib() + 512);
     // The recorder stops on the error and puts what it kept in place, while the run goes on.
     let mcap = out.join("run.mcap");
-    let stopped = wait_until(Duration::from_secs(60), || mcap.exists());
+    let stopped = wait_until(Duration::from_secs(180), || mcap.exists());
     assert!(stopped, "the recording did not stop on a full disk");
     let t_stop = stack.wait_for_time(0.0).t;
     stack.wait_for_time(t_stop + 1.0);
