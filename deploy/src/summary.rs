@@ -315,10 +315,6 @@ pub struct RecorderCost {
     pub cpu_ms: f64,
     /// Context switches.
     pub context_switches: u64,
-    /// How its realtime thread was scheduled: `idle` (SCHED_IDLE) or `shared` (nice 10,
-    /// beside a loop under SCHED_FIFO).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub priority: Option<crate::record::RecorderPriority>,
 }
 
 /// The recording of a stack run.
@@ -417,7 +413,6 @@ impl From<&RecordStats> for Recording {
             recorder: s.recorder.map(|u| RecorderCost {
                 cpu_ms: u.cpu_ns as f64 / 1e6,
                 context_switches: u.context_switches,
-                priority: u.priority,
             }),
             stopped: None,
         }

@@ -37,9 +37,7 @@ pub mod prelude {
 
     pub use wmr::bench::paper_scenario;
     pub use wmr::cli::{CommonArgs, StyleArg, scenario as cli_scenario};
-    pub use wmr::record::{
-        RecorderPriority, RunInfo, RunMode, StackRecorder, read as read_recording,
-    };
+    pub use wmr::record::{RunInfo, RunMode, StackRecorder, read as read_recording};
     pub use wmr::report::{ERRORS_SIZE, PATH_SIZE, TORQUES_SIZE};
     pub use wmr::sim::{Row, SAMPLES_HEADER, Scenario, SimResult, simulate};
 }

@@ -265,8 +265,7 @@ fn stack_recorder_records_every_topic_and_counts_the_gaps() {
     let mut scenario = paper_scenario();
     scenario.duration = 0.2;
     let info = RunInfo::new(&scenario, RunMode::Lockstep, &id, "test");
-    let recorder = StackRecorder::spawn(&id, "recorder", &path, &info, RecorderPriority::Idle)
-        .expect("recorder starts");
+    let recorder = StackRecorder::spawn(&id, "recorder", &path, &info).expect("recorder starts");
 
     let node = Stack::join(&id, "publisher").unwrap();
     let plans = node.trajectory_publisher(300).unwrap();
@@ -430,7 +429,7 @@ fn a_realtime_recording_has_no_unexplained_gap_in_the_commands() {
         "--out",
         out.to_str().unwrap(),
     ]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(o.status.success(), "{}\n{}", stderr(&o), stdout(&o));
     let rec = read_recording(&out.join("run.mcap")).unwrap();
     let summary = summary(&out);
     let stats = &summary["recording"]["topics"]["/command"];
@@ -468,8 +467,6 @@ fn a_realtime_recording_has_no_unexplained_gap_in_the_commands() {
     } else {
         assert!(!said.contains("the recording lost"), "{said}");
     }
-    // The loop runs under the normal scheduler here: the recorder takes only idle time.
-    assert_eq!(summary["recording"]["recorder"]["priority"], "idle");
     // The recorder's own cost is measured and reported.
     let load = &summary["recording"]["recorder"];
     assert!(load["cpu_ms"].as_f64().unwrap() > 0.0, "{load}");
@@ -498,44 +495,6 @@ fn a_realtime_recording_has_no_unexplained_gap_in_the_commands() {
         md.contains("(latency.png)") && md.contains("Deadline misses"),
         "{md}"
     );
-}
-
-#[test]
-fn beside_a_loop_under_sched_fifo_the_recorder_shares_the_machine() {
-    let dir = TempDir::new("rec-fifo");
-    let out = dir.join("run");
-    let config = dir.fifo_config();
-    let mut stack = RunningStack::start(
-        "recfifo",
-        &out,
-        &[
-            "--trajectory",
-            "figure8",
-            "--config",
-            config.to_str().unwrap(),
-        ],
-    );
-    // What the OS granted the loop's processes (a machine may refuse SCHED_FIFO).
-    let fifo = ["sensor-proc", "controller-proc", "plant-proc"]
-        .iter()
-        .all(|name| {
-            // SAFETY: a query of a running process's scheduling policy.
-            let policy = unsafe { libc::sched_getscheduler(stack.pid_of(name) as libc::pid_t) };
-            policy == libc::SCHED_FIFO
-        });
-    stack.wait_for_time(1.0);
-    let o = stack.stop();
-    assert!(o.status.success(), "{}", stderr(&o));
-    let s = summary(&out);
-    // A normal thread never preempts SCHED_FIFO: the recorder takes its share of the
-    // machine (nice 10) instead of only its idle time.
-    let expected = if fifo { "shared" } else { "idle" };
-    assert_eq!(
-        s["recording"]["recorder"]["priority"], expected,
-        "{}",
-        s["recording"]
-    );
-    stack.assert_clean();
 }
 
 /// The recordings written by `wmr` before its messages were encoded through serde

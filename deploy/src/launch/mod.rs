@@ -22,7 +22,7 @@ pub mod summary;
 
 use crate::cli::{ModeArg, RunArgs};
 use crate::files::{create_out_dir, write_atomic};
-use crate::record::{self, RecorderPriority, RunMode, StackRecorder};
+use crate::record::{self, RunMode, StackRecorder};
 use crate::summary::{
     BrakeOutcome, EXIT_COMPLETED, EXIT_FAULT, EXIT_RECORDING, Recording, SUMMARY_FILE,
 };
@@ -85,7 +85,7 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
     let mut failure = await_ready(&settings, &mut procs);
     let mut recorder = None;
     if failure.is_none() && settings.record {
-        match start_recorder(&settings, procs.loop_is_fifo()) {
+        match start_recorder(&settings) {
             Ok(r) => recorder = Some(r),
             Err(e) => failure = Some(format!("the recorder did not start: {e:#}")),
         }
@@ -278,10 +278,7 @@ fn await_ready(settings: &RunSettings, procs: &mut Procs) -> Option<String> {
 
 /// The recorder subscribes to every topic before the epoch, on its own node and
 /// thread; it copies each sample out at once and drops rather than block.
-/// Starts the recorder; `loop_fifo`: the loop's processes all run under SCHED_FIFO, so
-/// in realtime the recorder may share the machine as a normal thread (else it takes
-/// only idle time).
-fn start_recorder(settings: &RunSettings, loop_fifo: bool) -> Result<StackRecorder> {
+fn start_recorder(settings: &RunSettings) -> Result<StackRecorder> {
     let mode = match settings.mode {
         ModeArg::Realtime => RunMode::Realtime,
         ModeArg::Lockstep => RunMode::Lockstep,
@@ -299,11 +296,6 @@ fn start_recorder(settings: &RunSettings, loop_fifo: bool) -> Result<StackRecord
         "recorder",
         &settings.out.join(record::RUN_FILE),
         &info,
-        if loop_fifo {
-            RecorderPriority::Shared
-        } else {
-            RecorderPriority::Idle
-        },
     )?)
 }
 
@@ -576,7 +568,7 @@ fn finish(
             {
                 let published = summary.samples.published.unwrap_or(lost).max(1);
                 crate::errln!(
-                    "wmr run: warning: the recording lost {lost} of {published} sensor samples ({:.1} %), and the other topics their share: the recorder did not keep up beside the machine's other work (recording.topics in summary.json)",
+                    "wmr run: warning: the recording lost {lost} of {published} sensor samples ({:.1} %), and the other topics their share: its thread takes only what the machine leaves idle (recording.topics in summary.json)",
                     lost as f64 * 100.0 / published as f64
                 );
             }

@@ -124,23 +124,6 @@ impl Procs {
             .collect()
     }
 
-    /// Whether the loop's processes (sensor, controller, plant) all run under
-    /// SCHED_FIFO: read back from the OS, which may have refused what the config asked.
-    pub fn loop_is_fifo(&self) -> bool {
-        [Role::Sensor, Role::Controller, Role::Plant]
-            .into_iter()
-            .all(|role| {
-                self.list.iter().any(|p| {
-                    p.role == role
-                        && p.status.is_none()
-                        // SAFETY: a query of our own child, not reaped yet (its PID is
-                        // still its own).
-                        && unsafe { libc::sched_getscheduler(p.child.id() as libc::pid_t) }
-                            == libc::SCHED_FIFO
-                })
-            })
-    }
-
     /// Whether `role`'s process is still running (not reaped).
     pub fn alive(&self, role: Role) -> bool {
         self.list

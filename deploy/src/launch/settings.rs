@@ -385,16 +385,6 @@ impl RunSettings {
         if d.torque_constant > 0.0 {
             v.extend(["--torque-constant".into(), format!("{}", d.torque_constant)]);
         }
-        // The emulator stands in for the drive, which the host's load cannot delay: it
-        // runs with the plant process's real-time settings (not its CPU: the drive is
-        // hardware of its own).
-        let plant = self.cfg.process.of(Role::Plant);
-        if let Some(prio) = plant.rt_priority {
-            v.extend(["--rt-priority".into(), prio.to_string()]);
-        }
-        if plant.mlockall {
-            v.push("--mlockall".into());
-        }
         for i in &self.inject {
             v.extend(["--inject".into(), i.clone()]);
         }
@@ -476,42 +466,6 @@ mod tests {
         let msg = format!("{:#}", merge(&r).err().unwrap());
         assert!(msg.starts_with("--sensing realistic: "), "{msg}");
         assert!(!msg.contains('\n'), "{msg}");
-    }
-
-    #[test]
-    fn the_emulated_drive_runs_with_the_plant_processs_real_time_settings() {
-        let dir = std::env::temp_dir().join(format!("wmr-emu-rt-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let config = dir.join("rt.toml");
-        let text = "[process.plant]\nrt_priority = 78\nmlockall = true\ncpu = 1\n";
-        std::fs::write(&config, text).unwrap();
-        let s = settings(&[
-            "--driver",
-            "odrive",
-            "--emulate",
-            "--config",
-            config.to_str().unwrap(),
-        ]);
-        let a = s.emulator_args(Path::new("params.toml"));
-        let at = a
-            .iter()
-            .position(|x| x == "--rt-priority")
-            .expect("--rt-priority");
-        assert_eq!(a[at + 1], "78");
-        assert!(a.iter().any(|x| x == "--mlockall"), "{a:?}");
-        // Not the plant's CPU: the drive is hardware of its own.
-        assert!(!a.iter().any(|x| x == "--cpu"), "{a:?}");
-        assert!(
-            s.process_args(Role::Plant, Path::new("p"))
-                .iter()
-                .any(|x| x == "--cpu")
-        );
-        std::fs::remove_dir_all(&dir).unwrap();
-        let a = settings(&["--driver", "odrive", "--emulate"]).emulator_args(Path::new("p"));
-        assert!(
-            !a.iter().any(|x| x == "--rt-priority" || x == "--mlockall"),
-            "{a:?}"
-        );
     }
 
     #[test]

@@ -8,9 +8,7 @@
 
 use super::error::RecordError;
 use super::info::{RunInfo, RunMode};
-use super::writer::{
-    RecordStats, Recorder, RecorderPriority, RecorderUsage, SHARED_NICE, TopicStats, channel_topic,
-};
+use super::writer::{RecordStats, Recorder, RecorderUsage, TopicStats, channel_topic};
 use schemars::JsonSchema;
 use serde::Serialize;
 use shared_types::messages::*;
@@ -371,23 +369,17 @@ impl Direct {
     }
 }
 
-/// Puts the calling thread in the background as `priority` says: `SCHED_IDLE` (it
-/// runs only when no other thread wants the CPU, so it never preempts the control
-/// loop), else the lowest nice value; or, when the loop's processes all run under
-/// SCHED_FIFO, the normal scheduler at nice [`SHARED_NICE`]. Realtime only: a lockstep
-/// ring waits for the recorder, and a starved recorder would stall it.
-fn background_thread(priority: RecorderPriority) {
+/// Puts the calling thread in the background: `SCHED_IDLE` (it runs only when no other
+/// thread wants the CPU, so it never preempts the control loop), else the lowest nice
+/// value. Realtime only: a lockstep ring waits for the recorder, and a starved
+/// recorder would stall it.
+fn background_thread() {
     let param = libc::sched_param { sched_priority: 0 };
     // SAFETY: pid 0 is the calling thread; `param` is a valid sched_param.
-    let idle = priority == RecorderPriority::Idle
-        && unsafe { libc::sched_setscheduler(0, libc::SCHED_IDLE, &param) } == 0;
+    let idle = unsafe { libc::sched_setscheduler(0, libc::SCHED_IDLE, &param) } == 0;
     if !idle {
-        let nice = match priority {
-            RecorderPriority::Idle => 19,
-            RecorderPriority::Shared => SHARED_NICE,
-        };
         // SAFETY: on Linux, PRIO_PROCESS with who = 0 names the calling thread.
-        let _ = unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, nice) };
+        let _ = unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, 19) };
     }
 }
 
@@ -468,7 +460,6 @@ fn thread_usage() -> (u64, u64) {
 pub fn record_stack(
     stack: &Stack,
     recorder: Recorder,
-    priority: RecorderPriority,
     stop: &AtomicBool,
     ready: impl FnOnce(),
 ) -> Result<RecordStats, RecordError> {
@@ -486,7 +477,7 @@ pub fn record_stack(
         ready();
         // Subscribed (at normal priority, so a busy machine does not hold up the
         // run's start): from here on the recorder only takes what the machine leaves.
-        background_thread(priority);
+        background_thread();
         while !stop.load(Ordering::Relaxed) {
             let wake = next_window(tap.schedule, monotonic_now().0);
             shared_types::runtime::sleep_until(shared_types::time::Nanos(wake));
@@ -507,7 +498,6 @@ pub fn record_stack(
     stats.recorder = Some(RecorderUsage {
         cpu_ns: usage.0,
         context_switches: usage.1,
-        priority: (!lockstep).then_some(priority),
     });
     for (channel, t) in tap.figures() {
         let entry = stats.topics.entry(channel).or_default();
@@ -583,14 +573,12 @@ impl fmt::Debug for StackRecorder {
 
 impl StackRecorder {
     /// Joins stack `stack_id` as node `node`, creates the recording of `info` at `path`
-    /// and starts recording, in realtime scheduled as `priority` says; returns once
-    /// every topic is subscribed.
+    /// and starts recording; returns once every topic is subscribed.
     pub fn spawn(
         stack_id: &str,
         node: &str,
         path: &Path,
         info: &RunInfo,
-        priority: RecorderPriority,
     ) -> Result<Self, RecordError> {
         let recorder = Recorder::create(path, info)?;
         let stop = Arc::new(AtomicBool::new(false));
@@ -606,7 +594,7 @@ impl StackRecorder {
                         return Err(ipc(e));
                     }
                 };
-                let r = record_stack(&stack, recorder, priority, &stop_t, || {
+                let r = record_stack(&stack, recorder, &stop_t, || {
                     let _ = ready_tx.try_send(Ok(()));
                 });
                 if let Err(e) = &r {

@@ -69,6 +69,6 @@ pub use plan::{PLAN_CHUNK_POINTS, PLAN_CHUNK_SCHEMA, RecordedPlan, plan_chunks};
 pub use reader::{MAX_RECORDING_BYTES, Recording, read};
 pub use scene::{SceneChannel, SceneMessage, SceneSetup, SceneTracker};
 pub use writer::{
-    RUN_FILE, RecordStats, Recorder, RecorderPriority, RecorderUsage, RecordingStopped, TopicStats,
-    channel_topic, record_sim,
+    RUN_FILE, RecordStats, Recorder, RecorderUsage, RecordingStopped, TopicStats, channel_topic,
+    record_sim,
 };

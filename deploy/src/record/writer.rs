@@ -71,24 +71,6 @@ fn root_cause(e: &(dyn std::error::Error + 'static)) -> String {
     cur.to_string()
 }
 
-/// How a realtime stack recorder's thread is scheduled while the stack runs: never in
-/// a way that could delay the loop's processes.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum RecorderPriority {
-    /// `SCHED_IDLE` (else nice 19): it runs only when no other thread wants the CPU,
-    /// for a loop under the normal scheduler, which any other normal thread would
-    /// share the CPU with. On a machine busy with other work it records little.
-    Idle,
-    /// The normal scheduler at nice [`SHARED_NICE`]: the loop's processes all run
-    /// under SCHED_FIFO, which no normal thread preempts, and the recorder takes its
-    /// share of what they leave, beside the machine's other work.
-    Shared,
-}
-
-/// The nice value of [`RecorderPriority::Shared`].
-pub const SHARED_NICE: i32 = 10;
-
 /// The CPU a stack recorder's threads used over a run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct RecorderUsage {
@@ -96,9 +78,6 @@ pub struct RecorderUsage {
     pub cpu_ns: u64,
     /// Context switches (each wake-up is one).
     pub context_switches: u64,
-    /// How the realtime recorder was scheduled (`None`: lockstep, where the ring waits
-    /// for it).
-    pub priority: Option<RecorderPriority>,
 }
 
 /// One channel's accounting.

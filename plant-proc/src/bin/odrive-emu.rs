@@ -75,19 +75,6 @@ struct Cli {
     /// Write odrive-emu.json (requests, configuration sequence, watchdog expiries) here.
     #[arg(long, value_name = "DIR")]
     out: Option<PathBuf>,
-    /// SCHED_FIFO priority 1-99 (refusal is logged and ignored): the emulator stands in
-    /// for a drive, whose answers the host's load cannot delay. `wmr run --emulate`
-    /// gives it the plant process's.
-    #[arg(
-        long,
-        value_name = "PRIO",
-        value_parser = clap::value_parser!(u8).range(1..=99),
-        allow_negative_numbers = true
-    )]
-    rt_priority: Option<u8>,
-    /// Lock memory with mlockall (refusal is logged and ignored).
-    #[arg(long)]
-    mlockall: bool,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -249,14 +236,6 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     }
     rt::install_stop_handler();
     boot::init_logging();
-    let settings = rt::RtSettings {
-        fifo_priority: cli.rt_priority,
-        mlockall: cli.mlockall,
-        cpu: None,
-    };
-    for refusal in rt::apply(&settings) {
-        tracing::warn!("odrive-emu: {refusal}; carrying on without it");
-    }
 
     let (mut master, slave) = serialport::TTYPort::pair()?;
     // The device lives as long as the master side; the slave side is the driver's to
