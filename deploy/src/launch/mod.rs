@@ -560,13 +560,13 @@ fn finish(
                     code = EXIT_RECORDING;
                 }
             }
-            if let Some(lost) = summary
-                .recording
-                .as_ref()
-                .and_then(|r| r.sensor_loss(summary.samples.published))
-                .filter(|&n| n > 0)
+            if let Some(published) = summary.samples.published
+                && let Some(lost) = summary
+                    .recording
+                    .as_ref()
+                    .and_then(|r| r.sensor_loss(Some(published)))
+                    .filter(|&n| n > 0)
             {
-                let published = summary.samples.published.unwrap_or(lost).max(1);
                 crate::errln!(
                     "wmr run: warning: the recording lost {lost} of {published} sensor samples ({:.1} %), and the other topics their share: its thread takes only what the machine leaves idle (recording.topics in summary.json)",
                     lost as f64 * 100.0 / published as f64
