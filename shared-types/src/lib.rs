@@ -15,6 +15,7 @@
 
 #![warn(missing_docs)]
 
+pub mod fmt;
 pub mod messages;
 pub mod metrics;
 pub mod model;
@@ -27,6 +28,7 @@ pub mod trajectory;
 #[cfg(feature = "runtime")]
 pub mod runtime;
 
+pub use fmt::Num;
 pub use messages::*;
 pub use metrics::{MetricsAccumulator, PCT_DEV_DEFINITION, StateMetrics, TrackingMetrics};
 pub use model::{Derived, wrap_angle};

@@ -8,6 +8,7 @@
 
 pub mod files;
 pub mod run;
+pub mod skip;
 pub mod stack;
 
 pub use files::{TempDir, layout, layouts, read_json, summary};
@@ -20,6 +21,7 @@ pub use stack::{RunningStack, assert_clean, leave, leftovers, stack_id, stack_pr
 pub mod prelude {
     pub use crate::files::*;
     pub use crate::run::*;
+    pub use crate::skip::{in_ci, missing as prerequisite_missing, require};
     pub use crate::stack::*;
 
     pub use shared_types::Derived;

@@ -202,12 +202,12 @@ fn newest(rx: &Receiver<ControllerStatus>) -> ControllerStatus {
 
 #[test]
 fn an_operator_in_another_namespace_lists_watches_and_commands_the_robot_over_tls() {
-    let ns = match Netns::create() {
-        Ok(ns) => ns,
-        Err(why) => {
-            eprintln!("skipped: network namespaces cannot be created here: {why}");
-            return;
-        }
+    let Some(ns) = require(
+        "fleet: an operator in another namespace",
+        "network namespaces and veth pairs (root, iproute2)",
+        Netns::create(),
+    ) else {
+        return;
     };
     let dir = TempDir::new("fleet");
     let certs = make_certs(&dir.0);

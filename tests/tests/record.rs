@@ -703,9 +703,10 @@ fn the_python_mcap_reader_reads_old_and_new_recordings_to_the_same_messages() {
         .output()
         .is_ok_and(|o| o.status.success());
     if !has_mcap {
-        println!(
-            "skipped: python3 with the mcap package is not installed \
-             (python3 -m pip install mcap)"
+        prerequisite_missing(
+            "record: the Python mcap reader",
+            "Python's mcap package",
+            "python3 -m pip install mcap",
         );
         return;
     }
@@ -917,9 +918,10 @@ fn sim_and_stack_recordings_carry_the_scene_in_foxgloves_types_that_python_reads
         .output()
         .is_ok_and(|o| o.status.success());
     if !has_mcap {
-        println!(
-            "skipped: python3 with the mcap package is not installed \
-             (python3 -m pip install mcap)"
+        prerequisite_missing(
+            "record: the Python mcap reader",
+            "Python's mcap package",
+            "python3 -m pip install mcap",
         );
         return;
     }

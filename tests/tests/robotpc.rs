@@ -203,8 +203,10 @@ fn the_installed_unit_passes_systemd_analyze_verify_without_a_warning() {
     let path = dir.join("wmr@.service");
     std::fs::write(&path, &checked).unwrap();
     let Some((ok, warnings)) = verify(&path) else {
-        eprintln!(
-            "skipping the systemd-analyze check: systemd-analyze is not installed (.ci/run installs the systemd package)"
+        prerequisite_missing(
+            "robotpc: systemd-analyze verify of the installed unit",
+            "systemd-analyze",
+            "not installed (.ci/run installs the systemd package)",
         );
         return;
     };
@@ -423,7 +425,11 @@ fn a_realtime_run_holds_the_cpus_awake_and_lets_go_at_the_end() {
         .open("/dev/cpu_dma_latency")
         .is_err()
     {
-        eprintln!("skipping: /dev/cpu_dma_latency cannot be opened here (no device, or not root)");
+        prerequisite_missing(
+            "robotpc: the realtime run holds the CPUs awake",
+            "/dev/cpu_dma_latency opened for writing",
+            "no device, or not root",
+        );
         return;
     }
     let tmp = TempDir::new("dma");
@@ -473,9 +479,10 @@ fn a_run_where_the_cpus_cannot_be_held_awake_runs_normally() {
         .arg("true")
         .output();
     if !probe.as_ref().is_ok_and(|o| o.status.success()) {
-        eprintln!(
-            "skipping: cannot make /dev/cpu_dma_latency unopenable here (unshare --mount needs root and util-linux): {:?}",
-            probe.map(|o| stderr(&o))
+        prerequisite_missing(
+            "robotpc: a run where the CPUs cannot be held awake",
+            "unshare --mount (root and util-linux)",
+            &format!("{:?}", probe.map(|o| stderr(&o))),
         );
         return;
     }

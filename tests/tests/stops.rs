@@ -355,12 +355,12 @@ fn recording_in_progress(out: &std::path::Path) -> Option<u64> {
 
 #[test]
 fn a_full_disk_stops_the_recording_keeps_what_it_wrote_and_the_run_exits_3() {
-    let disk = match SmallDisk::mount(64 * 1024) {
-        Ok(d) => d,
-        Err(why) => {
-            eprintln!("skipped: cannot mount a small file system here ({why})");
-            return;
-        }
+    let Some(disk) = require(
+        "stops: a full disk",
+        "a small tmpfs mounted for the test (root)",
+        SmallDisk::mount(64 * 1024),
+    ) else {
+        return;
     };
     let out = disk.dir.join("run");
     std::fs::create_dir_all(&out).unwrap();
@@ -468,9 +468,11 @@ fn a_full_disk_stops_the_recording_keeps_what_it_wrote_and_the_run_exits_3() {
                 "Python reads another count of sensor samples"
             );
         }
-        Ok(o) if stderr(&o).contains("No module named 'mcap'") => {
-            println!("skipped the Python reader: the mcap package is not installed")
-        }
+        Ok(o) if stderr(&o).contains("No module named 'mcap'") => prerequisite_missing(
+            "stops: the Python reader of a partial recording",
+            "Python's mcap package",
+            "python3 -m pip install mcap",
+        ),
         other => panic!("python3 could not read the partial recording: {other:?}"),
     }
     stack.assert_clean();
