@@ -438,7 +438,7 @@ impl Checker {
         if self.errors.is_none() && (!value.is_finite() || !ok) {
             self.errors = Some(ParamError::Range {
                 key: key.to_string(),
-                value: format!("{value}"),
+                value: format!("{}", crate::Num(value)),
                 expected,
             });
         }

@@ -154,8 +154,9 @@ pub fn scenario_from(
     let dt = params.loop_.dt;
     if !duration.is_finite() || duration < dt || duration > MAX_DURATION {
         bail!(
-            "{} {duration}: out of range (expected {dt} to {MAX_DURATION} s{})",
+            "{} {}: out of range (expected {dt} to {MAX_DURATION} s{})",
             sources.duration,
+            shared_types::Num(duration),
             if common.duration.is_none() {
                 ", the trajectory's end"
             } else {
