@@ -7,8 +7,10 @@
 //! stack of that id is running (opening a topic of a stack that is not would create
 //! it), and waits for the answers on the planner-status and controller-status topics.
 
-use anyhow::{Result, bail};
+use anyhow::Result;
+use shared_types::Num;
 use shared_types::messages::*;
+use shared_types::params::escape_controls;
 use shared_types::runtime::ipc::{self, Receiver, Sender, Stack};
 use shared_types::runtime::monotonic_now;
 use shared_types::services::valid_stack_id;
@@ -17,13 +19,142 @@ use std::time::{Duration, Instant};
 /// Longest wait an operator command may ask for (s).
 pub const MAX_TIMEOUT_S: f64 = 600.0;
 
-/// Checks an operator command's stack id and timeout.
-pub fn check_args(stack: &str, timeout: f64) -> Result<()> {
+/// Which door a command came in by. Every door runs the same checks; the door decides
+/// only how a refusal names each value, so that the sender reads the name it wrote: a
+/// flag on the command line, a field of the JSON it sent elsewhere.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Door {
+    /// The command line: `wmr goal`, `wmr estop`, `wmr fleet goal` (flags).
+    Cli,
+    /// A Zenoh query to `wmr bridge` (the payload's fields).
+    Fleet,
+    /// A Foxglove client's message to `wmr live` (the message's fields).
+    Live,
+}
+
+/// A value of an operator command, as [`Door::name`] names it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Field {
+    /// The stack the command goes to.
+    Stack,
+    /// How long the sender waits for the answer.
+    Timeout,
+    /// A goal pose.
+    Pose,
+    /// A goal's stations.
+    Stations,
+}
+
+impl Door {
+    /// How this door's sender wrote `field`.
+    pub fn name(self, field: Field) -> &'static str {
+        match (self, field) {
+            (Door::Cli, Field::Stack) => "--stack",
+            (Door::Cli, Field::Timeout) => "--timeout",
+            (Door::Cli, Field::Pose) => "goal pose",
+            (Door::Cli, Field::Stations) => "--station",
+            // The bridge's and the live view's stack is their own, never the sender's.
+            (Door::Fleet | Door::Live, Field::Stack) => "stack",
+            (Door::Fleet | Door::Live, Field::Timeout) => "\"timeout_s\"",
+            (Door::Fleet | Door::Live, Field::Pose) => "\"pose\"",
+            (Door::Fleet | Door::Live, Field::Stations) => "\"stations\"",
+        }
+    }
+}
+
+/// What the checks found wrong with a command.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Problem {
+    /// A stack id that cannot be one.
+    StackId(String),
+    /// No stack of that id is running.
+    StackNotRunning(String),
+    /// A timeout outside `(0, MAX_TIMEOUT_S]` (s).
+    Timeout(f64),
+    /// A goal pose with a value that is not finite.
+    PoseNotFinite([f64; 3]),
+    /// No stations, or more than [`GOAL_MAX_STATIONS`].
+    StationCount(usize),
+    /// A station name that does not fit the planner's topic.
+    StationName(String),
+}
+
+/// A command the checks refused: its problem, named as the door's sender wrote it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Refusal {
+    /// The door the command came in by.
+    pub door: Door,
+    /// What is wrong with it.
+    pub problem: Problem,
+}
+
+/// At most this many characters of a sender's text are repeated in a refusal.
+const ECHO_CHARS: usize = 40;
+
+/// A sender's text for a one-line refusal: control characters escaped, cut short.
+pub(crate) fn echo(text: &str) -> String {
+    let mut out: String = escape_controls(text).chars().take(ECHO_CHARS).collect();
+    if text.chars().count() > ECHO_CHARS {
+        out.push('…');
+    }
+    out
+}
+
+impl std::fmt::Display for Refusal {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let name = |field| self.door.name(field);
+        match &self.problem {
+            Problem::StackId(s) => write!(
+                f,
+                "{} {}: must be 1-32 characters of [A-Za-z0-9_-]",
+                name(Field::Stack),
+                echo(s)
+            ),
+            Problem::StackNotRunning(s) => write!(
+                f,
+                "{} {}: no stack of that id is running",
+                name(Field::Stack),
+                echo(s)
+            ),
+            Problem::Timeout(t) => write!(
+                f,
+                "{} {}: out of range (expected (0, {MAX_TIMEOUT_S}] s)",
+                name(Field::Timeout),
+                Num(*t)
+            ),
+            Problem::PoseNotFinite([x, y, phi]) => write!(
+                f,
+                "{} ({}, {}, {}): every value must be finite",
+                name(Field::Pose),
+                Num(*x),
+                Num(*y),
+                Num(*phi)
+            ),
+            Problem::StationCount(n) => write!(
+                f,
+                "{}: {n} given, expected 1 to {GOAL_MAX_STATIONS}",
+                name(Field::Stations)
+            ),
+            Problem::StationName(s) => write!(
+                f,
+                "{} '{}': a name of 1 to {GOAL_NAME_LEN} bytes",
+                name(Field::Stations),
+                echo(s)
+            ),
+        }
+    }
+}
+
+impl std::error::Error for Refusal {}
+
+/// Checks an operator command's stack id and timeout (s), naming them as `door` does.
+pub fn check_args(door: Door, stack: &str, timeout: f64) -> Result<(), Refusal> {
+    let refuse = |problem| Err(Refusal { door, problem });
     if !valid_stack_id(stack) {
-        bail!("--stack {stack}: must be 1-32 characters of [A-Za-z0-9_-]");
+        return refuse(Problem::StackId(stack.to_string()));
     }
     if !(timeout.is_finite() && timeout > 0.0 && timeout <= MAX_TIMEOUT_S) {
-        bail!("--timeout {timeout}: out of range (expected (0, {MAX_TIMEOUT_S}] s)");
+        return refuse(Problem::Timeout(timeout));
     }
     Ok(())
 }
@@ -39,8 +170,10 @@ pub enum Goal {
 
 /// The goal as the planner's topic carries it, after the checks every door applies:
 /// a finite pose, or 1 to [`GOAL_MAX_STATIONS`] station names of 1 to
-/// [`GOAL_NAME_LEN`] bytes. Its id is the send time (never 0).
-pub fn goal_request(goal: &Goal) -> Result<GoalRequest> {
+/// [`GOAL_NAME_LEN`] bytes. Its id is the send time (never 0). A refusal names the
+/// values as `door` does.
+pub fn goal_request(door: Door, goal: &Goal) -> Result<GoalRequest, Refusal> {
+    let refuse = |problem| Err(Refusal { door, problem });
     let stamp = monotonic_now().0;
     let mut req = GoalRequest {
         id: stamp.max(1),
@@ -48,25 +181,22 @@ pub fn goal_request(goal: &Goal) -> Result<GoalRequest> {
         ..GoalRequest::default()
     };
     match goal {
-        Goal::Pose([x, y, phi]) => {
-            if !(x.is_finite() && y.is_finite() && phi.is_finite()) {
-                bail!("goal pose ({x}, {y}, {phi}): every value must be finite");
+        Goal::Pose(pose) => {
+            if !pose.iter().all(|v| v.is_finite()) {
+                return refuse(Problem::PoseNotFinite(*pose));
             }
             req.kind = GOAL_POSE;
-            req.pose = [*x, *y, *phi];
+            req.pose = *pose;
         }
         Goal::Stations(names) => {
             if names.is_empty() || names.len() > GOAL_MAX_STATIONS {
-                bail!(
-                    "--station: {} given, at most {GOAL_MAX_STATIONS}",
-                    names.len()
-                );
+                return refuse(Problem::StationCount(names.len()));
             }
             req.kind = GOAL_STATIONS;
             req.station_count = names.len() as u32;
             for (slot, name) in req.stations.iter_mut().zip(names) {
                 if name.is_empty() || name.len() > GOAL_NAME_LEN || name.contains('\0') {
-                    bail!("--station '{name}': a name of 1 to {GOAL_NAME_LEN} bytes");
+                    return refuse(Problem::StationName(name.clone()));
                 }
                 *slot = put_text(name);
             }
@@ -145,10 +275,14 @@ impl std::fmt::Debug for Operator {
 
 impl Operator {
     /// Joins the running stack `stack` as node `<role>-<pid>`; refuses a stack that is
-    /// not running.
-    pub fn join(stack: &str, role: &str) -> Result<Self> {
+    /// not running (naming it as `door` does).
+    pub fn join(door: Door, stack: &str, role: &str) -> Result<Self> {
         if ipc::count_nodes(stack)? == 0 {
-            bail!("--stack {stack}: no stack of that id is running");
+            return Err(Refusal {
+                door,
+                problem: Problem::StackNotRunning(stack.to_string()),
+            }
+            .into());
         }
         let node = Stack::join(stack, &format!("{role}-{}", std::process::id()))?;
         Ok(Self {
@@ -253,5 +387,66 @@ impl Operator {
         } else {
             EStopOutcome::NoController
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn one_check_names_flags_on_the_command_line_and_fields_elsewhere() {
+        let nine = Goal::Stations((0..9).map(|i| format!("s{i}")).collect());
+        let cli = goal_request(Door::Cli, &nine).unwrap_err().to_string();
+        assert_eq!(cli, "--station: 9 given, expected 1 to 8");
+        for door in [Door::Fleet, Door::Live] {
+            let e = goal_request(door, &nine).unwrap_err();
+            assert_eq!(e.problem, Problem::StationCount(9));
+            let e = e.to_string();
+            assert_eq!(e, "\"stations\": 9 given, expected 1 to 8");
+            assert!(!e.contains("--"), "{e}");
+        }
+        let cli = check_args(Door::Cli, "main", -1.0).unwrap_err().to_string();
+        assert_eq!(cli, "--timeout -1: out of range (expected (0, 600] s)");
+        let fleet = check_args(Door::Fleet, "main", -1.0)
+            .unwrap_err()
+            .to_string();
+        assert_eq!(
+            fleet,
+            "\"timeout_s\" -1: out of range (expected (0, 600] s)"
+        );
+        let long = "x".repeat(GOAL_NAME_LEN + 1);
+        let e = goal_request(Door::Fleet, &Goal::Stations(vec![long]))
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("\"stations\" 'xxx"), "{e}");
+        assert!(e.chars().count() < 100, "{e}");
+        assert!(goal_request(Door::Cli, &Goal::Stations(vec!["press".into()])).is_ok());
+        assert!(check_args(Door::Fleet, "main", 600.0).is_ok());
+    }
+
+    #[test]
+    fn refusals_print_huge_and_hostile_values_in_one_short_line() {
+        let e = check_args(Door::Fleet, "main", 1e308)
+            .unwrap_err()
+            .to_string();
+        assert_eq!(
+            e,
+            "\"timeout_s\" 1.000e308: out of range (expected (0, 600] s)"
+        );
+        let e = goal_request(Door::Cli, &Goal::Pose([1e308, f64::NAN, 0.5]))
+            .unwrap_err()
+            .to_string();
+        assert_eq!(
+            e,
+            "goal pose (1.000e308, NaN, 0.5): every value must be finite"
+        );
+        let e = check_args(Door::Cli, "a\nb", 1.0).unwrap_err().to_string();
+        assert_eq!(e.lines().count(), 1, "{e}");
+        assert!(e.starts_with("--stack a\\nb: "), "{e}");
+        let e = goal_request(Door::Live, &Goal::Stations(vec!["bad\0name".into()]))
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("\"stations\" 'bad\\u{0}name'"), "{e}");
     }
 }

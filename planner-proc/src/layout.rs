@@ -58,6 +58,7 @@
 //! in `visit` defined; exactly one of `[goal]` and `visit`, and `visit` not empty.
 
 use serde::Deserialize;
+use shared_types::Num;
 use shared_types::params::escape_controls;
 
 /// A pose `(x, y, φ)` of P0 in the floor frame (m, m, rad).
@@ -312,7 +313,7 @@ impl Layout {
             if v.is_finite() {
                 Ok(())
             } else {
-                Err(invalid(what, format!("{v} is not finite")))
+                Err(invalid(what, format!("{} is not finite", Num(v))))
             }
         };
         let positive = |what: &str, v: f64| {
@@ -320,7 +321,7 @@ impl Layout {
             if v > 0.0 {
                 Ok(())
             } else {
-                Err(invalid(what, format!("{v} must be > 0")))
+                Err(invalid(what, format!("{} must be > 0", Num(v))))
             }
         };
         positive("floor.width", self.floor.width)?;
@@ -335,7 +336,13 @@ impl Layout {
             } else {
                 Err(invalid(
                     what,
-                    format!("({}, {}) is outside the floor {w} x {h}", p.x, p.y),
+                    format!(
+                        "({}, {}) is outside the floor {} x {}",
+                        Num(p.x),
+                        Num(p.y),
+                        Num(w),
+                        Num(h)
+                    ),
                 ))
             }
         };

@@ -22,6 +22,7 @@ use crate::corners;
 use crate::geom::Point;
 use crate::grid::{COMFORT_SLACK, Grid};
 use pathfinding::prelude::astar;
+use shared_types::Num;
 use std::cell::RefCell;
 use std::collections::{BinaryHeap, HashMap};
 
@@ -56,8 +57,8 @@ pub enum SearchError {
     /// The footprint at the start pose is closer than the margin to an obstacle or wall.
     #[error(
         "start ({:.3}, {:.3}) is too close to an obstacle or wall for the robot",
-        at[0],
-        at[1]
+        Num(at[0]),
+        Num(at[1])
     )]
     StartBlocked {
         /// The start point.
@@ -67,8 +68,8 @@ pub enum SearchError {
     /// margin to an obstacle or wall; `name` says which target.
     #[error(
         "{name} ({:.3}, {:.3}) is too close to an obstacle or wall for the robot",
-        at[0],
-        at[1]
+        Num(at[0]),
+        Num(at[1])
     )]
     GoalBlocked {
         /// Which target (e.g. `goal`, `station 'press'`).
@@ -79,10 +80,10 @@ pub enum SearchError {
     /// A target (or the start) lies outside the floor.
     #[error(
         "{name} ({:.3}, {:.3}) is outside the floor ({} × {} m)",
-        at[0],
-        at[1],
-        size[0],
-        size[1]
+        Num(at[0]),
+        Num(at[1]),
+        Num(size[0]),
+        Num(size[1])
     )]
     OffFloor {
         /// Which point (`start`, `goal`, `station 'press'`).
@@ -93,7 +94,11 @@ pub enum SearchError {
         size: [f64; 2],
     },
     /// The free space does not connect the two points.
-    #[error("no collision-free path from ({:.3}, {:.3}) to {to}", from[0], from[1])]
+    #[error(
+        "no collision-free path from ({:.3}, {:.3}) to {to}",
+        Num(from[0]),
+        Num(from[1])
+    )]
     NoPath {
         /// Where the leg starts.
         from: Point,
@@ -102,10 +107,12 @@ pub enum SearchError {
     },
     /// Every way to the target passes a gap narrower than the footprint needs.
     #[error(
-        "no collision-free path to {to}: the aisle at ({:.2}, {:.2}) is {width:.2} m wide, \
-         the robot needs {needed:.2} m (body width plus the clearance on both sides)",
-        at[0],
-        at[1]
+        "no collision-free path to {to}: the aisle at ({:.2}, {:.2}) is {:.2} m wide, \
+         the robot needs {:.2} m (body width plus the clearance on both sides)",
+        Num(at[0]),
+        Num(at[1]),
+        Num(*width),
+        Num(*needed)
     )]
     NarrowAisle {
         /// Which target the leg goes to.

@@ -525,3 +525,202 @@ fn wmr_run_starts_the_bridge_of_its_config_which_redials_its_operator_and_ends_w
     // bridge (it names the stack) too.
     drop(stack);
 }
+
+/// One reply to a query: `Ok((key, payload))` or `Err(error text)`.
+type Answer = Result<(String, serde_json::Value), String>;
+
+/// Sends `selector` with `payload` from `session` to every queryable it matches, as any
+/// Zenoh peer may (`z_get`), and collects every reply.
+fn ask(session: &zenoh::Session, selector: &str, payload: &str) -> Vec<Answer> {
+    use zenoh::Wait;
+    use zenoh::query::{ConsolidationMode, QueryTarget};
+    let replies = session
+        .get(selector)
+        .payload(payload.to_string())
+        .target(QueryTarget::All)
+        .consolidation(ConsolidationMode::None)
+        .timeout(LINK_WAIT)
+        .wait()
+        .expect("send the query");
+    let json = |b: &[u8]| serde_json::from_slice(b).unwrap_or(serde_json::Value::Null);
+    let mut out = Vec::new();
+    while let Ok(r) = replies.recv() {
+        out.push(match r.result() {
+            Ok(s) => Ok((s.key_expr().to_string(), json(&s.payload().to_bytes()))),
+            Err(e) => Err(json(&e.payload().to_bytes())["error"]
+                .as_str()
+                .unwrap_or("(no error text)")
+                .to_string()),
+        });
+    }
+    out
+}
+
+/// The one reply to a query of exactly one command's key.
+fn ask_one(session: &zenoh::Session, key: &str, payload: &str) -> Answer {
+    let mut r = ask(session, key, payload);
+    assert_eq!(r.len(), 1, "{key} {payload}: {r:?}");
+    r.remove(0)
+}
+
+#[test]
+fn commands_come_only_from_queries_of_exactly_their_key_with_a_payload_that_says_so() {
+    let dir = TempDir::new("fleet-exact");
+    // A loopback port of this test process's own (the run test above takes the three
+    // after its base).
+    let port = 20_000 + std::process::id() % 20_000 + 5;
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let mut stack = RunningStack::start(
+        "fleetkey",
+        &dir.join("run"),
+        &["--trajectory", "layout:factory"],
+    );
+    let mut bridge = Proc::capture(
+        Command::new(bin("wmr")).args([
+            "bridge",
+            "--stack",
+            stack.id(),
+            "--robot",
+            "r1",
+            "--commands",
+            "--listen",
+            &endpoint,
+        ]),
+        libc::SIGINT,
+    );
+    let status_rx: Receiver<ControllerStatus> = stack
+        .node()
+        .quiet_receiver()
+        .expect("subscribe to the status");
+    // A Zenoh peer of the test's own, on loopback only, as anyone exploring would be.
+    let config = wmr::fleet::session::config(
+        wmr::fleet::session::Side::Client,
+        None,
+        &[],
+        std::slice::from_ref(&endpoint),
+    )
+    .expect("the client config");
+    let session = wmr::fleet::session::open(config).expect("open a Zenoh session");
+    // The status queryable is declared after the commands': once it answers, they are
+    // known too.
+    let reached = wait_until(LINK_WAIT, || {
+        ask(&session, "wmr/r1/status", "").iter().any(Result::is_ok)
+    });
+    assert!(
+        reached,
+        "the bridge never answered: {}",
+        bridge.stderr_so_far()
+    );
+    let tracking = wait_until(LINK_WAIT, || newest(&status_rx).state == STATE_TRACKING);
+    assert!(tracking, "the robot never tracked");
+    let plan = newest(&status_rx).plan_id;
+
+    // Patterns reach every command they match; each refuses, naming the rule, and
+    // nothing is done, whatever the payload says.
+    let rule = "only for a query of exactly its key";
+    for (selector, payload, commands) in [
+        ("wmr/r1/**", "{}", 3),
+        ("wmr/r1/**", r#"{"release": true}"#, 3),
+        ("wmr/*/estop/engage", r#"{"engage": true}"#, 1),
+        ("wmr/r1/estop/*", r#"{"release": true}"#, 2),
+        ("wmr/r1/*", r#"{"stations": ["press"]}"#, 1),
+    ] {
+        let replies = ask(&session, selector, payload);
+        let errors: Vec<&String> = replies.iter().filter_map(|r| r.as_ref().err()).collect();
+        let refused: Vec<&&String> = errors.iter().filter(|e| e.contains(rule)).collect();
+        assert_eq!(refused.len(), commands, "{selector}: {errors:?}");
+        for e in &refused {
+            assert!(e.contains(&format!("query on {selector} refused")), "{e}");
+            assert!(e.contains("nothing was done"), "{e}");
+        }
+        // No reply carries a command's answer.
+        for (key, _) in replies.iter().flatten() {
+            assert!(
+                !key.ends_with("/goal") && !key.contains("/estop/"),
+                "{selector}: {key} answered"
+            );
+        }
+    }
+    let now = newest(&status_rx);
+    assert_eq!(
+        (now.state, now.plan_id),
+        (STATE_TRACKING, plan),
+        "a pattern commanded the robot: {now:?}"
+    );
+
+    // Exactly addressed: the payload's own fields are named in a refusal, and a huge
+    // coordinate is printed readably.
+    let nine = r#"{"stations": ["a","b","c","d","e","f","g","h","i"]}"#;
+    let e = ask_one(&session, "wmr/r1/goal", nine).expect_err("nine stations");
+    assert_eq!(e, "\"stations\": 9 given, expected 1 to 8");
+    let e = ask_one(
+        &session,
+        "wmr/r1/goal",
+        r#"{"pose": [1, 2, 0], "timeout_s": -1}"#,
+    )
+    .expect_err("a negative timeout");
+    assert_eq!(e, "\"timeout_s\" -1: out of range (expected (0, 600] s)");
+    let mut reason = String::new();
+    let refused = wait_until(LINK_WAIT, || {
+        let (_, r) = ask_one(&session, "wmr/r1/goal", r#"{"pose": [1e308, 0, 0]}"#)
+            .expect("an answer to the goal");
+        assert_eq!(r["outcome"], "refused", "{r}");
+        reason = r["reason"].as_str().unwrap_or_default().to_string();
+        // A loaded machine may catch the robot in a short safe stop: asked again then.
+        !reason.contains("safe stop")
+    });
+    assert!(refused, "{reason}");
+    assert!(
+        reason.starts_with("goal (1.000e308, 0.000) is outside the floor (") && reason.len() < 80,
+        "{reason}"
+    );
+    assert_eq!(newest(&status_rx).plan_id, plan);
+
+    // The e-stop: an empty payload engages nothing and releases nothing.
+    let e = ask_one(&session, "wmr/r1/estop/engage", "").expect_err("an empty engage");
+    assert!(e.contains("{\"engage\": true} is needed"), "{e}");
+    assert_ne!(newest(&status_rx).state, STATE_ESTOP);
+    let (_, r) =
+        ask_one(&session, "wmr/r1/estop/engage", r#"{"engage": true}"#).expect("an exact engage");
+    assert_eq!(r["outcome"], "confirmed", "{r}");
+    assert_eq!(newest(&status_rx).state, STATE_ESTOP);
+    for payload in ["", "{}", r#"{"engage": false}"#, r#"{"release": false}"#] {
+        let e = ask_one(&session, "wmr/r1/estop/release", payload)
+            .expect_err("a release that does not say so");
+        assert!(
+            e.contains("{\"release\": true} is needed"),
+            "{payload}: {e}"
+        );
+    }
+    assert_eq!(
+        newest(&status_rx).state,
+        STATE_ESTOP,
+        "a release without \"release\": true released the e-stop"
+    );
+    let (_, r) = ask_one(&session, "wmr/r1/estop/release", r#"{"release": true}"#)
+        .expect("an exact release");
+    assert_eq!(r["outcome"], "confirmed", "{r}");
+    assert_ne!(newest(&status_rx).state, STATE_ESTOP);
+
+    drop(session);
+    drop(status_rx);
+    let o = bridge.stop(libc::SIGINT);
+    assert!(o.status.success(), "the bridge: {}", stderr(&o));
+    let o = stack.stop();
+    let summary = read_json(&dir.join("run").join("summary.json"));
+    assert!(
+        summary["failure"].is_null(),
+        "the run failed: {}{}",
+        stdout(&o),
+        stderr(&o)
+    );
+    // The stack saw one engage and one release: the exactly addressed ones.
+    let kinds: Vec<&str> = summary["safety"]["events"]
+        .as_array()
+        .expect("safety events")
+        .iter()
+        .filter_map(|e| e["kind"].as_str())
+        .filter(|k| k.starts_with("estop_"))
+        .collect();
+    assert_eq!(kinds, ["estop_engaged", "estop_released"], "{summary}");
+}

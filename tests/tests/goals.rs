@@ -129,6 +129,15 @@ fn goals_mid_run_hand_over_continuously_and_infeasible_ones_are_refused() {
         "{}",
         stderr(&off)
     );
+    // A huge coordinate: refused by the planner in one short line that prints it
+    // readably (not as a 309-digit number).
+    let huge = wmr(&["goal", "--stack", stack.id(), "1e308", "1", "0"]);
+    assert_eq!(huge.status.code(), Some(1));
+    let e = stderr(&huge);
+    assert_eq!(
+        e.trim(),
+        "wmr goal: refused: goal (1.000e308, 1.000) is outside the floor (20 × 12 m)"
+    );
     let unknown = wmr(&["goal", "--stack", stack.id(), "--station", "nope"]);
     assert_eq!(unknown.status.code(), Some(1));
     assert!(
@@ -145,6 +154,25 @@ fn goals_mid_run_hand_over_continuously_and_infeasible_ones_are_refused() {
     // Bad input never reaches the stack.
     let nan = wmr(&["goal", "--stack", stack.id(), "nan", "1", "0"]);
     assert_eq!(nan.status.code(), Some(2), "{}", stderr(&nan));
+    assert_eq!(
+        stderr(&nan).trim(),
+        "wmr: goal pose (NaN, 1, 0): every value must be finite"
+    );
+    let forever = wmr(&[
+        "goal",
+        "--stack",
+        stack.id(),
+        "--timeout",
+        "1e308",
+        "1",
+        "1",
+        "0",
+    ]);
+    assert_eq!(forever.status.code(), Some(2));
+    assert_eq!(
+        stderr(&forever).trim(),
+        "wmr: --timeout 1.000e308: out of range (expected (0, 600] s)"
+    );
     let other = format!("{}x", stack.id());
     let absent = wmr(&["goal", "--stack", &other, "1", "1", "0"]);
     assert_eq!(absent.status.code(), Some(2));
@@ -167,6 +195,6 @@ fn goals_mid_run_hand_over_continuously_and_infeasible_ones_are_refused() {
         .iter()
         .map(|g| g["accepted"].as_bool().unwrap())
         .collect();
-    assert_eq!(accepted, [true, false, false, false]);
+    assert_eq!(accepted, [true, false, false, false, false]);
     stack.assert_clean();
 }

@@ -387,6 +387,9 @@ const BAD_LAYOUTS: &[(&str, &str, &str, &str, &str)] = &[
     ("startinf.toml", "{M}", "x = 2.0", "x = inf", "start.x: inf is not finite"),
     ("startout.toml", "{M}", "x = 2.0", "x = -1.0", "start: (-1, 2) is outside the floor"),
     ("goalnan.toml", "{M}", "phi = 1.0", "phi = nan", "goal.phi: NaN is not finite"),
+    // Huge values are printed readably, in one short line.
+    ("goalhuge.toml", "{M}", "x = 8.0", "x = 1e308", "goal: (1.000e308, 6) is outside the floor 10 x 8"),
+    ("goalneghuge.toml", "{M}", "x = 8.0", "x = -1e300", "goal: (-1.000e300, 6) is outside the floor"),
     ("nostart.toml", "{M}", "[start]\nx = 2.0\ny = 2.0\nphi = 0.0\n", "", "missing field `start`"),
     ("nofloor.toml", "{M}", "[floor]\nwidth = 10.0\nheight = 8.0\n", "", "missing field `floor`"),
     ("blank.toml", "", "", "", "missing field `floor`"),

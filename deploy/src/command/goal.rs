@@ -1,7 +1,7 @@
 //! `wmr goal`: sends a new goal to a running stack's planner and reports its answer.
 
 use crate::cli::GoalArgs;
-use crate::operator::{self, Goal, GoalOutcome, Operator, Uptake};
+use crate::operator::{self, Door, Goal, GoalOutcome, Operator, Uptake};
 use anyhow::Result;
 use std::process::ExitCode;
 use std::time::Duration;
@@ -9,15 +9,15 @@ use std::time::Duration;
 /// Sends the goal; exit 0 when the planner accepted it and the controller switched to
 /// the new plan, 1 when it was refused (the reason is printed) or not taken up in time.
 pub fn run(args: &GoalArgs) -> Result<ExitCode> {
-    operator::check_args(&args.stack, args.timeout)?;
+    operator::check_args(Door::Cli, &args.stack, args.timeout)?;
     let goal = if args.station.is_empty() {
         Goal::Pose([args.pose[0], args.pose[1], args.pose[2]])
     } else {
         Goal::Stations(args.station.clone())
     };
     // Checked before the stack is joined: a bad goal touches nothing.
-    let request = operator::goal_request(&goal)?;
-    let op = Operator::join(&args.stack, "wmr-goal")?;
+    let request = operator::goal_request(Door::Cli, &goal)?;
+    let op = Operator::join(Door::Cli, &args.stack, "wmr-goal")?;
     match op.send_goal(request, Duration::from_secs_f64(args.timeout))? {
         GoalOutcome::NoAnswer => {
             crate::errln!(

@@ -11,6 +11,9 @@
 //!   10 ms without blocking (the status buffers hold 64 ms), and publishes the status
 //!   at the bridge's rate, every planner answer, every safety event and every new
 //!   plan; it also answers the `status` and `plan` queries with the newest of each;
+//! - a goal or e-stop query not addressed exactly (a pattern such as `wmr/**`, or
+//!   selector parameters) is refused with an error reply naming the rule
+//!   ([`check_addressed`]) and never queued: the tap answers it, and nothing is done;
 //! - the commands thread carries out goal and e-stop queries one at a time through
 //!   [`crate::operator`], joining the stack as `wmr-bridge-cmd-<pid>` for each, and
 //!   replies with the planner's or the controller's answer; at most
@@ -28,7 +31,7 @@
 
 use super::session;
 use super::*;
-use crate::operator::{self, EStopOutcome, Goal, GoalOutcome, Operator, Uptake};
+use crate::operator::{Door, EStopOutcome, GoalOutcome, Operator, Uptake};
 use crate::record::codec;
 use crate::record::plan::{PlanChunk, plan_chunks};
 use anyhow::{Context, Result, anyhow, bail};
@@ -47,9 +50,9 @@ pub const COMMAND_QUEUE: usize = 4;
 const POLL: Duration = Duration::from_millis(10);
 /// A stack whose controller has published before and then not for this long is gone.
 const STALE: Duration = Duration::from_secs(3);
-/// Longest a goal or an e-stop query may ask to wait (s).
-const DEFAULT_GOAL_TIMEOUT_S: f64 = 10.0;
-const DEFAULT_ESTOP_TIMEOUT_S: f64 = 5.0;
+/// Queries refused for their address that may wait for the tap's answer; beyond them
+/// they are dropped unanswered.
+const MISADDRESSED_QUEUE: usize = 16;
 
 /// What `wmr bridge` was asked to do.
 #[derive(Debug)]
@@ -132,13 +135,20 @@ pub fn run(opts: Options) -> Result<ExitCode> {
     let stop = Arc::new(AtomicBool::new(false));
     let dropped = Arc::new(AtomicU64::new(0));
 
-    // Commands: queued for their thread, at most COMMAND_QUEUE.
+    // Commands: queued for their thread, at most COMMAND_QUEUE, once addressed exactly;
+    // the others wait for the tap's error reply (a callback must not block on a reply).
     let (cmd_tx, cmd_rx) = crossbeam::channel::bounded::<Command>(COMMAND_QUEUE);
-    let queue = |kind: fn(Query) -> Command| {
+    let (bad_tx, bad_rx) = crossbeam::channel::bounded::<(Query, String)>(MISADDRESSED_QUEUE);
+    let queue = |key: String, kind: fn(Query) -> Command| {
         let tx = cmd_tx.clone();
+        let bad_tx = bad_tx.clone();
         let dropped = dropped.clone();
         move |q: Query| {
-            if tx.try_send(kind(q)).is_err() {
+            let sent = match check_addressed(q.key_expr().as_str(), q.parameters().as_str(), &key) {
+                Ok(()) => tx.try_send(kind(q)).is_ok(),
+                Err(e) => bad_tx.try_send((q, format!("{e:#}"))).is_ok(),
+            };
+            if !sent {
                 // Dropped unanswered: its sender's get ends with no reply.
                 dropped.fetch_add(1, Ordering::Relaxed);
             }
@@ -146,20 +156,21 @@ pub fn run(opts: Options) -> Result<ExitCode> {
     };
     let _goal = zsession
         .declare_queryable(keys.goal())
-        .callback(queue(Command::Goal))
+        .callback(queue(keys.goal(), Command::Goal))
         .wait()
         .map_err(zerr("declaring the goal queryable"))?;
     let _engage = zsession
         .declare_queryable(keys.estop_engage())
-        .callback(queue(|q| Command::EStop(q, true)))
+        .callback(queue(keys.estop_engage(), |q| Command::EStop(q, true)))
         .wait()
         .map_err(zerr("declaring the e-stop queryable"))?;
     let _release = zsession
         .declare_queryable(keys.estop_release())
-        .callback(queue(|q| Command::EStop(q, false)))
+        .callback(queue(keys.estop_release(), |q| Command::EStop(q, false)))
         .wait()
         .map_err(zerr("declaring the e-stop release queryable"))?;
     drop(cmd_tx);
+    drop(bad_tx);
     let commands = {
         let (stack, stop, enabled) = (opts.stack.clone(), stop.clone(), opts.commands);
         std::thread::Builder::new()
@@ -243,6 +254,9 @@ pub fn run(opts: Options) -> Result<ExitCode> {
         }
         while let Ok(Some(q)) = plan_q.try_recv() {
             reply_newest(&q, lock(&shared).plan.clone(), "no plan yet");
+        }
+        while let Ok((q, why)) = bad_rx.try_recv() {
+            let _ = q.reply_err(error_reply(why)).wait();
         }
         if let Some(last) = state.last_status_at
             && last.elapsed() > STALE
@@ -530,16 +544,8 @@ fn payload(q: &Query) -> Vec<u8> {
 
 /// A goal query, through the operator door.
 fn goal(stack: &str, body: Vec<u8>) -> Result<Vec<u8>> {
-    let q: GoalQuery = codec::from_slice(&body).map_err(|e| anyhow!("goal payload: {e}"))?;
-    let timeout = q.timeout_s.unwrap_or(DEFAULT_GOAL_TIMEOUT_S);
-    operator::check_args(stack, timeout)?;
-    let g = match (q.pose, q.stations) {
-        (Some(p), None) => Goal::Pose(p),
-        (None, Some(s)) => Goal::Stations(s),
-        _ => bail!("goal payload: give either \"pose\" or \"stations\""),
-    };
-    let request = operator::goal_request(&g)?;
-    let op = Operator::join(stack, "wmr-bridge-cmd")?;
+    let (request, timeout) = read_goal(stack, &body)?;
+    let op = Operator::join(Door::Fleet, stack, "wmr-bridge-cmd")?;
     let outcome = op.send_goal(request, Duration::from_secs_f64(timeout))?;
     drop(op);
     let mut r = GoalReply {
@@ -579,14 +585,8 @@ fn goal(stack: &str, body: Vec<u8>) -> Result<Vec<u8>> {
 
 /// An e-stop query, through the operator door.
 fn estop(stack: &str, engage: bool, body: Vec<u8>) -> Result<Vec<u8>> {
-    let q: EStopQuery = if body.iter().all(u8::is_ascii_whitespace) {
-        EStopQuery::default()
-    } else {
-        codec::from_slice(&body).map_err(|e| anyhow!("e-stop payload: {e}"))?
-    };
-    let timeout = q.timeout_s.unwrap_or(DEFAULT_ESTOP_TIMEOUT_S);
-    operator::check_args(stack, timeout)?;
-    let op = Operator::join(stack, "wmr-bridge-cmd")?;
+    let timeout = read_estop(stack, engage, &body)?;
+    let op = Operator::join(Door::Fleet, stack, "wmr-bridge-cmd")?;
     let outcome = op.set_estop(engage, Duration::from_secs_f64(timeout))?;
     drop(op);
     let r = match outcome {

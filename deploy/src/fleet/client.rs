@@ -14,6 +14,7 @@ use super::*;
 use crate::record::codec;
 use crate::record::plan::PlanChunk;
 use anyhow::{Result, anyhow, bail};
+use shared_types::Num;
 use shared_types::runtime::{monotonic_now, rt};
 use shared_types::trajectory::{RefSample, write_csv};
 use std::collections::BTreeMap;
@@ -36,7 +37,10 @@ fn zerr(what: &str) -> impl Fn(zenoh::Error) -> anyhow::Error + '_ {
 /// Checks `--timeout`.
 pub fn check_timeout(t: f64) -> Result<()> {
     if !(t.is_finite() && t > 0.0 && t <= MAX_TIMEOUT_S) {
-        bail!("--timeout {t}: out of range (expected (0, {MAX_TIMEOUT_S}] s)");
+        bail!(
+            "--timeout {}: out of range (expected (0, {MAX_TIMEOUT_S}] s)",
+            Num(t)
+        );
     }
     Ok(())
 }
@@ -292,7 +296,7 @@ pub fn goal(
         (_, Some(s)) => crate::operator::Goal::Stations(s.clone()),
         _ => unreachable!("one of them is set above"),
     };
-    crate::operator::goal_request(&g)?;
+    crate::operator::goal_request(crate::operator::Door::Cli, &g)?;
     let key = Keys::of(robot).goal();
     let p = match command(c, robot, &key, json(&q), timeout_s, timeout_s)? {
         Ok(p) => p,
@@ -364,7 +368,10 @@ pub fn estop(c: zenoh::Config, robot: &str, reset: bool, timeout_s: f64) -> Resu
     } else {
         keys.estop_engage()
     };
+    // The payload says what it asks for: the bridge refuses one that does not.
     let q = EStopQuery {
+        engage: (!reset).then_some(true),
+        release: reset.then_some(true),
         timeout_s: Some(timeout_s),
     };
     let p = match command(c, robot, &key, json(&q), timeout_s, timeout_s)? {
@@ -469,7 +476,10 @@ pub fn watch(c: zenoh::Config, duration: Option<f64>, timeout_s: f64) -> Result<
     if let Some(d) = duration
         && !(d.is_finite() && d > 0.0 && d <= 86_400.0)
     {
-        bail!("--duration {d}: out of range (expected (0, 86400] s)");
+        bail!(
+            "--duration {}: out of range (expected (0, 86400] s)",
+            Num(d)
+        );
     }
     rt::install_stop_handler();
     let (s, reached) = connect(c, Duration::from_secs_f64(timeout_s))?;

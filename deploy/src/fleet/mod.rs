@@ -9,6 +9,12 @@
 //! recording's field names and encoding ([`crate::record::codec`]). The key expressions
 //! and payloads are listed in `shared-types/CONTRACT.md` ("Fleet").
 //!
+//! A command (`goal`, `estop/engage`, `estop/release`) is carried out only for a query
+//! of exactly its key ([`check_addressed`]), whose payload says what it wants
+//! ([`read_goal`], [`read_estop`]): Zenoh delivers a query on a pattern (`wmr/**`, what
+//! anyone exploring a Zenoh space sends) to every queryable it matches, and such a query
+//! must never move, stop or release a robot.
+//!
 //! What is here is built always (the key expressions, the payloads, the per-window
 //! summary and the plan's display path), so it is tested without Zenoh; the Zenoh
 //! parts ([`session`], [`bridge`], [`client`]) are behind the `fleet` cargo feature.
@@ -20,7 +26,9 @@ pub mod client;
 #[cfg(feature = "fleet")]
 pub mod session;
 
-use anyhow::{Result, bail};
+use crate::operator::{self, Door, Goal};
+use crate::record::codec;
+use anyhow::{Result, anyhow, bail};
 use serde::{Deserialize, Serialize};
 use shared_types::messages::*;
 
@@ -276,6 +284,81 @@ pub fn display_path(points: &[TrajectoryPoint], max: usize) -> Vec<[f64; 2]> {
         .collect()
 }
 
+/// Refuses a command query that is not addressed exactly: its key expression must be
+/// the command's `key` itself, character for character (no `*`, `**` or `$*`, which
+/// Zenoh would deliver to every command they match), and it must carry no selector
+/// parameters (a command's arguments are its payload). `key_expr` and `parameters` are
+/// the query's, as Zenoh hands them to the queryable.
+pub fn check_addressed(key_expr: &str, parameters: &str, key: &str) -> Result<()> {
+    if key_expr != key {
+        bail!(
+            "query on {} refused: a command is carried out only for a query of exactly its \
+             key ({key}), never a pattern; nothing was done",
+            operator::echo(key_expr)
+        );
+    }
+    if !parameters.is_empty() {
+        bail!(
+            "query on {key}?{} refused: a command takes no selector parameters, only its \
+             payload; nothing was done",
+            operator::echo(parameters)
+        );
+    }
+    Ok(())
+}
+
+/// Default wait of a goal query for the planner and the controller (s).
+pub const DEFAULT_GOAL_TIMEOUT_S: f64 = 10.0;
+/// Default wait of an e-stop query for the controller (s).
+pub const DEFAULT_ESTOP_TIMEOUT_S: f64 = 5.0;
+
+/// Reads a goal query's payload for stack `stack` through the operator door's checks
+/// (refusals name the payload's fields): the request for the planner and the wait (s).
+pub fn read_goal(stack: &str, body: &[u8]) -> Result<(GoalRequest, f64)> {
+    let q: GoalQuery = codec::from_slice(body).map_err(|e| anyhow!("goal payload: {e}"))?;
+    let timeout = q.timeout_s.unwrap_or(DEFAULT_GOAL_TIMEOUT_S);
+    operator::check_args(Door::Fleet, stack, timeout)?;
+    let goal = match (q.pose, q.stations) {
+        (Some(p), None) => Goal::Pose(p),
+        (None, Some(s)) => Goal::Stations(s),
+        _ => bail!("goal payload: give either \"pose\" or \"stations\""),
+    };
+    Ok((operator::goal_request(Door::Fleet, &goal)?, timeout))
+}
+
+/// Reads an e-stop query's payload for stack `stack`: on `estop/engage` (`engage`) it
+/// must say `"engage": true`, on `estop/release` `"release": true`, so that no payload
+/// written for something else (an empty one included) stops or releases a robot. The
+/// wait for the controller (s).
+pub fn read_estop(stack: &str, engage: bool, body: &[u8]) -> Result<f64> {
+    let (key, field) = if engage {
+        ("estop/engage", "engage")
+    } else {
+        ("estop/release", "release")
+    };
+    let needed = || {
+        anyhow!(
+            "{key} payload: {{\"{field}\": true}} is needed to {field} the e-stop; \
+             nothing was done"
+        )
+    };
+    if body.iter().all(u8::is_ascii_whitespace) {
+        return Err(needed());
+    }
+    let q: EStopQuery = codec::from_slice(body).map_err(|e| anyhow!("{key} payload: {e}"))?;
+    let (wanted, other) = if engage {
+        (q.engage, q.release)
+    } else {
+        (q.release, q.engage)
+    };
+    if wanted != Some(true) || other.is_some() {
+        return Err(needed());
+    }
+    let timeout = q.timeout_s.unwrap_or(DEFAULT_ESTOP_TIMEOUT_S);
+    operator::check_args(Door::Fleet, stack, timeout)?;
+    Ok(timeout)
+}
+
 /// A goal query's payload (`wmr/<robot>/goal`): a pose or stations, and how long the
 /// robot may wait for its planner and controller.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -292,10 +375,17 @@ pub struct GoalQuery {
     pub timeout_s: Option<f64>,
 }
 
-/// An e-stop query's payload (optional).
+/// An e-stop query's payload: `{"engage": true}` on `estop/engage`, `{"release":
+/// true}` on `estop/release` ([`read_estop`]).
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct EStopQuery {
+    /// `true`: engage the emergency stop (on `estop/engage` only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub engage: Option<bool>,
+    /// `true`: release it (on `estop/release` only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub release: Option<bool>,
     /// How long to wait for the controller to confirm (s).
     #[serde(default)]
     pub timeout_s: Option<f64>,
@@ -440,5 +530,107 @@ mod tests {
             Some(&["A".to_string(), "B".to_string()][..])
         );
         assert!(codec::from_slice::<GoalQuery>(br#"{"pose":[1,2,3],"x":1}"#).is_err());
+    }
+
+    #[test]
+    fn a_command_is_carried_out_only_for_a_query_of_exactly_its_key() {
+        let k = Keys::of("r1");
+        for key in [k.goal(), k.estop_engage(), k.estop_release()] {
+            assert!(check_addressed(&key, "", &key).is_ok(), "{key}");
+            for pattern in [
+                "wmr/**",
+                "wmr/r1/**",
+                "wmr/*/goal",
+                "wmr/*/estop/engage",
+                "wmr/r1/estop/*",
+                "wmr/r1/go$*",
+                "wmr/r1/estop/$*",
+                "wmr/r2/goal",
+                "wmr/r2/estop/engage",
+                "wmr/r2/estop/release",
+            ] {
+                let e = check_addressed(pattern, "", &key).unwrap_err().to_string();
+                assert!(
+                    e.contains(&format!("only for a query of exactly its key ({key})")),
+                    "{e}"
+                );
+                assert!(e.contains(pattern) && e.contains("nothing was done"), "{e}");
+            }
+            let e = check_addressed(&key, "release=true", &key).unwrap_err();
+            assert!(e.to_string().contains("no selector parameters"), "{e}");
+        }
+        let e = check_addressed(&format!("wmr/{}\n", "x".repeat(500)), "", &k.goal())
+            .unwrap_err()
+            .to_string();
+        assert!(e.len() < 300 && !e.contains('\n'), "{e}");
+    }
+
+    #[test]
+    fn an_estop_payload_must_say_what_it_wants() {
+        assert_eq!(
+            read_estop("main", true, br#"{"engage": true}"#).unwrap(),
+            5.0
+        );
+        assert_eq!(
+            read_estop("main", false, br#"{"release": true, "timeout_s": 2}"#).unwrap(),
+            2.0
+        );
+        for (engage, body) in [
+            (false, &b""[..]),
+            (false, b"  "),
+            (false, b"{}"),
+            (false, br#"{"release": false}"#),
+            (false, br#"{"engage": true}"#),
+            (false, br#"{"release": true, "engage": true}"#),
+            (true, b""),
+            (true, b"{}"),
+            (true, br#"{"release": true}"#),
+            (true, br#"{"engage": false}"#),
+        ] {
+            let e = read_estop("main", engage, body).unwrap_err().to_string();
+            let field = if engage { "engage" } else { "release" };
+            assert!(
+                e.contains(&format!("{{\"{field}\": true}} is needed")),
+                "{body:?}: {e}"
+            );
+        }
+        let e = read_estop("main", false, br#"{"release": true, "timeout_s": -1}"#)
+            .unwrap_err()
+            .to_string();
+        assert_eq!(e, "\"timeout_s\" -1: out of range (expected (0, 600] s)");
+        let e = read_estop("main", true, br#"{"engage": true, "x": 1}"#).unwrap_err();
+        assert!(e.to_string().starts_with("estop/engage payload: "), "{e}");
+    }
+
+    #[test]
+    fn a_goal_payloads_refusals_name_its_fields_and_print_numbers_readably() {
+        let (req, timeout) = read_goal("main", br#"{"stations": ["press"]}"#).unwrap();
+        assert_eq!(
+            (req.kind, req.station_count, timeout),
+            (GOAL_STATIONS, 1, 10.0)
+        );
+        let nine = br#"{"stations": ["a","b","c","d","e","f","g","h","i"]}"#;
+        let e = read_goal("main", nine).unwrap_err().to_string();
+        assert_eq!(e, "\"stations\": 9 given, expected 1 to 8");
+        let e = read_goal("main", br#"{"pose": [1, 2, 3], "timeout_s": 1e308}"#)
+            .unwrap_err()
+            .to_string();
+        assert_eq!(
+            e,
+            "\"timeout_s\" 1.000e308: out of range (expected (0, 600] s)"
+        );
+        let e = read_goal("main", br#"{"pose": ["NaN", 2, 3]}"#)
+            .unwrap_err()
+            .to_string();
+        assert_eq!(e, "\"pose\" (NaN, 2, 3): every value must be finite");
+        for e in [
+            read_goal("main", b"{}"),
+            read_goal("main", br#"{"pose": [1, 2, 3], "stations": ["a"]}"#),
+        ] {
+            let e = e.unwrap_err().to_string();
+            assert!(e.contains("give either \"pose\" or \"stations\""), "{e}");
+        }
+        let (req, _) = read_goal("main", br#"{"pose": [1e308, 0, 0]}"#).unwrap();
+        assert_eq!(req.pose[0], 1e308);
     }
 }

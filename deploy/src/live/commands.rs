@@ -13,7 +13,7 @@
 //! Each is answered on `/live/reply` ([`LiveReply`]) and with a status message to the
 //! client that sent it.
 
-use crate::operator::{self, EStopOutcome, Goal, GoalOutcome, Operator, Uptake};
+use crate::operator::{self, Door, EStopOutcome, Goal, GoalOutcome, Operator, Uptake};
 use anyhow::{Result, bail};
 use schemars::JsonSchema;
 use serde::Serialize;
@@ -112,7 +112,10 @@ pub fn parse(topic: &str, payload: &[u8]) -> Result<Command> {
             Some(Value::Bool(b)) => Ok(Command::EStop(*b)),
             _ => bail!("an e-stop is {{\"engage\": true}} or {{\"engage\": false}}"),
         },
-        other => bail!("no command is published on {other} (only {GOAL_TOPIC} and {ESTOP_TOPIC})"),
+        other => bail!(
+            "no command is published on {} (only {GOAL_TOPIC} and {ESTOP_TOPIC})",
+            operator::echo(other)
+        ),
     }
 }
 
@@ -134,8 +137,8 @@ pub fn execute(stack: &str, cmd: &Command, client: u32) -> LiveReply {
 
 fn goal_answer(stack: &str, goal: &Goal) -> Result<(bool, String, u64)> {
     // Checked before the stack is joined: a bad goal touches nothing.
-    let request = operator::goal_request(goal)?;
-    let op = Operator::join(stack, "live-goal")?;
+    let request = operator::goal_request(Door::Live, goal)?;
+    let op = Operator::join(Door::Live, stack, "live-goal")?;
     Ok(match op.send_goal(request, GOAL_TIMEOUT)? {
         GoalOutcome::NoAnswer => (
             false,
@@ -181,7 +184,7 @@ fn goal_answer(stack: &str, goal: &Goal) -> Result<(bool, String, u64)> {
 }
 
 fn estop_answer(stack: &str, engage: bool) -> Result<(bool, String, u64)> {
-    let op = Operator::join(stack, "live-estop")?;
+    let op = Operator::join(Door::Live, stack, "live-estop")?;
     let what = if engage { "engaged" } else { "released" };
     Ok(match op.set_estop(engage, ESTOP_TIMEOUT)? {
         EStopOutcome::Confirmed { t, reason } => (
