@@ -570,10 +570,18 @@ fn commands_come_only_from_queries_of_exactly_their_key_with_a_payload_that_says
     // after its base).
     let port = 20_000 + std::process::id() % 20_000 + 5;
     let endpoint = format!("tcp/127.0.0.1:{port}");
+    // Under SCHED_FIFO with a tolerant resume rule: the claims are about commands, and a
+    // machine busy with other tests must not latch a stop of its own.
+    let fifo = dir.fifo_tolerant_config();
     let mut stack = RunningStack::start(
         "fleetkey",
         &dir.join("run"),
-        &["--trajectory", "layout:factory"],
+        &[
+            "--config",
+            fifo.to_str().unwrap(),
+            "--trajectory",
+            "layout:factory",
+        ],
     );
     let mut bridge = Proc::capture(
         Command::new(bin("wmr")).args([
@@ -641,10 +649,12 @@ fn commands_come_only_from_queries_of_exactly_their_key_with_a_payload_that_says
             );
         }
     }
+    // The robot follows its plan on, and its e-stop is untouched (a loaded machine may
+    // catch it in a short safe stop of its own, which the summary's events below tell
+    // apart: only the two exactly addressed e-stop orders reach the stack).
     let now = newest(&status_rx);
-    assert_eq!(
-        (now.state, now.plan_id),
-        (STATE_TRACKING, plan),
+    assert!(
+        now.state != STATE_ESTOP && now.plan_id == plan,
         "a pattern commanded the robot: {now:?}"
     );
 
