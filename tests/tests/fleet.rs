@@ -448,6 +448,12 @@ fn a_bridge_refuses_a_stack_that_is_not_running_and_bad_arguments() {
         "{}",
         stderr(&o)
     );
+    let o = wmr(&["fleet", "--timeout", "1e308", "list"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert_eq!(
+        stderr(&o).trim(),
+        "wmr: --timeout 1.000e308: out of range (expected (0, 600] s)"
+    );
     assert!(leftovers(&id).is_empty(), "{:?}", leftovers(&id));
 }
 
