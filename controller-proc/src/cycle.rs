@@ -9,6 +9,8 @@
 //! ```text
 //!                 bad sample (out of order, non-finite, out of range): latched
 //!            ┌───────────────────────────────────────────────────────────────▶ SafeStop(fault)
+//!            │  tracking error past max_tracking_error: latched
+//!            ├───────────────────────────────────────────────────────────────▶ SafeStop(tracking error)
 //!            │  no fresh sample for the timeout          fresh sample, robot far
 //!            ├──────────────────────────▶ SafeStop(timeout) ─────────────────▶ SafeStop(timeout), latched
 //!   Tracking ◀─── fresh sample, short outage, robot not fallen behind ┘   (or outage too long)
@@ -54,6 +56,18 @@
 //!   permanent — or if the robot is held anyway (e-stop, released e-stop, brake
 //!   order), or was when the outage began; otherwise the safe stop latches. A latched stop (a fault, or a timeout
 //!   latched so) is never resumed, and counts no resumed timeout.
+//! - **Tracking error** (the protective stop on path deviation): in every cycle that
+//!   would track, the error of the sample against the reference it is tracked on (the
+//!   plan in use after the follower's switch) is checked against `max_tracking_error`
+//!   (0.3 m for the position of Pc, `|(e_x, e_y)|`; 0.5 rad for the heading, `|e_φ|`
+//!   wrapped). Past either, that very cycle brakes instead of tracking, and the safe
+//!   stop latches with [`REASON_TRACKING_ERROR`]: a robot off its path is not brought
+//!   back by a lunge, and no resume rule or new plan takes the stop back. The check is
+//!   absolute, so a start offset is checked from the first cycle (one below the limit
+//!   tracks; one past it stops at once); it runs only while tracking, so the reference
+//!   that runs on while the robot is held (an e-stop, its release, the brake order, a
+//!   sensor timeout) trips nothing, and a goal's plan, which starts where the robot
+//!   is held or continues the reference it tracks, is checked from its first cycle.
 //! - **Events**: every change of mode, every resumed or latched outage and every e-stop
 //!   order is logged with its scenario time (up to [`EVENT_CAPACITY`]; more are counted).
 //! - **Sequence**: samples read in the same wake-up as a newer one are late (only the
@@ -65,8 +79,8 @@ use crate::{Controller, ControllerConfig, DEFAULT_BRAKE_DECEL};
 use shared_types::messages::{
     ControllerStatus, ESTOP_ENGAGED, EStop, MODE_ESTOP, MODE_LOCKSTEP, MODE_SAFE_STOP,
     MODE_TRACKING, REASON_ESTOP, REASON_ESTOP_RELEASED, REASON_NONE, REASON_RUN_BRAKE,
-    REASON_SENSOR_TIMEOUT, RUN_BRAKE, RunControl, STATE_ESTOP, STATE_SAFE_STOP, STATE_TRACKING,
-    SensorSample, TorqueCommand,
+    REASON_SENSOR_TIMEOUT, REASON_TRACKING_ERROR, RUN_BRAKE, RunControl, STATE_ESTOP,
+    STATE_SAFE_STOP, STATE_TRACKING, SensorSample, TorqueCommand,
 };
 use shared_types::metrics::{MetricsAccumulator, TrackingMetrics, tracking_error};
 use shared_types::time::Nanos;
@@ -80,6 +94,13 @@ pub const DEFAULT_RESUME_ERROR: f64 = 0.02;
 
 /// Default longest sensor outage that tracking resumes from (s).
 pub const DEFAULT_MAX_OUTAGE: f64 = 0.25;
+
+/// Default limits of the tracking error `[position (m), heading (rad)]` past which the
+/// safe stop latches. Twice the worst position error (0.149 m) and 2.6 times the worst
+/// heading error (0.194 rad) measured on correct runs with a start offset of
+/// (0.05 m, 0.05 m, 0.1 rad): the factory layout, figure8 and circle under RMAC-PD and
+/// Kanayama, ideal and realistic sensing, with and without AFC (`docs/safety.md`).
+pub const DEFAULT_MAX_TRACKING_ERROR: [f64; 2] = [0.3, 0.5];
 
 /// How many events (mode changes, latches, e-stop orders) a run keeps; later ones are
 /// counted, not kept, so the cycle never allocates.
@@ -101,6 +122,9 @@ pub struct CycleConfig {
     pub resume_error: f64,
     /// ... and only if the outage lasted at most this long (s).
     pub max_outage: f64,
+    /// Past this tracking error `[position of Pc (m), heading (rad)]` the safe stop
+    /// latches.
+    pub max_tracking_error: [f64; 2],
     /// Braking deceleration at the wheel rim in safe stop and e-stop (m/s²).
     pub brake_decel: f64,
 }
@@ -114,6 +138,7 @@ impl CycleConfig {
             controller,
             resume_error: DEFAULT_RESUME_ERROR,
             max_outage: DEFAULT_MAX_OUTAGE,
+            max_tracking_error: DEFAULT_MAX_TRACKING_ERROR,
             brake_decel: DEFAULT_BRAKE_DECEL,
         }
     }
@@ -135,6 +160,13 @@ impl CycleConfig {
         }
         if !(self.brake_decel.is_finite() && self.brake_decel > 0.0) {
             return Err(CycleConfigError::BrakeDecel(self.brake_decel));
+        }
+        if let Some(&v) = self
+            .max_tracking_error
+            .iter()
+            .find(|v| !(v.is_finite() && **v > 0.0))
+        {
+            return Err(CycleConfigError::MaxTrackingError(v));
         }
         Ok(())
     }
@@ -158,6 +190,9 @@ pub enum CycleConfigError {
     /// The braking deceleration is not positive or not finite.
     #[error("brake deceleration {0}: must be a finite value > 0")]
     BrakeDecel(f64),
+    /// A tracking error limit is not positive or not finite.
+    #[error("tracking error limit {0}: must be a finite value > 0")]
+    MaxTrackingError(f64),
 }
 
 /// The orders read in a wake-up: the newest of each topic, if one was published since.
@@ -286,6 +321,14 @@ pub enum Event {
         /// How much the position and heading errors grew over it (m, rad).
         growth: [f64; 2],
     },
+    /// The tracking error went past its limit: the safe stop latched for the run.
+    TrackingError {
+        /// Scenario time (s).
+        t: f64,
+        /// The error of that cycle: position of Pc `|(e_x, e_y)|` (m), heading `|e_φ|`
+        /// (rad).
+        error: [f64; 2],
+    },
     /// An e-stop order came (engaged or released), from process `sender_pid`.
     EStop {
         /// Scenario time (s).
@@ -371,6 +414,7 @@ pub struct CycleCore {
     answered: Option<u64>,
     counters: Counters,
     max_outage: f64,
+    max_tracking_error: [f64; 2],
     /// The last sample used (tracking or held): its time, its tracking error, and
     /// whether the robot was held. An outage is measured from it.
     last_used: Outage,
@@ -416,6 +460,7 @@ impl CycleCore {
             answered: None,
             counters: Counters::default(),
             max_outage: cfg.max_outage,
+            max_tracking_error: cfg.max_tracking_error,
             last_used: Outage {
                 t: 0.0,
                 error: [0.0; 3],
@@ -550,9 +595,21 @@ impl CycleCore {
         if verdict == Verdict::Use && self.dog.timed_out() {
             self.after_outage(&reference, s);
         }
+        let error = tracking_error(reference.pose, s.pose);
+        let tripped = if verdict == Verdict::Use && self.current_mode().state == STATE_TRACKING {
+            self.check_tracking_error(error)
+        } else {
+            None
+        };
         let mode = self.current_mode();
         if mode != self.mode {
             self.enter(mode, s.t.max(self.mode_t));
+        }
+        if let Some(size) = tripped {
+            self.push(Event::TrackingError {
+                t: self.mode_t,
+                error: size,
+            });
         }
         let out = match verdict {
             // Bad data never reaches the law; the plant's own timeout brakes meanwhile.
@@ -568,11 +625,9 @@ impl CycleCore {
                 // Past the run's end (the launcher's brake order is on its way) the
                 // reference holds its end pose: not the run's figures.
                 let in_run = self.run_cycles == 0 || s.seq < self.run_cycles;
-                let error = if in_run {
-                    self.measured.add(reference.pose, s.pose)
-                } else {
-                    tracking_error(reference.pose, s.pose)
-                };
+                if in_run {
+                    self.measured.add(reference.pose, s.pose);
+                }
                 self.last_used = Outage {
                     t: s.t,
                     error,
@@ -583,7 +638,7 @@ impl CycleCore {
             Verdict::Use => {
                 self.last_used = Outage {
                     t: s.t,
-                    error: tracking_error(reference.pose, s.pose),
+                    error,
                     held: true,
                 };
                 Some(self.controller.brake(s, self.brake_decel))
@@ -649,6 +704,19 @@ impl CycleCore {
         self.mode = mode;
         self.mode_t = t;
         self.push(Event::Mode { t, mode });
+    }
+
+    /// The protective stop on path deviation: latches the safe stop when the tracking
+    /// error `error` (`reference − measured`, φ wrapped) is past either limit (or not
+    /// a number), and returns its size `[position, heading]` then.
+    fn check_tracking_error(&mut self, error: [f64; 3]) -> Option<[f64; 2]> {
+        let size = [error[0].hypot(error[1]), error[2].abs()];
+        let within = size[0] <= self.max_tracking_error[0] && size[1] <= self.max_tracking_error[1];
+        if within {
+            return None;
+        }
+        self.dog.latch(REASON_TRACKING_ERROR);
+        Some(size)
     }
 
     fn push(&mut self, e: Event) {
@@ -840,8 +908,12 @@ mod tests {
 
     impl World {
         fn new() -> Self {
+            Self::with(config())
+        }
+
+        fn with(cfg: CycleConfig) -> Self {
             Self {
-                core: CycleCore::new(config()).unwrap(),
+                core: CycleCore::new(cfg).unwrap(),
                 plans: [
                     (1, Trajectory::Circle(Circle::default())),
                     (2, Trajectory::Figure8(Figure8::default())),
@@ -1185,6 +1257,7 @@ mod tests {
                 Event::Mode { .. } => Some('S'),
                 Event::Resumed { .. } => Some('R'),
                 Event::Latched { .. } => Some('L'),
+                Event::TrackingError { .. } => Some('E'),
                 Event::EStop { .. } => None,
             })
             .collect()
@@ -1574,7 +1647,11 @@ mod tests {
 
     #[test]
     fn a_far_reference_saturates_and_a_late_command_is_counted() {
-        let mut w = World::new();
+        // 3 m off: far past the tracking error limit, raised here so the law answers.
+        let mut w = World::with(CycleConfig {
+            max_tracking_error: [10.0, 10.0],
+            ..config()
+        });
         let s = w.off_ref(0, -3.0);
         let now = Nanos(s.stamp_ns + LATENCY);
         let cycle = w.core.step(&Wake {
@@ -1616,7 +1693,7 @@ mod tests {
     #[test]
     fn settings_out_of_range_are_refused() {
         type Spoil = fn(&mut CycleConfig);
-        let cases: [(Spoil, CycleConfigError); 4] = [
+        let cases: [(Spoil, CycleConfigError); 6] = [
             (
                 |c| c.resume_error = f64::NAN,
                 CycleConfigError::ResumeError(f64::NAN),
@@ -1627,6 +1704,14 @@ mod tests {
                 CycleConfigError::TimeoutPeriods(0),
             ),
             (|c| c.controller.dt = -1.0, CycleConfigError::Period(-1.0)),
+            (
+                |c| c.max_tracking_error = [0.3, 0.0],
+                CycleConfigError::MaxTrackingError(0.0),
+            ),
+            (
+                |c| c.max_tracking_error = [f64::INFINITY, 0.5],
+                CycleConfigError::MaxTrackingError(f64::INFINITY),
+            ),
         ];
         for (spoil, expect) in cases {
             let mut cfg = config();
@@ -1635,5 +1720,153 @@ mod tests {
             // NaN is not equal to itself: compare the messages.
             assert_eq!(err.to_string(), expect.to_string());
         }
+    }
+
+    /// The tracking-error events: `(t, [position, heading])`.
+    fn tracking_errors(core: &CycleCore) -> Vec<(f64, [f64; 2])> {
+        core.events()
+            .0
+            .iter()
+            .filter_map(|e| match e {
+                Event::TrackingError { t, error } => Some((*t, *error)),
+                _ => None,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_tracking_error_past_its_limit_brakes_on_that_cycle_and_latches_for_the_run() {
+        let [limit_m, limit_rad] = DEFAULT_MAX_TRACKING_ERROR;
+        let mut w = World::new();
+        w.track(0..5);
+        // Just inside the position limit: tracked, nothing logged.
+        let (c, st) = w.cycle(w.off_ref(5, limit_m - 0.001));
+        commanded(c, MODE_TRACKING);
+        in_state(&st, STATE_TRACKING, REASON_NONE);
+        // Past it: that very cycle brakes, with the reason.
+        let (c, st) = w.cycle(w.off_ref(6, limit_m + 0.001));
+        braking(c, MODE_SAFE_STOP);
+        in_state(&st, STATE_SAFE_STOP, REASON_TRACKING_ERROR);
+        let trips = tracking_errors(&w.core);
+        assert_eq!(trips.len(), 1, "{trips:?}");
+        assert!((trips[0].0 - 0.006).abs() < 1e-12, "{trips:?}");
+        assert!(
+            (trips[0].1[0] - (limit_m + 0.001)).abs() < 1e-9,
+            "{trips:?}"
+        );
+        assert_eq!(kinds(w.core.events().0), "SE");
+        // Back on the reference: still braking (no lunge back to the path).
+        for k in 7..20 {
+            let (c, st) = w.cycle(w.on_ref(k));
+            braking(c, MODE_SAFE_STOP);
+            in_state(&st, STATE_SAFE_STOP, REASON_TRACKING_ERROR);
+        }
+        // A sensor outage with the robot on its reference resumes nothing.
+        w.idle(w.core.deadline().unwrap().0);
+        let (c, st) = w.cycle(w.on_ref(25));
+        braking(c, MODE_SAFE_STOP);
+        in_state(&st, STATE_SAFE_STOP, REASON_TRACKING_ERROR);
+        // Nor does an e-stop, its release and a goal's new plan.
+        w.estop(ESTOP_ENGAGED);
+        w.cycle(w.on_ref(26));
+        w.estop(ESTOP_RELEASED);
+        w.plan = 1;
+        w.switch = PlanSwitch::Adopted;
+        let (c, st) = w.cycle(w.on_ref(27));
+        commanded(c, MODE_SAFE_STOP);
+        in_state(&st, STATE_SAFE_STOP, REASON_TRACKING_ERROR);
+        let n = w.core.counters();
+        assert_eq!(n.timeouts_resumed, 0);
+        assert_eq!(
+            n.first_stop,
+            Some(Stop {
+                reason: REASON_TRACKING_ERROR,
+                t: 0.006
+            })
+        );
+        assert_eq!(tracking_errors(&w.core).len(), 1, "logged once");
+        // The heading limit alone trips it too, and just inside it nothing happens.
+        let mut w = World::new();
+        let mut s = w.on_ref(0);
+        s.pose[2] += limit_rad - 0.001;
+        commanded(w.cycle(s).0, MODE_TRACKING);
+        let mut s = w.on_ref(1);
+        s.pose[2] -= limit_rad + 0.001;
+        let (c, st) = w.cycle(s);
+        commanded(c, MODE_SAFE_STOP);
+        in_state(&st, STATE_SAFE_STOP, REASON_TRACKING_ERROR);
+        let trips = tracking_errors(&w.core);
+        assert!(
+            (trips[0].1[1] - (limit_rad + 0.001)).abs() < 1e-9,
+            "{trips:?}"
+        );
+    }
+
+    #[test]
+    fn a_start_offset_below_the_limit_tracks_and_one_past_it_stops_at_once() {
+        // Offsets are an error from cycle 0 on; below the limit they are tracked out.
+        let mut w = World::new();
+        for k in 0..50 {
+            let mut s = w.off_ref(k, 0.25);
+            s.pose[1] -= 0.1;
+            s.pose[2] += 0.45;
+            let (c, st) = w.cycle(s);
+            commanded(c, MODE_TRACKING);
+            in_state(&st, STATE_TRACKING, REASON_NONE);
+        }
+        assert!(tracking_errors(&w.core).is_empty());
+        assert_eq!(w.core.counters().first_stop, None);
+        // Past it, the first sample already stops the robot.
+        let mut w = World::new();
+        let (c, st) = w.cycle(w.off_ref(0, 0.35));
+        assert!(c.is_some_and(|c| c.mode == MODE_SAFE_STOP), "{c:?}");
+        in_state(&st, STATE_SAFE_STOP, REASON_TRACKING_ERROR);
+        assert_eq!(
+            w.core.counters().first_stop,
+            Some(Stop {
+                reason: REASON_TRACKING_ERROR,
+                t: 0.0
+            })
+        );
+    }
+
+    #[test]
+    fn the_reference_running_on_while_held_trips_nothing_and_a_goal_tracks_from_its_plan() {
+        // An e-stop at 5 ms holds the robot at rest while the circle runs on for 3 s
+        // (about 0.9 m away); then a goal's plan, starting where the robot stands, is
+        // adopted and tracked.
+        let mut w = World::new();
+        w.track(0..5);
+        let rest = |w: &World, k: u64| SensorSample {
+            pose: w.plans[0].1.sample(0.004).pose,
+            velocity: [0.0; 3],
+            wheel_speed: [0.0; 2],
+            ..w.on_ref(k)
+        };
+        w.estop(ESTOP_ENGAGED);
+        for k in 5..1000 {
+            commanded(w.cycle(rest(&w, k)).0, MODE_ESTOP);
+        }
+        w.estop(ESTOP_RELEASED);
+        for k in 1000..3000 {
+            commanded(w.cycle(rest(&w, k)).0, MODE_SAFE_STOP);
+        }
+        let away = tracking_error(w.reference(3000).pose, rest(&w, 3000).pose);
+        assert!(away[0].hypot(away[1]) > 0.5, "{away:?}");
+        w.plan = 1;
+        w.switch = PlanSwitch::Adopted;
+        for k in 3000..3100 {
+            let (c, st) = w.cycle(w.on_ref(k));
+            commanded(c, MODE_TRACKING);
+            in_state(&st, STATE_TRACKING, REASON_NONE);
+        }
+        assert!(tracking_errors(&w.core).is_empty());
+        // The brake order at the run's end: the reference holding its end pose is not
+        // checked against a robot braking to rest.
+        w.run_control(RUN_BRAKE, 0);
+        for k in 3100..4000 {
+            commanded(w.cycle(rest(&w, k)).0, MODE_SAFE_STOP);
+        }
+        assert!(tracking_errors(&w.core).is_empty());
     }
 }

@@ -4,8 +4,8 @@
 //! keeps the latency histograms.
 
 use controller_proc::cycle::{
-    CycleConfig, CycleCore, DEFAULT_MAX_OUTAGE, DEFAULT_RESUME_ERROR, Event, LatchCause, Orders,
-    Plan, PlanSwitch, Wake,
+    CycleConfig, CycleCore, DEFAULT_MAX_OUTAGE, DEFAULT_MAX_TRACKING_ERROR, DEFAULT_RESUME_ERROR,
+    Event, LatchCause, Orders, Plan, PlanSwitch, Wake,
 };
 use controller_proc::watchdog::DEFAULT_TIMEOUT_PERIODS;
 use controller_proc::{ControllerConfig, DEFAULT_BRAKE_DECEL, Law, UnknownLaw, WatchdogConfig};
@@ -46,6 +46,11 @@ pub struct Cli {
     /// ... and only if the outage lasted at most this long (s).
     #[arg(long, default_value_t = DEFAULT_MAX_OUTAGE, value_name = "SECONDS")]
     max_outage: f64,
+    /// Past this tracking error, position of Pc (m) and heading (rad), the safe stop
+    /// latches for the run [default: 0.3,0.5].
+    #[arg(long, value_name = "M,RAD", value_parser = parse_limits,
+          default_value_t = Limits(DEFAULT_MAX_TRACKING_ERROR))]
+    max_tracking_error: Limits,
     /// Periods without a fresh sensor sample before the safe stop.
     #[arg(long, default_value_t = DEFAULT_TIMEOUT_PERIODS,
           value_parser = clap::value_parser!(u32).range(1..=1000))]
@@ -54,6 +59,28 @@ pub struct Cli {
 
 fn parse_law(s: &str) -> Result<Law, UnknownLaw> {
     s.parse()
+}
+
+/// Two limits, `M,RAD`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Limits([f64; 2]);
+
+impl std::fmt::Display for Limits {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{},{}", self.0[0], self.0[1])
+    }
+}
+
+fn parse_limits(s: &str) -> Result<Limits, String> {
+    let v: Vec<&str> = s.split(',').collect();
+    let [m, rad] = v[..] else {
+        return Err("two comma-separated numbers, metres and radians".into());
+    };
+    let num = |t: &str| match t.trim().parse::<f64>() {
+        Ok(x) if x.is_finite() && x > 0.0 => Ok(x),
+        _ => Err(format!("{t:?} is not a finite number > 0")),
+    };
+    Ok(Limits([num(m)?, num(rad)?]))
 }
 
 /// The cycle's latency histograms, all preallocated.
@@ -190,6 +217,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         },
         resume_error: cli.resume_error,
         max_outage: cli.max_outage,
+        max_tracking_error: cli.max_tracking_error.0,
         brake_decel: cli.brake_decel,
     })?;
     tracing::info!(
@@ -232,7 +260,10 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             code: s.reason,
             t: s.t,
         }),
-        events: events.iter().map(|e| event(e, cli.max_outage)).collect(),
+        events: events
+            .iter()
+            .map(|e| event(e, cli.max_outage, cli.max_tracking_error.0))
+            .collect(),
         events_dropped,
         measured_cycles: core.measured_tracking_cycles(),
         measured_tracking: core.measured_tracking(),
@@ -259,7 +290,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
 }
 
 /// An event of the core as the report lists it.
-fn event(e: &Event, max_outage: f64) -> ControllerEvent {
+fn event(e: &Event, max_outage: f64, max_tracking_error: [f64; 2]) -> ControllerEvent {
     match *e {
         Event::Mode { t, mode } => ControllerEvent::Mode {
             t,
@@ -292,6 +323,13 @@ fn event(e: &Event, max_outage: f64) -> ControllerEvent {
             outage_s: outage,
             position_growth_m: growth[0],
             heading_growth_rad: growth[1],
+        },
+        Event::TrackingError { t, error } => ControllerEvent::TrackingError {
+            t,
+            position_m: error[0],
+            heading_rad: error[1],
+            limit_m: max_tracking_error[0],
+            limit_rad: max_tracking_error[1],
         },
         Event::EStop {
             t,

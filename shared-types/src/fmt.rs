@@ -39,9 +39,34 @@ impl fmt::Display for Num {
     }
 }
 
+/// A `pct_dev` figure as printed in tables and on the console: `–` where it is
+/// undefined (a reference that does not vary, so its range is 0; JSON has `null`),
+/// else as [`Num`] with the formatter's precision and width.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PctDev(pub f64);
+
+impl fmt::Display for PctDev {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        if self.0.is_finite() {
+            return fmt::Display::fmt(&Num(self.0), f);
+        }
+        match f.width() {
+            Some(w) => write!(f, "{:>w$}", "–"),
+            None => f.write_str("–"),
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
-    use super::Num;
+    use super::{Num, PctDev};
+
+    #[test]
+    fn an_undefined_pct_dev_prints_as_a_dash() {
+        assert_eq!(format!("{:>9.3}", PctDev(f64::NAN)), "        –");
+        assert_eq!(format!("{:.2}", PctDev(f64::NAN)), "–");
+        assert_eq!(format!("{:>9.3}", PctDev(19.5372)), "   19.537");
+    }
 
     #[test]
     fn huge_and_tiny_values_print_in_scientific_notation() {

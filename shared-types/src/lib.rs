@@ -28,7 +28,7 @@ pub mod trajectory;
 #[cfg(feature = "runtime")]
 pub mod runtime;
 
-pub use fmt::Num;
+pub use fmt::{Num, PctDev};
 pub use messages::*;
 pub use metrics::{MetricsAccumulator, PCT_DEV_DEFINITION, StateMetrics, TrackingMetrics};
 pub use model::{Derived, wrap_angle};

@@ -245,6 +245,9 @@ pub const REASON_RUN_BRAKE: u32 = 6;
 pub const REASON_ESTOP_RELEASED: u32 = 7;
 /// `ControllerStatus::reason`: the motor driver reported a fault.
 pub const REASON_DRIVER_FAULT: u32 = 8;
+/// `ControllerStatus::reason`: the tracking error (reference − measured at Pc) went past
+/// its limit (`[safety] max_tracking_error`): the robot left its path; latched.
+pub const REASON_TRACKING_ERROR: u32 = 9;
 
 /// What a `ControllerStatus::reason` code means.
 pub fn reason_text(code: u32) -> &'static str {
@@ -258,6 +261,7 @@ pub fn reason_text(code: u32) -> &'static str {
         REASON_RUN_BRAKE => "the launcher ordered the robot to brake",
         REASON_ESTOP_RELEASED => "emergency stop released; waiting for a new goal",
         REASON_DRIVER_FAULT => "the motor driver reported a fault",
+        REASON_TRACKING_ERROR => "the tracking error went past its limit",
         _ => "unknown reason",
     }
 }
@@ -282,7 +286,7 @@ pub struct ControllerStatus {
     pub state: u32,
     /// Why the controller is not tracking, one of `REASON_*`: 0 none, 1 sensor timeout,
     /// 2 out of order, 3 non-finite, 4 out of range, 5 e-stop, 6 brake order, 7 e-stop
-    /// released.
+    /// released, 8 driver fault, 9 tracking error past its limit.
     pub reason: u32,
     /// Reference pose of Pc `[x_d, y_d, φ_d]` (m, m, rad).
     pub reference: [f64; 3],

@@ -7,7 +7,9 @@ use crate::model::wrap_angle;
 /// The definition of `pct_dev`, printed wherever the figure is.
 pub const PCT_DEV_DEFINITION: &str = "pct_dev = 100 * RMS(e) / (max(ref) - min(ref)); \
 e = reference - actual at Pc; the phi error is wrapped to (-pi, pi] and the phi range is \
-taken over the unwrapped reference heading";
+taken over the unwrapped reference heading; where the reference does not vary (a range \
+of 0, such as the heading of a straight drive) pct_dev is undefined: printed as -, null \
+in JSON";
 
 /// Metrics of one state. In JSON a figure that does not exist (no cycle tracked) is
 /// `null`, read back as NaN.
@@ -94,7 +96,8 @@ impl MetricsAccumulator {
     }
 
     /// The metrics over every cycle added. With no cycles, all zero; with a constant
-    /// reference (range 0) `pct_dev` is reported as NaN (undefined).
+    /// reference (range 0) `pct_dev` is NaN: undefined, printed `–` ([`crate::PctDev`])
+    /// and written `null` in JSON.
     pub fn finish(&self) -> TrackingMetrics {
         let state = |i: usize| {
             if self.n == 0 {

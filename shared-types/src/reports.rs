@@ -120,6 +120,20 @@ pub enum ControllerEvent {
         /// How much the heading error grew over it (rad).
         heading_growth_rad: f64,
     },
+    /// The tracking error went past its limit: the safe stop latched for the run.
+    TrackingError {
+        /// Scenario time (s).
+        #[serde(deserialize_with = "f64_or_nan")]
+        t: f64,
+        /// The position error `|(e_x, e_y)|` of Pc in that cycle (m).
+        position_m: f64,
+        /// The heading error `|e_φ|` in that cycle (rad).
+        heading_rad: f64,
+        /// The position limit (m).
+        limit_m: f64,
+        /// The heading limit (rad).
+        limit_rad: f64,
+    },
     /// An e-stop order: engaged or released, by process `sender_pid`.
     #[serde(rename = "estop")]
     EStop {
@@ -140,6 +154,7 @@ impl ControllerEvent {
             ControllerEvent::Mode { t, .. }
             | ControllerEvent::Resumed { t, .. }
             | ControllerEvent::Latched { t, .. }
+            | ControllerEvent::TrackingError { t, .. }
             | ControllerEvent::EStop { t, .. } => *t,
         }
     }

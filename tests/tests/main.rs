@@ -18,4 +18,5 @@ mod robotpc;
 mod safety;
 mod stack;
 mod stops;
+mod tracking_limit;
 mod watch;

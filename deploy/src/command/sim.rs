@@ -125,7 +125,7 @@ fn print_result(s: &Scenario, r: &SimResult) {
             st.rms,
             st.max,
             st.iae,
-            st.pct_dev
+            shared_types::PctDev(st.pct_dev)
         );
     }
 }

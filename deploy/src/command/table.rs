@@ -48,7 +48,12 @@ pub struct TableEntry {
 }
 
 fn cell(m: &StateMetrics, unit: &str) -> String {
-    format!("{:.2} ({:.4} / {:.4} {unit})", m.pct_dev, m.rms, m.max)
+    format!(
+        "{:.2} ({:.4} / {:.4} {unit})",
+        shared_types::PctDev(m.pct_dev),
+        m.rms,
+        m.max
+    )
 }
 
 /// The paper's Table 1, widened: one block per disturbance, one row per controller.

@@ -78,6 +78,9 @@ pub struct SafetySection {
     pub resume_error: f64,
     /// ... and the outage lasted at most this long (s).
     pub max_outage_s: f64,
+    /// Past this tracking error `[position of Pc (m), heading (rad)]` the controller
+    /// latches the safe stop.
+    pub max_tracking_error: [f64; 2],
 }
 
 impl Default for SafetySection {
@@ -87,6 +90,7 @@ impl Default for SafetySection {
             command_timeout_ms: 20,
             resume_error: controller_proc::cycle::DEFAULT_RESUME_ERROR,
             max_outage_s: controller_proc::cycle::DEFAULT_MAX_OUTAGE,
+            max_tracking_error: controller_proc::cycle::DEFAULT_MAX_TRACKING_ERROR,
         }
     }
 }
@@ -330,6 +334,12 @@ pub fn load_config(path: Option<&Path>) -> Result<(StackConfig, String)> {
         if !(v.is_finite() && (0.0..=max).contains(&v)) {
             bail!("{source}: safety.{key} {v:?}: out of range (expected 0 to {max})");
         }
+    }
+    let [m, rad] = sf.max_tracking_error;
+    if !(m.is_finite() && m > 0.0 && rad.is_finite() && rad > 0.0) {
+        bail!(
+            "{source}: safety.max_tracking_error [{m:?}, {rad:?}]: must be two finite numbers > 0 (m, rad)"
+        );
     }
     let d = &cfg.driver;
     if d.axes[0] == d.axes[1] || d.axes.iter().any(|&a| a > 1) {

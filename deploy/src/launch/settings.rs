@@ -314,6 +314,11 @@ impl RunSettings {
                 format!("{}", self.cfg.safety.resume_error),
                 "--max-outage".into(),
                 format!("{}", self.cfg.safety.max_outage_s),
+                "--max-tracking-error".into(),
+                format!(
+                    "{},{}",
+                    self.cfg.safety.max_tracking_error[0], self.cfg.safety.max_tracking_error[1]
+                ),
             ],
         };
         a.extend(own);

@@ -8,9 +8,10 @@ use crate::summary::{
     Samples, Stopped, TableStyle, Verdict, latency_table,
 };
 use serde::de::DeserializeOwned;
+use shared_types::Num;
 use shared_types::messages::{
     REASON_DRIVER_FAULT, REASON_ESTOP, REASON_ESTOP_RELEASED, REASON_NON_FINITE,
-    REASON_OUT_OF_ORDER, REASON_OUT_OF_RANGE, REASON_RUN_BRAKE,
+    REASON_OUT_OF_ORDER, REASON_OUT_OF_RANGE, REASON_RUN_BRAKE, REASON_TRACKING_ERROR,
 };
 use shared_types::metrics::PCT_DEV_DEFINITION;
 use shared_types::reports::{ControllerEvent, ControllerReport, PlantReport, SensorReport};
@@ -118,6 +119,40 @@ fn is_data_fault(code: u32) -> bool {
     )
 }
 
+/// What the tracking error was when it latched the stop, against its limit: the error
+/// past its limit first.
+fn tracking_error_text(e: &ControllerEvent) -> Option<String> {
+    let ControllerEvent::TrackingError {
+        position_m,
+        heading_rad,
+        limit_m,
+        limit_rad,
+        ..
+    } = e
+    else {
+        return None;
+    };
+    let position = |past: &str| {
+        format!(
+            "position {:.4} m{past} {} m",
+            Num(*position_m),
+            Num(*limit_m)
+        )
+    };
+    let heading = |past: &str| {
+        format!(
+            "heading {:.4} rad{past} {} rad",
+            Num(*heading_rad),
+            Num(*limit_rad)
+        )
+    };
+    Some(if *position_m > *limit_m || position_m.is_nan() {
+        format!("{} ({})", position(", past"), heading(", limit"))
+    } else {
+        format!("{} ({})", heading(", past"), position(", limit"))
+    })
+}
+
 /// A length in m as mm to 0.1 mm, without a negative zero.
 fn mm1(m: f64) -> String {
     format!("{:.1}", (m * 1e4).round() / 10.0 + 0.0)
@@ -218,7 +253,19 @@ pub fn safety_events(
                     } => Some((false, *outage_s, *position_growth_m, why.clone())),
                     _ => None,
                 });
-                let (text, resumed) = if is_data_fault(*code) {
+                let (text, resumed) = if *code == REASON_TRACKING_ERROR {
+                    // The figures come with the stop's own event, right after it.
+                    let why = evs[i + 1..].iter().find_map(tracking_error_text);
+                    let reason = match why {
+                        Some(why) => format!("{reason}: {why}"),
+                        None => reason.clone(),
+                    };
+                    latched.get_or_insert((*t, reason.clone()));
+                    (
+                        format!("safe stop: {reason}; latched (the robot left its path)"),
+                        Some(false),
+                    )
+                } else if is_data_fault(*code) {
                     // A driver fault is named by what the driver saw.
                     let reason = match p.filter(|_| *code == REASON_DRIVER_FAULT) {
                         Some(p) => format!(
@@ -318,6 +365,16 @@ pub fn safety_events(
             ControllerEvent::Latched { t, why, .. } => {
                 latched.get_or_insert((*t, why.clone()));
             }
+            ControllerEvent::TrackingError { t, .. } => {
+                latched.get_or_insert((
+                    *t,
+                    format!(
+                        "{}: {}",
+                        shared_types::messages::reason_text(REASON_TRACKING_ERROR),
+                        tracking_error_text(e).unwrap_or_default()
+                    ),
+                ));
+            }
             ControllerEvent::Resumed { .. } => {}
         }
     }
@@ -344,6 +401,7 @@ pub fn safety_events(
             ControllerEvent::Mode { t, .. }
             | ControllerEvent::Resumed { t, .. }
             | ControllerEvent::Latched { t, .. }
+            | ControllerEvent::TrackingError { t, .. }
             | ControllerEvent::EStop { t, .. } => *t,
         });
         events.push(SafetyEvent {
@@ -413,14 +471,76 @@ pub fn safety_events(
     (events, verdict)
 }
 
+/// How many resumed short stops the console lists one by one; the later ones are summed
+/// up in one line (`summary.json` and `report.md` list every one).
+pub const SHORT_STOPS_LISTED: usize = 5;
+
+/// A resumed safe stop (a short stop).
+fn is_short_stop(e: &SafetyEvent) -> bool {
+    e.kind == EventKind::SafeStop && e.resumed == Some(true)
+}
+
+/// The console's lines for `events` (in time order): every event, except that the
+/// resumed short stops past the first [`SHORT_STOPS_LISTED`] are one line, where the
+/// first of them would be, saying how many, how long and until when. An hour until
+/// stopped on a busy machine has hundreds; the stops that matter (latched ones, e-stops,
+/// the plant's transitions) are each listed all the same.
+pub fn event_lines(events: &[SafetyEvent]) -> Vec<String> {
+    let line = |e: &SafetyEvent| format!("  t = {:>8.3} s  {}", e.t, e.text);
+    let later: Vec<&SafetyEvent> = events
+        .iter()
+        .filter(|e| is_short_stop(e))
+        .skip(SHORT_STOPS_LISTED)
+        .collect();
+    let (Some(first), Some(last)) = (later.first(), later.last()) else {
+        return events.iter().map(line).collect();
+    };
+    let ms: Vec<f64> = later
+        .iter()
+        .filter_map(|e| e.duration_s)
+        .map(|d| d * 1e3)
+        .collect();
+    let lasting = match (
+        ms.iter().copied().reduce(f64::min),
+        ms.iter().copied().reduce(f64::max),
+    ) {
+        (Some(a), Some(b)) if a.round() == b.round() => format!(" of {a:.0} ms"),
+        (Some(a), Some(b)) => format!(" of {a:.0}–{b:.0} ms"),
+        _ => String::new(),
+    };
+    let n = later.len();
+    let group = format!(
+        "  t = {:>8.3} s  … and {n} more short stop{}{lasting} until t = {:.3} s, {}; see summary.json",
+        first.t,
+        if n == 1 { "" } else { "s" },
+        last.t,
+        if n == 1 { "resumed" } else { "all resumed" }
+    );
+    let mut shown = 0;
+    let mut lines = Vec::new();
+    for e in events {
+        if is_short_stop(e) {
+            shown += 1;
+            if shown == SHORT_STOPS_LISTED + 1 {
+                lines.push(group.clone());
+            }
+            if shown > SHORT_STOPS_LISTED {
+                continue;
+            }
+        }
+        lines.push(line(e));
+    }
+    lines
+}
+
 /// The safety events and the verdict, for the console (after the tables).
 pub fn print_safety(v: &RunSummary) {
     let s = &v.safety;
     if !s.events.is_empty() {
         crate::outln!();
         crate::outln!("safety events (scenario time):");
-        for e in &s.events {
-            crate::outln!("  t = {:>8.3} s  {}", e.t, e.text);
+        for l in event_lines(&s.events) {
+            crate::outln!("{l}");
         }
     }
     if let Some(n) = s.samples_rejected.filter(|&n| n > 0) {
@@ -524,7 +644,7 @@ pub fn print(v: &RunSummary, ran: bool) {
             k,
             f(m.rms),
             f(m.max),
-            f(m.pct_dev)
+            shared_types::PctDev(f(m.pct_dev))
         );
     }
     if let Some(st) = v.stopped.filter(|s| s.cycles > 0) {
@@ -570,5 +690,73 @@ pub fn dma_latency_line(d: &crate::summary::CpuDmaLatencyReport) -> String {
         (Some(us), _) => format!("held at {us} us for the run"),
         (None, Some(why)) => format!("{} us asked, not held ({why})", d.requested),
         (None, None) => "off (the host's idle states left alone)".to_string(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn stop(t: f64, ms: f64) -> SafetyEvent {
+        SafetyEvent {
+            t,
+            kind: EventKind::SafeStop,
+            text: format!("safe stop: timeout; resumed after {ms:.0} ms"),
+            duration_s: Some(ms * 1e-3),
+            resumed: Some(true),
+        }
+    }
+
+    #[test]
+    fn short_stops_past_a_handful_are_one_line_and_every_other_event_is_listed() {
+        // 56 short stops of 3-6 ms, an e-stop among them, and a latched stop at the end.
+        let mut events: Vec<SafetyEvent> = (0..56)
+            .map(|k| stop(1.0 + k as f64, 3.0 + (k % 4) as f64))
+            .collect();
+        events.insert(
+            20,
+            SafetyEvent {
+                t: 20.5,
+                kind: EventKind::EstopEngaged,
+                text: "e-stop engaged by pid 7".into(),
+                duration_s: None,
+                resumed: None,
+            },
+        );
+        events.push(SafetyEvent {
+            t: 60.0,
+            kind: EventKind::SafeStop,
+            text: "safe stop: tracking error; latched".into(),
+            duration_s: None,
+            resumed: Some(false),
+        });
+        let lines = event_lines(&events);
+        assert_eq!(lines.len(), SHORT_STOPS_LISTED + 1 + 2, "{lines:#?}");
+        for (l, e) in lines.iter().zip(&events[..SHORT_STOPS_LISTED]) {
+            assert!(l.contains(&e.text), "{l}");
+        }
+        assert_eq!(
+            lines[SHORT_STOPS_LISTED],
+            "  t =    6.000 s  … and 51 more short stops of 3–6 ms until t = 56.000 s, all resumed; see summary.json"
+        );
+        assert!(lines[SHORT_STOPS_LISTED + 1].contains("e-stop engaged by pid 7"));
+        assert!(lines[SHORT_STOPS_LISTED + 2].contains("tracking error; latched"));
+        // A handful is listed as it is.
+        let few: Vec<SafetyEvent> = (0..SHORT_STOPS_LISTED)
+            .map(|k| stop(k as f64, 4.0))
+            .collect();
+        let lines = event_lines(&few);
+        assert_eq!(lines.len(), SHORT_STOPS_LISTED);
+        assert!(
+            lines.iter().all(|l| l.contains("resumed after 4 ms")),
+            "{lines:?}"
+        );
+        // One more is said as one.
+        let mut six = few.clone();
+        six.push(stop(9.0, 4.0));
+        assert_eq!(
+            event_lines(&six).last().unwrap(),
+            "  t =    9.000 s  … and 1 more short stop of 4 ms until t = 9.000 s, resumed; see summary.json"
+        );
     }
 }
