@@ -119,8 +119,8 @@ fn is_data_fault(code: u32) -> bool {
     )
 }
 
-/// What the tracking error was when it latched the stop, against its limit: the error
-/// past its limit first.
+/// Which limit the tracking error passed when it latched the stop, with the position
+/// and heading errors of that cycle.
 fn tracking_error_text(e: &ControllerEvent) -> Option<String> {
     let ControllerEvent::TrackingError {
         position_m,
@@ -132,24 +132,33 @@ fn tracking_error_text(e: &ControllerEvent) -> Option<String> {
     else {
         return None;
     };
-    let position = |past: &str| {
+    let position = |limit: &str| {
         format!(
-            "position {:.4} m{past} {} m",
+            "position {:.4} m{limit} {} m",
             Num(*position_m),
             Num(*limit_m)
         )
     };
-    let heading = |past: &str| {
+    let heading = |limit: &str| {
         format!(
-            "heading {:.4} rad{past} {} rad",
+            "heading {:.4} rad{limit} {} rad",
             Num(*heading_rad),
             Num(*limit_rad)
         )
     };
+    // The one that passed its limit first (the figures are rounded, so "against").
     Some(if *position_m > *limit_m || position_m.is_nan() {
-        format!("{} ({})", position(", past"), heading(", limit"))
+        format!(
+            "{} ({})",
+            position(" against a limit of"),
+            heading(", limit")
+        )
     } else {
-        format!("{} ({})", heading(", past"), position(", limit"))
+        format!(
+            "{} ({})",
+            heading(" against a limit of"),
+            position(", limit")
+        )
     })
 }
 
