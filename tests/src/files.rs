@@ -37,11 +37,14 @@ impl TempDir {
     /// As [`fifo_config`](Self::fifo_config), with a resume rule generous enough that
     /// the stalls of a machine busy with other stacks (bursts of 0.2 s and more there)
     /// end as short stops, not in the latched one that rightly makes the exit code 1:
-    /// for tests whose subject is not the safety rule but a run that completes.
+    /// for tests whose subject is not the safety rule but a run that completes. Its
+    /// tracking-error limit is raised as well: these runs follow figure8 under RMAC-PID,
+    /// whose integral winds up past the default 0.3 m at t = 23 s (about 1.1 m and
+    /// 0.34 rad by its end at 60 s).
     pub fn fifo_tolerant_config(&self) -> PathBuf {
         let path = self.0.join("fifo-tolerant.toml");
         let text = format!(
-            "{}[safety]\nmax_outage_s = 5.0\nresume_error = 2.0\n",
+            "{}[safety]\nmax_outage_s = 5.0\nresume_error = 2.0\nmax_tracking_error = [5.0, 1.5]\n",
             wmr::bench::RT_CONFIG
         );
         std::fs::write(&path, text).expect("write the SCHED_FIFO config");
