@@ -210,7 +210,7 @@ pub enum Verdict {
         short_stops: u64,
     },
     /// Ended in a safe stop that latched (a data fault, a long outage, the robot fell
-    /// behind).
+    /// behind, the tracking error past its limit).
     LatchedStop {
         /// When it latched (s).
         t: f64,

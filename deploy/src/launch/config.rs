@@ -413,3 +413,23 @@ pub fn load_config(path: Option<&Path>) -> Result<(StackConfig, String)> {
     }
     Ok((cfg, source))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_shipped_safety_section_states_the_controllers_defaults() {
+        let (cfg, _) = load_config(None).unwrap();
+        let s = cfg.safety;
+        let d = SafetySection::default();
+        assert_eq!(
+            (s.resume_error, s.max_outage_s, s.max_tracking_error),
+            (d.resume_error, d.max_outage_s, d.max_tracking_error)
+        );
+        assert_eq!(
+            s.max_tracking_error,
+            controller_proc::cycle::DEFAULT_MAX_TRACKING_ERROR
+        );
+    }
+}
