@@ -13,7 +13,7 @@ use shared_types::messages::*;
 use shared_types::params::escape_controls;
 use shared_types::runtime::ipc::{self, Receiver, Sender, Stack};
 use shared_types::runtime::monotonic_now;
-use shared_types::services::valid_stack_id;
+use shared_types::services::{Role, valid_stack_id};
 use std::time::{Duration, Instant};
 
 /// Longest wait an operator command may ask for (s).
@@ -258,6 +258,22 @@ pub enum EStopOutcome {
     NotConfirmed,
 }
 
+/// How often a goal's wait looks whether the planner is still there.
+const PLANNER_CHECK: Duration = Duration::from_millis(100);
+
+/// Why no planner can answer a goal now, if none is running in `stack`.
+fn planner_down(stack: &str) -> Option<String> {
+    if ipc::node_alive(stack, Role::Planner.name()).unwrap_or(true) {
+        return None;
+    }
+    Some(if ipc::node_alive(stack, "launcher").unwrap_or(false) {
+        "the planner is not running (restarting after a crash); send the goal again in a moment"
+            .into()
+    } else {
+        "the planner is not running".into()
+    })
+}
+
 /// An operator's membership of a running stack.
 pub struct Operator {
     goals: Sender<GoalRequest>,
@@ -297,11 +313,23 @@ impl Operator {
     /// Sends a goal checked by [`goal_request`] and waits up to `timeout` for the
     /// planner's answer and, if it accepted, for the controller to take the new plan up.
     pub fn send_goal(&self, req: GoalRequest, timeout: Duration) -> Result<GoalOutcome> {
+        // A planner that is down (the launcher restarts it after a crash) would never
+        // answer: say so instead of waiting out the timeout.
+        if let Some(reason) = planner_down(self._stack.id()) {
+            return Ok(GoalOutcome::Refused { reason });
+        }
         self.goals.send(req)?;
         let deadline = Instant::now() + timeout;
+        let mut next_check = Instant::now() + PLANNER_CHECK;
         let answer = loop {
             if Instant::now() > deadline {
                 return Ok(GoalOutcome::NoAnswer);
+            }
+            if Instant::now() >= next_check {
+                next_check += PLANNER_CHECK;
+                if let Some(reason) = planner_down(self._stack.id()) {
+                    return Ok(GoalOutcome::Refused { reason });
+                }
             }
             if let Some(a) = self.answers.receive()?
                 && a.goal_id == req.id

@@ -6,6 +6,7 @@
 
 use crate::record::RecordStats;
 use serde::{Deserialize, Serialize};
+use shared_types::Num;
 use shared_types::metrics::TrackingMetrics;
 use shared_types::params::Params;
 use shared_types::reports::{FinalState, LatencySummary, StopEvent, Transition};
@@ -476,6 +477,9 @@ pub struct RunSummary {
     pub final_state: Option<FinalState>,
     /// How each process ended.
     pub processes: Vec<ProcessExit>,
+    /// What the launcher's supervision did with processes that ended mid-run.
+    #[serde(default)]
+    pub supervision: Supervision,
     /// What ended the run early, if anything did.
     pub failure: Option<String>,
     /// Every parameter.
@@ -486,6 +490,61 @@ pub struct RunSummary {
     /// The PM QoS request on `/dev/cpu_dma_latency` held for the run (realtime runs).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cpu_dma_latency: Option<CpuDmaLatencyReport>,
+}
+
+/// What the launcher's supervision did during a run (`summary.json` `supervision`):
+/// each process outside the loop that ended while the stack ran, and whether it was
+/// started again (`[supervise]`).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct Supervision {
+    /// Every end of a supervised process, in order.
+    pub restarts: Vec<RestartEvent>,
+    /// The process whose crash loop ended the run, if one did.
+    pub crash_loop: Option<String>,
+}
+
+/// One end of a supervised process and what the launcher did about it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RestartEvent {
+    /// The process: `planner-proc`, `wmr live` or `wmr bridge`.
+    pub process: String,
+    /// Scenario time at which its end was seen (s).
+    pub t: f64,
+    /// How it ended: `signal 9 (SIGKILL)`, `exit code 101`.
+    pub ended: String,
+    /// The pid that ended.
+    pub pid: u32,
+    /// Whether it was started again.
+    pub restarted: bool,
+    /// The pid of the process started in its place.
+    pub new_pid: Option<u32>,
+    /// How long the launcher waited before starting it again (s).
+    pub backoff_s: Option<f64>,
+    /// Its ends within the crash-loop window, this one included.
+    pub in_window: u32,
+    /// Why it was not started again (`crash loop`, the policy, the run ending).
+    pub note: Option<String>,
+}
+
+impl RestartEvent {
+    /// One line for the console and the report.
+    pub fn line(&self) -> String {
+        let what = match (&self.note, self.new_pid) {
+            (_, Some(pid)) => format!(
+                "restarted after {} s as pid {pid}",
+                Num(self.backoff_s.unwrap_or(0.0))
+            ),
+            (Some(n), None) => format!("not restarted: {n}"),
+            (None, None) => "not restarted".to_string(),
+        };
+        format!(
+            "{} (pid {}) ended with {} at t = {:.1} s; {what}",
+            self.process,
+            self.pid,
+            self.ended,
+            Num(self.t)
+        )
+    }
 }
 
 /// What a run asked of `/dev/cpu_dma_latency` and got (in `summary.json`).
@@ -532,6 +591,8 @@ pub struct SummaryView {
     pub safety: Option<SafetySummary>,
     /// The recording (stack runs).
     pub recording: Option<Recording>,
+    /// What the supervision did (stack runs).
+    pub supervision: Option<Supervision>,
 }
 
 impl SummaryView {

@@ -3,6 +3,11 @@
 //! While the stack runs it answers goals (`wmr goal`): it plans from the reference the
 //! robot is tracking, publishes a plan that joins the current one without a jump, and
 //! reports each answer (or why a goal was refused) on the planner-status topic.
+//!
+//! Restarted by the launcher after a crash (`--resume FILE`), it plans nothing: it
+//! publishes again the plan the controller follows, with that plan's id, which the
+//! launcher kept (iceoryx2's history of a plan dies with its publisher), and answers
+//! later goals from it as before.
 
 use anyhow::anyhow;
 use planner_proc::layout::{Layout, Pose, Route};
@@ -47,22 +52,31 @@ pub struct Cli {
         allow_hyphen_values = true
     )]
     handover_lead: f64,
+    /// Resume from the plan in FILE (a plan file the launcher writes when it restarts
+    /// a planner that crashed): publish it again with its own id instead of planning
+    /// the scenario, and answer later goals from it.
+    #[arg(long, value_name = "FILE")]
+    resume: Option<std::path::PathBuf>,
 }
 
 fn parse_style(s: &str) -> Result<Style, ParseStyleError> {
     s.parse()
 }
 
+/// The text of a layout (or map) request: a built-in layout, or the file.
+fn layout_text(file: &str) -> anyhow::Result<String> {
+    match planner_proc::builtin_layout(file) {
+        Some(text) => Ok(text.to_string()),
+        None => files::read_text(std::path::Path::new(file), files::MAX_PARAMS_BYTES)
+            .map_err(|e| anyhow!("--trajectory layout:{file}: {e}")),
+    }
+}
+
 /// Plans a layout (or map) request and checks the result before anything is published.
 fn plan_layout(file: &str, style: Style, params: &Params) -> anyhow::Result<(Layout, Trajectory)> {
     let source = format!("--trajectory layout:{file}");
     let path = std::path::Path::new(file);
-    let text = match planner_proc::builtin_layout(file) {
-        Some(text) => text.to_string(),
-        None => {
-            files::read_text(path, files::MAX_PARAMS_BYTES).map_err(|e| anyhow!("{source}: {e}"))?
-        }
-    };
+    let text = layout_text(file)?;
     let (layout, planned) = planner_proc::plan_request(
         &text,
         files::request_loader(path),
@@ -275,6 +289,36 @@ impl Planner {
     }
 }
 
+/// A restarted planner's start: the layout as the scenario names it (read, not
+/// planned: goals need it) and the plan the launcher kept, checked as a follower
+/// checks it; no end time, since no new plan is announced.
+type Start = (
+    Option<Layout>,
+    TrajectoryHeader,
+    Vec<RefSample>,
+    Option<f64>,
+);
+
+fn resume(trajectory: &str, path: &std::path::Path) -> anyhow::Result<Start> {
+    let source = format!("--resume {}", path.display());
+    let (header, pts) =
+        shared_types::runtime::plans::read_plan_file(path).map_err(|e| anyhow!("{source}: {e}"))?;
+    Trajectory::from_points(&pts).map_err(|e| anyhow!("{source}: {e}"))?;
+    let layout = match trajectory.strip_prefix("layout:") {
+        Some(file) => {
+            let text = layout_text(file)?;
+            let loader = files::request_loader(std::path::Path::new(file));
+            Some(
+                planner_proc::layout_from_request(&text, loader)
+                    .map_err(|e| anyhow!("--trajectory layout:{file}: {e}"))?,
+            )
+        }
+        None => None,
+    };
+    let samples = pts.iter().map(|p| RefSample::from_row(p.v)).collect();
+    Ok((layout, header, samples, None))
+}
+
 pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     let args = &cli.common;
     let params = boot::start(Role::Planner, args)?;
@@ -284,52 +328,72 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             cli.handover_lead
         );
     }
-    let (layout, reference) = match cli.trajectory.strip_prefix("layout:") {
-        Some(file) => {
-            let (l, tr) = plan_layout(file, cli.style, &params)?;
-            (Some(l), tr)
+    let (layout, header, samples, end_t) = match &cli.resume {
+        Some(path) => resume(&cli.trajectory, path)?,
+        None => {
+            let (layout, reference) = match cli.trajectory.strip_prefix("layout:") {
+                Some(file) => {
+                    let (l, tr) = plan_layout(file, cli.style, &params)?;
+                    (Some(l), tr)
+                }
+                None => (None, files::load_trajectory(&cli.trajectory)?),
+            };
+            let dt = params.loop_.dt;
+            let duration = cli.duration.unwrap_or_else(|| reference.default_duration());
+            let max = TRAJECTORY_MAX_SAMPLES as f64 * dt;
+            if !(duration.is_finite() && duration >= 0.0 && duration < max) {
+                anyhow::bail!("--duration {duration}: out of range (expected 0 to {max} s)");
+            }
+            let samples = planner_proc::sample_trajectory(&reference, dt, duration);
+            let header = TrajectoryHeader {
+                plan_id: 1,
+                sample_count: samples.len() as u64,
+                stamp_ns: monotonic_now().0,
+                join_t: 0.0,
+                goal_id: 0,
+            };
+            (layout, header, samples, Some(reference.default_duration()))
         }
-        None => (None, files::load_trajectory(&cli.trajectory)?),
     };
-    let dt = params.loop_.dt;
-    let duration = cli.duration.unwrap_or_else(|| reference.default_duration());
-    let max = TRAJECTORY_MAX_SAMPLES as f64 * dt;
-    if !(duration.is_finite() && duration >= 0.0 && duration < max) {
-        anyhow::bail!("--duration {duration}: out of range (expected 0 to {max} s)");
-    }
-    let samples = planner_proc::sample_trajectory(&reference, dt, duration);
     let booted = boot::join(Role::Planner, args, params)?;
     let (params, stack) = (booted.params, booted.stack);
     let publisher = stack.trajectory_publisher(samples.len())?;
     let goals: Receiver<GoalRequest> = stack.receiver()?;
     let status: Sender<PlannerStatus> = stack.sender()?;
     let robot: Receiver<ControllerStatus> = stack.receiver()?;
-    let header = TrajectoryHeader {
-        plan_id: 1,
-        sample_count: samples.len() as u64,
-        stamp_ns: monotonic_now().0,
-        join_t: 0.0,
-        goal_id: 0,
-    };
     publisher.publish(header, &points(&samples))?;
-    status.send(PlannerStatus {
-        plan_id: 1,
-        stamp_ns: monotonic_now().0,
-        end_t: reference.default_duration(),
-        ..PlannerStatus::default()
-    })?;
-    tracing::info!(
-        "planner-proc: stack '{}', published {} ({} samples, {duration:.3} s)",
-        args.stack,
-        cli.trajectory,
-        samples.len()
-    );
+    match end_t {
+        Some(end_t) => {
+            status.send(PlannerStatus {
+                plan_id: header.plan_id,
+                stamp_ns: monotonic_now().0,
+                end_t,
+                ..PlannerStatus::default()
+            })?;
+            tracing::info!(
+                "planner-proc: stack '{}', published {} ({} samples, {:.3} s)",
+                args.stack,
+                cli.trajectory,
+                samples.len(),
+                samples.last().map_or(0.0, |s| s.t)
+            );
+        }
+        // A resumed plan answers no new goal: no status, which every front end would
+        // take for an answer.
+        None => tracing::info!(
+            "planner-proc: stack '{}', resumed plan {} (goal {}, {} samples) after a restart",
+            args.stack,
+            header.plan_id,
+            header.goal_id,
+            samples.len()
+        ),
+    }
     let mut planner = Planner {
         layout,
         style: cli.style,
         params,
         current: samples,
-        plan_id: 1,
+        plan_id: header.plan_id,
         lead: cli.handover_lead,
         robot: None,
         events: Vec::new(),

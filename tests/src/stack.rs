@@ -99,6 +99,21 @@ fn runs(pid: u32, name: &str) -> bool {
         .unwrap_or(false)
 }
 
+/// The PIDs of `stack`'s live processes that run binary `name` with `verb` as their
+/// first argument (any first argument when `verb` is empty): `("wmr", "live")` is
+/// the live view, not the launcher (`wmr run`).
+pub fn stack_pids_of(stack: &str, name: &str, verb: &str) -> Vec<u32> {
+    stack_processes(stack)
+        .into_iter()
+        .filter(|&pid| runs(pid, name))
+        .filter(|&pid| {
+            verb.is_empty()
+                || std::fs::read(format!("/proc/{pid}/cmdline"))
+                    .is_ok_and(|c| c.split(|&b| b == 0).nth(1) == Some(verb.as_bytes()))
+        })
+        .collect()
+}
+
 /// Asserts that no process of `stack` runs and none of its iceoryx2 files is left.
 pub fn assert_clean(stack: &str) {
     assert!(

@@ -896,6 +896,17 @@ const BAD_CONFIGS: &[(&str, &str, &str)] = &[
     ("id.toml", "{S}[stack]\nid = \"a/b\"\n", "stack.id \"a/b\": must be 1-32 characters"),
     ("stopped.toml", "{S}until_stopped = \"yes\"\n", "invalid type"),
     ("crkey.toml", "{S}\"x\\r\" = 1\n", "unknown field `x\\r`"),
+    // A process of the loop is never restarted mid-run: its crash is a stop.
+    ("supsensor.toml", "{S}[supervise]\nsensor = \"restart\"\n", "supervise.sensor = \"restart\": sensor-proc is in the 1 kHz loop, whose crash stops the robot; it is never restarted mid-run (only \"stop\")"),
+    ("supcontroller.toml", "{S}[supervise]\ncontroller = \"restart\"\n", "supervise.controller = \"restart\": controller-proc is in the 1 kHz loop"),
+    ("supplant.toml", "{S}[supervise]\nplant = \"ignore\"\n", "supervise.plant = \"ignore\": plant-proc is in the 1 kHz loop"),
+    ("suppolicy.toml", "{S}[supervise]\nplanner = \"always\"\n", "unknown variant `always`"),
+    ("supkey.toml", "{S}[supervise]\nretries = 3\n", "unknown field `retries`"),
+    ("supwindow.toml", "{S}[supervise]\nwindow_s = 0.0\n", "supervise.window_s 0: out of range"),
+    ("supwinnan.toml", "{S}[supervise]\nwindow_s = nan\n", "supervise.window_s NaN: out of range"),
+    ("supmax.toml", "{S}[supervise]\nmax_restarts = 1000\n", "supervise.max_restarts 1000: out of range"),
+    ("supbackoff.toml", "{S}[supervise]\nbackoff_s = 10.0\nbackoff_max_s = 1.0\n", "supervise.backoff_max_s 1: below backoff_s 10"),
+    ("supbackinf.toml", "{S}[supervise]\nbackoff_max_s = 1e300\n", "supervise.backoff_max_s 1.000e300: out of range"),
 ];
 
 /// Stack configs that parse but whose merged scenario is refused: (file name, text,
@@ -1121,6 +1132,19 @@ fn process_binaries_refuse_hostile_files_and_flags_before_joining_a_stack() {
             for (p, problem) in &refs {
                 add(&["--trajectory", p], &format!("--trajectory {p}"), problem);
             }
+            // The plan a restarted planner resumes from.
+            let garbage = f.write("garbage.plan", "not a plan");
+            add(
+                &["--resume", &garbage],
+                &format!("--resume {garbage}"),
+                "not a plan file",
+            );
+            let absent = f.at("absent.plan");
+            add(
+                &["--resume", &absent],
+                &format!("--resume {absent}"),
+                "cannot read",
+            );
         }
     }
     run_table("processes", rows, &f.dir.0);

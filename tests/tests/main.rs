@@ -18,5 +18,6 @@ mod robotpc;
 mod safety;
 mod stack;
 mod stops;
+mod supervise;
 mod tracking_limit;
 mod watch;

@@ -4,6 +4,7 @@
 use crate::cli::{DisturbanceArg, LawArg, ModeArg, OnOff, SensingArg, StyleArg};
 use anyhow::{Result, bail};
 use serde::Deserialize;
+use shared_types::Num;
 use shared_types::runtime::files::{MAX_PARAMS_BYTES, read_text};
 use shared_types::runtime::rt;
 use std::path::{Path, PathBuf};
@@ -242,6 +243,74 @@ impl Default for BridgeSection {
     }
 }
 
+/// What the launcher does when one of its processes ends while the stack runs: a
+/// value of `[supervise]`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Policy {
+    /// Start it again after a backoff; crashing in a loop (more than `max_restarts`
+    /// times within `window_s`) ends the run.
+    Restart,
+    /// End the run: the robot is braked and every process stopped. The only policy of
+    /// a process in the 1 kHz loop.
+    Stop,
+    /// Say so on the console and in the summary, and run on without it.
+    Ignore,
+}
+
+impl Policy {
+    /// Its name in `[supervise]`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Policy::Restart => "restart",
+            Policy::Stop => "stop",
+            Policy::Ignore => "ignore",
+        }
+    }
+}
+
+/// `[supervise]`: the restart policy of each process (after systemd's `Restart=` and
+/// Erlang's supervisors: restart with a backoff, and give up on a crash loop). The
+/// loop's processes (sensor, controller, plant) only `stop`: one that died mid-run
+/// left the robot without its loop, which is a stop, never a restart.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SuperviseSection {
+    pub planner: Policy,
+    /// `wmr live` of `wmr run --live`.
+    pub live: Policy,
+    /// The Zenoh bridge of `[bridge]`.
+    pub bridge: Policy,
+    pub sensor: Policy,
+    pub controller: Policy,
+    pub plant: Policy,
+    /// Restarts allowed within `window_s`; the crash after them is a crash loop.
+    pub max_restarts: u32,
+    /// The window the crashes are counted in (s).
+    pub window_s: f64,
+    /// The wait before the first restart (s); it doubles with each crash in the window.
+    pub backoff_s: f64,
+    /// The longest wait before a restart (s).
+    pub backoff_max_s: f64,
+}
+
+impl Default for SuperviseSection {
+    fn default() -> Self {
+        Self {
+            planner: Policy::Restart,
+            live: Policy::Restart,
+            bridge: Policy::Restart,
+            sensor: Policy::Stop,
+            controller: Policy::Stop,
+            plant: Policy::Stop,
+            max_restarts: 3,
+            window_s: 60.0,
+            backoff_s: 0.2,
+            backoff_max_s: 5.0,
+        }
+    }
+}
+
 /// The stack configuration file.
 #[derive(Debug, Clone, Default, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -254,6 +323,7 @@ pub struct StackConfig {
     pub driver: DriverSection,
     pub rt: RtSection,
     pub bridge: BridgeSection,
+    pub supervise: SuperviseSection,
 }
 
 /// Reads and checks the stack config; returns it with the name messages give it
@@ -392,6 +462,7 @@ pub fn load_config(path: Option<&Path>) -> Result<(StackConfig, String)> {
             );
         }
     }
+    check_supervise(&cfg.supervise, &source)?;
     let b = &cfg.bridge;
     if !shared_types::services::valid_stack_id(&b.robot) {
         bail!(
@@ -412,6 +483,55 @@ pub fn load_config(path: Option<&Path>) -> Result<(StackConfig, String)> {
         );
     }
     Ok((cfg, source))
+}
+
+/// Refuses a restart policy for a process of the loop, and counts and waits that are
+/// out of range.
+fn check_supervise(sv: &SuperviseSection, source: &str) -> Result<()> {
+    for (key, binary, p) in [
+        ("sensor", "sensor-proc", sv.sensor),
+        ("controller", "controller-proc", sv.controller),
+        ("plant", "plant-proc", sv.plant),
+    ] {
+        if p != Policy::Stop {
+            bail!(
+                "{source}: supervise.{key} = \"{}\": {binary} is in the 1 kHz loop, whose crash stops the robot; it is never restarted mid-run (only \"stop\")",
+                p.name()
+            );
+        }
+    }
+    if sv.max_restarts > 100 {
+        bail!(
+            "{source}: supervise.max_restarts {}: out of range (expected 0 to 100)",
+            sv.max_restarts
+        );
+    }
+    let max_wait = shared_types::runtime::boot::MAX_WAIT_S;
+    if !(sv.window_s.is_finite() && sv.window_s > 0.0 && sv.window_s <= max_wait) {
+        bail!(
+            "{source}: supervise.window_s {}: out of range (expected more than 0, at most {max_wait} s)",
+            Num(sv.window_s)
+        );
+    }
+    for (key, v) in [
+        ("backoff_s", sv.backoff_s),
+        ("backoff_max_s", sv.backoff_max_s),
+    ] {
+        if !(v.is_finite() && (0.0..=600.0).contains(&v)) {
+            bail!(
+                "{source}: supervise.{key} {}: out of range (expected 0 to 600 s)",
+                Num(v)
+            );
+        }
+    }
+    if sv.backoff_max_s < sv.backoff_s {
+        bail!(
+            "{source}: supervise.backoff_max_s {}: below backoff_s {}",
+            Num(sv.backoff_max_s),
+            Num(sv.backoff_s)
+        );
+    }
+    Ok(())
 }
 
 #[cfg(test)]

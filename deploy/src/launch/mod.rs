@@ -8,6 +8,11 @@
 //! ([`procs::Procs::stop_all`]) and [`finish`] (summary, console, report, exit code).
 //! A failure in any phase after the spawn still runs the brake and the shutdown: the
 //! processes still running bring the robot to a stop, the plant last.
+//!
+//! While the run runs, the processes outside the loop (the planner, `wmr live`, the
+//! bridge) are supervised ([`supervise`]): one that ends is started again under its
+//! `[supervise]` policy, and only a crash loop ends the run. A process of the loop
+//! that ends is a failure of the run, as always.
 
 pub mod bridge;
 pub mod config;
@@ -19,6 +24,7 @@ pub mod procs;
 pub mod progress;
 pub mod settings;
 pub mod summary;
+pub mod supervise;
 
 use crate::cli::{ModeArg, RunArgs};
 use crate::files::{create_out_dir, write_atomic};
@@ -38,6 +44,10 @@ use shared_types::services::Role;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
+use supervise::{Action, Child, PlanKeeper, Supervisor};
+
+/// The plan file the launcher writes for a planner it restarts (`--resume`).
+pub const RESUME_FILE: &str = "planner-resume.plan";
 
 /// The launcher's own ports on the stack.
 struct Launcher {
@@ -47,7 +57,19 @@ struct Launcher {
     driver: Receiver<DriverState>,
     rc: RunControl,
     notify: notify::Notifier,
+    /// The newest plan, kept for a restarted planner (when it is restarted).
+    keeper: Option<PlanKeeper>,
     _node: Stack,
+}
+
+/// The processes outside the loop that the supervision restarts, and what it needs
+/// to start them again.
+struct Outside<'a> {
+    live: &'a mut Option<live_view::LiveView>,
+    bridge: &'a mut Option<bridge::Bridge>,
+    sup: &'a mut Supervisor,
+    dir: &'a Path,
+    params: &'a Path,
 }
 
 /// Prints progress lines unless `--quiet`.
@@ -99,6 +121,7 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
     }
     let started = Instant::now();
     let mut bridge = None;
+    let mut sup = Supervisor::new(&settings.cfg.supervise);
     if failure.is_none() {
         give_epoch(&settings, &mut launcher, &console)?;
         launcher.notify.ready(&format!(
@@ -108,7 +131,25 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
             settings.scenario.law.name()
         ));
         bridge = bridge::spawn(&settings, &dir);
-        failure = supervise(&settings, &mut launcher, &mut procs, args.quiet);
+        // From the epoch on, the planner's end is the supervision's to answer (before
+        // it, the stack did not start, and nothing is restarted).
+        if sup.policy(Child::Planner) != config::Policy::Stop {
+            procs.tolerate(Role::Planner);
+        }
+        let mut outside = Outside {
+            live: &mut live,
+            bridge: &mut bridge,
+            sup: &mut sup,
+            dir: &dir,
+            params: &params,
+        };
+        failure = supervise(
+            &settings,
+            &mut launcher,
+            &mut procs,
+            &mut outside,
+            args.quiet,
+        );
     }
     launcher.notify.stopping(match &failure {
         Some(msg) => msg,
@@ -117,6 +158,11 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
     });
     let brake = brake(&settings, &mut launcher, &mut procs, &mut failure, &console);
     let elapsed = started.elapsed();
+    // A planner that ended while the robot braked is not started again.
+    let t_end = scenario_time(&launcher);
+    for e in procs.take_tolerated() {
+        sup.ended_late(Child::Planner, e.pid, &e.ended, t_end);
+    }
     if let Some(note) = live.and_then(live_view::LiveView::stop) {
         crate::errln!("wmr run: warning: {note}");
     }
@@ -142,6 +188,8 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
     let _ = ipc::cleanup_dead_nodes(&settings.stack);
     let _ = ipc::remove_stack_leftovers(&settings.stack);
     let mut summary = summary::merge(&settings, &procs, brake, elapsed, failure.as_deref(), ran);
+    summary.supervision = sup.finish();
+    let _ = std::fs::remove_file(settings.out.join(RESUME_FILE));
     summary.recording = recording;
     summary.cpu_dma_latency = dma;
     finish(&settings, &procs, &summary, ran, &stop_notes)
@@ -239,12 +287,19 @@ fn join(settings: &RunSettings) -> Result<Launcher> {
     };
     control.send(rc)?;
     let notify = notify::Notifier::new(&settings.stack, &node)?;
+    // Subscribed before the planner starts, so its first plan is kept too.
+    let keeper = if settings.cfg.supervise.planner == config::Policy::Restart {
+        Some(PlanKeeper::new(&node)?)
+    } else {
+        None
+    };
     Ok(Launcher {
         control,
         truth,
         driver,
         rc,
         notify,
+        keeper,
         _node: node,
     })
 }
@@ -328,12 +383,20 @@ fn give_epoch(settings: &RunSettings, launcher: &mut Launcher, console: &Console
     Ok(())
 }
 
+/// Scenario time now (s): monotonic time since the epoch.
+fn scenario_time(launcher: &Launcher) -> f64 {
+    monotonic_now().0.saturating_sub(launcher.rc.epoch_ns) as f64 * 1e-9
+}
+
 /// Runs until the end (realtime: the run's duration; lockstep: the plant's done line),
-/// a stop signal, or a process exiting early (returned).
+/// a stop signal, or a process of the loop exiting early or one outside it crashing
+/// in a loop (returned). Processes outside the loop that end are started again under
+/// their policy.
 fn supervise(
     settings: &RunSettings,
     launcher: &mut Launcher,
     procs: &mut Procs,
+    outside: &mut Outside<'_>,
     quiet: bool,
 ) -> Option<String> {
     let s = &settings.scenario;
@@ -347,14 +410,22 @@ fn supervise(
         quiet,
     );
     let end_ns = epoch + (s.duration * 1e9) as u64;
+    let planner_supervised = outside.sup.policy(Child::Planner) != config::Policy::Stop;
     let failure = loop {
         if let Some(msg) = procs.reap() {
+            break Some(msg);
+        }
+        if let Some(msg) = supervise_outside(settings, launcher, procs, outside) {
             break Some(msg);
         }
         if rt::stop_requested() {
             break None;
         }
-        let all_alive = Role::START_ORDER.into_iter().all(|r| procs.alive(r));
+        // A planner the supervision restarts does not hold back the service watchdog:
+        // the loop runs on without it, and a crash loop ends the run.
+        let all_alive = Role::START_ORDER
+            .into_iter()
+            .all(|r| procs.alive(r) || (r == Role::Planner && planner_supervised));
         launcher.notify.tick(all_alive);
         // The newest order reaches a node that joins later too (history 1: `wmr top`).
         launcher.control.update_connections();
@@ -381,6 +452,98 @@ fn supervise(
     };
     progress.finish();
     failure
+}
+
+/// One round of supervision: keeps the newest plan, answers the ends of the processes
+/// outside the loop, and starts again those whose backoff has passed. Returns the
+/// failure that ends the run (a crash loop, a restart that failed), if any.
+fn supervise_outside(
+    settings: &RunSettings,
+    launcher: &mut Launcher,
+    procs: &mut Procs,
+    outside: &mut Outside<'_>,
+) -> Option<String> {
+    if let Some(k) = launcher.keeper.as_mut() {
+        k.poll();
+    }
+    let now = Instant::now();
+    let t = scenario_time(launcher);
+    for e in procs.take_tolerated() {
+        // Its last plan may still wait in the keeper's queue: take it before the dead
+        // planner's resources are removed.
+        if let Some(k) = launcher.keeper.as_mut() {
+            k.poll();
+        }
+        if let Action::EndRun(msg) = outside.sup.ended(Child::Planner, e.pid, &e.ended, t, now) {
+            return Some(msg);
+        }
+    }
+    if let Some(l) = outside.live.as_mut()
+        && let Some(status) = l.try_wait()
+    {
+        match outside
+            .sup
+            .ended(Child::Live, l.pid(), &procs::describe(status), t, now)
+        {
+            Action::EndRun(msg) => return Some(msg),
+            Action::RunOn => *outside.live = None,
+            Action::RestartAt(_) => {}
+        }
+    }
+    if let Some(b) = outside.bridge.as_mut()
+        && let Some(status) = b.try_wait()
+    {
+        match outside
+            .sup
+            .ended(Child::Bridge, b.pid(), &procs::describe(status), t, now)
+        {
+            Action::EndRun(msg) => return Some(msg),
+            Action::RunOn => *outside.bridge = None,
+            Action::RestartAt(_) => {}
+        }
+    }
+    for child in outside.sup.due(now) {
+        // A dead process's ports hold their topics' slots (the planner's are the only
+        // publishers allowed) until its resources are removed.
+        let _ = ipc::cleanup_dead_nodes(&settings.stack);
+        let started = match child {
+            Child::Planner => restart_planner(settings, launcher, procs, outside),
+            Child::Live => match outside.live.as_mut() {
+                Some(l) => l.respawn(),
+                None => Err(anyhow::anyhow!("it is gone")),
+            },
+            Child::Bridge => match outside.bridge.as_mut() {
+                Some(b) => b.respawn().map_err(anyhow::Error::from),
+                None => Err(anyhow::anyhow!("it is gone")),
+            },
+        };
+        match started {
+            Ok(pid) => outside.sup.restarted(child, pid),
+            Err(e) => return Some(outside.sup.restart_failed(child, &format!("{e:#}"))),
+        }
+    }
+    None
+}
+
+/// Starts the planner again on the plan the launcher kept (written to
+/// [`RESUME_FILE`], `--resume`): it publishes that plan with its id instead of
+/// planning the scenario again, so the controller stays on the plan it follows.
+fn restart_planner(
+    settings: &RunSettings,
+    launcher: &Launcher,
+    procs: &mut Procs,
+    outside: &Outside<'_>,
+) -> Result<u32> {
+    let bytes = launcher
+        .keeper
+        .as_ref()
+        .and_then(PlanKeeper::plan_file)
+        .context("the launcher holds no copy of the plan to resume from")?;
+    let path = settings.out.join(RESUME_FILE);
+    write_atomic(&path, &bytes)?;
+    let path = std::fs::canonicalize(&path).unwrap_or(path);
+    let extra = ["--resume".to_string(), path.display().to_string()];
+    procs.respawn(Role::Planner, settings, outside.dir, outside.params, &extra)
 }
 
 /// Realtime, with the plant alive and the run started: orders the brake and waits
@@ -498,6 +661,21 @@ fn wait_for_rest(
     }
 }
 
+/// The ends of processes outside the loop, after the safety events.
+fn print_supervision(sv: &crate::summary::Supervision) {
+    if sv.restarts.is_empty() {
+        return;
+    }
+    crate::outln!();
+    crate::outln!("supervision (processes outside the loop; scenario time):");
+    for e in &sv.restarts {
+        crate::outln!("  {}", e.line());
+    }
+    if let Some(p) = &sv.crash_loop {
+        crate::outln!("  {p} crashed in a loop: the run ended");
+    }
+}
+
 /// Writes `summary.json`, prints the console summary and what went wrong, ends with
 /// the report, and gives the exit code.
 fn finish(
@@ -517,6 +695,7 @@ fn finish(
     write_atomic(&out.join(SUMMARY_FILE), text.as_bytes())?;
     summary::print(summary, ran);
     summary::print_safety(summary);
+    print_supervision(&summary.supervision);
     crate::outln!("wrote {}", out.join(SUMMARY_FILE).display());
     for line in stop_notes {
         crate::errln!("wmr run: {line}");

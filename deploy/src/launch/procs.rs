@@ -2,11 +2,14 @@
 //! group, each with its stderr in a log and its stdout read for the ready/done lines;
 //! reaped as they exit (each named with its exit code or signal, and its last log
 //! line when it failed); stopped in [`Role::STOP_ORDER`], SIGTERM then SIGKILL.
+//! A process outside the loop (the planner) may be tolerated to end once the run
+//! runs: its exit is then handed to the supervisor instead of failing the run, and
+//! [`Procs::respawn`] starts it again in the same group, its log appended to.
 
 use super::settings::RunSettings;
 use crate::summary::ProcessExit;
 use anyhow::{Context, Result, bail};
-use crossbeam::channel::{Receiver, unbounded};
+use crossbeam::channel::{Receiver, Sender, unbounded};
 use shared_types::services::Role;
 use std::io::{BufRead, BufReader};
 use std::os::unix::process::{CommandExt, ExitStatusExt};
@@ -27,6 +30,22 @@ pub struct Proc {
     pub ready: bool,
     /// Where its stderr goes.
     pub log: PathBuf,
+    /// Its exit was handed to the supervisor, which answered for it (restarted it, or
+    /// recorded why not): it is not a failure of the run.
+    pub handled: bool,
+}
+
+/// A process that exited by itself.
+#[derive(Debug, Clone)]
+pub struct Exited {
+    /// Which process.
+    pub role: Role,
+    /// Its pid.
+    pub pid: u32,
+    /// How it ended (`signal 9 (SIGKILL)`).
+    pub ended: String,
+    /// Whether with exit code 0.
+    pub success: bool,
 }
 
 /// The processes of one stack.
@@ -35,7 +54,12 @@ pub struct Procs {
     list: Vec<Proc>,
     pgid: i32,
     lines: Receiver<(usize, String)>,
+    tx: Sender<(usize, String)>,
     grace: Duration,
+    /// Roles whose exit is the supervisor's to answer, not a failure.
+    tolerated: Vec<Role>,
+    /// Their exits, until the supervisor takes them.
+    tolerated_exits: Vec<Exited>,
 }
 
 /// Checks that every process binary is beside `wmr` in `dir`.
@@ -61,45 +85,128 @@ impl Procs {
             list: Vec::new(),
             pgid: 0,
             lines,
+            tx,
             grace: Duration::from_millis(settings.cfg.timing.stop_grace_ms),
+            tolerated: Vec::new(),
+            tolerated_exits: Vec::new(),
         };
         for (i, role) in Role::START_ORDER.into_iter().enumerate() {
-            let log_path = settings.out.join(role.log_file());
-            let log = std::fs::File::create(&log_path)
-                .with_context(|| format!("{}: cannot write the log", settings.out.display()))?;
-            let mut cmd = Command::new(dir.join(role.binary()));
-            cmd.args(settings.process_args(role, params))
-                .stdin(Stdio::null())
-                .stdout(Stdio::piped())
-                .stderr(log)
-                .process_group(procs.pgid);
-            let mut child = match cmd.spawn() {
-                Ok(c) => c,
+            let args = settings.process_args(role, params);
+            let proc = match procs.start(i, role, settings, dir, &args, false) {
+                Ok(p) => p,
                 Err(e) => {
                     procs.stop_all();
-                    bail!("cannot start {role}: {e}");
+                    return Err(e);
                 }
             };
             if procs.pgid == 0 {
-                procs.pgid = child.id() as i32;
+                procs.pgid = proc.child.id() as i32;
             }
-            if let Some(stdout) = child.stdout.take() {
-                let tx = tx.clone();
-                std::thread::spawn(move || {
-                    for line in BufReader::new(stdout).lines().map_while(Result::ok) {
-                        let _ = tx.send((i, line));
-                    }
-                });
-            }
-            procs.list.push(Proc {
-                role,
-                child,
-                status: None,
-                ready: false,
-                log: log_path,
-            });
+            procs.list.push(proc);
         }
         Ok(procs)
+    }
+
+    /// Starts `role`'s binary with `args` in the stack's process group, its stdout
+    /// read as the `i`-th process's; the log is appended to on a restart.
+    fn start(
+        &self,
+        i: usize,
+        role: Role,
+        settings: &RunSettings,
+        dir: &Path,
+        args: &[String],
+        append: bool,
+    ) -> Result<Proc> {
+        let log_path = settings.out.join(role.log_file());
+        let log = std::fs::OpenOptions::new()
+            .create(true)
+            .write(true)
+            .append(append)
+            .truncate(!append)
+            .open(&log_path)
+            .with_context(|| format!("{}: cannot write the log", settings.out.display()))?;
+        let mut cmd = Command::new(dir.join(role.binary()));
+        cmd.args(args)
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(log)
+            .process_group(self.pgid);
+        let mut child = cmd
+            .spawn()
+            .with_context(|| format!("cannot start {role}"))?;
+        if let Some(stdout) = child.stdout.take() {
+            let tx = self.tx.clone();
+            std::thread::spawn(move || {
+                for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+                    let _ = tx.send((i, line));
+                }
+            });
+        }
+        Ok(Proc {
+            role,
+            child,
+            status: None,
+            ready: false,
+            log: log_path,
+            handled: false,
+        })
+    }
+
+    /// Starts `role`'s process again (it has exited and was reaped), with its usual
+    /// command line followed by `extra`; returns the new pid.
+    pub fn respawn(
+        &mut self,
+        role: Role,
+        settings: &RunSettings,
+        dir: &Path,
+        params: &Path,
+        extra: &[String],
+    ) -> Result<u32> {
+        let Some(i) = self.list.iter().position(|p| p.role == role) else {
+            bail!("{role} is not a process of this stack");
+        };
+        if self.list[i].status.is_none() {
+            bail!("{role} is still running");
+        }
+        let mut args = settings.process_args(role, params);
+        args.extend_from_slice(extra);
+        let proc = self.start(i, role, settings, dir, &args, true)?;
+        let pid = proc.child.id();
+        self.list[i] = proc;
+        Ok(pid)
+    }
+
+    /// From now on an exit of `role` is handed to the supervisor
+    /// ([`take_tolerated`](Self::take_tolerated)) instead of failing the run.
+    pub fn tolerate(&mut self, role: Role) {
+        if !self.tolerated.contains(&role) {
+            self.tolerated.push(role);
+        }
+    }
+
+    /// The exits of tolerated processes reaped since the last call; each is marked
+    /// handled: the caller answers for it.
+    pub fn take_tolerated(&mut self) -> Vec<Exited> {
+        let taken = std::mem::take(&mut self.tolerated_exits);
+        for e in &taken {
+            if let Some(p) = self
+                .list
+                .iter_mut()
+                .find(|p| p.role == e.role && p.child.id() == e.pid)
+            {
+                p.handled = true;
+            }
+        }
+        taken
+    }
+
+    /// The pid of `role`'s process (the newest, after a restart).
+    pub fn pid(&self, role: Role) -> Option<u32> {
+        self.list
+            .iter()
+            .find(|p| p.role == role)
+            .map(|p| p.child.id())
     }
 
     /// The next line a process printed on stdout, waiting at most `timeout`.
@@ -131,14 +238,17 @@ impl Procs {
             .any(|p| p.role == role && p.status.is_none())
     }
 
-    /// Whether every process has exited with success.
+    /// Whether every process has exited with success (or its exit was the
+    /// supervisor's to answer).
     pub fn all_succeeded(&self) -> bool {
         self.list
             .iter()
-            .all(|p| p.status.is_some_and(|s| s.success()))
+            .all(|p| p.handled || p.status.is_some_and(|s| s.success()))
     }
 
     /// Collects any exited child; returns a description of the first unexpected exit.
+    /// A tolerated process's exit is kept for [`take_tolerated`](Self::take_tolerated)
+    /// instead.
     pub fn reap(&mut self) -> Option<String> {
         let mut msg = None;
         for p in self.list.iter_mut() {
@@ -147,6 +257,15 @@ impl Procs {
             }
             if let Ok(Some(st)) = p.child.try_wait() {
                 p.status = Some(st);
+                if self.tolerated.contains(&p.role) {
+                    self.tolerated_exits.push(Exited {
+                        role: p.role,
+                        pid: p.child.id(),
+                        ended: describe(st),
+                        success: st.success(),
+                    });
+                    continue;
+                }
                 if msg.is_none() {
                     // A process that failed says why on its last line.
                     let why = if st.code().is_some_and(|c| c != 0) {
@@ -211,7 +330,7 @@ impl Procs {
     pub fn unclean(&self) -> Vec<String> {
         self.list
             .iter()
-            .filter(|p| !p.status.is_some_and(|s| s.success()))
+            .filter(|p| !p.handled && !p.status.is_some_and(|s| s.success()))
             .map(|p| {
                 let exit = p.status.map_or("no exit seen".to_string(), describe);
                 let why = p

@@ -105,6 +105,7 @@ pub fn merge(
         },
         final_state: p.map(|p| p.final_state),
         processes: procs.exits(),
+        supervision: Default::default(),
         failure: failure.map(str::to_string),
         params: s.params.clone(),
         recording: None,

@@ -250,6 +250,36 @@ pub(super) fn run_markdown(
         }
     }
 
+    if let Some(sv) = summary
+        .and_then(|v| v.supervision.as_ref())
+        .filter(|sv| !sv.restarts.is_empty())
+    {
+        md.push_str("\n## Supervision\n\nProcesses outside the loop that ended while the stack ran (`[supervise]`).\n\n");
+        md.push_str("| t (s) | process | ended with | restarted |\n|---:|---|---|---|\n");
+        for e in &sv.restarts {
+            let what = match (e.new_pid, &e.note) {
+                (Some(pid), _) => format!(
+                    "after {:.1} s, as pid {pid}",
+                    shared_types::Num(e.backoff_s.unwrap_or(0.0))
+                ),
+                (None, Some(n)) => format!("no: {n}"),
+                (None, None) => "no".to_string(),
+            };
+            let _ = writeln!(
+                md,
+                "| {:.3} | {} (pid {}) | {} | {} |",
+                shared_types::Num(e.t),
+                e.process,
+                e.pid,
+                e.ended,
+                what.replace('|', "\\|")
+            );
+        }
+        if let Some(p) = &sv.crash_loop {
+            let _ = writeln!(md, "\n**{p} crashed in a loop, which ended the run.**");
+        }
+    }
+
     md.push_str("\n## Pictures\n");
     for p in pictures {
         let alt = p.file.trim_end_matches(".png");

@@ -8,6 +8,7 @@
 
 use crate::messages::{TRAJECTORY_MAX_SAMPLES, TrajectoryHeader, TrajectoryPoint};
 use crate::services::{Topic, valid_stack_id};
+use iceoryx2::node::NodeView;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
@@ -179,6 +180,27 @@ pub fn count_nodes(stack: &str) -> Result<usize, IpcError> {
     })
     .map_err(|e| err("listing nodes", e))?;
     Ok(n)
+}
+
+/// Whether a live node named `name` is in this stack: a process that crashed leaves
+/// only a dead one (until it is cleaned up), and one not started yet none.
+pub fn node_alive(stack: &str, name: &str) -> Result<bool, IpcError> {
+    let config = stack_config(stack)?;
+    let mut alive = false;
+    Node::<Ipc>::list(&config, |state| {
+        if let NodeState::Alive(view) = &state
+            && view
+                .details()
+                .as_ref()
+                .is_some_and(|d| d.name().as_str() == name)
+        {
+            alive = true;
+            return CallbackProgression::Stop;
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| err("listing nodes", e))?;
+    Ok(alive)
 }
 
 /// One process's membership of a stack: its iceoryx2 node.
