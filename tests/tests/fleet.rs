@@ -740,3 +740,62 @@ fn commands_come_only_from_queries_of_exactly_their_key_with_a_payload_that_says
         .collect();
     assert_eq!(kinds, ["estop_engaged", "estop_released"], "{summary}");
 }
+
+#[test]
+fn wmr_run_restarts_a_bridge_killed_mid_run_and_the_run_completes() {
+    let dir = TempDir::new("fleet-restart");
+    // Loopback ports of this test process's own, beside those of the test above.
+    let port = 20_000 + std::process::id() % 20_000 + 3;
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let config =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/stack.toml"))
+            .unwrap()
+            .replace("\nenabled = false", "\nenabled = true")
+            .replace("robot = \"robot-1\"", "robot = \"cell-8\"")
+            .replace("\nlisten = []", &format!("\nlisten = [\"{endpoint}\"]"));
+    let path = dir.join("stack.toml");
+    std::fs::write(&path, config).unwrap();
+    let out = dir.join("run");
+    let mut stack =
+        RunningStack::start("fleetrestart", &out, &["--config", path.to_str().unwrap()]);
+    let listed = || {
+        wait_until(LINK_WAIT, || {
+            let o = wmr(&["fleet", "--connect", &endpoint, "--timeout", "3", "list"]);
+            stdout(&o).lines().any(|l| l == "cell-8")
+        })
+    };
+    assert!(listed(), "the launcher's bridge never came up");
+    let bridges = |old: Option<u32>| {
+        let mut found = None;
+        let ok = wait_until(LINK_WAIT, || {
+            found = stack_pids_of(stack.id(), "wmr", "bridge")
+                .into_iter()
+                .find(|&p| Some(p) != old);
+            found.is_some()
+        });
+        assert!(ok, "no bridge other than {old:?} runs");
+        found.unwrap()
+    };
+    let old = bridges(None);
+    signal(old, libc::SIGKILL);
+    let new = bridges(Some(old));
+    assert!(listed(), "the restarted bridge is not on Zenoh");
+    let o = stack.stop();
+    let err = stderr(&o);
+    assert!(o.status.success(), "{err}");
+    assert!(
+        err.contains(&format!(
+            "wmr bridge (pid {old}) crashed with signal 9 (SIGKILL) at t = "
+        )),
+        "{err}"
+    );
+    assert!(
+        err.contains(&format!("as pid {new} (1 of 3 in 60 s)")),
+        "{err}"
+    );
+    let restarts = summary(&out)["supervision"]["restarts"].clone();
+    assert_eq!(restarts.as_array().map(Vec::len), Some(1), "{restarts}");
+    assert_eq!(restarts[0]["process"], "wmr bridge");
+    assert_eq!(restarts[0]["restarted"], true);
+    assert_eq!(restarts[0]["new_pid"], new);
+}

@@ -711,3 +711,72 @@ fn wmr_run_live_serves_the_floor_plan_and_stops_with_the_stack() {
         "the live view stopped with the stack"
     );
 }
+
+/// The one process of `stack` running `wmr <verb>` other than `old`, once it runs.
+fn other_process(stack: &RunningStack, verb: &str, old: Option<u32>) -> u32 {
+    let mut found = None;
+    let ok = wait_until(Duration::from_secs(60), || {
+        found = stack_pids_of(stack.id(), "wmr", verb)
+            .into_iter()
+            .find(|&p| Some(p) != old);
+        found.is_some() || stack.has_exited()
+    });
+    assert!(ok, "no wmr {verb} of stack {} came", stack.id());
+    found.unwrap_or_else(|| panic!("the launcher exited instead of running wmr {verb}"))
+}
+
+#[test]
+fn wmr_run_restarts_a_live_view_killed_mid_run_and_the_run_completes() {
+    let dir = TempDir::new("live-restart");
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let bind = format!("127.0.0.1:{port}");
+    let out = dir.join("run");
+    let mut stack = RunningStack::start(
+        "liverestart",
+        &out,
+        &["--live", "--live-bind", &bind, "--record", "off"],
+    );
+    let old = other_process(&stack, "live", None);
+    stack.wait_for_time(1.0);
+    signal(old, libc::SIGKILL);
+    let new = other_process(&stack, "live", Some(old));
+    // The new live view serves the floor plan on the same address.
+    assert!(
+        wait_until(Duration::from_secs(30), || TcpStream::connect((
+            "127.0.0.1",
+            port
+        ))
+        .is_ok()),
+        "the restarted live view does not listen on {bind}"
+    );
+    let mut c = Client::connect(port);
+    c.subscribe(&["/scene/floor"]);
+    c.wait_for("/scene/floor", Duration::from_secs(10), |_| true);
+    drop(c);
+    let o = stack.stop();
+    let err = stderr(&o);
+    assert!(o.status.success(), "{err}");
+    assert!(
+        err.contains(&format!(
+            "wmr live (pid {old}) crashed with signal 9 (SIGKILL) at t = "
+        )),
+        "{err}"
+    );
+    assert!(
+        err.contains(&format!("as pid {new} (1 of 3 in 60 s)")),
+        "{err}"
+    );
+    let restarts = summary(&out)["supervision"]["restarts"].clone();
+    assert_eq!(restarts.as_array().map(Vec::len), Some(1), "{restarts}");
+    assert_eq!(restarts[0]["process"], "wmr live");
+    assert_eq!(restarts[0]["restarted"], true);
+    assert_eq!(restarts[0]["new_pid"], new);
+    assert!(
+        TcpStream::connect(("127.0.0.1", port)).is_err(),
+        "the restarted live view stopped with the stack"
+    );
+}

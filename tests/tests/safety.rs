@@ -70,7 +70,22 @@ fn rim(v: [f64; 2]) -> f64 {
 fn kill_one(victim: &str, tag: &str) {
     let dir = TempDir::new(tag);
     let out = dir.join("run");
-    let mut stack = RunningStack::start(tag, &out, &["--trajectory", "figure8"]);
+    // The planner is outside the loop, and the launcher restarts it by default
+    // (supervise.rs); under "stop" its crash ends the run as a loop process's does.
+    let shipped = std::fs::read_to_string(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/stack.toml"),
+    )
+    .unwrap();
+    assert!(shipped.contains("\nplanner = \"restart\""));
+    let config = dir.join("stack.toml");
+    std::fs::write(
+        &config,
+        shipped.replace("\nplanner = \"restart\"", "\nplanner = \"stop\""),
+    )
+    .unwrap();
+    let config = config.display().to_string();
+    let mut stack =
+        RunningStack::start(tag, &out, &["--trajectory", "figure8", "--config", &config]);
     let pid = stack.pid_of(victim);
     let last = stack.wait_for_time(2.0);
     signal(pid, libc::SIGKILL);
@@ -153,7 +168,7 @@ fn sigkill_of_the_sensor_brakes_the_robot() {
 }
 
 #[test]
-fn sigkill_of_the_planner_brakes_the_robot_by_the_launchers_order() {
+fn sigkill_of_the_planner_under_the_stop_policy_brakes_the_robot_by_the_launchers_order() {
     kill_one("planner-proc", "kpln");
 }
 

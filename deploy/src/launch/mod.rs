@@ -478,7 +478,9 @@ fn supervise_outside(
             return Some(msg);
         }
     }
+    // An end already answered (a restart waits for its backoff) is not seen again.
     if let Some(l) = outside.live.as_mut()
+        && !outside.sup.is_pending(Child::Live)
         && let Some(status) = l.try_wait()
     {
         match outside
@@ -491,6 +493,7 @@ fn supervise_outside(
         }
     }
     if let Some(b) = outside.bridge.as_mut()
+        && !outside.sup.is_pending(Child::Bridge)
         && let Some(status) = b.try_wait()
     {
         match outside

@@ -239,6 +239,11 @@ impl Supervisor {
         action
     }
 
+    /// Whether `child` waits for its restart (its end is answered: not seen again).
+    pub fn is_pending(&self, child: Child) -> bool {
+        self.pending[child.index()].is_some()
+    }
+
     /// The processes whose backoff has passed at `now`.
     pub fn due(&self, now: Instant) -> Vec<Child> {
         Child::ALL
@@ -468,9 +473,11 @@ mod tests {
             panic!("the planner is restarted")
         };
         assert!(s.due(t0).is_empty(), "restarted before its backoff");
+        assert!(s.is_pending(Child::Planner));
         assert_eq!(s.due(at), [Child::Planner]);
         s.restarted(Child::Planner, 11);
         assert!(s.due(at).is_empty());
+        assert!(!s.is_pending(Child::Planner));
         assert_eq!(
             s.ended(Child::Live, 20, "exit code 1", 8.0, t0),
             Action::RunOn
