@@ -70,9 +70,20 @@ fn a_planner_killed_mid_run_resumes_its_plan_answers_goals_and_the_run_completes
         first = plans.receive().expect("receive");
         first.is_some()
     }));
-    let (h1, p1) = first.unwrap();
+    let (h1, _) = first.unwrap();
     assert_eq!((h1.plan_id, h1.goal_id), (1, 0));
-    stack.wait_for_time(3.0);
+    stack.wait_for_time(2.0);
+    // A goal before the crash: the plan the robot follows is the goal's, not the launch's.
+    let before = wmr(&["goal", "--stack", stack.id(), "--station", "lathe"]);
+    assert_eq!(before.status.code(), Some(0), "{}", stderr(&before));
+    assert!(stdout(&before).contains("the controller follows plan 2"));
+    let mut second = None;
+    assert!(wait_until(Duration::from_secs(10), || {
+        second = plans.receive().expect("receive");
+        second.is_some()
+    }));
+    let (h2, p2) = second.unwrap();
+    assert_eq!(h2.plan_id, 2);
 
     let old = stack.pid_of("planner-proc");
     signal(old, libc::SIGKILL);
@@ -92,8 +103,8 @@ fn a_planner_killed_mid_run_resumes_its_plan_answers_goals_and_the_run_completes
     );
 
     let new = new_planner(&stack, old);
-    // The restarted planner publishes the plan the controller follows again, with its
-    // id, bit for bit.
+    // The restarted planner publishes the plan the controller follows again (the
+    // goal's), with its id, bit for bit.
     let mut again = None;
     assert!(
         wait_until(Duration::from_secs(30), || {
@@ -103,18 +114,18 @@ fn a_planner_killed_mid_run_resumes_its_plan_answers_goals_and_the_run_completes
         "the restarted planner published no plan"
     );
     let (h, p) = again.unwrap();
-    assert_eq!(h, h1, "the restarted planner published another plan");
-    assert_eq!(p, p1);
+    assert_eq!(h, h2, "the restarted planner published another plan");
+    assert_eq!(p, p2);
     // The robot went on on its plan meanwhile.
     let s = newest(&status);
-    assert_eq!((s.state, s.plan_id), (STATE_TRACKING, 1), "{s:?}");
+    assert_eq!((s.state, s.plan_id), (STATE_TRACKING, 2), "{s:?}");
 
     // A goal after the restart is planned from the plan the robot follows and taken up.
     let sent = wmr(&["goal", "--stack", stack.id(), "--station", "press"]);
     let said = stdout(&sent);
     assert_eq!(sent.status.code(), Some(0), "{said}{}", stderr(&sent));
-    assert!(said.contains("accepted: plan 2"), "{said}");
-    assert!(said.contains("the controller follows plan 2"), "{said}");
+    assert!(said.contains("accepted: plan 3"), "{said}");
+    assert!(said.contains("the controller follows plan 3"), "{said}");
     drop(plans);
     drop(status);
 
@@ -138,17 +149,18 @@ fn a_planner_killed_mid_run_resumes_its_plan_answers_goals_and_the_run_completes
     assert_eq!(r["ended"], "signal 9 (SIGKILL)");
     assert_eq!(r["restarted"], true);
     assert_eq!(r["new_pid"], new);
-    assert!(r["t"].as_f64().unwrap() >= 3.0, "{r}");
+    assert!(r["t"].as_f64().unwrap() >= 2.0, "{r}");
     assert_eq!(summary["supervision"]["crash_loop"], Value::Null);
     assert_eq!(summary["failure"], Value::Null);
-    // The controller adopted one plan, the goal's: the restart handed it none.
+    // The controller adopted two plans, the goals': the restart handed it none.
     let controller = read_json(&out.join("controller.json"));
-    assert_eq!(controller["plan_id"], 2);
-    assert_eq!(controller["plans_adopted"], 1);
+    assert_eq!(controller["plan_id"], 3);
+    assert_eq!(controller["plans_adopted"], 2);
     assert_eq!(controller["plans_late"], 0);
-    // The restarted planner's report: the goal it answered.
+    // The restarted planner's report: the goal it answered, on from the resumed plan.
     let planner = read_json(&out.join("planner.json"));
-    assert_eq!(planner["plan_id"], 2);
+    assert_eq!(planner["plan_id"], 3);
+    assert_eq!(planner["goals"].as_array().map(Vec::len), Some(1));
     assert!(
         !out.join("planner-resume.plan").exists(),
         "the plan file was left in the run directory"
