@@ -798,4 +798,5 @@ fn wmr_run_restarts_a_bridge_killed_mid_run_and_the_run_completes() {
     assert_eq!(restarts[0]["process"], "wmr bridge");
     assert_eq!(restarts[0]["restarted"], true);
     assert_eq!(restarts[0]["new_pid"], new);
+    stack.assert_clean();
 }

@@ -779,4 +779,5 @@ fn wmr_run_restarts_a_live_view_killed_mid_run_and_the_run_completes() {
         TcpStream::connect(("127.0.0.1", port)).is_err(),
         "the restarted live view stopped with the stack"
     );
+    stack.assert_clean();
 }
