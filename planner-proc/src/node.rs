@@ -342,7 +342,10 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             let duration = cli.duration.unwrap_or_else(|| reference.default_duration());
             let max = TRAJECTORY_MAX_SAMPLES as f64 * dt;
             if !(duration.is_finite() && duration >= 0.0 && duration < max) {
-                anyhow::bail!("--duration {duration}: out of range (expected 0 to {max} s)");
+                anyhow::bail!(
+                    "--duration {}: out of range (expected 0 to {max} s)",
+                    shared_types::Num(duration)
+                );
             }
             let samples = planner_proc::sample_trajectory(&reference, dt, duration);
             let header = TrajectoryHeader {

@@ -342,7 +342,7 @@ const BAD_PARAMS: &[(&str, &str, &str)] = &[
     ("kptype.toml", "[controller]\nkp = 70.0\n", "invalid type"),
     ("substeps.toml", "[loop]\nplant_substeps = -1\n", "invalid value"),
     ("substepsbig.toml", "[loop]\nplant_substeps = 100000\n", "loop.plant_substeps = 100000"),
-    ("dtbig.toml", "[loop]\ndt = 1e9\n", "loop.dt = 1000000000"),
+    ("dtbig.toml", "[loop]\ndt = 1e9\n", "loop.dt = 1.000e9"),
     ("dtnan.toml", "[loop]\ndt = nan\n", "loop.dt = NaN"),
     ("counts.toml", "[sensor]\nencoder_counts_per_rev = 1.5\n", "invalid type"),
     ("noise.toml", "[sensor]\nnoise_position = -1.0\n", "sensor.noise_position = -1"),
@@ -518,7 +518,7 @@ fn sim_and_table_refuse_hostile_files_and_flags_with_one_line_and_exit_code_2() 
         add(
             cmd,
             &["--trajectory", &long],
-            "--duration 1000000000000",
+            "--duration 1.000e12",
             "the trajectory's end",
         );
     }
@@ -558,14 +558,14 @@ fn sim_and_table_refuse_hostile_files_and_flags_with_one_line_and_exit_code_2() 
         ("sim", &["--start-offset", "0,inf,0"], "--start-offset", "'inf' is not a finite number"),
         ("sim", &["--start-offset", "1,2,3,4"], "--start-offset", "three comma-separated numbers"),
         ("sim", &["--start-offset", ""], "--start-offset", "three comma-separated numbers"),
-        ("sim", &["--duration", "1e12"], "--duration 1000000000000", "out of range"),
+        ("sim", &["--duration", "1e12"], "--duration 1.000e12", "out of range"),
         ("sim", &["--duration", "inf"], "--duration inf", "out of range"),
         ("sim", &["--duration", "0"], "--duration 0", "out of range"),
-        ("sim", &["--duration", "1e-9"], "--duration 0.000000001", "out of range"),
+        ("sim", &["--duration", "1e-9"], "--duration 1.000e-9", "out of range"),
         // A negative number with an exponent, which clap would not take as a value.
-        ("sim", &["--duration", "-1e-9"], "--duration -0.000000001", "out of range"),
+        ("sim", &["--duration", "-1e-9"], "--duration -1.000e-9", "out of range"),
         ("table", &["--alpha", "-1e-3"], "--alpha", "controller.alpha = -0.001"),
-        ("table", &["--duration", "1e12"], "--duration 1000000000000", "out of range"),
+        ("table", &["--duration", "1e12"], "--duration 1.000e12", "out of range"),
         ("table", &["--duration", "-1"], "--duration -1", "out of range"),
         ("table", &["--duration", "nan"], "--duration NaN", "out of range"),
         ("sim", &["--style", "wavy"], "--style", "invalid value 'wavy'"),
@@ -863,13 +863,13 @@ const BAD_CONFIGS: &[(&str, &str, &str)] = &[
     ("type.toml", "{S}[timing]\nconnect_timeout_s = \"soon\"\n", "invalid type"),
     ("nan.toml", "{S}[timing]\nbrake_decel = nan\n", "timing.brake_decel NaN: must be finite and > 0"),
     ("inf.toml", "{S}[timing]\nconnect_timeout_s = inf\n", "timing.connect_timeout_s inf: out of range"),
-    ("zero.toml", "{S}[timing]\nbrake_timeout_s = 0.0\n", "timing.brake_timeout_s 0.0: out of range"),
-    ("neg.toml", "{S}[timing]\nuntil_stopped_plan_s = -1.0\n", "timing.until_stopped_plan_s -1.0: out of range"),
+    ("zero.toml", "{S}[timing]\nbrake_timeout_s = 0.0\n", "timing.brake_timeout_s 0: out of range"),
+    ("neg.toml", "{S}[timing]\nuntil_stopped_plan_s = -1.0\n", "timing.until_stopped_plan_s -1: out of range"),
     // Waits that would overflow their deadline or never end.
-    ("wait1e300.toml", "{S}[timing]\nconnect_timeout_s = 1e300\n", "timing.connect_timeout_s 1e300: out of range"),
-    ("hour.toml", "{S}[timing]\nbrake_timeout_s = 3601.0\n", "timing.brake_timeout_s 3601.0: out of range"),
+    ("wait1e300.toml", "{S}[timing]\nconnect_timeout_s = 1e300\n", "timing.connect_timeout_s 1.000e300: out of range"),
+    ("hour.toml", "{S}[timing]\nbrake_timeout_s = 3601.0\n", "timing.brake_timeout_s 3601: out of range"),
     ("waitnan.toml", "{S}[timing]\nconnect_timeout_s = nan\n", "timing.connect_timeout_s NaN: out of range"),
-    ("waitneg.toml", "{S}[timing]\nconnect_timeout_s = -1.0\n", "timing.connect_timeout_s -1.0: out of range"),
+    ("waitneg.toml", "{S}[timing]\nconnect_timeout_s = -1.0\n", "timing.connect_timeout_s -1: out of range"),
     ("planinf.toml", "{S}[timing]\nuntil_stopped_plan_s = inf\n", "timing.until_stopped_plan_s inf: out of range"),
     ("lead.toml", "{S}[timing]\nplant_lead_us = 1000\n", "timing.plant_lead_us 1000: must be at most 500"),
     ("leadneg.toml", "{S}[timing]\nplant_lead_us = -1\n", "invalid value"),
@@ -914,7 +914,7 @@ const BAD_CONFIGS: &[(&str, &str, &str)] = &[
 /// file named in the config by its path (`DIR` is the config's directory).
 #[rustfmt::skip]
 const BAD_SCENARIOS: &[(&str, &str, &str, &str)] = &[
-    ("duration.toml", "{S}duration = 1e12\n", "--config DIR/duration.toml: scenario.duration 1000000000000", "out of range"),
+    ("duration.toml", "{S}duration = 1e12\n", "--config DIR/duration.toml: scenario.duration 1.000e12", "out of range"),
     ("durnan.toml", "{S}duration = nan\n", "--config DIR/durnan.toml: scenario.duration NaN", "out of range"),
     ("alpha.toml", "{S}alpha = 5.0\n", "--config DIR/alpha.toml: scenario.alpha", "controller.alpha = 5"),
     ("params.toml", "{S}params = \"absent-params.toml\"\n", "--config DIR/params.toml: scenario.params DIR/absent-params.toml", "cannot read"),
@@ -923,7 +923,7 @@ const BAD_SCENARIOS: &[(&str, &str, &str, &str)] = &[
     ("layout.toml", "[scenario]\ntrajectory = \"layout:absent-layout.toml\"\n", "--config DIR/layout.toml: scenario.trajectory layout:DIR/absent-layout.toml", "cannot read"),
     ("lockstop.toml", "{S}until_stopped = true\n[stack]\nmode = \"lockstep\"\n", "--config DIR/lockstop.toml: scenario.until_stopped", "only in realtime mode"),
     // Longer than the planner's one trajectory holds (1200 s at 1 kHz).
-    ("planlong.toml", "{S}until_stopped = true\n[timing]\nuntil_stopped_plan_s = 1e12\n", "--config DIR/planlong.toml: timing.until_stopped_plan_s 1000000000000.0", "out of range"),
+    ("planlong.toml", "{S}until_stopped = true\n[timing]\nuntil_stopped_plan_s = 1e12\n", "--config DIR/planlong.toml: timing.until_stopped_plan_s 1.000e12", "out of range"),
     ("durlong.toml", "{S}duration = 2000.0\n", "--config DIR/durlong.toml: scenario.duration 2000", "out of range for a stack"),
 ];
 
@@ -982,7 +982,7 @@ fn run_refuses_hostile_stack_configs_and_flags_before_starting_any_process() {
         (&["--stack", "a/../b"], "--stack a/../b", "must be 1-32 characters"),
         (&["--stack", ""], "--stack", "must be 1-32 characters"),
         (&["--stack", &long_id], "--stack", "must be 1-32 characters"),
-        (&["--duration", "1e12"], "--duration 1000000000000", "out of range"),
+        (&["--duration", "1e12"], "--duration 1.000e12", "out of range"),
         (&["--duration", "-1"], "--duration -1", "out of range"),
         (&["--duration", "nan"], "--duration NaN", "out of range"),
         (&["--duration", "5", "--until-stopped"], "--until-stopped", "cannot be used with"),
@@ -1056,11 +1056,11 @@ const BAD_OWN_FLAGS: &[(&str, &[&str], &str, &str)] = &[
     ("plant-proc", &["--disturbance", "gust"], "--disturbance", "invalid value 'gust'"),
     ("sensor-proc", &["--start-offset", "0,0,inf"], "--start-offset", "'inf' is not a finite number"),
     ("sensor-proc", &["--start-offset", "0,0"], "--start-offset", "three comma-separated numbers"),
-    ("planner-proc", &["--duration", "1e12"], "--duration 1000000000000", "out of range"),
+    ("planner-proc", &["--duration", "1e12"], "--duration 1.000e12", "out of range"),
     ("planner-proc", &["--duration", "nan"], "--duration NaN", "out of range"),
     ("planner-proc", &["--duration", "inf"], "--duration inf", "out of range"),
     ("planner-proc", &["--duration", "-1"], "--duration -1", "out of range"),
-    ("planner-proc", &["--duration", "-1e-9"], "--duration -0.000000001", "out of range"),
+    ("planner-proc", &["--duration", "-1e-9"], "--duration -1.000e-9", "out of range"),
     ("planner-proc", &["--handover-lead", "-1"], "--handover-lead -1", "out of range"),
     ("planner-proc", &["--style", "wavy"], "--style", "invalid value 'wavy'"),
 ];

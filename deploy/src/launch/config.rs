@@ -369,21 +369,22 @@ pub fn load_config(path: Option<&Path>) -> Result<(StackConfig, String)> {
     ] {
         if !(v.is_finite() && v > 0.0 && v <= max_wait) {
             bail!(
-                "{source}: timing.{key} {v:?}: out of range (expected more than 0, at most {max_wait} s)"
+                "{source}: timing.{key} {}: out of range (expected more than 0, at most {max_wait} s)",
+                Num(v)
             );
         }
     }
     if !(t.brake_decel.is_finite() && t.brake_decel > 0.0) {
         bail!(
-            "{source}: timing.brake_decel {:?}: must be finite and > 0 (m/s²)",
-            t.brake_decel
+            "{source}: timing.brake_decel {}: must be finite and > 0 (m/s²)",
+            Num(t.brake_decel)
         );
     }
     // Its upper bound, the trajectory limit, depends on dt: see merge.
     if !(t.until_stopped_plan_s.is_finite() && t.until_stopped_plan_s > 0.0) {
         bail!(
-            "{source}: timing.until_stopped_plan_s {:?}: out of range (expected more than 0 s)",
-            t.until_stopped_plan_s
+            "{source}: timing.until_stopped_plan_s {}: out of range (expected more than 0 s)",
+            Num(t.until_stopped_plan_s)
         );
     }
     if t.plant_lead_us > 500 {
@@ -402,7 +403,10 @@ pub fn load_config(path: Option<&Path>) -> Result<(StackConfig, String)> {
         ("max_outage_s", sf.max_outage_s, 60.0),
     ] {
         if !(v.is_finite() && (0.0..=max).contains(&v)) {
-            bail!("{source}: safety.{key} {v:?}: out of range (expected 0 to {max})");
+            bail!(
+                "{source}: safety.{key} {}: out of range (expected 0 to {max})",
+                Num(v)
+            );
         }
     }
     let [m, rad] = sf.max_tracking_error;
@@ -472,8 +476,8 @@ pub fn load_config(path: Option<&Path>) -> Result<(StackConfig, String)> {
     }
     if !(b.rate_hz.is_finite() && (0.1..=200.0).contains(&b.rate_hz)) {
         bail!(
-            "{source}: bridge.rate_hz {:?}: out of range (expected 0.1 to 200 Hz)",
-            b.rate_hz
+            "{source}: bridge.rate_hz {}: out of range (expected 0.1 to 200 Hz)",
+            Num(b.rate_hz)
         );
     }
     if b.enabled && !cfg!(feature = "fleet") {

@@ -163,8 +163,9 @@ pub fn merge(args: &RunArgs) -> Result<RunSettings> {
         let v = cfg.timing.until_stopped_plan_s;
         if v >= max {
             bail!(
-                "{} {v:?}: out of range (expected below {max} s: {limit})",
-                key("timing.until_stopped_plan_s")
+                "{} {}: out of range (expected below {max} s: {limit})",
+                key("timing.until_stopped_plan_s"),
+                shared_types::Num(v)
             );
         }
         scenario.duration = v;
