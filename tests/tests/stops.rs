@@ -365,7 +365,9 @@ fn a_full_disk_stops_the_recording_keeps_what_it_wrote_and_the_run_exits_3() {
     let out = disk.dir.join("run");
     std::fs::create_dir_all(&out).unwrap();
     // The config lives off the small disk. This test is about the recorder: stalls of
-    // a busy machine must not latch its run.
+    // a busy machine must not latch its run. RMAC-PD tracks figure8 however long the
+    // recorder takes to fill the disk (RMAC-PID's integral winds up on it lap after lap
+    // until the tracking-error stop ends the run).
     let config_dir = TempDir::new("disk-config");
     let config = config_dir.fifo_tolerant_config();
     let mut stack = RunningStack::start(
@@ -376,6 +378,8 @@ fn a_full_disk_stops_the_recording_keeps_what_it_wrote_and_the_run_exits_3() {
             config.to_str().unwrap(),
             "--trajectory",
             "figure8",
+            "--controller",
+            "rmac-pd",
         ],
     );
     // The recorder writes its file in bursts of 1 MiB. Once the first is on the disk,
