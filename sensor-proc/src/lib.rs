@@ -9,6 +9,10 @@
 
 #![warn(missing_docs)]
 
+pub mod core;
+
+pub use crate::core::{Output, SensorCore, SensorCounters, Tick};
+
 use rand_chacha::ChaCha8Rng;
 use rand_core::SeedableRng;
 use rand_distr::{Distribution, StandardNormal};
