@@ -6,14 +6,17 @@
 //!
 //! [`safety`] holds the driver-side command watchdog (timeout → braking → holding →
 //! recovery) that decides the torque and the brake a driver applies; [`drive`] the
-//! driver seam: the simulated robot and real motor drives (ODrive) behind one trait.
+//! driver seam: the simulated robot and real motor drives (ODrive) behind one trait;
+//! [`core`] the plant process's pure core, the drives and the watch as one step.
 
 #![warn(missing_docs)]
 
+pub mod core;
 pub mod disturbance;
 pub mod drive;
 pub mod safety;
 
+pub use crate::core::{PlantCore, PlantOrders};
 pub use disturbance::{Disturbance, DisturbancePreset, DisturbanceTerm};
 
 use shared_types::messages::{DriverState, PlantTruth};

@@ -10,8 +10,8 @@
 use anyhow::Context;
 use plant_proc::drive::odrive::{self, ODrive, ODriveConfig};
 use plant_proc::drive::{SimDrives, WheelDrives};
-use plant_proc::safety::{self, CommandWatch, Phase, WatchConfig, WatchInput, WatchOutput};
-use plant_proc::{Disturbance, DisturbancePreset, DisturbanceTerm, Plant};
+use plant_proc::safety::{self, CommandWatch, Phase, WatchConfig};
+use plant_proc::{Disturbance, DisturbancePreset, DisturbanceTerm, Plant, PlantCore, PlantOrders};
 use shared_types::messages::*;
 use shared_types::metrics::{CommandDigest, MetricsAccumulator};
 use shared_types::reports::{
@@ -176,13 +176,16 @@ struct Ports {
     recorder: Receiver<RecorderAck>,
 }
 
-/// What the plant's loops need of the stack: a clock, the commands, and the outputs.
-/// The stack's ports in a run ([`Ports`]); a scripted world in the unit tests.
+/// What the plant's loops need of the stack: a clock, the commands, the orders, the
+/// recorder's acknowledgements and the outputs. The stack's ports in a run
+/// ([`Ports`]); a scripted world in the unit tests.
 trait Io {
     /// Monotonic time (ns).
     fn now(&self) -> u64;
     /// Waits at most `timeout` for a command.
     fn wait(&self, timeout: Duration) -> Result<(), IpcError>;
+    /// Polls for a command for `spin`, then waits at most `timeout` for one (lockstep).
+    fn wait_spinning(&self, spin: Duration, timeout: Duration) -> Result<(), IpcError>;
     /// The next command received, if any.
     fn command(&self) -> Result<Option<TorqueCommand>, IpcError>;
     /// Publishes the driver report and (a simulation's) ground truth of a tick.
@@ -191,6 +194,12 @@ trait Io {
     fn brake_ordered(&self) -> bool;
     /// The e-stop's newest state, if one was published since the last call.
     fn estop(&self) -> Option<bool>;
+    /// How many commands a recorder has acknowledged, if one publishes acknowledgements.
+    fn recorder_ack(&self) -> Result<Option<u64>, IpcError>;
+    /// Waits at most `timeout` for a recorder's acknowledgement.
+    fn wait_recorder(&self, timeout: Duration) -> Result<(), IpcError>;
+    /// Tells the launcher the lockstep run has done its cycles.
+    fn done(&self);
     /// Whether the process was asked to stop.
     fn stop_requested(&self) -> bool;
 }
@@ -201,6 +210,9 @@ impl Io for Ports {
     }
     fn wait(&self, timeout: Duration) -> Result<(), IpcError> {
         self.commands.wait(timeout).map(|_| ())
+    }
+    fn wait_spinning(&self, spin: Duration, timeout: Duration) -> Result<(), IpcError> {
+        self.commands.wait_spinning(spin, timeout).map(|_| ())
     }
     fn command(&self) -> Result<Option<TorqueCommand>, IpcError> {
         self.commands.receive()
@@ -220,6 +232,15 @@ impl Io for Ports {
             Ok((Some(e), _)) => Some(e.state == ESTOP_ENGAGED),
             _ => None,
         }
+    }
+    fn recorder_ack(&self) -> Result<Option<u64>, IpcError> {
+        Ok(self.recorder.receive_latest()?.0.map(|a| a.commands))
+    }
+    fn wait_recorder(&self, timeout: Duration) -> Result<(), IpcError> {
+        self.recorder.wait(timeout).map(|_| ())
+    }
+    fn done(&self) {
+        boot::announce(DONE_LINE);
     }
     fn stop_requested(&self) -> bool {
         rt::stop_requested()
@@ -254,17 +275,11 @@ impl Clock {
     }
 }
 
-/// How many safety transitions the report lists.
-const TRANSITIONS: usize = 64;
-
+/// A run of the plant process: the core (physics and the command watch) and what the
+/// node keeps beside it: the plan the figures compare with, the figures, the counts of
+/// commands and deadlines, the latency histogram.
 struct Run<D: WheelDrives> {
-    drives: D,
-    /// The driver's command watchdog: it brakes and holds on its own.
-    watch: CommandWatch,
-    estop: bool,
-    /// `(t, from, to, cause)` of the watch's transitions (capacity fixed up front).
-    transitions: Vec<(f64, u32, u32, u32)>,
-    transitions_seen: u64,
+    core: PlantCore<D>,
     /// The plan the metrics compare with; it follows the controller's plan changes.
     plan: Box<ActivePlan>,
     /// New plans from the trajectory topic (none in the node's unit tests).
@@ -278,16 +293,9 @@ struct Run<D: WheelDrives> {
     metrics: MetricsAccumulator,
     stopped: MetricsAccumulator,
     stopped_cycles: u64,
-    /// The mode of the newest command applied.
-    last_mode: u32,
-    /// The `seq` of the command in force (`NO_COMMAND` before the first).
-    cmd_seq: u64,
-    /// Scenario time of the last state published (s).
-    last_t: f64,
     digest: CommandDigest,
     e2e: LatencyHistogram,
     cycles: u64,
-    dt: f64,
     tracked: u64,
     commands: u64,
     deadline_misses: u64,
@@ -298,66 +306,45 @@ struct Run<D: WheelDrives> {
 }
 
 impl<D: WheelDrives> Run<D> {
-    /// Runs the watch at monotonic time `now` (with a command that just arrived) and
-    /// has the drives apply what it says until the next step.
-    fn watch(&mut self, now: u64, epoch: u64, command: Option<TorqueCommand>) {
-        if let Some(c) = command {
-            self.last_mode = c.mode;
+    /// A run of `core` over `plan`, of `cycles` cycles (0: until stopped).
+    fn new(
+        core: PlantCore<D>,
+        plan: ActivePlan,
+        follower: Option<PlanFollower>,
+        cycles: u64,
+    ) -> Self {
+        let dt = core.dt();
+        Self {
+            core,
+            plan: Box::new(plan),
+            follower,
+            plans_adopted: 0,
+            plans_late: 0,
+            braking: false,
+            metrics: MetricsAccumulator::new(dt),
+            stopped: MetricsAccumulator::new(dt),
+            stopped_cycles: 0,
+            digest: CommandDigest::default(),
+            e2e: LatencyHistogram::new(),
+            cycles,
+            tracked: 0,
+            commands: 0,
+            deadline_misses: 0,
+            late_ticks: 0,
+            out_of_order: 0,
+            first_misses: Vec::with_capacity(FIRST_MISSES),
         }
-        let out: WatchOutput = self.watch.step(WatchInput {
-            now: Nanos(now),
-            command,
-            wheel_speed: self.drives.wheel_speed(),
-            estop: self.estop,
-        });
-        self.drives.set_torque(out.torque, out.brake);
-        if out.transitions > self.transitions_seen {
-            self.transitions_seen = out.transitions;
-            if let Some(tr) = out.last_transition
-                && self.transitions.len() < TRANSITIONS
-            {
-                let t = tr.at.0.saturating_sub(epoch) as f64 * 1e-9;
-                self.transitions
-                    .push((t, tr.from.code(), tr.to.code(), tr.cause.code()));
-            }
-        }
-    }
-
-    /// A command is in force from now on.
-    fn set_command_seq(&mut self, seq: u64) {
-        self.cmd_seq = seq;
-        self.drives.set_command_seq(seq);
     }
 
     /// Reads the e-stop topic (shared memory only).
     fn read_estop(&mut self, io: &impl Io) {
-        if let Some(engaged) = io.estop() {
-            self.estop = engaged;
-        }
+        self.core.orders(PlantOrders { estop: io.estop() });
     }
 
     /// Publishes the state at tick j (stamped `stamp`) and adds it to the metrics while
     /// the run is tracking.
     fn publish(&mut self, io: &impl Io, j: u64, stamp: u64) -> Result<(), IpcError> {
-        // Numbered by tick: a tick stepped through late, unpublished, leaves a gap.
-        let t = j as f64 * self.dt;
-        let m = self.drives.measure(t);
-        let report = DriverState {
-            seq: j,
-            stamp_ns: stamp,
-            cmd_seq: self.cmd_seq,
-            t,
-            wheel_angle: m.wheel_angle,
-            wheel_speed: m.wheel_speed,
-            motor_current: m.motor_current,
-            flags: m.flags,
-            reserved: 0,
-        };
-        let truth = self
-            .drives
-            .truth(stamp)
-            .map(|tr| PlantTruth { seq: j, ..tr });
-        self.last_t = t;
+        let (report, truth) = self.core.state(j, stamp);
         io.send(report, truth)?;
         self.braking |= io.brake_ordered();
         self.track(j);
@@ -377,7 +364,7 @@ impl<D: WheelDrives> Run<D> {
         now: u64,
         last_cmd: Option<u64>,
     ) -> Result<(), IpcError> {
-        self.drives.run_to(k as f64 * self.dt);
+        self.core.run_to(k as f64 * self.core.dt());
         if clock.due(k + 1) <= now {
             self.late_ticks += 1;
             self.track(k);
@@ -386,7 +373,7 @@ impl<D: WheelDrives> Run<D> {
         // The command answering sample k−1 must have come before the state at t_k. Once
         // the watch brakes on its own (a fault upstream: no commands come on purpose),
         // a missing command is no missed deadline.
-        let tracking = self.watch.state().phase() == Phase::Tracking;
+        let tracking = self.core.phase() == Phase::Tracking;
         if k > 0 && tracking && last_cmd.is_none_or(|s| s + 1 < k) {
             self.deadline_misses += 1;
             if self.first_misses.len() < FIRST_MISSES {
@@ -395,14 +382,14 @@ impl<D: WheelDrives> Run<D> {
         }
         // The watch decides at every tick too: its timeout, braking law and rest check.
         self.read_estop(io);
-        self.watch(clock.time(k), clock.epoch, None);
+        self.core.tick(Nanos(clock.time(k)));
         self.publish(io, k, clock.time(k))
     }
 
     /// Adds the state at tick j to the metrics while the run is tracking.
     fn track(&mut self, j: u64) {
         if !self.braking && (self.cycles == 0 || j < self.cycles) {
-            let t = j as f64 * self.dt;
+            let t = j as f64 * self.core.dt();
             // The same rule as the controller's: switch at a tick not past the join time.
             match self.follower.as_ref().map(|f| f.poll(t, &mut self.plan)) {
                 Some(Switch::Adopted { .. }) => self.plans_adopted += 1,
@@ -410,9 +397,8 @@ impl<D: WheelDrives> Run<D> {
                 Some(Switch::None) | None => {}
             }
             let reference = self.plan.trajectory.sample(t).pose;
-            let actual = self.drives.pose_pc();
-            let tracking =
-                self.watch.state().phase() == Phase::Tracking && self.last_mode == MODE_TRACKING;
+            let actual = self.core.drives().pose_pc();
+            let tracking = self.core.is_tracking();
             // Without a ground truth (a real drive) only the cycles are counted: the
             // run's figures are then the controller's measured ones.
             if tracking {
@@ -509,56 +495,34 @@ fn execute<D: WheelDrives>(
         ..WatchConfig::default()
     };
     let watch = CommandWatch::new(watch_cfg, &params.robot).context("--brake-decel")?;
-    let mut run = Run {
-        drives,
-        watch,
-        estop: false,
-        transitions: Vec::with_capacity(TRANSITIONS),
-        transitions_seen: 0,
-        plan: Box::new(plan),
-        follower: Some(follower),
-        plans_adopted: 0,
-        plans_late: 0,
-        braking: false,
-        metrics: MetricsAccumulator::new(params.loop_.dt),
-        stopped: MetricsAccumulator::new(params.loop_.dt),
-        stopped_cycles: 0,
-        last_mode: MODE_TRACKING,
-        cmd_seq: plant_proc::NO_COMMAND,
-        last_t: 0.0,
-        digest: CommandDigest::default(),
-        e2e: LatencyHistogram::new(),
-        cycles: rc.cycles,
-        dt: params.loop_.dt,
-        tracked: 0,
-        commands: 0,
-        deadline_misses: 0,
-        late_ticks: 0,
-        out_of_order: 0,
-        first_misses: Vec::with_capacity(FIRST_MISSES),
-    };
-    let result = if rc.mode == MODE_LOCKSTEP && run.drives.truth(0).is_none() {
+    let lockstep_mode = rc.mode == MODE_LOCKSTEP;
+    // No clocks in lockstep: the watch runs on scenario time, with a zero epoch.
+    let epoch = if lockstep_mode { 0 } else { rc.epoch_ns };
+    let core = PlantCore::new(drives, watch, params.loop_.dt, epoch);
+    let mut run = Run::new(core, plan, Some(follower), rc.cycles);
+    let result = if lockstep_mode && run.core.drives().truth(0).is_none() {
         Err(anyhow::anyhow!(
             "--driver {}: a real drive runs in realtime only, not in lockstep",
-            run.drives.kind()
+            run.core.drives().kind()
         ))
-    } else if rc.mode == MODE_LOCKSTEP {
+    } else if lockstep_mode {
         lockstep(&mut run, &ports, args.spin()).map_err(anyhow::Error::from)
     } else {
         realtime(&mut run, &ports, Clock::new(&rc, cli.lead_us * 1000)).map_err(anyhow::Error::from)
     };
-    run.drives.shutdown();
-    let counters = run.drives.counters();
-    let final_state = match run.drives.truth(0) {
+    run.core.drives_mut().shutdown();
+    let drives = run.core.drives();
+    let counters = drives.counters();
+    let final_state = match drives.truth(0) {
         Some(truth) => FinalState {
             t: truth.t,
-            wheel_speed: run.drives.wheel_speed(),
+            wheel_speed: drives.wheel_speed(),
             body_velocity: truth.body_velocity,
             pose_pc: truth.pose_pc,
         },
         None => FinalState {
-            t: run.last_t,
-            wheel_speed: run.drives.wheel_speed(),
+            t: run.core.last_t(),
+            wheel_speed: drives.wheel_speed(),
             body_velocity: [f64::NAN; 2],
             pose_pc: [f64::NAN; 3],
         },
@@ -586,40 +550,46 @@ fn execute<D: WheelDrives>(
         final_state,
         latency_ns: PlantLatency {
             e2e: run.e2e.summary(),
-            drive_round_trip: run.drives.round_trip().map(|h| h.summary()),
+            drive_round_trip: drives.round_trip().map(|h| h.summary()),
         },
         driver: DriverReport {
-            kind: run.drives.kind().to_string(),
-            device: run.drives.device().to_string(),
+            kind: drives.kind().to_string(),
+            device: drives.device().to_string(),
             counters,
             faults: driver_flags_text(counters.flags_seen & DRIVER_FAULT_FLAGS),
-            truth: run.drives.truth(0).is_some(),
+            truth: drives.truth(0).is_some(),
         },
         safety: PlantSafety {
-            state: match run.watch.state().phase() {
+            state: match run.core.phase() {
                 Phase::Tracking => "tracking",
                 Phase::Braking => "braking",
                 Phase::Holding => "holding",
             }
             .to_string(),
-            reason: run.watch.state().reason().map(|f| f.name().to_string()),
+            reason: run
+                .core
+                .command_watch()
+                .state()
+                .reason()
+                .map(|f| f.name().to_string()),
             command_timeout_ms: cli.command_timeout_ms,
-            timeouts: run.watch.counters().timeouts,
+            timeouts: run.core.command_watch().counters().timeouts,
             transitions: run
-                .transitions
+                .core
+                .transitions()
                 .iter()
-                .map(|&(t, from, to, cause)| Transition {
-                    t,
-                    from: phase_name(from).to_string(),
-                    to: phase_name(to).to_string(),
-                    cause: cause_name(cause).to_string(),
+                .map(|tr| Transition {
+                    t: tr.t,
+                    from: phase_name(tr.transition.from.code()).to_string(),
+                    to: phase_name(tr.transition.to.code()).to_string(),
+                    cause: cause_name(tr.transition.cause.code()).to_string(),
                 })
                 .collect(),
         },
     };
     if let Some(dir) = &args.out {
         let mut hists = vec![("e2e", &run.e2e)];
-        if let Some(h) = run.drives.round_trip() {
+        if let Some(h) = drives.round_trip() {
             hists.push(("drive_round_trip", h));
         }
         write_report(dir, Role::Plant, &report, &hists)?;
@@ -628,7 +598,7 @@ fn execute<D: WheelDrives>(
     if counters.flags_seen & DRIVER_FAULT_FLAGS != 0 {
         tracing::error!(
             "plant-proc: the drive on {} faulted: {}",
-            run.drives.device(),
+            drives.device(),
             report.driver.faults
         );
         return Ok(ExitCode::FAILURE);
@@ -661,42 +631,46 @@ const RECORDER_WINDOW: u64 = 8;
 
 /// Lockstep only: waits until a recorder (if one started before the run) has taken the
 /// commands up to `k − RECORDER_WINDOW`. A recorder silent for 5 s is given up on.
-fn wait_for_recorder(ports: &Ports, recorded: &mut Option<u64>, k: u64) -> Result<(), IpcError> {
+fn wait_for_recorder(io: &impl Io, recorded: &mut Option<u64>, k: u64) -> Result<(), IpcError> {
+    const GIVE_UP_NS: u64 = 5_000_000_000;
     let Some(mut done) = *recorded else {
         return Ok(());
     };
-    let mut since = std::time::Instant::now();
-    while done + RECORDER_WINDOW < k && !rt::stop_requested() {
-        if let (Some(a), _) = ports.recorder.receive_latest()? {
-            if a.commands > done {
-                since = std::time::Instant::now();
+    let mut since = io.now();
+    while done + RECORDER_WINDOW < k && !io.stop_requested() {
+        if let Some(commands) = io.recorder_ack()? {
+            if commands > done {
+                since = io.now();
             }
-            done = a.commands;
+            done = commands;
             continue;
         }
-        if since.elapsed() > Duration::from_secs(5) {
+        if io.now().saturating_sub(since) > GIVE_UP_NS {
             tracing::warn!("plant-proc: the recorder stopped acknowledging; not waiting for it");
             *recorded = None;
             return Ok(());
         }
-        ports.recorder.wait(Duration::from_millis(10))?;
+        io.wait_recorder(Duration::from_millis(10))?;
     }
     *recorded = Some(done);
     Ok(())
 }
 
+/// Lockstep: each command in turn steps the plant by one period, and the next state
+/// goes out at once.
 fn lockstep<D: WheelDrives>(
     run: &mut Run<D>,
-    ports: &Ports,
+    io: &impl Io,
     spin: Duration,
 ) -> Result<(), IpcError> {
     let mut k = 0u64;
+    let dt = run.core.dt();
     // A recorder that started before the run acknowledges what it took.
-    let mut recorded = ports.recorder.receive_latest()?.0.map(|a| a.commands);
-    run.publish(ports, 0, monotonic_now().0)?;
+    let mut recorded = io.recorder_ack()?;
+    run.publish(io, 0, io.now())?;
     let mut done = false;
-    while !rt::stop_requested() {
-        while let Some(cmd) = ports.commands.receive()? {
+    while !io.stop_requested() {
+        while let Some(cmd) = io.command()? {
             if done {
                 continue;
             }
@@ -705,30 +679,25 @@ fn lockstep<D: WheelDrives>(
                 continue;
             }
             run.commands += 1;
-            run.e2e
-                .record(monotonic_now().0.saturating_sub(cmd.sensor_stamp_ns));
+            run.e2e.record(io.now().saturating_sub(cmd.sensor_stamp_ns));
             if run.cycles == 0 || k < run.cycles {
                 run.digest.add(cmd.torque);
             }
-            run.set_command_seq(cmd.seq);
             // No clocks in lockstep: the watch runs on scenario time, one command a tick.
-            run.read_estop(ports);
-            let now = (k as f64 * run.dt * 1e9).round() as u64;
-            run.watch(now, 0, Some(cmd));
-            let t_next = (k + 1) as f64 * run.dt;
-            run.drives.run_to(t_next);
+            run.read_estop(io);
+            let now = (k as f64 * dt * 1e9).round() as u64;
+            run.core.command(Nanos(now), cmd);
+            run.core.run_to((k + 1) as f64 * dt);
             k += 1;
             if run.cycles != 0 && k >= run.cycles {
                 done = true;
-                boot::announce(DONE_LINE);
+                io.done();
             } else {
-                wait_for_recorder(ports, &mut recorded, k)?;
-                run.publish(ports, k, monotonic_now().0)?;
+                wait_for_recorder(io, &mut recorded, k)?;
+                run.publish(io, k, io.now())?;
             }
         }
-        ports
-            .commands
-            .wait_spinning(spin, Duration::from_millis(50))?;
+        io.wait_spinning(spin, Duration::from_millis(50))?;
     }
     Ok(())
 }
@@ -761,10 +730,9 @@ fn realtime<D: WheelDrives>(run: &mut Run<D>, io: &impl Io, clock: Clock) -> Res
                 }
                 // The old torque acts until the new one arrives.
                 let t_arrival = arrival.saturating_sub(clock.epoch) as f64 * 1e-9;
-                run.drives.run_to(t_arrival);
-                run.watch(arrival, clock.epoch, Some(cmd));
+                run.core.run_to(t_arrival);
+                run.core.command(Nanos(arrival), cmd);
                 last_cmd = Some(cmd.seq);
-                run.set_command_seq(cmd.seq);
             }
         }
         // Tick j, and any after it already due (a late wake-up): only the newest of
@@ -842,6 +810,9 @@ mod tests {
                 _ => Ok(None),
             }
         }
+        fn wait_spinning(&self, _spin: Duration, timeout: Duration) -> Result<(), IpcError> {
+            self.wait(timeout)
+        }
         fn send(&self, report: DriverState, _truth: Option<PlantTruth>) -> Result<(), IpcError> {
             self.published.borrow_mut().push(report.seq);
             Ok(())
@@ -852,6 +823,13 @@ mod tests {
         fn estop(&self) -> Option<bool> {
             None
         }
+        fn recorder_ack(&self) -> Result<Option<u64>, IpcError> {
+            Ok(None)
+        }
+        fn wait_recorder(&self, _timeout: Duration) -> Result<(), IpcError> {
+            Ok(())
+        }
+        fn done(&self) {}
         fn stop_requested(&self) -> bool {
             self.now.get() >= self.end
         }
@@ -910,37 +888,14 @@ mod tests {
             published: RefCell::new(Vec::new()),
         };
         let dt = 1e-3;
-        let mut run = Run {
-            drives: SimDrives::new(plant(robot, &trajectory)),
-            watch: CommandWatch::new(WatchConfig::default(), &robot).unwrap(),
-            estop: false,
-            transitions: Vec::new(),
-            transitions_seen: 0,
-            plan: Box::new(ActivePlan::new(
-                &TrajectoryHeader::default(),
-                trajectory.clone(),
-            )),
-            follower: None,
-            plans_adopted: 0,
-            plans_late: 0,
-            braking: false,
-            metrics: MetricsAccumulator::new(dt),
-            stopped: MetricsAccumulator::new(dt),
-            stopped_cycles: 0,
-            last_mode: MODE_TRACKING,
-            cmd_seq: plant_proc::NO_COMMAND,
-            last_t: 0.0,
-            digest: CommandDigest::default(),
-            e2e: LatencyHistogram::new(),
-            cycles,
+        let core = PlantCore::new(
+            SimDrives::new(plant(robot, &trajectory)),
+            CommandWatch::new(WatchConfig::default(), &robot).unwrap(),
             dt,
-            tracked: 0,
-            commands: 0,
-            deadline_misses: 0,
-            late_ticks: 0,
-            out_of_order: 0,
-            first_misses: Vec::new(),
-        };
+            EPOCH,
+        );
+        let plan = ActivePlan::new(&TrajectoryHeader::default(), trajectory.clone());
+        let mut run = Run::new(core, plan, None, cycles);
         let clock = Clock {
             epoch: EPOCH,
             period: PERIOD,
@@ -979,5 +934,107 @@ mod tests {
         assert_eq!(skipped, [51, 52, 53, 121, 122, 123]);
         assert_eq!(run.late_ticks, skipped.len() as u64);
         assert!(published.windows(2).all(|w| w[0] < w[1]));
+    }
+
+    /// The lockstep ring in a scripted world: every published state is answered at once
+    /// by the command of its tick (one duplicate of an old command on the way).
+    struct Ring {
+        now: Cell<u64>,
+        pending: RefCell<VecDeque<TorqueCommand>>,
+        published: RefCell<Vec<u64>>,
+        done: Cell<u32>,
+    }
+
+    impl Io for Ring {
+        fn now(&self) -> u64 {
+            self.now.set(self.now.get() + 1_000);
+            self.now.get()
+        }
+        fn wait(&self, _timeout: Duration) -> Result<(), IpcError> {
+            Ok(())
+        }
+        fn wait_spinning(&self, _spin: Duration, _timeout: Duration) -> Result<(), IpcError> {
+            Ok(())
+        }
+        fn command(&self) -> Result<Option<TorqueCommand>, IpcError> {
+            Ok(self.pending.borrow_mut().pop_front())
+        }
+        fn send(&self, report: DriverState, truth: Option<PlantTruth>) -> Result<(), IpcError> {
+            assert_eq!(truth.map(|t| t.seq), Some(report.seq));
+            let k = report.seq;
+            self.published.borrow_mut().push(k);
+            let mut pending = self.pending.borrow_mut();
+            if k == 10 {
+                pending.push_back(TorqueCommand {
+                    seq: 9,
+                    torque: [9.0; 2],
+                    mode: MODE_TRACKING,
+                    ..Default::default()
+                });
+            }
+            pending.push_back(TorqueCommand {
+                seq: k,
+                sensor_stamp_ns: report.stamp_ns,
+                torque: torque(k),
+                mode: MODE_TRACKING,
+                ..Default::default()
+            });
+            Ok(())
+        }
+        fn brake_ordered(&self) -> bool {
+            false
+        }
+        fn estop(&self) -> Option<bool> {
+            None
+        }
+        fn recorder_ack(&self) -> Result<Option<u64>, IpcError> {
+            Ok(None)
+        }
+        fn wait_recorder(&self, _timeout: Duration) -> Result<(), IpcError> {
+            Ok(())
+        }
+        fn done(&self) {
+            self.done.set(self.done.get() + 1);
+        }
+        fn stop_requested(&self) -> bool {
+            self.done.get() > 0
+        }
+    }
+
+    #[test]
+    fn the_lockstep_ring_steps_one_period_per_command_in_order_through_the_io_seam() {
+        let robot = WmrParams::default();
+        let trajectory = Trajectory::Figure8(Figure8::default());
+        let dt = 1e-3;
+        let cycles = 60;
+        let core = PlantCore::new(
+            SimDrives::new(plant(robot, &trajectory)),
+            CommandWatch::new(WatchConfig::default(), &robot).unwrap(),
+            dt,
+            0,
+        );
+        let plan = ActivePlan::new(&TrajectoryHeader::default(), trajectory.clone());
+        let mut run = Run::new(core, plan, None, cycles);
+        let ring = Ring {
+            now: Cell::new(0),
+            pending: RefCell::new(VecDeque::new()),
+            published: RefCell::new(Vec::new()),
+            done: Cell::new(0),
+        };
+        lockstep(&mut run, &ring, Duration::ZERO).unwrap();
+
+        assert_eq!(ring.done.get(), 1);
+        assert_eq!(*ring.published.borrow(), (0..cycles).collect::<Vec<_>>());
+        assert_eq!((run.commands, run.out_of_order), (cycles, 1));
+        assert_eq!(run.tracked, cycles);
+        let mut digest = CommandDigest::default();
+        let mut reference = plant(robot, &trajectory);
+        for k in 0..cycles {
+            digest.add(torque(k));
+            reference.advance(torque(k), (k + 1) as f64 * dt);
+        }
+        assert_eq!(run.digest.hex(), digest.hex());
+        assert_eq!(run.core.drives().pose_pc(), Some(reference.pose_pc()));
+        assert_eq!(run.core.drives().wheel_speed(), reference.wheel_rates());
     }
 }
