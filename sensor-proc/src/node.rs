@@ -112,7 +112,8 @@ fn realtime(
             // Woke more than a period late: skip to the current tick.
             core.skip_to((now.0 - rc.epoch_ns) / period);
         }
-        // The lag is taken from the deadline woken for, so a late wake-up shows in full.
+        // Lateness, here and in the tick lag, is taken from the deadline woken for, so a
+        // late wake-up shows in full.
         if core.next_tick() == 0 {
             *first_tick_ns = now.0.saturating_sub(due.0);
         }
