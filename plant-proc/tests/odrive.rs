@@ -185,8 +185,8 @@ fn torques_reach_the_right_axis_with_the_sign_and_the_gear_ratio() {
     let mut d = ODrive::open(config(&emu.link()), odrive::open_serial).expect("arms");
     d.set_torque([2.0, -1.0], false);
     d.measure(0.0);
-    // Killed without a shutdown: the last torques stay as set.
-    drop(d);
+    // Killed (no destructor runs, no stop): the last torques stay as set.
+    std::mem::forget(d);
     let r = emu.stop();
     let axes = r["axes"].as_array().unwrap();
     assert_eq!(
@@ -251,12 +251,29 @@ fn garbage_an_axis_error_and_an_unplugged_drive_are_flagged_never_measured() {
     let start = Instant::now();
     let mut seen = 0u32;
     let mut last = None;
+    // How long each tick took once the device was gone (figures, not a claim: the
+    // claim that a lost device never waits the tick is the driver's unit test).
+    let mut lost_ticks = Vec::with_capacity(4000);
     while start.elapsed() < Duration::from_secs(4) {
+        let t0 = Instant::now();
         d.set_torque([0.5, 0.5], false);
         let m = d.measure(0.0);
+        if m.flags & DRIVER_FLAG_DEVICE_LOST != 0 {
+            lost_ticks.push(t0.elapsed());
+        }
         seen |= m.flags;
         last = Some(m);
         std::thread::sleep(Duration::from_millis(1));
+    }
+    lost_ticks.sort();
+    if let Some(max) = lost_ticks.last() {
+        let p99 = lost_ticks[(lost_ticks.len() - 1) * 99 / 100];
+        eprintln!(
+            "{} ticks with the drive unplugged (reconnect attempts every 0.5 s on their own thread): p99 {:.1} us, max {:.1} us",
+            lost_ticks.len(),
+            p99.as_secs_f64() * 1e6,
+            max.as_secs_f64() * 1e6
+        );
     }
     // Long after the unplug, a report repeats the last reading: stale as well as lost.
     let last = last.expect("measured");
@@ -349,4 +366,36 @@ fn a_drive_that_stalls_and_answers_late_is_never_read_for_the_other_wheel() {
     );
     d.shutdown();
     drop(emu.stop());
+}
+
+#[test]
+fn the_last_orders_before_the_driver_closes_its_side_reach_the_drive() {
+    // The drive does not get to read while the driver stops and closes the port (the
+    // machine is busy: here it is stopped outright); what was written before the close
+    // is read afterwards, as a drive gets what was sent before the cable came out.
+    let emu = Emu::start(&[]);
+    let mut d = ODrive::open(config(&emu.link()), odrive::open_serial).expect("arms");
+    d.set_torque([1.0, -1.0], false);
+    assert_eq!(d.measure(0.0).flags & DRIVER_FAULT_FLAGS, 0);
+    let pid = emu.child.id() as i32;
+    // SAFETY: a PID this test spawned.
+    unsafe { libc::kill(pid, libc::SIGSTOP) };
+    d.shutdown();
+    drop(d);
+    // SAFETY: as above.
+    unsafe { libc::kill(pid, libc::SIGCONT) };
+    let r = emu.stop();
+    let journal: Vec<&str> = r["journal"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_str().unwrap())
+        .collect();
+    for order in ["w axis0.requested_state 1", "w axis1.requested_state 1"] {
+        assert!(journal.contains(&order), "{order} never read: {journal:?}");
+    }
+    for a in r["axes"].as_array().unwrap() {
+        assert_eq!(a["state"], 1, "idle: {a}");
+        assert_eq!(a["input_torque"], 0.0, "{a}");
+    }
 }

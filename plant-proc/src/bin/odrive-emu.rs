@@ -9,8 +9,16 @@
 //! report work unchanged.
 //!
 //! Faults on demand: `--inject T:KIND` at scenario time T (s): `drop:MS` (no replies
-//! for MS ms), `garbage:N` (the next N replies are garbage), `axis-error[:AXIS]` (an
-//! axis error, the axis disarms), `unplug` (the device vanishes: the emulator exits).
+//! for MS ms), `stall:MS` (the drive reads nothing for MS ms, its control loop and
+//! watchdog running on; then it answers every request it was sent meanwhile, in order,
+//! as the firmware does), `garbage:N` (the next N replies are garbage),
+//! `axis-error[:AXIS]` (an axis error, the axis disarms), `unplug` (the device
+//! vanishes: the emulator exits).
+//!
+//! The device's side of the pseudo-terminal is read with `read(2)` itself: what the
+//! driver wrote just before it closed its side (its last orders, such as idling the
+//! axes) is still read after the hang-up, as a drive receives what was sent before a
+//! cable is pulled; `serialport`'s read refuses a hung-up terminal even with data in it.
 
 use clap::Parser;
 use plant_proc::drive::odrive::device::{AXIS_ERROR_MOTOR_FAILED, Device, Shafts};
@@ -22,7 +30,7 @@ use shared_types::runtime::boot;
 use shared_types::runtime::ipc::{Receiver, Sender, Stack, TrajectorySubscriber};
 use shared_types::runtime::{files, monotonic_now, rt};
 use shared_types::trajectory::Trajectory;
-use std::io::{Read, Write};
+use std::io::Write;
 use std::os::fd::AsRawFd;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -69,7 +77,7 @@ struct Cli {
     /// over the gear ratio, so the motors can give the robot's torque limit].
     #[arg(long, value_name = "NM_PER_A")]
     torque_constant: Option<f64>,
-    /// A fault at scenario time T (s): T:drop:MS, T:garbage:N, T:axis-error[:AXIS], T:unplug.
+    /// A fault at scenario time T (s): T:drop:MS, T:stall:MS, T:garbage:N, T:axis-error[:AXIS], T:unplug.
     #[arg(long, value_name = "T:KIND")]
     inject: Vec<String>,
     /// Write odrive-emu.json (requests, configuration sequence, watchdog expiries) here.
@@ -80,6 +88,7 @@ struct Cli {
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Fault {
     Drop(f64),
+    Stall(f64),
     Garbage(u32),
     AxisError(usize),
     Unplug,
@@ -101,6 +110,7 @@ fn parse_inject(s: &str) -> Result<(f64, Fault), String> {
     };
     let f = match kind {
         "drop" => num(50.0).map(|ms| Fault::Drop(ms * 1e-3)),
+        "stall" => num(200.0).map(|ms| Fault::Stall(ms * 1e-3)),
         "garbage" => num(10.0).map(|n| Fault::Garbage(n as u32)),
         "axis-error" => num(0.0)
             .filter(|a| *a <= 1.0)
@@ -109,7 +119,7 @@ fn parse_inject(s: &str) -> Result<(f64, Fault), String> {
         _ => None,
     };
     f.map(|f| (t, f)).ok_or_else(|| {
-        format!("--inject {s}: expected drop:MS, garbage:N, axis-error[:AXIS] or unplug")
+        format!("--inject {s}: expected drop:MS, stall:MS, garbage:N, axis-error[:AXIS] or unplug")
     })
 }
 
@@ -166,6 +176,24 @@ struct StackLink {
     run_control: Receiver<RunControl>,
     truth: Sender<PlantTruth>,
     _stack: Stack,
+}
+
+/// Reads what has arrived on the device's side, without waiting: `None` when nothing
+/// has (or the driver's side is closed and everything it wrote has been read).
+fn read_device(fd: libc::c_int, buf: &mut [u8]) -> Option<usize> {
+    let mut pfd = libc::pollfd {
+        fd,
+        events: libc::POLLIN,
+        revents: 0,
+    };
+    // SAFETY: one valid pollfd for the duration of the call.
+    let ready = unsafe { libc::poll(&mut pfd, 1, 0) };
+    if ready <= 0 || pfd.revents & libc::POLLIN == 0 {
+        return None;
+    }
+    // SAFETY: `buf` is valid for `buf.len()` bytes; the fd is the PTY's master side.
+    let n = unsafe { libc::read(fd, buf.as_mut_ptr().cast(), buf.len()) };
+    (n > 0).then_some(n as usize)
 }
 
 /// Bad input: a one-line message, exit code 2.
@@ -311,6 +339,9 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     let mut last_truth_seq: Option<u64> = None;
     let mut fired = vec![false; injections.len()];
     let mut drop_until = f64::NEG_INFINITY;
+    let mut stall_until = f64::NEG_INFINITY;
+    // What the driver sent during a stall, read later, in order.
+    let mut stalled: Vec<u8> = Vec::with_capacity(1 << 16);
     let mut garbage = 0u32;
     let mut replies = Vec::with_capacity(4096);
     let mut buf = [0u8; 4096];
@@ -358,6 +389,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 tracing::warn!("odrive-emu: injecting {f:?} at t = {t:.3} s");
                 match f {
                     Fault::Drop(s) => drop_until = t + s,
+                    Fault::Stall(s) => stall_until = t + s,
                     Fault::Garbage(n) => garbage += n,
                     Fault::AxisError(a) => device.inject_axis_error(a, AXIS_ERROR_MOTOR_FAILED),
                     Fault::Unplug => unplugged = true,
@@ -368,9 +400,10 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             break;
         }
         if ready > 0 && pfd.revents & libc::POLLIN != 0 {
-            master.set_timeout(Duration::from_millis(0)).ok();
-            match master.read(&mut buf) {
-                Ok(n) if n > 0 => {
+            if let Some(n) = read_device(fd, &mut buf) {
+                if t < stall_until {
+                    stalled.extend_from_slice(&buf[..n]);
+                } else {
                     replies.clear();
                     device.receive(&buf[..n], now, &robot, &mut replies);
                     if t < drop_until {
@@ -385,11 +418,21 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                         let _ = master.write_all(&replies);
                     }
                 }
-                _ => {}
             }
         } else if ready > 0 && pfd.revents & (libc::POLLHUP | libc::POLLERR) != 0 {
             // No driver has the device open: nothing to read, wait without spinning.
             std::thread::sleep(Duration::from_millis(1));
+        }
+        if !stalled.is_empty() && t >= stall_until {
+            // The stall is over: every request sent meanwhile is answered, in order.
+            tracing::warn!(
+                "odrive-emu: the stall ends at t = {t:.3} s: answering {} bytes of requests",
+                stalled.len()
+            );
+            replies.clear();
+            device.receive(&stalled, now, &robot, &mut replies);
+            stalled.clear();
+            let _ = master.write_all(&replies);
         }
         let before = device.expiries.len();
         device.tick(now);
@@ -415,18 +458,16 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         }
     }
     // What the driver sent before the stop is still answered (its last orders, such
-    // as idling the axes, land in the report).
+    // as idling the axes, land in the report): a stall under way ends here, and what
+    // the driver wrote before it closed its side is read after the hang-up.
     if !unplugged {
-        master.set_timeout(Duration::from_millis(0)).ok();
         let now = monotonic_now().0;
-        while let Ok(n) = master.read(&mut buf) {
-            if n == 0 {
-                break;
-            }
-            replies.clear();
+        replies.clear();
+        device.receive(&stalled, now, &robot, &mut replies);
+        while let Some(n) = read_device(fd, &mut buf) {
             device.receive(&buf[..n], now, &robot, &mut replies);
-            let _ = master.write_all(&replies);
         }
+        let _ = master.write_all(&replies);
     }
     if let Some(link) = &cli.link
         && link.is_symlink()
@@ -439,7 +480,8 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             "device": device_path,
             "requests": device.requests,
             "bad_checksums": device.bad_checksums,
-            "journal": device.journal,
+            "journal": device.journal().collect::<Vec<_>>(),
+            "journal_dropped": device.journal_dropped(),
             "axes": device.axes.iter().map(|a| serde_json::json!({
                 "state": a.state,
                 "error": a.error,

@@ -18,10 +18,17 @@ use super::protocol::{
     AXIS_ERROR_WATCHDOG_TIMER_EXPIRED, AXIS_STATE_CLOSED_LOOP, AXIS_STATE_IDLE,
     CONTROL_MODE_TORQUE, CONTROL_MODE_VELOCITY, checksum,
 };
+use std::collections::VecDeque;
 use std::fmt::Write as _;
 
 /// The firmware's line buffer.
 const MAX_LINE_LENGTH: usize = 255;
+
+/// Journal entries kept from the start (the configuration sequence) and from the end
+/// (the last orders, such as idling the axes): a run with many resynchronisations fills
+/// the middle with markers, and neither end may be lost to them.
+const JOURNAL_HEAD: usize = 192;
+const JOURNAL_TAIL: usize = 64;
 
 /// Axis error the emulator sets on request (`--inject axis-error`): 0.5.x
 /// `AXIS_ERROR_MOTOR_FAILED`.
@@ -139,10 +146,13 @@ pub struct Device {
     line: [u8; MAX_LINE_LENGTH],
     len: usize,
     read_active: bool,
-    /// Every request other than `c`, `v`, `f`, `u` and reads of what a driver polls
-    /// (errors, state, measured current), in order (the configuration sequence), up to
-    /// 256.
-    pub journal: Vec<String>,
+    /// The first [`JOURNAL_HEAD`] requests other than `c`, `v`, `f`, `u` and reads of
+    /// what a driver polls (errors, state, measured current), in order.
+    journal_head: Vec<String>,
+    /// The last [`JOURNAL_TAIL`] of them after the head.
+    journal_tail: VecDeque<String>,
+    /// Journal entries between the head and the tail, not kept.
+    journal_dropped: u64,
     /// Requests processed.
     pub requests: u64,
     /// Requests dropped for a wrong checksum.
@@ -159,7 +169,9 @@ impl Default for Device {
             line: [0; MAX_LINE_LENGTH],
             len: 0,
             read_active: true,
-            journal: Vec::new(),
+            journal_head: Vec::new(),
+            journal_tail: VecDeque::new(),
+            journal_dropped: 0,
             requests: 0,
             bad_checksums: 0,
             expiries: Vec::new(),
@@ -240,8 +252,8 @@ impl Device {
         let polled = [".error", ".active_errors", ".current_state", "Iq_measured"];
         let quiet = matches!(first, b'c' | b'v' | b'f' | b'u')
             || (first == b'r' && polled.iter().any(|p| cmd.ends_with(p)));
-        if !quiet && self.journal.len() < 256 {
-            self.journal.push(cmd.clone());
+        if !quiet {
+            self.record(&cmd);
         }
         match first {
             b'c' | b'v' | b'u' | b'f' => {
@@ -306,6 +318,33 @@ impl Device {
                 reply("unknown command");
             }
         }
+    }
+
+    fn record(&mut self, cmd: &str) {
+        if self.journal_head.len() < JOURNAL_HEAD {
+            self.journal_head.push(cmd.to_string());
+            return;
+        }
+        if self.journal_tail.len() == JOURNAL_TAIL {
+            self.journal_tail.pop_front();
+            self.journal_dropped += 1;
+        }
+        self.journal_tail.push_back(cmd.to_string());
+    }
+
+    /// The requests other than `c`, `v`, `f`, `u` and reads of what a driver polls, in
+    /// order: the first [`JOURNAL_HEAD`] and the last [`JOURNAL_TAIL`] (the ones between
+    /// are counted in [`journal_dropped`](Self::journal_dropped)).
+    pub fn journal(&self) -> impl Iterator<Item = &str> {
+        self.journal_head
+            .iter()
+            .chain(self.journal_tail.iter())
+            .map(String::as_str)
+    }
+
+    /// Journal entries between the head and the tail that were not kept.
+    pub fn journal_dropped(&self) -> u64 {
+        self.journal_dropped
     }
 
     fn axis_of(name: &str) -> Option<(usize, &str)> {
@@ -454,6 +493,25 @@ mod tests {
         d.axes[0].control_mode = CONTROL_MODE_TORQUE;
         let iq = ask(&mut d, "r axis0.motor.current_control.Iq_measured\n", 0);
         assert_eq!(iq.trim_end().len(), 9, "{iq}");
+    }
+
+    #[test]
+    fn the_journal_keeps_its_start_and_its_end_however_many_markers_come_between() {
+        let mut d = Device::default();
+        ask(&mut d, "w axis0.requested_state 8\n", 0);
+        for _ in 0..1000 {
+            assert_eq!(ask(&mut d, "r wmr_sync\n", 0), "invalid property\r\n");
+        }
+        ask(&mut d, "w axis0.requested_state 1\n", 0);
+        ask(&mut d, "w axis1.requested_state 1\n", 0);
+        let j: Vec<&str> = d.journal().collect();
+        assert_eq!(j.len(), JOURNAL_HEAD + JOURNAL_TAIL);
+        assert_eq!(j[0], "w axis0.requested_state 8");
+        assert_eq!(
+            j[j.len() - 2..],
+            ["w axis0.requested_state 1", "w axis1.requested_state 1"]
+        );
+        assert_eq!(d.journal_dropped(), 1003 - j.len() as u64);
     }
 
     #[test]

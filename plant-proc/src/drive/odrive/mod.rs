@@ -34,29 +34,54 @@
 //!   More than [`MALFORMED_LIMIT`] unreadable replies in a row, an axis error, the
 //!   drive's watchdog, an axis not in closed loop, and the device gone each set their
 //!   own fault bit, which stays set (the controller has latched its safe stop on it).
-//!   A lost device is opened again every [`RECONNECT_EVERY_TICKS`] ticks, and the
-//!   console says so; nothing spins. While it is gone every report repeats the last
-//!   reading, so it is stale as well as faulted: nobody takes it for a reading (the
-//!   launcher waiting for the robot to come to rest does not).
-//! - **Stop** ([`WheelDrives::shutdown`]): torques to zero, `w axisN.requested_state 1`.
+//! - **A lost device** is opened again and configured on a thread of its own, every
+//!   [`RECONNECT_EVERY`], under the normal scheduler: the tick never waits for it. While
+//!   it is gone the tick does no I/O and never sleeps: every report repeats the last
+//!   reading, stale as well as faulted, so nobody takes it for a reading (the launcher
+//!   waiting for the robot to come to rest does not). The thread hands the armed link
+//!   back through a rendezvous channel and feeds the drive's watchdog until the tick
+//!   takes it; the tick feeds it at once on taking it.
+//! - **Stop** ([`WheelDrives::shutdown`], also run when the driver is dropped, so every
+//!   way out of the process that unwinds ends with it): a resynchronisation under way is
+//!   finished first, for at most [`SHUTDOWN_SYNC`]; then per axis `c N 0` and
+//!   `w axisN.requested_state 1`, sent whether or not the drive answers; when the link is
+//!   in sync, each axis's `current_state` is read back and the log says whether both are
+//!   idle. A device that is gone cannot be reached: its own watchdog, armed at start,
+//!   has disarmed it `watchdog_timeout` after the last feed.
 
 pub mod device;
 pub mod protocol;
 
 use super::{Measurement, WheelDrives};
+use crossbeam::channel::{self, Receiver, RecvTimeoutError, SendTimeoutError, Sender};
 use protocol::{Firmware, ReplyError, Request};
+use shared_types::Num;
 use shared_types::messages::*;
 use shared_types::reports::DriverCounters;
 use shared_types::runtime::latency::LatencyHistogram;
 use shared_types::runtime::monotonic_now;
 use std::io::{self, Read, Write};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 /// Unreadable replies in a row tolerated before `DRIVER_FLAG_MALFORMED`.
 pub const MALFORMED_LIMIT: u32 = 3;
 
-/// Ticks between attempts to open a lost device again (0.5 s at 1 kHz).
-pub const RECONNECT_EVERY_TICKS: u64 = 500;
+/// Time between the reconnect thread's attempts to open a lost device again.
+pub const RECONNECT_EVERY: Duration = Duration::from_millis(500);
+
+/// How long the stop waits for a resynchronisation under way (the drive's late answers
+/// and the marker's) before it sends the idle orders without reading them back.
+pub const SHUTDOWN_SYNC: Duration = Duration::from_millis(500);
+
+/// How long the stop reads an axis's state back, waiting for it to report idle.
+const IDLE_CONFIRM: Duration = Duration::from_millis(200);
+
+/// Answers of markers sent again during a resynchronisation that the stop's read-back
+/// drops (one per [`RESYNC_REMARK`] of the [`SHUTDOWN_SYNC`] it waits, and some).
+const MARKERS_PAST: u32 = 16;
 
 /// Silence after which a resynchronisation sends another marker (its answer, or lines
 /// before it, garbled into one or dropped).
@@ -118,8 +143,9 @@ impl Default for ODriveConfig {
     }
 }
 
-/// A byte link to the drive: a serial port, or anything else that carries lines.
-pub trait Link {
+/// A byte link to the drive: a serial port, or anything else that carries lines. It is
+/// `Send`: the reconnect thread opens and configures a link and hands it to the tick.
+pub trait Link: Send {
     /// Writes all of `bytes`.
     fn send(&mut self, bytes: &[u8]) -> io::Result<()>;
     /// The next line (without `\n`) into `out`, waiting at most `timeout`; `Ok(None)`
@@ -229,15 +255,24 @@ pub enum ODriveError {
     /// A configured value the drive cannot take.
     #[error("{0}")]
     Config(String),
+    /// The driver stopped while the drive was being configured again.
+    #[error("{port}: stopped while configuring the drive")]
+    Stopped {
+        /// The device.
+        port: String,
+    },
 }
+
+/// How the driver reaches the device: opens its link (a serial port, an emulator's).
+pub type Opener<L> = Box<dyn FnMut(&ODriveConfig) -> Result<L, ODriveError> + Send>;
 
 /// What went wrong with one request.
 #[derive(Debug)]
 enum Failure {
     /// No reply within the timeout.
     Late,
-    /// A reply that does not read.
-    Bad(ReplyError),
+    /// A reply longer than any the drive sends.
+    Overlong,
     /// The link failed.
     Lost(io::Error),
 }
@@ -246,7 +281,8 @@ enum Failure {
 pub struct ODrive<L: Link> {
     cfg: ODriveConfig,
     link: Option<L>,
-    open: fn(&ODriveConfig) -> Result<L, ODriveError>,
+    /// The reconnect thread, which opens and configures a lost device off the tick.
+    reconnect: Reconnect<L>,
     /// Motor torque constant per wheel (N m/A).
     kt: [f64; 2],
     last: Measurement,
@@ -265,28 +301,51 @@ pub struct ODrive<L: Link> {
     /// since the link was last in sync).
     counted: bool,
     tick: u64,
-    lost_at: u64,
     counters: DriverCounters,
     rtt: LatencyHistogram,
     line: [u8; protocol::MAX_REPLY_LINE + 1],
     /// The last torque order sent, and when (ns).
     sent: Option<([f64; 2], bool)>,
     sent_at: u64,
+    /// The stop has run (it runs once, whichever way out came first).
+    stopped: bool,
 }
 
-impl<L: Link> ODrive<L> {
-    /// Opens the link with `open`, configures both axes and arms them.
+impl<L: Link + 'static> ODrive<L> {
+    /// Opens the link with `open`, configures both axes and arms them. `open` is used
+    /// again, on the reconnect thread, when the device is lost. If the start fails once
+    /// the link is open, both axes are ordered idle before the error is returned (one
+    /// may have armed already).
     pub fn open(
         cfg: ODriveConfig,
-        open: fn(&ODriveConfig) -> Result<L, ODriveError>,
+        mut open: impl FnMut(&ODriveConfig) -> Result<L, ODriveError> + Send + 'static,
     ) -> Result<Self, ODriveError> {
         check_config(&cfg)?;
-        let link = open(&cfg)?;
-        let mut d = Self {
-            kt: [cfg.torque_constant.unwrap_or(0.0); 2],
+        let mut link = open(&cfg)?;
+        let (kt, requests) = {
+            let mut s = Session::new(&mut link, &cfg, None);
+            match s.configure() {
+                Ok(kt) => (kt, s.requests),
+                Err(e) => {
+                    let idle = s.idle(true);
+                    report_idle(&cfg, &idle, "after the failed start");
+                    return Err(e);
+                }
+            }
+        };
+        let reconnect = match Reconnect::spawn(cfg.clone(), Box::new(open)) {
+            Ok(r) => r,
+            Err(e) => {
+                let idle = Session::new(&mut link, &cfg, None).idle(true);
+                report_idle(&cfg, &idle, "after the failed start");
+                return Err(e);
+            }
+        };
+        Ok(Self {
+            kt,
             cfg,
             link: Some(link),
-            open,
+            reconnect,
             last: Measurement::default(),
             faults: 0,
             malformed_run: 0,
@@ -296,17 +355,20 @@ impl<L: Link> ODrive<L> {
             pending: 0,
             counted: true,
             tick: 0,
-            lost_at: 0,
-            counters: DriverCounters::default(),
+            counters: DriverCounters {
+                requests,
+                ..DriverCounters::default()
+            },
             rtt: LatencyHistogram::new(),
             line: [0; protocol::MAX_REPLY_LINE + 1],
             sent: None,
             sent_at: 0,
-        };
-        d.configure()?;
-        Ok(d)
+            stopped: false,
+        })
     }
+}
 
+impl<L: Link> ODrive<L> {
     /// The settings in use.
     pub fn config(&self) -> &ODriveConfig {
         &self.cfg
@@ -345,7 +407,7 @@ impl<L: Link> ODrive<L> {
                 self.pending = self.pending.saturating_sub(1);
                 self.rtt.record(monotonic_now().0.saturating_sub(start));
                 if n > protocol::MAX_REPLY_LINE {
-                    return Err(Failure::Bad(ReplyError::Overlong));
+                    return Err(Failure::Overlong);
                 }
                 Ok(n)
             }
@@ -358,159 +420,15 @@ impl<L: Link> ODrive<L> {
         protocol::reply_text(&self.line[..n], self.cfg.checksum)
     }
 
-    /// A request and its parsed answer, at start-up (errors name the request).
-    fn ask<T>(
-        &mut self,
-        r: Request,
-        parse: fn(&str) -> Result<T, ReplyError>,
-    ) -> Result<T, ODriveError> {
-        let request = String::from_utf8_lossy(r.bytes()).trim_end().to_string();
-        let port = self.cfg.port.clone();
-        let why = match self.query(r) {
-            Ok(n) => match self.text(n).and_then(parse) {
-                Ok(v) => return Ok(v),
-                Err(e) => format!(
-                    "{e}: '{}'",
-                    String::from_utf8_lossy(&self.line[..n]).trim_end()
-                ),
-            },
-            Err(Failure::Late) => format!(
-                "nothing within {:?}",
-                self.cfg.reply_timeout.max(START_REPLY_TIMEOUT)
-            ),
-            Err(Failure::Bad(e)) => e.to_string(),
-            Err(Failure::Lost(e)) => e.to_string(),
-        };
-        Err(ODriveError::NoAnswer { port, request, why })
-    }
-
-    /// A request without an answer on success; an error answer shows up at the next
-    /// read, which then fails with it.
-    fn tell(&mut self, r: Request) -> Result<(), ODriveError> {
-        let request = String::from_utf8_lossy(r.bytes()).trim_end().to_string();
-        self.send(r).map_err(|f| ODriveError::NoAnswer {
-            port: self.cfg.port.clone(),
-            request,
-            why: match f {
-                Failure::Lost(e) => e.to_string(),
-                _ => "write failed".into(),
-            },
-        })
-    }
-
-    fn configure(&mut self) -> Result<(), ODriveError> {
-        let ck = self.ck();
-        // Start-up answers may be slower than the loop's (the drive may be busy).
-        let loop_timeout = self.cfg.reply_timeout;
-        self.cfg.reply_timeout = loop_timeout.max(START_REPLY_TIMEOUT);
-        let result = (|| {
-            if let Some(l) = self.link.as_mut() {
-                let _ = l.discard();
-            }
-            let req = |e: protocol::TooLong| ODriveError::Config(e.to_string());
-            self.ask(
-                protocol::read(format_args!("vbus_voltage"), ck).map_err(req)?,
-                protocol::parse_float,
-            )?;
-            self.tell(protocol::clear_errors(ck).map_err(req)?)?;
-            for w in 0..2 {
-                let a = self.cfg.axis[w];
-                let wd = self.cfg.watchdog_timeout;
-                self.tell(
-                    protocol::write(
-                        format_args!("axis{a}.controller.config.control_mode"),
-                        format_args!("{}", protocol::CONTROL_MODE_TORQUE),
-                        ck,
-                    )
-                    .map_err(req)?,
-                )?;
-                self.tell(
-                    protocol::write(
-                        format_args!("axis{a}.config.watchdog_timeout"),
-                        format_args!("{wd}"),
-                        ck,
-                    )
-                    .map_err(req)?,
-                )?;
-                self.tell(protocol::feed(a, ck).map_err(req)?)?;
-                self.tell(
-                    protocol::write(
-                        format_args!("axis{a}.config.enable_watchdog"),
-                        format_args!("1"),
-                        ck,
-                    )
-                    .map_err(req)?,
-                )?;
-                self.tell(protocol::torque(a, 0.0, ck).map_err(req)?)?;
-                self.tell(
-                    protocol::write(
-                        format_args!("axis{a}.requested_state"),
-                        format_args!("{}", protocol::AXIS_STATE_CLOSED_LOOP),
-                        ck,
-                    )
-                    .map_err(req)?,
-                )?;
-            }
-            let deadline = Instant::now() + ARM_TIMEOUT;
-            for w in 0..2 {
-                let a = self.cfg.axis[w];
-                loop {
-                    // Keep both watchdogs fed while waiting.
-                    for &b in &self.cfg.axis.clone() {
-                        self.tell(protocol::feed(b, ck).map_err(req)?)?;
-                    }
-                    let state = self.ask(
-                        protocol::read(format_args!("axis{a}.current_state"), ck).map_err(req)?,
-                        protocol::parse_uint,
-                    )?;
-                    if state == u64::from(protocol::AXIS_STATE_CLOSED_LOOP) {
-                        break;
-                    }
-                    if Instant::now() > deadline {
-                        let prop = self.cfg.firmware.error_property();
-                        let errors = self.ask(
-                            protocol::read(format_args!("axis{a}.{prop}"), ck).map_err(req)?,
-                            protocol::parse_uint,
-                        )?;
-                        return Err(ODriveError::NotArmed {
-                            port: self.cfg.port.clone(),
-                            axis: a,
-                            state,
-                            errors,
-                        });
-                    }
-                    std::thread::sleep(Duration::from_millis(10));
-                }
-                if self.cfg.torque_constant.is_none() {
-                    let kt = self.ask(
-                        protocol::read(format_args!("axis{a}.motor.config.torque_constant"), ck)
-                            .map_err(req)?,
-                        protocol::parse_float,
-                    )?;
-                    if kt.is_nan() || kt <= 0.0 {
-                        return Err(ODriveError::Config(format!(
-                            "{}: axis {a} reports torque constant {kt}",
-                            self.cfg.port
-                        )));
-                    }
-                    self.kt[w] = kt;
-                }
-            }
-            Ok(())
-        })();
-        self.cfg.reply_timeout = loop_timeout;
-        result
-    }
-
+    /// The link failed: it is dropped, and the reconnect thread is told (a message in a
+    /// channel with room for it: no wait, no allocation, no log on the tick).
     fn lost(&mut self, e: &io::Error) {
-        if self.link.take().is_some() {
-            tracing::error!(
-                "{}: the drive is gone ({e}); trying to reach it again every {RECONNECT_EVERY_TICKS} ticks",
-                self.cfg.port
-            );
-        }
         self.faults |= DRIVER_FLAG_DEVICE_LOST;
-        self.lost_at = self.tick;
+        if self.link.take().is_some()
+            && let Some(tx) = &self.reconnect.lost
+        {
+            let _ = tx.try_send(e.kind());
+        }
         // A link opened again starts in sync (its configuration pairs every answer).
         self.resync = false;
         self.marker_sent = false;
@@ -525,27 +443,22 @@ impl<L: Link> ODrive<L> {
         self.faults |= flag;
     }
 
-    fn reconnect(&mut self) {
-        if self.tick < self.lost_at + RECONNECT_EVERY_TICKS {
+    /// Takes the link the reconnect thread offers, if it offers one now: the drive is
+    /// configured and armed, and its watchdog counts from the thread's last feed, so
+    /// the tick feeds it at once and sends the next torque order whatever it is.
+    fn take_back(&mut self) {
+        let Some(back) = &self.reconnect.back else {
             return;
+        };
+        let Ok(r) = back.try_recv() else { return };
+        self.link = Some(r.link);
+        if self.cfg.torque_constant.is_none() {
+            self.kt = r.kt;
         }
-        self.lost_at = self.tick;
-        if let Ok(link) = (self.open)(&self.cfg) {
-            self.link = Some(link);
-            match self.configure() {
-                Ok(()) => {
-                    self.counters.reconnects += 1;
-                    tracing::warn!(
-                        "{}: the drive answers again and is armed; the controller's safe stop stays latched",
-                        self.cfg.port
-                    );
-                }
-                Err(e) => {
-                    tracing::warn!("{e}");
-                    self.link = None;
-                }
-            }
-        }
+        self.counters.requests += r.requests;
+        self.counters.reconnects += 1;
+        self.sent = None;
+        self.keep_alive();
     }
 
     /// Drops every line up to a marker's answer, waiting at most a reply timeout for
@@ -651,7 +564,7 @@ impl<L: Link> ODrive<L> {
                 self.resync = true;
                 None
             }
-            Err(Failure::Bad(_)) => {
+            Err(Failure::Overlong) => {
                 self.malformed();
                 self.resync = true;
                 self.counted = false;
@@ -783,6 +696,521 @@ pub fn open_serial(cfg: &ODriveConfig) -> Result<SerialLink, ODriveError> {
     })
 }
 
+/// One request at a time, each answer read before the next request, off the tick:
+/// the configuration at start and after a reconnect, the idle orders at the stop.
+/// Errors name the request.
+struct Session<'a, L: Link> {
+    link: &'a mut L,
+    cfg: &'a ODriveConfig,
+    /// The reply timeout: start-up answers may be slower than the loop's (the drive may
+    /// be busy).
+    timeout: Duration,
+    line: [u8; protocol::MAX_REPLY_LINE + 1],
+    /// Requests sent, for the driver's counters.
+    requests: u64,
+    /// Set when the driver stops: the configuration gives up between two requests.
+    stop: Option<&'a AtomicBool>,
+}
+
+impl<'a, L: Link> Session<'a, L> {
+    fn new(link: &'a mut L, cfg: &'a ODriveConfig, stop: Option<&'a AtomicBool>) -> Self {
+        Self {
+            link,
+            cfg,
+            timeout: cfg.reply_timeout.max(START_REPLY_TIMEOUT),
+            line: [0; protocol::MAX_REPLY_LINE + 1],
+            requests: 0,
+            stop,
+        }
+    }
+
+    fn check_stop(&self) -> Result<(), ODriveError> {
+        match self.stop {
+            Some(s) if s.load(Ordering::Relaxed) => Err(ODriveError::Stopped {
+                port: self.cfg.port.clone(),
+            }),
+            _ => Ok(()),
+        }
+    }
+
+    fn no_answer(&self, r: &Request, why: String) -> ODriveError {
+        ODriveError::NoAnswer {
+            port: self.cfg.port.clone(),
+            request: String::from_utf8_lossy(r.bytes()).trim_end().to_string(),
+            why,
+        }
+    }
+
+    /// A request without an answer on success; an error answer shows up at the next
+    /// read, which then fails with it.
+    fn tell(&mut self, r: Request) -> Result<(), ODriveError> {
+        self.requests += 1;
+        self.link
+            .send(r.bytes())
+            .map_err(|e| self.no_answer(&r, e.to_string()))
+    }
+
+    /// A request and its parsed answer.
+    fn ask<T>(
+        &mut self,
+        r: Request,
+        parse: fn(&str) -> Result<T, ReplyError>,
+    ) -> Result<T, ODriveError> {
+        self.ask_past(r, parse, 0)
+    }
+
+    /// As [`ask`](Self::ask), dropping up to `markers` answers of resynchronisation
+    /// markers that come first: a marker sent again during a resynchronisation is
+    /// answered after the link is back in sync, and its answer ([`SYNC_ANSWER`]) is no
+    /// request's but a marker's.
+    fn ask_past<T>(
+        &mut self,
+        r: Request,
+        parse: fn(&str) -> Result<T, ReplyError>,
+        mut markers: u32,
+    ) -> Result<T, ODriveError> {
+        self.tell(r)?;
+        let why = loop {
+            match self.link.line(&mut self.line, self.timeout) {
+                Ok(Some(n)) if n > protocol::MAX_REPLY_LINE => {
+                    break ReplyError::Overlong.to_string();
+                }
+                Ok(Some(n)) => {
+                    let body = protocol::reply_body(&self.line[..n], self.cfg.checksum);
+                    if markers > 0 && body.is_ok_and(|b| b.trim() == SYNC_ANSWER) {
+                        markers -= 1;
+                        continue;
+                    }
+                    match protocol::reply_text(&self.line[..n], self.cfg.checksum).and_then(parse) {
+                        Ok(v) => return Ok(v),
+                        Err(e) => {
+                            break format!(
+                                "{e}: '{}'",
+                                String::from_utf8_lossy(&self.line[..n]).trim_end()
+                            );
+                        }
+                    }
+                }
+                Ok(None) => break format!("nothing within {:?}", self.timeout),
+                Err(e) => break e.to_string(),
+            }
+        };
+        Err(self.no_answer(&r, why))
+    }
+
+    /// Clears the errors, configures both axes (torque control, the watchdog) and arms
+    /// them; the motor torque constants `[right, left]`, read unless configured.
+    fn configure(&mut self) -> Result<[f64; 2], ODriveError> {
+        let ck = self.cfg.checksum;
+        let mut kt = [self.cfg.torque_constant.unwrap_or(0.0); 2];
+        let _ = self.link.discard();
+        let req = |e: protocol::TooLong| ODriveError::Config(e.to_string());
+        self.ask(
+            protocol::read(format_args!("vbus_voltage"), ck).map_err(req)?,
+            protocol::parse_float,
+        )?;
+        self.tell(protocol::clear_errors(ck).map_err(req)?)?;
+        let axes = self.cfg.axis;
+        for a in axes {
+            self.check_stop()?;
+            let wd = self.cfg.watchdog_timeout;
+            self.tell(
+                protocol::write(
+                    format_args!("axis{a}.controller.config.control_mode"),
+                    format_args!("{}", protocol::CONTROL_MODE_TORQUE),
+                    ck,
+                )
+                .map_err(req)?,
+            )?;
+            self.tell(
+                protocol::write(
+                    format_args!("axis{a}.config.watchdog_timeout"),
+                    format_args!("{wd}"),
+                    ck,
+                )
+                .map_err(req)?,
+            )?;
+            self.tell(protocol::feed(a, ck).map_err(req)?)?;
+            self.tell(
+                protocol::write(
+                    format_args!("axis{a}.config.enable_watchdog"),
+                    format_args!("1"),
+                    ck,
+                )
+                .map_err(req)?,
+            )?;
+            self.tell(protocol::torque(a, 0.0, ck).map_err(req)?)?;
+            self.tell(
+                protocol::write(
+                    format_args!("axis{a}.requested_state"),
+                    format_args!("{}", protocol::AXIS_STATE_CLOSED_LOOP),
+                    ck,
+                )
+                .map_err(req)?,
+            )?;
+        }
+        let deadline = Instant::now() + ARM_TIMEOUT;
+        for (w, a) in axes.into_iter().enumerate() {
+            loop {
+                self.check_stop()?;
+                // Keep both watchdogs fed while waiting.
+                for b in axes {
+                    self.tell(protocol::feed(b, ck).map_err(req)?)?;
+                }
+                let state = self.ask(
+                    protocol::read(format_args!("axis{a}.current_state"), ck).map_err(req)?,
+                    protocol::parse_uint,
+                )?;
+                if state == u64::from(protocol::AXIS_STATE_CLOSED_LOOP) {
+                    break;
+                }
+                if Instant::now() > deadline {
+                    let prop = self.cfg.firmware.error_property();
+                    let errors = self.ask(
+                        protocol::read(format_args!("axis{a}.{prop}"), ck).map_err(req)?,
+                        protocol::parse_uint,
+                    )?;
+                    return Err(ODriveError::NotArmed {
+                        port: self.cfg.port.clone(),
+                        axis: a,
+                        state,
+                        errors,
+                    });
+                }
+                std::thread::sleep(Duration::from_millis(10));
+            }
+            if self.cfg.torque_constant.is_none() {
+                let k = self.ask(
+                    protocol::read(format_args!("axis{a}.motor.config.torque_constant"), ck)
+                        .map_err(req)?,
+                    protocol::parse_float,
+                )?;
+                if k.is_nan() || k <= 0.0 {
+                    return Err(ODriveError::Config(format!(
+                        "{}: axis {a} reports torque constant {k}",
+                        self.cfg.port
+                    )));
+                }
+                kt[w] = k;
+            }
+        }
+        Ok(kt)
+    }
+
+    /// Feeds both axes' watchdogs (`u N`; no answer).
+    fn feed(&mut self) -> io::Result<()> {
+        let ck = self.cfg.checksum;
+        for a in self.cfg.axis {
+            if let Ok(r) = protocol::feed(a, ck) {
+                self.requests += 1;
+                self.link.send(r.bytes())?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Orders both axes idle, zero torque first, in one write: writes need no answer,
+    /// so the orders go through even while answers are out of step (a drive that
+    /// stalled reads them when it resumes, in order). With `confirm` (the link in sync),
+    /// each axis's `current_state` is read back until it reports idle, for at most
+    /// [`IDLE_CONFIRM`].
+    fn idle(&mut self, confirm: bool) -> Idle {
+        let ck = self.cfg.checksum;
+        let mut all = [0u8; 4 * protocol::MAX_REQUEST];
+        let mut len = 0;
+        for a in self.cfg.axis {
+            let orders = [
+                protocol::torque(a, 0.0, ck),
+                protocol::write(
+                    format_args!("axis{a}.requested_state"),
+                    format_args!("{}", protocol::AXIS_STATE_IDLE),
+                    ck,
+                ),
+            ];
+            for r in orders.into_iter().flatten() {
+                all[len..len + r.bytes().len()].copy_from_slice(r.bytes());
+                len += r.bytes().len();
+            }
+        }
+        self.requests += 1;
+        if let Err(e) = self.link.send(&all[..len]) {
+            return Idle::NotSent(e);
+        }
+        if !confirm {
+            return Idle::Sent;
+        }
+        let deadline = Instant::now() + IDLE_CONFIRM;
+        for a in self.cfg.axis {
+            loop {
+                let Ok(r) = protocol::read(format_args!("axis{a}.current_state"), ck) else {
+                    return Idle::Sent;
+                };
+                match self.ask_past(r, protocol::parse_uint, MARKERS_PAST) {
+                    Ok(s) if s == u64::from(protocol::AXIS_STATE_IDLE) => break,
+                    Ok(s) if Instant::now() > deadline => return Idle::State { axis: a, state: s },
+                    Ok(_) => std::thread::sleep(Duration::from_millis(10)),
+                    Err(e) => return Idle::Unconfirmed(e),
+                }
+            }
+        }
+        Idle::Confirmed
+    }
+}
+
+/// What became of the idle orders.
+#[derive(Debug)]
+enum Idle {
+    /// Both axes read back idle.
+    Confirmed,
+    /// Sent; not read back (the link was not in sync).
+    Sent,
+    /// Sent, and an axis still reports another state.
+    State { axis: u8, state: u64 },
+    /// Sent, and the read-back went unanswered or was answered with something else.
+    Unconfirmed(ODriveError),
+    /// The write failed: the device is gone.
+    NotSent(io::Error),
+}
+
+/// Says what became of the idle orders; where they may not have taken effect, that the
+/// drive's watchdog disarms it on its own.
+fn report_idle(cfg: &ODriveConfig, idle: &Idle, when: &str) {
+    let port = &cfg.port;
+    let watchdog = format!(
+        "its watchdog disarms the axes {:.3} s after the last feed",
+        Num(cfg.watchdog_timeout)
+    );
+    match idle {
+        Idle::Confirmed => tracing::info!("{port}: both axes idle {when}"),
+        Idle::Sent => tracing::warn!(
+            "{port}: the idle orders were sent {when} without an answer to read them back; {watchdog}"
+        ),
+        Idle::State { axis, state } => tracing::warn!(
+            "{port}: axis {axis} reports state {state}, not idle, {when}; {watchdog}"
+        ),
+        Idle::Unconfirmed(e) => {
+            tracing::warn!(
+                "{port}: the idle orders were sent {when}, not confirmed: {e}; {watchdog}"
+            )
+        }
+        Idle::NotSent(e) => {
+            tracing::warn!("{port}: the idle orders could not be sent {when} ({e}); {watchdog}")
+        }
+    }
+}
+
+/// A link the reconnect thread opened, configured and armed, for the tick.
+struct Reopened<L> {
+    link: L,
+    kt: [f64; 2],
+    requests: u64,
+}
+
+/// The tick's ends of the reconnect thread.
+struct Reconnect<L: Link> {
+    /// A loss, to the thread: a channel with room for one, so the tick never waits.
+    lost: Option<Sender<io::ErrorKind>>,
+    /// An armed link, from the thread: a rendezvous, so the link always has an owner
+    /// that feeds the drive's watchdog (the thread until the tick has taken it).
+    back: Option<Receiver<Reopened<L>>>,
+    stop: Arc<AtomicBool>,
+    /// Closed when the thread ends.
+    done: Receiver<()>,
+    thread: Option<JoinHandle<()>>,
+    port: String,
+}
+
+/// How long the stop waits for the reconnect thread to end (it gives up between two
+/// requests, each waiting at most a start-up reply timeout).
+const RECONNECT_STOP_WAIT: Duration = Duration::from_secs(1);
+
+impl<L: Link + 'static> Reconnect<L> {
+    fn spawn(cfg: ODriveConfig, open: Opener<L>) -> Result<Self, ODriveError> {
+        let (lost_tx, lost_rx) = channel::bounded(1);
+        let (back_tx, back_rx) = channel::bounded(0);
+        let stop = Arc::new(AtomicBool::new(false));
+        let (done_tx, done) = channel::bounded::<()>(0);
+        let port = cfg.port.clone();
+        let flag = Arc::clone(&stop);
+        let thread = std::thread::Builder::new()
+            .name("odrive-reconnect".into())
+            .spawn(move || {
+                let _done = done_tx;
+                reconnect_thread(cfg, open, lost_rx, back_tx, flag)
+            })
+            .map_err(|e| ODriveError::Open {
+                port: port.clone(),
+                cause: format!("cannot start the reconnect thread: {e}"),
+            })?;
+        Ok(Self {
+            lost: Some(lost_tx),
+            back: Some(back_rx),
+            stop,
+            done,
+            thread: Some(thread),
+            port,
+        })
+    }
+}
+
+impl<L: Link> Reconnect<L> {
+    /// Stops the thread and waits for it: it gives up between two requests, and a link
+    /// it holds (being configured, or offered) it orders idle itself before it ends.
+    fn stop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        // Closing both channels wakes the thread from any wait on them.
+        self.lost = None;
+        self.back = None;
+        let Some(t) = self.thread.take() else { return };
+        match self.done.recv_timeout(RECONNECT_STOP_WAIT) {
+            Err(RecvTimeoutError::Disconnected) => {
+                let _ = t.join();
+            }
+            // An open that hangs in the kernel: the thread is left to the process's
+            // end rather than holding up the stop (and the idle orders) behind it.
+            _ => tracing::warn!(
+                "{}: the reconnect thread did not end within {} ms (opening the device hangs); not waiting for it",
+                self.port,
+                RECONNECT_STOP_WAIT.as_millis()
+            ),
+        }
+    }
+}
+
+impl<L: Link> Drop for Reconnect<L> {
+    fn drop(&mut self) {
+        self.stop();
+    }
+}
+
+/// Moves the reconnect thread out of the real-time class it inherited from the plant's
+/// tick: it waits on the device, and must never take the CPU from the loop.
+fn normal_scheduler() {
+    let param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: a valid sched_param; pid 0 is the calling thread.
+    let _ = unsafe { libc::sched_setscheduler(0, libc::SCHED_OTHER, &param) };
+}
+
+/// The reconnect thread: waits for a loss, then opens and configures the device every
+/// [`RECONNECT_EVERY`] until an armed link has been handed to the tick.
+fn reconnect_thread<L: Link>(
+    cfg: ODriveConfig,
+    mut open: Opener<L>,
+    lost: Receiver<io::ErrorKind>,
+    back: Sender<Reopened<L>>,
+    stop: Arc<AtomicBool>,
+) {
+    normal_scheduler();
+    while let Ok(why) = lost.recv() {
+        tracing::error!(
+            "{}: the drive is gone ({}); opening it again every {} ms, off the loop",
+            cfg.port,
+            io::Error::from(why),
+            RECONNECT_EVERY.as_millis()
+        );
+        let mut failures = 0u64;
+        loop {
+            if stop.load(Ordering::Relaxed) {
+                return;
+            }
+            match reopen(&cfg, &mut open, &stop) {
+                Ok(r) => {
+                    tracing::warn!(
+                        "{}: the drive answers again and is armed; the controller's safe stop stays latched",
+                        cfg.port
+                    );
+                    match hand_back(&cfg, r, &back, &stop) {
+                        HandBack::Taken => break,
+                        HandBack::Lost => {}
+                        HandBack::Stopped => return,
+                    }
+                }
+                Err(ODriveError::Stopped { .. }) => return,
+                Err(e) => {
+                    // Said once per loss, then every 10th attempt (5 s): not every 0.5 s.
+                    if failures.is_multiple_of(10) {
+                        tracing::warn!("{e}");
+                    }
+                    failures += 1;
+                }
+            }
+            // The wait between attempts ends at once when the driver stops (the
+            // channel closes).
+            if let Err(RecvTimeoutError::Disconnected) = lost.recv_timeout(RECONNECT_EVERY) {
+                return;
+            }
+        }
+    }
+}
+
+/// Opens the device and configures it; a start that fails once the link is open ends
+/// with both axes ordered idle (one may have armed).
+fn reopen<L: Link>(
+    cfg: &ODriveConfig,
+    open: &mut Opener<L>,
+    stop: &AtomicBool,
+) -> Result<Reopened<L>, ODriveError> {
+    let mut link = open(cfg)?;
+    let mut s = Session::new(&mut link, cfg, Some(stop));
+    match s.configure() {
+        Ok(kt) => {
+            let requests = s.requests;
+            Ok(Reopened { link, kt, requests })
+        }
+        Err(e) => {
+            let idle = s.idle(!matches!(e, ODriveError::NoAnswer { .. }));
+            if !matches!(idle, Idle::NotSent(_)) {
+                report_idle(cfg, &idle, "after a failed reconnect");
+            }
+            Err(e)
+        }
+    }
+}
+
+enum HandBack {
+    /// The tick has the link.
+    Taken,
+    /// The link failed while on offer.
+    Lost,
+    /// The driver stopped; the link was ordered idle.
+    Stopped,
+}
+
+/// Offers an armed link to the tick, feeding the drive's watchdog every quarter of its
+/// timeout until the tick takes it (the tick feeds it at once on taking it).
+fn hand_back<L: Link>(
+    cfg: &ODriveConfig,
+    mut r: Reopened<L>,
+    back: &Sender<Reopened<L>>,
+    stop: &AtomicBool,
+) -> HandBack {
+    let every = Duration::from_secs_f64(cfg.watchdog_timeout * 0.25);
+    loop {
+        if stop.load(Ordering::Relaxed) {
+            let idle = Session::new(&mut r.link, cfg, None).idle(true);
+            report_idle(cfg, &idle, "at the stop, during a reconnect");
+            return HandBack::Stopped;
+        }
+        match back.send_timeout(r, every) {
+            Ok(()) => return HandBack::Taken,
+            Err(SendTimeoutError::Timeout(mut again)) => {
+                let mut s = Session::new(&mut again.link, cfg, None);
+                let fed = s.feed();
+                again.requests += s.requests;
+                if fed.is_err() {
+                    return HandBack::Lost;
+                }
+                r = again;
+            }
+            Err(SendTimeoutError::Disconnected(mut again)) => {
+                let idle = Session::new(&mut again.link, cfg, None).idle(true);
+                report_idle(cfg, &idle, "at the stop, during a reconnect");
+                return HandBack::Stopped;
+            }
+        }
+    }
+}
+
 impl<L: Link> WheelDrives for ODrive<L> {
     fn kind(&self) -> &'static str {
         "odrive"
@@ -836,10 +1264,11 @@ impl<L: Link> WheelDrives for ODrive<L> {
     fn measure(&mut self, _t: f64) -> Measurement {
         self.tick += 1;
         if self.link.is_none() {
-            self.reconnect();
+            self.take_back();
         }
         if self.link.is_none() {
             // No device, no reading: the previous values, stale as well as faulted.
+            // No I/O and no wait: the reconnect thread is reaching the device.
             self.counters.device_lost_ticks += 1;
             self.counters.flags_seen |= self.faults | DRIVER_FLAG_STALE;
             return Measurement {
@@ -910,19 +1339,414 @@ impl<L: Link> WheelDrives for ODrive<L> {
         }
     }
     fn shutdown(&mut self) {
-        let ck = self.ck();
-        for w in 0..2 {
-            let a = self.cfg.axis[w];
-            if let Ok(r) = protocol::torque(a, 0.0, ck) {
-                let _ = self.send(r);
-            }
-            if let Ok(r) = protocol::write(
-                format_args!("axis{a}.requested_state"),
-                format_args!("{}", protocol::AXIS_STATE_IDLE),
-                ck,
-            ) {
-                let _ = self.send(r);
+        if self.stopped {
+            return;
+        }
+        self.stopped = true;
+        // The reconnect thread first: a link it is configuring or offering, it orders
+        // idle itself before it ends; after it, only the tick's link reaches the drive.
+        self.reconnect.stop();
+        if self.link.is_none() {
+            // The device is gone and nothing reaches it: its own watchdog, armed at
+            // start, disarmed both axes `watchdog_timeout` after the last feed (the
+            // wheels coast).
+            report_idle(
+                &self.cfg,
+                &Idle::NotSent(io::ErrorKind::NotConnected.into()),
+                "at the stop: the drive is gone",
+            );
+            return;
+        }
+        // Late answers still on their way would be read for the idle read-back's: a
+        // resynchronisation under way is finished first, for a bounded time.
+        let resyncing = self.resync;
+        let start = Instant::now();
+        while self.resync && self.link.is_some() && start.elapsed() < SHUTDOWN_SYNC {
+            self.resynchronise();
+        }
+        let when = match (resyncing, self.resync) {
+            (false, _) => "at the stop".to_string(),
+            (true, false) => format!(
+                "at the stop, after a resynchronisation that took {:.1} ms",
+                Num(start.elapsed().as_secs_f64() * 1e3)
+            ),
+            (true, true) => format!(
+                "at the stop, the drive silent for the {} ms the stop waited for its late answers",
+                SHUTDOWN_SYNC.as_millis()
+            ),
+        };
+        let in_sync = !self.resync;
+        let Some(link) = self.link.as_mut() else {
+            report_idle(
+                &self.cfg,
+                &Idle::NotSent(io::ErrorKind::NotConnected.into()),
+                "at the stop: the drive is gone",
+            );
+            return;
+        };
+        let mut s = Session::new(link, &self.cfg, None);
+        let idle = s.idle(in_sync);
+        self.counters.requests += s.requests;
+        report_idle(&self.cfg, &idle, &when);
+    }
+}
+
+impl<L: Link> Drop for ODrive<L> {
+    /// A driver dropped without a stop (an error or a panic unwinding the plant
+    /// process) still leaves the drive idle.
+    fn drop(&mut self) {
+        self.shutdown();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    //! The driver against the emulated drive in process ([`device::Device`]) behind a
+    //! scripted link: one that can be unplugged, stalled (the drive reads nothing, then
+    //! answers everything in order), and opened through a gate the test holds.
+
+    use super::device::{Device, Shafts};
+    use super::*;
+    use std::collections::VecDeque;
+    use std::sync::Mutex;
+    use std::sync::atomic::AtomicU64;
+    use std::thread::ThreadId;
+
+    struct Still;
+    impl Shafts for Still {
+        fn shaft(&self, axis: usize) -> (f64, f64) {
+            (0.25 * axis as f64, 0.0)
+        }
+    }
+
+    #[derive(Default)]
+    struct Wire {
+        device: Device,
+        answers: VecDeque<u8>,
+        /// Bytes sent during a stall, read by the drive when it ends.
+        held: Vec<u8>,
+        stall_until: Option<Instant>,
+        unplugged: bool,
+        /// Every line sent, when, and from which thread.
+        sent: Vec<(String, Instant, ThreadId)>,
+        /// The thread of every use of the link, in order.
+        users: Vec<ThreadId>,
+    }
+
+    impl Wire {
+        fn stalled(&self) -> bool {
+            self.stall_until.is_some_and(|u| Instant::now() < u)
+        }
+        fn catch_up(&mut self) {
+            if !self.stalled() && !self.held.is_empty() {
+                let held = std::mem::take(&mut self.held);
+                let mut out = Vec::new();
+                self.device
+                    .receive(&held, monotonic_now().0, &Still, &mut out);
+                self.answers.extend(out);
             }
         }
+        fn journal(&self) -> Vec<String> {
+            self.device.journal().map(str::to_string).collect()
+        }
+        fn position(&self, line: &str) -> Option<usize> {
+            self.sent.iter().rposition(|(l, _, _)| l == line)
+        }
+    }
+
+    #[derive(Clone, Default)]
+    struct TestLink(Arc<Mutex<Wire>>);
+
+    impl TestLink {
+        fn wire(&self) -> std::sync::MutexGuard<'_, Wire> {
+            self.0.lock().unwrap()
+        }
+    }
+
+    impl Link for TestLink {
+        fn send(&mut self, bytes: &[u8]) -> io::Result<()> {
+            let mut w = self.wire();
+            w.users.push(std::thread::current().id());
+            if w.unplugged {
+                return Err(io::ErrorKind::BrokenPipe.into());
+            }
+            let now = Instant::now();
+            let id = std::thread::current().id();
+            for l in String::from_utf8_lossy(bytes).lines() {
+                let body = l.split('*').next().unwrap_or("").to_string();
+                w.sent.push((body, now, id));
+            }
+            if w.stalled() {
+                w.held.extend_from_slice(bytes);
+                return Ok(());
+            }
+            w.catch_up();
+            let mut out = Vec::new();
+            w.device.receive(bytes, monotonic_now().0, &Still, &mut out);
+            w.answers.extend(out);
+            Ok(())
+        }
+        fn line(&mut self, out: &mut [u8], timeout: Duration) -> io::Result<Option<usize>> {
+            {
+                let mut w = self.wire();
+                w.users.push(std::thread::current().id());
+                if w.unplugged {
+                    return Err(io::ErrorKind::BrokenPipe.into());
+                }
+                w.catch_up();
+                if let Some(nl) = w.answers.iter().position(|&b| b == b'\n') {
+                    let line: Vec<u8> = w.answers.drain(..=nl).collect();
+                    let n = nl.min(out.len());
+                    out[..n].copy_from_slice(&line[..n]);
+                    return Ok(Some(nl));
+                }
+            }
+            // Nothing to read: the reply timeout passes.
+            std::thread::sleep(timeout);
+            Ok(None)
+        }
+        fn discard(&mut self) -> io::Result<()> {
+            let mut w = self.wire();
+            w.users.push(std::thread::current().id());
+            w.answers.clear();
+            Ok(())
+        }
+    }
+
+    fn cfg() -> ODriveConfig {
+        ODriveConfig {
+            port: "test-link".into(),
+            torque_constant: Some(0.5),
+            reply_timeout: Duration::from_millis(2),
+            ..ODriveConfig::default()
+        }
+    }
+
+    fn idle_both(w: &Wire) {
+        for (i, a) in w.device.axes.iter().enumerate() {
+            assert_eq!(
+                a.state,
+                protocol::AXIS_STATE_IDLE,
+                "axis {i}: {:?}",
+                w.journal()
+            );
+        }
+        let j = w.journal();
+        for a in 0..2 {
+            let order = format!("w axis{a}.requested_state 1");
+            assert!(j.contains(&order), "{order} not sent: {j:?}");
+        }
+    }
+
+    fn percentile(sorted: &[Duration], p: f64) -> Duration {
+        sorted[((sorted.len() - 1) as f64 * p).round() as usize]
+    }
+
+    #[test]
+    fn a_lost_drive_is_reopened_off_the_tick_which_reports_it_lost_and_stale_meanwhile() {
+        let first = TestLink::default();
+        let again = TestLink::default();
+        let (gate_tx, gate_rx) = channel::unbounded::<TestLink>();
+        let opens = Arc::new(AtomicU64::new(0));
+        let mut initial = Some(first.clone());
+        let counted = Arc::clone(&opens);
+        // The first open is the start's; every later one blocks until the test lets it
+        // through: a device whose open (and configuration) hangs.
+        let opener = move |_: &ODriveConfig| {
+            if let Some(l) = initial.take() {
+                return Ok(l);
+            }
+            counted.fetch_add(1, Ordering::SeqCst);
+            gate_rx.recv().map_err(|_| ODriveError::Open {
+                port: "test-link".into(),
+                cause: "the gate closed".into(),
+            })
+        };
+        let mut d = ODrive::open(cfg(), opener).expect("arms");
+        d.set_torque([0.2, 0.2], false);
+        assert_eq!(d.measure(0.0).flags, 0);
+        first.wire().unplugged = true;
+        let m = d.measure(0.001);
+        assert_eq!(
+            m.flags & (DRIVER_FLAG_DEVICE_LOST | DRIVER_FLAG_STALE),
+            DRIVER_FLAG_DEVICE_LOST | DRIVER_FLAG_STALE
+        );
+        let deadline = Instant::now() + Duration::from_secs(60);
+        while opens.load(Ordering::SeqCst) == 0 {
+            assert!(
+                Instant::now() < deadline,
+                "the reconnect thread never opened"
+            );
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        // The reconnect thread is inside the open, held there. The ticks run on a
+        // thread of their own, so a tick that waited for the device shows as a tick
+        // that never came back, not as a test that hangs.
+        let used_before = first.wire().users.len();
+        let (done_tx, done_rx) = channel::bounded(1);
+        let ticker = std::thread::spawn(move || {
+            let mut took = Vec::with_capacity(5000);
+            for k in 0..5000 {
+                let t0 = Instant::now();
+                d.set_torque([0.0; 2], true);
+                let m = d.measure(k as f64 * 1e-3);
+                took.push(t0.elapsed());
+                assert_eq!(
+                    m.flags & (DRIVER_FLAG_DEVICE_LOST | DRIVER_FLAG_STALE),
+                    DRIVER_FLAG_DEVICE_LOST | DRIVER_FLAG_STALE,
+                    "tick {k}"
+                );
+            }
+            let _ = done_tx.send(());
+            (d, took)
+        });
+        let finished = done_rx.recv_timeout(Duration::from_secs(120));
+        assert!(finished.is_ok(), "a tick waited for the lost device");
+        let (mut d, mut took) = ticker.join().expect("the ticks");
+        took.sort();
+        eprintln!(
+            "5000 ticks with the device lost and its open hanging: p50 {:.1} us, p99 {:.1} us, max {:.1} us",
+            Num(percentile(&took, 0.5).as_secs_f64() * 1e6),
+            Num(percentile(&took, 0.99).as_secs_f64() * 1e6),
+            Num(took[took.len() - 1].as_secs_f64() * 1e6)
+        );
+        // Nothing touched the old link, and the new one is not the tick's yet.
+        assert_eq!(first.wire().users.len(), used_before);
+        assert!(again.wire().users.is_empty());
+        assert_eq!(d.counters().reconnects, 0);
+
+        // Let the open through: the thread configures and arms the drive, then hands
+        // it over; the tick reads from it again (the fault stays latched).
+        let tick_thread = std::thread::current().id();
+        gate_tx
+            .send(again.clone())
+            .expect("the thread waits at the gate");
+        let deadline = Instant::now() + Duration::from_secs(60);
+        let fresh = loop {
+            assert!(Instant::now() < deadline, "the drive was never handed back");
+            d.set_torque([0.0; 2], true);
+            let m = d.measure(0.0);
+            if m.flags & DRIVER_FLAG_STALE == 0 {
+                break m;
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        };
+        assert_ne!(
+            fresh.flags & DRIVER_FLAG_DEVICE_LOST,
+            0,
+            "the fault stays set"
+        );
+        assert_eq!(fresh.wheel_angle[1], -std::f64::consts::TAU * 0.25);
+        assert_eq!(d.counters().reconnects, 1);
+        {
+            let w = again.wire();
+            let j = w.journal();
+            for line in ["w axis0.requested_state 8", "w axis1.requested_state 8"] {
+                assert!(j.iter().any(|l| l == line), "{line}: {j:?}");
+            }
+            assert!(
+                w.device
+                    .axes
+                    .iter()
+                    .all(|a| a.state == 8 && a.watchdog_enabled)
+            );
+            // The thread used the link, then the tick, never the two in turn.
+            let first_tick = w.users.iter().position(|&u| u == tick_thread);
+            let first_tick = first_tick.expect("the tick uses the link");
+            assert!(first_tick > 0, "the thread configured it first");
+            assert!(w.users[..first_tick].iter().all(|&u| u != tick_thread));
+            assert!(w.users[first_tick..].iter().all(|&u| u == tick_thread));
+        }
+        d.shutdown();
+        idle_both(&again.wire());
+    }
+
+    #[test]
+    fn the_stop_finishes_a_resynchronisation_then_idles_both_axes_and_reads_them_back() {
+        let link = TestLink::default();
+        let l = link.clone();
+        let mut d = ODrive::open(cfg(), move |_: &ODriveConfig| Ok(l.clone())).expect("arms");
+        for _ in 0..5 {
+            d.set_torque([0.3, 0.3], false);
+            assert_eq!(d.measure(0.0).flags, 0);
+        }
+        // The drive stalls: the next tick's answer is late, and the link resynchronises.
+        let until = Instant::now() + Duration::from_millis(150);
+        link.wire().stall_until = Some(until);
+        for _ in 0..3 {
+            assert_ne!(d.measure(0.0).flags & DRIVER_FLAG_STALE, 0);
+        }
+        assert!(
+            link.wire().position("r wmr_sync").is_some(),
+            "no marker sent"
+        );
+        d.shutdown();
+        let w = link.wire();
+        idle_both(&w);
+        let marker = w.position("r wmr_sync").expect("a marker");
+        let idle = w
+            .position("w axis1.requested_state 1")
+            .expect("the idle order");
+        let read_back = w.position("r axis1.current_state").expect("a read-back");
+        assert!(marker < idle && idle < read_back, "{:?}", w.sent);
+        // The idle orders went out once the drive had answered the marker (its stall
+        // over), and every answer was read: the read-back was not a late answer's.
+        assert!(w.sent[idle].1 >= until);
+        assert!(w.answers.is_empty() && w.held.is_empty());
+    }
+
+    #[test]
+    fn a_stop_during_a_stall_longer_than_it_waits_still_sends_the_idle_orders() {
+        let link = TestLink::default();
+        let l = link.clone();
+        let mut d = ODrive::open(cfg(), move |_: &ODriveConfig| Ok(l.clone())).expect("arms");
+        d.set_torque([0.3, 0.3], false);
+        assert_eq!(d.measure(0.0).flags, 0);
+        link.wire().stall_until = Some(Instant::now() + Duration::from_secs(3600));
+        assert_ne!(d.measure(0.0).flags & DRIVER_FLAG_STALE, 0);
+        // The stop returns although the drive never answers...
+        d.shutdown();
+        let mut w = link.wire();
+        let idle = w.position("w axis0.requested_state 1").expect("sent");
+        // ...without reading a state back on a link out of step.
+        assert!(
+            w.sent[idle..]
+                .iter()
+                .all(|(l, _, _)| !l.contains("current_state"))
+        );
+        // The drive reads the orders when it resumes, in order.
+        w.stall_until = None;
+        w.catch_up();
+        idle_both(&w);
+    }
+
+    #[test]
+    fn a_start_that_fails_and_a_driver_dropped_without_a_stop_leave_both_axes_idle() {
+        // The drive reports a torque constant of 0 once both axes are armed.
+        let link = TestLink::default();
+        link.wire().device.axes[1].torque_constant = 0.0;
+        let l = link.clone();
+        let bad = ODriveConfig {
+            torque_constant: None,
+            ..cfg()
+        };
+        let e = ODrive::open(bad, move |_: &ODriveConfig| Ok(l.clone()))
+            .err()
+            .expect("refused");
+        assert!(e.to_string().contains("torque constant 0"), "{e}");
+        assert!(
+            link.wire()
+                .journal()
+                .iter()
+                .any(|l| l == "w axis1.requested_state 8")
+        );
+        idle_both(&link.wire());
+
+        // Dropped (an error path or a panic unwinding the process): idle too.
+        let link = TestLink::default();
+        let l = link.clone();
+        let d = ODrive::open(cfg(), move |_: &ODriveConfig| Ok(l.clone())).expect("arms");
+        drop(d);
+        idle_both(&link.wire());
     }
 }
