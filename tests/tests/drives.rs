@@ -2,7 +2,9 @@
 //! pseudo-terminal, this project's plant model behind it): a realtime run on the
 //! factory layout tracks as the simulated plant does; an unplugged drive, garbage
 //! replies and an axis error are flagged and stop the robot with a non-zero exit; a
-//! driver process that dies leaves the drive to its own watchdog, which disarms it.
+//! driver process that dies leaves the drive to its own watchdog, which disarms it; a
+//! driver that is stopped (the run's end, SIGTERM, a drive stalled mid-resynchronisation)
+//! orders both axes idle itself.
 
 use serde_json::Value;
 use std::process::Command;
@@ -46,6 +48,31 @@ fn emulated_run(tag: &str, dir: &TempDir, extra: &[&str]) -> std::process::Outpu
 
 fn emu_report(dir: &TempDir) -> Value {
     read_json(&dir.join("run").join("odrive-emu.json"))
+}
+
+/// The emulated drive's request journal (its start and its end).
+fn journal(emu: &Value) -> Vec<String> {
+    emu["journal"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(Value::as_str)
+        .map(str::to_string)
+        .collect()
+}
+
+/// Both axes were ordered idle, after the last arming.
+fn assert_idled(emu: &Value) {
+    let j = journal(emu);
+    let armed = j.iter().rposition(|l| l == "w axis1.requested_state 8");
+    let armed = armed.unwrap_or_else(|| panic!("never armed: {j:?}"));
+    for order in ["w axis0.requested_state 1", "w axis1.requested_state 1"] {
+        let at = j.iter().rposition(|l| l == order);
+        assert!(at.is_some_and(|at| at > armed), "{order} not sent: {j:?}");
+    }
+    for a in emu["axes"].as_array().unwrap() {
+        assert_eq!(a["state"], 1, "idle: {a}");
+    }
 }
 
 /// Tracking RMS of x, y, φ in a run's `summary.json`.
@@ -117,21 +144,19 @@ fn a_rehearsal_on_the_emulated_odrive_tracks_the_factory_layout_as_the_simulatio
     );
     // The emulated drive saw the driver's start-up and the end: idle, no watchdog fired.
     let emu = emu_report(&dir);
-    let journal: Vec<&str> = emu["journal"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .filter_map(Value::as_str)
-        .collect();
+    let journal = journal(&emu);
     for line in [
         "r vbus_voltage",
         "sc",
         "w axis0.config.enable_watchdog 1",
         "w axis1.requested_state 8",
-        "w axis0.requested_state 1",
     ] {
-        assert!(journal.contains(&line), "{line} not sent: {journal:?}");
+        assert!(
+            journal.iter().any(|l| l == line),
+            "{line} not sent: {journal:?}"
+        );
     }
+    assert_idled(&emu);
     assert_eq!(
         emu["watchdog_expiries"].as_array().unwrap().len(),
         0,
@@ -387,4 +412,112 @@ fn bad_driver_settings_are_refused_with_one_line_and_exit_code_2() {
     assert!(err.contains(&format!("--out {}", file.display())), "{err}");
     assert_eq!(err.trim().lines().count(), 1, "{err}");
     assert!(!stdout(&o).contains("device"), "{}", stdout(&o));
+}
+
+/// The plant process of a running stack.
+fn plant_of(stack: &str) -> Option<u32> {
+    stack_processes(stack).into_iter().find(|&p| {
+        std::fs::read(format!("/proc/{p}/cmdline"))
+            .map(|c| String::from_utf8_lossy(&c).contains("plant-proc"))
+            .unwrap_or(false)
+    })
+}
+
+#[test]
+fn a_driver_stopped_by_sigterm_idles_both_axes_before_the_drives_watchdog_would() {
+    let _one = one_at_a_time();
+    let dir = TempDir::new("odrive-term");
+    let stack = stack_id("odterm");
+    let out = dir.join("run");
+    let mut cmd = Command::new(bin("wmr"));
+    cmd.args([
+        "run",
+        "--quiet",
+        "--until-stopped",
+        "--driver",
+        "odrive",
+        "--emulate",
+        "--record",
+        "off",
+        "--trajectory",
+        "layout:factory",
+        "--stack",
+        &stack,
+        "--out",
+    ])
+    .arg(&out);
+    let mut launcher = Proc::capture(&mut cmd, libc::SIGINT);
+    let log = out.join("plant-proc.log");
+    assert!(
+        wait_until(Duration::from_secs(60), || std::fs::read_to_string(&log)
+            .is_ok_and(|l| l.contains("armed"))),
+        "the drive was never armed"
+    );
+    std::thread::sleep(Duration::from_secs(2));
+    signal(plant_of(&stack).expect("plant-proc"), libc::SIGTERM);
+    let o = launcher.wait();
+    // The plant left mid-run: the run says so and fails.
+    assert_ne!(o.status.code(), Some(0), "{}", stdout(&o));
+    assert!(stdout(&o).contains("plant-proc"), "{}", stdout(&o));
+    // The driver idled the drive itself: both axes idle, read back, and no watchdog
+    // had to fire (it would have 100 ms after the last feed).
+    let emu = read_json(&out.join("odrive-emu.json"));
+    assert_idled(&emu);
+    assert_eq!(
+        emu["watchdog_expiries"].as_array().unwrap().len(),
+        0,
+        "{emu}"
+    );
+    let plant_log = std::fs::read_to_string(&log).unwrap();
+    assert!(
+        plant_log.contains("both axes idle at the stop"),
+        "{plant_log}"
+    );
+    assert_clean(&stack);
+}
+
+#[test]
+fn a_run_that_ends_while_the_drive_stalls_mid_resynchronisation_still_idles_both_axes() {
+    // The drive stops reading at 2.5 s, its control loop and watchdog running on, until
+    // the emulator is stopped after the driver: the run ends (3 s) and the driver stops
+    // while its link resynchronises and the drive answers nothing.
+    let dir = TempDir::new("odrive-stall");
+    let o = emulated_run(
+        "odstall",
+        &dir,
+        &[
+            "--trajectory",
+            "layout:factory",
+            "--duration",
+            "3",
+            "--record",
+            "off",
+            "--inject",
+            "2.5:stall:600000",
+        ],
+    );
+    let out = stdout(&o);
+    println!("exit {:?}\n{out}", o.status.code());
+    let run = dir.join("run");
+    let plant_log = std::fs::read_to_string(run.join("plant-proc.log")).unwrap();
+    let emu_log = std::fs::read_to_string(run.join("odrive-emu.log")).unwrap();
+    assert!(emu_log.contains("injecting Stall"), "{emu_log}");
+    assert!(!emu_log.contains("the stall ends"), "{emu_log}");
+    // The stop waited its 0.5 s for the late answers, then sent the idle orders anyway.
+    assert!(
+        plant_log.contains("the idle orders were sent at the stop, the drive silent"),
+        "{plant_log}"
+    );
+    // The drive read them when it resumed: both axes ordered idle after the last
+    // arming (its watchdog had disarmed them already, 0.1 s into the stall).
+    let emu = emu_report(&dir);
+    assert_idled(&emu);
+    assert_eq!(
+        emu["watchdog_expiries"].as_array().unwrap().len(),
+        2,
+        "{emu}"
+    );
+    // The console does not hide that the robot was stopped and not seen at rest.
+    assert!(out.contains("safe stop: no fresh sensor sample"), "{out}");
+    assert!(out.contains("NOT seen at rest"), "{out}");
 }

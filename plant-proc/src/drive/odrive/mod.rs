@@ -552,9 +552,16 @@ impl<L: Link> ODrive<L> {
                 // Not the answer expected: possibly the late answer to an earlier
                 // request (or a marker's). The tick is given up and the link
                 // resynchronised; its own answer may still come, so the count of
-                // answers due no longer tells when the link is in sync.
+                // answers due no longer tells when the link is in sync. A marker's
+                // answer is no unreadable reply: after a long stall the markers sent
+                // again meanwhile are all answered once the link is back in sync.
                 Err(_) => {
-                    self.malformed();
+                    let ck = self.ck();
+                    let marker = protocol::reply_body(&self.line[..n], ck)
+                        .is_ok_and(|t| t.trim() == SYNC_ANSWER);
+                    if !marker {
+                        self.malformed();
+                    }
                     self.resync = true;
                     self.counted = false;
                     None
@@ -1693,6 +1700,39 @@ mod tests {
         // over), and every answer was read: the read-back was not a late answer's.
         assert!(w.sent[idle].1 >= until);
         assert!(w.answers.is_empty() && w.held.is_empty());
+    }
+
+    #[test]
+    fn a_long_stall_resynchronises_without_taking_the_markers_answers_for_unreadable_ones() {
+        let link = TestLink::default();
+        let l = link.clone();
+        let mut d = ODrive::open(cfg(), move |_: &ODriveConfig| Ok(l.clone())).expect("arms");
+        assert_eq!(d.measure(0.0).flags, 0);
+        // Long enough for the marker to be sent again several times (every 100 ms of
+        // silence); all of them are answered, in order, when the stall ends.
+        let until = Instant::now() + Duration::from_millis(450);
+        link.wire().stall_until = Some(until);
+        let deadline = Instant::now() + Duration::from_secs(60);
+        let mut flags = 0;
+        let mut fresh = 0;
+        while fresh < 50 {
+            assert!(Instant::now() < deadline, "never in sync again");
+            let m = d.measure(0.0);
+            flags |= m.flags;
+            if m.flags & DRIVER_FLAG_STALE == 0 && Instant::now() > until {
+                fresh += 1;
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        let markers = link
+            .wire()
+            .sent
+            .iter()
+            .filter(|(l, _, _)| l == "r wmr_sync")
+            .count();
+        assert!(markers >= 3, "{markers} markers");
+        assert_eq!(flags & DRIVER_FAULT_FLAGS, 0, "{flags:#x}");
+        assert_eq!(d.counters().malformed_replies, 0);
     }
 
     #[test]
