@@ -61,17 +61,28 @@ fn journal(emu: &Value) -> Vec<String> {
         .collect()
 }
 
-/// Both axes were ordered idle, after the last arming.
-fn assert_idled(emu: &Value) {
+/// Both axes were ordered idle, after the last arming; on failure, the ends of the
+/// driver's and the emulator's logs in `run` say what the stop did.
+fn assert_idled(emu: &Value, run: &std::path::Path) {
+    let tail = |name: &str| {
+        let text = std::fs::read_to_string(run.join(name)).unwrap_or_default();
+        let lines: Vec<&str> = text.lines().collect();
+        lines[lines.len().saturating_sub(6)..].join("\n")
+    };
+    let logs = || format!("{}\n{}", tail("plant-proc.log"), tail("odrive-emu.log"));
     let j = journal(emu);
     let armed = j.iter().rposition(|l| l == "w axis1.requested_state 8");
-    let armed = armed.unwrap_or_else(|| panic!("never armed: {j:?}"));
+    let armed = armed.unwrap_or_else(|| panic!("never armed: {j:?}\n{}", logs()));
     for order in ["w axis0.requested_state 1", "w axis1.requested_state 1"] {
         let at = j.iter().rposition(|l| l == order);
-        assert!(at.is_some_and(|at| at > armed), "{order} not sent: {j:?}");
+        assert!(
+            at.is_some_and(|at| at > armed),
+            "{order} not sent: {j:?}\n{}",
+            logs()
+        );
     }
     for a in emu["axes"].as_array().unwrap() {
-        assert_eq!(a["state"], 1, "idle: {a}");
+        assert_eq!(a["state"], 1, "idle: {a}\n{}", logs());
     }
 }
 
@@ -156,7 +167,7 @@ fn a_rehearsal_on_the_emulated_odrive_tracks_the_factory_layout_as_the_simulatio
             "{line} not sent: {journal:?}"
         );
     }
-    assert_idled(&emu);
+    assert_idled(&emu, &dir.join("run"));
     assert_eq!(
         emu["watchdog_expiries"].as_array().unwrap().len(),
         0,
@@ -462,7 +473,7 @@ fn a_driver_stopped_by_sigterm_idles_both_axes_before_the_drives_watchdog_would(
     // The driver idled the drive itself: both axes idle, read back, and no watchdog
     // had to fire (it would have 100 ms after the last feed).
     let emu = read_json(&out.join("odrive-emu.json"));
-    assert_idled(&emu);
+    assert_idled(&emu, &dir.join("run"));
     assert_eq!(
         emu["watchdog_expiries"].as_array().unwrap().len(),
         0,
@@ -511,7 +522,7 @@ fn a_run_that_ends_while_the_drive_stalls_mid_resynchronisation_still_idles_both
     // The drive read them when it resumed: both axes ordered idle after the last
     // arming (its watchdog had disarmed them already, 0.1 s into the stall).
     let emu = emu_report(&dir);
-    assert_idled(&emu);
+    assert_idled(&emu, &dir.join("run"));
     assert_eq!(
         emu["watchdog_expiries"].as_array().unwrap().len(),
         2,

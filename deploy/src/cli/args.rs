@@ -448,7 +448,7 @@ pub struct RunArgs {
     #[arg(long)]
     pub emulate: bool,
     /// With --emulate: a fault of the emulated drive at scenario time T (s), to rehearse
-    /// it: T:drop:MS, T:garbage:N, T:axis-error[:AXIS], T:unplug (repeatable).
+    /// it: T:drop:MS, T:stall:MS, T:garbage:N, T:axis-error[:AXIS], T:unplug (repeatable).
     #[arg(long, value_name = "T:KIND", requires = "emulate")]
     pub inject: Vec<String>,
     /// Serve the stack to Foxglove while it runs (`wmr live` beside it, on

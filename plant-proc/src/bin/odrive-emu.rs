@@ -15,10 +15,12 @@
 //! `axis-error[:AXIS]` (an axis error, the axis disarms), `unplug` (the device
 //! vanishes: the emulator exits).
 //!
-//! The device's side of the pseudo-terminal is read with `read(2)` itself: what the
-//! driver wrote just before it closed its side (its last orders, such as idling the
-//! axes) is still read after the hang-up, as a drive receives what was sent before a
-//! cable is pulled; `serialport`'s read refuses a hung-up terminal even with data in it.
+//! The device's side of the pseudo-terminal is read with `read(2)` itself, non-blocking:
+//! what the driver wrote just before it closed its side (its last orders, such as
+//! idling the axes) is still read after the hang-up, as a drive receives what was sent
+//! before a cable is pulled. `serialport`'s read refuses a hung-up terminal even with
+//! data in it, and a poll does not see bytes the kernel has not yet moved across (its
+//! buffer work lags on a busy machine); a read takes them in.
 
 use clap::Parser;
 use plant_proc::drive::odrive::device::{AXIS_ERROR_MOTOR_FAILED, Device, Shafts};
@@ -178,22 +180,51 @@ struct StackLink {
     _stack: Stack,
 }
 
-/// Reads what has arrived on the device's side, without waiting: `None` when nothing
-/// has (or the driver's side is closed and everything it wrote has been read).
+/// Reads what has arrived on the device's side, without waiting (the descriptor is
+/// non-blocking): `None` when nothing has, or the driver's side is closed and all it
+/// wrote has been read. A read, unlike a poll, also takes in what the kernel has not
+/// yet moved from the driver's side (its buffer work may lag on a busy machine), so it
+/// is tried whenever the driver's side has hung up.
 fn read_device(fd: libc::c_int, buf: &mut [u8]) -> Option<usize> {
-    let mut pfd = libc::pollfd {
-        fd,
-        events: libc::POLLIN,
-        revents: 0,
-    };
-    // SAFETY: one valid pollfd for the duration of the call.
-    let ready = unsafe { libc::poll(&mut pfd, 1, 0) };
-    if ready <= 0 || pfd.revents & libc::POLLIN == 0 {
-        return None;
-    }
-    // SAFETY: `buf` is valid for `buf.len()` bytes; the fd is the PTY's master side.
+    // SAFETY: `buf` is valid for `buf.len()` bytes; `fd` is the PTY's master side.
     let n = unsafe { libc::read(fd, buf.as_mut_ptr().cast(), buf.len()) };
     (n > 0).then_some(n as usize)
+}
+
+/// Writes all of `bytes` to the driver's side, waiting up to 100 ms at a time for room;
+/// what does not fit then is dropped (a driver that reads nothing for that long).
+fn write_device(fd: libc::c_int, mut bytes: &[u8]) {
+    while !bytes.is_empty() {
+        // SAFETY: `bytes` is valid for its length; `fd` is the PTY's master side.
+        let n = unsafe { libc::write(fd, bytes.as_ptr().cast(), bytes.len()) };
+        if n > 0 {
+            bytes = &bytes[n as usize..];
+            continue;
+        }
+        if std::io::Error::last_os_error().kind() != std::io::ErrorKind::WouldBlock {
+            return;
+        }
+        let mut pfd = libc::pollfd {
+            fd,
+            events: libc::POLLOUT,
+            revents: 0,
+        };
+        // SAFETY: one valid pollfd for the duration of the call.
+        if unsafe { libc::poll(&mut pfd, 1, 100) } <= 0 {
+            return;
+        }
+    }
+}
+
+/// Makes `fd` non-blocking.
+fn set_nonblocking(fd: libc::c_int) -> std::io::Result<()> {
+    // SAFETY: fcntl on a descriptor this process owns.
+    let flags = unsafe { libc::fcntl(fd, libc::F_GETFL) };
+    // SAFETY: as above.
+    if flags < 0 || unsafe { libc::fcntl(fd, libc::F_SETFL, flags | libc::O_NONBLOCK) } < 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    Ok(())
 }
 
 /// Bad input: a one-line message, exit code 2.
@@ -346,6 +377,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     let mut replies = Vec::with_capacity(4096);
     let mut buf = [0u8; 4096];
     let fd = master.as_raw_fd();
+    set_nonblocking(fd)?;
     let mut unplugged = false;
     while !rt::stop_requested() {
         let mut pfd = libc::pollfd {
@@ -399,27 +431,29 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         if unplugged {
             break;
         }
-        if ready > 0 && pfd.revents & libc::POLLIN != 0 {
-            if let Some(n) = read_device(fd, &mut buf) {
-                if t < stall_until {
-                    stalled.extend_from_slice(&buf[..n]);
-                } else {
+        let hung_up = pfd.revents & (libc::POLLHUP | libc::POLLERR) != 0;
+        let got = if ready > 0 && (pfd.revents & libc::POLLIN != 0 || hung_up) {
+            read_device(fd, &mut buf)
+        } else {
+            None
+        };
+        if let Some(n) = got {
+            if t < stall_until {
+                stalled.extend_from_slice(&buf[..n]);
+            } else {
+                replies.clear();
+                device.receive(&buf[..n], now, &robot, &mut replies);
+                if t < drop_until {
                     replies.clear();
-                    device.receive(&buf[..n], now, &robot, &mut replies);
-                    if t < drop_until {
-                        replies.clear();
-                    } else if garbage > 0 && !replies.is_empty() {
-                        let lines = replies.iter().filter(|&&b| b == b'\n').count() as u32;
-                        garbage = garbage.saturating_sub(lines);
-                        replies.clear();
-                        replies.extend_from_slice(b"#\x07~%?garbage@@\r\n");
-                    }
-                    if !replies.is_empty() {
-                        let _ = master.write_all(&replies);
-                    }
+                } else if garbage > 0 && !replies.is_empty() {
+                    let lines = replies.iter().filter(|&&b| b == b'\n').count() as u32;
+                    garbage = garbage.saturating_sub(lines);
+                    replies.clear();
+                    replies.extend_from_slice(b"#\x07~%?garbage@@\r\n");
                 }
+                write_device(fd, &replies);
             }
-        } else if ready > 0 && pfd.revents & (libc::POLLHUP | libc::POLLERR) != 0 {
+        } else if hung_up {
             // No driver has the device open: nothing to read, wait without spinning.
             std::thread::sleep(Duration::from_millis(1));
         }
@@ -432,7 +466,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             replies.clear();
             device.receive(&stalled, now, &robot, &mut replies);
             stalled.clear();
-            let _ = master.write_all(&replies);
+            write_device(fd, &replies);
         }
         let before = device.expiries.len();
         device.tick(now);
@@ -467,7 +501,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         while let Some(n) = read_device(fd, &mut buf) {
             device.receive(&buf[..n], now, &robot, &mut replies);
         }
-        let _ = master.write_all(&replies);
+        write_device(fd, &replies);
     }
     if let Some(link) = &cli.link
         && link.is_symlink()
