@@ -122,6 +122,9 @@ fn a_rehearsal_on_the_emulated_odrive_tracks_the_factory_layout_as_the_simulatio
         );
         // (The recording is on: the emulator's ground truth goes into it.)
         assert_eq!(o.status.code(), Some(0), "{}\n{}", stdout(&o), stderr(&o));
+        // Every run ends with the drive idled by the driver, a retried one included
+        // (a busy machine makes the end race a resynchronisation).
+        assert_idled(&emu_report(&dir), &dir.join("run"));
         let s = summary(&dir.join("run"));
         let ratios: Vec<f64> = rms(&s).iter().zip(simulated).map(|(a, b)| a / b).collect();
         eprintln!("attempt {attempt}: RMS x/y/phi over the simulated plant's: {ratios:.2?}");
