@@ -80,9 +80,10 @@ use shared_types::messages::{
     ControllerStatus, ESTOP_ENGAGED, EStop, MODE_ESTOP, MODE_LOCKSTEP, MODE_SAFE_STOP,
     MODE_TRACKING, REASON_ESTOP, REASON_ESTOP_RELEASED, REASON_NONE, REASON_RUN_BRAKE,
     REASON_SENSOR_TIMEOUT, REASON_TRACKING_ERROR, RUN_BRAKE, RunControl, STATE_ESTOP,
-    STATE_SAFE_STOP, STATE_TRACKING, SensorSample, TorqueCommand,
+    STATE_SAFE_STOP, STATE_TRACKING, SensorSample, TorqueCommand, reason_text,
 };
 use shared_types::metrics::{MetricsAccumulator, TrackingMetrics, tracking_error};
+use shared_types::reports::ControllerEvent;
 use shared_types::time::Nanos;
 use shared_types::trajectory::{RefSample, Trajectory};
 use std::time::Duration;
@@ -340,6 +341,63 @@ pub enum Event {
     },
 }
 
+impl Event {
+    /// The event as the controller's report lists it (`max_outage` and
+    /// `max_tracking_error` are the run's limits, named in its text).
+    pub fn report(&self, max_outage: f64, max_tracking_error: [f64; 2]) -> ControllerEvent {
+        match *self {
+            Event::Mode { t, mode } => ControllerEvent::Mode {
+                t,
+                state: match mode.state {
+                    STATE_TRACKING => "tracking",
+                    STATE_ESTOP => "estop",
+                    _ => "safe_stop",
+                }
+                .to_string(),
+                reason: reason_text(mode.reason).to_string(),
+                code: mode.reason,
+            },
+            Event::Resumed { t, outage, growth } => ControllerEvent::Resumed {
+                t,
+                outage_s: outage,
+                position_growth_m: growth[0],
+                heading_growth_rad: growth[1],
+            },
+            Event::Latched {
+                t,
+                cause,
+                outage,
+                growth,
+            } => ControllerEvent::Latched {
+                t,
+                why: match cause {
+                    LatchCause::LongOutage => format!("outage longer than {max_outage} s"),
+                    LatchCause::FellBehind => "fell behind its reference".to_string(),
+                },
+                outage_s: outage,
+                position_growth_m: growth[0],
+                heading_growth_rad: growth[1],
+            },
+            Event::TrackingError { t, error } => ControllerEvent::TrackingError {
+                t,
+                position_m: error[0],
+                heading_rad: error[1],
+                limit_m: max_tracking_error[0],
+                limit_rad: max_tracking_error[1],
+            },
+            Event::EStop {
+                t,
+                engaged,
+                sender_pid,
+            } => ControllerEvent::EStop {
+                t,
+                engaged,
+                sender_pid,
+            },
+        }
+    }
+}
+
 /// Where the robot stood against its reference when a sensor outage began.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Outage {
@@ -495,6 +553,11 @@ impl CycleCore {
     /// The controller (the law and its state).
     pub fn controller(&self) -> &Controller {
         &self.controller
+    }
+
+    /// Whether the run is in lockstep (the launcher's run control said so).
+    pub fn lockstep(&self) -> bool {
+        self.lockstep
     }
 
     /// The mode last published.

@@ -5,12 +5,12 @@
 
 use controller_proc::cycle::{
     CycleConfig, CycleCore, DEFAULT_MAX_OUTAGE, DEFAULT_MAX_TRACKING_ERROR, DEFAULT_RESUME_ERROR,
-    Event, LatchCause, Orders, Plan, PlanSwitch, Wake,
+    Orders, Plan, PlanSwitch, Wake,
 };
 use controller_proc::watchdog::DEFAULT_TIMEOUT_PERIODS;
 use controller_proc::{ControllerConfig, DEFAULT_BRAKE_DECEL, Law, UnknownLaw, WatchdogConfig};
 use shared_types::messages::*;
-use shared_types::reports::{ControllerEvent, ControllerLatency, ControllerReport, StopEvent};
+use shared_types::reports::{ControllerLatency, ControllerReport, StopEvent};
 use shared_types::runtime::boot::{self, ProcArgs};
 use shared_types::runtime::files::write_report;
 use shared_types::runtime::ipc::{IpcError, Receiver, Sender};
@@ -262,7 +262,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         }),
         events: events
             .iter()
-            .map(|e| event(e, cli.max_outage, cli.max_tracking_error.0))
+            .map(|e| e.report(cli.max_outage, cli.max_tracking_error.0))
             .collect(),
         events_dropped,
         measured_cycles: core.measured_tracking_cycles(),
@@ -287,60 +287,6 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     }
     result?;
     Ok(ExitCode::SUCCESS)
-}
-
-/// An event of the core as the report lists it.
-fn event(e: &Event, max_outage: f64, max_tracking_error: [f64; 2]) -> ControllerEvent {
-    match *e {
-        Event::Mode { t, mode } => ControllerEvent::Mode {
-            t,
-            state: match mode.state {
-                STATE_TRACKING => "tracking",
-                STATE_ESTOP => "estop",
-                _ => "safe_stop",
-            }
-            .to_string(),
-            reason: reason_text(mode.reason).to_string(),
-            code: mode.reason,
-        },
-        Event::Resumed { t, outage, growth } => ControllerEvent::Resumed {
-            t,
-            outage_s: outage,
-            position_growth_m: growth[0],
-            heading_growth_rad: growth[1],
-        },
-        Event::Latched {
-            t,
-            cause,
-            outage,
-            growth,
-        } => ControllerEvent::Latched {
-            t,
-            why: match cause {
-                LatchCause::LongOutage => format!("outage longer than {max_outage} s"),
-                LatchCause::FellBehind => "fell behind its reference".to_string(),
-            },
-            outage_s: outage,
-            position_growth_m: growth[0],
-            heading_growth_rad: growth[1],
-        },
-        Event::TrackingError { t, error } => ControllerEvent::TrackingError {
-            t,
-            position_m: error[0],
-            heading_rad: error[1],
-            limit_m: max_tracking_error[0],
-            limit_rad: max_tracking_error[1],
-        },
-        Event::EStop {
-            t,
-            engaged,
-            sender_pid,
-        } => ControllerEvent::EStop {
-            t,
-            engaged,
-            sender_pid,
-        },
-    }
 }
 
 /// The per-cycle path: one blocking wait, shared-memory reads and writes, one notify.
@@ -381,6 +327,17 @@ fn control_loop(
             io.send(TorqueCommand {
                 sent_ns: sent.0,
                 ..command
+            })?;
+        } else if core.lockstep() {
+            // The plant steps on commands: without a token for this sample the ring
+            // would stall.
+            io.send(TorqueCommand {
+                seq: sample.seq,
+                sensor_stamp_ns: sample.stamp_ns,
+                sent_ns: sent.0,
+                torque: [0.0; 2],
+                mode: MODE_NO_COMMAND,
+                reserved: 0,
             })?;
         }
         let compute = io.now().saturating_sub(wake);

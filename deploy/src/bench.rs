@@ -31,6 +31,10 @@ pub fn paper_scenario() -> Scenario {
         duration: 60.0,
         start_offset: [0.0; 3],
         params: Params::default(),
+        // The paper's study of the control law: RMAC-PID's integral winds up past the
+        // protective stop's limit at t = 23 s on figure8, and the study is of the law.
+        safety: crate::sim::Safety::default().without_tracking_limit(),
+        sensor_drops: Vec::new(),
     }
 }
 

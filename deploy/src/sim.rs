@@ -4,17 +4,84 @@
 //! at `t_k = k dt` the sensor reads the plant state, the controller computes τ_cmd(k)
 //! from it and the reference at `t_k`, and the plant holds τ_cmd(k) over `[t_k, t_{k+1}]`.
 //! The metrics are taken at `t_k`, before the command of cycle k is applied.
+//!
+//! The processes' own cores run here, on the messages they exchange on the stack: the
+//! sensor's [`Sensor`], the controller's [`CycleCore`] (watchdog, resume rule, e-stop
+//! hold, the protective stop on path deviation) and the plant's [`CommandWatch`]. So
+//! the run equals the lockstep stack bit for bit, safety rules included: the same
+//! command digest, the same events.
 
-use controller_proc::{Controller, ControllerConfig, Law};
+use controller_proc::cycle::{
+    Counters, CycleConfig, CycleCore, DEFAULT_MAX_OUTAGE, DEFAULT_MAX_TRACKING_ERROR,
+    DEFAULT_RESUME_ERROR, Event, Orders, Plan, PlanSwitch, Wake,
+};
+use controller_proc::watchdog::{DEFAULT_TIMEOUT_PERIODS, WatchdogConfig};
+use controller_proc::{ControllerConfig, Law};
+use plant_proc::safety::{
+    CommandWatch, DEFAULT_COMMAND_TIMEOUT, Phase, WatchConfig, WatchCounters, WatchInput,
+};
 use plant_proc::{Disturbance, DisturbancePreset, DisturbanceTerm, Plant};
 use sensor_proc::Sensor;
+use sensor_proc::drop::{DropLink, SensorDrop};
 use shared_types::messages::{
-    ControllerStatus, DriverState, MODE_TRACKING, PlantTruth, REASON_NONE, STATE_TRACKING,
-    SensorSample, TorqueCommand, TrajectoryHeader, TrajectoryPoint,
+    ControllerStatus, DriverState, MODE_LOCKSTEP, MODE_NO_COMMAND, MODE_TRACKING, PlantTruth,
+    RUN_GO, RunControl, SensorSample, TorqueCommand, TrajectoryHeader, TrajectoryPoint,
 };
-use shared_types::metrics::{CommandDigest, MetricsAccumulator, TrackingMetrics};
+use shared_types::metrics::{CommandDigest, MetricsAccumulator, TrackingMetrics, tracking_error};
 use shared_types::params::Params;
+use shared_types::time::Nanos;
 use shared_types::trajectory::Trajectory;
+
+/// The `plan_id` of the plan a launch starts on.
+pub const LAUNCH_PLAN_ID: u64 = 1;
+
+/// How many transitions of the plant's command watch a run keeps (as plant-proc).
+pub const TRANSITIONS: usize = 64;
+
+/// The safety settings of a run, as the stack takes them from its config: `[safety]`
+/// and `[timing] brake_decel` (`launch::config` builds this from the same sections it
+/// gives the processes as flags).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Safety {
+    /// The controller's watchdog: periods without a fresh sample before the safe stop.
+    pub watchdog_periods: u32,
+    /// The plant's command watch: longest gap between valid commands (ms).
+    pub command_timeout_ms: u64,
+    /// The resume rule: largest growth of the tracking error over an outage (m, rad).
+    pub resume_error: f64,
+    /// The resume rule: longest outage tracking resumes from (s).
+    pub max_outage: f64,
+    /// The protective stop on path deviation `[position (m), heading (rad)]`.
+    pub max_tracking_error: [f64; 2],
+    /// Braking deceleration of the controller's and the plant's stops (m/s²).
+    pub brake_decel: f64,
+}
+
+impl Default for Safety {
+    /// The processes' own defaults (which the shipped stack config repeats).
+    fn default() -> Self {
+        Self {
+            watchdog_periods: DEFAULT_TIMEOUT_PERIODS,
+            command_timeout_ms: DEFAULT_COMMAND_TIMEOUT.0 / 1_000_000,
+            resume_error: DEFAULT_RESUME_ERROR,
+            max_outage: DEFAULT_MAX_OUTAGE,
+            max_tracking_error: DEFAULT_MAX_TRACKING_ERROR,
+            brake_decel: controller_proc::DEFAULT_BRAKE_DECEL,
+        }
+    }
+}
+
+impl Safety {
+    /// These settings without the protective stop on path deviation: for studies of the
+    /// control law itself (`wmr table`, the paper's figures), whose subject is how far a
+    /// law strays, not the guard that stops it.
+    pub fn without_tracking_limit(self) -> Self {
+        Self {
+            max_tracking_error: [f64::MAX; 2],
+            ..self
+        }
+    }
+}
 
 /// Everything that defines one run.
 #[derive(Debug, Clone)]
@@ -35,6 +102,10 @@ pub struct Scenario {
     pub start_offset: [f64; 3],
     /// Robot, controller, loop and sensor parameters (validated).
     pub params: Params,
+    /// The safety rules' settings (checked).
+    pub safety: Safety,
+    /// Rehearsed sensor outages (`--inject T:sensor-drop:MS`).
+    pub sensor_drops: Vec<SensorDrop>,
 }
 
 /// Cycles of a run of `duration` seconds: `round(duration / dt)`.
@@ -130,6 +201,43 @@ pub struct SimResult {
     pub command_digest: CommandDigest,
     /// Every cycle, when recorded.
     pub rows: Vec<Row>,
+    /// What the safety rules did.
+    pub safety: SimSafety,
+}
+
+/// A transition of the plant's command watch: scenario time (s), the phase codes it
+/// went from and to, and its cause code (`plant_proc::safety`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlantTransition {
+    /// Scenario time (s).
+    pub t: f64,
+    /// Phase code it left.
+    pub from: u32,
+    /// Phase code it entered.
+    pub to: u32,
+    /// Cause code.
+    pub cause: u32,
+}
+
+/// What the safety rules of a run did: the controller's core and the plant's watch.
+#[derive(Debug, Clone)]
+pub struct SimSafety {
+    /// The controller's counters (stops, resumed timeouts, samples refused).
+    pub counters: Counters,
+    /// The controller's events, in order.
+    pub events: Vec<Event>,
+    /// Events that did not fit.
+    pub events_dropped: u64,
+    /// Cycles the plant counted as not tracking (a stop, the watch braking).
+    pub stopped_cycles: u64,
+    /// The plant's command watch at the end.
+    pub watch: Phase,
+    /// Its counters.
+    pub watch_counters: WatchCounters,
+    /// Its transitions (up to [`TRANSITIONS`]).
+    pub transitions: Vec<PlantTransition>,
+    /// Samples lost to injected drops.
+    pub samples_dropped: u64,
 }
 
 /// What one cycle puts on the stack's topics: the messages the lockstep stack publishes
@@ -159,7 +267,7 @@ pub fn launch_plan(s: &Scenario) -> (TrajectoryHeader, Vec<TrajectoryPoint>) {
         .map(|r| TrajectoryPoint { v: r.to_row() })
         .collect();
     let header = TrajectoryHeader {
-        plan_id: 1,
+        plan_id: LAUNCH_PLAN_ID,
         sample_count: points.len() as u64,
         stamp_ns: 0,
         join_t: 0.0,
@@ -174,7 +282,44 @@ pub fn simulate(s: &Scenario, record: bool) -> SimResult {
     simulate_observed(s, record, |_| {})
 }
 
+/// The controller's cycle core for a scenario: its law and its safety settings, as
+/// controller-proc builds it from the same settings.
+pub fn cycle_config(s: &Scenario) -> CycleConfig {
+    CycleConfig {
+        controller: s.controller_config(),
+        watchdog: WatchdogConfig {
+            timeout_periods: s.safety.watchdog_periods,
+            ..WatchdogConfig::for_robot(s.params.robot.torque_max)
+        },
+        resume_error: s.safety.resume_error,
+        max_outage: s.safety.max_outage,
+        max_tracking_error: s.safety.max_tracking_error,
+        brake_decel: s.safety.brake_decel,
+    }
+}
+
+/// The plant's command watch for a scenario, as plant-proc builds it.
+pub fn watch_config(s: &Scenario) -> WatchConfig {
+    WatchConfig {
+        timeout: Nanos(s.safety.command_timeout_ms.saturating_mul(1_000_000)),
+        brake_decel: s.safety.brake_decel,
+        ..WatchConfig::default()
+    }
+}
+
 /// [`simulate`], handing each cycle's messages to `observe` as the cycle ends.
+///
+/// The cycle is the lockstep stack's, process by process: the plant publishes its
+/// driver report at `t_k`; the sensor measures it and hands it to the link (which loses
+/// it in an injected drop, see `sensor_proc::drop`); the controller's [`CycleCore`]
+/// takes the launcher's lockstep run control, steps on the sample against plan 1 and
+/// answers with a command or, when the watchdog did not pass the sample, the
+/// `MODE_NO_COMMAND` token; the plant's [`CommandWatch`] runs on the command (or on
+/// none) at scenario time and the plant holds its output over `[t_k, t_{k+1}]`.
+///
+/// # Panics
+/// If the scenario's safety settings are out of range (they are checked where the
+/// scenario is built).
 pub fn simulate_observed(
     s: &Scenario,
     record: bool,
@@ -193,59 +338,112 @@ pub fn simulate_observed(
     )
     .with_drive(s.params.drive);
     let mut sensor = Sensor::new(s.params.robot, s.params.sensor, pose);
-    let mut controller = Controller::new(s.controller_config());
+    let mut link = DropLink::new(&s.sensor_drops);
+    #[allow(clippy::expect_used)]
+    let mut core = CycleCore::new(cycle_config(s)).expect("safety settings checked");
+    #[allow(clippy::expect_used)]
+    let mut watch =
+        CommandWatch::new(watch_config(s), &s.params.robot).expect("safety settings checked");
+    let period_ns = (dt * 1e9).round() as u64;
+    // The launcher's order to the stack: lockstep, for n cycles.
+    core.orders(Orders {
+        run_control: Some(RunControl {
+            seq: 0,
+            epoch_ns: 0,
+            cycles: n,
+            period_ns,
+            state: RUN_GO,
+            mode: MODE_LOCKSTEP,
+        }),
+        estop: None,
+    });
+    let plan = Plan {
+        id: LAUNCH_PLAN_ID,
+        trajectory: &s.trajectory,
+    };
     let mut metrics = MetricsAccumulator::new(dt);
+    let mut stopped_cycles = 0;
     let mut rows = Vec::with_capacity(if record { n as usize } else { 0 });
-    let mut saturated_cycles = 0;
     let mut max_abs_torque: f64 = 0.0;
     let mut command_digest = CommandDigest::default();
-    let period_ns = (dt * 1e9).round() as u64;
+    let mut last_mode = MODE_TRACKING;
+    let mut transitions = Vec::with_capacity(TRANSITIONS);
+    let mut transitions_seen = 0;
     for k in 0..n {
         let t = k as f64 * dt;
         let stamp = (t * 1e9).round() as u64;
         let report = plant.driver_state(stamp);
         let truth = plant.truth(stamp);
-        let sample = sensor.measure(&report, k, stamp, dt);
-        let reference_sample = s.trajectory.sample(t);
-        let out = controller.step(&reference_sample, &sample);
-        let reference = reference_sample.pose;
-        let error = metrics.add(reference, truth.pose_pc);
-        saturated_cycles += u64::from(out.saturated);
-        command_digest.add(out.torque);
-        max_abs_torque = max_abs_torque
-            .max(out.torque[0].abs())
-            .max(out.torque[1].abs());
+        let measured = sensor.measure(&report, k, stamp, dt);
+        // A drop starts after the first sample (its parser says so): there is always one.
+        let sample = link.deliver(measured).unwrap_or(measured);
+        let reference = s.trajectory.sample(t).pose;
+        // The plant's figures: the cycles tracking (the watch and the last command),
+        // and the others.
+        let tracking = watch.state().phase() == Phase::Tracking && last_mode == MODE_TRACKING;
+        let error = if tracking {
+            metrics.add(reference, truth.pose_pc)
+        } else {
+            stopped_cycles += 1;
+            tracking_error(reference, truth.pose_pc)
+        };
+        let cycle = core.step(&Wake {
+            now: Nanos(stamp),
+            sample: &sample,
+            read: 1,
+            plan,
+            switch: PlanSwitch::None,
+        });
+        let status = core.finish(Nanos(stamp), Nanos(0));
+        let command = cycle.command.map(|c| TorqueCommand {
+            sent_ns: stamp,
+            ..c
+        });
+        let input = match command {
+            Some(c) => {
+                command_digest.add(c.torque);
+                max_abs_torque = max_abs_torque.max(c.torque[0].abs()).max(c.torque[1].abs());
+                plant.set_command_seq(c.seq);
+                last_mode = c.mode;
+                Some(c)
+            }
+            None => None,
+        };
+        let out = watch.step(WatchInput {
+            now: Nanos(stamp),
+            command: input,
+            wheel_speed: plant.wheel_rates(),
+            estop: false,
+        });
+        if out.transitions > transitions_seen {
+            transitions_seen = out.transitions;
+            if let Some(tr) = out.last_transition
+                && transitions.len() < TRANSITIONS
+            {
+                transitions.push(PlantTransition {
+                    t: tr.at.0 as f64 * 1e-9,
+                    from: tr.from.code(),
+                    to: tr.to.code(),
+                    cause: tr.cause.code(),
+                });
+            }
+        }
+        let applied = out.torque;
         observe(&CycleMessages {
             driver_state: report,
             truth,
             sensor: sample,
-            command: TorqueCommand {
+            command: command.unwrap_or(TorqueCommand {
                 seq: sample.seq,
                 sensor_stamp_ns: sample.stamp_ns,
                 sent_ns: stamp,
-                torque: out.torque,
-                mode: MODE_TRACKING,
+                torque: [0.0; 2],
+                mode: MODE_NO_COMMAND,
                 reserved: 0,
-            },
-            status: ControllerStatus {
-                seq: sample.seq,
-                stamp_ns: stamp,
-                t: sample.t,
-                state: STATE_TRACKING,
-                reason: REASON_NONE,
-                reference,
-                error: out.error,
-                afc_estimate: out.afc_estimate,
-                torque: out.torque,
-                compute_ns: 0,
-                period_ns: if k == 0 { 0 } else { period_ns },
-                deadline_misses: 0,
-                samples_missed: 0,
-                plan_id: 1,
-                measured: sample.pose,
-            },
+            }),
+            status,
         });
-        plant.set_command_seq(sample.seq);
+        plant.set_holding_brake(out.brake);
         plant.advance(out.torque, (k + 1) as f64 * dt);
         if record {
             rows.push(Row {
@@ -253,21 +451,33 @@ pub fn simulate_observed(
                 reference,
                 actual: truth.pose_pc,
                 error,
-                torque: out.torque,
-                afc_estimate: out.afc_estimate,
+                torque: applied,
+                afc_estimate: status.afc_estimate,
                 disturbance: truth.disturbance,
                 body_velocity: truth.body_velocity,
             });
         }
     }
+    let c = *core.counters();
+    let (events, events_dropped) = core.events();
     SimResult {
         metrics: metrics.finish(),
         cycles: n,
-        saturated_cycles,
-        afc_fallback_cycles: controller.afc_fallback_cycles(),
+        saturated_cycles: c.saturated_cycles,
+        afc_fallback_cycles: c.afc_fallback_cycles,
         max_abs_torque,
         command_digest,
         rows,
+        safety: SimSafety {
+            counters: c,
+            events: events.to_vec(),
+            events_dropped,
+            stopped_cycles,
+            watch: watch.state().phase(),
+            watch_counters: *watch.counters(),
+            transitions,
+            samples_dropped: link.dropped(),
+        },
     }
 }
 

@@ -60,6 +60,10 @@ pub struct SimSummary {
     pub max_abs_torque: f64,
     /// Digest of every command, bit for bit (hex).
     pub command_digest: String,
+    /// What the safety rules did, in the form `wmr run`'s summary has it (from the same
+    /// code): `events`, `verdict`, the controller's first stop, the plant's watch.
+    #[serde(default)]
+    pub safety: SafetySummary,
     /// Every parameter.
     pub params: Params,
 }

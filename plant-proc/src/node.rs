@@ -5,7 +5,8 @@
 //! stalled it) every tick time passed is stepped through in order, before any command
 //! that was waiting, so the physics and the metrics see each tick at its own time; of
 //! those only the newest is published. Lockstep: each command steps the
-//! plant by one period and the next report goes out at once.
+//! plant by one period and the next report goes out at once (a `MODE_NO_COMMAND`
+//! token steps it too, with no command for the watch).
 
 use anyhow::Context;
 use plant_proc::drive::odrive::{self, ODrive, ODriveConfig};
@@ -580,9 +581,9 @@ fn execute<D: WheelDrives>(
                 .iter()
                 .map(|tr| Transition {
                     t: tr.t,
-                    from: phase_name(tr.transition.from.code()).to_string(),
-                    to: phase_name(tr.transition.to.code()).to_string(),
-                    cause: cause_name(tr.transition.cause.code()).to_string(),
+                    from: safety::phase_name(tr.transition.from.code()).to_string(),
+                    to: safety::phase_name(tr.transition.to.code()).to_string(),
+                    cause: safety::cause_name(tr.transition.cause.code()).to_string(),
                 })
                 .collect(),
         },
@@ -604,26 +605,6 @@ fn execute<D: WheelDrives>(
         return Ok(ExitCode::FAILURE);
     }
     Ok(ExitCode::SUCCESS)
-}
-
-fn phase_name(code: u32) -> &'static str {
-    match code {
-        0 => "tracking",
-        1 => "braking",
-        _ => "holding",
-    }
-}
-
-fn cause_name(code: u32) -> &'static str {
-    match code {
-        1 => "command timeout",
-        2 => "non-finite command",
-        3 => "unknown command mode",
-        4 => "emergency stop",
-        5 => "at rest",
-        6 => "commands resumed",
-        _ => "unknown",
-    }
 }
 
 /// Cycles a lockstep ring may run ahead of a recorder (below the subscriber buffers).
@@ -678,15 +659,21 @@ fn lockstep<D: WheelDrives>(
                 run.out_of_order += 1;
                 continue;
             }
-            run.commands += 1;
-            run.e2e.record(io.now().saturating_sub(cmd.sensor_stamp_ns));
-            if run.cycles == 0 || k < run.cycles {
-                run.digest.add(cmd.torque);
-            }
             // No clocks in lockstep: the watch runs on scenario time, one command a tick.
             run.read_estop(io);
             let now = (k as f64 * dt * 1e9).round() as u64;
-            run.core.command(Nanos(now), cmd);
+            if cmd.mode == MODE_NO_COMMAND {
+                // The controller had no command for this sample: the tick passes as if
+                // none had come (the watch's timeout runs on).
+                run.core.tick(Nanos(now));
+            } else {
+                run.commands += 1;
+                run.e2e.record(io.now().saturating_sub(cmd.sensor_stamp_ns));
+                if run.cycles == 0 || k < run.cycles {
+                    run.digest.add(cmd.torque);
+                }
+                run.core.command(Nanos(now), cmd);
+            }
             run.core.run_to((k + 1) as f64 * dt);
             k += 1;
             if run.cycles != 0 && k >= run.cycles {

@@ -390,6 +390,28 @@ pub struct WatchCounters {
     pub transitions: u64,
 }
 
+/// The name of a [`Phase`] code in reports.
+pub fn phase_name(code: u32) -> &'static str {
+    match code {
+        0 => "tracking",
+        1 => "braking",
+        _ => "holding",
+    }
+}
+
+/// The name of a transition's cause code in reports.
+pub fn cause_name(code: u32) -> &'static str {
+    match code {
+        1 => "command timeout",
+        2 => "non-finite command",
+        3 => "unknown command mode",
+        4 => "emergency stop",
+        5 => "at rest",
+        6 => "commands resumed",
+        _ => "unknown",
+    }
+}
+
 /// One step's input.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct WatchInput {

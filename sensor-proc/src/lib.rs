@@ -10,6 +10,7 @@
 #![warn(missing_docs)]
 
 pub mod core;
+pub mod drop;
 
 pub use crate::core::{Output, SensorCore, SensorCounters, Tick};
 

@@ -3,6 +3,7 @@
 //! newest driver report into a sensor sample; in lockstep mode it answers each driver
 //! report with one sample.
 
+use sensor_proc::drop::{DropLink, SensorDrop, parse_sensor_drop};
 use sensor_proc::{Output, Sensor, SensorCore, Tick};
 use shared_types::messages::*;
 use shared_types::reports::{RunModeName, SensorLatency, SensorReport};
@@ -26,6 +27,10 @@ pub struct Cli {
     /// Offset of the start pose from the plan's first sample (m, m, rad); must match the plant's.
     #[arg(long, value_name = "DX,DY,DPHI", value_parser = boot::parse_offset, allow_hyphen_values = true)]
     start_offset: Option<[f64; 3]>,
+    /// A sensor outage to rehearse: from scenario time T (s) for MS ms no new sample
+    /// reaches the controller (repeatable; see `sensor_proc::drop`).
+    #[arg(long, value_name = "T:sensor-drop:MS", value_parser = parse_sensor_drop)]
+    inject: Vec<SensorDrop>,
 }
 
 /// How long past its tick the sensor waits for the driver's report of that tick (ns).
@@ -56,8 +61,9 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     let mut tick_lag = LatencyHistogram::new();
     let mut first_tick_ns = 0;
     let lockstep_mode = rc.mode == MODE_LOCKSTEP;
+    let mut link = DropLink::new(&cli.inject);
     let result = if lockstep_mode {
-        lockstep(&mut core, &reports, &samples, args.spin())
+        lockstep(&mut core, &reports, &samples, args.spin(), &mut link)
     } else {
         realtime(
             &mut core,
@@ -66,6 +72,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             rc,
             &mut tick_lag,
             &mut first_tick_ns,
+            &link,
         )
     };
     let c = core.counters();
@@ -102,6 +109,7 @@ fn realtime(
     rc: RunControl,
     tick_lag: &mut LatencyHistogram,
     first_tick_ns: &mut u64,
+    link: &DropLink,
 ) -> Result<(), IpcError> {
     let period = rc.period_ns.max(1);
     while !rt::stop_requested() {
@@ -146,23 +154,31 @@ fn realtime(
         if let Output::Measured(_) = out {
             tick_lag.record(stamp.saturating_sub(due.0));
         }
-        if let Some(sample) = out.sample() {
-            samples.send(sample)?;
+        match out.sample() {
+            // A rehearsed drop: measured (and counted so), never published; the
+            // controller's clock notices the silence.
+            Some(sample) if matches!(out, Output::Measured(_)) && link.drops(sample.t) => {}
+            Some(sample) => samples.send(sample)?,
+            None => {}
         }
     }
     Ok(())
 }
 
-/// Lockstep: one sample per driver report.
+/// Lockstep: one sample per driver report (in a rehearsed drop, the last one delivered
+/// repeated and flagged stale: the same link decides as in `wmr sim`).
 fn lockstep(
     core: &mut SensorCore,
     reports: &Receiver<DriverState>,
     samples: &Sender<SensorSample>,
     spin: Duration,
+    link: &mut DropLink,
 ) -> Result<(), IpcError> {
     while !rt::stop_requested() {
         while let Some(report) = reports.receive()? {
-            samples.send(core.answer(&report))?;
+            if let Some(delivered) = link.deliver(core.answer(&report)) {
+                samples.send(delivered)?;
+            }
         }
         reports.wait_spinning(spin, Duration::from_millis(50))?;
     }

@@ -133,6 +133,10 @@ pub const MODE_TRACKING: u32 = 0;
 pub const MODE_SAFE_STOP: u32 = 1;
 /// `TorqueCommand::mode`: emergency stop latched.
 pub const MODE_ESTOP: u32 = 2;
+/// `TorqueCommand::mode`, lockstep only: no command for this sample (the watchdog did
+/// not pass it). It carries no torque; it passes the ring's token, and the plant lets
+/// its tick go by as if no command had come.
+pub const MODE_NO_COMMAND: u32 = 3;
 
 /// The wheel torque command: produced by controller-proc for each sensor sample.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, JsonSchema)]
@@ -151,7 +155,8 @@ pub struct TorqueCommand {
     pub sent_ns: u64,
     /// Commanded torques `[τ_r, τ_l]`, saturated to ±τ_max (N m).
     pub torque: [f64; 2],
-    /// One of `MODE_*`: 0 tracking, 1 safe stop (braking), 2 emergency stop.
+    /// One of `MODE_*`: 0 tracking, 1 safe stop (braking), 2 emergency stop, 3 no
+    /// command (lockstep only: the ring's token for a sample not commanded from).
     pub mode: u32,
     /// Zero.
     pub reserved: u32,

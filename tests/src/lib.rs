@@ -41,5 +41,5 @@ pub mod prelude {
     pub use wmr::cli::{CommonArgs, StyleArg, scenario as cli_scenario};
     pub use wmr::record::{RunInfo, RunMode, StackRecorder, read as read_recording};
     pub use wmr::report::{ERRORS_SIZE, PATH_SIZE, TORQUES_SIZE};
-    pub use wmr::sim::{Row, SAMPLES_HEADER, Scenario, SimResult, simulate};
+    pub use wmr::sim::{Row, SAMPLES_HEADER, Safety, Scenario, SimResult, simulate};
 }

@@ -4,8 +4,8 @@
 use controller_proc::Law;
 use plant_proc::DisturbancePreset;
 use wmr_tests::prelude::{
-    Circle, Derived, Figure8, Params, RefSample, Row, Scenario, SimResult, Tabulated, Trajectory,
-    WmrParams, simulate,
+    Circle, Derived, Figure8, Params, RefSample, Row, Safety, Scenario, SimResult, Tabulated,
+    Trajectory, WmrParams, simulate,
 };
 
 fn scenario(law: Law, afc: bool, d: DisturbancePreset, tr: Trajectory, duration: f64) -> Scenario {
@@ -18,6 +18,10 @@ fn scenario(law: Law, afc: bool, d: DisturbancePreset, tr: Trajectory, duration:
         duration,
         start_offset: [0.0; 3],
         params: Params::default(),
+        // These are claims about the control laws: without the protective stop that
+        // would end RMAC-PID's figure8 at t = 23 s.
+        safety: Safety::default().without_tracking_limit(),
+        sensor_drops: Vec::new(),
     }
 }
 

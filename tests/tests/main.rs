@@ -10,6 +10,7 @@ mod drives;
 mod fleet;
 mod goals;
 mod hostile;
+mod inject;
 #[cfg(feature = "live")]
 mod live;
 mod plan;

@@ -110,10 +110,10 @@ fn correct_runs_with_a_start_offset_stay_inside_the_tracking_error_limit() {
 fn rmac_pid_on_figure8_winds_up_past_the_limit_within_its_first_lap() {
     // Why figure8 is a correct run for RMAC-PD and Kanayama but not for RMAC-PID: the
     // tangent heading cannot be followed exactly, the integral terms wind up on the
-    // error that cannot be nulled and it grows lap after lap (docs/results.md). On the
-    // stack the protective stop ends such a run; the in-process simulation, which has
-    // no safety rules, shows how far it goes.
-    let s = cli_scenario(
+    // error that cannot be nulled and it grows lap after lap (docs/results.md). The
+    // protective stop ends such a run, on the stack and in process alike; with it off,
+    // the simulation shows how far the law goes.
+    let mut s = cli_scenario(
         &CommonArgs {
             start_offset: None,
             ..common("figure8", SensingArg::Ideal)
@@ -123,6 +123,7 @@ fn rmac_pid_on_figure8_winds_up_past_the_limit_within_its_first_lap() {
         DisturbancePreset::Both,
     )
     .unwrap();
+    s.safety = s.safety.without_tracking_limit();
     let [m, _] = measured_max(&s);
     assert!(
         m > DEFAULT_MAX_TRACKING_ERROR[0],

@@ -299,6 +299,14 @@ pub struct SimArgs {
     /// Disturbance torques at the wheels.
     #[arg(long, value_enum, default_value = "both")]
     pub disturbance: DisturbanceArg,
+    /// Stack config whose [safety] (and [timing] brake_decel) the safety rules take, as
+    /// `wmr run` does [default: the built-in one].
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// A sensor outage to rehearse: from scenario time T (s) for MS ms no new sample
+    /// reaches the controller, as `wmr run --mode lockstep --inject` (repeatable).
+    #[arg(long, value_name = "T:sensor-drop:MS", value_parser = sensor_proc::drop::parse_sensor_drop)]
+    pub inject: Vec<sensor_proc::drop::SensorDrop>,
     /// Trajectory, duration, parameters and output.
     #[command(flatten)]
     pub common: CommonArgs,
@@ -447,9 +455,11 @@ pub struct RunArgs {
     /// and run the stack against it: a full rehearsal without hardware.
     #[arg(long)]
     pub emulate: bool,
-    /// With --emulate: a fault of the emulated drive at scenario time T (s), to rehearse
-    /// it: T:drop:MS, T:stall:MS, T:garbage:N, T:axis-error[:AXIS], T:unplug (repeatable).
-    #[arg(long, value_name = "T:KIND", requires = "emulate")]
+    /// A fault at scenario time T (s), to rehearse it (repeatable): T:sensor-drop:MS (no
+    /// new sample reaches the controller for MS ms; as `wmr sim --inject`), or, with
+    /// --emulate, one of the emulated drive: T:drop:MS, T:stall:MS, T:garbage:N,
+    /// T:axis-error[:AXIS], T:unplug.
+    #[arg(long, value_name = "T:KIND")]
     pub inject: Vec<String>,
     /// Serve the stack to Foxglove while it runs (`wmr live` beside it, on
     /// 127.0.0.1:8765; built with the `live` feature).

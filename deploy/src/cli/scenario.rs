@@ -173,6 +173,8 @@ pub fn scenario_from(
         duration,
         start_offset: common.start_offset.unwrap_or([0.0; 3]),
         params,
+        safety: crate::sim::Safety::default(),
+        sensor_drops: Vec::new(),
     })
 }
 

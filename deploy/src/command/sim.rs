@@ -3,22 +3,30 @@
 
 use crate::cli::{OnOff, SimArgs};
 use crate::files::{create_out_dir, write_atomic};
+use crate::launch::summary::{SafetySources, events_of};
 use crate::record::{self, RunMode};
 use crate::sim::{Scenario, SimResult, write_samples_csv};
-use crate::summary::{SUMMARY_FILE, SimSummary};
+use crate::summary::{SUMMARY_FILE, SafetySummary, SimSummary, Verdict};
 use anyhow::{Context, Result};
+use plant_proc::safety::{self, Phase};
+use shared_types::messages::reason_text;
 use shared_types::metrics::PCT_DEV_DEFINITION;
+use shared_types::reports::{ControllerEvent, StopEvent, Transition};
 use std::path::Path;
 use std::process::ExitCode;
 
 /// Runs `wmr sim`.
 pub fn run(args: &SimArgs) -> Result<ExitCode> {
-    let scenario = crate::cli::scenario(
+    let mut scenario = crate::cli::scenario(
         &args.common,
         args.controller.into(),
         args.afc == OnOff::On,
         args.disturbance.into(),
     )?;
+    // The safety rules' settings come from where the stack's do: its config.
+    let (cfg, _) = crate::launch::config::load_config(args.config.as_deref())?;
+    scenario.safety = cfg.sim_safety();
+    scenario.sensor_drops = args.inject.clone();
     let out = &args.common.out;
     let info = crate::cli::scenario::run_info(
         &scenario,
@@ -35,9 +43,21 @@ pub fn run(args: &SimArgs) -> Result<ExitCode> {
     let (result, stats) = record::record_sim(&scenario, &info, &mcap)?;
     write_run(out, &scenario, &result)?;
     print_result(&scenario, &result);
+    let safety = safety_summary(&scenario, &result);
+    for e in &safety.events {
+        crate::outln!("t = {:.3} s  {}", shared_types::Num(e.t), e.text);
+    }
     crate::outln!("wrote {}", out.join(SUMMARY_FILE).display());
     crate::outln!("wrote {}", mcap.display());
     let mut code = ExitCode::SUCCESS;
+    // A stop never hides: the exit code says the robot did not track to the end.
+    match &safety.verdict {
+        Some(Verdict::Completed { .. }) | None => {}
+        Some(v) => {
+            crate::errln!("wmr sim: {}", v.line());
+            code = ExitCode::from(crate::summary::EXIT_FAULT);
+        }
+    }
     if let Some(st) = &stats.stopped {
         crate::errln!(
             "wmr sim: the recording stopped {}: {}; {} keeps every message before (the simulation ran to its end)",
@@ -58,6 +78,56 @@ pub fn run(args: &SimArgs) -> Result<ExitCode> {
         }
     }
     Ok(code)
+}
+
+/// What the safety rules of an in-process run did, as `wmr run`'s summary lists it:
+/// the cores' events and transitions turned into the processes' report entries, then
+/// through the launcher's own [`events_of`].
+pub fn safety_summary(s: &Scenario, r: &SimResult) -> SafetySummary {
+    let sf = &r.safety;
+    let events: Vec<ControllerEvent> = sf
+        .events
+        .iter()
+        .map(|e| e.report(s.safety.max_outage, s.safety.max_tracking_error))
+        .collect();
+    let transitions: Vec<Transition> = sf
+        .transitions
+        .iter()
+        .map(|tr| Transition {
+            t: tr.t,
+            from: safety::phase_name(tr.from).to_string(),
+            to: safety::phase_name(tr.to).to_string(),
+            cause: safety::cause_name(tr.cause).to_string(),
+        })
+        .collect();
+    let sources = SafetySources {
+        events: &events,
+        events_dropped: sf.events_dropped,
+        transitions: &transitions,
+        driver: None,
+    };
+    let (events, verdict) = events_of(&sources, None, None, true);
+    SafetySummary {
+        events,
+        verdict: Some(verdict),
+        controller_stop: sf.counters.first_stop.map(|st| StopEvent {
+            reason: reason_text(st.reason).to_string(),
+            code: st.reason,
+            t: st.t,
+        }),
+        controller_safe_stop_cycles: Some(sf.counters.safe_stop_cycles),
+        samples_rejected: Some(sf.counters.samples_rejected),
+        plant_state: Some(
+            match sf.watch {
+                Phase::Tracking => "tracking",
+                Phase::Braking => "braking",
+                Phase::Holding => "holding",
+            }
+            .to_string(),
+        ),
+        plant_transitions: Some(transitions),
+        plant_command_timeouts: Some(sf.watch_counters.timeouts),
+    }
 }
 
 /// The summary of one in-process run.
@@ -83,6 +153,7 @@ pub fn summary(s: &Scenario, r: &SimResult) -> SimSummary {
         afc_fallback_cycles: r.afc_fallback_cycles,
         max_abs_torque: r.max_abs_torque,
         command_digest: r.command_digest.hex(),
+        safety: safety_summary(s, r),
         params: s.params.clone(),
     }
 }

@@ -118,7 +118,10 @@ pub fn cell_scenario(
 
 /// Runs `wmr table --study sensing`.
 pub fn run(args: &TableArgs) -> Result<ExitCode> {
-    let base = crate::cli::scenario(&args.common, Law::RmacPid, true, DisturbancePreset::Both)?;
+    let mut base = crate::cli::scenario(&args.common, Law::RmacPid, true, DisturbancePreset::Both)?;
+    // A study of the laws under worse sensing: the protective stop on path deviation
+    // is off, so every cell runs to its end.
+    base.safety = base.safety.without_tracking_limit();
     let total = LAWS.len() * ENCODERS.len() * CURRENT_NOISE.len() * Variant::ALL.len();
     let mut cells = Vec::with_capacity(total);
     for law in LAWS {

@@ -20,7 +20,10 @@ pub fn run(args: &TableArgs) -> Result<ExitCode> {
     for disturbance in DisturbancePreset::ALL {
         for law in [Law::RmacPd, Law::RmacPid] {
             for afc in [false, true] {
-                let scenario = crate::cli::scenario(&args.common, law, afc, disturbance)?;
+                let mut scenario = crate::cli::scenario(&args.common, law, afc, disturbance)?;
+                // The paper's table studies the laws themselves: the protective stop on
+                // path deviation is off (RMAC-PID's figure8 would end at t = 23 s).
+                scenario.safety = scenario.safety.without_tracking_limit();
                 let result = crate::sim::simulate(&scenario, false);
                 entries.push(TableEntry { scenario, result });
             }

@@ -326,6 +326,21 @@ pub struct StackConfig {
     pub supervise: SuperviseSection,
 }
 
+impl StackConfig {
+    /// The safety settings of the in-process simulation: the same sections the stack's
+    /// processes get as flags (`settings::process_args`).
+    pub fn sim_safety(&self) -> crate::sim::Safety {
+        crate::sim::Safety {
+            watchdog_periods: self.safety.watchdog_periods,
+            command_timeout_ms: self.safety.command_timeout_ms,
+            resume_error: self.safety.resume_error,
+            max_outage: self.safety.max_outage_s,
+            max_tracking_error: self.safety.max_tracking_error,
+            brake_decel: self.timing.brake_decel,
+        }
+    }
+}
+
 /// Reads and checks the stack config; returns it with the name messages give it
 /// (`--config FILE`). Every value is checked here, even one a flag overrides, except
 /// those whose range depends on the parameters (checked in `settings::merge`).

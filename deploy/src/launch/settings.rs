@@ -153,6 +153,22 @@ pub fn merge(args: &RunArgs) -> Result<RunSettings> {
         ),
     };
     let mut scenario = cli::scenario_from(&common, law.into(), afc, dist.into(), &sources)?;
+    scenario.safety = cfg.sim_safety();
+    // A sensor drop is the sensor's to rehearse; the rest are the emulated drive's.
+    let mut inject = Vec::new();
+    for i in &args.inject {
+        if sensor_proc::drop::is_sensor_drop(i) {
+            scenario
+                .sensor_drops
+                .push(sensor_proc::drop::parse_sensor_drop(i).map_err(|e| anyhow::anyhow!("{e}"))?);
+        } else if args.emulate {
+            inject.push(i.clone());
+        } else {
+            bail!(
+                "--inject {i}: a fault of the emulated drive needs --emulate (only T:sensor-drop:MS runs without)"
+            );
+        }
+    }
     // The planner publishes the whole plan as one trajectory (planner-proc refuses a
     // longer one, but only once the stack has started).
     let dt = scenario.params.loop_.dt;
@@ -220,7 +236,7 @@ pub fn merge(args: &RunArgs) -> Result<RunSettings> {
         driver,
         port,
         emulate: args.emulate,
-        inject: args.inject.clone(),
+        inject,
     })
 }
 
@@ -301,7 +317,13 @@ impl RunSettings {
                 }
                 v
             }
-            Role::Sensor => vec!["--start-offset".into(), offset_arg(s.start_offset)],
+            Role::Sensor => {
+                let mut v: Vec<String> = vec!["--start-offset".into(), offset_arg(s.start_offset)];
+                for d in &s.sensor_drops {
+                    v.extend(["--inject".into(), d.arg()]);
+                }
+                v
+            }
             Role::Controller => vec![
                 "--controller".into(),
                 s.law.name().into(),

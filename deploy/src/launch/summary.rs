@@ -14,7 +14,9 @@ use shared_types::messages::{
     REASON_OUT_OF_ORDER, REASON_OUT_OF_RANGE, REASON_RUN_BRAKE, REASON_TRACKING_ERROR,
 };
 use shared_types::metrics::PCT_DEV_DEFINITION;
-use shared_types::reports::{ControllerEvent, ControllerReport, PlantReport, SensorReport};
+use shared_types::reports::{
+    ControllerEvent, ControllerReport, DriverReport, PlantReport, SensorReport, Transition,
+};
 use shared_types::services::Role;
 use std::path::Path;
 use std::time::Duration;
@@ -178,6 +180,36 @@ pub fn safety_events(
     brake: Option<BrakeOutcome>,
     ran: bool,
 ) -> (Vec<SafetyEvent>, Verdict) {
+    let sources = SafetySources {
+        events: c.map_or(&[], |c| &c.events),
+        events_dropped: c.map_or(0, |c| c.events_dropped),
+        transitions: p.map_or(&[], |p| &p.safety.transitions),
+        driver: p.map(|p| &p.driver),
+    };
+    events_of(&sources, failure, brake, ran)
+}
+
+/// What a run's safety events are made of: the controller's events and the plant's
+/// watch, as their reports list them (`wmr sim` builds the same from its cores).
+#[derive(Debug, Clone, Copy)]
+pub struct SafetySources<'a> {
+    /// The controller's events, in order.
+    pub events: &'a [ControllerEvent],
+    /// How many did not fit.
+    pub events_dropped: u64,
+    /// The plant's command watch's transitions.
+    pub transitions: &'a [Transition],
+    /// The drive (a driver fault is named by what it saw).
+    pub driver: Option<&'a DriverReport>,
+}
+
+/// [`safety_events`] from its sources.
+pub fn events_of(
+    src: &SafetySources<'_>,
+    failure: Option<&str>,
+    brake: Option<BrakeOutcome>,
+    ran: bool,
+) -> (Vec<SafetyEvent>, Verdict) {
     let failed_at = brake.and_then(|b| b.failure_t);
     let mut events = Vec::new();
     let mut short_stops = 0;
@@ -185,8 +217,8 @@ pub fn safety_events(
     let mut estop: Option<(f64, u32)> = None;
     // The robot is held after an e-stop's release, listed once until it tracks again.
     let mut holding_after_release = false;
-    let evs: &[ControllerEvent] = c.map_or(&[], |c| &c.events);
-    let dropped = c.map_or(0, |c| c.events_dropped);
+    let evs = src.events;
+    let dropped = src.events_dropped;
     for (i, e) in evs.iter().enumerate() {
         match e {
             ControllerEvent::Mode {
@@ -277,11 +309,8 @@ pub fn safety_events(
                     )
                 } else if is_data_fault(*code) {
                     // A driver fault is named by what the driver saw.
-                    let reason = match p.filter(|_| *code == REASON_DRIVER_FAULT) {
-                        Some(p) => format!(
-                            "{reason} ({} on {}: {})",
-                            p.driver.kind, p.driver.device, p.driver.faults
-                        ),
+                    let reason = match src.driver.filter(|_| *code == REASON_DRIVER_FAULT) {
+                        Some(d) => format!("{reason} ({} on {}: {})", d.kind, d.device, d.faults),
                         None => reason.clone(),
                     };
                     latched.get_or_insert((*t, reason.clone()));
@@ -388,7 +417,7 @@ pub fn safety_events(
             ControllerEvent::Resumed { .. } => {}
         }
     }
-    for tr in p.map_or(&[][..], |p| &p.safety.transitions) {
+    for tr in src.transitions {
         events.push(SafetyEvent {
             t: tr.t,
             kind: EventKind::Plant,
