@@ -39,7 +39,8 @@
 //!   the first and last are `STATE_SAFE_STOP`.
 //! - **Commands**: a sample the watchdog does not pass (stale: skipped; bad: rejected) is
 //!   never commanded from, and gets no command (the plant holds the last torque, then
-//!   brakes on its own). A sample it passes gets, while tracking, the law's command
+//!   brakes on its own; in lockstep the node sends a `MODE_NO_COMMAND` token instead,
+//!   so the ring goes on). A sample it passes gets, while tracking, the law's command
 //!   (`MODE_TRACKING`); otherwise [`Controller::brake`] at the configured deceleration,
 //!   `MODE_ESTOP` in an e-stop and `MODE_SAFE_STOP` in a safe stop.
 //! - **Timeout**: the deadline is the last fresh sample (or the first sample, or the last

@@ -383,11 +383,13 @@ mod tests {
 
     #[test]
     fn the_guard_keeps_afc_on_absurd_accelerations_as_good_as_afc_off() {
-        // Acceleration noise of σ = 10⁵ rad/s² (≈ 36 000 N m through IN): raw AFC would
+        // Acceleration noise of σ = 10⁴ rad/s² (≈ 3 600 N m through IN): raw AFC would
         // feed that back every cycle. The guard holds it back, and the run tracks like
-        // the one without AFC (within 10 %, the bound).
+        // the one without AFC (within 10 %, the bound). (σ stays a tenth of the
+        // watchdog's plausible 10⁵ rad/s²: past it the sample is a sensor fault that
+        // latches the stop before the law sees it, in process as on the stack.)
         let mut on = factory(SensingArg::Ideal, Law::RmacPid, true);
-        on.params.sensor.noise_wheel_accel = 1e5;
+        on.params.sensor.noise_wheel_accel = 1e4;
         let mut off = on.clone();
         off.afc = false;
         let (r_on, r_off) = (

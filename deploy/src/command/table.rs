@@ -73,6 +73,10 @@ pub fn table_markdown(entries: &[TableEntry]) -> String {
             s.cycles(),
             s.params.controller.alpha
         ));
+        md.push_str(
+            "A study of the control laws: the protective stop on path deviation \
+             (`[safety] max_tracking_error`) is off, so every run goes to its end.\n\n",
+        );
     }
     md.push_str(&format!(
         "Each cell: percentage of deviation (RMS / max of |e|). {PCT_DEV_DEFINITION}.\n"
