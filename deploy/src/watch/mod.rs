@@ -350,6 +350,7 @@ pub fn command_mode_text(mode: u32) -> &'static str {
         MODE_TRACKING => "tracking",
         MODE_SAFE_STOP => "safe stop (braking)",
         MODE_ESTOP => "emergency stop",
+        MODE_NO_COMMAND => "no command (lockstep token)",
         _ => "unknown",
     }
 }
