@@ -12,7 +12,8 @@
 //! - [`report`]: pictures and `report.md` from what a run left on disk.
 //! - [`cli`]: the command line declared, and the scenario flags resolved.
 //! - [`record`]: the MCAP recording, its writer, live recorder and reader.
-//! - [`sim`]: the in-process simulation (the same libraries as the stack).
+//! - [`sim`]: the in-process simulation (the `wmr-sim` crate: the same libraries as the
+//!   stack, without iceoryx2).
 //! - [`summary`], [`files`]: what runs leave on disk, and how it is written.
 //! - [`watch`]: `wmr top` and `wmr topic`, watching a running stack from outside the loop.
 //! - [`console`]: lines to the console that never end the process when it goes away.
@@ -31,7 +32,7 @@ pub mod live;
 pub mod operator;
 pub mod record;
 pub mod report;
-pub mod sim;
+pub use wmr_sim as sim;
 pub mod summary;
 pub mod watch;
 
