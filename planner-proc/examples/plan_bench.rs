@@ -4,7 +4,7 @@
 //! cargo run --release -p planner-proc --example plan_bench
 //! ```
 //!
-//! Prints (a) the time to plan `deploy/layouts/factory.toml` in both styles, (b) a
+//! Prints (a) the time to plan `planner-proc/layouts/factory.toml` in both styles, (b) a
 //! 100 m × 100 m floor at 0.05 m with 200 random rectangles, and (c) how planning time
 //! grows with area and with obstacle count, split into grid building, search and
 //! smoothing + timing, as markdown tables, and (d) how the heading-aware search grows
@@ -22,7 +22,7 @@ use planner_proc::{Layout, Style, plan};
 use shared_types::WmrParams;
 use std::time::{Duration, Instant};
 
-const FACTORY: &str = include_str!("../../deploy/layouts/factory.toml");
+const FACTORY: &str = include_str!("../layouts/factory.toml");
 /// Sampling period used throughout (the control loop's).
 const DT: f64 = 0.001;
 /// Runs per measurement for the headline figures (a) and (b).

@@ -2,8 +2,8 @@
 //! in (x, y, heading), after Nav2's Smac Hybrid-A*.
 //!
 //! It runs when neither the circle search nor the straight rays of the heading-aware
-//! search find a way (see [`search`](crate::search)). Its nodes are the turnable cells
-//! (the robot may turn in place there: heading free) and *narrow* states: P0 at an
+//! search find a way (the `search` module, which calls this one). Its nodes are the
+//! turnable cells (the robot may turn in place there: heading free) and *narrow* states: P0 at an
 //! exact point, driving straight at an exact heading, keyed by cell and heading bin
 //! (every 3°). A turnable cell at the edge of its region enters the narrow region at
 //! every bin heading; a narrow state drives on straight by [`STEP`] (the swept
@@ -21,7 +21,7 @@
 
 use crate::geom::Point;
 use crate::grid::Grid;
-use crate::search::{HEADINGS, landing};
+use crate::headings::{HEADINGS, landing};
 use crate::smooth::{Segment, corner, curve_free};
 use std::cmp::Reverse;
 use std::collections::{BinaryHeap, HashMap, HashSet};

@@ -18,6 +18,7 @@
 pub mod corners;
 pub mod geom;
 pub mod grid;
+pub mod headings;
 pub mod layout;
 pub mod mapserver;
 pub mod plan;
@@ -37,11 +38,15 @@ pub use validate::{Report, Violation, validate};
 use shared_types::params::WmrParams;
 use shared_types::trajectory::{RefSample, Trajectory};
 
+/// The shop floor of the paper's Figure 4 (`planner-proc/layouts/factory.toml`, which
+/// `deploy/layouts/factory.toml` links to and `wmr install` installs): the planner's own
+/// example layout, kept with the planner so its tests and the built-in layout need no
+/// file of another crate.
+pub const FACTORY_LAYOUT: &str = include_str!("../layouts/factory.toml");
+
 /// The layouts shipped inside the binaries, by name: `--trajectory layout:factory` plans
-/// the shop floor of `deploy/layouts/factory.toml` from any directory, an installed
-/// binary included.
-pub const BUILTIN_LAYOUTS: &[(&str, &str)] =
-    &[("factory", include_str!("../../deploy/layouts/factory.toml"))];
+/// the shop floor of [`FACTORY_LAYOUT`] from any directory, an installed binary included.
+pub const BUILTIN_LAYOUTS: &[(&str, &str)] = &[("factory", FACTORY_LAYOUT)];
 
 /// The text of the built-in layout `name` (a name without a path or an extension).
 pub fn builtin_layout(name: &str) -> Option<&'static str> {

@@ -128,7 +128,7 @@ mod tests {
     use crate::grid::inflation_radius;
     use crate::validate::validate;
 
-    const FACTORY: &str = include_str!("../../deploy/layouts/factory.toml");
+    const FACTORY: &str = include_str!("../layouts/factory.toml");
     const DT: f64 = 0.001;
 
     /// P0's position, forward speed and ω at a Pc sample.

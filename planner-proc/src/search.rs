@@ -21,6 +21,8 @@
 use crate::corners;
 use crate::geom::Point;
 use crate::grid::{COMFORT_SLACK, Grid};
+pub use crate::headings::HEADINGS;
+use crate::headings::landing;
 use pathfinding::prelude::astar;
 use shared_types::Num;
 use std::cell::RefCell;
@@ -47,9 +49,6 @@ impl Leg {
         }
     }
 }
-
-/// Directions a ray of the heading-aware search takes (every 3°).
-pub const HEADINGS: usize = 120;
 
 /// Why no path was found.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -265,12 +264,6 @@ pub fn find_leg(
         }
     }
     Err(refusal(grid, start, goal, from, to_name))
-}
-
-/// Whether the cell's centre lets the robot turn there and reach any point of the cell
-/// on the spot: the circle clears it by half a cell diagonal more than it needs.
-pub(crate) fn landing(grid: &Grid, cell: (usize, usize)) -> bool {
-    grid.clearance_at(cell) >= grid.radius() + grid.resolution() * std::f64::consts::FRAC_1_SQRT_2
 }
 
 /// Follows the ray from `p` at heading `phi` while the footprint stays clear, until it

@@ -9,7 +9,7 @@ use planner_proc::validate::footprint;
 use planner_proc::{Layout, Plan, PlanError, Style, plan, validate};
 use shared_types::{RefSample, WmrParams};
 
-const FACTORY: &str = include_str!("../../deploy/layouts/factory.toml");
+const FACTORY: &str = include_str!("../layouts/factory.toml");
 const DT: f64 = 0.001;
 
 /// A polygon obstacle in layout TOML.

@@ -4,7 +4,7 @@ use planner_proc::{Layout, Style, plan, validate};
 use shared_types::WmrParams;
 use std::time::Instant;
 
-const FACTORY: &str = include_str!("../../deploy/layouts/factory.toml");
+const FACTORY: &str = include_str!("../layouts/factory.toml");
 
 #[test]
 fn factory_layout_plans_validates_and_lasts_about_a_minute() {

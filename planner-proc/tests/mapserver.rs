@@ -8,7 +8,7 @@ use shared_types::WmrParams;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-const FACTORY: &str = include_str!("../../deploy/layouts/factory.toml");
+const FACTORY: &str = include_str!("../layouts/factory.toml");
 
 fn layouts_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/layouts")

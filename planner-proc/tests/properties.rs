@@ -11,7 +11,7 @@ use proptest::prelude::*;
 use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
 use shared_types::{RefSample, WmrParams};
 
-const FACTORY: &str = include_str!("../../deploy/layouts/factory.toml");
+const FACTORY: &str = include_str!("../layouts/factory.toml");
 const DT: f64 = 0.001;
 
 /// P0 position, forward speed and yaw rate of a Pc sample.

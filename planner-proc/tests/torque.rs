@@ -12,7 +12,7 @@ use planner_proc::{Layout, Style, plan, replan, validate};
 use shared_types::model::Derived;
 use shared_types::{RefSample, WmrParams};
 
-const FACTORY: &str = include_str!("../../deploy/layouts/factory.toml");
+const FACTORY: &str = include_str!("../layouts/factory.toml");
 const DT: f64 = 0.001;
 
 /// The wheel torques `M̄ θ̈ + V̄(θ̇)` that follow the reference sample exactly: P0's

@@ -44,7 +44,8 @@ pub const SYSUSERS_TEMPLATE: &str = include_str!("../../systemd/wmr.sysusers");
 /// The shipped layouts and their maps (built into `wmr`, so a copied release build
 /// installs them too).
 const LAYOUTS: [(&str, &[u8]); 6] = [
-    ("factory.toml", include_bytes!("../../layouts/factory.toml")),
+    // The planner's own layout (deploy/layouts/factory.toml links to it).
+    ("factory.toml", planner_proc::FACTORY_LAYOUT.as_bytes()),
     (
         "factory-map-job.toml",
         include_bytes!("../../layouts/factory-map-job.toml"),
