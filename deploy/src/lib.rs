@@ -11,7 +11,8 @@
 //! - [`operator`]: the one door for commands from outside the loop (goals, e-stop).
 //! - [`report`]: pictures and `report.md` from what a run left on disk.
 //! - [`cli`]: the command line declared, and the scenario flags resolved.
-//! - [`record`]: the MCAP recording, its writer, live recorder and reader.
+//! - [`record`]: the MCAP recording, its writer, live recorder and reader (the
+//!   `wmr-record` crate).
 //! - [`sim`]: the in-process simulation (the `wmr-sim` crate: the same libraries as the
 //!   stack, without iceoryx2).
 //! - [`summary`], [`files`]: what runs leave on disk, and how it is written.
@@ -30,7 +31,7 @@ pub mod launch;
 #[cfg(feature = "live")]
 pub mod live;
 pub mod operator;
-pub mod record;
+pub use wmr_record as record;
 pub mod report;
 pub use wmr_sim as sim;
 pub mod summary;

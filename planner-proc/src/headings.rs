@@ -12,4 +12,3 @@ pub const HEADINGS: usize = 120;
 pub(crate) fn landing(grid: &Grid, cell: (usize, usize)) -> bool {
     grid.clearance_at(cell) >= grid.radius() + grid.resolution() * std::f64::consts::FRAC_1_SQRT_2
 }
-

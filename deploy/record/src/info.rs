@@ -2,13 +2,13 @@
 //! on a layout, `wmr.layout` ([`LayoutGeometry`]). Values are text; numbers and lists
 //! are JSON.
 
-use crate::sim::Scenario;
 use controller_proc::{ControllerConfig, DEFAULT_BRAKE_DECEL, Law};
 use plant_proc::{Disturbance, DisturbancePreset};
 use serde_json::{Value, json};
 use shared_types::params::Params;
 use std::collections::BTreeMap;
 use std::fmt;
+use wmr_sim::Scenario;
 
 /// The `format` of the `wmr.run` metadata this module writes and reads.
 pub const FORMAT: &str = "wmr-run-1";
@@ -173,17 +173,17 @@ impl RunInfo {
 
     /// The controller of the run, as it was built.
     pub fn controller_config(&self) -> ControllerConfig {
-        crate::sim::controller_config(self.law, self.afc, &self.params)
+        wmr_sim::controller_config(self.law, self.afc, &self.params)
     }
 
     /// The disturbance applied in the run.
     pub fn disturbance_model(&self) -> Disturbance {
-        crate::sim::disturbance_model(self.disturbance, &self.params)
+        wmr_sim::disturbance_model(self.disturbance, &self.params)
     }
 
     /// The run's cycles, `round(duration / dt)`.
     pub fn cycles(&self) -> u64 {
-        crate::sim::cycles(self.duration, &self.params)
+        wmr_sim::cycles(self.duration, &self.params)
     }
 
     pub(crate) fn to_metadata(&self) -> BTreeMap<String, String> {
@@ -272,7 +272,17 @@ mod tests {
 
     #[test]
     fn run_metadata_round_trips() {
-        let s = crate::bench::paper_scenario();
+        // The paper's scenario: figure8 under RMAC-PID with AFC and both disturbances.
+        let s = Scenario {
+            law: Law::RmacPid,
+            afc: true,
+            disturbance: DisturbancePreset::Both,
+            trajectory: shared_types::trajectory::Trajectory::Figure8(Default::default()),
+            trajectory_name: "figure8".into(),
+            duration: 60.0,
+            start_offset: [0.0; 3],
+            params: Params::default(),
+        };
         let mut info = RunInfo::new(&s, RunMode::Sim, "sim", "wmr sim");
         info.style = Some("smooth".into());
         info.params.controller.alpha = 0.7;

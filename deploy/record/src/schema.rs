@@ -76,7 +76,7 @@ fn plain(doc: &str) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::record::plan::{PLAN_CHUNK_POINTS, PLAN_CHUNK_SCHEMA, PlanChunk};
+    use crate::plan::{PLAN_CHUNK_POINTS, PLAN_CHUNK_SCHEMA, PlanChunk};
     use shared_types::messages::*;
 
     /// Checks what Foxglove's JSON Schema reader accepts: an object with properties,

@@ -12,7 +12,6 @@ use super::plan::{PLAN_CHUNK_SCHEMA, PlanChunk, plan_chunks};
 use super::salvage::{GuardedFile, salvage};
 use super::scene::{SCENE_RATE_HZ, SceneChannel, SceneMessage, SceneSetup, SceneTracker};
 use super::schema::schema_of;
-use crate::sim::{CycleMessages, Scenario, SimResult};
 use schemars::JsonSchema;
 use serde::Serialize;
 use serde_json::{Map, Value, json};
@@ -28,6 +27,7 @@ use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
+use wmr_sim::{CycleMessages, Scenario, SimResult};
 
 /// The recording's file name in a run directory.
 pub const RUN_FILE: &str = "run.mcap";
@@ -601,11 +601,11 @@ pub fn record_sim(
     path: &Path,
 ) -> Result<(SimResult, RecordStats), RecordError> {
     let mut rec = Recorder::create(path, info)?;
-    let (header, points) = crate::sim::launch_plan(s);
+    let (header, points) = wmr_sim::launch_plan(s);
     rec.record_plan(&header, &points)?;
     drop(points);
     let mut failed = None;
-    let result = crate::sim::simulate_observed(s, true, |c| {
+    let result = wmr_sim::simulate_observed(s, true, |c| {
         if failed.is_none()
             && let Err(e) = rec.record_cycle(c)
         {
