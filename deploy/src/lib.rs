@@ -9,13 +9,15 @@
 //! - [`fleet`]: the Zenoh bridge of a stack (`wmr bridge`) and the operator's side
 //!   (`wmr fleet`), behind the `fleet` feature.
 //! - [`operator`]: the one door for commands from outside the loop (goals, e-stop).
-//! - [`report`]: pictures and `report.md` from what a run left on disk.
+//! - [`report`]: pictures and `report.md` from what a run left on disk, and the model of
+//!   the sensing study (the `wmr-report` crate).
 //! - [`cli`]: the command line declared, and the scenario flags resolved.
 //! - [`record`]: the MCAP recording, its writer, live recorder and reader (the
 //!   `wmr-record` crate).
 //! - [`sim`]: the in-process simulation (the `wmr-sim` crate: the same libraries as the
 //!   stack, without iceoryx2).
-//! - [`summary`], [`files`]: what runs leave on disk, and how it is written.
+//! - [`summary`], [`files`]: what runs leave on disk, and how it is written (in
+//!   `wmr-report`, the lowest crate that reads them).
 //! - [`watch`]: `wmr top` and `wmr topic`, watching a running stack from outside the loop.
 //! - [`console`]: lines to the console that never end the process when it goes away.
 //!
@@ -25,16 +27,16 @@ pub mod bench;
 pub mod cli;
 pub mod command;
 pub mod console;
-pub mod files;
+pub use wmr_report::files;
 pub mod fleet;
 pub mod launch;
 #[cfg(feature = "live")]
 pub mod live;
 pub mod operator;
 pub use wmr_record as record;
-pub mod report;
+pub use wmr_report as report;
+pub use wmr_report::summary;
 pub use wmr_sim as sim;
-pub mod summary;
 pub mod watch;
 
 use anyhow::Result;

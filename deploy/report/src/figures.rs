@@ -6,12 +6,12 @@ use super::chart::{self, Area, DrawResult, Key, Legend};
 use super::floorplan::{FloorPlan, Track};
 use super::hgrm::Hgrm;
 use super::series::Series;
-use crate::record::Recording;
 use anyhow::{Context, Result, bail};
 use plotters::coord::combinators::IntoLogRange;
 use plotters::prelude::*;
 use std::ops::Range;
 use std::path::Path;
+use wmr_record::Recording;
 
 /// Draws a picture into `dir/file` through a temporary file (renamed when complete).
 pub(super) fn draw_png(

@@ -4,13 +4,13 @@
 //! stack run by `wmr run`. A figure has the same name here as in the process reports
 //! it comes from (`shared_types::reports`).
 
-use crate::record::RecordStats;
 use serde::{Deserialize, Serialize};
 use shared_types::Num;
 use shared_types::metrics::TrackingMetrics;
 use shared_types::params::Params;
 use shared_types::reports::{FinalState, LatencySummary, StopEvent, Transition};
 use std::collections::BTreeMap;
+use wmr_record::RecordStats;
 
 /// The file name.
 pub const SUMMARY_FILE: &str = "summary.json";

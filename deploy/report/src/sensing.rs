@@ -3,9 +3,7 @@
 
 use super::chart::{self, Area, DrawResult, Key, Legend};
 use super::figures::draw_png;
-use crate::command::study::{
-    CURRENT_NOISE, ENCODERS, LAWS, StudyCell, Variant, counts_label, noise_label,
-};
+use crate::study::{CURRENT_NOISE, ENCODERS, LAWS, StudyCell, Variant, counts_label, noise_label};
 use anyhow::Result;
 use plotters::prelude::*;
 use std::path::{Path, PathBuf};

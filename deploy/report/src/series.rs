@@ -1,8 +1,8 @@
 //! The run's series: per controller cycle, what the pictures and the markdown show.
 
-use crate::record::Recording;
 use shared_types::metrics::tracking_error;
 use std::ops::Range;
+use wmr_record::Recording;
 
 /// Per cycle (per controller status), the quantities the pictures show.
 #[derive(Debug, Default)]

@@ -4,12 +4,12 @@
 
 use super::Picture;
 use super::series::{Series, onsets};
-use crate::record::{self, Recording, RunMode};
 use crate::summary::{SummaryView, TableStyle, latency_table};
 use shared_types::metrics::{
     MetricsAccumulator, PCT_DEV_DEFINITION, StateMetrics, TrackingMetrics,
 };
 use std::fmt::Write as _;
+use wmr_record::{self as record, Recording, RunMode};
 
 pub(super) fn law_label(controller: &str, afc: bool) -> String {
     format!(

@@ -14,26 +14,31 @@
 //! The work is split by job: `series` pairs the recording's cycles with the plant's
 //! truth, `figures` draws the pictures (the floor plan in [`floorplan`], shared with
 //! `wmr plan --plot`; fonts, colours and axis helpers in [`chart`]), `markdown`
-//! writes `report.md`, [`hgrm`] reads the latency histograms.
+//! writes `report.md`, [`hgrm`] reads the latency histograms. Below them: [`summary`]
+//! and [`files`] (what runs leave on disk, and how it is written), and [`study`] (the
+//! model of `wmr table --study sensing`, which [`sensing`] draws).
 
 pub mod chart;
 mod figures;
+pub mod files;
 pub mod floorplan;
 pub mod hgrm;
 mod markdown;
 pub mod sensing;
 mod series;
+pub mod study;
+pub mod summary;
 
 pub use self::hgrm::{Hgrm, parse_hgrm};
 
 use self::figures::{Cell, draw_png};
 use self::markdown::{law_label, run_markdown};
-use crate::record::{self, Recording, RunMode};
 use crate::summary::{EventKind, SUMMARY_FILE, SummaryView, TableView};
 use anyhow::{Result, anyhow, bail};
 use serde::de::DeserializeOwned;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
+use wmr_record::{self as record, Recording, RunMode};
 
 /// `path.png`: width, height (px).
 pub const PATH_SIZE: (u32, u32) = (1200, 900);
@@ -232,13 +237,23 @@ fn table_report(dir: &Path, table: &TableView) -> Result<PathBuf> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::record::{RecordedPlan, RunInfo};
     use shared_types::messages::{ControllerStatus, PlantTruth, TrajectoryHeader, TrajectoryPoint};
     use shared_types::runtime::latency::LatencyHistogram;
+    use wmr_record::{RecordedPlan, RunInfo};
 
     /// A realtime run of 2 s with a stall at 1 s, and its histograms.
     fn realtime_run(dir: &Path) -> Recording {
-        let mut scenario = crate::bench::paper_scenario();
+        // The paper's scenario (figure8, RMAC-PID, AFC, both disturbances), cut to 2 s.
+        let mut scenario = wmr_sim::Scenario {
+            law: controller_proc::Law::RmacPid,
+            afc: true,
+            disturbance: plant_proc::DisturbancePreset::Both,
+            trajectory: shared_types::trajectory::Trajectory::Figure8(Default::default()),
+            trajectory_name: "figure8".into(),
+            duration: 60.0,
+            start_offset: [0.0; 3],
+            params: Default::default(),
+        };
         scenario.duration = 2.0;
         let info = RunInfo::new(&scenario, RunMode::Realtime, "t", "test");
         let n = 2000;
