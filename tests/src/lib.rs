@@ -37,9 +37,27 @@ pub mod prelude {
         CSV_HEADER, Circle, Figure8, RefSample, Tabulated, Trajectory, parse_csv, write_csv,
     };
 
-    pub use wmr::bench::paper_scenario;
     pub use wmr::cli::{CommonArgs, StyleArg, scenario as cli_scenario};
     pub use wmr::record::{RunInfo, RunMode, StackRecorder, read as read_recording};
     pub use wmr::report::{ERRORS_SIZE, PATH_SIZE, TORQUES_SIZE};
     pub use wmr::sim::{Row, SAMPLES_HEADER, Safety, Scenario, SimResult, simulate};
+
+    /// The paper's scenario: figure8 for 60 s under RMAC-PID with AFC and both
+    /// disturbances, default parameters (the tests' own, not the benchmark's).
+    pub fn paper_scenario() -> Scenario {
+        Scenario {
+            law: controller_proc::Law::RmacPid,
+            afc: true,
+            disturbance: plant_proc::DisturbancePreset::Both,
+            trajectory: Trajectory::Figure8(Figure8::default()),
+            trajectory_name: "figure8".into(),
+            duration: 60.0,
+            start_offset: [0.0; 3],
+            params: shared_types::params::Params::default(),
+            // The paper's study of the control law: RMAC-PID's integral winds up past
+            // the protective stop's limit at t = 23 s on figure8.
+            safety: Safety::default().without_tracking_limit(),
+            sensor_drops: Vec::new(),
+        }
+    }
 }

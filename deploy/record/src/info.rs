@@ -282,6 +282,8 @@ mod tests {
             duration: 60.0,
             start_offset: [0.0; 3],
             params: Params::default(),
+            safety: wmr_sim::Safety::default(),
+            sensor_drops: Vec::new(),
         };
         let mut info = RunInfo::new(&s, RunMode::Sim, "sim", "wmr sim");
         info.style = Some("smooth".into());

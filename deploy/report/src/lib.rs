@@ -253,6 +253,8 @@ mod tests {
             duration: 60.0,
             start_offset: [0.0; 3],
             params: Default::default(),
+            safety: wmr_sim::Safety::default(),
+            sensor_drops: Vec::new(),
         };
         scenario.duration = 2.0;
         let info = RunInfo::new(&scenario, RunMode::Realtime, "t", "test");

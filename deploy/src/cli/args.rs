@@ -447,7 +447,7 @@ pub struct RunArgs {
     /// What drives the wheels: the simulated robot or an ODrive [default: the config's
     /// driver.kind, sim].
     #[arg(long, value_enum)]
-    pub driver: Option<crate::launch::config::DriverKind>,
+    pub driver: Option<crate::cli::values::DriverKind>,
     /// Serial device of the drive [default: the config's driver.port].
     #[arg(long, value_name = "PATH")]
     pub port: Option<PathBuf>,
@@ -575,7 +575,7 @@ pub struct CheckRtArgs {
     /// Hold /dev/cpu_dma_latency at this (µs) while measuring, or off [default: 0, as
     /// a run and cyclictest do].
     #[arg(long, default_value = "0", value_name = "US|off")]
-    pub cpu_dma_latency: crate::launch::cpu_latency::DmaLatency,
+    pub cpu_dma_latency: crate::cli::values::DmaLatency,
     /// The stack config whose budget the verdict uses ([timing] plant_lead_us).
     #[arg(long, value_name = "FILE.toml")]
     pub config: Option<PathBuf>,

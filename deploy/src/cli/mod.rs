@@ -4,10 +4,13 @@
 pub mod args;
 pub mod fleet;
 pub mod scenario;
+pub mod values;
 
 pub use args::*;
 pub use fleet::{BridgeArgs, FleetAction, FleetArgs, ZenohArgs};
-pub use scenario::{MAX_DURATION, Sources, load_params, load_params_from, scenario, scenario_from};
+pub use scenario::{
+    MAX_DURATION, Sources, load_params, load_params_from, scenario, scenario_from, sensing_line,
+};
 
 use shared_types::runtime::boot;
 

@@ -196,3 +196,41 @@ pub fn run_info(
     }
     Ok(info)
 }
+/// What the sensors and the drive model are, in a line, where they are not ideal.
+pub fn sensing_line(p: &shared_types::params::Params) -> Option<String> {
+    let (sn, d, c) = (&p.sensor, &p.drive, &p.controller);
+    let mut parts = Vec::new();
+    if sn.encoder_counts_per_rev > 0 {
+        parts.push(format!("encoder {} counts/rev", sn.encoder_counts_per_rev));
+    }
+    if sn.current_noise > 0.0 || sn.current_offset != 0.0 {
+        parts.push(format!(
+            "current noise {} % (offset {} A)",
+            sn.current_noise * 100.0,
+            sn.current_offset
+        ));
+    }
+    if d.current_loop_time_constant > 0.0 {
+        parts.push(format!(
+            "current loop {} ms",
+            d.current_loop_time_constant * 1e3
+        ));
+    }
+    if d.friction_coulomb > 0.0 || d.friction_viscous > 0.0 {
+        parts.push(format!(
+            "friction {} N m + {} N m s/rad",
+            d.friction_coulomb, d.friction_viscous
+        ));
+    }
+    (!parts.is_empty() || c.afc_source != shared_types::params::AfcSource::Measured).then(|| {
+        format!(
+            "sensing: {}; AFC from the {}",
+            if parts.is_empty() {
+                "ideal".to_string()
+            } else {
+                parts.join(", ")
+            },
+            c.afc_source.name()
+        )
+    })
+}

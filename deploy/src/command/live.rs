@@ -5,9 +5,7 @@ use crate::cli::LiveArgs;
 use anyhow::Result;
 use std::process::ExitCode;
 
-/// How to get a `wmr` with the live view.
-pub const BUILD_HINT: &str = "this wmr was built without the live view; build it with \
-`cargo build --release --features deploy/live` (or `--all-features`)";
+pub use crate::launch::live_view::BUILD_HINT;
 
 /// Runs `wmr live`.
 #[cfg(feature = "live")]

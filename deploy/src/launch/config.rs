@@ -1,6 +1,7 @@
 //! The stack configuration (`deploy/stack.toml`, commented, is the default): its
 //! sections as types, read and checked in one place.
 
+pub use crate::cli::values::DriverKind;
 use crate::cli::{DisturbanceArg, LawArg, ModeArg, OnOff, SensingArg, StyleArg};
 use anyhow::{Result, bail};
 use serde::Deserialize;
@@ -124,27 +125,6 @@ impl ProcessesSection {
             Role::Controller => self.controller,
             Role::Plant => self.plant,
             Role::Planner => self.planner,
-        }
-    }
-}
-
-/// What drives the wheels: `[driver] kind`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize, clap::ValueEnum)]
-#[serde(rename_all = "lowercase")]
-pub enum DriverKind {
-    /// The simulated robot.
-    #[default]
-    Sim,
-    /// An ODrive over its ASCII protocol on a serial port.
-    Odrive,
-}
-
-impl DriverKind {
-    /// The name plant-proc's `--driver` takes.
-    pub fn name(self) -> &'static str {
-        match self {
-            DriverKind::Sim => "sim",
-            DriverKind::Odrive => "odrive",
         }
     }
 }

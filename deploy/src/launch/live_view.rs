@@ -24,10 +24,14 @@ pub struct LiveView {
     args: Vec<OsString>,
 }
 
+/// How to get a `wmr` with the live view.
+pub const BUILD_HINT: &str = "this wmr was built without the live view; build it with \
+`cargo build --release --features deploy/live` (or `--all-features`)";
+
 /// Refuses `--live` in a `wmr` built without the live view (before anything starts).
 pub fn check_available() -> Result<()> {
     if !cfg!(feature = "live") {
-        bail!("--live: {}", crate::command::live::BUILD_HINT);
+        bail!("--live: {}", BUILD_HINT);
     }
     Ok(())
 }

@@ -377,7 +377,7 @@ fn give_epoch(settings: &RunSettings, launcher: &mut Launcher, console: &Console
             format!("{} s", (s.duration * 1e3).round() / 1e3)
         }
     ));
-    if let Some(line) = crate::command::sim::sensing_line(&s.params) {
+    if let Some(line) = crate::cli::sensing_line(&s.params) {
         console.say(format!("wmr run: {line}"));
     }
     Ok(())
