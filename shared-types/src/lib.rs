@@ -16,6 +16,7 @@
 #![warn(missing_docs)]
 
 pub mod fmt;
+pub mod json;
 pub mod messages;
 pub mod metrics;
 pub mod model;

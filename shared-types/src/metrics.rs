@@ -16,16 +16,16 @@ in JSON";
 #[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
 pub struct StateMetrics {
     /// Root mean square of the error.
-    #[serde(deserialize_with = "crate::reports::f64_or_nan")]
+    #[serde(deserialize_with = "crate::json::f64_or_nan")]
     pub rms: f64,
     /// Largest |error|.
-    #[serde(deserialize_with = "crate::reports::f64_or_nan")]
+    #[serde(deserialize_with = "crate::json::f64_or_nan")]
     pub max: f64,
     /// Integral of |error| over time, `Σ |e| dt`.
-    #[serde(deserialize_with = "crate::reports::f64_or_nan")]
+    #[serde(deserialize_with = "crate::json::f64_or_nan")]
     pub iae: f64,
     /// Percentage of deviation (see [`PCT_DEV_DEFINITION`]).
-    #[serde(deserialize_with = "crate::reports::f64_or_nan")]
+    #[serde(deserialize_with = "crate::json::f64_or_nan")]
     pub pct_dev: f64,
 }
 
