@@ -75,6 +75,12 @@
 //!   newest is acted on); a gap in `seq` not explained by them is samples missed.
 //! - **Deadline**: a command sent after its sample's stamp plus one period is late.
 
+mod config;
+mod events;
+
+pub use config::*;
+pub use events::*;
+
 use crate::watchdog::{Verdict, Watchdog, WatchdogConfig};
 use crate::{Controller, ControllerConfig, DEFAULT_BRAKE_DECEL};
 use shared_types::messages::{
@@ -88,114 +94,6 @@ use shared_types::reports::ControllerEvent;
 use shared_types::time::Nanos;
 use shared_types::trajectory::{RefSample, Trajectory};
 use std::time::Duration;
-
-/// Default growth of the tracking error over a sensor outage within which tracking
-/// resumes (m for position, rad for heading): the robot has not fallen behind because
-/// of the stop by more than this.
-pub const DEFAULT_RESUME_ERROR: f64 = 0.02;
-
-/// Default longest sensor outage that tracking resumes from (s).
-pub const DEFAULT_MAX_OUTAGE: f64 = 0.25;
-
-/// Default limits of the tracking error `[position (m), heading (rad)]` past which the
-/// safe stop latches. Twice the worst position error (0.149 m) and 2.6 times the worst
-/// heading error (0.194 rad) measured on correct runs with a start offset of
-/// (0.05 m, 0.05 m, 0.1 rad): the factory layout, figure8 and circle under RMAC-PD and
-/// Kanayama, ideal and realistic sensing, with and without AFC (`docs/safety.md`).
-pub const DEFAULT_MAX_TRACKING_ERROR: [f64; 2] = [0.3, 0.5];
-
-/// How many events (mode changes, latches, e-stop orders) a run keeps; later ones are
-/// counted, not kept, so the cycle never allocates.
-pub const EVENT_CAPACITY: usize = 4096;
-
-/// How long a wait lasts when there is no watchdog deadline (before the first sample,
-/// and in lockstep): long enough to cost nothing, short enough to notice a stop request.
-pub const IDLE_WAIT: Duration = Duration::from_millis(50);
-
-/// Everything a [`CycleCore`] is built from.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct CycleConfig {
-    /// The law, AFC, the robot, the gains and the period.
-    pub controller: ControllerConfig,
-    /// Timeout periods and plausible ranges of a sample.
-    pub watchdog: WatchdogConfig,
-    /// After a sensor timeout, tracking resumes only if the tracking error grew by at
-    /// most this over the outage (m for position, rad for heading).
-    pub resume_error: f64,
-    /// ... and only if the outage lasted at most this long (s).
-    pub max_outage: f64,
-    /// Past this tracking error `[position of Pc (m), heading (rad)]` the safe stop
-    /// latches.
-    pub max_tracking_error: [f64; 2],
-    /// Braking deceleration at the wheel rim in safe stop and e-stop (m/s²).
-    pub brake_decel: f64,
-}
-
-impl CycleConfig {
-    /// The defaults around `controller`: its robot's watchdog ranges with
-    /// [`DEFAULT_TIMEOUT_PERIODS`](crate::watchdog::DEFAULT_TIMEOUT_PERIODS), [`DEFAULT_RESUME_ERROR`] and [`DEFAULT_BRAKE_DECEL`].
-    pub fn new(controller: ControllerConfig) -> Self {
-        Self {
-            watchdog: WatchdogConfig::for_robot(controller.robot.torque_max),
-            controller,
-            resume_error: DEFAULT_RESUME_ERROR,
-            max_outage: DEFAULT_MAX_OUTAGE,
-            max_tracking_error: DEFAULT_MAX_TRACKING_ERROR,
-            brake_decel: DEFAULT_BRAKE_DECEL,
-        }
-    }
-
-    /// Checks the cycle's own settings (the controller's are checked with the parameters).
-    pub fn validate(&self) -> Result<(), CycleConfigError> {
-        let dt = self.controller.dt;
-        if !(dt.is_finite() && dt >= 1e-9) {
-            return Err(CycleConfigError::Period(dt));
-        }
-        if self.watchdog.timeout_periods == 0 {
-            return Err(CycleConfigError::TimeoutPeriods(0));
-        }
-        if !(self.resume_error.is_finite() && self.resume_error >= 0.0) {
-            return Err(CycleConfigError::ResumeError(self.resume_error));
-        }
-        if !(self.max_outage.is_finite() && self.max_outage >= 0.0) {
-            return Err(CycleConfigError::MaxOutage(self.max_outage));
-        }
-        if !(self.brake_decel.is_finite() && self.brake_decel > 0.0) {
-            return Err(CycleConfigError::BrakeDecel(self.brake_decel));
-        }
-        if let Some(&v) = self
-            .max_tracking_error
-            .iter()
-            .find(|v| !(v.is_finite() && **v > 0.0))
-        {
-            return Err(CycleConfigError::MaxTrackingError(v));
-        }
-        Ok(())
-    }
-}
-
-/// A [`CycleConfig`] value out of range.
-#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
-pub enum CycleConfigError {
-    /// The period is not a finite value of at least 1 ns.
-    #[error("period {0} s: must be a finite value >= 1 ns")]
-    Period(f64),
-    /// The watchdog would time out before any period passed.
-    #[error("watchdog timeout of {0} periods: must be at least 1")]
-    TimeoutPeriods(u32),
-    /// The resume error is negative or not finite.
-    #[error("resume error {0}: must be a finite value >= 0")]
-    ResumeError(f64),
-    /// The longest outage to resume from is negative or not finite.
-    #[error("longest outage {0} s: must be a finite value >= 0")]
-    MaxOutage(f64),
-    /// The braking deceleration is not positive or not finite.
-    #[error("brake deceleration {0}: must be a finite value > 0")]
-    BrakeDecel(f64),
-    /// A tracking error limit is not positive or not finite.
-    #[error("tracking error limit {0}: must be a finite value > 0")]
-    MaxTrackingError(f64),
-}
 
 /// The orders read in a wake-up: the newest of each topic, if one was published since.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -291,112 +189,6 @@ pub enum LatchCause {
     /// The robot fell behind its reference because of the stop (catching up would be a
     /// lunge).
     FellBehind,
-}
-
-/// Something the safety logic did, at scenario time `t`.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Event {
-    /// The controller entered `mode` (tracking, a safe stop with its reason, an e-stop).
-    Mode {
-        /// Scenario time (s).
-        t: f64,
-        /// The mode entered.
-        mode: Mode,
-    },
-    /// A sensor timeout latched: no tracking for the rest of the run.
-    Latched {
-        /// Scenario time (s).
-        t: f64,
-        /// Why.
-        cause: LatchCause,
-        /// How long the outage lasted (s).
-        outage: f64,
-        /// How much the position and heading errors grew over it (m, rad).
-        growth: [f64; 2],
-    },
-    /// A sensor timeout ended and tracking resumed.
-    Resumed {
-        /// Scenario time (s).
-        t: f64,
-        /// How long the outage lasted (s).
-        outage: f64,
-        /// How much the position and heading errors grew over it (m, rad).
-        growth: [f64; 2],
-    },
-    /// The tracking error went past its limit: the safe stop latched for the run.
-    TrackingError {
-        /// Scenario time (s).
-        t: f64,
-        /// The error of that cycle: position of Pc `|(e_x, e_y)|` (m), heading `|e_φ|`
-        /// (rad).
-        error: [f64; 2],
-    },
-    /// An e-stop order came (engaged or released), from process `sender_pid`.
-    EStop {
-        /// Scenario time (s).
-        t: f64,
-        /// Engaged or released.
-        engaged: bool,
-        /// The sender's PID.
-        sender_pid: u32,
-    },
-}
-
-impl Event {
-    /// The event as the controller's report lists it (`max_outage` and
-    /// `max_tracking_error` are the run's limits, named in its text).
-    pub fn report(&self, max_outage: f64, max_tracking_error: [f64; 2]) -> ControllerEvent {
-        match *self {
-            Event::Mode { t, mode } => ControllerEvent::Mode {
-                t,
-                state: match mode.state {
-                    STATE_TRACKING => "tracking",
-                    STATE_ESTOP => "estop",
-                    _ => "safe_stop",
-                }
-                .to_string(),
-                reason: reason_text(mode.reason).to_string(),
-                code: mode.reason,
-            },
-            Event::Resumed { t, outage, growth } => ControllerEvent::Resumed {
-                t,
-                outage_s: outage,
-                position_growth_m: growth[0],
-                heading_growth_rad: growth[1],
-            },
-            Event::Latched {
-                t,
-                cause,
-                outage,
-                growth,
-            } => ControllerEvent::Latched {
-                t,
-                why: match cause {
-                    LatchCause::LongOutage => format!("outage longer than {max_outage} s"),
-                    LatchCause::FellBehind => "fell behind its reference".to_string(),
-                },
-                outage_s: outage,
-                position_growth_m: growth[0],
-                heading_growth_rad: growth[1],
-            },
-            Event::TrackingError { t, error } => ControllerEvent::TrackingError {
-                t,
-                position_m: error[0],
-                heading_rad: error[1],
-                limit_m: max_tracking_error[0],
-                limit_rad: max_tracking_error[1],
-            },
-            Event::EStop {
-                t,
-                engaged,
-                sender_pid,
-            } => ControllerEvent::EStop {
-                t,
-                engaged,
-                sender_pid,
-            },
-        }
-    }
 }
 
 /// Where the robot stood against its reference when a sensor outage began.
