@@ -783,6 +783,17 @@ mod tests {
             self.plans[self.plan].1.sample(k as f64 * DT)
         }
 
+        /// Sample `k`, stamped at its tick, with the robot held at rest where the first
+        /// plan had it at 4 ms (an e-stop at 5 ms held it there).
+        fn at_rest(&self, k: u64) -> SensorSample {
+            SensorSample {
+                pose: self.plans[0].1.sample(0.004).pose,
+                velocity: [0.0; 3],
+                wheel_speed: [0.0; 2],
+                ..self.on_ref(k)
+            }
+        }
+
         /// Sample `k`, stamped at its tick, with the robot on the reference and moving
         /// with it (wheels turning forwards).
         fn on_ref(&self, k: u64) -> SensorSample {
@@ -1392,27 +1403,21 @@ mod tests {
         // that ends on the sample where a new plan is adopted resumes on that plan.
         let mut w = World::new();
         w.track(0..5);
-        let rest = |w: &World, k: u64| SensorSample {
-            pose: w.plans[0].1.sample(0.004).pose,
-            velocity: [0.0; 3],
-            wheel_speed: [0.0; 2],
-            ..w.on_ref(k)
-        };
         w.estop(ESTOP_ENGAGED);
         for k in 5..10 {
-            commanded(w.cycle(rest(&w, k)).0, MODE_ESTOP);
+            commanded(w.cycle(w.at_rest(k)).0, MODE_ESTOP);
         }
         w.estop(ESTOP_RELEASED);
         for k in 10..3000 {
-            commanded(w.cycle(rest(&w, k)).0, MODE_SAFE_STOP);
+            commanded(w.cycle(w.at_rest(k)).0, MODE_SAFE_STOP);
         }
         // A 5 ms stall while held: a short stop, resumed, and the hold goes on.
         w.time_out();
-        let (c, st) = w.cycle(rest(&w, 3005));
+        let (c, st) = w.cycle(w.at_rest(3005));
         commanded(c, MODE_SAFE_STOP);
         in_state(&st, STATE_SAFE_STOP, REASON_ESTOP_RELEASED);
         for k in 3006..4000 {
-            commanded(w.cycle(rest(&w, k)).0, MODE_SAFE_STOP);
+            commanded(w.cycle(w.at_rest(k)).0, MODE_SAFE_STOP);
         }
         // Another stall, ended by the sample at which the goal's plan is adopted.
         w.time_out();
@@ -1693,21 +1698,15 @@ mod tests {
         // adopted and tracked.
         let mut w = World::new();
         w.track(0..5);
-        let rest = |w: &World, k: u64| SensorSample {
-            pose: w.plans[0].1.sample(0.004).pose,
-            velocity: [0.0; 3],
-            wheel_speed: [0.0; 2],
-            ..w.on_ref(k)
-        };
         w.estop(ESTOP_ENGAGED);
         for k in 5..1000 {
-            commanded(w.cycle(rest(&w, k)).0, MODE_ESTOP);
+            commanded(w.cycle(w.at_rest(k)).0, MODE_ESTOP);
         }
         w.estop(ESTOP_RELEASED);
         for k in 1000..3000 {
-            commanded(w.cycle(rest(&w, k)).0, MODE_SAFE_STOP);
+            commanded(w.cycle(w.at_rest(k)).0, MODE_SAFE_STOP);
         }
-        let away = tracking_error(w.reference(3000).pose, rest(&w, 3000).pose);
+        let away = tracking_error(w.reference(3000).pose, w.at_rest(3000).pose);
         assert!(away[0].hypot(away[1]) > 0.5, "{away:?}");
         w.plan = 1;
         w.switch = PlanSwitch::Adopted;
@@ -1721,7 +1720,7 @@ mod tests {
         // checked against a robot braking to rest.
         w.run_control(RUN_BRAKE, 0);
         for k in 3100..4000 {
-            commanded(w.cycle(rest(&w, k)).0, MODE_SAFE_STOP);
+            commanded(w.cycle(w.at_rest(k)).0, MODE_SAFE_STOP);
         }
         assert!(tracking_errors(&w.core).is_empty());
     }
