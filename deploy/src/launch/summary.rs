@@ -210,293 +210,21 @@ pub fn events_of(
     brake: Option<BrakeOutcome>,
     ran: bool,
 ) -> (Vec<SafetyEvent>, Verdict) {
-    let failed_at = brake.and_then(|b| b.failure_t);
-    let mut events = Vec::new();
-    let mut short_stops = 0;
-    let mut latched: Option<(f64, String)> = None;
-    let mut estop: Option<(f64, u32)> = None;
-    // The robot is held after an e-stop's release, listed once until it tracks again.
-    let mut holding_after_release = false;
-    let evs = src.events;
-    let dropped = src.events_dropped;
-    for (i, e) in evs.iter().enumerate() {
-        match e {
-            ControllerEvent::Mode {
-                t,
-                state,
-                reason,
-                code,
-                ..
-            } => {
-                let (next_mode, next_code) = evs[i + 1..]
-                    .iter()
-                    .find_map(|e| match e {
-                        ControllerEvent::Mode { t, code, .. } => Some((*t, *code)),
-                        _ => None,
-                    })
-                    .unzip();
-                if state == "tracking" {
-                    if std::mem::take(&mut holding_after_release) {
-                        events.push(SafetyEvent {
-                            t: *t,
-                            kind: EventKind::Tracking,
-                            text: "tracking again, on a new plan".into(),
-                            duration_s: None,
-                            resumed: None,
-                        });
-                    }
-                    continue;
-                }
-                // The launcher's brake order is the end of the run; an e-stop is listed
-                // by its order.
-                if *code == REASON_ESTOP {
-                    holding_after_release = false;
-                }
-                if *code == REASON_RUN_BRAKE || *code == REASON_ESTOP {
-                    continue;
-                }
-                let duration_s = next_mode.map(|n| n - t);
-                // The mode before this one: a stop that interrupts a hold (a machine stall
-                // while the robot is held) is a stall of a robot at rest, and the hold it
-                // returns to is the same hold.
-                let before = evs[..i].iter().rev().find_map(|e| match e {
-                    ControllerEvent::Mode { code, .. } => Some(*code),
-                    _ => None,
-                });
-                let held = matches!(
-                    before,
-                    Some(REASON_ESTOP_RELEASED | REASON_RUN_BRAKE | REASON_ESTOP)
-                );
-                if *code == REASON_ESTOP_RELEASED {
-                    if holding_after_release {
-                        continue;
-                    }
-                    holding_after_release = true;
-                    events.push(SafetyEvent {
-                        t: *t,
-                        kind: EventKind::SafeStop,
-                        text: "held after the e-stop's release, until a new goal".into(),
-                        duration_s,
-                        resumed: None,
-                    });
-                    continue;
-                }
-                let outcome = evs[i + 1..].iter().find_map(|e| match e {
-                    ControllerEvent::Resumed {
-                        outage_s,
-                        position_growth_m,
-                        ..
-                    } => Some((true, *outage_s, *position_growth_m, String::new())),
-                    ControllerEvent::Latched {
-                        outage_s,
-                        position_growth_m,
-                        why,
-                        ..
-                    } => Some((false, *outage_s, *position_growth_m, why.clone())),
-                    _ => None,
-                });
-                let (text, resumed) = if *code == REASON_TRACKING_ERROR {
-                    // The figures come with the stop's own event, right after it.
-                    let why = evs[i + 1..].iter().find_map(tracking_error_text);
-                    let reason = match why {
-                        Some(why) => format!("{reason}: {why}"),
-                        None => reason.clone(),
-                    };
-                    latched.get_or_insert((*t, reason.clone()));
-                    (
-                        format!("safe stop: {reason}; latched (the robot left its path)"),
-                        Some(false),
-                    )
-                } else if is_data_fault(*code) {
-                    // A driver fault is named by what the driver saw.
-                    let reason = match src.driver.filter(|_| *code == REASON_DRIVER_FAULT) {
-                        Some(d) => format!("{reason} ({} on {}: {})", d.kind, d.device, d.faults),
-                        None => reason.clone(),
-                    };
-                    latched.get_or_insert((*t, reason.clone()));
-                    (
-                        format!("safe stop: {reason}; latched (a data fault)"),
-                        Some(false),
-                    )
-                } else {
-                    match outcome {
-                        Some((true, outage, _, _)) if held => {
-                            short_stops += 1;
-                            (
-                                format!(
-                                    "safe stop: {reason}; resumed after {:.0} ms (the robot held at rest)",
-                                    outage * 1e3,
-                                ),
-                                Some(true),
-                            )
-                        }
-                        Some((true, outage, growth, _)) => {
-                            short_stops += 1;
-                            (
-                                format!(
-                                    "safe stop: {reason}; resumed after {:.0} ms (error grew {} mm)",
-                                    outage * 1e3,
-                                    mm1(growth)
-                                ),
-                                Some(true),
-                            )
-                        }
-                        Some((false, outage, growth, why)) => {
-                            latched.get_or_insert((*t, format!("{reason} ({why})")));
-                            (
-                                format!(
-                                    "safe stop: {reason}; latched after {:.0} ms: {why} (error grew {} mm)",
-                                    outage * 1e3,
-                                    mm1(growth)
-                                ),
-                                Some(false),
-                            )
-                        }
-                        // The log was full before the stop ended: how it ended is unknown.
-                        None if dropped > 0 && i + 1 == evs.len() => (
-                            format!(
-                                "safe stop: {reason}; how it ended is not logged (the controller's event log was full)"
-                            ),
-                            None,
-                        ),
-                        // Another stop took over before this one ended (a fault
-                        // found while the samples were missing).
-                        None if next_code.is_some_and(|c| c != REASON_RUN_BRAKE) => {
-                            (format!("safe stop: {reason}; until the stop below"), None)
-                        }
-                        None => (
-                            format!("safe stop: {reason}; until the end of the run"),
-                            None,
-                        ),
-                    }
-                };
-                events.push(SafetyEvent {
-                    t: *t,
-                    kind: EventKind::SafeStop,
-                    text,
-                    duration_s,
-                    resumed,
-                });
-            }
-            ControllerEvent::EStop {
-                t,
-                engaged,
-                sender_pid,
-            } => {
-                estop = engaged.then_some((*t, *sender_pid));
-                events.push(SafetyEvent {
-                    t: *t,
-                    kind: if *engaged {
-                        EventKind::EstopEngaged
-                    } else {
-                        EventKind::EstopReleased
-                    },
-                    text: format!(
-                        "e-stop {} by pid {sender_pid}",
-                        if *engaged { "engaged" } else { "released" }
-                    ),
-                    duration_s: None,
-                    resumed: None,
-                });
-            }
-            // Each stop's outcome is read with its stop (above); a latch is the verdict
-            // even where no stop was logged before it.
-            ControllerEvent::Latched { t, why, .. } => {
-                latched.get_or_insert((*t, why.clone()));
-            }
-            ControllerEvent::TrackingError { t, .. } => {
-                latched.get_or_insert((
-                    *t,
-                    format!(
-                        "{}: {}",
-                        shared_types::messages::reason_text(REASON_TRACKING_ERROR),
-                        tracking_error_text(e).unwrap_or_default()
-                    ),
-                ));
-            }
-            ControllerEvent::Resumed { .. } => {}
-        }
-    }
-    for tr in src.transitions {
-        events.push(SafetyEvent {
-            t: tr.t,
-            kind: EventKind::Plant,
-            text: format!("plant: {} → {} ({})", tr.from, tr.to, tr.cause),
-            duration_s: None,
-            resumed: None,
-        });
-    }
-    if let (Some(f), Some(t)) = (failure, failed_at) {
-        events.push(SafetyEvent {
-            t,
-            kind: EventKind::Process,
-            text: f.to_string(),
-            duration_s: None,
-            resumed: None,
-        });
-    }
-    if dropped > 0 {
-        let t = evs.last().map(|e| match e {
-            ControllerEvent::Mode { t, .. }
-            | ControllerEvent::Resumed { t, .. }
-            | ControllerEvent::Latched { t, .. }
-            | ControllerEvent::TrackingError { t, .. }
-            | ControllerEvent::EStop { t, .. } => *t,
-        });
-        events.push(SafetyEvent {
-            t: t.unwrap_or(0.0),
-            kind: EventKind::Process,
-            text: format!(
-                "controller: its event log is full; {dropped} later events are counted, not listed"
-            ),
-            duration_s: None,
-            resumed: None,
-        });
-    }
+    let mut log = EventLog {
+        src: *src,
+        events: Vec::new(),
+        short_stops: 0,
+        latched: None,
+        estop: None,
+        holding_after_release: false,
+    };
+    log.read_controller();
+    let mut events = log.events;
+    push_other_events(&mut events, src, failure, brake);
     events.sort_by(|a, b| a.t.total_cmp(&b.t));
-    // The launcher's brake order ends the run's tracking: what happens after it is the
-    // shutdown (the processes stopping in order), summed up by the brake's outcome.
-    // (A controller in a latched stop logs no brake mode: the order's own time then.)
-    let brake_t = evs
-        .iter()
-        .find_map(|e| match e {
-            ControllerEvent::Mode { t, code, .. } if *code == REASON_RUN_BRAKE => Some(*t),
-            _ => None,
-        })
-        .or(brake.and_then(|b| b.order_t));
-    if let Some(tb) = brake_t {
-        events.retain(|e| e.t <= tb || e.kind == EventKind::Process);
-        if let Some(b) = brake {
-            events.push(SafetyEvent {
-                t: tb,
-                kind: EventKind::Brake,
-                text: if b.at_rest {
-                    format!(
-                        "brake order (the run's end): at rest {:.2} s later",
-                        b.brake_time_s
-                    )
-                } else {
-                    let last = b.body_velocity.map_or(String::new(), |[v, w]| {
-                        format!(" (the last reading: v {v:.3} m/s, ω {w:.3} rad/s)")
-                    });
-                    match b.drive_unread_s {
-                        Some(unread) => format!(
-                            "brake order (the run's end): NOT seen at rest: the drive gave no \
-                             reading for {unread:.2} s{last}; its own watchdog has disarmed it \
-                             and the wheels coast"
-                        ),
-                        None => format!(
-                            "brake order (the run's end): NOT seen at rest within {:.2} s{last}",
-                            b.brake_time_s
-                        ),
-                    }
-                },
-                duration_s: None,
-                resumed: None,
-            });
-        }
-    }
-    let verdict = match (failure, latched, estop) {
+    cut_at_brake(&mut events, src.events, brake);
+    let short_stops = log.short_stops;
+    let verdict = match (failure, log.latched, log.estop) {
         (Some(f), ..) if !ran => Verdict::NotStarted {
             failure: f.to_string(),
         },
@@ -508,6 +236,338 @@ pub fn events_of(
         (None, None, None) => Verdict::Completed { short_stops },
     };
     (events, verdict)
+}
+
+/// A safety event with no duration and no outcome.
+fn instant(t: f64, kind: EventKind, text: String) -> SafetyEvent {
+    SafetyEvent {
+        t,
+        kind,
+        text,
+        duration_s: None,
+        resumed: None,
+    }
+}
+
+/// The controller's events read in order: the safety events they make, and what the
+/// verdict needs (the first latch, the last e-stop engaged, how many stops resumed).
+struct EventLog<'a> {
+    src: SafetySources<'a>,
+    events: Vec<SafetyEvent>,
+    short_stops: u64,
+    latched: Option<(f64, String)>,
+    estop: Option<(f64, u32)>,
+    /// The robot is held after an e-stop's release, listed once until it tracks again.
+    holding_after_release: bool,
+}
+
+/// A safe stop's mode event, with where it stands in the controller's log.
+struct Stop<'e> {
+    i: usize,
+    t: f64,
+    reason: &'e String,
+    code: u32,
+}
+
+impl<'a> EventLog<'a> {
+    fn read_controller(&mut self) {
+        let evs = self.src.events;
+        for (i, e) in evs.iter().enumerate() {
+            match e {
+                ControllerEvent::Mode {
+                    t,
+                    state,
+                    reason,
+                    code,
+                    ..
+                } => {
+                    let (t, code) = (*t, *code);
+                    self.on_mode(state, &Stop { i, t, reason, code });
+                }
+                ControllerEvent::EStop {
+                    t,
+                    engaged,
+                    sender_pid,
+                } => {
+                    self.estop = engaged.then_some((*t, *sender_pid));
+                    let (kind, what) = match engaged {
+                        true => (EventKind::EstopEngaged, "engaged"),
+                        false => (EventKind::EstopReleased, "released"),
+                    };
+                    let text = format!("e-stop {what} by pid {sender_pid}");
+                    self.events.push(instant(*t, kind, text));
+                }
+                // Each stop's outcome is read with its stop (above); a latch is the
+                // verdict even where no stop was logged before it.
+                ControllerEvent::Latched { t, why, .. } => {
+                    self.latched.get_or_insert((*t, why.clone()));
+                }
+                ControllerEvent::TrackingError { t, .. } => {
+                    self.latched.get_or_insert((
+                        *t,
+                        format!(
+                            "{}: {}",
+                            shared_types::messages::reason_text(REASON_TRACKING_ERROR),
+                            tracking_error_text(e).unwrap_or_default()
+                        ),
+                    ));
+                }
+                ControllerEvent::Resumed { .. } => {}
+            }
+        }
+    }
+
+    /// A mode the controller entered: tracking again, a hold, or a safe stop.
+    fn on_mode(&mut self, state: &str, stop: &Stop<'_>) {
+        let evs = self.src.events;
+        let Stop { i, t, code, .. } = *stop;
+        let (next_mode, next_code) = evs[i + 1..]
+            .iter()
+            .find_map(|e| match e {
+                ControllerEvent::Mode { t, code, .. } => Some((*t, *code)),
+                _ => None,
+            })
+            .unzip();
+        if state == "tracking" {
+            if std::mem::take(&mut self.holding_after_release) {
+                self.events.push(instant(
+                    t,
+                    EventKind::Tracking,
+                    "tracking again, on a new plan".into(),
+                ));
+            }
+            return;
+        }
+        // The launcher's brake order is the end of the run; an e-stop is listed by its
+        // order.
+        if code == REASON_ESTOP {
+            self.holding_after_release = false;
+        }
+        if code == REASON_RUN_BRAKE || code == REASON_ESTOP {
+            return;
+        }
+        let duration_s = next_mode.map(|n| n - t);
+        if code == REASON_ESTOP_RELEASED {
+            if self.holding_after_release {
+                return;
+            }
+            self.holding_after_release = true;
+            self.events.push(SafetyEvent {
+                t,
+                kind: EventKind::SafeStop,
+                text: "held after the e-stop's release, until a new goal".into(),
+                duration_s,
+                resumed: None,
+            });
+            return;
+        }
+        let (text, resumed) = self.stop_text(stop, next_code);
+        self.events.push(SafetyEvent {
+            t,
+            kind: EventKind::SafeStop,
+            text,
+            duration_s,
+            resumed,
+        });
+    }
+
+    /// A safe stop's line and whether it resumed (`None`: not known), noting a latch
+    /// for the verdict.
+    fn stop_text(&mut self, stop: &Stop<'_>, next_code: Option<u32>) -> (String, Option<bool>) {
+        let evs = self.src.events;
+        let Stop { i, t, reason, code } = *stop;
+        if code == REASON_TRACKING_ERROR {
+            // The figures come with the stop's own event, right after it.
+            let why = evs[i + 1..].iter().find_map(tracking_error_text);
+            let reason = match why {
+                Some(why) => format!("{reason}: {why}"),
+                None => reason.clone(),
+            };
+            self.latched.get_or_insert((t, reason.clone()));
+            (
+                format!("safe stop: {reason}; latched (the robot left its path)"),
+                Some(false),
+            )
+        } else if is_data_fault(code) {
+            // A driver fault is named by what the driver saw.
+            let reason = match self.src.driver.filter(|_| code == REASON_DRIVER_FAULT) {
+                Some(d) => format!("{reason} ({} on {}: {})", d.kind, d.device, d.faults),
+                None => reason.clone(),
+            };
+            self.latched.get_or_insert((t, reason.clone()));
+            (
+                format!("safe stop: {reason}; latched (a data fault)"),
+                Some(false),
+            )
+        } else {
+            self.outcome_text(stop, next_code)
+        }
+    }
+
+    /// A stop that may resume: how it ended, read from the events after it.
+    fn outcome_text(&mut self, stop: &Stop<'_>, next_code: Option<u32>) -> (String, Option<bool>) {
+        let evs = self.src.events;
+        let Stop { i, t, reason, .. } = *stop;
+        // The mode before this one: a stop that interrupts a hold (a machine stall while
+        // the robot is held) is a stall of a robot at rest, and the hold it returns to is
+        // the same hold.
+        let before = evs[..i].iter().rev().find_map(|e| match e {
+            ControllerEvent::Mode { code, .. } => Some(*code),
+            _ => None,
+        });
+        let held = matches!(
+            before,
+            Some(REASON_ESTOP_RELEASED | REASON_RUN_BRAKE | REASON_ESTOP)
+        );
+        let outcome = evs[i + 1..].iter().find_map(|e| match e {
+            ControllerEvent::Resumed {
+                outage_s,
+                position_growth_m,
+                ..
+            } => Some((true, *outage_s, *position_growth_m, String::new())),
+            ControllerEvent::Latched {
+                outage_s,
+                position_growth_m,
+                why,
+                ..
+            } => Some((false, *outage_s, *position_growth_m, why.clone())),
+            _ => None,
+        });
+        match outcome {
+            Some((true, outage, _, _)) if held => {
+                self.short_stops += 1;
+                (
+                    format!(
+                        "safe stop: {reason}; resumed after {:.0} ms (the robot held at rest)",
+                        outage * 1e3,
+                    ),
+                    Some(true),
+                )
+            }
+            Some((true, outage, growth, _)) => {
+                self.short_stops += 1;
+                (
+                    format!(
+                        "safe stop: {reason}; resumed after {:.0} ms (error grew {} mm)",
+                        outage * 1e3,
+                        mm1(growth)
+                    ),
+                    Some(true),
+                )
+            }
+            Some((false, outage, growth, why)) => {
+                self.latched.get_or_insert((t, format!("{reason} ({why})")));
+                (
+                    format!(
+                        "safe stop: {reason}; latched after {:.0} ms: {why} (error grew {} mm)",
+                        outage * 1e3,
+                        mm1(growth)
+                    ),
+                    Some(false),
+                )
+            }
+            // The log was full before the stop ended: how it ended is unknown.
+            None if self.src.events_dropped > 0 && i + 1 == evs.len() => (
+                format!(
+                    "safe stop: {reason}; how it ended is not logged (the controller's event log was full)"
+                ),
+                None,
+            ),
+            // Another stop took over before this one ended (a fault found while the
+            // samples were missing).
+            None if next_code.is_some_and(|c| c != REASON_RUN_BRAKE) => {
+                (format!("safe stop: {reason}; until the stop below"), None)
+            }
+            None => (
+                format!("safe stop: {reason}; until the end of the run"),
+                None,
+            ),
+        }
+    }
+}
+
+/// The events that are not the controller's: the plant's watch, a process that ended
+/// early, and a full controller log.
+fn push_other_events(
+    events: &mut Vec<SafetyEvent>,
+    src: &SafetySources<'_>,
+    failure: Option<&str>,
+    brake: Option<BrakeOutcome>,
+) {
+    for tr in src.transitions {
+        events.push(instant(
+            tr.t,
+            EventKind::Plant,
+            format!("plant: {} → {} ({})", tr.from, tr.to, tr.cause),
+        ));
+    }
+    if let (Some(f), Some(t)) = (failure, brake.and_then(|b| b.failure_t)) {
+        events.push(instant(t, EventKind::Process, f.to_string()));
+    }
+    let dropped = src.events_dropped;
+    if dropped > 0 {
+        let t = src.events.last().map(|e| match e {
+            ControllerEvent::Mode { t, .. }
+            | ControllerEvent::Resumed { t, .. }
+            | ControllerEvent::Latched { t, .. }
+            | ControllerEvent::TrackingError { t, .. }
+            | ControllerEvent::EStop { t, .. } => *t,
+        });
+        events.push(instant(
+            t.unwrap_or(0.0),
+            EventKind::Process,
+            format!(
+                "controller: its event log is full; {dropped} later events are counted, not listed"
+            ),
+        ));
+    }
+}
+
+/// The launcher's brake order ends the run's tracking: what happens after it is the
+/// shutdown (the processes stopping in order), summed up by the brake's outcome.
+/// (A controller in a latched stop logs no brake mode: the order's own time then.)
+fn cut_at_brake(
+    events: &mut Vec<SafetyEvent>,
+    evs: &[ControllerEvent],
+    brake: Option<BrakeOutcome>,
+) {
+    let brake_t = evs
+        .iter()
+        .find_map(|e| match e {
+            ControllerEvent::Mode { t, code, .. } if *code == REASON_RUN_BRAKE => Some(*t),
+            _ => None,
+        })
+        .or(brake.and_then(|b| b.order_t));
+    if let Some(tb) = brake_t {
+        events.retain(|e| e.t <= tb || e.kind == EventKind::Process);
+        if let Some(b) = brake {
+            events.push(instant(tb, EventKind::Brake, brake_text(&b)));
+        }
+    }
+}
+
+/// The brake order's line: at rest, or not, and why not.
+fn brake_text(b: &BrakeOutcome) -> String {
+    if b.at_rest {
+        return format!(
+            "brake order (the run's end): at rest {:.2} s later",
+            b.brake_time_s
+        );
+    }
+    let last = b.body_velocity.map_or(String::new(), |[v, w]| {
+        format!(" (the last reading: v {v:.3} m/s, ω {w:.3} rad/s)")
+    });
+    match b.drive_unread_s {
+        Some(unread) => format!(
+            "brake order (the run's end): NOT seen at rest: the drive gave no \
+             reading for {unread:.2} s{last}; its own watchdog has disarmed it \
+             and the wheels coast"
+        ),
+        None => format!(
+            "brake order (the run's end): NOT seen at rest within {:.2} s{last}",
+            b.brake_time_s
+        ),
+    }
 }
 
 /// How many resumed short stops the console lists one by one; the later ones are summed
