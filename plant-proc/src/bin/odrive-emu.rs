@@ -255,6 +255,45 @@ fn main() -> ExitCode {
 }
 
 fn run(cli: Cli) -> anyhow::Result<ExitCode> {
+    let checked = check(&cli)?;
+    rt::install_stop_handler();
+    boot::init_logging();
+    let (master, device_path) = open_device(&cli)?;
+    let stack = join_stack(&cli)?;
+    let fd = master.as_raw_fd();
+    set_nonblocking(fd)?;
+    let mut emu = Emulator::new(&cli, checked, stack, fd);
+    emu.serve();
+    emu.answer_last_orders();
+    if let Some(link) = &cli.link
+        && link.is_symlink()
+    {
+        let _ = std::fs::remove_file(link);
+    }
+    if let Some(dir) = &cli.out {
+        files::write_atomic(
+            &dir.join("odrive-emu.json"),
+            serde_json::to_string_pretty(&emu.report(&device_path))?.as_bytes(),
+        )?;
+    }
+    if emu.faults.unplugged {
+        tracing::warn!("odrive-emu: unplugged");
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The command line, checked: the faults to inject, the mounting and the parameters.
+struct Checked {
+    injections: Vec<(f64, Fault)>,
+    axes: [f64; 2],
+    sign: [f64; 2],
+    params: Params,
+}
+
+/// Checks the command line and loads the parameters; bad input is a [`Usage`] error.
+/// The report's directory is made here, before anything runs, so the report is not
+/// lost at the end.
+fn check(cli: &Cli) -> anyhow::Result<Checked> {
     let usage = |m: String| -> anyhow::Error { Usage(m).into() };
     let injections: Vec<(f64, Fault)> = cli
         .inject
@@ -288,14 +327,20 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Some(p) => files::load_params(Some(p.as_path())).map_err(|e| usage(e.to_string()))?,
         None => Params::default(),
     };
-    // The report's directory is made before anything runs, so the report is not lost
-    // at the end.
     if let Some(dir) = &cli.out {
         std::fs::create_dir_all(dir).map_err(|e| usage(format!("--out {}: {e}", dir.display())))?;
     }
-    rt::install_stop_handler();
-    boot::init_logging();
+    Ok(Checked {
+        injections,
+        axes,
+        sign,
+        params,
+    })
+}
 
+/// The pseudo-terminal's master side, and the path of the device the driver opens
+/// (printed, and linked at `--link`).
+fn open_device(cli: &Cli) -> anyhow::Result<(serialport::TTYPort, String)> {
     let (mut master, slave) = serialport::TTYPort::pair()?;
     // The device lives as long as the master side; the slave side is the driver's to
     // open (exclusively, as it opens a real drive), so the emulator lets go of it.
@@ -311,178 +356,277 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     }
     println!("odrive-emu: device {device_path}");
     let _ = std::io::stdout().flush();
+    Ok((master, device_path))
+}
 
-    let stack = match &cli.stack {
-        Some(id) => {
-            let s = Stack::join(id, "odrive-emu")?;
-            Some(StackLink {
-                plans: s.trajectory_subscriber()?,
-                run_control: s.receiver()?,
-                truth: s.sender()?,
-                _stack: s,
-            })
-        }
-        None => None,
+fn join_stack(cli: &Cli) -> anyhow::Result<Option<StackLink>> {
+    let Some(id) = &cli.stack else {
+        return Ok(None);
     };
-    let mut wheel_of_axis = [0usize; 2];
-    wheel_of_axis[axes[0] as usize] = 0;
-    wheel_of_axis[axes[1] as usize] = 1;
-    let mut robot = Robot {
-        plant: None,
-        wheel_of_axis,
-        sign,
-        gear: cli.gear,
-        cpr: cli.encoder_cpr,
-    };
-    let make_plant = |trajectory: &Trajectory| {
-        let (mut start, v, w) = trajectory.start_state();
-        for (s, o) in start.iter_mut().zip(cli.start_offset.unwrap_or([0.0; 3])) {
-            *s += o;
-        }
-        let preset = match cli.disturbance.as_str() {
-            "step" => DisturbancePreset::Step,
-            "harmonic" => DisturbancePreset::Harmonic,
-            "both" => DisturbancePreset::Both,
-            _ => DisturbancePreset::None,
-        };
-        let d = Disturbance::new(
-            preset,
-            params.disturbance.iter().map(|&t| DisturbanceTerm::from(t)),
-        );
-        Plant::new(params.robot, params.loop_.plant_substeps, d, start, v, w)
-            .with_drive(params.drive)
-    };
-    if stack.is_none() {
-        robot.plant = Some(make_plant(&Trajectory::Figure8(Default::default())));
+    let s = Stack::join(id, "odrive-emu")?;
+    Ok(Some(StackLink {
+        plans: s.trajectory_subscriber()?,
+        run_control: s.receiver()?,
+        truth: s.sender()?,
+        _stack: s,
+    }))
+}
+
+/// The plant that starts from `trajectory`'s first sample (and `--start-offset`).
+fn make_plant(cli: &Cli, params: &Params, trajectory: &Trajectory) -> Plant {
+    let (mut start, v, w) = trajectory.start_state();
+    for (s, o) in start.iter_mut().zip(cli.start_offset.unwrap_or([0.0; 3])) {
+        *s += o;
     }
-    let mut device = Device::default();
-    let kt = cli
-        .torque_constant
-        .unwrap_or(params.robot.torque_constant / cli.gear);
-    for a in &mut device.axes {
-        a.torque_constant = kt;
-        // The motors can give the robot's torque limit at the wheel, and a little more.
-        a.current_lim = 1.2 * params.robot.torque_max / (cli.gear * kt);
-    }
-    let started = monotonic_now().0;
-    let mut epoch: Option<u64> = stack.is_none().then_some(started);
-    let dt = params.loop_.dt;
-    let mut last_truth_seq: Option<u64> = None;
-    let mut fired = vec![false; injections.len()];
-    let mut drop_until = f64::NEG_INFINITY;
-    let mut stall_until = f64::NEG_INFINITY;
-    // What the driver sent during a stall, read later, in order.
-    let mut stalled: Vec<u8> = Vec::with_capacity(1 << 16);
-    let mut garbage = 0u32;
-    let mut replies = Vec::with_capacity(4096);
-    let mut buf = [0u8; 4096];
-    let fd = master.as_raw_fd();
-    set_nonblocking(fd)?;
-    let mut unplugged = false;
-    while !rt::stop_requested() {
-        let mut pfd = libc::pollfd {
-            fd,
-            events: libc::POLLIN,
-            revents: 0,
-        };
-        // SAFETY: one valid pollfd for the duration of the call.
-        let ready = unsafe { libc::poll(&mut pfd, 1, 1) };
-        let now = monotonic_now().0;
-        if let Some(s) = &stack {
-            if robot.plant.is_none()
-                && let Ok(Some((_, points))) = s.plans.receive()
-                && let Ok(tr) = Trajectory::from_points(&points)
-            {
-                robot.plant = Some(make_plant(&tr));
-            }
-            if epoch.is_none()
-                && let Ok((Some(rc), _)) = s.run_control.receive_latest()
-                && rc.state != RUN_WAIT
-            {
-                epoch = Some(rc.epoch_ns);
-            }
-        }
-        let t = epoch.map_or(0.0, |e| now.saturating_sub(e) as f64 * 1e-9);
-        // The physics up to now with the torques in force.
-        if epoch.is_some() && robot.plant.is_some() {
-            let tau = robot.wheel_torque(&device);
-            let t0 = robot.plant.as_ref().map_or(t, |p| p.time());
-            if let Some(p) = robot.plant.as_mut() {
-                p.advance(tau, t);
-            }
-            for axis in 0..2 {
-                let (_, vel) = robot.shaft(axis);
-                device.axes[axis].integrate(vel, (t - t0).max(0.0));
-            }
-        }
-        for (i, &(at, f)) in injections.iter().enumerate() {
-            if !fired[i] && epoch.is_some() && t >= at {
-                fired[i] = true;
+    let preset = match cli.disturbance.as_str() {
+        "step" => DisturbancePreset::Step,
+        "harmonic" => DisturbancePreset::Harmonic,
+        "both" => DisturbancePreset::Both,
+        _ => DisturbancePreset::None,
+    };
+    let d = Disturbance::new(
+        preset,
+        params.disturbance.iter().map(|&t| DisturbanceTerm::from(t)),
+    );
+    Plant::new(params.robot, params.loop_.plant_substeps, d, start, v, w).with_drive(params.drive)
+}
+
+/// The faults to inject, and those in force.
+struct Faults {
+    injections: Vec<(f64, Fault)>,
+    fired: Vec<bool>,
+    drop_until: f64,
+    stall_until: f64,
+    garbage: u32,
+    unplugged: bool,
+}
+
+impl Faults {
+    /// Fires the injections due at `t`.
+    fn fire(&mut self, t: f64, device: &mut Device) {
+        for (i, &(at, f)) in self.injections.iter().enumerate() {
+            if !self.fired[i] && t >= at {
+                self.fired[i] = true;
                 tracing::warn!("odrive-emu: injecting {f:?} at t = {t:.3} s");
                 match f {
-                    Fault::Drop(s) => drop_until = t + s,
-                    Fault::Stall(s) => stall_until = t + s,
-                    Fault::Garbage(n) => garbage += n,
+                    Fault::Drop(s) => self.drop_until = t + s,
+                    Fault::Stall(s) => self.stall_until = t + s,
+                    Fault::Garbage(n) => self.garbage += n,
                     Fault::AxisError(a) => device.inject_axis_error(a, AXIS_ERROR_MOTOR_FAILED),
-                    Fault::Unplug => unplugged = true,
+                    Fault::Unplug => self.unplugged = true,
                 }
             }
         }
-        if unplugged {
-            break;
+    }
+}
+
+/// The emulated drive at work: the device, the robot behind it, the stack it joined.
+struct Emulator<'a> {
+    cli: &'a Cli,
+    params: Params,
+    robot: Robot,
+    device: Device,
+    stack: Option<StackLink>,
+    /// The scenario's epoch (monotonic ns), once known.
+    epoch: Option<u64>,
+    last_truth_seq: Option<u64>,
+    faults: Faults,
+    /// What the driver sent during a stall, read later, in order.
+    stalled: Vec<u8>,
+    replies: Vec<u8>,
+    buf: [u8; 4096],
+    fd: libc::c_int,
+}
+
+impl<'a> Emulator<'a> {
+    fn new(cli: &'a Cli, checked: Checked, stack: Option<StackLink>, fd: libc::c_int) -> Self {
+        let Checked {
+            injections,
+            axes,
+            sign,
+            params,
+        } = checked;
+        let mut wheel_of_axis = [0usize; 2];
+        wheel_of_axis[axes[0] as usize] = 0;
+        wheel_of_axis[axes[1] as usize] = 1;
+        let mut robot = Robot {
+            plant: None,
+            wheel_of_axis,
+            sign,
+            gear: cli.gear,
+            cpr: cli.encoder_cpr,
+        };
+        if stack.is_none() {
+            robot.plant = Some(make_plant(
+                cli,
+                &params,
+                &Trajectory::Figure8(Default::default()),
+            ));
         }
-        let hung_up = pfd.revents & (libc::POLLHUP | libc::POLLERR) != 0;
-        let got = if ready > 0 && (pfd.revents & libc::POLLIN != 0 || hung_up) {
-            read_device(fd, &mut buf)
+        let mut device = Device::default();
+        let kt = cli
+            .torque_constant
+            .unwrap_or(params.robot.torque_constant / cli.gear);
+        for a in &mut device.axes {
+            a.torque_constant = kt;
+            // The motors can give the robot's torque limit at the wheel, and a little more.
+            a.current_lim = 1.2 * params.robot.torque_max / (cli.gear * kt);
+        }
+        let started = monotonic_now().0;
+        Emulator {
+            cli,
+            robot,
+            device,
+            epoch: stack.is_none().then_some(started),
+            stack,
+            last_truth_seq: None,
+            faults: Faults {
+                fired: vec![false; injections.len()],
+                injections,
+                drop_until: f64::NEG_INFINITY,
+                stall_until: f64::NEG_INFINITY,
+                garbage: 0,
+                unplugged: false,
+            },
+            params,
+            stalled: Vec::with_capacity(1 << 16),
+            replies: Vec::with_capacity(4096),
+            buf: [0u8; 4096],
+            fd,
+        }
+    }
+
+    /// Serves the driver until a stop is requested or the device is unplugged.
+    fn serve(&mut self) {
+        while !rt::stop_requested() {
+            let mut pfd = libc::pollfd {
+                fd: self.fd,
+                events: libc::POLLIN,
+                revents: 0,
+            };
+            // SAFETY: one valid pollfd for the duration of the call.
+            let ready = unsafe { libc::poll(&mut pfd, 1, 1) };
+            let now = monotonic_now().0;
+            self.follow_stack();
+            let t = self
+                .epoch
+                .map_or(0.0, |e| now.saturating_sub(e) as f64 * 1e-9);
+            if self.epoch.is_some() {
+                self.advance(t);
+                self.faults.fire(t, &mut self.device);
+            }
+            if self.faults.unplugged {
+                break;
+            }
+            let hung_up = pfd.revents & (libc::POLLHUP | libc::POLLERR) != 0;
+            let readable = ready > 0 && (pfd.revents & libc::POLLIN != 0 || hung_up);
+            self.answer(readable, hung_up, t, now);
+            self.tick(now);
+            self.publish_truth(t, now);
+        }
+    }
+
+    /// Takes the stack's plan (the plant starts from it) and its epoch, once each.
+    fn follow_stack(&mut self) {
+        let Some(s) = &self.stack else {
+            return;
+        };
+        if self.robot.plant.is_none()
+            && let Ok(Some((_, points))) = s.plans.receive()
+            && let Ok(tr) = Trajectory::from_points(&points)
+        {
+            self.robot.plant = Some(make_plant(self.cli, &self.params, &tr));
+        }
+        if self.epoch.is_none()
+            && let Ok((Some(rc), _)) = s.run_control.receive_latest()
+            && rc.state != RUN_WAIT
+        {
+            self.epoch = Some(rc.epoch_ns);
+        }
+    }
+
+    /// The physics up to `t` with the torques in force.
+    fn advance(&mut self, t: f64) {
+        let robot = &mut self.robot;
+        let Some(p) = robot.plant.as_ref() else {
+            return;
+        };
+        let t0 = p.time();
+        let tau = robot.wheel_torque(&self.device);
+        if let Some(p) = robot.plant.as_mut() {
+            p.advance(tau, t);
+        }
+        for axis in 0..2 {
+            let (_, vel) = robot.shaft(axis);
+            self.device.axes[axis].integrate(vel, (t - t0).max(0.0));
+        }
+    }
+
+    /// Reads what the driver sent and answers it, as the faults in force allow; a stall
+    /// that is over is answered in full.
+    fn answer(&mut self, readable: bool, hung_up: bool, t: f64, now: u64) {
+        let got = if readable {
+            read_device(self.fd, &mut self.buf)
         } else {
             None
         };
+        let f = &mut self.faults;
         if let Some(n) = got {
-            if t < stall_until {
-                stalled.extend_from_slice(&buf[..n]);
+            if t < f.stall_until {
+                self.stalled.extend_from_slice(&self.buf[..n]);
             } else {
-                replies.clear();
-                device.receive(&buf[..n], now, &robot, &mut replies);
-                if t < drop_until {
-                    replies.clear();
-                } else if garbage > 0 && !replies.is_empty() {
-                    let lines = replies.iter().filter(|&&b| b == b'\n').count() as u32;
-                    garbage = garbage.saturating_sub(lines);
-                    replies.clear();
-                    replies.extend_from_slice(b"#\x07~%?garbage@@\r\n");
+                self.replies.clear();
+                self.device
+                    .receive(&self.buf[..n], now, &self.robot, &mut self.replies);
+                if t < f.drop_until {
+                    self.replies.clear();
+                } else if f.garbage > 0 && !self.replies.is_empty() {
+                    let lines = self.replies.iter().filter(|&&b| b == b'\n').count() as u32;
+                    f.garbage = f.garbage.saturating_sub(lines);
+                    self.replies.clear();
+                    self.replies.extend_from_slice(b"#\x07~%?garbage@@\r\n");
                 }
-                write_device(fd, &replies);
+                write_device(self.fd, &self.replies);
             }
         } else if hung_up {
             // No driver has the device open: nothing to read, wait without spinning.
             std::thread::sleep(Duration::from_millis(1));
         }
-        if !stalled.is_empty() && t >= stall_until {
+        if !self.stalled.is_empty() && t >= f.stall_until {
             // The stall is over: every request sent meanwhile is answered, in order.
             tracing::warn!(
                 "odrive-emu: the stall ends at t = {t:.3} s: answering {} bytes of requests",
-                stalled.len()
+                self.stalled.len()
             );
-            replies.clear();
-            device.receive(&stalled, now, &robot, &mut replies);
-            stalled.clear();
-            write_device(fd, &replies);
+            self.replies.clear();
+            self.device
+                .receive(&self.stalled, now, &self.robot, &mut self.replies);
+            self.stalled.clear();
+            write_device(self.fd, &self.replies);
         }
-        let before = device.expiries.len();
-        device.tick(now);
-        for e in &device.expiries[before..] {
+    }
+
+    /// The drive's own watchdog.
+    fn tick(&mut self, now: u64) {
+        let before = self.device.expiries.len();
+        self.device.tick(now);
+        for e in &self.device.expiries[before..] {
             tracing::warn!(
                 "odrive-emu: axis {}: watchdog expired ({:.1} ms without a feed): error 0x800, axis idle",
                 e.axis,
                 e.unfed_ns as f64 * 1e-6
             );
         }
-        if let (Some(s), Some(p)) = (&stack, &robot.plant)
-            && epoch.is_some()
+    }
+
+    /// The ground truth on the stack's `truth` topic, once per control period.
+    fn publish_truth(&mut self, t: f64, now: u64) {
+        if let (Some(s), Some(p)) = (&self.stack, &self.robot.plant)
+            && self.epoch.is_some()
         {
-            let seq = (t / dt).floor() as u64;
-            if last_truth_seq != Some(seq) {
-                last_truth_seq = Some(seq);
+            let seq = (t / self.params.loop_.dt).floor() as u64;
+            if self.last_truth_seq != Some(seq) {
+                self.last_truth_seq = Some(seq);
                 let truth = PlantTruth {
                     seq,
                     ..p.truth(now)
@@ -491,25 +635,30 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             }
         }
     }
-    // What the driver sent before the stop is still answered (its last orders, such
-    // as idling the axes, land in the report): a stall under way ends here, and what
-    // the driver wrote before it closed its side is read after the hang-up.
-    if !unplugged {
-        let now = monotonic_now().0;
-        replies.clear();
-        device.receive(&stalled, now, &robot, &mut replies);
-        while let Some(n) = read_device(fd, &mut buf) {
-            device.receive(&buf[..n], now, &robot, &mut replies);
+
+    /// What the driver sent before the stop is still answered (its last orders, such
+    /// as idling the axes, land in the report): a stall under way ends here, and what
+    /// the driver wrote before it closed its side is read after the hang-up.
+    fn answer_last_orders(&mut self) {
+        if self.faults.unplugged {
+            return;
         }
-        write_device(fd, &replies);
+        let now = monotonic_now().0;
+        self.replies.clear();
+        self.device
+            .receive(&self.stalled, now, &self.robot, &mut self.replies);
+        while let Some(n) = read_device(self.fd, &mut self.buf) {
+            self.device
+                .receive(&self.buf[..n], now, &self.robot, &mut self.replies);
+        }
+        write_device(self.fd, &self.replies);
     }
-    if let Some(link) = &cli.link
-        && link.is_symlink()
-    {
-        let _ = std::fs::remove_file(link);
-    }
-    if let Some(dir) = &cli.out {
-        let report = serde_json::json!({
+
+    /// odrive-emu.json: the requests, the configuration sequence, the watchdog expiries.
+    fn report(&self, device_path: &str) -> serde_json::Value {
+        let device = &self.device;
+        let epoch = self.epoch;
+        serde_json::json!({
             "role": "odrive-emu",
             "device": device_path,
             "requests": device.requests,
@@ -529,19 +678,10 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 "t": epoch.map_or(0.0, |ep| e.at_ns.saturating_sub(ep) as f64 * 1e-9),
                 "unfed_ms": e.unfed_ns as f64 * 1e-6,
             })).collect::<Vec<_>>(),
-            "unplugged": unplugged,
-        });
-        files::write_atomic(
-            &dir.join("odrive-emu.json"),
-            serde_json::to_string_pretty(&report)?.as_bytes(),
-        )?;
+            "unplugged": self.faults.unplugged,
+        })
     }
-    if unplugged {
-        tracing::warn!("odrive-emu: unplugged");
-    }
-    Ok(ExitCode::SUCCESS)
 }
-
 #[cfg(test)]
 mod tests {
     use super::*;
