@@ -54,24 +54,27 @@ pub(super) fn run_markdown(
         info.disturbance.name(),
         info.trajectory
     );
+    scenario_section(&mut md, rec, summary, &law, mcap_bytes);
+    tracking_section(&mut md, rec, s, summary, &law);
+    latency_section(&mut md, summary);
+    safety_section(&mut md, summary);
+    supervision_section(&mut md, summary);
+    pictures_section(&mut md, pictures);
+    md
+}
+
+/// The scenario: how it ran, the controller, the disturbance, the trajectory, the
+/// recording.
+fn scenario_section(
+    md: &mut String,
+    rec: &Recording,
+    summary: Option<&SummaryView>,
+    law: &str,
+    mcap_bytes: u64,
+) {
+    let info = &rec.info;
     let custom = info.params.disturbance.len();
-    let onsets = onsets(rec);
-    let onset_text = if onsets.is_empty() {
-        "no onsets".to_string()
-    } else {
-        onsets
-            .iter()
-            .map(|(t, w)| {
-                let after = if *t > info.duration {
-                    " (after the run's end)"
-                } else {
-                    ""
-                };
-                format!("{w} from {t} s{after}")
-            })
-            .collect::<Vec<_>>()
-            .join(", ")
-    };
+    let onset_text = onset_text(rec);
     let how = match info.mode {
         RunMode::Sim => "in process (`wmr sim`), one cycle every dt",
         RunMode::Lockstep => "four-process stack, lockstep",
@@ -80,7 +83,7 @@ pub(super) fn run_markdown(
     md.push_str("## Scenario\n\n| | |\n|---|---|\n");
     let rows: Vec<(&str, String)> = vec![
         ("run", format!("{how}; stack `{}`", info.stack)),
-        ("controller", law.clone()),
+        ("controller", law.to_string()),
         (
             "disturbance",
             format!(
@@ -121,34 +124,69 @@ pub(super) fn run_markdown(
             "start offset",
             format!("{:?} (m, m, rad)", info.start_offset),
         ),
-        (
-            "recording",
-            format!(
-                "`{}`, {:.1} MB: {} sensor samples, {} commands, {} plan(s){}",
-                record::RUN_FILE,
-                mcap_bytes as f64 / 1e6,
-                rec.sensor.len(),
-                rec.commands.len(),
-                rec.plans.len(),
-                match summary.and_then(|v| v.recording_stop()) {
-                    Some(st) => format!(
-                        "; **cut short**: it stopped {} ({}), the run went on",
-                        st.last_message_t.map_or_else(
-                            || "at its start".to_string(),
-                            |t| format!("after t = {} s", crate::summary::seconds(t))
-                        ),
-                        st.error
-                    ),
-                    None if rec.cut => "; **cut short** before the run's end".to_string(),
-                    None => String::new(),
-                }
-            ),
-        ),
+        ("recording", recording_row(rec, summary, mcap_bytes)),
     ];
     for (k, v) in rows {
         let _ = writeln!(md, "| {k} | {v} |");
     }
+}
 
+/// The disturbance's onsets, each with a note where it falls after the run's end.
+fn onset_text(rec: &Recording) -> String {
+    let info = &rec.info;
+    let onsets = onsets(rec);
+    if onsets.is_empty() {
+        "no onsets".to_string()
+    } else {
+        onsets
+            .iter()
+            .map(|(t, w)| {
+                let after = if *t > info.duration {
+                    " (after the run's end)"
+                } else {
+                    ""
+                };
+                format!("{w} from {t} s{after}")
+            })
+            .collect::<Vec<_>>()
+            .join(", ")
+    }
+}
+
+/// The scenario table's recording row: the file, its size and what it holds, and
+/// whether it was cut short.
+fn recording_row(rec: &Recording, summary: Option<&SummaryView>, mcap_bytes: u64) -> String {
+    format!(
+        "`{}`, {:.1} MB: {} sensor samples, {} commands, {} plan(s){}",
+        record::RUN_FILE,
+        mcap_bytes as f64 / 1e6,
+        rec.sensor.len(),
+        rec.commands.len(),
+        rec.plans.len(),
+        match summary.and_then(|v| v.recording_stop()) {
+            Some(st) => format!(
+                "; **cut short**: it stopped {} ({}), the run went on",
+                st.last_message_t.map_or_else(
+                    || "at its start".to_string(),
+                    |t| format!("after t = {} s", crate::summary::seconds(t))
+                ),
+                st.error
+            ),
+            None if rec.cut => "; **cut short** before the run's end".to_string(),
+            None => String::new(),
+        }
+    )
+}
+
+/// The tracking errors, laid out like the paper's Table 1, and per state.
+fn tracking_section(
+    md: &mut String,
+    rec: &Recording,
+    s: &Series,
+    summary: Option<&SummaryView>,
+    law: &str,
+) {
+    let info = &rec.info;
     let t = tracking_block(rec, s, summary);
     let cell = |m: &StateMetrics, unit: &str| {
         format!(
@@ -194,7 +232,10 @@ pub(super) fn run_markdown(
             fmt_num(Some(m.pct_dev), 3)
         );
     }
+}
 
+/// The latency table and the deadline misses, where the run has them.
+fn latency_section(md: &mut String, summary: Option<&SummaryView>) {
     if let Some(lat) = summary.and_then(|v| v.latency_ns) {
         let table = latency_table(&lat.rows(), TableStyle::Markdown);
         if !table.is_empty() {
@@ -219,7 +260,10 @@ pub(super) fn run_markdown(
             n(samples.skipped_ticks)
         );
     }
+}
 
+/// The verdict and the safety events, where the run has them.
+fn safety_section(md: &mut String, summary: Option<&SummaryView>) {
     if let Some(safety) = summary.and_then(|v| v.safety.as_ref()) {
         md.push_str("\n## Safety events\n\n");
         if let Some(verdict) = &safety.verdict {
@@ -249,7 +293,10 @@ pub(super) fn run_markdown(
             );
         }
     }
+}
 
+/// The processes outside the loop that ended while the stack ran.
+fn supervision_section(md: &mut String, summary: Option<&SummaryView>) {
     if let Some(sv) = summary
         .and_then(|v| v.supervision.as_ref())
         .filter(|sv| !sv.restarts.is_empty())
@@ -279,7 +326,10 @@ pub(super) fn run_markdown(
             let _ = writeln!(md, "\n**{p} crashed in a loop, which ended the run.**");
         }
     }
+}
 
+/// The pictures, inline.
+fn pictures_section(md: &mut String, pictures: &[Picture]) {
     md.push_str("\n## Pictures\n");
     for p in pictures {
         let alt = p.file.trim_end_matches(".png");
@@ -289,5 +339,4 @@ pub(super) fn run_markdown(
             p.caption, p.size.0, p.size.1, p.file
         );
     }
-    md
 }
