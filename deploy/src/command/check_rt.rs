@@ -304,10 +304,23 @@ fn limit_text(v: u64) -> String {
 
 /// The host checks; `dma` is what the measurement held.
 pub fn host_checks(dma: &CpuDmaLatencyReport, rt_priority: Option<u8>) -> Vec<HostCheck> {
-    let mut out = Vec::new();
     let root = unsafe { libc::geteuid() } == 0;
+    vec![
+        preemption(),
+        rlimit_rtprio(root),
+        rlimit_memlock(root),
+        governor(),
+        isolated_cpus(),
+        smt(),
+        cpu_dma_latency(dma),
+        timer_slack(),
+        sched_fifo(rt_priority),
+        rt_throttling(),
+    ]
+}
 
-    // Preemption model.
+/// The kernel's preemption model.
+fn preemption() -> HostCheck {
     let version = kernel_version();
     let realtime = read("/sys/kernel/realtime").is_some_and(|s| s == "1");
     let dynamic = read("/sys/kernel/debug/sched/preempt");
@@ -324,7 +337,7 @@ pub fn host_checks(dma: &CpuDmaLatencyReport, rt_priority: Option<u8>) -> Vec<Ho
         Some(d) => format!("{model} (mode {d}); {version}"),
         None => format!("{model}; {version}"),
     };
-    out.push(if model == "PREEMPT_RT" {
+    if model == "PREEMPT_RT" {
         check("preemption", found, Level::Ok, "")
     } else {
         check(
@@ -333,12 +346,14 @@ pub fn host_checks(dma: &CpuDmaLatencyReport, rt_priority: Option<u8>) -> Vec<Ho
             Level::Warn,
             "a PREEMPT_RT kernel (Debian: linux-image-rt-amd64) bounds the worst wake-up at tens of us; without it a loaded machine can wake the loop milliseconds late",
         )
-    });
+    }
+}
 
-    // Limits.
+/// The real-time priority limit.
+fn rlimit_rtprio(root: bool) -> HostCheck {
     let (cur, max) = limit(libc::RLIMIT_RTPRIO);
     let found = format!("soft {}, hard {}", limit_text(cur), limit_text(max));
-    out.push(if cur >= 80 || root {
+    if cur >= 80 || root {
         check(
             "rlimit_rtprio",
             if root && cur < 80 {
@@ -356,10 +371,14 @@ pub fn host_checks(dma: &CpuDmaLatencyReport, rt_priority: Option<u8>) -> Vec<Ho
             Level::Bad,
             "run as the service user under wmr@.service (LimitRTPRIO=90), or raise rtprio in /etc/security/limits.d for it",
         )
-    });
+    }
+}
+
+/// The locked-memory limit.
+fn rlimit_memlock(root: bool) -> HostCheck {
     let (cur, max) = limit(libc::RLIMIT_MEMLOCK);
     let found = format!("soft {}, hard {}", limit_text(cur), limit_text(max));
-    out.push(if cur == libc::RLIM_INFINITY || root {
+    if cur == libc::RLIM_INFINITY || root {
         check("rlimit_memlock", found, Level::Ok, "")
     } else {
         check(
@@ -368,9 +387,11 @@ pub fn host_checks(dma: &CpuDmaLatencyReport, rt_priority: Option<u8>) -> Vec<Ho
             Level::Warn,
             "mlockall needs it unlimited: wmr@.service sets LimitMEMLOCK=infinity",
         )
-    });
+    }
+}
 
-    // CPU frequency governor.
+/// The CPU frequency governors.
+fn governor() -> HostCheck {
     let mut governors: Vec<String> = (0..1024)
         .map_while(|c| {
             read(&format!(
@@ -379,7 +400,7 @@ pub fn host_checks(dma: &CpuDmaLatencyReport, rt_priority: Option<u8>) -> Vec<Ho
         })
         .collect();
     governors.dedup();
-    out.push(if governors.is_empty() {
+    if governors.is_empty() {
         check(
             "governor",
             "no cpufreq driver (a VM, or the clock is set by firmware)".into(),
@@ -395,9 +416,11 @@ pub fn host_checks(dma: &CpuDmaLatencyReport, rt_priority: Option<u8>) -> Vec<Ho
             Level::Warn,
             "cpupower frequency-set -g performance: a CPU ramping up its clock after idle wakes the loop late",
         )
-    });
+    }
+}
 
-    // Isolated CPUs.
+/// The CPUs kept off the scheduler's general work.
+fn isolated_cpus() -> HostCheck {
     let cmdline = read("/proc/cmdline").unwrap_or_default();
     let param = |key: &str| {
         cmdline
@@ -411,7 +434,7 @@ pub fn host_checks(dma: &CpuDmaLatencyReport, rt_priority: Option<u8>) -> Vec<Ho
     let any = ["isolcpus", "nohz_full", "rcu_nocbs"]
         .iter()
         .any(|k| param(k).is_some());
-    out.push(check(
+    check(
         "isolated_cpus",
         found.join(" "),
         if any { Level::Ok } else { Level::Info },
@@ -420,12 +443,14 @@ pub fn host_checks(dma: &CpuDmaLatencyReport, rt_priority: Option<u8>) -> Vec<Ho
         } else {
             "on 4 or more cores: isolcpus=N nohz_full=N rcu_nocbs=N on the kernel command line keeps other work off the loop's CPUs; pin the processes there ([process.*] cpu)"
         },
-    ));
+    )
+}
 
-    // SMT.
+/// Simultaneous multithreading.
+fn smt() -> HostCheck {
     let smt = read("/sys/devices/system/cpu/smt/control");
     let active = read("/sys/devices/system/cpu/smt/active");
-    out.push(match (smt.as_deref(), active.as_deref()) {
+    match (smt.as_deref(), active.as_deref()) {
         (Some("on"), Some("1")) => check(
             "smt",
             "on".into(),
@@ -438,10 +463,17 @@ pub fn host_checks(dma: &CpuDmaLatencyReport, rt_priority: Option<u8>) -> Vec<Ho
             Level::Ok,
             "",
         ),
-        (None, _) => check("smt", "no SMT control (not supported)".into(), Level::Ok, ""),
-    });
+        (None, _) => check(
+            "smt",
+            "no SMT control (not supported)".into(),
+            Level::Ok,
+            "",
+        ),
+    }
+}
 
-    // Idle states and the PM QoS device.
+/// Idle states and the PM QoS device.
+fn cpu_dma_latency(dma: &CpuDmaLatencyReport) -> HostCheck {
     let driver =
         read("/sys/devices/system/cpu/cpuidle/current_driver").unwrap_or_else(|| "none".into());
     let found = match (dma.held_us, &dma.refused) {
@@ -449,7 +481,7 @@ pub fn host_checks(dma: &CpuDmaLatencyReport, rt_priority: Option<u8>) -> Vec<Ho
         (None, Some(why)) => format!("not held: {why} (cpuidle driver {driver})"),
         (None, None) => format!("off for this measurement (cpuidle driver {driver})"),
     };
-    out.push(match (dma.held_us, &dma.refused) {
+    match (dma.held_us, &dma.refused) {
         (Some(_), _) => check("cpu_dma_latency", found, Level::Ok, ""),
         (None, Some(_)) => check(
             "cpu_dma_latency",
@@ -463,19 +495,23 @@ pub fn host_checks(dma: &CpuDmaLatencyReport, rt_priority: Option<u8>) -> Vec<Ho
             Level::Info,
             "a run holds [rt] cpu_dma_latency_us (default 0); measure with it to see what the stack gets",
         ),
-    });
+    }
+}
 
-    // Timer slack.
+/// This process's timer slack.
+fn timer_slack() -> HostCheck {
     // SAFETY: PR_GET_TIMERSLACK takes no pointer.
     let slack = unsafe { libc::prctl(libc::PR_GET_TIMERSLACK, 0u64, 0u64, 0u64, 0u64) };
-    out.push(check(
+    check(
         "timer_slack",
         format!("{slack} ns for this process; the measurement and the stack's processes set 1 ns"),
         Level::Ok,
         "",
-    ));
+    )
+}
 
-    // SCHED_FIFO, tried on a thread of its own (which then ends).
+/// SCHED_FIFO, tried on a thread of its own (which then ends).
+fn sched_fifo(rt_priority: Option<u8>) -> HostCheck {
     let granted = std::thread::spawn(|| {
         let p = libc::sched_param { sched_priority: 1 };
         // SAFETY: sched_setscheduler on the calling thread with a valid parameter.
@@ -487,7 +523,7 @@ pub fn host_checks(dma: &CpuDmaLatencyReport, rt_priority: Option<u8>) -> Vec<Ho
     })
     .join()
     .unwrap_or_else(|_| Err(std::io::Error::other("the trial thread failed")));
-    out.push(match granted {
+    match granted {
         Ok(()) => check(
             "sched_fifo",
             format!(
@@ -503,18 +539,19 @@ pub fn host_checks(dma: &CpuDmaLatencyReport, rt_priority: Option<u8>) -> Vec<Ho
             Level::Bad,
             "[process.*] rt_priority needs RLIMIT_RTPRIO (LimitRTPRIO= in wmr@.service) or CAP_SYS_NICE; never RestrictRealtime=yes",
         ),
-    });
+    }
+}
 
-    // RT throttling.
+/// RT throttling.
+fn rt_throttling() -> HostCheck {
     let runtime = read("/proc/sys/kernel/sched_rt_runtime_us").unwrap_or_else(|| "?".into());
     let period = read("/proc/sys/kernel/sched_rt_period_us").unwrap_or_else(|| "?".into());
-    out.push(check(
+    check(
         "rt_throttling",
         format!("SCHED_FIFO may use {runtime} of every {period} us"),
         Level::Info,
         "keep it: it stops a runaway real-time process from freezing the machine",
-    ));
-    out
+    )
 }
 
 /// Runs `wmr check-rt`.
