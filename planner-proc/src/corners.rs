@@ -126,7 +126,6 @@ pub(crate) fn search(
     last: (usize, usize),
 ) -> Option<Vec<(Point, Option<f64>)>> {
     let cols = grid.cols();
-    let rows = grid.rows();
     let target = grid.centre(last);
     let prims = primitives();
     let bin_of = |phi: f64| {
@@ -233,33 +232,9 @@ pub(crate) fn search(
             });
         };
         if !narrow {
-            let (ci, cj) = (cell.0 as isize, cell.1 as isize);
-            let mut rim = false;
-            for (di, dj) in [
-                (1, 0),
-                (-1, 0),
-                (0, 1),
-                (0, -1),
-                (1, 1),
-                (1, -1),
-                (-1, 1),
-                (-1, -1),
-            ] {
-                let (ni, nj) = (ci + di, cj + dj);
-                if ni < 0 || nj < 0 || ni >= cols as isize || nj >= rows as isize {
-                    rim = true;
-                    continue;
-                }
-                let nc = (ni as usize, nj as usize);
-                if grid.clearance_at(nc) < grid.radius() {
-                    rim = true;
-                    continue;
-                }
-                let pn = grid.centre(nc);
-                if grid.sweep_clear(p, pn) {
-                    push(pn, 0.0, nc, false, mm(dist(p, pn)), Via::Neighbour, None);
-                }
-            }
+            let rim = grid.clear_steps(cell, p, |nc, pn| {
+                push(pn, 0.0, nc, false, mm(dist(p, pn)), Via::Neighbour, None);
+            });
             if rim {
                 for k in 0..HEADINGS {
                     let phi = k as f64 * std::f64::consts::TAU / HEADINGS as f64;
@@ -348,31 +323,17 @@ fn distances_to(grid: &Grid, last: (usize, usize)) -> Vec<u64> {
         if dc > d[i] {
             continue;
         }
-        let (ci, cj) = ((i % cols) as isize, (i / cols) as isize);
-        for (di, dj) in [
-            (1, 0),
-            (-1, 0),
-            (0, 1),
-            (0, -1),
-            (1, 1),
-            (1, -1),
-            (-1, 1),
-            (-1, -1),
-        ] {
-            let (ni, nj) = (ci + di, cj + dj);
-            if ni < 0 || nj < 0 || ni >= cols as isize || nj >= rows as isize {
-                continue;
-            }
-            let m = nj as usize * cols + ni as usize;
-            if grid.clearance_at((ni as usize, nj as usize)) < floor {
-                continue;
+        grid.for_each_neighbour((i % cols, i / cols), |nc, (di, dj)| {
+            let m = nc.1 * cols + nc.0;
+            if grid.clearance_at(nc) < floor {
+                return;
             }
             let nd = dc + if di != 0 && dj != 0 { diag } else { ortho };
             if nd < d[m] {
                 d[m] = nd;
                 heap.push(Reverse((nd, m)));
             }
-        }
+        });
     }
     d
 }

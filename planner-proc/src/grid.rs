@@ -63,6 +63,18 @@ pub struct Grid {
 /// Side of a bucket of the obstacle index (m).
 const BUCKET: f64 = 2.0;
 
+/// The 8 neighbours of a cell as `(di, dj)` steps: the 4 sides, then the 4 diagonals.
+pub const NEIGHBOURS: [(isize, isize); 8] = [
+    (1, 0),
+    (-1, 0),
+    (0, 1),
+    (0, -1),
+    (1, 1),
+    (1, -1),
+    (-1, 1),
+    (-1, -1),
+];
+
 impl Grid {
     /// Rasterises `layout` for `robot` at the layout's resolution.
     pub fn new(layout: &Layout, robot: &WmrParams) -> Self {
@@ -332,6 +344,51 @@ impl Grid {
             let u = k as f64 / n as f64;
             self.point_free([a[0] + u * (b[0] - a[0]), a[1] + u * (b[1] - a[1])], extra)
         })
+    }
+
+    /// Calls `f(neighbour, (di, dj))` for each of the 8 neighbours of `cell` that lie on
+    /// the grid, in [`NEIGHBOURS`]' order; returns whether some neighbour lay off it.
+    pub fn for_each_neighbour(
+        &self,
+        cell: (usize, usize),
+        mut f: impl FnMut((usize, usize), (isize, isize)),
+    ) -> bool {
+        let (ci, cj) = (cell.0 as isize, cell.1 as isize);
+        let mut off = false;
+        for (di, dj) in NEIGHBOURS {
+            let (ni, nj) = (ci + di, cj + dj);
+            if ni < 0 || nj < 0 || ni >= self.cols as isize || nj >= self.rows as isize {
+                off = true;
+                continue;
+            }
+            f((ni as usize, nj as usize), (di, dj));
+        }
+        off
+    }
+
+    /// The footprint's steps from `cell` (centre `p`) to its neighbours: calls
+    /// `f(neighbour, its centre)` for each neighbour where the inflated footprint fits
+    /// and whose straight sweep from `p` is clear. Returns whether `cell` is on the rim
+    /// (a neighbour off the grid or where the footprint does not fit at every heading),
+    /// where the searches cast their heading rays.
+    pub fn clear_steps(
+        &self,
+        cell: (usize, usize),
+        p: Point,
+        mut f: impl FnMut((usize, usize), Point),
+    ) -> bool {
+        let mut rim = false;
+        let off = self.for_each_neighbour(cell, |nc, _| {
+            if self.clearance_at(nc) < self.radius {
+                rim = true;
+                return;
+            }
+            let pn = self.centre(nc);
+            if self.sweep_clear(p, pn) {
+                f(nc, pn);
+            }
+        });
+        rim || off
     }
 
     /// Row-major mask of blocked cells (`j * cols + i`), for plotting.

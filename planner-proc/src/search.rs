@@ -151,31 +151,18 @@ fn grid_astar(
             && grid.is_free_with((i as usize, j as usize), extra)
     };
     let successors = |&(i, j): &(usize, usize)| {
-        let (i, j) = (i as isize, j as isize);
         let mut out = Vec::with_capacity(8);
-        for (di, dj) in [
-            (1, 0),
-            (-1, 0),
-            (0, 1),
-            (0, -1),
-            (1, 1),
-            (1, -1),
-            (-1, 1),
-            (-1, -1),
-        ] {
-            let (ni, nj) = (i + di, j + dj);
-            if !free(ni, nj) {
-                continue;
+        grid.for_each_neighbour((i, j), |nc, (di, dj)| {
+            if !grid.is_free_with(nc, extra) {
+                return;
             }
+            let (i, j) = (i as isize, j as isize);
             let diagonal = di != 0 && dj != 0;
             if diagonal && !(free(i + di, j) && free(i, j + dj)) {
-                continue;
+                return;
             }
-            out.push((
-                (ni as usize, nj as usize),
-                if diagonal { DIAG } else { ORTHO },
-            ));
-        }
+            out.push((nc, if diagonal { DIAG } else { ORTHO }));
+        });
         out
     };
     astar(&from, successors, |c| octile(*c, to), |c| *c == to).map(|(p, _)| p)
@@ -437,33 +424,7 @@ fn rays(
         if c == last {
             out.push((GOAL_NODE, 0));
         }
-        let (ci, cj) = (c.0 as isize, c.1 as isize);
-        let mut rim = false;
-        for (di, dj) in [
-            (1, 0),
-            (-1, 0),
-            (0, 1),
-            (0, -1),
-            (1, 1),
-            (1, -1),
-            (-1, 1),
-            (-1, -1),
-        ] {
-            let (ni, nj) = (ci + di, cj + dj);
-            if ni < 0 || nj < 0 || ni >= cols as isize || nj >= grid.rows() as isize {
-                rim = true;
-                continue;
-            }
-            let nc = (ni as usize, nj as usize);
-            if grid.clearance_at(nc) < grid.radius() {
-                rim = true;
-                continue;
-            }
-            let pn = grid.centre(nc);
-            if grid.sweep_clear(pc, pn) {
-                out.push((idx(nc), cost(pc, pn)));
-            }
-        }
+        let rim = grid.clear_steps(c, pc, |nc, pn| out.push((idx(nc), cost(pc, pn))));
         if rim {
             for k in 0..HEADINGS {
                 let phi = k as f64 * std::f64::consts::TAU / HEADINGS as f64;
@@ -536,29 +497,15 @@ fn refusal(
         if i == gi {
             break;
         }
-        let (ci, cj) = ((i % cols) as isize, (i / cols) as isize);
-        for (di, dj) in [
-            (1, 0),
-            (-1, 0),
-            (0, 1),
-            (0, -1),
-            (1, 1),
-            (1, -1),
-            (-1, 1),
-            (-1, -1),
-        ] {
-            let (ni, nj) = (ci + di, cj + dj);
-            if ni < 0 || nj < 0 || ni >= cols as isize || nj >= rows as isize {
-                continue;
-            }
-            let m = nj as usize * cols + ni as usize;
-            let nb = b.min(value((ni as usize, nj as usize)));
+        grid.for_each_neighbour((i % cols, i / cols), |nc, _| {
+            let m = nc.1 * cols + nc.0;
+            let nb = b.min(value(nc));
             if nb > best[m] {
                 best[m] = nb;
                 parent[m] = i as u32;
                 heap.push((OrdF32(nb), m as u32));
             }
-        }
+        });
     }
     let no_path = SearchError::NoPath {
         from,
