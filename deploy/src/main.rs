@@ -25,6 +25,8 @@ fn main() -> ExitCode {
         // links, where a peer that vanished makes the next write to it raise SIGPIPE
         // (TLS writes are vectored, without MSG_NOSIGNAL): with the default action, a
         // bridge would end silently in the middle of a link outage.
+        // libc's own call: setting a disposition is unsafe in every wrapper (nix's
+        // `signal` too), and signal-hook installs handlers, it does not restore SIG_DFL.
         // SAFETY: setting a signal's disposition to the default has no preconditions.
         unsafe { libc::signal(libc::SIGPIPE, libc::SIG_DFL) };
     }

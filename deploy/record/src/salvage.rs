@@ -12,9 +12,10 @@
 //! the last [`KEEP_FREE`] bytes of the file system, so the run's own figures, written
 //! at its end, still fit.
 
+use rustix::fs::{FallocateFlags, fallocate, fstatvfs};
+use rustix::io::Errno;
 use std::fs::File;
 use std::io::{self, Read, Seek, SeekFrom, Write};
-use std::os::fd::AsRawFd;
 use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -70,7 +71,9 @@ impl GuardedFile {
             return Ok(());
         }
         match self.reserve_to(end, need + STEP) {
-            Err(e) if e.raw_os_error() == Some(libc::ENOSPC) => self.reserve_to(end, need),
+            Err(e) if e.raw_os_error() == Some(Errno::NOSPC.raw_os_error()) => {
+                self.reserve_to(end, need)
+            }
             r => r,
         }
     }
@@ -78,35 +81,23 @@ impl GuardedFile {
     /// Extends the reservation from `end` to `want`, unless that would leave less than
     /// [`KEEP_FREE`] on the file system: then the disk counts as full.
     fn reserve_to(&mut self, end: u64, want: u64) -> io::Result<()> {
-        // SAFETY: fstatvfs on a file descriptor we own, into a zeroed struct it fills.
-        let mut st: libc::statvfs = unsafe { std::mem::zeroed() };
-        if unsafe { libc::fstatvfs(self.file.as_raw_fd(), &mut st) } == 0 {
-            let free = st.f_bavail as u64 * st.f_frsize as u64;
+        if let Ok(st) = fstatvfs(&self.file) {
+            let free = st.f_bavail * st.f_frsize;
             if free < (want - end) + KEEP_FREE {
-                return Err(io::Error::from_raw_os_error(libc::ENOSPC));
+                return Err(Errno::NOSPC.into());
             }
         }
-        // SAFETY: fallocate on a file descriptor we own, with a valid range.
-        let r = unsafe {
-            libc::fallocate(
-                self.file.as_raw_fd(),
-                libc::FALLOC_FL_KEEP_SIZE,
-                end as libc::off_t,
-                (want - end) as libc::off_t,
-            )
-        };
-        if r == 0 {
-            self.reserved_end = Some(want);
-            return Ok(());
-        }
-        let e = io::Error::last_os_error();
-        match e.raw_os_error() {
+        match fallocate(&self.file, FallocateFlags::KEEP_SIZE, end, want - end) {
+            Ok(()) => {
+                self.reserved_end = Some(want);
+                Ok(())
+            }
             // The file system cannot reserve: write without a reservation.
-            Some(libc::EOPNOTSUPP) | Some(libc::ENOSYS) => {
+            Err(Errno::OPNOTSUPP | Errno::NOSYS) => {
                 self.reserved_end = None;
                 Ok(())
             }
-            _ => Err(e),
+            Err(e) => Err(e.into()),
         }
     }
 

@@ -30,6 +30,7 @@
 use crate::cli::CheckRtArgs;
 use crate::launch::cpu_latency::{self, CpuDmaLatencyReport};
 use anyhow::{Context, Result, bail};
+use rustix::process::{Resource, getrlimit};
 use serde::{Deserialize, Serialize};
 use shared_types::runtime::latency::LatencyHistogram;
 use shared_types::runtime::{monotonic_now, rt, sleep_until};
@@ -272,39 +273,27 @@ fn check(name: &str, found: String, level: Level, advice: &str) -> HostCheck {
 }
 
 fn kernel_version() -> String {
-    // SAFETY: uname fills a zeroed utsname; its fields are NUL-terminated.
-    unsafe {
-        let mut u: libc::utsname = std::mem::zeroed();
-        if libc::uname(&mut u) != 0 {
-            return String::new();
-        }
-        let f = |s: &[libc::c_char]| {
-            std::ffi::CStr::from_ptr(s.as_ptr())
-                .to_string_lossy()
-                .into_owned()
-        };
-        format!("{} {}", f(&u.release), f(&u.version))
-    }
+    let u = rustix::system::uname();
+    format!(
+        "{} {}",
+        u.release().to_string_lossy(),
+        u.version().to_string_lossy()
+    )
 }
 
-fn limit(resource: libc::__rlimit_resource_t) -> (u64, u64) {
-    // SAFETY: getrlimit into a zeroed struct.
-    let mut r: libc::rlimit = unsafe { std::mem::zeroed() };
-    unsafe { libc::getrlimit(resource, &mut r) };
-    (r.rlim_cur, r.rlim_max)
+/// The soft and hard limits; `None` is unlimited.
+fn limit(resource: Resource) -> (Option<u64>, Option<u64>) {
+    let r = getrlimit(resource);
+    (r.current, r.maximum)
 }
 
-fn limit_text(v: u64) -> String {
-    if v == libc::RLIM_INFINITY {
-        "unlimited".to_string()
-    } else {
-        v.to_string()
-    }
+fn limit_text(v: Option<u64>) -> String {
+    v.map_or_else(|| "unlimited".to_string(), |v| v.to_string())
 }
 
 /// The host checks; `dma` is what the measurement held.
 pub fn host_checks(dma: &CpuDmaLatencyReport, rt_priority: Option<u8>) -> Vec<HostCheck> {
-    let root = unsafe { libc::geteuid() } == 0;
+    let root = rustix::process::geteuid().is_root();
     vec![
         preemption(),
         rlimit_rtprio(root),
@@ -351,12 +340,12 @@ fn preemption() -> HostCheck {
 
 /// The real-time priority limit.
 fn rlimit_rtprio(root: bool) -> HostCheck {
-    let (cur, max) = limit(libc::RLIMIT_RTPRIO);
+    let (cur, max) = limit(Resource::Rtprio);
     let found = format!("soft {}, hard {}", limit_text(cur), limit_text(max));
-    if cur >= 80 || root {
+    if cur.is_none_or(|c| c >= 80) || root {
         check(
             "rlimit_rtprio",
-            if root && cur < 80 {
+            if root && cur.is_some_and(|c| c < 80) {
                 format!("{found} (root: SCHED_FIFO allowed regardless)")
             } else {
                 found
@@ -376,9 +365,9 @@ fn rlimit_rtprio(root: bool) -> HostCheck {
 
 /// The locked-memory limit.
 fn rlimit_memlock(root: bool) -> HostCheck {
-    let (cur, max) = limit(libc::RLIMIT_MEMLOCK);
+    let (cur, max) = limit(Resource::Memlock);
     let found = format!("soft {}, hard {}", limit_text(cur), limit_text(max));
-    if cur == libc::RLIM_INFINITY || root {
+    if cur.is_none() || root {
         check("rlimit_memlock", found, Level::Ok, "")
     } else {
         check(
@@ -500,8 +489,7 @@ fn cpu_dma_latency(dma: &CpuDmaLatencyReport) -> HostCheck {
 
 /// This process's timer slack.
 fn timer_slack() -> HostCheck {
-    // SAFETY: PR_GET_TIMERSLACK takes no pointer.
-    let slack = unsafe { libc::prctl(libc::PR_GET_TIMERSLACK, 0u64, 0u64, 0u64, 0u64) };
+    let slack = rustix::thread::current_timer_slack().map_or(-1, |s| s as i64);
     check(
         "timer_slack",
         format!("{slack} ns for this process; the measurement and the stack's processes set 1 ns"),
@@ -513,6 +501,7 @@ fn timer_slack() -> HostCheck {
 /// SCHED_FIFO, tried on a thread of its own (which then ends).
 fn sched_fifo(rt_priority: Option<u8>) -> HostCheck {
     let granted = std::thread::spawn(|| {
+        // libc's own call: neither rustix nor nix wraps sched_setscheduler.
         let p = libc::sched_param { sched_priority: 1 };
         // SAFETY: sched_setscheduler on the calling thread with a valid parameter.
         if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &p) } == 0 {
@@ -563,6 +552,8 @@ pub fn run(args: &CheckRtArgs) -> Result<ExitCode> {
         );
     }
     if let Some(cpu) = args.cpu {
+        // libc's own call: rustix has no sysconf (and available_parallelism counts the
+        // CPUs this process may use, not those the machine has).
         // SAFETY: sysconf has no preconditions.
         let n = unsafe { libc::sysconf(libc::_SC_NPROCESSORS_CONF) }.max(1) as usize;
         if cpu >= n.min(rt::CPU_SETSIZE) {

@@ -5,6 +5,7 @@
 //! run); the robot goes on tracking meanwhile.
 
 use super::settings::RunSettings;
+use rustix::process::{Pid, Signal, kill_process};
 use std::path::Path;
 use std::process::{Child, Command, ExitStatus};
 use std::time::{Duration, Instant};
@@ -111,8 +112,8 @@ impl Bridge {
                     crate::errln!("wmr run: the Zenoh bridge did not stop; killed");
                     return;
                 }
-                // SAFETY: kill(2) on our own child's PID, which is not yet reaped.
-                unsafe { libc::kill(self.child.id() as i32, libc::SIGTERM) };
+                // Our own child's PID, which is not yet reaped.
+                let _ = kill_process(Pid::from_child(&self.child), Signal::TERM);
                 signalled = true;
             }
             std::thread::sleep(Duration::from_millis(20));

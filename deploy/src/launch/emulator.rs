@@ -5,6 +5,7 @@
 
 use super::settings::RunSettings;
 use anyhow::{Context, Result, bail};
+use rustix::process::{Pid, Signal, kill_process};
 use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -79,8 +80,8 @@ impl Emulator {
             return true;
         }
         std::thread::sleep(watchdog + Duration::from_millis(20));
-        // SAFETY: a PID this launcher spawned and has not reaped.
-        unsafe { libc::kill(self.child.id() as i32, libc::SIGINT) };
+        // A PID this launcher spawned and has not reaped.
+        let _ = kill_process(Pid::from_child(&self.child), Signal::INT);
         let deadline = Instant::now() + Duration::from_secs(2);
         while Instant::now() < deadline {
             if let Ok(Some(_)) = self.child.try_wait() {

@@ -6,6 +6,7 @@ use super::settings::RunSettings;
 use crate::files::write_atomic;
 use crate::record::{RunMode, SceneSetup};
 use anyhow::{Context, Result, bail};
+use rustix::process::{Pid, Signal, kill_process};
 use std::ffi::OsString;
 use std::io::{BufRead, BufReader};
 use std::process::{Child, Command, ExitStatus, Stdio};
@@ -111,8 +112,8 @@ impl LiveView {
         if let Ok(Some(status)) = self.child.try_wait() {
             return (!status.success()).then(|| format!("wmr live ended early ({status})"));
         }
-        // SAFETY: kill(2) on the pid of a child this process has not yet waited for.
-        unsafe { libc::kill(self.child.id() as libc::pid_t, libc::SIGTERM) };
+        // The pid of a child this process has not yet waited for.
+        let _ = kill_process(Pid::from_child(&self.child), Signal::TERM);
         let deadline = Instant::now() + Duration::from_secs(2);
         while Instant::now() < deadline {
             if let Ok(Some(_)) = self.child.try_wait() {

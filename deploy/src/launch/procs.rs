@@ -10,6 +10,7 @@ use super::settings::RunSettings;
 use crate::summary::ProcessExit;
 use anyhow::{Context, Result, bail};
 use crossbeam::channel::{Receiver, Sender, unbounded};
+use rustix::process::{Pid, Signal, kill_process, kill_process_group};
 use shared_types::services::Role;
 use std::io::{BufRead, BufReader};
 use std::os::unix::process::{CommandExt, ExitStatusExt};
@@ -299,8 +300,8 @@ impl Procs {
             if p.status.is_some() {
                 continue;
             }
-            // SAFETY: kill with a PID we spawned and have not reaped.
-            unsafe { libc::kill(p.child.id() as i32, libc::SIGTERM) };
+            // A PID we spawned and have not reaped.
+            let _ = kill_process(Pid::from_child(&p.child), Signal::TERM);
             let deadline = Instant::now() + self.grace;
             while Instant::now() < deadline {
                 if let Ok(Some(st)) = p.child.try_wait() {
@@ -318,9 +319,9 @@ impl Procs {
                 ));
             }
         }
-        if self.pgid > 0 {
-            // SAFETY: the group was created for this stack's children.
-            unsafe { libc::killpg(self.pgid, libc::SIGKILL) };
+        // The group was created for this stack's children.
+        if let Some(group) = Pid::from_raw(self.pgid) {
+            let _ = kill_process_group(group, Signal::KILL);
         }
         notes
     }

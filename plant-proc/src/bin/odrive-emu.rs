@@ -25,6 +25,9 @@
 use clap::Parser;
 use plant_proc::drive::odrive::device::{AXIS_ERROR_MOTOR_FAILED, Device, Shafts};
 use plant_proc::{Disturbance, DisturbancePreset, DisturbanceTerm, Plant};
+use rustix::event::{PollFd, PollFlags, Timespec, poll};
+use rustix::fs::OFlags;
+use rustix::io::Errno;
 use serialport::SerialPort;
 use shared_types::messages::{PlantTruth, RUN_WAIT, RunControl};
 use shared_types::params::Params;
@@ -33,7 +36,7 @@ use shared_types::runtime::ipc::{Receiver, Sender, Stack, TrajectorySubscriber};
 use shared_types::runtime::{files, monotonic_now, rt};
 use shared_types::trajectory::Trajectory;
 use std::io::Write;
-use std::os::fd::AsRawFd;
+use std::os::fd::{AsRawFd, BorrowedFd};
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
@@ -185,45 +188,41 @@ struct StackLink {
 /// wrote has been read. A read, unlike a poll, also takes in what the kernel has not
 /// yet moved from the driver's side (its buffer work may lag on a busy machine), so it
 /// is tried whenever the driver's side has hung up.
-fn read_device(fd: libc::c_int, buf: &mut [u8]) -> Option<usize> {
-    // SAFETY: `buf` is valid for `buf.len()` bytes; `fd` is the PTY's master side.
-    let n = unsafe { libc::read(fd, buf.as_mut_ptr().cast(), buf.len()) };
-    (n > 0).then_some(n as usize)
+fn read_device(fd: BorrowedFd<'_>, buf: &mut [u8]) -> Option<usize> {
+    rustix::io::read(fd, buf).ok().filter(|&n| n > 0)
 }
 
 /// Writes all of `bytes` to the driver's side, waiting up to 100 ms at a time for room;
 /// what does not fit then is dropped (a driver that reads nothing for that long).
-fn write_device(fd: libc::c_int, mut bytes: &[u8]) {
+fn write_device(fd: BorrowedFd<'_>, mut bytes: &[u8]) {
     while !bytes.is_empty() {
-        // SAFETY: `bytes` is valid for its length; `fd` is the PTY's master side.
-        let n = unsafe { libc::write(fd, bytes.as_ptr().cast(), bytes.len()) };
-        if n > 0 {
-            bytes = &bytes[n as usize..];
-            continue;
+        match rustix::io::write(fd, bytes) {
+            Ok(n) if n > 0 => {
+                bytes = &bytes[n..];
+                continue;
+            }
+            Err(Errno::WOULDBLOCK) => {}
+            _ => return,
         }
-        if std::io::Error::last_os_error().kind() != std::io::ErrorKind::WouldBlock {
-            return;
-        }
-        let mut pfd = libc::pollfd {
-            fd,
-            events: libc::POLLOUT,
-            revents: 0,
-        };
-        // SAFETY: one valid pollfd for the duration of the call.
-        if unsafe { libc::poll(&mut pfd, 1, 100) } <= 0 {
+        let mut pfd = [PollFd::from_borrowed_fd(fd, PollFlags::OUT)];
+        if !matches!(poll(&mut pfd, Some(&millis(100))), Ok(n) if n > 0) {
             return;
         }
     }
 }
 
-/// Makes `fd` non-blocking.
-fn set_nonblocking(fd: libc::c_int) -> std::io::Result<()> {
-    // SAFETY: fcntl on a descriptor this process owns.
-    let flags = unsafe { libc::fcntl(fd, libc::F_GETFL) };
-    // SAFETY: as above.
-    if flags < 0 || unsafe { libc::fcntl(fd, libc::F_SETFL, flags | libc::O_NONBLOCK) } < 0 {
-        return Err(std::io::Error::last_os_error());
+/// A poll's timeout of `ms` milliseconds.
+fn millis(ms: i64) -> Timespec {
+    Timespec {
+        tv_sec: ms / 1000,
+        tv_nsec: (ms % 1000) * 1_000_000,
     }
+}
+
+/// Makes `fd` non-blocking.
+fn set_nonblocking(fd: BorrowedFd<'_>) -> std::io::Result<()> {
+    let flags = rustix::fs::fcntl_getfl(fd)?;
+    rustix::fs::fcntl_setfl(fd, flags | OFlags::NONBLOCK)?;
     Ok(())
 }
 
@@ -260,7 +259,8 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     boot::init_logging();
     let (master, device_path) = open_device(&cli)?;
     let stack = join_stack(&cli)?;
-    let fd = master.as_raw_fd();
+    // SAFETY: the master side stays open until `run` returns, past every use of `fd`.
+    let fd = unsafe { BorrowedFd::borrow_raw(master.as_raw_fd()) };
     set_nonblocking(fd)?;
     let mut emu = Emulator::new(&cli, checked, stack, fd);
     emu.serve();
@@ -435,11 +435,11 @@ struct Emulator<'a> {
     stalled: Vec<u8>,
     replies: Vec<u8>,
     buf: [u8; 4096],
-    fd: libc::c_int,
+    fd: BorrowedFd<'a>,
 }
 
 impl<'a> Emulator<'a> {
-    fn new(cli: &'a Cli, checked: Checked, stack: Option<StackLink>, fd: libc::c_int) -> Self {
+    fn new(cli: &'a Cli, checked: Checked, stack: Option<StackLink>, fd: BorrowedFd<'a>) -> Self {
         let Checked {
             injections,
             axes,
@@ -499,13 +499,9 @@ impl<'a> Emulator<'a> {
     /// Serves the driver until a stop is requested or the device is unplugged.
     fn serve(&mut self) {
         while !rt::stop_requested() {
-            let mut pfd = libc::pollfd {
-                fd: self.fd,
-                events: libc::POLLIN,
-                revents: 0,
-            };
-            // SAFETY: one valid pollfd for the duration of the call.
-            let ready = unsafe { libc::poll(&mut pfd, 1, 1) };
+            let mut pfd = [PollFd::from_borrowed_fd(self.fd, PollFlags::IN)];
+            let ready = poll(&mut pfd, Some(&millis(1))).unwrap_or(0);
+            let revents = pfd[0].revents();
             let now = monotonic_now().0;
             self.follow_stack();
             let t = self
@@ -518,8 +514,8 @@ impl<'a> Emulator<'a> {
             if self.faults.unplugged {
                 break;
             }
-            let hung_up = pfd.revents & (libc::POLLHUP | libc::POLLERR) != 0;
-            let readable = ready > 0 && (pfd.revents & libc::POLLIN != 0 || hung_up);
+            let hung_up = revents.intersects(PollFlags::HUP | PollFlags::ERR);
+            let readable = ready > 0 && (revents.contains(PollFlags::IN) || hung_up);
             self.answer(readable, hung_up, t, now);
             self.tick(now);
             self.publish_truth(t, now);

@@ -2,34 +2,24 @@
 //! compare across processes), and sleeping to an absolute deadline on it.
 
 use crate::time::Nanos;
+use rustix::thread::clock_nanosleep_absolute;
+use rustix::time::{ClockId, Timespec, clock_gettime};
 
 /// Now on `CLOCK_MONOTONIC`, the clock shared by every process of a stack.
 pub fn monotonic_now() -> Nanos {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: `ts` is a valid, writable timespec; CLOCK_MONOTONIC always exists on Linux.
-    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    let ts = clock_gettime(ClockId::Monotonic);
     Nanos(ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64)
 }
 
 /// Sleeps until the monotonic clock reaches `deadline` (absolute, so periods do not
 /// drift). Returns early if a signal interrupts the sleep.
 pub fn sleep_until(deadline: Nanos) {
-    let ts = libc::timespec {
-        tv_sec: (deadline.0 / 1_000_000_000) as libc::time_t,
-        tv_nsec: (deadline.0 % 1_000_000_000) as libc::c_long,
+    let ts = Timespec {
+        tv_sec: (deadline.0 / 1_000_000_000) as i64,
+        tv_nsec: (deadline.0 % 1_000_000_000) as i64,
     };
-    // SAFETY: valid timespec; a null remainder is allowed with TIMER_ABSTIME.
-    unsafe {
-        libc::clock_nanosleep(
-            libc::CLOCK_MONOTONIC,
-            libc::TIMER_ABSTIME,
-            &ts,
-            std::ptr::null_mut(),
-        );
-    }
+    // An interrupted sleep (EINTR) is the early return above: the caller re-checks.
+    let _ = clock_nanosleep_absolute(ClockId::Monotonic, &ts);
 }
 
 #[cfg(test)]

@@ -15,7 +15,9 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
+use rustix::event::{PollFd, PollFlags, Timespec};
 use std::fmt;
+use std::os::fd::BorrowedFd;
 use std::time::Duration;
 
 /// The iceoryx2 service flavour of the stack (inter-process).
@@ -466,17 +468,15 @@ impl<T: Message> Receiver<T> {
             std::thread::sleep(timeout);
             return Ok(self.has_samples());
         }
-        let mut pfd = libc::pollfd {
-            fd: self.fd,
-            events: libc::POLLIN,
-            revents: 0,
+        // SAFETY: `fd` is the listener's descriptor, open as long as `self.listener`.
+        let fd = unsafe { BorrowedFd::borrow_raw(self.fd) };
+        let mut pfd = [PollFd::from_borrowed_fd(fd, PollFlags::IN)];
+        let ts = Timespec {
+            tv_sec: timeout.as_secs() as i64,
+            tv_nsec: i64::from(timeout.subsec_nanos()),
         };
-        let ts = libc::timespec {
-            tv_sec: timeout.as_secs() as libc::time_t,
-            tv_nsec: libc::c_long::from(timeout.subsec_nanos() as i32),
-        };
-        // SAFETY: one valid pollfd, a valid timespec, no signal mask change.
-        let ready = unsafe { libc::ppoll(&mut pfd, 1, &ts, std::ptr::null()) };
+        // ppoll(2), no signal mask change.
+        let ready = rustix::event::poll(&mut pfd, Some(&ts)).map_or(-1, |n| n as i64);
         if ready <= 0 {
             // 0: timed out; < 0: interrupted by a signal (EINTR), the caller re-checks.
             return Ok(false);

@@ -2,6 +2,11 @@
 //! (each refused request is reported, never fatal), the 1 ns timer slack, parent-death
 //! signal, and a SIGINT/SIGTERM/SIGHUP flag.
 
+use rustix::mm::{MlockAllFlags, mlockall};
+use rustix::process::{Pid, Signal, getppid, set_parent_process_death_signal};
+use rustix::thread::CpuSet;
+use std::io;
+use std::num::NonZeroU64;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, OnceLock};
 
@@ -18,50 +23,55 @@ pub struct RtSettings {
 
 /// CPUs a `cpu_set_t` can name: a larger index is outside the set (`CPU_SET` would
 /// write past it), so it is refused when the arguments are checked.
-pub const CPU_SETSIZE: usize = libc::CPU_SETSIZE as usize;
-
-fn os_error() -> String {
-    std::io::Error::last_os_error().to_string()
-}
+pub const CPU_SETSIZE: usize = CpuSet::MAX_CPU;
 
 /// Applies the settings and the 1 ns timer slack (the default 50 µs delays every
 /// wake-up). Returns one message per request the OS refused, for the caller to log
 /// once; the process carries on without it.
 pub fn apply(settings: &RtSettings) -> Vec<String> {
     let mut refused = Vec::new();
-    // SAFETY: plain prctl/sched calls with valid arguments; no memory is shared.
-    unsafe {
-        if libc::prctl(libc::PR_SET_TIMERSLACK, 1u64, 0u64, 0u64, 0u64) != 0 {
-            refused.push(format!("timer slack 1 ns refused: {}", os_error()));
-        }
-        if let Some(cpu) = settings.cpu.filter(|&c| c >= CPU_SETSIZE) {
+    if let Err(e) = rustix::thread::set_current_timer_slack(NonZeroU64::new(1)) {
+        refused.push(format!("timer slack 1 ns refused: {}", io::Error::from(e)));
+    }
+    if let Some(cpu) = settings.cpu.filter(|&c| c >= CPU_SETSIZE) {
+        refused.push(format!(
+            "CPU affinity {cpu} refused: a CPU set holds CPUs 0 to {}",
+            CPU_SETSIZE - 1
+        ));
+    } else if let Some(cpu) = settings.cpu {
+        let mut set = CpuSet::new();
+        set.set(cpu);
+        if let Err(e) = rustix::thread::sched_setaffinity(None, &set) {
             refused.push(format!(
-                "CPU affinity {cpu} refused: a CPU set holds CPUs 0 to {}",
-                CPU_SETSIZE - 1
+                "CPU affinity {cpu} refused: {}",
+                io::Error::from(e)
             ));
-        } else if let Some(cpu) = settings.cpu {
-            let mut set: libc::cpu_set_t = std::mem::zeroed();
-            libc::CPU_SET(cpu, &mut set);
-            if libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) != 0 {
-                refused.push(format!("CPU affinity {cpu} refused: {}", os_error()));
-            }
-        }
-        if settings.mlockall && libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) != 0 {
-            refused.push(format!("mlockall refused: {}", os_error()));
-        }
-        if let Some(prio) = settings.fifo_priority {
-            let param = libc::sched_param {
-                sched_priority: i32::from(prio),
-            };
-            if libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) != 0 {
-                refused.push(format!(
-                    "SCHED_FIFO priority {prio} refused: {}",
-                    os_error()
-                ));
-            }
         }
     }
+    if settings.mlockall
+        && let Err(e) = mlockall(MlockAllFlags::CURRENT | MlockAllFlags::FUTURE)
+    {
+        refused.push(format!("mlockall refused: {}", io::Error::from(e)));
+    }
+    if let Some(prio) = settings.fifo_priority
+        && let Err(e) = set_fifo(prio)
+    {
+        refused.push(format!("SCHED_FIFO priority {prio} refused: {e}"));
+    }
     refused
+}
+
+/// Puts the calling thread under SCHED_FIFO at `prio`. libc's own call: neither
+/// rustix nor nix wraps `sched_setscheduler`.
+fn set_fifo(prio: u8) -> io::Result<()> {
+    let param = libc::sched_param {
+        sched_priority: i32::from(prio),
+    };
+    // SAFETY: `param` is a valid sched_param for the duration of the call.
+    if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } != 0 {
+        return Err(io::Error::last_os_error());
+    }
+    Ok(())
 }
 
 /// Asks the kernel to send SIGTERM to this process when its parent dies, so children
@@ -69,17 +79,8 @@ pub fn apply(settings: &RtSettings) -> Vec<String> {
 /// (`parent`, its PID) had already gone before the request took effect; then the
 /// caller should stop at once.
 pub fn terminate_with_parent(parent: i32) -> bool {
-    // SAFETY: prctl with an integer signal number; getppid has no preconditions.
-    unsafe {
-        libc::prctl(
-            libc::PR_SET_PDEATHSIG,
-            libc::SIGTERM as u64,
-            0u64,
-            0u64,
-            0u64,
-        );
-        libc::getppid() == parent
-    }
+    let _ = set_parent_process_death_signal(Some(Signal::TERM));
+    Pid::as_raw(getppid()) == parent
 }
 
 static STOP: OnceLock<Arc<AtomicBool>> = OnceLock::new();

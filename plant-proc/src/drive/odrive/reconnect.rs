@@ -90,6 +90,7 @@ impl<L: Link> Drop for Reconnect<L> {
 /// Moves the reconnect thread out of the real-time class it inherited from the plant's
 /// tick: it waits on the device, and must never take the CPU from the loop.
 pub(super) fn normal_scheduler() {
+    // libc's own call: neither rustix nor nix wraps sched_setscheduler.
     let param = libc::sched_param { sched_priority: 0 };
     // SAFETY: a valid sched_param; pid 0 is the calling thread.
     let _ = unsafe { libc::sched_setscheduler(0, libc::SCHED_OTHER, &param) };
