@@ -5,23 +5,18 @@
 //! no I/O.
 //!
 //! [`safety`] holds the driver-side command watchdog (timeout → braking → holding →
-//! recovery) that decides the torque and the brake a driver applies; `drive` (cargo
-//! feature `node`) the driver seam: the simulated robot and real motor drives (ODrive)
-//! behind one trait; `core` (feature `node` too, as it runs the drives) the plant
-//! process's pure core, the drives and the watch as one step.
+//! recovery) that decides the torque and the brake a driver applies; [`drive`] the
+//! driver seam: the simulated robot and real motor drives (ODrive, cargo feature `node`,
+//! as it talks to a serial port) behind one trait; [`core`] the plant process's pure
+//! core, the drives and the watch as one step, which `wmr-sim` runs as the node does.
 
 #![warn(missing_docs)]
 
-// The core steps the drives, so it comes with them.
-#[cfg(feature = "node")]
 pub mod core;
 pub mod disturbance;
-// The drives measure their latency with the process runtime, so they come with the node.
-#[cfg(feature = "node")]
 pub mod drive;
 pub mod safety;
 
-#[cfg(feature = "node")]
 pub use crate::core::{PlantCore, PlantOrders};
 pub use disturbance::{Disturbance, DisturbancePreset, DisturbanceTerm};
 

@@ -6,10 +6,10 @@
 //! The metrics are taken at `t_k`, before the command of cycle k is applied.
 //!
 //! The processes' own cores run here, on the messages they exchange on the stack: the
-//! sensor's [`Sensor`], the controller's [`CycleCore`] (watchdog, resume rule, e-stop
-//! hold, the protective stop on path deviation) and the plant's [`CommandWatch`]. So
-//! the run equals the lockstep stack bit for bit, safety rules included: the same
-//! command digest, the same events.
+//! plant's [`PlantCore`] (the physics and its command watch), the sensor's
+//! [`SensorCore`], the controller's [`CycleCore`] (watchdog, resume rule, e-stop hold,
+//! the protective stop on path deviation). So the run equals the lockstep stack bit
+//! for bit, safety rules included: the same command digest, the same events.
 
 use controller_proc::cycle::{
     Counters, CycleConfig, CycleCore, DEFAULT_MAX_OUTAGE, DEFAULT_MAX_TRACKING_ERROR,
@@ -17,15 +17,16 @@ use controller_proc::cycle::{
 };
 use controller_proc::watchdog::{DEFAULT_TIMEOUT_PERIODS, WatchdogConfig};
 use controller_proc::{ControllerConfig, Law};
+use plant_proc::drive::SimDrives;
 use plant_proc::safety::{
-    CommandWatch, DEFAULT_COMMAND_TIMEOUT, Phase, WatchConfig, WatchCounters, WatchInput,
+    CommandWatch, DEFAULT_COMMAND_TIMEOUT, Phase, WatchConfig, WatchCounters,
 };
-use plant_proc::{Disturbance, DisturbancePreset, DisturbanceTerm, Plant};
-use sensor_proc::Sensor;
+use plant_proc::{Disturbance, DisturbancePreset, DisturbanceTerm, Plant, PlantCore};
 use sensor_proc::drop::{DropLink, SensorDrop};
+use sensor_proc::{Sensor, SensorCore};
 use shared_types::messages::{
-    ControllerStatus, DriverState, MODE_LOCKSTEP, MODE_NO_COMMAND, MODE_TRACKING, PlantTruth,
-    RUN_GO, RunControl, SensorSample, TorqueCommand, TrajectoryHeader, TrajectoryPoint,
+    ControllerStatus, DriverState, MODE_LOCKSTEP, MODE_NO_COMMAND, PlantTruth, RUN_GO, RunControl,
+    SensorSample, TorqueCommand, TrajectoryHeader, TrajectoryPoint,
 };
 use shared_types::metrics::{CommandDigest, MetricsAccumulator, TrackingMetrics, tracking_error};
 use shared_types::params::Params;
@@ -36,7 +37,7 @@ use shared_types::trajectory::Trajectory;
 pub const LAUNCH_PLAN_ID: u64 = 1;
 
 /// How many transitions of the plant's command watch a run keeps (as plant-proc).
-pub const TRANSITIONS: usize = 64;
+pub const TRANSITIONS: usize = plant_proc::core::TRANSITIONS;
 
 /// The safety settings of a run, as the stack takes them from its config: `[safety]`
 /// and `[timing] brake_decel` (`launch::config` builds this from the same sections it
@@ -72,6 +73,31 @@ impl Default for Safety {
 }
 
 impl Safety {
+    /// The controller's cycle core of `controller` under these settings, as
+    /// controller-proc builds it from the flags the launcher gives it.
+    pub fn cycle_config(&self, controller: ControllerConfig) -> CycleConfig {
+        CycleConfig {
+            watchdog: WatchdogConfig {
+                timeout_periods: self.watchdog_periods,
+                ..WatchdogConfig::for_robot(controller.robot.torque_max)
+            },
+            controller,
+            resume_error: self.resume_error,
+            max_outage: self.max_outage,
+            max_tracking_error: self.max_tracking_error,
+            brake_decel: self.brake_decel,
+        }
+    }
+
+    /// The plant's command watch under these settings, as plant-proc builds it.
+    pub fn watch_config(&self) -> WatchConfig {
+        WatchConfig {
+            timeout: Nanos(self.command_timeout_ms.saturating_mul(1_000_000)),
+            brake_decel: self.brake_decel,
+            ..WatchConfig::default()
+        }
+    }
+
     /// These settings without the protective stop on path deviation: for studies of the
     /// control law itself (`wmr table`, the paper's figures), whose subject is how far a
     /// law strays, not the guard that stops it.
@@ -285,37 +311,39 @@ pub fn simulate(s: &Scenario, record: bool) -> SimResult {
 /// The controller's cycle core for a scenario: its law and its safety settings, as
 /// controller-proc builds it from the same settings.
 pub fn cycle_config(s: &Scenario) -> CycleConfig {
-    CycleConfig {
-        controller: s.controller_config(),
-        watchdog: WatchdogConfig {
-            timeout_periods: s.safety.watchdog_periods,
-            ..WatchdogConfig::for_robot(s.params.robot.torque_max)
-        },
-        resume_error: s.safety.resume_error,
-        max_outage: s.safety.max_outage,
-        max_tracking_error: s.safety.max_tracking_error,
-        brake_decel: s.safety.brake_decel,
-    }
+    s.safety.cycle_config(s.controller_config())
 }
 
 /// The plant's command watch for a scenario, as plant-proc builds it.
 pub fn watch_config(s: &Scenario) -> WatchConfig {
-    WatchConfig {
-        timeout: Nanos(s.safety.command_timeout_ms.saturating_mul(1_000_000)),
-        brake_decel: s.safety.brake_decel,
-        ..WatchConfig::default()
+    s.safety.watch_config()
+}
+
+/// The launcher's order to a lockstep stack of `cycles` cycles of `dt` (s): what the
+/// controller's core of an in-process run (and of a replay of one) is told first.
+pub fn lockstep_order(cycles: u64, dt: f64) -> RunControl {
+    RunControl {
+        seq: 0,
+        epoch_ns: 0,
+        cycles,
+        period_ns: (dt * 1e9).round() as u64,
+        state: RUN_GO,
+        mode: MODE_LOCKSTEP,
     }
 }
 
 /// [`simulate`], handing each cycle's messages to `observe` as the cycle ends.
 ///
-/// The cycle is the lockstep stack's, process by process: the plant publishes its
-/// driver report at `t_k`; the sensor measures it and hands it to the link (which loses
-/// it in an injected drop, see `sensor_proc::drop`); the controller's [`CycleCore`]
-/// takes the launcher's lockstep run control, steps on the sample against plan 1 and
-/// answers with a command or, when the watchdog did not pass the sample, the
-/// `MODE_NO_COMMAND` token; the plant's [`CommandWatch`] runs on the command (or on
-/// none) at scenario time and the plant holds its output over `[t_k, t_{k+1}]`.
+/// The cycle is the lockstep stack's, process by process, each process's own core on
+/// the messages the stack carries: the [`PlantCore`] makes its driver report at `t_k`;
+/// the [`SensorCore`] answers it with a sample, which the link hands on (or, in an
+/// injected drop, replaces by the last one delivered, flagged stale: see
+/// `sensor_proc::drop`); the controller's [`CycleCore`] takes the launcher's lockstep
+/// run control, steps on the sample against plan 1 and answers with a command or, when
+/// the watchdog did not pass the sample, the `MODE_NO_COMMAND` token; the plant core's
+/// command watch judges the command (or the token, as no command) at scenario time and
+/// the plant holds what it decides over `[t_k, t_{k+1}]`. Nothing is allocated per
+/// cycle.
 ///
 /// # Panics
 /// If the scenario's safety settings are out of range (they are checked where the
@@ -327,36 +355,7 @@ pub fn simulate_observed(
 ) -> SimResult {
     let dt = s.params.loop_.dt;
     let n = s.cycles();
-    let (pose, v, w) = s.start_state();
-    let mut plant = Plant::new(
-        s.params.robot,
-        s.params.loop_.plant_substeps,
-        s.disturbance_model(),
-        pose,
-        v,
-        w,
-    )
-    .with_drive(s.params.drive);
-    let mut sensor = Sensor::new(s.params.robot, s.params.sensor, pose);
-    let mut link = DropLink::new(&s.sensor_drops);
-    #[allow(clippy::expect_used)]
-    let mut core = CycleCore::new(cycle_config(s)).expect("safety settings checked");
-    #[allow(clippy::expect_used)]
-    let mut watch =
-        CommandWatch::new(watch_config(s), &s.params.robot).expect("safety settings checked");
-    let period_ns = (dt * 1e9).round() as u64;
-    // The launcher's order to the stack: lockstep, for n cycles.
-    core.orders(Orders {
-        run_control: Some(RunControl {
-            seq: 0,
-            epoch_ns: 0,
-            cycles: n,
-            period_ns,
-            state: RUN_GO,
-            mode: MODE_LOCKSTEP,
-        }),
-        estop: None,
-    });
+    let mut cores = Cores::new(s);
     let plan = Plan {
         id: LAUNCH_PLAN_ID,
         trajectory: &s.trajectory,
@@ -366,100 +365,40 @@ pub fn simulate_observed(
     let mut rows = Vec::with_capacity(if record { n as usize } else { 0 });
     let mut max_abs_torque: f64 = 0.0;
     let mut command_digest = CommandDigest::default();
-    let mut last_mode = MODE_TRACKING;
-    let mut transitions = Vec::with_capacity(TRANSITIONS);
-    let mut transitions_seen = 0;
     for k in 0..n {
         let t = k as f64 * dt;
-        let stamp = (t * 1e9).round() as u64;
-        let report = plant.driver_state(stamp);
-        let truth = plant.truth(stamp);
-        let measured = sensor.measure(&report, k, stamp, dt);
-        // A drop starts after the first sample (its parser says so): there is always one.
-        let sample = link.deliver(measured).unwrap_or(measured);
         let reference = s.trajectory.sample(t).pose;
+        let m = cores.cycle(k, plan);
         // The plant's figures: the cycles tracking (the watch and the last command),
         // and the others.
-        let tracking = watch.state().phase() == Phase::Tracking && last_mode == MODE_TRACKING;
-        let error = if tracking {
-            metrics.add(reference, truth.pose_pc)
+        let error = if m.tracking {
+            metrics.add(reference, m.cycle.truth.pose_pc)
         } else {
             stopped_cycles += 1;
-            tracking_error(reference, truth.pose_pc)
+            tracking_error(reference, m.cycle.truth.pose_pc)
         };
-        let cycle = core.step(&Wake {
-            now: Nanos(stamp),
-            sample: &sample,
-            read: 1,
-            plan,
-            switch: PlanSwitch::None,
-        });
-        let status = core.finish(Nanos(stamp), Nanos(0));
-        let command = cycle.command.map(|c| TorqueCommand {
-            sent_ns: stamp,
-            ..c
-        });
-        let input = match command {
-            Some(c) => {
-                command_digest.add(c.torque);
-                max_abs_torque = max_abs_torque.max(c.torque[0].abs()).max(c.torque[1].abs());
-                plant.set_command_seq(c.seq);
-                last_mode = c.mode;
-                Some(c)
-            }
-            None => None,
-        };
-        let out = watch.step(WatchInput {
-            now: Nanos(stamp),
-            command: input,
-            wheel_speed: plant.wheel_rates(),
-            estop: false,
-        });
-        if out.transitions > transitions_seen {
-            transitions_seen = out.transitions;
-            if let Some(tr) = out.last_transition
-                && transitions.len() < TRANSITIONS
-            {
-                transitions.push(PlantTransition {
-                    t: tr.at.0 as f64 * 1e-9,
-                    from: tr.from.code(),
-                    to: tr.to.code(),
-                    cause: tr.cause.code(),
-                });
-            }
+        if m.cycle.command.mode != MODE_NO_COMMAND {
+            let tau = m.cycle.command.torque;
+            command_digest.add(tau);
+            max_abs_torque = max_abs_torque.max(tau[0].abs()).max(tau[1].abs());
         }
-        let applied = out.torque;
-        observe(&CycleMessages {
-            driver_state: report,
-            truth,
-            sensor: sample,
-            command: command.unwrap_or(TorqueCommand {
-                seq: sample.seq,
-                sensor_stamp_ns: sample.stamp_ns,
-                sent_ns: stamp,
-                torque: [0.0; 2],
-                mode: MODE_NO_COMMAND,
-                reserved: 0,
-            }),
-            status,
-        });
-        plant.set_holding_brake(out.brake);
-        plant.advance(out.torque, (k + 1) as f64 * dt);
+        observe(&m.cycle);
         if record {
             rows.push(Row {
                 t,
                 reference,
-                actual: truth.pose_pc,
+                actual: m.cycle.truth.pose_pc,
                 error,
-                torque: applied,
-                afc_estimate: status.afc_estimate,
-                disturbance: truth.disturbance,
-                body_velocity: truth.body_velocity,
+                torque: m.applied,
+                afc_estimate: m.cycle.status.afc_estimate,
+                disturbance: m.cycle.truth.disturbance,
+                body_velocity: m.cycle.truth.body_velocity,
             });
         }
     }
-    let c = *core.counters();
-    let (events, events_dropped) = core.events();
+    let c = *cores.controller.counters();
+    let (events, events_dropped) = cores.controller.events();
+    let watch = cores.plant.command_watch();
     SimResult {
         metrics: metrics.finish(),
         cycles: n,
@@ -475,9 +414,123 @@ pub fn simulate_observed(
             stopped_cycles,
             watch: watch.state().phase(),
             watch_counters: *watch.counters(),
-            transitions,
-            samples_dropped: link.dropped(),
+            transitions: cores
+                .plant
+                .transitions()
+                .iter()
+                .map(|tr| PlantTransition {
+                    t: tr.t,
+                    from: tr.transition.from.code(),
+                    to: tr.transition.to.code(),
+                    cause: tr.transition.cause.code(),
+                })
+                .collect(),
+            samples_dropped: cores.link.dropped(),
         },
+    }
+}
+
+/// The four cores of a run, wired as the lockstep stack wires their processes.
+struct Cores {
+    plant: PlantCore<SimDrives>,
+    sensor: SensorCore,
+    link: DropLink,
+    controller: CycleCore,
+}
+
+/// One cycle's messages, and what the plant made of the command.
+struct Stepped {
+    cycle: CycleMessages,
+    /// The torque the plant holds over the cycle (the watch's verdict on the command).
+    applied: [f64; 2],
+    /// Whether the plant counts the cycle as tracking.
+    tracking: bool,
+}
+
+impl Cores {
+    /// The cores of scenario `s`, the controller under the launcher's lockstep order.
+    fn new(s: &Scenario) -> Self {
+        let dt = s.params.loop_.dt;
+        let (pose, v, w) = s.start_state();
+        let plant = Plant::new(
+            s.params.robot,
+            s.params.loop_.plant_substeps,
+            s.disturbance_model(),
+            pose,
+            v,
+            w,
+        )
+        .with_drive(s.params.drive);
+        #[allow(clippy::expect_used)]
+        let watch =
+            CommandWatch::new(watch_config(s), &s.params.robot).expect("safety settings checked");
+        #[allow(clippy::expect_used)]
+        let mut controller = CycleCore::new(cycle_config(s)).expect("safety settings checked");
+        // The launcher's order to the stack: lockstep, for the run's cycles.
+        controller.orders(Orders {
+            run_control: Some(lockstep_order(s.cycles(), dt)),
+            estop: None,
+        });
+        Self {
+            // No clocks in lockstep: the watch runs on scenario time, with a zero epoch.
+            plant: PlantCore::new(SimDrives::new(plant), watch, dt, 0),
+            sensor: SensorCore::new(Sensor::new(s.params.robot, s.params.sensor, pose), dt),
+            link: DropLink::new(&s.sensor_drops),
+            controller,
+        }
+    }
+
+    /// Cycle `k` against `plan`, every stamp `round(t_k · 1e9)` ns.
+    fn cycle(&mut self, k: u64, plan: Plan<'_>) -> Stepped {
+        let dt = self.plant.dt();
+        let stamp = (k as f64 * dt * 1e9).round() as u64;
+        let (report, truth) = self.plant.state(k, stamp);
+        let measured = self.sensor.answer(&report);
+        // A drop starts after the first sample (its parser says so): there is always one.
+        let sample = self.link.deliver(measured).unwrap_or(measured);
+        let cycle = self.controller.step(&Wake {
+            now: Nanos(stamp),
+            sample: &sample,
+            read: 1,
+            plan,
+            switch: PlanSwitch::None,
+        });
+        let status = self.controller.finish(Nanos(stamp), Nanos(0));
+        // Without a command the controller sends the lockstep token, and the plant's
+        // tick passes as if none had come (its timeout runs on).
+        let command = match cycle.command {
+            Some(c) => TorqueCommand {
+                sent_ns: stamp,
+                ..c
+            },
+            None => TorqueCommand {
+                seq: sample.seq,
+                sensor_stamp_ns: sample.stamp_ns,
+                sent_ns: stamp,
+                torque: [0.0; 2],
+                mode: MODE_NO_COMMAND,
+                reserved: 0,
+            },
+        };
+        // The plant's figures are taken at t_k, before the command of cycle k applies.
+        let tracking = self.plant.is_tracking();
+        let out = if command.mode == MODE_NO_COMMAND {
+            self.plant.tick(Nanos(stamp))
+        } else {
+            self.plant.command(Nanos(stamp), command)
+        };
+        self.plant.run_to((k + 1) as f64 * dt);
+        Stepped {
+            cycle: CycleMessages {
+                driver_state: report,
+                truth: truth.unwrap_or_default(),
+                sensor: sample,
+                command,
+                status,
+            },
+            applied: out.torque,
+            tracking,
+        }
     }
 }
 

@@ -21,11 +21,15 @@
 //! - A real drive arms its own watchdog at start, so the motors stop if the driver
 //!   process dies, and [`shutdown`](WheelDrives::shutdown) leaves it idle.
 
+// A real drive talks over a serial port and times its requests with the process
+// runtime: it comes with the node. The seam and the simulated drives are pure.
+#[cfg(feature = "node")]
 pub mod odrive;
 
 use crate::Plant;
 use shared_types::messages::{DRIVER_FLAG_STALE, PlantTruth};
 use shared_types::reports::DriverCounters;
+#[cfg(feature = "node")]
 use shared_types::runtime::latency::LatencyHistogram;
 
 /// One measurement of both wheels.
@@ -65,6 +69,7 @@ pub trait WheelDrives {
     /// The drive's own counters (replies late, faults), for the report.
     fn counters(&self) -> DriverCounters;
     /// The round trip of the drive's requests, if it has one.
+    #[cfg(feature = "node")]
     fn round_trip(&self) -> Option<&LatencyHistogram>;
     /// Torques to zero and the drive idle (end of run).
     fn shutdown(&mut self);
@@ -134,6 +139,7 @@ impl WheelDrives for SimDrives {
     fn counters(&self) -> DriverCounters {
         DriverCounters::default()
     }
+    #[cfg(feature = "node")]
     fn round_trip(&self) -> Option<&LatencyHistogram> {
         None
     }
