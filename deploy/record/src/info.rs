@@ -2,13 +2,13 @@
 //! on a layout, `wmr.layout` ([`LayoutGeometry`]). Values are text; numbers and lists
 //! are JSON.
 
-use controller_proc::{ControllerConfig, DEFAULT_BRAKE_DECEL, Law};
+use controller_proc::{ControllerConfig, Law};
 use plant_proc::{Disturbance, DisturbancePreset};
 use serde_json::{Value, json};
 use shared_types::params::Params;
 use std::collections::BTreeMap;
 use std::fmt;
-use wmr_sim::Scenario;
+use wmr_sim::{Safety, Scenario};
 
 /// The `format` of the `wmr.run` metadata this module writes and reads.
 pub const FORMAT: &str = "wmr-run-1";
@@ -142,7 +142,13 @@ pub struct RunInfo {
     pub duration: f64,
     /// Offset of the start pose (m, m, rad).
     pub start_offset: [f64; 3],
-    /// Safe-stop braking deceleration of the controller (m/s² at the rim).
+    /// The safety rules' settings the run's cores were built with (`[safety]` and
+    /// `[timing] brake_decel`): what a replay rebuilds the controller's cycle core from.
+    /// `None` in a recording made before they were recorded (its `wmr.run` has
+    /// `brake_decel` but no `safety`).
+    pub safety: Option<Safety>,
+    /// Safe-stop braking deceleration of the controller (m/s² at the rim); in a
+    /// recording with [`safety`](Self::safety), its `brake_decel`.
     pub brake_decel: f64,
     /// Every parameter of the run.
     pub params: Params,
@@ -152,7 +158,7 @@ pub struct RunInfo {
 
 impl RunInfo {
     /// The description of scenario `s` run in `mode` on stack `stack`; `source` is the
-    /// command (`wmr sim`), the rest defaults (no layout, the default brake deceleration).
+    /// command (`wmr sim`); no layout.
     pub fn new(s: &Scenario, mode: RunMode, stack: &str, source: &str) -> Self {
         Self {
             source: source.to_string(),
@@ -165,7 +171,8 @@ impl RunInfo {
             style: None,
             duration: s.duration,
             start_offset: s.start_offset,
-            brake_decel: DEFAULT_BRAKE_DECEL,
+            safety: Some(s.safety),
+            brake_decel: s.safety.brake_decel,
             params: s.params.clone(),
             layout: None,
         }
@@ -216,6 +223,9 @@ impl RunInfo {
         if let Some(style) = &self.style {
             m.insert("style", style.clone());
         }
+        if let Some(safety) = &self.safety {
+            m.insert("safety", SafetyRecord::from(safety).to_json());
+        }
         m.into_iter().map(|(k, v)| (k.to_string(), v)).collect()
     }
 
@@ -248,6 +258,15 @@ impl RunInfo {
         params.validate().map_err(|e| bad("params", &e))?;
         let start_offset: [f64; 3] =
             serde_json::from_str(get("start_offset")?).map_err(|e| bad("start_offset", &e))?;
+        let brake_decel = num("brake_decel")?;
+        let safety = match m.get("safety") {
+            None => None,
+            Some(text) => Some(
+                serde_json::from_str::<SafetyRecord>(text)
+                    .map_err(|e| bad("safety", &e))?
+                    .safety(brake_decel),
+            ),
+        };
         Ok(Self {
             source: get("source")?.clone(),
             mode,
@@ -259,10 +278,52 @@ impl RunInfo {
             style: m.get("style").cloned(),
             duration: num("duration")?,
             start_offset,
-            brake_decel: num("brake_decel")?,
+            safety,
+            brake_decel,
             params,
             layout: None,
         })
+    }
+}
+
+/// The `safety` value of `wmr.run`: [`Safety`] but its brake deceleration, which has
+/// its own key (`brake_decel`, older than this one).
+#[derive(Debug, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SafetyRecord {
+    watchdog_periods: u32,
+    command_timeout_ms: u64,
+    resume_error: f64,
+    max_outage: f64,
+    max_tracking_error: [f64; 2],
+}
+
+impl From<&Safety> for SafetyRecord {
+    fn from(s: &Safety) -> Self {
+        Self {
+            watchdog_periods: s.watchdog_periods,
+            command_timeout_ms: s.command_timeout_ms,
+            resume_error: s.resume_error,
+            max_outage: s.max_outage,
+            max_tracking_error: s.max_tracking_error,
+        }
+    }
+}
+
+impl SafetyRecord {
+    fn to_json(&self) -> String {
+        serde_json::to_string(self).unwrap_or_default()
+    }
+
+    fn safety(self, brake_decel: f64) -> Safety {
+        Safety {
+            watchdog_periods: self.watchdog_periods,
+            command_timeout_ms: self.command_timeout_ms,
+            resume_error: self.resume_error,
+            max_outage: self.max_outage,
+            max_tracking_error: self.max_tracking_error,
+            brake_decel,
+        }
     }
 }
 
@@ -290,6 +351,37 @@ mod tests {
         info.params.controller.alpha = 0.7;
         let back = RunInfo::from_metadata(&info.to_metadata()).unwrap();
         assert_eq!(back, info);
+        // The safety settings as a stack config may set them, the study's unlimited
+        // tracking error included.
+        let safety = wmr_sim::Safety {
+            watchdog_periods: 7,
+            command_timeout_ms: 35,
+            resume_error: 0.015,
+            max_outage: 0.4,
+            brake_decel: 2.5,
+            ..wmr_sim::Safety::default().without_tracking_limit()
+        };
+        let info = RunInfo::new(
+            &Scenario {
+                safety,
+                ..s.clone()
+            },
+            RunMode::Lockstep,
+            "a",
+            "wmr run",
+        );
+        assert_eq!(info.brake_decel, 2.5);
+        let back = RunInfo::from_metadata(&info.to_metadata()).unwrap();
+        assert_eq!(back.safety, Some(safety));
+        // A recording from before the safety settings were recorded reads without them.
+        let mut old = info.to_metadata();
+        old.remove("safety");
+        let back = RunInfo::from_metadata(&old).unwrap();
+        assert_eq!((back.safety, back.brake_decel), (None, 2.5));
+        let mut bad = info.to_metadata();
+        bad.insert("safety".into(), r#"{"watchdog_periods":7}"#.into());
+        let err = RunInfo::from_metadata(&bad).unwrap_err();
+        assert!(err.starts_with("wmr.run.safety: missing field"), "{err}");
         let layout = LayoutGeometry {
             floor: [18.0, 13.0],
             obstacles: vec![vec![[1.0, 1.0], [2.0, 1.0], [2.0, 2.5]]],

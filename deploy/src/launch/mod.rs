@@ -338,14 +338,13 @@ fn start_recorder(settings: &RunSettings) -> Result<StackRecorder> {
         ModeArg::Realtime => RunMode::Realtime,
         ModeArg::Lockstep => RunMode::Lockstep,
     };
-    let mut info = crate::cli::scenario::run_info(
+    let info = crate::cli::scenario::run_info(
         &settings.scenario,
         mode,
         &settings.stack,
         "wmr run",
         settings.common.style.into(),
     )?;
-    info.brake_decel = settings.cfg.timing.brake_decel;
     Ok(StackRecorder::spawn(
         &settings.stack,
         "recorder",
