@@ -1,8 +1,9 @@
 //! A rehearsed sensor outage, `--inject T:sensor-drop:MS`: `wmr sim` and the lockstep
 //! stack lose the same samples, run the same safety rules on them and end alike: the
 //! same command digest, the same `safety.events`, the same verdict and exit code, for
-//! a drop the resume rule forgives and one that latches. Bad values are refused in one
-//! line with exit code 2.
+//! a drop the resume rule forgives and one that latches; `wmr replay` of either
+//! recording decides the stop again and reproduces every command. Bad values are
+//! refused in one line with exit code 2.
 
 use serde_json::Value;
 use wmr_tests::prelude::*;
@@ -59,6 +60,30 @@ fn undisturbed_digest(dir: &TempDir) -> Value {
     summary(&out)["command_digest"].clone()
 }
 
+/// `wmr replay` of the recordings of [`both`]: every command reproduced, the samples
+/// lost to the drop not commanded from; returns how many commands braked (the same in
+/// both).
+fn replays(dir: &TempDir) -> u64 {
+    let mut braking = Vec::new();
+    for run in ["run", "sim"] {
+        let file = dir.join(run).join("run.mcap");
+        let o = wmr(&["replay", file.to_str().unwrap()]);
+        let out = stdout(&o);
+        assert_eq!(o.status.code(), Some(0), "{run}: {out}{}", stderr(&o));
+        // "…, N braking, M samples not commanded from)"
+        let count = |what: &str| -> u64 {
+            let before = out.split(what).next().unwrap_or_default();
+            let n = before.rsplit([' ', '(']).next().unwrap_or_default();
+            n.parse()
+                .unwrap_or_else(|_| panic!("{run}: no count of {what}: {out}"))
+        };
+        assert!(count(" samples not commanded from") > 0, "{run}: {out}");
+        braking.push(count(" braking"));
+    }
+    assert_eq!(braking[0], braking[1], "the replays braked differently");
+    braking[0]
+}
+
 fn assert_alike(run: &Value, sim: &Value) {
     assert_eq!(
         run["command_digest"], sim["command_digest"],
@@ -94,6 +119,7 @@ fn a_short_sensor_drop_resumes_alike_in_sim_and_on_the_lockstep_stack() {
     assert_eq!(sim["safety"]["verdict"]["outcome"], "completed");
     assert_eq!(sim["safety"]["verdict"]["short_stops"], 1);
     assert_ne!(sim["command_digest"], undisturbed_digest(&dir));
+    replays(&dir);
 }
 
 #[test]
@@ -112,6 +138,8 @@ fn a_sensor_drop_past_the_longest_outage_latches_alike_in_sim_and_on_the_lockste
         transitions.iter().any(|t| t["cause"] == "command timeout"),
         "{transitions:?}"
     );
+    // The replay latches too: after the drop the core brakes on every sample.
+    assert!(replays(&dir) > 100);
 }
 
 #[test]

@@ -4,7 +4,9 @@
 //! its resumption, stale and bad samples, an e-stop and a new plan), the sensor's core
 //! (ticks with reports, a stall, a stale reply, a driver fault, skipped ticks, the
 //! lockstep answer) and the plant's core (commands, ticks, a command timeout, braking,
-//! holding and the return to tracking, an e-stop). Its own test binary, so no other
+//! holding and the return to tracking, an e-stop), and the three wired as `wmr sim`
+//! wires them (cycle after cycle, through a sensor drop that resumes and one that
+//! latches, the plant's watch braking on its own). Its own test binary, so no other
 //! test's allocations are counted; the count is per thread, so these tests do not count
 //! each other's.
 
@@ -326,4 +328,38 @@ fn the_plant_core_does_not_allocate_through_a_timeout_braking_holding_and_recove
     assert!(phases.iter().all(|&p| p > 0), "{phases:?}");
     // Braking, holding, tracking again, braking on the e-stop.
     assert_eq!(core.transitions().len(), 4, "{:?}", core.transitions());
+}
+
+#[test]
+fn the_in_process_simulation_does_not_allocate_per_cycle() {
+    use sensor_proc::drop::SensorDrop;
+    let mut s = wmr_tests::prelude::paper_scenario();
+    s.duration = 1.5;
+    s.params = SensingPreset::Realistic.params();
+    s.sensor_drops = vec![
+        SensorDrop {
+            at: 0.3,
+            duration_ms: 5,
+        },
+        SensorDrop {
+            at: 0.7,
+            duration_ms: 400,
+        },
+    ];
+    // Allocations up to each cycle's end: every cycle after the first (whose count
+    // includes the cores' set-up) must add none.
+    let mut first = None;
+    let mut last = 0;
+    let r = wmr::sim::simulate_observed(&s, false, |_| {
+        let now = ALLOCATIONS.with(Cell::get);
+        first.get_or_insert(now);
+        last = now;
+    });
+    let first = first.expect("the run had cycles");
+    assert_eq!(last - first, 0, "allocations in cycles 1..{}", r.cycles);
+    // The drops were felt: one stop resumed, one latched, the plant's watch braked.
+    assert_eq!(r.safety.counters.timeouts_resumed, 1);
+    assert!(r.safety.counters.first_stop.is_some());
+    assert!(!r.safety.transitions.is_empty());
+    assert_eq!(r.safety.samples_dropped, 405);
 }

@@ -1,8 +1,8 @@
 //! Recordings: `wmr sim` writes DIR/run.mcap that the mcap crate reads (one channel per
 //! topic, each with a JSON Schema, one sensor sample and one command per cycle);
-//! `wmr replay` reproduces a sim run bit for bit and catches a tampered one; `wmr
-//! report` draws its pictures; the stack recorder records a live stack and counts gaps;
-//! every recording carries the 3D scene in Foxglove's well-known types, which the
+//! `wmr replay` reproduces a sim run bit for bit, catches a tampered one and refuses one
+//! without the safety settings; `wmr report` draws its pictures; the stack recorder
+//! records a live stack and counts gaps; every recording carries the 3D scene in Foxglove's well-known types, which the
 //! Python `mcap` reader opens.
 
 use serde_json::Value;
@@ -195,6 +195,48 @@ fn replay_reproduces_a_sim_run_and_catches_a_flipped_torque() {
     assert_eq!(o.status.code(), Some(2), "{err}");
     assert_eq!(err.trim_end().lines().count(), 1, "{err}");
     assert!(err.contains("not a wmr run recording"), "{err}");
+}
+
+/// Copies an MCAP file with the `wmr.run` metadata as a wmr before the safety settings
+/// were recorded wrote it: without `safety`.
+fn without_safety(src: &Path, dst: &Path) {
+    let bytes = std::fs::read(src).unwrap();
+    let summary = mcap::read::Summary::read(&bytes).unwrap().unwrap();
+    let file = std::io::BufWriter::new(std::fs::File::create(dst).unwrap());
+    let mut w = mcap::Writer::new(file).unwrap();
+    for idx in &summary.metadata_indexes {
+        let mut m = mcap::read::metadata(&bytes, idx).unwrap();
+        if m.name == "wmr.run" {
+            assert!(m.metadata.remove("safety").is_some(), "no safety recorded");
+        }
+        w.write_metadata(&m).unwrap();
+    }
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        w.write(&m.unwrap()).unwrap();
+    }
+    w.finish().unwrap();
+}
+
+#[test]
+fn replay_refuses_a_recording_without_the_safety_settings_in_one_line() {
+    let dir = TempDir::new("rec-old");
+    let out = dir.join("run");
+    let o = wmr(&["sim", "--duration", "0.2", "--out", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let old = dir.join("old.mcap");
+    without_safety(&out.join("run.mcap"), &old);
+    let o = wmr(&["replay", old.to_str().unwrap()]);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{}{err}", stdout(&o));
+    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+    assert!(
+        err.contains(old.to_str().unwrap()) && err.contains("wmr.run.safety is missing"),
+        "{err}"
+    );
+    // The report still reads it: only a replay needs the settings.
+    std::fs::copy(&old, out.join("run.mcap")).unwrap();
+    let o = wmr(&["report", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
 }
 
 fn png_size(path: &Path) -> (u32, u32) {
