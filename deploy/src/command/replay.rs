@@ -343,3 +343,74 @@ pub fn run(file: &Path) -> Result<ExitCode> {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::record::RunInfo;
+    use crate::sim::{Safety, Scenario};
+    use controller_proc::Law;
+    use plant_proc::DisturbancePreset;
+    use sensor_proc::drop::SensorDrop;
+    use shared_types::params::Params;
+    use shared_types::trajectory::Figure8;
+
+    /// `wmr sim` of figure8 for 2 s with a 400 ms sensor drop at 1 s (the safe stop
+    /// latches), recorded and read back.
+    fn latched_run() -> Recording {
+        let s = Scenario {
+            law: Law::RmacPid,
+            afc: true,
+            disturbance: DisturbancePreset::Both,
+            trajectory: Trajectory::Figure8(Figure8::default()),
+            trajectory_name: "figure8".into(),
+            duration: 2.0,
+            start_offset: [0.0; 3],
+            params: Params::default(),
+            safety: Safety::default(),
+            sensor_drops: vec![SensorDrop {
+                at: 1.0,
+                duration_ms: 400,
+            }],
+        };
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("run.mcap");
+        let info = RunInfo::new(&s, RunMode::Sim, "sim", "wmr sim");
+        let (result, _) = record::record_sim(&s, &info, &path).unwrap();
+        assert!(result.safety.counters.first_stop.is_some(), "no stop");
+        record::read(&path).unwrap()
+    }
+
+    #[test]
+    fn a_replay_decides_the_stop_again_under_the_run_s_own_safety_settings() {
+        let rec = latched_run();
+        let Ok(Outcome::Match {
+            commands,
+            braking,
+            unanswered,
+        }) = replay(&rec)
+        else {
+            panic!("{:?}", replay(&rec))
+        };
+        assert_eq!((commands, unanswered), (2000, 400));
+        // Braking from the end of the drop to the end of the run.
+        assert_eq!(braking, 600);
+        // Under a watchdog too patient to notice the drop the core would track on: the
+        // replay tells, at the first sample after the drop.
+        let mut patient = rec.clone();
+        patient.info.safety = Some(Safety {
+            watchdog_periods: 1000,
+            ..Safety::default()
+        });
+        let Ok(Outcome::Mismatch(m)) = replay(&patient) else {
+            panic!("{:?}", replay(&patient))
+        };
+        assert_eq!(m.seq, 1400, "{m}");
+        assert!(m.what.contains("recorded mode"), "{m}");
+        // Without the settings there is nothing to rebuild the core from.
+        let mut old = rec;
+        old.info.safety = None;
+        let err = replay(&old).unwrap_err();
+        assert!(err.starts_with("wmr.run.safety is missing"), "{err}");
+    }
+}
