@@ -292,6 +292,53 @@ mod tests {
     }
 
     #[test]
+    fn a_controller_back_after_a_timeout_gets_control_back_after_three_tracking_commands() {
+        let mut c = core(20);
+        c.command(Nanos(EPOCH), command(0, [1.0, 1.0]));
+        // Silent for 30 ms: past the 20 ms timeout the watch brakes.
+        for k in 1..=30u64 {
+            c.run_to(k as f64 * 1e-3);
+            c.tick(Nanos(EPOCH + k * MS));
+        }
+        assert_eq!(c.phase(), Phase::Braking);
+        // A safe-stop command feeds the watch but is no evidence of tracking.
+        let stop = TorqueCommand {
+            mode: shared_types::messages::MODE_SAFE_STOP,
+            ..command(31, [0.0; 2])
+        };
+        c.run_to(0.031);
+        let out = c.command(Nanos(EPOCH + 31 * MS), stop);
+        assert_eq!(out.state.reason(), Some(Fault::Timeout));
+        assert_eq!(c.phase(), Phase::Braking);
+        // Tracking commands again: the third in a row hands control back, and is applied.
+        for (i, k) in (32..35u64).enumerate() {
+            c.run_to(k as f64 * 1e-3);
+            let out = c.command(Nanos(EPOCH + k * MS), command(k, [0.5, -0.5]));
+            if i < 2 {
+                assert_eq!(c.phase(), Phase::Braking, "command {k}");
+                assert_ne!(out.torque, [0.5, -0.5]);
+            } else {
+                assert_eq!((out.state, out.torque), (WatchState::Tracking, [0.5, -0.5]));
+            }
+        }
+        assert!(c.is_tracking());
+        let phases: Vec<(Phase, Phase)> = c
+            .transitions()
+            .iter()
+            .map(|t| (t.transition.from, t.transition.to))
+            .collect();
+        assert_eq!(
+            phases,
+            [
+                (Phase::Tracking, Phase::Braking),
+                (Phase::Braking, Phase::Tracking)
+            ]
+        );
+        assert!((c.transitions()[1].t - 0.034).abs() < 1e-12);
+        assert_eq!(c.state(35, 0).0.cmd_seq, 34);
+    }
+
+    #[test]
     fn an_engaged_estop_brakes_at_once_and_a_command_not_tracking_is_no_tracking() {
         let mut c = core(20);
         c.command(Nanos(EPOCH), command(0, [2.0, 2.0]));
