@@ -24,6 +24,7 @@ pub mod params;
 pub mod reports;
 pub mod services;
 pub mod time;
+pub mod topics;
 pub mod trajectory;
 
 #[cfg(feature = "runtime")]

@@ -9,12 +9,11 @@
 use super::error::RecordError;
 use super::info::{RunInfo, RunMode};
 use super::writer::{RecordStats, Recorder, RecorderUsage, TopicStats, channel_topic};
-use schemars::JsonSchema;
-use serde::Serialize;
 use shared_types::messages::*;
 use shared_types::runtime::ipc::{Message as IpcMessage, Receiver, Stack};
 use shared_types::runtime::monotonic_now;
 use shared_types::services::Topic;
+use shared_types::topics::TopicMessage;
 use std::collections::VecDeque;
 use std::fmt;
 use std::path::Path;
@@ -39,42 +38,12 @@ const WINDOW_PHASE: f64 = 0.35;
 /// ... and lasting this long (fractions of a period).
 const WINDOW_LENGTH: f64 = 0.45;
 
-/// A topic the stack recorder taps: when its messages are logged, and whether their
-/// `seq` is counted for gaps.
-trait Tapped: IpcMessage + Serialize + JsonSchema + Send {
-    /// The message's own stamp, its log time (`sent_ns` for a command); `None` for one
-    /// without, logged when the recorder received it.
-    fn stamp(&self) -> Option<u64>;
-    /// Its place in a sequence contiguous from 0 whose gaps are counted; `None` where
-    /// `seq` changes arbitrarily (`RunControl`, `EStop`) or there is none.
-    fn contiguous_seq(&self) -> Option<u64>;
-}
+/// A topic the stack recorder taps: its stamp is its log time (a message without one is
+/// logged when the recorder received it), and its `seq` is counted for gaps where the
+/// topics table says it counts ([`SeqRule::Counted`](shared_types::topics::SeqRule)).
+trait Tapped: IpcMessage + TopicMessage {}
 
-macro_rules! tapped {
-    ($($t:ty: $stamp:expr, $seq:expr;)*) => {$(
-        impl Tapped for $t {
-            fn stamp(&self) -> Option<u64> {
-                let f: fn(&Self) -> Option<u64> = $stamp;
-                f(self)
-            }
-            fn contiguous_seq(&self) -> Option<u64> {
-                let f: fn(&Self) -> Option<u64> = $seq;
-                f(self)
-            }
-        }
-    )*};
-}
-
-tapped! {
-    SensorSample: |m| Some(m.stamp_ns), |m| Some(m.seq);
-    TorqueCommand: |m| Some(m.sent_ns), |m| Some(m.seq);
-    DriverState: |m| Some(m.stamp_ns), |m| Some(m.seq);
-    PlantTruth: |m| Some(m.stamp_ns), |m| Some(m.seq);
-    ControllerStatus: |m| Some(m.stamp_ns), |m| Some(m.seq);
-    RunControl: |_| None, |_| None;
-    PlannerStatus: |m| Some(m.stamp_ns), |_| None;
-    EStop: |m| Some(m.stamp_ns), |_| None;
-}
+impl<M: IpcMessage + TopicMessage> Tapped for M {}
 
 /// Counts the gaps in a topic's `seq` (expected contiguous from 0).
 #[derive(Debug, Default)]
@@ -124,7 +93,7 @@ impl<M: Tapped> Lane<M> {
         let Some(m) = self.rx.receive().map_err(ipc)? else {
             return Ok(false);
         };
-        if let Some(seq) = m.contiguous_seq() {
+        if let Some(seq) = m.counted_seq() {
             self.track.see(seq);
         }
         seen(&m);

@@ -31,12 +31,11 @@ use anyhow::{Context as _, Result, bail};
 use commands::{Command, LiveReply};
 use foxglove::websocket::{Capability, ChannelView, Client, ClientChannel, ServerListener};
 use foxglove::{ChannelBuilder, ChannelId, Context, PartialMetadata, RawChannel, Schema};
-use schemars::JsonSchema;
-use serde::Serialize;
 use shared_types::messages::*;
 use shared_types::runtime::ipc::{self, Receiver, Stack, TrajectorySubscriber};
 use shared_types::runtime::{monotonic_now, rt};
 use shared_types::services::Topic;
+use shared_types::topics::TopicMessage;
 use std::collections::HashMap;
 use std::net::SocketAddr;
 use std::sync::Arc;
@@ -119,39 +118,11 @@ struct Fast<M: Tapped> {
     gaps: u64,
 }
 
-/// A topic `wmr live` serves: its log time.
-trait Tapped: ipc::Message + Serialize + JsonSchema + Copy + 'static {
-    /// Its own stamp (ns; 0 for one without, logged when received).
-    fn stamp(&self) -> u64;
-    /// Its `seq` (0 for one without).
-    fn seq(&self) -> u64;
-}
+/// A topic `wmr live` serves: its stamp and `seq` as the topics table has them
+/// ([`shared_types::topics`]).
+trait Tapped: ipc::Message + TopicMessage + 'static {}
 
-macro_rules! tapped {
-    ($($t:ty: $stamp:expr, $seq:expr;)*) => {$(
-        impl Tapped for $t {
-            fn stamp(&self) -> u64 {
-                let f: fn(&Self) -> u64 = $stamp;
-                f(self)
-            }
-            fn seq(&self) -> u64 {
-                let f: fn(&Self) -> u64 = $seq;
-                f(self)
-            }
-        }
-    )*};
-}
-
-tapped! {
-    SensorSample: |m| m.stamp_ns, |m| m.seq;
-    TorqueCommand: |m| m.sent_ns, |m| m.seq;
-    DriverState: |m| m.stamp_ns, |m| m.seq;
-    PlantTruth: |m| m.stamp_ns, |m| m.seq;
-    ControllerStatus: |m| m.stamp_ns, |m| m.seq;
-    RunControl: |_| 0, |m| m.seq;
-    PlannerStatus: |m| m.stamp_ns, |_| 0;
-    EStop: |m| m.stamp_ns, |m| m.seq;
-}
+impl<M: ipc::Message + TopicMessage + 'static> Tapped for M {}
 
 fn channel_for<M: Tapped>(ctx: &Arc<Context>, topic: &str, stack: &str) -> Result<Out> {
     Out::new(
@@ -184,27 +155,29 @@ impl<M: Tapped> Fast<M> {
     /// Forwards everything unread; shows each message to `seen`.
     fn drain(&mut self, buf: &mut Vec<u8>, mut seen: impl FnMut(&M)) -> Result<()> {
         while let Some(m) = self.rx.receive()? {
-            let seq = m.seq();
-            if let Some(next) = self.next_seq
-                && seq > next
-            {
-                self.gaps += seq - next;
+            if let Some(seq) = m.counted_seq() {
+                if let Some(next) = self.next_seq
+                    && seq > next
+                {
+                    self.gaps += seq - next;
+                }
+                self.next_seq = Some(seq + 1);
             }
-            self.next_seq = Some(seq + 1);
             seen(&m);
-            let due = m.stamp() >= self.next_ns;
+            let stamp = m.stamp().unwrap_or(0);
+            let due = stamp >= self.next_ns;
             if due {
-                self.next_ns = m.stamp().saturating_add(self.period_ns);
+                self.next_ns = stamp.saturating_add(self.period_ns);
             }
             let (full, every) = (self.full.wanted(), due && self.every.wanted());
             if full || every {
                 buf.clear();
                 codec::to_writer(&mut *buf, &m)?;
                 if full {
-                    self.full.log(buf, m.stamp());
+                    self.full.log(buf, stamp);
                 }
                 if every {
-                    self.every.log(buf, m.stamp());
+                    self.every.log(buf, stamp);
                 }
             }
         }
@@ -233,11 +206,10 @@ impl<M: Tapped> Slow<M> {
         let send = |m: &M, buf: &mut Vec<u8>| -> Result<()> {
             buf.clear();
             codec::to_writer(&mut *buf, m)?;
-            let t = if m.stamp() > 0 {
-                m.stamp()
-            } else {
-                monotonic_now().0
-            };
+            let t = m
+                .stamp()
+                .filter(|&s| s > 0)
+                .unwrap_or_else(|| monotonic_now().0);
             self.out.log(buf, t);
             Ok(())
         };

@@ -27,6 +27,7 @@ use serde::Serialize;
 use shared_types::messages::*;
 use shared_types::runtime::ipc::{self, Ipc, Stack};
 use shared_types::services::{Topic, valid_stack_id};
+use shared_types::topics::TopicMessage;
 
 /// A stack joined by a watcher: its node, removed with the stack's leftovers when the
 /// watcher leaves (drop the receivers first).
@@ -207,59 +208,11 @@ pub fn parse_topic(name: &str) -> Result<Topic> {
     )
 }
 
-/// The iceoryx2 type name of a topic's payload.
-pub fn type_name(topic: Topic) -> &'static str {
-    match topic {
-        Topic::Trajectory => TrajectoryPoint::TYPE_NAME,
-        Topic::Sensor => SensorSample::TYPE_NAME,
-        Topic::Command => TorqueCommand::TYPE_NAME,
-        Topic::DriverState => DriverState::TYPE_NAME,
-        Topic::Truth => PlantTruth::TYPE_NAME,
-        Topic::ControllerStatus => ControllerStatus::TYPE_NAME,
-        Topic::RunControl => RunControl::TYPE_NAME,
-        Topic::Goal => GoalRequest::TYPE_NAME,
-        Topic::PlannerStatus => PlannerStatus::TYPE_NAME,
-        Topic::EStop => EStop::TYPE_NAME,
-        Topic::RecorderAck => RecorderAck::TYPE_NAME,
-    }
-}
+/// A message a watcher reads: its stamp and `seq` as the topics table has them
+/// ([`shared_types::topics`]).
+pub trait Watched: ipc::Message + TopicMessage {}
 
-/// A message a watcher reads: its own stamp and its place in a contiguous sequence.
-pub trait Watched: ipc::Message + Serialize {
-    /// Its monotonic stamp (ns): `stamp_ns`, `sent_ns` for a command; `None` without one.
-    fn stamp(&self) -> Option<u64>;
-    /// Its `seq` where it counts contiguously from 0 (gaps are lost samples); `None`
-    /// where `seq` changes arbitrarily or there is none.
-    fn contiguous_seq(&self) -> Option<u64>;
-}
-
-macro_rules! watched {
-    ($($t:ty: $stamp:expr, $seq:expr;)*) => {$(
-        impl Watched for $t {
-            fn stamp(&self) -> Option<u64> {
-                let f: fn(&Self) -> Option<u64> = $stamp;
-                f(self)
-            }
-            fn contiguous_seq(&self) -> Option<u64> {
-                let f: fn(&Self) -> Option<u64> = $seq;
-                f(self)
-            }
-        }
-    )*};
-}
-
-watched! {
-    SensorSample: |m| Some(m.stamp_ns), |m| Some(m.seq);
-    TorqueCommand: |m| Some(m.sent_ns), |m| Some(m.seq);
-    DriverState: |m| Some(m.stamp_ns), |m| Some(m.seq);
-    PlantTruth: |m| Some(m.stamp_ns), |m| Some(m.seq);
-    ControllerStatus: |m| Some(m.stamp_ns), |_| None;
-    RunControl: |_| None, |_| None;
-    GoalRequest: |m| Some(m.stamp_ns), |_| None;
-    PlannerStatus: |m| Some(m.stamp_ns), |_| None;
-    EStop: |m| Some(m.stamp_ns), |_| None;
-    RecorderAck: |m| Some(m.stamp_ns), |_| None;
-}
+impl<M: ipc::Message + TopicMessage> Watched for M {}
 
 /// Latency figures of a set of samples (µs).
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]

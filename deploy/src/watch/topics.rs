@@ -13,6 +13,7 @@ use iceoryx2::prelude::*;
 use iceoryx2::service::static_config::messaging_pattern::MessagingPattern;
 use serde::Serialize;
 use serde::de::{Deserializer, MapAccess, SeqAccess, Visitor};
+use shared_types::for_topic;
 use shared_types::messages::*;
 use shared_types::runtime::ipc::{self, Ipc};
 use shared_types::runtime::monotonic_now;
@@ -24,55 +25,6 @@ use std::time::{Duration, Instant};
 /// How often a watcher drains its subscriptions: the cycle topics' buffers hold 16
 /// samples (16 ms at 1 kHz), so a few ms leaves room for a busy machine.
 pub const POLL: Duration = Duration::from_millis(2);
-
-/// Runs `$body` with `$T` the message type of `$topic`; `$traj` for the trajectory.
-macro_rules! for_topic {
-    ($topic:expr, $T:ident => $body:expr, trajectory => $traj:expr) => {
-        match $topic {
-            Topic::Sensor => {
-                type $T = SensorSample;
-                $body
-            }
-            Topic::Command => {
-                type $T = TorqueCommand;
-                $body
-            }
-            Topic::DriverState => {
-                type $T = DriverState;
-                $body
-            }
-            Topic::Truth => {
-                type $T = PlantTruth;
-                $body
-            }
-            Topic::ControllerStatus => {
-                type $T = ControllerStatus;
-                $body
-            }
-            Topic::RunControl => {
-                type $T = RunControl;
-                $body
-            }
-            Topic::Goal => {
-                type $T = GoalRequest;
-                $body
-            }
-            Topic::PlannerStatus => {
-                type $T = PlannerStatus;
-                $body
-            }
-            Topic::EStop => {
-                type $T = EStop;
-                $body
-            }
-            Topic::RecorderAck => {
-                type $T = RecorderAck;
-                $body
-            }
-            Topic::Trajectory => $traj,
-        }
-    };
-}
 
 /// One topic of a stack, as iceoryx2's service registry has it.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -131,7 +83,7 @@ pub fn list(joined: &Joined) -> Result<Vec<ServiceRow>> {
                 topic: topic.suffix(),
                 service,
                 exists: false,
-                type_name: super::type_name(topic).to_string(),
+                type_name: topic.info().type_name.to_string(),
                 publishers: Vec::new(),
                 subscribers: Vec::new(),
             });
@@ -573,7 +525,7 @@ fn hz_messages<T: Watched>(
             while let Some(m) = rx.receive()? {
                 let now = monotonic_now().0;
                 for x in w.iter_mut() {
-                    x.see(m.stamp(), m.contiguous_seq(), now);
+                    x.see(m.stamp(), m.counted_seq(), now);
                 }
             }
             Ok(())
