@@ -23,8 +23,11 @@ use shared_types::trajectory::RefSample;
 use std::fmt;
 use std::str::FromStr;
 
-/// The tracking law.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+/// The tracking law. Its names ([`Law::name`]) are those of the command lines
+/// (`clap::ValueEnum` with the feature `clap`) and of the stack config.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+#[serde(rename_all = "kebab-case")]
 pub enum Law {
     /// Resolved motion acceleration control with PD action, eq. (3).
     RmacPd,
@@ -652,5 +655,22 @@ mod tests {
         let err = "pid".parse::<Law>().unwrap_err();
         assert_eq!(err.name, "pid");
         assert!(err.to_string().contains("expected rmac-pd"), "{err}");
+    }
+
+    #[test]
+    fn law_names_are_those_of_the_config_and_the_command_line() {
+        use serde::Deserialize;
+        use serde::de::value::{Error, StrDeserializer};
+        for l in Law::ALL {
+            let de = StrDeserializer::<Error>::new(l.name());
+            assert_eq!(Law::deserialize(de).unwrap(), l);
+            #[cfg(feature = "clap")]
+            assert_eq!(
+                clap::ValueEnum::to_possible_value(&l).unwrap().get_name(),
+                l.name()
+            );
+        }
+        #[cfg(feature = "clap")]
+        assert_eq!(<Law as clap::ValueEnum>::value_variants(), Law::ALL);
     }
 }

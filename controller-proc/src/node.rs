@@ -8,7 +8,7 @@ use controller_proc::cycle::{
     Orders, Plan, PlanSwitch, Wake,
 };
 use controller_proc::watchdog::DEFAULT_TIMEOUT_PERIODS;
-use controller_proc::{ControllerConfig, DEFAULT_BRAKE_DECEL, Law, UnknownLaw, WatchdogConfig};
+use controller_proc::{ControllerConfig, DEFAULT_BRAKE_DECEL, Law, WatchdogConfig};
 use shared_types::messages::*;
 use shared_types::reports::{ControllerLatency, ControllerReport, StopEvent};
 use shared_types::runtime::boot::{self, ProcArgs};
@@ -18,6 +18,7 @@ use shared_types::runtime::latency::LatencyHistogram;
 use shared_types::runtime::plans::{ActivePlan, PlanFollower, Switch};
 use shared_types::runtime::{monotonic_now, rt};
 use shared_types::services::Role;
+use shared_types::switch::OnOff;
 use shared_types::time::Nanos;
 use std::process::ExitCode;
 use std::time::Duration;
@@ -30,11 +31,11 @@ pub struct Cli {
     #[command(flatten)]
     common: ProcArgs,
     /// Tracking law.
-    #[arg(long, default_value = "rmac-pid", value_parser = parse_law)]
+    #[arg(long, value_enum, default_value = "rmac-pid")]
     controller: Law,
     /// Active force control.
-    #[arg(long, default_value = "on", value_parser = ["on", "off"])]
-    afc: String,
+    #[arg(long, value_enum, default_value = "on")]
+    afc: OnOff,
     /// Braking deceleration at the wheel rim in safe stop (m/s²).
     #[arg(long, default_value_t = DEFAULT_BRAKE_DECEL)]
     brake_decel: f64,
@@ -55,10 +56,6 @@ pub struct Cli {
     #[arg(long, default_value_t = DEFAULT_TIMEOUT_PERIODS,
           value_parser = clap::value_parser!(u32).range(1..=1000))]
     watchdog_periods: u32,
-}
-
-fn parse_law(s: &str) -> Result<Law, UnknownLaw> {
-    s.parse()
 }
 
 /// Two limits, `M,RAD`.
@@ -205,7 +202,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     let mut core = CycleCore::new(CycleConfig {
         controller: ControllerConfig {
             law: cli.controller,
-            afc: cli.afc == "on",
+            afc: cli.afc.is_on(),
             robot: params.robot,
             gains: params.controller,
             dt: params.loop_.dt,
@@ -240,7 +237,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     let report = ControllerReport {
         role: Role::Controller,
         controller: cli.controller.name().to_string(),
-        afc: cli.afc == "on",
+        afc: cli.afc.is_on(),
         cycles: n.cycles,
         samples_missed: n.samples_missed,
         samples_late: n.samples_late,

@@ -11,7 +11,7 @@
 
 use anyhow::anyhow;
 use planner_proc::layout::{Layout, Pose, Route};
-use planner_proc::{ParseStyleError, Style, replan, replan_from_rest};
+use planner_proc::{Style, replan, replan_from_rest};
 use shared_types::messages::*;
 use shared_types::params::Params;
 use shared_types::reports::{GoalEvent, PlannerReport};
@@ -39,7 +39,7 @@ pub struct Cli {
     )]
     trajectory: String,
     /// Path style of a planned layout (and of the plans answering goals).
-    #[arg(long, default_value = "smooth", value_parser = parse_style)]
+    #[arg(long, value_enum, default_value = "smooth")]
     style: Style,
     /// Length of the plan (s) [default: the trajectory's end, 60 s for figure8 and circle].
     #[arg(long, value_name = "SECONDS", allow_hyphen_values = true)]
@@ -57,10 +57,6 @@ pub struct Cli {
     /// the scenario, and answer later goals from it.
     #[arg(long, value_name = "FILE")]
     resume: Option<std::path::PathBuf>,
-}
-
-fn parse_style(s: &str) -> Result<Style, ParseStyleError> {
-    s.parse()
 }
 
 /// The text of a layout (or map) request: a built-in layout, or the file.

@@ -37,8 +37,11 @@ pub const MIN_CORNER: f64 = 0.05;
 /// Spacing of the stored clothoid positions (m).
 const TABLE_DS: f64 = 0.01;
 
-/// The path style.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// The path style. Its names ([`Style::name`]) are those of the command lines
+/// (`clap::ValueEnum` with the feature `clap`) and of the stack config.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+#[serde(rename_all = "lowercase")]
 pub enum Style {
     /// Curvature-continuous corners (clothoid pairs).
     Smooth,
@@ -660,6 +663,24 @@ mod tests {
     use super::*;
     use crate::layout::Layout;
     use shared_types::WmrParams;
+
+    #[test]
+    fn style_names_are_those_of_the_config_and_the_command_line() {
+        use serde::Deserialize;
+        use serde::de::value::{Error, StrDeserializer};
+        for st in Style::ALL {
+            assert_eq!(st.name().parse::<Style>().unwrap(), st);
+            let de = StrDeserializer::<Error>::new(st.name());
+            assert_eq!(Style::deserialize(de).unwrap(), st);
+            #[cfg(feature = "clap")]
+            assert_eq!(
+                clap::ValueEnum::to_possible_value(&st).unwrap().get_name(),
+                st.name()
+            );
+        }
+        #[cfg(feature = "clap")]
+        assert_eq!(<Style as clap::ValueEnum>::value_variants(), Style::ALL);
+    }
 
     fn open_grid() -> Grid {
         let l = Layout::from_toml(

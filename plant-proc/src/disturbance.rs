@@ -117,8 +117,11 @@ impl From<DisturbanceTermSpec> for DisturbanceTerm {
     }
 }
 
-/// The paper's scenarios.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+/// The paper's scenarios. Their names ([`DisturbancePreset::name`]) are those of the
+/// command lines (`clap::ValueEnum` with the feature `clap`) and of the stack config.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+#[serde(rename_all = "lowercase")]
 pub enum DisturbancePreset {
     /// No disturbance.
     None,
@@ -204,6 +207,26 @@ impl Disturbance {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn preset_names_are_those_of_the_config_and_the_command_line() {
+        use serde::Deserialize;
+        use serde::de::value::{Error, StrDeserializer};
+        for p in DisturbancePreset::ALL {
+            let de = StrDeserializer::<Error>::new(p.name());
+            assert_eq!(DisturbancePreset::deserialize(de).unwrap(), p);
+            #[cfg(feature = "clap")]
+            assert_eq!(
+                clap::ValueEnum::to_possible_value(&p).unwrap().get_name(),
+                p.name()
+            );
+        }
+        #[cfg(feature = "clap")]
+        assert_eq!(
+            <DisturbancePreset as clap::ValueEnum>::value_variants(),
+            DisturbancePreset::ALL
+        );
+    }
 
     #[test]
     fn paper_step_switches_on_at_35_s() {

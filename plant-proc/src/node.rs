@@ -37,8 +37,8 @@ pub struct Cli {
     #[command(flatten)]
     common: ProcArgs,
     /// Disturbance torques at the wheels (the params file's [[disturbance]] terms add to it).
-    #[arg(long, default_value = "both", value_parser = ["none", "step", "harmonic", "both"])]
-    disturbance: String,
+    #[arg(long, value_enum, default_value = "both")]
+    disturbance: DisturbancePreset,
     /// Offset of the start pose from the plan's first sample (m, m, rad).
     #[arg(long, value_name = "DX,DY,DPHI", value_parser = boot::parse_offset, allow_hyphen_values = true)]
     start_offset: Option<[f64; 3]>,
@@ -98,8 +98,8 @@ struct DriverArgs {
     #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u32).range(1..=1000))]
     current_every: u32,
     /// Firmware generation of the drive (property names).
-    #[arg(long, default_value = "0.5", value_parser = ["0.5", "0.6"])]
-    firmware: String,
+    #[arg(long, value_enum, default_value = "0.5")]
+    firmware: odrive::protocol::Firmware,
     /// Send requests without checksums.
     #[arg(long)]
     no_checksum: bool,
@@ -145,22 +145,9 @@ impl DriverArgs {
             reply_timeout: Duration::from_micros(self.reply_timeout_us),
             current_every: self.current_every,
             checksum: !self.no_checksum,
-            firmware: if self.firmware == "0.6" {
-                odrive::protocol::Firmware::V06
-            } else {
-                odrive::protocol::Firmware::V05
-            },
+            firmware: self.firmware,
             wheel_torque_constant,
         }
-    }
-}
-
-fn preset(name: &str) -> DisturbancePreset {
-    match name {
-        "step" => DisturbancePreset::Step,
-        "harmonic" => DisturbancePreset::Harmonic,
-        "both" => DisturbancePreset::Both,
-        _ => DisturbancePreset::None,
     }
 }
 
@@ -447,7 +434,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             *s += o;
         }
         let disturbance = Disturbance::new(
-            preset(&cli.disturbance),
+            cli.disturbance,
             params.disturbance.iter().map(|&t| DisturbanceTerm::from(t)),
         );
         let plant = Plant::new(

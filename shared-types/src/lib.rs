@@ -23,6 +23,7 @@ pub mod model;
 pub mod params;
 pub mod reports;
 pub mod services;
+pub mod switch;
 pub mod time;
 pub mod topics;
 pub mod trajectory;

@@ -37,7 +37,8 @@ pub mod prelude {
         CSV_HEADER, Circle, Figure8, RefSample, Tabulated, Trajectory, parse_csv, write_csv,
     };
 
-    pub use wmr::cli::{CommonArgs, StyleArg, scenario as cli_scenario};
+    pub use planner_proc::Style;
+    pub use wmr::cli::{CommonArgs, scenario as cli_scenario};
     pub use wmr::record::{RunInfo, RunMode, StackRecorder, read as read_recording};
     pub use wmr::report::{ERRORS_SIZE, PATH_SIZE, TORQUES_SIZE};
     pub use wmr::sim::{Row, SAMPLES_HEADER, Safety, Scenario, SimResult, simulate};

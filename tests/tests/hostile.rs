@@ -1054,6 +1054,13 @@ const BAD_OWN_FLAGS: &[(&str, &[&str], &str, &str)] = &[
     ("plant-proc", &["--lead-us", "600"], "--lead-us", "600 is not in 0..=500"),
     ("plant-proc", &["--start-offset", "nan,0,0"], "--start-offset", "'nan' is not a finite number"),
     ("plant-proc", &["--disturbance", "gust"], "--disturbance", "invalid value 'gust'"),
+    // Typed flags: a near miss is refused with the accepted names, never taken as none.
+    ("plant-proc", &["--disturbance", "harmonics"], "--disturbance", "invalid value 'harmonics' for '--disturbance <DISTURBANCE>' (expected one of: none, step, harmonic, both)"),
+    ("plant-proc", &["--disturbance", "Step"], "--disturbance", "(expected one of: none, step, harmonic, both)"),
+    ("plant-proc", &["--firmware", "0.7"], "--firmware", "invalid value '0.7' for '--firmware <FIRMWARE>' (expected one of: 0.5, 0.6)"),
+    ("controller-proc", &["--afc", "yes"], "--afc", "(expected one of: on, off)"),
+    ("controller-proc", &["--controller", "rmac_pd"], "--controller", "(expected one of: rmac-pd, rmac-pid, kanayama)"),
+    ("planner-proc", &["--style", "Smooth"], "--style", "(expected one of: smooth, crisp, arcs)"),
     ("sensor-proc", &["--start-offset", "0,0,inf"], "--start-offset", "'inf' is not a finite number"),
     ("sensor-proc", &["--start-offset", "0,0"], "--start-offset", "three comma-separated numbers"),
     ("planner-proc", &["--duration", "1e12"], "--duration 1.000e12", "out of range"),

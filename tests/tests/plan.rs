@@ -126,7 +126,7 @@ fn a_map_server_map_plans_like_the_equivalent_layout() {
 
 /// Peak |e_φ| (rad) of cells of `wmr table --trajectory layout:factory.toml --style S`,
 /// built the way the table builds them (`cli::scenario`, then `sim::simulate`).
-fn peak_phi_errors(style: StyleArg, cells: &[(DisturbancePreset, Law, bool)]) -> Vec<f64> {
+fn peak_phi_errors(style: Style, cells: &[(DisturbancePreset, Law, bool)]) -> Vec<f64> {
     let common = CommonArgs {
         trajectory: format!("layout:{}", layout_path()),
         style,
@@ -170,8 +170,8 @@ fn smooth_corners_give_smaller_peak_orientation_errors_than_arcs_taken_at_speed(
         (D::Both, Law::RmacPd, true),
         (D::Both, Law::RmacPid, true),
     ];
-    let smooth = peak_phi_errors(StyleArg::Smooth, &cells);
-    let arcs = peak_phi_errors(StyleArg::Arcs, &cells);
+    let smooth = peak_phi_errors(Style::Smooth, &cells);
+    let arcs = peak_phi_errors(Style::Arcs, &cells);
     for ((cell, s), a) in cells.iter().zip(&smooth).zip(&arcs) {
         // The arcs' curvature steps make ω step at speed: the orientation error spikes
         // at every arc end (measured: about 15 times the smooth peak).
@@ -180,7 +180,7 @@ fn smooth_corners_give_smaller_peak_orientation_errors_than_arcs_taken_at_speed(
     // Why the comparison is with arcs: turning in place (the crisp style) with bounded
     // angular acceleration is easier to track than either, so its peaks are the
     // smallest of all three.
-    let crisp = peak_phi_errors(StyleArg::Crisp, &cells[..4]);
+    let crisp = peak_phi_errors(Style::Crisp, &cells[..4]);
     for ((cell, c), s) in cells.iter().zip(&crisp).zip(&smooth) {
         assert!(c < s, "{cell:?}: crisp {c} rad, smooth {s} rad");
     }
@@ -208,7 +208,7 @@ fn factory_run_commanded_torques_have_no_step_larger_than_the_jerk_bound() {
     // steps is the reference's, which the planner bounds by j_max (docs/planning.md).
     let common = CommonArgs {
         trajectory: format!("layout:{}", layout_path()),
-        style: StyleArg::Smooth,
+        style: Style::Smooth,
         duration: None,
         start_offset: None,
         alpha: None,

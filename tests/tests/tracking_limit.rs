@@ -41,7 +41,7 @@ fn reverse_csv(dir: &TempDir) -> String {
 fn common(trajectory: &str, sensing: SensingArg) -> CommonArgs {
     CommonArgs {
         trajectory: trajectory.into(),
-        style: StyleArg::Smooth,
+        style: Style::Smooth,
         duration: None,
         start_offset: Some(OFFSET),
         alpha: None,

@@ -4,8 +4,10 @@
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use controller_proc::Law;
+use planner_proc::Style;
 use plant_proc::DisturbancePreset;
 use serde::Deserialize;
+pub use shared_types::switch::OnOff;
 use std::path::PathBuf;
 
 /// Real-time control stack for a differential-drive mobile robot: RMAC-PD/PID with
@@ -126,63 +128,6 @@ pub struct LiveArgs {
     pub scene: Option<PathBuf>,
 }
 
-/// The tracking law.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, serde::Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum LawArg {
-    /// RMAC with PD action (paper eq. 3).
-    RmacPd,
-    /// RMAC with PID action (paper eq. 4).
-    RmacPid,
-    /// Kanayama et al. (1990) baseline.
-    Kanayama,
-}
-
-impl From<LawArg> for Law {
-    fn from(l: LawArg) -> Self {
-        match l {
-            LawArg::RmacPd => Law::RmacPd,
-            LawArg::RmacPid => Law::RmacPid,
-            LawArg::Kanayama => Law::Kanayama,
-        }
-    }
-}
-
-/// On or off.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, serde::Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum OnOff {
-    /// On.
-    On,
-    /// Off.
-    Off,
-}
-
-/// The disturbance.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, serde::Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum DisturbanceArg {
-    /// None.
-    None,
-    /// `[5; 5] N m` from 35 s.
-    Step,
-    /// `[3 sin(0.4t) + 3; 3 sin(0.4t + π) + 3] N m`.
-    Harmonic,
-    /// Step plus harmonic.
-    Both,
-}
-
-impl From<DisturbanceArg> for DisturbancePreset {
-    fn from(d: DisturbanceArg) -> Self {
-        match d {
-            DisturbanceArg::None => DisturbancePreset::None,
-            DisturbanceArg::Step => DisturbancePreset::Step,
-            DisturbanceArg::Harmonic => DisturbancePreset::Harmonic,
-            DisturbanceArg::Both => DisturbancePreset::Both,
-        }
-    }
-}
-
 /// What every scenario-running command shares.
 #[derive(Debug, Clone, Args)]
 pub struct CommonArgs {
@@ -196,7 +141,7 @@ pub struct CommonArgs {
     pub trajectory: String,
     /// Path style of a planned layout: smooth (corners of smooth curvature ramps), crisp (turn in place) or arcs (circular corners taken at speed).
     #[arg(long, value_enum, default_value = "smooth")]
-    pub style: StyleArg,
+    pub style: Style,
     /// Run length in seconds [default: the trajectory's end, 60 s for figure8 and circle].
     // Hyphen values, not just negative numbers: clap's numbers have no signed exponent
     // (-1e-9), and its error for one would not name the flag.
@@ -245,28 +190,6 @@ impl From<SensingArg> for shared_types::params::SensingPreset {
     }
 }
 
-/// Path style of a planned layout.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, serde::Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum StyleArg {
-    /// Curvature-continuous corners.
-    Smooth,
-    /// Straight segments with turns in place (piecewise linear).
-    Crisp,
-    /// Straight lines joined by circular arcs taken at speed (curvature steps, G1).
-    Arcs,
-}
-
-impl From<StyleArg> for planner_proc::Style {
-    fn from(s: StyleArg) -> Self {
-        match s {
-            StyleArg::Smooth => planner_proc::Style::Smooth,
-            StyleArg::Crisp => planner_proc::Style::Crisp,
-            StyleArg::Arcs => planner_proc::Style::Arcs,
-        }
-    }
-}
-
 /// `wmr plan`.
 #[derive(Debug, Clone, Args)]
 pub struct PlanArgs {
@@ -275,7 +198,7 @@ pub struct PlanArgs {
     pub layout: PathBuf,
     /// Path style.
     #[arg(long, value_enum, default_value = "smooth")]
-    pub style: StyleArg,
+    pub style: Style,
     /// Robot parameters (TOML; the footprint and wheel limits come from [robot]).
     #[arg(long, value_name = "FILE.toml")]
     pub params: Option<PathBuf>,
@@ -292,13 +215,13 @@ pub struct PlanArgs {
 pub struct SimArgs {
     /// Tracking law.
     #[arg(long, value_enum, default_value = "rmac-pid")]
-    pub controller: LawArg,
+    pub controller: Law,
     /// Active force control.
     #[arg(long, value_enum, default_value = "on")]
     pub afc: OnOff,
     /// Disturbance torques at the wheels.
     #[arg(long, value_enum, default_value = "both")]
-    pub disturbance: DisturbanceArg,
+    pub disturbance: DisturbancePreset,
     /// Stack config whose [safety] (and [timing] brake_decel) the safety rules take, as
     /// `wmr run` does [default: the built-in one].
     #[arg(long, value_name = "FILE")]
@@ -408,20 +331,20 @@ pub struct RunArgs {
     pub until_stopped: bool,
     /// Tracking law [default: rmac-pid].
     #[arg(long, value_enum)]
-    pub controller: Option<LawArg>,
+    pub controller: Option<Law>,
     /// Active force control [default: on].
     #[arg(long, value_enum)]
     pub afc: Option<OnOff>,
     /// Disturbance [default: both].
     #[arg(long, value_enum)]
-    pub disturbance: Option<DisturbanceArg>,
+    pub disturbance: Option<DisturbancePreset>,
     /// figure8, circle, a trajectory CSV or layout:FILE.toml [default: the config's
     /// scenario.trajectory; the built-in config's is layout:factory, the shipped shop floor].
     #[arg(long, value_name = "figure8|circle|FILE.csv|layout:FILE")]
     pub trajectory: Option<String>,
     /// Path style of a planned layout [default: smooth].
     #[arg(long, value_enum)]
-    pub style: Option<StyleArg>,
+    pub style: Option<Style>,
     /// Start pose offset (m, m, rad).
     #[arg(long, value_name = "DX,DY,DPHI", value_parser = parse_offset, allow_hyphen_values = true)]
     pub start_offset: Option<[f64; 3]>,

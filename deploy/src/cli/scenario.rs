@@ -145,7 +145,7 @@ pub fn scenario_from(
     let trajectory = resolve_trajectory_from(
         &common.trajectory,
         &sources.trajectory,
-        common.style.into(),
+        common.style,
         &params,
     )?;
     let duration = common

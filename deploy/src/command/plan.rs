@@ -18,7 +18,7 @@ pub fn run(args: &PlanArgs) -> Result<ExitCode> {
     };
     run_plan(
         &args.layout,
-        args.style.into(),
+        args.style,
         &params,
         &args.out,
         args.plot.as_deref(),

@@ -1,7 +1,7 @@
 //! `wmr sim`: one scenario in process at 1 kHz; writes `summary.json`, `samples.csv`,
 //! `run.mcap` and the report.
 
-use crate::cli::{OnOff, SimArgs, sensing_line};
+use crate::cli::{SimArgs, sensing_line};
 use crate::files::{create_out_dir, write_atomic};
 use crate::launch::summary::{SafetySources, events_of};
 use crate::record::{self, RunMode};
@@ -19,9 +19,9 @@ use std::process::ExitCode;
 pub fn run(args: &SimArgs) -> Result<ExitCode> {
     let mut scenario = crate::cli::scenario(
         &args.common,
-        args.controller.into(),
-        args.afc == OnOff::On,
-        args.disturbance.into(),
+        args.controller,
+        args.afc.is_on(),
+        args.disturbance,
     )?;
     // The safety rules' settings come from where the stack's do: its config.
     let (cfg, _) = crate::launch::config::load_config(args.config.as_deref())?;
@@ -33,7 +33,7 @@ pub fn run(args: &SimArgs) -> Result<ExitCode> {
         RunMode::Sim,
         "sim",
         "wmr sim",
-        args.common.style.into(),
+        args.common.style,
     )?;
     create_out_dir(out)?;
     if let Some(w) = crate::files::space_warning(out, Some(scenario.duration)) {

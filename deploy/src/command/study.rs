@@ -78,13 +78,14 @@ pub fn run(args: &TableArgs) -> Result<ExitCode> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::cli::{CommonArgs, SensingArg, StyleArg};
+    use crate::cli::{CommonArgs, SensingArg};
     use crate::sim::Scenario;
+    use planner_proc::Style;
 
     fn factory(sensing: SensingArg, law: Law, afc: bool) -> Scenario {
         let common = CommonArgs {
             trajectory: "layout:factory".into(),
-            style: StyleArg::Smooth,
+            style: Style::Smooth,
             duration: None,
             start_offset: None,
             alpha: None,

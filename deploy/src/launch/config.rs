@@ -2,8 +2,11 @@
 //! sections as types, read and checked in one place.
 
 pub use crate::cli::values::DriverKind;
-use crate::cli::{DisturbanceArg, LawArg, ModeArg, OnOff, SensingArg, StyleArg};
+use crate::cli::{ModeArg, OnOff, SensingArg};
 use anyhow::{Result, bail};
+use controller_proc::Law;
+use planner_proc::Style;
+use plant_proc::DisturbancePreset;
 use serde::Deserialize;
 use shared_types::Num;
 use shared_types::runtime::files::{MAX_PARAMS_BYTES, read_text};
@@ -27,11 +30,11 @@ pub struct StackSection {
 #[derive(Debug, Clone, Default, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ScenarioSection {
-    pub controller: Option<LawArg>,
+    pub controller: Option<Law>,
     pub afc: Option<OnOff>,
-    pub disturbance: Option<DisturbanceArg>,
+    pub disturbance: Option<DisturbancePreset>,
     pub trajectory: Option<String>,
-    pub style: Option<StyleArg>,
+    pub style: Option<Style>,
     pub duration: Option<f64>,
     pub until_stopped: Option<bool>,
     pub start_offset: Option<[f64; 3]>,

@@ -50,7 +50,7 @@ impl LiveView {
             RunMode::Realtime,
             &settings.stack,
             "wmr run",
-            settings.common.style.into(),
+            settings.common.style,
         )?;
         let scene = SceneSetup::new(&info.params, info.layout);
         let path = settings.out.join(SCENE_FILE);

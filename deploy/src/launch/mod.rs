@@ -343,7 +343,7 @@ fn start_recorder(settings: &RunSettings) -> Result<StackRecorder> {
         mode,
         &settings.stack,
         "wmr run",
-        settings.common.style.into(),
+        settings.common.style,
     )?;
     Ok(StackRecorder::spawn(
         &settings.stack,

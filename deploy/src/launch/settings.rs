@@ -3,11 +3,12 @@
 
 use super::config::{DriverKind, ProcessSection, StackConfig, load_config};
 use crate::cli::scenario::LAYOUT_PREFIX;
-use crate::cli::{
-    self, CommonArgs, DisturbanceArg, LawArg, ModeArg, OnOff, RunArgs, SensingArg, StyleArg,
-};
+use crate::cli::{self, CommonArgs, ModeArg, OnOff, RunArgs, SensingArg};
 use crate::sim::Scenario;
 use anyhow::{Result, bail};
+use controller_proc::Law;
+use planner_proc::Style;
+use plant_proc::DisturbancePreset;
 use shared_types::messages::TRAJECTORY_MAX_SAMPLES;
 use shared_types::services::Role;
 use std::path::{Path, PathBuf};
@@ -96,7 +97,7 @@ pub fn merge(args: &RunArgs) -> Result<RunSettings> {
             .clone()
             .or(sc.trajectory.as_deref().map(from_config))
             .unwrap_or_else(|| "figure8".into()),
-        style: args.style.or(sc.style).unwrap_or(StyleArg::Smooth),
+        style: args.style.or(sc.style).unwrap_or(Style::Smooth),
         duration: args.duration.or(sc.duration),
         start_offset: args.start_offset.or(sc.start_offset),
         alpha: args.alpha.or(sc.alpha),
@@ -112,12 +113,12 @@ pub fn merge(args: &RunArgs) -> Result<RunSettings> {
             .then(|| wheel_counts(cfg.driver.encoder_cpr, cfg.driver.gear)),
         out: out.clone(),
     };
-    let law = args.controller.or(sc.controller).unwrap_or(LawArg::RmacPid);
-    let afc = args.afc.or(sc.afc).unwrap_or(OnOff::On) == OnOff::On;
+    let law = args.controller.or(sc.controller).unwrap_or(Law::RmacPid);
+    let afc = args.afc.or(sc.afc).unwrap_or(OnOff::On).is_on();
     let dist = args
         .disturbance
         .or(sc.disturbance)
-        .unwrap_or(DisturbanceArg::Both);
+        .unwrap_or(DisturbancePreset::Both);
     let defaults = cli::Sources::default();
     let pick = |from_flag: bool, in_config: bool, flag: String, name: &str| {
         if !from_flag && in_config {
@@ -152,7 +153,7 @@ pub fn merge(args: &RunArgs) -> Result<RunSettings> {
             "scenario.params",
         ),
     };
-    let mut scenario = cli::scenario_from(&common, law.into(), afc, dist.into(), &sources)?;
+    let mut scenario = cli::scenario_from(&common, law, afc, dist, &sources)?;
     scenario.safety = cfg.sim_safety();
     // A sensor drop is the sensor's to rehearse; the rest are the emulated drive's.
     let mut inject = Vec::new();
@@ -193,7 +194,7 @@ pub fn merge(args: &RunArgs) -> Result<RunSettings> {
         );
     }
     let record = match args.record {
-        Some(v) => v == OnOff::On,
+        Some(v) => v.is_on(),
         None => cfg.stack.record.unwrap_or(true),
     };
     let driver = args.driver.unwrap_or(cfg.driver.kind);
@@ -287,7 +288,7 @@ impl RunSettings {
                 "--trajectory".into(),
                 self.common.trajectory.clone(),
                 "--style".into(),
-                planner_proc::Style::from(self.common.style).name().into(),
+                self.common.style.name().into(),
                 "--duration".into(),
                 format!("{}", s.duration),
             ],

@@ -45,13 +45,16 @@ pub const AXIS_ERROR_WATCHDOG_TIMER_EXPIRED: u64 = 0x800;
 
 /// Which firmware's property names to use.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum Firmware {
     /// 0.5.x: `axisN.error`, `axisN.motor.current_control.Iq_measured`.
     #[default]
     #[serde(rename = "0.5")]
+    #[cfg_attr(feature = "clap", value(name = "0.5"))]
     V05,
     /// 0.6.x: `axisN.active_errors`, `axisN.motor.foc.Iq_measured`.
     #[serde(rename = "0.6")]
+    #[cfg_attr(feature = "clap", value(name = "0.6"))]
     V06,
 }
 
