@@ -81,7 +81,7 @@ mod events;
 pub use config::*;
 pub use events::*;
 
-use crate::watchdog::{Verdict, Watchdog, WatchdogConfig};
+use crate::watchdog::{Watchdog, WatchdogConfig, WatchdogVerdict};
 use crate::{Controller, ControllerConfig, DEFAULT_BRAKE_DECEL};
 use shared_types::messages::{
     ControllerStatus, ESTOP_ENGAGED, EStop, MODE_ESTOP, MODE_LOCKSTEP, MODE_SAFE_STOP,
@@ -147,7 +147,7 @@ pub struct Cycle {
     /// The command to send, if any; its `sent_ns` is for the sender to stamp.
     pub command: Option<TorqueCommand>,
     /// The watchdog's verdict on the sample.
-    pub verdict: Verdict,
+    pub verdict: WatchdogVerdict,
     /// Wake-to-wake period ending at this cycle (none for the first).
     pub period: Option<Nanos>,
 }
@@ -435,7 +435,7 @@ impl CycleCore {
         let armed = self.dog.armed();
         let verdict = self.dog.check(s);
         // The timeout runs from the first sample on, and from each fresh one.
-        if verdict != Verdict::Skip || !armed {
+        if verdict != WatchdogVerdict::Skip || !armed {
             self.last_fresh = now;
         }
         match wake.switch {
@@ -448,15 +448,16 @@ impl CycleCore {
         }
         self.last_t = s.t;
         let reference = wake.plan.trajectory.sample(s.t);
-        if verdict == Verdict::Use && self.dog.timed_out() {
+        if verdict == WatchdogVerdict::Use && self.dog.timed_out() {
             self.after_outage(&reference, s);
         }
         let error = tracking_error(reference.pose, s.pose);
-        let tripped = if verdict == Verdict::Use && self.current_mode().state == STATE_TRACKING {
-            self.check_tracking_error(error)
-        } else {
-            None
-        };
+        let tripped =
+            if verdict == WatchdogVerdict::Use && self.current_mode().state == STATE_TRACKING {
+                self.check_tracking_error(error)
+            } else {
+                None
+            };
         let mode = self.current_mode();
         if mode != self.mode {
             self.enter(mode, s.t.max(self.mode_t));
@@ -469,15 +470,15 @@ impl CycleCore {
         }
         let out = match verdict {
             // Bad data never reaches the law; the plant's own timeout brakes meanwhile.
-            Verdict::Reject(_) => {
+            WatchdogVerdict::Reject(_) => {
                 self.counters.samples_rejected += 1;
                 None
             }
-            Verdict::Skip => {
+            WatchdogVerdict::Skip => {
                 self.counters.samples_stale_skipped += 1;
                 None
             }
-            Verdict::Use if self.mode.state == STATE_TRACKING => {
+            WatchdogVerdict::Use if self.mode.state == STATE_TRACKING => {
                 // Past the run's end (the launcher's brake order is on its way) the
                 // reference holds its end pose: not the run's figures.
                 let in_run = self.run_cycles == 0 || s.seq < self.run_cycles;
@@ -491,7 +492,7 @@ impl CycleCore {
                 };
                 Some(self.controller.step(&reference, s))
             }
-            Verdict::Use => {
+            WatchdogVerdict::Use => {
                 self.last_used = Outage {
                     t: s.t,
                     error,
@@ -1249,7 +1250,7 @@ mod tests {
         let mut s = w.stale(5);
         s.pose[0] += 5.0;
         let ((c, st), cycle) = w.cycle_read(s, 1);
-        assert_eq!((c, cycle.verdict), (None, Verdict::Skip));
+        assert_eq!((c, cycle.verdict), (None, WatchdogVerdict::Skip));
         in_state(&st, STATE_TRACKING, REASON_NONE);
         assert_eq!(w.core.deadline(), deadline, "a stale sample is not fresh");
         commanded(w.cycle(w.on_ref(6)).0, MODE_TRACKING);
@@ -1276,7 +1277,7 @@ mod tests {
             let s = w.on_ref(bad);
             let ((c, st), cycle) = w.cycle_read(s, 1);
             assert_eq!(c, None, "seq {bad} after 4 is never commanded from");
-            assert_eq!(cycle.verdict, Verdict::Reject(REASON_OUT_OF_ORDER));
+            assert_eq!(cycle.verdict, WatchdogVerdict::Reject(REASON_OUT_OF_ORDER));
             in_state(&st, STATE_SAFE_STOP, REASON_OUT_OF_ORDER);
             for c in w.track(5..30) {
                 braking(c, MODE_SAFE_STOP);

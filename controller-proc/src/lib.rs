@@ -13,7 +13,7 @@ pub mod watchdog;
 pub use afc::Afc;
 pub use cycle::{CycleConfig, CycleConfigError, CycleCore};
 pub use estimator::{EstimatorSettings, WheelEstimator};
-pub use watchdog::{Verdict, Watchdog, WatchdogConfig};
+pub use watchdog::{Watchdog, WatchdogConfig, WatchdogVerdict};
 
 use shared_types::messages::SensorSample;
 use shared_types::metrics::tracking_error;

@@ -61,7 +61,7 @@ impl WatchdogConfig {
 
 /// What to do with a wake-up.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Verdict {
+pub enum WatchdogVerdict {
     /// The sample may be commanded from.
     Use,
     /// Skip it: stale (repeats the previous measurement), not yet a timeout.
@@ -159,20 +159,20 @@ impl Watchdog {
     }
 
     /// Checks a sample; a sample that is not `Use` must not reach the control law.
-    pub fn check(&mut self, s: &SensorSample) -> Verdict {
+    pub fn check(&mut self, s: &SensorSample) -> WatchdogVerdict {
         if let Some(prev) = self.last_seq
             && s.seq <= prev
         {
             self.latch(REASON_OUT_OF_ORDER);
-            return Verdict::Reject(REASON_OUT_OF_ORDER);
+            return WatchdogVerdict::Reject(REASON_OUT_OF_ORDER);
         }
         if s.flags & SENSOR_FLAG_DRIVER_FAULT != 0 {
             self.latch(REASON_DRIVER_FAULT);
-            return Verdict::Reject(REASON_DRIVER_FAULT);
+            return WatchdogVerdict::Reject(REASON_DRIVER_FAULT);
         }
         if let Some(reason) = self.value_fault(s) {
             self.latch(reason);
-            return Verdict::Reject(reason);
+            return WatchdogVerdict::Reject(reason);
         }
         // Periods since the last sample count as missing (a gap in seq).
         let gap = self
@@ -186,13 +186,13 @@ impl Watchdog {
                 .saturating_add(1)
                 .saturating_add(gap.min(u32::MAX as u64) as u32);
             self.check_timeout();
-            return Verdict::Skip;
+            return WatchdogVerdict::Skip;
         }
         if gap >= self.cfg.timeout_periods as u64 {
             self.timed_out = true;
         }
         self.missing = 0;
-        Verdict::Use
+        WatchdogVerdict::Use
     }
 
     fn value_fault(&self, s: &SensorSample) -> Option<u32> {
@@ -225,12 +225,15 @@ mod tests {
     #[test]
     fn a_driver_fault_latches_and_the_sample_is_never_used() {
         let mut d = dog();
-        assert_eq!(d.check(&sample(1)), Verdict::Use);
+        assert_eq!(d.check(&sample(1)), WatchdogVerdict::Use);
         let faulted = SensorSample {
             flags: SENSOR_FLAG_DRIVER_FAULT,
             ..sample(2)
         };
-        assert_eq!(d.check(&faulted), Verdict::Reject(REASON_DRIVER_FAULT));
+        assert_eq!(
+            d.check(&faulted),
+            WatchdogVerdict::Reject(REASON_DRIVER_FAULT)
+        );
         assert_eq!(d.latched(), REASON_DRIVER_FAULT);
         // Later good samples do not unlatch it.
         d.check(&sample(3));
@@ -256,7 +259,7 @@ mod tests {
     fn good_samples_are_used_and_nothing_latches() {
         let mut w = dog();
         for k in 0..100 {
-            assert_eq!(w.check(&sample(k)), Verdict::Use);
+            assert_eq!(w.check(&sample(k)), WatchdogVerdict::Use);
         }
         assert_eq!(w.latched(), REASON_NONE);
     }
@@ -267,7 +270,7 @@ mod tests {
         for _ in 0..10 {
             assert_eq!(w.no_sample(), None);
         }
-        assert_eq!(w.check(&sample(0)), Verdict::Use);
+        assert_eq!(w.check(&sample(0)), WatchdogVerdict::Use);
     }
 
     #[test]
@@ -280,7 +283,7 @@ mod tests {
         assert!(w.timed_out());
         assert_eq!(w.reason(), REASON_SENSOR_TIMEOUT);
         // Fresh samples may be used again (to brake, or to check the error) ...
-        assert_eq!(w.check(&sample(5)), Verdict::Use);
+        assert_eq!(w.check(&sample(5)), WatchdogVerdict::Use);
         assert!(w.timed_out(), "only the caller ends a timeout");
         w.resume();
         assert_eq!(w.reason(), REASON_NONE);
@@ -291,7 +294,7 @@ mod tests {
         w.latch(REASON_SENSOR_TIMEOUT);
         w.resume();
         assert_eq!(w.reason(), REASON_SENSOR_TIMEOUT);
-        assert_eq!(w.check(&sample(9)), Verdict::Use);
+        assert_eq!(w.check(&sample(9)), WatchdogVerdict::Use);
         assert_eq!(w.latched(), REASON_SENSOR_TIMEOUT);
     }
 
@@ -303,12 +306,12 @@ mod tests {
             flags: SENSOR_FLAG_STALE,
             ..sample(k)
         };
-        assert_eq!(w.check(&stale(1)), Verdict::Skip);
-        assert_eq!(w.check(&sample(2)), Verdict::Use);
-        assert_eq!(w.check(&stale(3)), Verdict::Skip);
-        assert_eq!(w.check(&stale(4)), Verdict::Skip);
+        assert_eq!(w.check(&stale(1)), WatchdogVerdict::Skip);
+        assert_eq!(w.check(&sample(2)), WatchdogVerdict::Use);
+        assert_eq!(w.check(&stale(3)), WatchdogVerdict::Skip);
+        assert_eq!(w.check(&stale(4)), WatchdogVerdict::Skip);
         assert!(!w.timed_out());
-        assert_eq!(w.check(&stale(5)), Verdict::Skip);
+        assert_eq!(w.check(&stale(5)), WatchdogVerdict::Skip);
         assert!(w.timed_out());
         assert_eq!(w.latched(), REASON_NONE, "a timeout is not a data fault");
     }
@@ -317,9 +320,9 @@ mod tests {
     fn a_gap_of_the_timeout_in_seq_is_a_timeout() {
         let mut w = dog();
         w.check(&sample(0));
-        assert_eq!(w.check(&sample(3)), Verdict::Use);
+        assert_eq!(w.check(&sample(3)), WatchdogVerdict::Use);
         assert!(!w.timed_out());
-        assert_eq!(w.check(&sample(7)), Verdict::Use);
+        assert_eq!(w.check(&sample(7)), WatchdogVerdict::Use);
         assert!(w.timed_out());
     }
 
@@ -342,7 +345,7 @@ mod tests {
             }
             let mut bad = sample(6);
             spoil(&mut bad);
-            assert_eq!(w.check(&bad), Verdict::Reject(reason), "{bad:?}");
+            assert_eq!(w.check(&bad), WatchdogVerdict::Reject(reason), "{bad:?}");
             assert_eq!(w.latched(), reason);
         }
     }

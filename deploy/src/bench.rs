@@ -6,7 +6,7 @@
 //! Figures are printed, never asserted.
 
 use crate::sim::Scenario;
-use crate::summary::{RecorderCost, Recording, RunSummary};
+use crate::summary::{RecorderCost, RecordingSummary, RunSummary};
 use anyhow::{Context, Result, bail};
 use controller_proc::Law;
 use plant_proc::DisturbancePreset;
@@ -245,7 +245,7 @@ fn run_stack(
     }
     let e2e = v.latency_ns.e2e.unwrap_or_default();
     let recorder = match &v.recording {
-        Some(Recording::Written {
+        Some(RecordingSummary::Written {
             recorder: Some(r), ..
         }) => *r,
         _ => RecorderCost::default(),

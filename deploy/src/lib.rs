@@ -12,8 +12,8 @@
 //! - [`report`]: pictures and `report.md` from what a run left on disk, and the model of
 //!   the sensing study (the `wmr-report` crate).
 //! - [`cli`]: the command line declared, and the scenario flags resolved.
-//! - [`record`]: the MCAP recording, its writer, live recorder and reader (the
-//!   `wmr-record` crate).
+//! - [`record`]: the MCAP recording, its writer, the tap that records a running stack,
+//!   and its reader (the `wmr-record` crate).
 //! - [`sim`]: the in-process simulation (the `wmr-sim` crate: the same libraries as the
 //!   stack, without iceoryx2).
 //! - [`summary`], [`files`]: what runs leave on disk, and how it is written (in

@@ -456,7 +456,7 @@ struct Window {
     impulse: [f64; 2],
 }
 
-enum Verdict {
+enum CommandVerdict {
     Stale,
     Fault(Fault),
     Valid { torque: [f64; 2], tracking: bool },
@@ -564,8 +564,8 @@ impl CommandWatch {
 
         if let Some(cmd) = input.command {
             match self.classify(&cmd) {
-                Verdict::Stale => self.counters.stale += 1,
-                Verdict::Fault(fault) => {
+                CommandVerdict::Stale => self.counters.stale += 1,
+                CommandVerdict::Fault(fault) => {
                     self.last_seq = Some(cmd.seq);
                     self.streak = 0;
                     match self.state {
@@ -586,7 +586,7 @@ impl CommandWatch {
                         }
                     }
                 }
-                Verdict::Valid { torque, tracking } => {
+                CommandVerdict::Valid { torque, tracking } => {
                     self.last_seq = Some(cmd.seq);
                     self.last_valid = Some(now);
                     self.counters.accepted += 1;
@@ -706,31 +706,31 @@ impl CommandWatch {
     }
 
     /// Classifies a command and saturates its torques; counts what it finds.
-    fn classify(&mut self, cmd: &TorqueCommand) -> Verdict {
+    fn classify(&mut self, cmd: &TorqueCommand) -> CommandVerdict {
         if self.last_seq.is_some_and(|s| cmd.seq <= s) {
-            return Verdict::Stale;
+            return CommandVerdict::Stale;
         }
         let tracking = match cmd.mode {
             MODE_TRACKING => true,
             MODE_SAFE_STOP => false,
             MODE_ESTOP => {
                 self.counters.estop += 1;
-                return Verdict::Fault(Fault::EStop);
+                return CommandVerdict::Fault(Fault::EStop);
             }
             _ => {
                 self.counters.unknown_mode += 1;
-                return Verdict::Fault(Fault::UnknownMode);
+                return CommandVerdict::Fault(Fault::UnknownMode);
             }
         };
         if !cmd.torque.iter().all(|t| t.is_finite()) {
             self.counters.non_finite += 1;
-            return Verdict::Fault(Fault::NonFiniteTorque);
+            return CommandVerdict::Fault(Fault::NonFiniteTorque);
         }
         let torque = cmd.torque.map(|t| t.clamp(-self.tau_max, self.tau_max));
         if torque != cmd.torque {
             self.counters.saturated += 1;
         }
-        Verdict::Valid { torque, tracking }
+        CommandVerdict::Valid { torque, tracking }
     }
 
     /// Updates the external-torque estimate with the interval since the previous step.

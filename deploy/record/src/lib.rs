@@ -49,25 +49,25 @@
 //! Foxglove's well-known types: `/scene/floor`, `/scene/plan`, `/scene/robot`, `/tf`),
 //! [`salvage`] (a recording that cannot be
 //! written to its end keeps what it has), [`writer`] ([`Recorder`], [`record_sim`]), [`reader`]
-//! ([`read`]), [`live`] (the recorder of a running stack, [`StackRecorder`]).
+//! ([`read`]), [`tap`] (the recorder's tap of a running stack, [`StackRecorder`]).
 
 pub mod codec;
 pub mod error;
 pub mod info;
-pub mod live;
 pub mod plan;
 pub mod reader;
 pub mod salvage;
 pub mod scene;
 pub mod schema;
+pub mod tap;
 pub mod writer;
 
 pub use error::RecordError;
 pub use info::{FORMAT, LAYOUT_METADATA, LayoutGeometry, RUN_METADATA, RunInfo, RunMode};
-pub use live::{StackRecorder, record_stack};
 pub use plan::{PLAN_CHUNK_POINTS, PLAN_CHUNK_SCHEMA, RecordedPlan, plan_chunks};
 pub use reader::{MAX_RECORDING_BYTES, Recording, read};
 pub use scene::{SceneChannel, SceneMessage, SceneSetup, SceneTracker};
+pub use tap::{StackRecorder, record_stack};
 pub use writer::{
     RUN_FILE, RecordStats, Recorder, RecorderUsage, RecordingStopped, TopicStats, channel_topic,
     record_sim,

@@ -208,7 +208,7 @@ pub struct SafetyEvent {
 /// How the run ended, as its last console line says.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "outcome", rename_all = "snake_case")]
-pub enum Verdict {
+pub enum RunOutcome {
     /// Tracked to the end, maybe with short stops it resumed from.
     Completed {
         /// Safe stops that tracking resumed from.
@@ -241,31 +241,31 @@ pub enum Verdict {
     },
 }
 
-impl Verdict {
+impl RunOutcome {
     /// The console's last line about the run.
     pub fn line(&self) -> String {
         match self {
-            Verdict::Completed { short_stops: 0 } => "run completed".to_string(),
-            Verdict::Completed { short_stops: 1 } => {
+            RunOutcome::Completed { short_stops: 0 } => "run completed".to_string(),
+            RunOutcome::Completed { short_stops: 1 } => {
                 "run completed with 1 short stop (resumed)".to_string()
             }
-            Verdict::Completed { short_stops } => {
+            RunOutcome::Completed { short_stops } => {
                 format!("run completed with {short_stops} short stops (all resumed)")
             }
-            Verdict::LatchedStop { t, reason } => {
+            RunOutcome::LatchedStop { t, reason } => {
                 format!("run ended in a latched safe stop at t = {t:.3} s: {reason}")
             }
-            Verdict::EStopEngaged { t, sender_pid } => format!(
+            RunOutcome::EStopEngaged { t, sender_pid } => format!(
                 "run ended with the e-stop engaged since t = {t:.3} s (by pid {sender_pid}, never released)"
             ),
-            Verdict::ProcessFailed { failure } => format!("run ended early: {failure}"),
-            Verdict::NotStarted { failure } => format!("run did not start: {failure}"),
+            RunOutcome::ProcessFailed { failure } => format!("run ended early: {failure}"),
+            RunOutcome::NotStarted { failure } => format!("run did not start: {failure}"),
         }
     }
 
     /// Whether the run completed (exit code 0, unless its recording failed).
     pub fn completed(&self) -> bool {
-        matches!(self, Verdict::Completed { .. })
+        matches!(self, RunOutcome::Completed { .. })
     }
 }
 
@@ -276,7 +276,7 @@ pub struct SafetySummary {
     #[serde(default)]
     pub events: Vec<SafetyEvent>,
     /// How the run ended.
-    pub verdict: Option<Verdict>,
+    pub verdict: Option<RunOutcome>,
     /// The controller's first stop that was not a resumed timeout.
     pub controller_stop: Option<StopEvent>,
     /// Cycles the controller spent in safe stop or e-stop.
@@ -325,7 +325,7 @@ pub struct RecorderCost {
 /// The recording of a stack run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(untagged)]
-pub enum Recording {
+pub enum RecordingSummary {
     /// It was written.
     Written {
         /// The file.
@@ -362,14 +362,14 @@ pub struct RecordingStop {
     pub lost: u64,
 }
 
-impl Recording {
+impl RecordingSummary {
     /// Sensor samples of the `published` ones that a whole recording does not hold:
     /// what the recorder lost (realtime: its thread takes only what the machine leaves
     /// idle). `None` for a recording that failed or stopped early (its own line says
     /// so) or when a count is missing.
     pub fn sensor_loss(&self, published: Option<u64>) -> Option<u64> {
         match self {
-            Recording::Written {
+            RecordingSummary::Written {
                 topics,
                 stopped: None,
                 ..
@@ -381,8 +381,8 @@ impl Recording {
     /// The summary of a finished recording whose log times are `epoch_ns` plus
     /// scenario time (0 for `wmr sim`, which logs scenario time).
     pub fn from_stats(s: &RecordStats, epoch_ns: u64) -> Self {
-        let mut r = Recording::from(s);
-        if let (Recording::Written { stopped, .. }, Some(st)) = (&mut r, &s.stopped) {
+        let mut r = RecordingSummary::from(s);
+        if let (RecordingSummary::Written { stopped, .. }, Some(st)) = (&mut r, &s.stopped) {
             *stopped = Some(RecordingStop {
                 error: st.error.clone(),
                 last_message_t: st
@@ -396,9 +396,9 @@ impl Recording {
     }
 }
 
-impl From<&RecordStats> for Recording {
+impl From<&RecordStats> for RecordingSummary {
     fn from(s: &RecordStats) -> Self {
-        Recording::Written {
+        RecordingSummary::Written {
             path: s.path.display().to_string(),
             bytes: s.bytes,
             topics: s
@@ -490,7 +490,7 @@ pub struct RunSummary {
     pub params: Params,
     /// The recording, when one was made.
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub recording: Option<Recording>,
+    pub recording: Option<RecordingSummary>,
     /// The PM QoS request on `/dev/cpu_dma_latency` held for the run (realtime runs).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cpu_dma_latency: Option<CpuDmaLatencyReport>,
@@ -594,7 +594,7 @@ pub struct SummaryView {
     /// What the safety mechanisms did (stack runs).
     pub safety: Option<SafetySummary>,
     /// The recording (stack runs).
-    pub recording: Option<Recording>,
+    pub recording: Option<RecordingSummary>,
     /// What the supervision did (stack runs).
     pub supervision: Option<Supervision>,
 }
@@ -603,7 +603,7 @@ impl SummaryView {
     /// Where and why the recording stopped early, if it did.
     pub fn recording_stop(&self) -> Option<&RecordingStop> {
         match &self.recording {
-            Some(Recording::Written { stopped, .. }) => stopped.as_ref(),
+            Some(RecordingSummary::Written { stopped, .. }) => stopped.as_ref(),
             _ => None,
         }
     }
@@ -703,7 +703,7 @@ mod tests {
 
     #[test]
     fn a_recording_loses_the_sensor_samples_it_does_not_hold() {
-        let written = |recorded, stopped| Recording::Written {
+        let written = |recorded, stopped| RecordingSummary::Written {
             path: "run.mcap".into(),
             bytes: 1,
             topics: BTreeMap::from([(
@@ -727,21 +727,21 @@ mod tests {
             lost: 5,
         };
         assert_eq!(written(1000, Some(stop)).sensor_loss(Some(5000)), None);
-        let failed = Recording::Failed { error: "e".into() };
+        let failed = RecordingSummary::Failed { error: "e".into() };
         assert_eq!(failed.sensor_loss(Some(5000)), None);
     }
 
     #[test]
     fn verdict_lines_say_how_the_run_ended() {
         assert_eq!(
-            Verdict::Completed { short_stops: 0 }.line(),
+            RunOutcome::Completed { short_stops: 0 }.line(),
             "run completed"
         );
         assert_eq!(
-            Verdict::Completed { short_stops: 3 }.line(),
+            RunOutcome::Completed { short_stops: 3 }.line(),
             "run completed with 3 short stops (all resumed)"
         );
-        let v = Verdict::LatchedStop {
+        let v = RunOutcome::LatchedStop {
             t: 7.9,
             reason: "r".into(),
         };

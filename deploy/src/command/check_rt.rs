@@ -118,7 +118,7 @@ pub enum Answer {
 
 /// The verdict against the stack's budget.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Verdict {
+pub struct HostVerdict {
     /// The answer.
     pub answer: Answer,
     /// The plant's lead before the tick (µs), from `[timing] plant_lead_us`.
@@ -151,7 +151,7 @@ pub struct CheckRtReport {
     /// The host checks.
     pub host: Vec<HostCheck>,
     /// The verdict.
-    pub verdict: Verdict,
+    pub verdict: HostVerdict,
     /// The histogram written.
     pub hgrm: PathBuf,
 }
@@ -216,7 +216,7 @@ pub fn measure(m: Measure) -> Result<(LatencyHistogram, WakeupLatency, Vec<Strin
 }
 
 /// The verdict for wake-ups `w` at `period_ns` with the plant's lead `lead_us`.
-pub fn verdict(w: &WakeupLatency, period_ns: u64, lead_us: u64) -> Verdict {
+pub fn verdict(w: &WakeupLatency, period_ns: u64, lead_us: u64) -> HostVerdict {
     let us = |ns: u64| ns as f64 / 1e3;
     let budget_us = us(period_ns) - lead_us as f64;
     let left_p999 = budget_us - us(w.p999);
@@ -248,7 +248,7 @@ pub fn verdict(w: &WakeupLatency, period_ns: u64, lead_us: u64) -> Verdict {
             ),
         )
     };
-    Verdict {
+    HostVerdict {
         answer,
         plant_lead_us: lead_us,
         controller_left_p999_us: left_p999,

@@ -6,7 +6,7 @@ use crate::files::{create_out_dir, write_atomic};
 use crate::launch::summary::{SafetySources, events_of};
 use crate::record::{self, RunMode};
 use crate::sim::{Scenario, SimResult, write_samples_csv};
-use crate::summary::{SUMMARY_FILE, SafetySummary, SimSummary, Verdict};
+use crate::summary::{RunOutcome, SUMMARY_FILE, SafetySummary, SimSummary};
 use anyhow::{Context, Result};
 use plant_proc::safety::{self, Phase};
 use shared_types::messages::reason_text;
@@ -52,7 +52,7 @@ pub fn run(args: &SimArgs) -> Result<ExitCode> {
     let mut code = ExitCode::SUCCESS;
     // A stop never hides: the exit code says the robot did not track to the end.
     match &safety.verdict {
-        Some(Verdict::Completed { .. }) | None => {}
+        Some(RunOutcome::Completed { .. }) | None => {}
         Some(v) => {
             crate::errln!("wmr sim: {}", v.line());
             code = ExitCode::from(crate::summary::EXIT_FAULT);

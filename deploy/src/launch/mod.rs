@@ -30,7 +30,7 @@ use crate::cli::{ModeArg, RunArgs};
 use crate::files::{create_out_dir, write_atomic};
 use crate::record::{self, RunMode, StackRecorder};
 use crate::summary::{
-    BrakeOutcome, EXIT_COMPLETED, EXIT_FAULT, EXIT_RECORDING, Recording, SUMMARY_FILE,
+    BrakeOutcome, EXIT_COMPLETED, EXIT_FAULT, EXIT_RECORDING, RecordingSummary, SUMMARY_FILE,
 };
 use anyhow::{Context, Result, bail};
 use procs::Procs;
@@ -177,8 +177,8 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
     drop(dma_hold);
     let epoch = launcher.rc.epoch_ns;
     let recording = recorder.map(|r| match r.finish() {
-        Ok(stats) => Recording::from_stats(&stats, epoch),
-        Err(e) => Recording::Failed {
+        Ok(stats) => RecordingSummary::from_stats(&stats, epoch),
+        Err(e) => RecordingSummary::Failed {
             error: e.to_string(),
         },
     });
@@ -726,7 +726,7 @@ fn finish(
     // The console summary ends with the recording and the report.
     let mcap = out.join(record::RUN_FILE);
     match &summary.recording {
-        Some(Recording::Written { stopped, .. }) if mcap.is_file() => {
+        Some(RecordingSummary::Written { stopped, .. }) if mcap.is_file() => {
             if let Some(st) = stopped {
                 crate::errln!(
                     "wmr run: the recording stopped {}: {}; {} keeps every message before (the control run went on)",
@@ -764,7 +764,7 @@ fn finish(
                 }
             }
         }
-        Some(Recording::Failed { error }) => {
+        Some(RecordingSummary::Failed { error }) => {
             crate::errln!("wmr run: the recording failed: {error}");
             if code == EXIT_COMPLETED {
                 code = EXIT_RECORDING;

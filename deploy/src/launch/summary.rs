@@ -5,7 +5,7 @@ use super::procs::Procs;
 use super::settings::RunSettings;
 use crate::summary::{
     BrakeOutcome, DriverSummary, EventKind, RunLatency, RunSummary, SafetyEvent, SafetySummary,
-    Samples, Stopped, TableStyle, Verdict, latency_table,
+    Samples, Stopped, TableStyle, RunOutcome, latency_table,
 };
 use serde::de::DeserializeOwned;
 use shared_types::Num;
@@ -179,7 +179,7 @@ pub fn safety_events(
     failure: Option<&str>,
     brake: Option<BrakeOutcome>,
     ran: bool,
-) -> (Vec<SafetyEvent>, Verdict) {
+) -> (Vec<SafetyEvent>, RunOutcome) {
     let sources = SafetySources {
         events: c.map_or(&[], |c| &c.events),
         events_dropped: c.map_or(0, |c| c.events_dropped),
@@ -209,7 +209,7 @@ pub fn events_of(
     failure: Option<&str>,
     brake: Option<BrakeOutcome>,
     ran: bool,
-) -> (Vec<SafetyEvent>, Verdict) {
+) -> (Vec<SafetyEvent>, RunOutcome) {
     let mut log = EventLog {
         src: *src,
         events: Vec::new(),
@@ -225,15 +225,15 @@ pub fn events_of(
     cut_at_brake(&mut events, src.events, brake);
     let short_stops = log.short_stops;
     let verdict = match (failure, log.latched, log.estop) {
-        (Some(f), ..) if !ran => Verdict::NotStarted {
+        (Some(f), ..) if !ran => RunOutcome::NotStarted {
             failure: f.to_string(),
         },
-        (Some(f), ..) => Verdict::ProcessFailed {
+        (Some(f), ..) => RunOutcome::ProcessFailed {
             failure: f.to_string(),
         },
-        (None, Some((t, reason)), _) => Verdict::LatchedStop { t, reason },
-        (None, None, Some((t, sender_pid))) => Verdict::EStopEngaged { t, sender_pid },
-        (None, None, None) => Verdict::Completed { short_stops },
+        (None, Some((t, reason)), _) => RunOutcome::LatchedStop { t, reason },
+        (None, None, Some((t, sender_pid))) => RunOutcome::EStopEngaged { t, sender_pid },
+        (None, None, None) => RunOutcome::Completed { short_stops },
     };
     (events, verdict)
 }

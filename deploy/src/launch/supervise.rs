@@ -85,7 +85,7 @@ pub struct CrashWindow {
 
 /// What to do after an end.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Verdict {
+pub enum RestartDecision {
     /// Start it again after `backoff_s`; it is the `n`-th end within the window.
     Restart {
         /// The wait (s).
@@ -115,18 +115,18 @@ impl CrashWindow {
     /// Counts an end at time `t` (s, non-decreasing): ends older than the window are
     /// forgotten, and the `n`-th within it waits `backoff_s · 2^(n−1)`, at most
     /// `backoff_max_s`, or is a crash loop past `max_restarts`.
-    pub fn end_at(&mut self, t: f64) -> Verdict {
+    pub fn end_at(&mut self, t: f64) -> RestartDecision {
         while self.ends.front().is_some_and(|&t0| t - t0 >= self.window_s) {
             self.ends.pop_front();
         }
         self.ends.push_back(t);
         let n = self.ends.len() as u32;
         if n > self.max_restarts {
-            return Verdict::CrashLoop { n };
+            return RestartDecision::CrashLoop { n };
         }
         // 2^(n-1) with n at most 100 (the config's limit) stays finite in f64.
         let backoff_s = (self.backoff_s * 2f64.powi(n as i32 - 1)).min(self.backoff_max_s);
-        Verdict::Restart { backoff_s, n }
+        RestartDecision::Restart { backoff_s, n }
     }
 }
 
@@ -211,14 +211,14 @@ impl Supervisor {
                 Action::RunOn
             }
             Policy::Restart => match self.windows[child.index()].end_at(t) {
-                Verdict::Restart { backoff_s, n } => {
+                RestartDecision::Restart { backoff_s, n } => {
                     event.backoff_s = Some(backoff_s);
                     event.in_window = n;
                     self.pending[child.index()] =
                         Some((now + Duration::from_secs_f64(backoff_s), self.events.len()));
                     Action::RestartAt(now + Duration::from_secs_f64(backoff_s))
                 }
-                Verdict::CrashLoop { n } => {
+                RestartDecision::CrashLoop { n } => {
                     event.in_window = n;
                     event.note = Some(format!(
                         "crash loop: {n} ends within {} s, at most {} restarts",
@@ -412,7 +412,7 @@ mod tests {
         });
         let waits: Vec<f64> = (0..5)
             .map(|k| match w.end_at(k as f64) {
-                Verdict::Restart { backoff_s, .. } => backoff_s,
+                RestartDecision::Restart { backoff_s, .. } => backoff_s,
                 v => panic!("{v:?}"),
             })
             .collect();
@@ -424,23 +424,23 @@ mod tests {
         let mut w = CrashWindow::new(&cfg(3, 60.0));
         for (k, t) in [1.0, 2.0, 3.0].into_iter().enumerate() {
             assert!(
-                matches!(w.end_at(t), Verdict::Restart { n, .. } if n == k as u32 + 1),
+                matches!(w.end_at(t), RestartDecision::Restart { n, .. } if n == k as u32 + 1),
                 "end {k}"
             );
         }
-        assert_eq!(w.end_at(4.0), Verdict::CrashLoop { n: 4 });
+        assert_eq!(w.end_at(4.0), RestartDecision::CrashLoop { n: 4 });
     }
 
     #[test]
     fn ends_older_than_the_window_are_forgotten_and_the_backoff_starts_over() {
         let mut w = CrashWindow::new(&cfg(3, 60.0));
         for t in [0.0, 10.0, 20.0] {
-            assert!(matches!(w.end_at(t), Verdict::Restart { .. }));
+            assert!(matches!(w.end_at(t), RestartDecision::Restart { .. }));
         }
         // 60 s after the first: it has left the window, so this is the third within it.
         assert_eq!(
             w.end_at(60.0),
-            Verdict::Restart {
+            RestartDecision::Restart {
                 backoff_s: 0.8,
                 n: 3
             }
@@ -448,7 +448,7 @@ mod tests {
         // Long after all of them: the first again.
         assert_eq!(
             w.end_at(500.0),
-            Verdict::Restart {
+            RestartDecision::Restart {
                 backoff_s: 0.2,
                 n: 1
             }
@@ -458,7 +458,7 @@ mod tests {
     #[test]
     fn no_restarts_allowed_makes_the_first_end_a_crash_loop() {
         let mut w = CrashWindow::new(&cfg(0, 60.0));
-        assert_eq!(w.end_at(5.0), Verdict::CrashLoop { n: 1 });
+        assert_eq!(w.end_at(5.0), RestartDecision::CrashLoop { n: 1 });
     }
 
     #[test]
