@@ -26,6 +26,7 @@ use iceoryx2::prelude::*;
 use serde::Serialize;
 use shared_types::messages::*;
 use shared_types::runtime::ipc::{self, Ipc, Stack};
+use shared_types::runtime::latency::LatencyHistogram;
 use shared_types::services::{Topic, valid_stack_id};
 use shared_types::topics::TopicMessage;
 
@@ -227,43 +228,16 @@ pub struct Percentiles {
     pub max_us: f64,
 }
 
-/// A latency histogram (1 ns to 60 s, 3 significant digits).
-#[derive(Debug, Clone)]
-pub struct Tally(hdrhistogram::Histogram<u64>);
-
-impl Default for Tally {
-    fn default() -> Self {
-        Self(
-            hdrhistogram::Histogram::new_with_bounds(1, 60_000_000_000, 3)
-                .expect("fixed, valid histogram bounds"),
-        )
-    }
-}
-
-impl Tally {
-    /// Adds a value (ns), clamped to the histogram's range.
-    pub fn record(&mut self, ns: u64) {
-        let _ = self.0.record(ns.clamp(1, 60_000_000_000));
-    }
-
-    /// Forgets every value.
-    pub fn reset(&mut self) {
-        self.0.reset();
-    }
-
-    /// Adds every value of `other`.
-    pub fn add(&mut self, other: &Tally) {
-        let _ = self.0.add(&other.0);
-    }
-
-    /// p50, p99 and max; `None` when empty.
-    pub fn figures(&self) -> Option<Percentiles> {
-        let h = &self.0;
-        (!h.is_empty()).then(|| Percentiles {
-            count: h.len(),
-            p50_us: h.value_at_quantile(0.5) as f64 / 1e3,
-            p99_us: h.value_at_quantile(0.99) as f64 / 1e3,
-            max_us: h.max() as f64 / 1e3,
+impl Percentiles {
+    /// p50, p99 and max of `h` (the stack's own latency histogram, 1 ns to 60 s, 3
+    /// significant digits); `None` when it is empty.
+    pub fn of(h: &LatencyHistogram) -> Option<Percentiles> {
+        let s = h.summary();
+        (s.count > 0).then(|| Percentiles {
+            count: s.count,
+            p50_us: s.p50 as f64 / 1e3,
+            p99_us: s.p99 as f64 / 1e3,
+            max_us: s.max as f64 / 1e3,
         })
     }
 }

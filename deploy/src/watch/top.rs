@@ -37,13 +37,14 @@
 
 use super::topics::{POLL, existing_services};
 use super::{
-    Joined, Life, NodeEntry, Percentiles, Tally, controller_state_text, nodes, proc_stat,
-    run_state_text, state_word,
+    Joined, Life, NodeEntry, Percentiles, controller_state_text, nodes, proc_stat, run_state_text,
+    state_word,
 };
 use anyhow::Result;
 use serde::Serialize;
 use shared_types::messages::*;
 use shared_types::runtime::ipc::{Message, Receiver, Stack, TrajectorySubscriber};
+use shared_types::runtime::latency::LatencyHistogram;
 use shared_types::services::{Role, Topic};
 use std::collections::HashMap;
 use std::time::{Duration, Instant};
@@ -90,9 +91,9 @@ impl Counter {
 /// A latency with a window.
 #[derive(Debug, Default, Clone)]
 struct Latency {
-    window: Tally,
+    window: LatencyHistogram,
     last: Option<Option<Percentiles>>,
-    total: Tally,
+    total: LatencyHistogram,
 }
 
 impl Latency {
@@ -101,11 +102,11 @@ impl Latency {
         self.total.record(ns);
     }
     fn roll(&mut self) {
-        self.last = Some(self.window.figures());
+        self.last = Some(Percentiles::of(&self.window));
         self.window.reset();
     }
     fn last_s(&self) -> Option<Percentiles> {
-        self.last.unwrap_or_else(|| self.window.figures())
+        self.last.unwrap_or_else(|| Percentiles::of(&self.window))
     }
 }
 
@@ -487,7 +488,7 @@ impl Collector {
                 r.latency_of = latency_of;
                 if latency_of.is_some() {
                     r.latency_last_s = lane.latency.last_s();
-                    r.latency_since_start = lane.latency.total.figures();
+                    r.latency_since_start = Percentiles::of(&lane.latency.total);
                 }
                 r.misses_of = misses_of;
                 r.misses = misses_of.map(|_| lane.misses.counts());

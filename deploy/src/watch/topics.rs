@@ -6,7 +6,7 @@
 //! `--json`, or as `name=value` pairs. A plan (the trajectory topic) is its header and
 //! its number of points.
 
-use super::{Joined, Percentiles, Tally, Watched, nodes};
+use super::{Joined, Percentiles, Watched, nodes};
 use crate::record::codec;
 use anyhow::{Context, Result, anyhow, bail};
 use iceoryx2::prelude::*;
@@ -16,6 +16,7 @@ use serde::de::{Deserializer, MapAccess, SeqAccess, Visitor};
 use shared_types::for_topic;
 use shared_types::messages::*;
 use shared_types::runtime::ipc::{self, Ipc};
+use shared_types::runtime::latency::LatencyHistogram;
 use shared_types::runtime::monotonic_now;
 use shared_types::services::Topic;
 use std::collections::HashMap;
@@ -392,7 +393,7 @@ struct HzWindow {
     next_seq: Option<u64>,
     gaps: u64,
     has_seq: bool,
-    latency: Tally,
+    latency: LatencyHistogram,
 }
 
 impl HzWindow {
@@ -434,7 +435,7 @@ impl HzWindow {
             received_hz: self.received as f64 / window_s.max(1e-9),
             rate_hz,
             gaps: self.has_seq.then_some(self.gaps),
-            latency: self.latency.figures(),
+            latency: Percentiles::of(&self.latency),
         }
     }
 

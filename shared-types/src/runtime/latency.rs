@@ -34,6 +34,11 @@ impl LatencyHistogram {
         self.hist.saturating_record(ns.clamp(1, MAX_NS));
     }
 
+    /// Forgets every value (keeps its memory).
+    pub fn reset(&mut self) {
+        self.hist.reset();
+    }
+
     /// Values recorded.
     pub fn count(&self) -> u64 {
         self.hist.len()
@@ -152,5 +157,8 @@ mod tests {
         h.record(0);
         h.record(u64::MAX);
         assert_eq!(h.count(), 2);
+        h.reset();
+        assert_eq!(h.count(), 0);
+        assert_eq!(h.summary(), LatencySummary::default());
     }
 }
