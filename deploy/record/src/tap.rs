@@ -344,11 +344,12 @@ impl Direct {
 /// recorder would stall it.
 fn background_thread() {
     let param = libc::sched_param { sched_priority: 0 };
+    // rustix has no sched_setscheduler.
     // SAFETY: pid 0 is the calling thread; `param` is a valid sched_param.
     let idle = unsafe { libc::sched_setscheduler(0, libc::SCHED_IDLE, &param) } == 0;
     if !idle {
-        // SAFETY: on Linux, PRIO_PROCESS with who = 0 names the calling thread.
-        let _ = unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, 19) };
+        // On Linux the nice value is the calling thread's (no pid: the caller).
+        let _ = rustix::process::setpriority_process(None, 19);
     }
 }
 
@@ -361,8 +362,7 @@ fn foreground_thread() {
     let param = libc::sched_param { sched_priority: 0 };
     // SAFETY: pid 0 is the calling thread; `param` is a valid sched_param.
     let _ = unsafe { libc::sched_setscheduler(0, libc::SCHED_OTHER, &param) };
-    // SAFETY: on Linux, PRIO_PROCESS with who = 0 names the calling thread.
-    let _ = unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, 0) };
+    let _ = rustix::process::setpriority_process(None, 0);
 }
 
 /// The end of the window that was to open at `wake` and did at `start`, for a run of
@@ -394,7 +394,8 @@ fn next_window(schedule: Option<(u64, u64)>, now: u64) -> u64 {
     first + ((now - first) / every + 1) * every
 }
 
-/// CPU time (ns) and context switches of the calling thread so far.
+/// CPU time (ns) and context switches of the calling thread so far (getrusage, which
+/// rustix does not wrap).
 fn thread_usage() -> (u64, u64) {
     // SAFETY: an all-zero rusage is valid; getrusage only writes into it.
     let mut u: libc::rusage = unsafe { std::mem::zeroed() };

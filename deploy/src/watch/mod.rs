@@ -164,20 +164,16 @@ pub struct ProcStat {
     pub cpu_s: f64,
 }
 
-/// `/proc/<pid>/stat` of `pid`; `None` when there is no such process.
+/// `/proc/<pid>/stat` of `pid` (read by `procfs`); `None` when there is no such process.
 pub fn proc_stat(pid: u32) -> Option<ProcStat> {
-    let text = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
-    // The command name is in parentheses and may hold spaces: the fields follow the last ')'.
-    let rest = text.rsplit_once(')')?.1;
-    let fields: Vec<&str> = rest.split_whitespace().collect();
-    let state = fields.first()?.chars().next()?;
-    // Fields 14 and 15 of the whole line (utime, stime) are 11 and 12 after the name.
-    let ticks = fields.get(11)?.parse::<u64>().ok()? + fields.get(12)?.parse::<u64>().ok()?;
-    // SAFETY: sysconf has no preconditions.
-    let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) }.max(1) as f64;
+    let stat = procfs::process::Process::new(i32::try_from(pid).ok()?)
+        .ok()?
+        .stat()
+        .ok()?;
+    let hz = procfs::ticks_per_second().max(1) as f64;
     Some(ProcStat {
-        state,
-        cpu_s: ticks as f64 / hz,
+        state: stat.state,
+        cpu_s: (stat.utime + stat.stime) as f64 / hz,
     })
 }
 
@@ -256,8 +252,8 @@ pub fn human_us(us: f64) -> String {
 /// Puts the calling thread in the background (nice 10): a watcher takes what the
 /// machine leaves, after the stack's processes.
 pub fn background_thread() {
-    // SAFETY: on Linux, PRIO_PROCESS with who = 0 names the calling thread.
-    let _ = unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, 10) };
+    // On Linux the nice value is the calling thread's (no pid: the caller).
+    let _ = rustix::process::setpriority_process(None, 10);
 }
 
 /// The words for a controller state.
