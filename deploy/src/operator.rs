@@ -11,8 +11,8 @@ use anyhow::Result;
 use shared_types::Num;
 use shared_types::messages::*;
 use shared_types::params::escape_controls;
-use shared_types::runtime::ipc::{self, Receiver, Sender, Stack};
-use shared_types::runtime::monotonic_now;
+use wmr_runtime::ipc::{self, Receiver, Sender, Stack};
+use wmr_runtime::monotonic_now;
 use shared_types::services::{Role, valid_stack_id};
 use std::time::{Duration, Instant};
 

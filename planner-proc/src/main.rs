@@ -2,7 +2,7 @@
 
 mod node;
 
-use shared_types::runtime::boot::parse_args;
+use wmr_runtime::boot::parse_args;
 use shared_types::services::Role;
 use std::process::ExitCode;
 

@@ -15,10 +15,10 @@ use planner_proc::{Style, replan, replan_from_rest};
 use shared_types::messages::*;
 use shared_types::params::Params;
 use shared_types::reports::{GoalEvent, PlannerReport};
-use shared_types::runtime::boot::{self, ProcArgs};
-use shared_types::runtime::files::{self, write_report};
-use shared_types::runtime::ipc::{Receiver, Sender, TrajectoryPublisher};
-use shared_types::runtime::{monotonic_now, rt};
+use wmr_runtime::boot::{self, ProcArgs};
+use wmr_runtime::files::{self, write_report};
+use wmr_runtime::ipc::{Receiver, Sender, TrajectoryPublisher};
+use wmr_runtime::{monotonic_now, rt};
 use shared_types::services::Role;
 use shared_types::trajectory::{RefSample, Tabulated, Trajectory};
 use std::process::ExitCode;
@@ -298,7 +298,7 @@ type Start = (
 fn resume(trajectory: &str, path: &std::path::Path) -> anyhow::Result<Start> {
     let source = format!("--resume {}", path.display());
     let (header, pts) =
-        shared_types::runtime::plans::read_plan_file(path).map_err(|e| anyhow!("{source}: {e}"))?;
+        wmr_runtime::plans::read_plan_file(path).map_err(|e| anyhow!("{source}: {e}"))?;
     Trajectory::from_points(&pts).map_err(|e| anyhow!("{source}: {e}"))?;
     let layout = match trajectory.strip_prefix("layout:") {
         Some(file) => {

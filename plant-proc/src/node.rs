@@ -18,12 +18,12 @@ use shared_types::metrics::{CommandDigest, MetricsAccumulator};
 use shared_types::reports::{
     DriverReport, FinalState, PlantLatency, PlantReport, PlantSafety, RunModeName, Transition,
 };
-use shared_types::runtime::boot::{self, DONE_LINE, ProcArgs};
-use shared_types::runtime::files::write_report;
-use shared_types::runtime::ipc::{IpcError, Receiver, Sender};
-use shared_types::runtime::latency::LatencyHistogram;
-use shared_types::runtime::plans::{ActivePlan, PlanFollower, Switch};
-use shared_types::runtime::{monotonic_now, rt};
+use wmr_runtime::boot::{self, DONE_LINE, ProcArgs};
+use wmr_runtime::files::write_report;
+use wmr_runtime::ipc::{IpcError, Receiver, Sender};
+use wmr_runtime::latency::LatencyHistogram;
+use wmr_runtime::plans::{ActivePlan, PlanFollower, Switch};
+use wmr_runtime::{monotonic_now, rt};
 use shared_types::services::Role;
 use shared_types::time::Nanos;
 use std::process::ExitCode;

@@ -1,17 +1,13 @@
-//! What every part of the WMR stack shares, in two layers.
-//!
-//! **The types** (always built): robot and controller parameters, the reduced model's
-//! derived constants and kinematics, reference trajectories, tracking metrics,
-//! monotonic time as a unit, the messages that cross process boundaries, and the
+//! What every part of the WMR stack shares: the types. Robot and controller
+//! parameters, the reduced model's derived constants and kinematics, reference
+//! trajectories, tracking metrics, monotonic time as a unit, the messages that cross process boundaries, and the
 //! reports processes leave behind. Nothing in this layer does I/O or starts a thread,
 //! and none of it needs iceoryx2: text is parsed from `&str`, files are read by the
-//! callers, so an analysis tool or a language binding can depend on it alone
-//! (`default-features = false`).
+//! callers, so an analysis tool or a language binding can depend on it alone.
 //!
-//! **The process runtime** ([`runtime`], feature `runtime`, on by default): the
-//! iceoryx2 service settings every process builds from, real-time setup, the clock,
-//! process start-up, plan following and latency histograms, which the four process
-//! binaries and the launcher use.
+//! The messages derive iceoryx2's `ZeroCopySend` behind the feature `zero-copy`, which
+//! the process runtime (the `wmr-runtime` crate: iceoryx2 services, real-time setup,
+//! the clock, start-up, plan following, latency histograms) turns on.
 
 #![warn(missing_docs)]
 
@@ -27,9 +23,6 @@ pub mod switch;
 pub mod time;
 pub mod topics;
 pub mod trajectory;
-
-#[cfg(feature = "runtime")]
-pub mod runtime;
 
 pub use fmt::{Num, PctDev};
 pub use messages::*;

@@ -12,7 +12,7 @@
 //! (m, m, rad); `*_ns` fields are `CLOCK_MONOTONIC` nanoseconds.
 
 use crate::services::Topic;
-#[cfg(feature = "runtime")]
+#[cfg(feature = "zero-copy")]
 use iceoryx2::prelude::ZeroCopySend;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
@@ -98,7 +98,7 @@ pub fn driver_flags_text(flags: u32) -> String {
 /// What the controller may read: produced by sensor-proc once per cycle.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, JsonSchema)]
 #[cfg_attr(
-    feature = "runtime",
+    feature = "zero-copy",
     derive(ZeroCopySend),
     type_name("WmrSensorSampleV1")
 )]
@@ -141,7 +141,7 @@ pub const MODE_NO_COMMAND: u32 = 3;
 /// The wheel torque command: produced by controller-proc for each sensor sample.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, JsonSchema)]
 #[cfg_attr(
-    feature = "runtime",
+    feature = "zero-copy",
     derive(ZeroCopySend),
     type_name("WmrTorqueCommandV1")
 )]
@@ -165,7 +165,7 @@ pub struct TorqueCommand {
 /// What a real motor driver can report: produced by plant-proc (or a driver) each tick.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, JsonSchema)]
 #[cfg_attr(
-    feature = "runtime",
+    feature = "zero-copy",
     derive(ZeroCopySend),
     type_name("WmrDriverStateV1")
 )]
@@ -197,7 +197,7 @@ pub struct DriverState {
 /// controller or sensor, so a real driver can replace the plant.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, JsonSchema)]
 #[cfg_attr(
-    feature = "runtime",
+    feature = "zero-copy",
     derive(ZeroCopySend),
     type_name("WmrPlantTruthV1")
 )]
@@ -275,7 +275,7 @@ pub fn reason_text(code: u32) -> &'static str {
 /// (and one when the state changes between cycles, repeating the last `seq`).
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, JsonSchema)]
 #[cfg_attr(
-    feature = "runtime",
+    feature = "zero-copy",
     derive(ZeroCopySend),
     type_name("WmrControllerStatusV2")
 )]
@@ -322,7 +322,7 @@ pub const TRAJECTORY_MAX_SAMPLES: u64 = 1_200_000;
 /// (`t, x, y, φ, ẋ, ẏ, φ̇, ẍ, ÿ, φ̈`; s, m, rad and their rates).
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, JsonSchema)]
 #[cfg_attr(
-    feature = "runtime",
+    feature = "zero-copy",
     derive(ZeroCopySend),
     type_name("WmrTrajectoryPointV1")
 )]
@@ -336,7 +336,7 @@ pub struct TrajectoryPoint {
 /// `sample_count` [`TrajectoryPoint`]s.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, JsonSchema)]
 #[cfg_attr(
-    feature = "runtime",
+    feature = "zero-copy",
     derive(ZeroCopySend),
     type_name("WmrTrajectoryHeaderV2")
 )]
@@ -367,7 +367,7 @@ pub const GOAL_NAME_LEN: usize = 32;
 /// A new goal for the planner, sent while the stack runs (`wmr goal`).
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, JsonSchema)]
 #[cfg_attr(
-    feature = "runtime",
+    feature = "zero-copy",
     derive(ZeroCopySend),
     type_name("WmrGoalRequestV1")
 )]
@@ -401,7 +401,7 @@ pub const PLANNER_REASON_LEN: usize = 192;
 /// The planner's answer to a goal (latest value: the topic keeps the last one).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[cfg_attr(
-    feature = "runtime",
+    feature = "zero-copy",
     derive(ZeroCopySend),
     type_name("WmrPlannerStatusV1")
 )]
@@ -529,7 +529,7 @@ pub const ESTOP_ENGAGED: u32 = 1;
 
 /// The emergency stop of a stack (latest value wins; `wmr estop`).
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, JsonSchema)]
-#[cfg_attr(feature = "runtime", derive(ZeroCopySend), type_name("WmrEStopV1"))]
+#[cfg_attr(feature = "zero-copy", derive(ZeroCopySend), type_name("WmrEStopV1"))]
 #[repr(C)]
 pub struct EStop {
     /// Chosen by the sender; changes with every publication.
@@ -546,7 +546,7 @@ pub struct EStop {
 /// so waiting costs nothing but speed, and the recording stays complete).
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, JsonSchema)]
 #[cfg_attr(
-    feature = "runtime",
+    feature = "zero-copy",
     derive(ZeroCopySend),
     type_name("WmrRecorderAckV1")
 )]
@@ -575,7 +575,7 @@ pub const MODE_LOCKSTEP: u32 = 1;
 /// The launcher's orders to every process of a stack (latest value wins).
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, JsonSchema)]
 #[cfg_attr(
-    feature = "runtime",
+    feature = "zero-copy",
     derive(ZeroCopySend),
     type_name("WmrRunControlV1")
 )]
@@ -613,7 +613,7 @@ named! {
 #[cfg(test)]
 mod tests {
     use super::*;
-    #[cfg(feature = "runtime")]
+    #[cfg(feature = "zero-copy")]
     use iceoryx2::prelude::ZeroCopySend;
     use std::mem::{offset_of, size_of};
 
@@ -625,7 +625,7 @@ mod tests {
             ($t:ty, $($f:ident),*) => {
                 {
                     // The iceoryx2 type name is the one the types layer states.
-                    #[cfg(feature = "runtime")]
+                    #[cfg(feature = "zero-copy")]
                     // SAFETY: type_name only returns the static name given in the derive.
                     assert_eq!(unsafe { <$t as ZeroCopySend>::type_name() }, <$t as Named>::TYPE_NAME);
                     (<$t as Named>::TYPE_NAME, size_of::<$t>(),

@@ -1,4 +1,4 @@
-//! Monotonic nanosecond time as a unit (the clock itself is `runtime::clock`).
+//! Monotonic nanosecond time as a unit (the clock itself is `wmr_runtime::clock`).
 
 use std::fmt;
 

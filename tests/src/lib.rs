@@ -27,12 +27,12 @@ pub mod prelude {
     pub use shared_types::Derived;
     pub use shared_types::messages::*;
     pub use shared_types::params::{Params, WmrParams};
-    pub use shared_types::runtime::boot::READY_LINE;
-    pub use shared_types::runtime::files::{MAX_MAP_BYTES, MAX_PARAMS_BYTES, MAX_TRAJECTORY_BYTES};
-    pub use shared_types::runtime::ipc::{
+    pub use wmr_runtime::boot::READY_LINE;
+    pub use wmr_runtime::files::{MAX_MAP_BYTES, MAX_PARAMS_BYTES, MAX_TRAJECTORY_BYTES};
+    pub use wmr_runtime::ipc::{
         Receiver, Sender, Stack, cleanup_dead_nodes, remove_stack_leftovers,
     };
-    pub use shared_types::runtime::monotonic_now;
+    pub use wmr_runtime::monotonic_now;
     pub use shared_types::trajectory::{
         CSV_HEADER, Circle, Figure8, RefSample, Tabulated, Trajectory, parse_csv, write_csv,
     };

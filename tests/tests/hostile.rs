@@ -288,7 +288,7 @@ impl Files {
 
 /// Paths that cannot be read as an `ext` file at all, each with the problem it must
 /// be refused for; the huge one is a sparse file above `limit` (and at least 200 MB).
-/// Every reader is the shared size-limited one of shared_types::runtime::files, so each is
+/// Every reader is the shared size-limited one of wmr_runtime::files, so each is
 /// refused in the same words. /dev/zero (size 0, endless) and a FIFO (blocks) must be
 /// refused without being read. Tests run as root, who can read a file without read
 /// permission, so the rows that fail in the OS stand in for it (a symlink loop, a path

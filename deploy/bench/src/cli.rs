@@ -177,7 +177,7 @@ mod tests {
             }
             argv.extend([flag, value]);
             let e = Cli::try_parse_from(&argv).expect_err(&format!("{flag} {value:?}"));
-            let msg = shared_types::runtime::boot::one_line(&e);
+            let msg = wmr_runtime::boot::one_line(&e);
             assert!(msg.contains(flag), "{msg}");
         }
     }

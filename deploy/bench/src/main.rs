@@ -19,7 +19,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
 }
 
 fn main() -> ExitCode {
-    match run(shared_types::runtime::boot::parse_args("wmr-bench")) {
+    match run(wmr_runtime::boot::parse_args("wmr-bench")) {
         Ok(code) => code,
         Err(err) => {
             eprintln!("wmr-bench: {err:#}");

@@ -10,8 +10,8 @@ use super::error::RecordError;
 use super::info::{RunInfo, RunMode};
 use super::writer::{RecordStats, Recorder, RecorderUsage, TopicStats, channel_topic};
 use shared_types::messages::*;
-use shared_types::runtime::ipc::{Message as IpcMessage, Receiver, Stack};
-use shared_types::runtime::monotonic_now;
+use wmr_runtime::ipc::{Message as IpcMessage, Receiver, Stack};
+use wmr_runtime::monotonic_now;
 use shared_types::services::Topic;
 use shared_types::topics::TopicMessage;
 use std::collections::VecDeque;
@@ -118,13 +118,13 @@ struct Tap {
     run_control: Lane<RunControl>,
     planner_status: Lane<PlannerStatus>,
     estop: Lane<EStop>,
-    plans: shared_types::runtime::ipc::TrajectorySubscriber,
+    plans: wmr_runtime::ipc::TrajectorySubscriber,
     newest_plan: Option<u64>,
     /// The run's epoch and period, from the newest run-control order that has them.
     schedule: Option<(u64, u64)>,
     /// Lockstep: the ring waits for the recorder (acknowledged commands), so the
     /// recorder waits for its writer instead of dropping.
-    ack: Option<shared_types::runtime::ipc::Sender<RecorderAck>>,
+    ack: Option<wmr_runtime::ipc::Sender<RecorderAck>>,
     commands: u64,
 }
 
@@ -135,7 +135,7 @@ fn ipc(e: impl fmt::Display) -> RecordError {
 impl Tap {
     fn new(stack: &Stack, lockstep: bool) -> Result<Self, RecordError> {
         let ack = if lockstep {
-            let tx: shared_types::runtime::ipc::Sender<RecorderAck> =
+            let tx: wmr_runtime::ipc::Sender<RecorderAck> =
                 stack.sender().map_err(ipc)?;
             tx.send(RecorderAck::default()).map_err(ipc)?;
             Some(tx)
@@ -450,7 +450,7 @@ pub fn record_stack(
         background_thread();
         while !stop.load(Ordering::Relaxed) {
             let wake = next_window(tap.schedule, monotonic_now().0);
-            shared_types::runtime::sleep_until(shared_types::time::Nanos(wake));
+            wmr_runtime::sleep_until(shared_types::time::Nanos(wake));
             d.until = window_end(tap.schedule, wake, monotonic_now().0);
             tap.drain(&mut Sink::Direct(&mut d))?;
             if monotonic_now().0 < d.until {

@@ -11,7 +11,7 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     if path.is_dir() {
         bail!("{}: is a directory", path.display());
     }
-    shared_types::runtime::files::write_atomic(path, bytes)
+    wmr_runtime::files::write_atomic(path, bytes)
         .map_err(|e| anyhow::anyhow!("{}: cannot write: {}", path.display(), e.cause))
 }
 

@@ -47,7 +47,7 @@ pub(super) fn read_hgrms(dir: &Path) -> Result<Vec<Hgrm>> {
             .file_stem()
             .map(|s| s.to_string_lossy().into_owned())
             .unwrap_or_default();
-        let text = shared_types::runtime::files::read_text(&p, 16 << 20)
+        let text = wmr_runtime::files::read_text(&p, 16 << 20)
             .map_err(|e| anyhow!("{}: {e}", p.display()))?;
         let h = parse_hgrm(&name, &text);
         if !h.rows.is_empty() {

@@ -91,7 +91,7 @@ fn read_json<T: DeserializeOwned>(path: &Path) -> Result<Option<T>> {
     if !path.is_file() {
         return Ok(None);
     }
-    let text = shared_types::runtime::files::read_text(path, 1 << 30)
+    let text = wmr_runtime::files::read_text(path, 1 << 30)
         .map_err(|e| anyhow!("{}: {e}", path.display()))?;
     serde_json::from_str(&text)
         .map(Some)
@@ -220,7 +220,7 @@ fn table_report(dir: &Path, table: &TableView) -> Result<PathBuf> {
             .into(),
         |a| figures::draw_table(a, &cells),
     )?;
-    let mut md = match shared_types::runtime::files::read_text(&dir.join("table.md"), 1 << 20) {
+    let mut md = match wmr_runtime::files::read_text(&dir.join("table.md"), 1 << 20) {
         Ok(text) => text,
         Err(_) => "# Tracking errors\n".to_string(),
     };
@@ -238,7 +238,7 @@ fn table_report(dir: &Path, table: &TableView) -> Result<PathBuf> {
 mod tests {
     use super::*;
     use shared_types::messages::{ControllerStatus, PlantTruth, TrajectoryHeader, TrajectoryPoint};
-    use shared_types::runtime::latency::LatencyHistogram;
+    use wmr_runtime::latency::LatencyHistogram;
     use wmr_record::{RecordedPlan, RunInfo};
 
     /// A realtime run of 2 s with a stall at 1 s, and its histograms.

@@ -594,6 +594,6 @@ pub struct HzArgs {
 }
 
 /// Parses `DX,DY,DPHI` (a clap value parser).
-pub fn parse_offset(s: &str) -> Result<[f64; 3], shared_types::runtime::boot::OffsetError> {
-    shared_types::runtime::boot::parse_offset(s)
+pub fn parse_offset(s: &str) -> Result<[f64; 3], wmr_runtime::boot::OffsetError> {
+    wmr_runtime::boot::parse_offset(s)
 }

@@ -12,7 +12,7 @@ pub use scenario::{
     MAX_DURATION, Sources, load_params, load_params_from, scenario, scenario_from, sensing_line,
 };
 
-use shared_types::runtime::boot;
+use wmr_runtime::boot;
 
 /// Parses the command line; on a usage error prints one line naming the flag and the
 /// problem and exits with code 2 (help and version print as usual).

@@ -9,7 +9,7 @@ use controller_proc::Law;
 use planner_proc::{Layout, Plan, Style};
 use plant_proc::DisturbancePreset;
 use shared_types::params::{Params, SensingPreset};
-use shared_types::runtime::files::{self, MAX_PARAMS_BYTES};
+use wmr_runtime::files::{self, MAX_PARAMS_BYTES};
 use shared_types::trajectory::{Tabulated, Trajectory};
 use std::path::Path;
 

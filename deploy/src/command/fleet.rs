@@ -25,7 +25,7 @@ pub fn fleet(_: &FleetArgs) -> Result<ExitCode> {
 #[cfg(feature = "fleet")]
 fn log_if_asked() {
     if std::env::var_os("RUST_LOG").is_some() {
-        shared_types::runtime::boot::init_logging();
+        wmr_runtime::boot::init_logging();
     }
 }
 

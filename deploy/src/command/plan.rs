@@ -14,7 +14,7 @@ use std::process::ExitCode;
 pub fn run(args: &PlanArgs) -> Result<ExitCode> {
     let params = match &args.params {
         None => Params::default(),
-        Some(p) => shared_types::runtime::files::load_params(Some(p))?,
+        Some(p) => wmr_runtime::files::load_params(Some(p))?,
     };
     run_plan(
         &args.layout,

@@ -7,7 +7,7 @@ use crate::watch::topics::POLL;
 use crate::watch::{self, view};
 use anyhow::{Context, Result, anyhow};
 use ratatui::crossterm::event::{self, Event, KeyCode, KeyEventKind, KeyModifiers};
-use shared_types::runtime::rt;
+use wmr_runtime::rt;
 use std::io::Write;
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};

@@ -5,7 +5,7 @@ use crate::record::codec;
 use crate::watch::topics::{self, EchoOptions, HzOptions};
 use crate::watch::{self, parse_topic};
 use anyhow::{Context, Result, bail};
-use shared_types::runtime::rt;
+use wmr_runtime::rt;
 use std::io::Write;
 use std::process::ExitCode;
 

@@ -15,7 +15,7 @@ use crate::record::codec;
 use crate::record::plan::PlanChunk;
 use anyhow::{Result, anyhow, bail};
 use shared_types::Num;
-use shared_types::runtime::{monotonic_now, rt};
+use wmr_runtime::{monotonic_now, rt};
 use shared_types::trajectory::{RefSample, write_csv};
 use std::collections::BTreeMap;
 use std::io::{IsTerminal, Write};

@@ -9,8 +9,8 @@ use planner_proc::Style;
 use plant_proc::DisturbancePreset;
 use serde::Deserialize;
 use shared_types::Num;
-use shared_types::runtime::files::{MAX_PARAMS_BYTES, read_text};
-use shared_types::runtime::rt;
+use wmr_runtime::files::{MAX_PARAMS_BYTES, read_text};
+use wmr_runtime::rt;
 use std::path::{Path, PathBuf};
 
 /// The default stack configuration, also shipped as `deploy/stack.toml`.
@@ -360,7 +360,7 @@ pub fn load_config(path: Option<&Path>) -> Result<(StackConfig, String)> {
     }
     let t = &cfg.timing;
     // A wait past MAX_WAIT_S overflows its deadline; NaN or a negative one never ends.
-    let max_wait = shared_types::runtime::boot::MAX_WAIT_S;
+    let max_wait = wmr_runtime::boot::MAX_WAIT_S;
     for (key, v) in [
         ("connect_timeout_s", t.connect_timeout_s),
         ("brake_timeout_s", t.brake_timeout_s),
@@ -508,7 +508,7 @@ fn check_supervise(sv: &SuperviseSection, source: &str) -> Result<()> {
             sv.max_restarts
         );
     }
-    let max_wait = shared_types::runtime::boot::MAX_WAIT_S;
+    let max_wait = wmr_runtime::boot::MAX_WAIT_S;
     if !(sv.window_s.is_finite() && sv.window_s > 0.0 && sv.window_s <= max_wait) {
         bail!(
             "{source}: supervise.window_s {}: out of range (expected more than 0, at most {max_wait} s)",

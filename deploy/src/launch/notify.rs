@@ -21,7 +21,7 @@ use shared_types::messages::{
     ControllerStatus, REASON_NONE, STATE_ESTOP, STATE_SAFE_STOP, STATE_STARTING, STATE_TRACKING,
     reason_text,
 };
-use shared_types::runtime::ipc::{IpcError, Receiver, Stack};
+use wmr_runtime::ipc::{IpcError, Receiver, Stack};
 use std::time::{Duration, Instant};
 
 /// The watchdog interval systemd asks for, as `sd_watchdog_enabled(3)` reads it:

@@ -29,7 +29,7 @@ use super::config::{Policy, SuperviseSection};
 use crate::summary::{RestartEvent, Supervision};
 use shared_types::Num;
 use shared_types::messages::{TrajectoryHeader, TrajectoryPoint};
-use shared_types::runtime::ipc::{IpcError, Stack, TrajectorySubscriber};
+use wmr_runtime::ipc::{IpcError, Stack, TrajectorySubscriber};
 use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 
@@ -381,7 +381,7 @@ impl PlanKeeper {
     pub fn plan_file(&self) -> Option<Vec<u8>> {
         self.newest
             .as_ref()
-            .map(|(h, p)| shared_types::runtime::plans::encode_plan(h, p))
+            .map(|(h, p)| wmr_runtime::plans::encode_plan(h, p))
     }
 
     /// The id of the newest plan kept.

@@ -25,8 +25,8 @@ use iceoryx2::node::NodeView;
 use iceoryx2::prelude::*;
 use serde::Serialize;
 use shared_types::messages::*;
-use shared_types::runtime::ipc::{self, Ipc, Stack};
-use shared_types::runtime::latency::LatencyHistogram;
+use wmr_runtime::ipc::{self, Ipc, Stack};
+use wmr_runtime::latency::LatencyHistogram;
 use shared_types::services::{Topic, valid_stack_id};
 use shared_types::topics::TopicMessage;
 

@@ -43,8 +43,8 @@ use super::{
 use anyhow::Result;
 use serde::Serialize;
 use shared_types::messages::*;
-use shared_types::runtime::ipc::{Message, Receiver, Stack, TrajectorySubscriber};
-use shared_types::runtime::latency::LatencyHistogram;
+use wmr_runtime::ipc::{Message, Receiver, Stack, TrajectorySubscriber};
+use wmr_runtime::latency::LatencyHistogram;
 use shared_types::services::{Role, Topic};
 use std::collections::HashMap;
 use std::time::{Duration, Instant};

@@ -30,7 +30,7 @@ use crate::Plant;
 use shared_types::messages::{DRIVER_FLAG_STALE, PlantTruth};
 use shared_types::reports::DriverCounters;
 #[cfg(feature = "node")]
-use shared_types::runtime::latency::LatencyHistogram;
+use wmr_runtime::latency::LatencyHistogram;
 
 /// One measurement of both wheels.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]

@@ -5,7 +5,7 @@
 //! Two transports are measured ([`transport`]): iceoryx2 publish-subscribe plus an event
 //! service per hop, and UDP over 127.0.0.1. The source ticks on absolute
 //! `CLOCK_MONOTONIC` deadlines (the stack's clock and sleep, `shared_types::time` and
-//! `shared_types::runtime::rt`) and stamps each 128-byte message (the size of the stack's sensor
+//! `wmr_runtime::rt`) and stamps each 128-byte message (the size of the stack's sensor
 //! sample) just before sending it; the relay forwards a 48-byte message (the size of a
 //! torque command) carrying the same stamp; the sink records `now − stamp` in an HDR
 //! histogram. Every wait is a blocking wait, so the figures include the wake-up cost a

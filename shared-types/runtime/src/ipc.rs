@@ -6,8 +6,8 @@
 //! stacks, or tests running in parallel, never see each other's services, and every
 //! cleanup of dead nodes stays inside that prefix.
 
-use crate::messages::{TRAJECTORY_MAX_SAMPLES, TrajectoryHeader, TrajectoryPoint};
-use crate::services::{Topic, valid_stack_id};
+use shared_types::messages::{TRAJECTORY_MAX_SAMPLES, TrajectoryHeader, TrajectoryPoint};
+use shared_types::services::{Topic, valid_stack_id};
 use iceoryx2::node::NodeView;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
@@ -54,8 +54,8 @@ fn err(what: impl fmt::Display, e: impl std::error::Error + Send + Sync + 'stati
 }
 
 /// The ports of a topic: a message of the types layer that iceoryx2 can carry.
-pub trait Message: crate::messages::Message + ZeroCopySend {}
-impl<T: crate::messages::Message + ZeroCopySend> Message for T {}
+pub trait Message: shared_types::messages::Message + ZeroCopySend {}
+impl<T: shared_types::messages::Message + ZeroCopySend> Message for T {}
 
 /// Settings of a topic's service. They are fixed by whoever creates the service and
 /// checked by whoever opens it, so they live here and nowhere else.

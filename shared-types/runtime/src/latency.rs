@@ -2,7 +2,7 @@
 //! without allocation, the percentile summary every report carries, and HdrHistogram's
 //! percentile-distribution text format (`.hgrm`) that the usual plotting tools read.
 
-pub use crate::reports::LatencySummary;
+pub use shared_types::reports::LatencySummary;
 use hdrhistogram::Histogram;
 use std::fmt::Write;
 

@@ -6,8 +6,8 @@
 //! print it in their message, once: `--params p.toml: cannot read: No such file or
 //! directory (os error 2)`.
 
-use crate::params::{ParamError, Params};
-use crate::trajectory::{Circle, Figure8, Trajectory, TrajectoryError, parse_csv};
+use shared_types::params::{ParamError, Params};
+use shared_types::trajectory::{Circle, Figure8, Trajectory, TrajectoryError, parse_csv};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
@@ -188,7 +188,7 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), WriteError> {
 /// histogram, each whole or not at all.
 pub fn write_report<R: serde::Serialize>(
     dir: &Path,
-    role: crate::services::Role,
+    role: shared_types::services::Role,
     report: &R,
     histograms: &[(&str, &super::latency::LatencyHistogram)],
 ) -> Result<(), WriteError> {

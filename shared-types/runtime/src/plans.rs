@@ -11,8 +11,8 @@
 //! stays on the plan it follows, without a jolt.
 
 use super::ipc::{IpcError, Stack};
-use crate::messages::{TRAJECTORY_MAX_SAMPLES, TrajectoryHeader, TrajectoryPoint};
-use crate::trajectory::Trajectory;
+use shared_types::messages::{TRAJECTORY_MAX_SAMPLES, TrajectoryHeader, TrajectoryPoint};
+use shared_types::trajectory::Trajectory;
 use crossbeam::channel::{Receiver, Sender, TrySendError, bounded};
 use std::path::Path;
 use std::sync::Arc;

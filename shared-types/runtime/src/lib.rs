@@ -1,6 +1,6 @@
 //! The process runtime: what the four process binaries and the launcher share around
 //! the pure libraries. Everything here may do I/O, start threads or talk to iceoryx2;
-//! nothing in the types layer above does.
+//! nothing in the types below (`shared-types`) does.
 //!
 //! - [`ipc`]: one iceoryx2 config per stack and one settings table for every topic.
 //! - [`clock`]: the monotonic clock and absolute-deadline sleep.
@@ -9,6 +9,8 @@
 //! - [`files`]: size-limited input files; reports and histograms written atomically.
 //! - [`plans`]: following new plans off the 1 kHz path.
 //! - [`latency`]: allocation-free latency histograms.
+
+#![warn(missing_docs)]
 
 pub mod boot;
 pub mod clock;

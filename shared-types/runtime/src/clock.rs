@@ -1,9 +1,9 @@
 //! The one clock every process of a stack stamps with (`CLOCK_MONOTONIC`, so stamps
 //! compare across processes), and sleeping to an absolute deadline on it.
 
-use crate::time::Nanos;
 use rustix::thread::clock_nanosleep_absolute;
 use rustix::time::{ClockId, Timespec, clock_gettime};
+use shared_types::time::Nanos;
 
 /// Now on `CLOCK_MONOTONIC`, the clock shared by every process of a stack.
 pub fn monotonic_now() -> Nanos {
