@@ -26,13 +26,15 @@
 pub mod bench;
 pub mod cli;
 pub mod command;
-pub mod console;
+pub use wmr_runtime::console;
+pub use wmr_runtime::{errln, out, outln};
 pub use wmr_report::files;
-pub mod fleet;
+#[cfg(feature = "fleet")]
+pub use wmr_fleet as fleet;
 pub mod launch;
 #[cfg(feature = "live")]
-pub mod live;
-pub mod operator;
+pub use wmr_live as live;
+pub use wmr_operator as operator;
 pub use wmr_record as record;
 pub use wmr_report as report;
 pub use wmr_report::summary;

@@ -14,6 +14,7 @@
 
 pub mod boot;
 pub mod clock;
+pub mod console;
 pub mod files;
 pub mod ipc;
 pub mod latency;

@@ -15,7 +15,7 @@
 //!   selector parameters) is refused with an error reply naming the rule
 //!   ([`check_addressed`]) and never queued: the tap answers it, and nothing is done;
 //! - the commands thread carries out goal and e-stop queries one at a time through
-//!   [`crate::operator`], joining the stack as `wmr-bridge-cmd-<pid>` for each, and
+//!   [`wmr_operator`], joining the stack as `wmr-bridge-cmd-<pid>` for each, and
 //!   replies with the planner's or the controller's answer; at most
 //!   [`COMMAND_QUEUE`] wait, and a query beyond them is dropped unanswered (its sender
 //!   times out), so a flood of queries costs the robot nothing but the bridge's CPU;
@@ -31,9 +31,9 @@
 
 use super::session;
 use super::*;
-use crate::operator::{Door, EStopOutcome, GoalOutcome, Operator, Uptake};
-use crate::record::codec;
-use crate::record::plan::{PlanChunk, plan_chunks};
+use wmr_operator::{Door, EStopOutcome, GoalOutcome, Operator, Uptake};
+use wmr_record::codec;
+use wmr_record::plan::{PlanChunk, plan_chunks};
 use anyhow::{Context, Result, anyhow, bail};
 use wmr_runtime::ipc::{self, Receiver, Stack};
 use wmr_runtime::{monotonic_now, rt};
@@ -224,7 +224,7 @@ pub fn run(opts: Options) -> Result<ExitCode> {
         .declare_token(keys.alive())
         .wait()
         .map_err(zerr("declaring the liveliness token"))?;
-    crate::errln!(
+    wmr_runtime::errln!(
         "wmr bridge: robot '{}' (stack '{}') on Zenoh as {}, listening on {}; commands {}",
         opts.robot,
         opts.stack,
@@ -280,19 +280,19 @@ pub fn run(opts: Options) -> Result<ExitCode> {
     let _ = ipc::remove_stack_leftovers(&opts.stack);
     let n = dropped.load(Ordering::Relaxed);
     if n > 0 {
-        crate::errln!("wmr bridge: {n} queries dropped unanswered (the queue was full)");
+        wmr_runtime::errln!("wmr bridge: {n} queries dropped unanswered (the queue was full)");
     }
     match ended? {
         None => {
-            crate::errln!("wmr bridge: stopped");
+            wmr_runtime::errln!("wmr bridge: stopped");
             Ok(ExitCode::SUCCESS)
         }
         Some(why) if why.starts_with("the run ended") => {
-            crate::errln!("wmr bridge: {why}");
+            wmr_runtime::errln!("wmr bridge: {why}");
             Ok(ExitCode::SUCCESS)
         }
         Some(why) => {
-            crate::errln!("wmr bridge: {why}");
+            wmr_runtime::errln!("wmr bridge: {why}");
             Ok(ExitCode::from(1))
         }
     }

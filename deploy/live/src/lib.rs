@@ -5,14 +5,14 @@
 //! client's queue drops its oldest messages when full; the stack's subscriptions
 //! overwrite their oldest sample, never wait).
 //!
-//! Channels (JSON, the recording's schemas, [`crate::record::schema`]):
+//! Channels (JSON, the recording's schemas, [`wmr_record::schema`]):
 //!
 //! - `/sensor`, `/command`, `/driver_state`, `/truth`, `/controller_status`: at most
 //!   `--rate` messages a second of the stack's stamps (default 50); the same topic with
 //!   `/full` appended (`/sensor/full`, ...) carries every message (1 kHz).
 //! - `/run_control`, `/planner_status`, `/estop`: every message; `/trajectory`: each
 //!   plan in chunks, as recorded.
-//! - The 3D scene ([`crate::record::scene`]): `/scene/floor`, `/scene/plan`,
+//! - The 3D scene ([`wmr_record::scene`]): `/scene/floor`, `/scene/plan`,
 //!   `/scene/robot`, `/tf` (the robot and its transforms at `--rate`). The floor, the
 //!   plan's line and the plan are latched: a client that subscribes gets the newest.
 //! - `/live/reply`: the answer to each command a client published ([`LiveReply`]).
@@ -20,13 +20,13 @@
 //! Commands ([`commands`]) are off unless `--allow-commands`: only then does the server
 //! advertise the `clientPublish` capability (the SDK refuses a client's advertisement
 //! otherwise, and this process logs each refusal). A goal goes to `/goal`, an e-stop to
-//! `/estop`; each goes through [`crate::operator`], with exactly the checks of
+//! `/estop`; each goes through [`wmr_operator`], with exactly the checks of
 //! `wmr goal` and `wmr estop`.
 
 pub mod commands;
 
-use crate::record::scene::{SceneChannel, SceneMessage, SceneSetup, SceneTracker};
-use crate::record::{PLAN_CHUNK_SCHEMA, codec, plan::PlanChunk, plan_chunks, schema::schema_of};
+use wmr_record::scene::{SceneChannel, SceneMessage, SceneSetup, SceneTracker};
+use wmr_record::{PLAN_CHUNK_SCHEMA, codec, plan::PlanChunk, plan_chunks, schema::schema_of};
 use anyhow::{Context as _, Result, bail};
 use commands::{Command, LiveReply};
 use foxglove::websocket::{Capability, ChannelView, Client, ClientChannel, ServerListener};
@@ -135,7 +135,7 @@ fn channel_for<M: Tapped>(ctx: &Arc<Context>, topic: &str, stack: &str) -> Resul
 }
 
 fn topic_of<M: Tapped>() -> String {
-    crate::record::channel_topic(M::TOPIC)
+    wmr_record::channel_topic(M::TOPIC)
 }
 
 impl<M: Tapped> Fast<M> {
@@ -251,7 +251,7 @@ impl ServerListener for Listener {
     }
 
     fn on_client_advertise(&self, client: Client, channel: &ClientChannel) {
-        crate::errln!(
+        wmr_runtime::errln!(
             "wmr live: client {} advertises {} ({})",
             client.id(),
             channel.topic,
@@ -263,7 +263,7 @@ impl ServerListener for Listener {
         if !self.allow_commands {
             // Not reached (without the capability the server refuses the advertisement),
             // but a command must never slip through.
-            crate::errln!(
+            wmr_runtime::errln!(
                 "wmr live: refused a message from client {} on {}: commands are off (--allow-commands)",
                 client.id(),
                 channel.topic
@@ -274,7 +274,7 @@ impl ServerListener for Listener {
             Ok(cmd) => {
                 if self.commands.try_send((cmd, client.clone())).is_err() {
                     let msg = "busy: another command is being answered";
-                    crate::errln!(
+                    wmr_runtime::errln!(
                         "wmr live: refused a command from client {}: {msg}",
                         client.id()
                     );
@@ -282,7 +282,7 @@ impl ServerListener for Listener {
                 }
             }
             Err(e) => {
-                crate::errln!(
+                wmr_runtime::errln!(
                     "wmr live: refused a message from client {} on {}: {e}",
                     client.id(),
                     channel.topic
@@ -345,7 +345,7 @@ pub fn serve(opts: &LiveOptions, ready: impl FnOnce(SocketAddr)) -> Result<()> {
     let plans: TrajectorySubscriber = stack.trajectory_subscriber()?;
     let trajectory = Out::new(
         &ctx,
-        &crate::record::channel_topic(Topic::Trajectory),
+        &wmr_record::channel_topic(Topic::Trajectory),
         PLAN_CHUNK_SCHEMA,
         schema_of::<PlanChunk<'static>>(PLAN_CHUNK_SCHEMA).to_string(),
         Some(Topic::Trajectory.service_name(id)),
@@ -415,7 +415,7 @@ pub fn serve(opts: &LiveOptions, ready: impl FnOnce(SocketAddr)) -> Result<()> {
                 for (cmd, client) in cmd_rx {
                     let r = commands::execute(&stack_id, &cmd, client.id().into());
                     let line = format!("wmr live: client {}: {}", client.id(), r.text);
-                    crate::errln!("{line}");
+                    wmr_runtime::errln!("{line}");
                     let status = if r.accepted {
                         foxglove::websocket::Status::info(r.text.clone())
                     } else {
@@ -449,7 +449,7 @@ pub fn serve(opts: &LiveOptions, ready: impl FnOnce(SocketAddr)) -> Result<()> {
             if others == 0 {
                 let since = *alone_since.get_or_insert_with(Instant::now);
                 if since.elapsed() > Duration::from_secs(1) {
-                    crate::errln!("wmr live: stack '{id}' stopped");
+                    wmr_runtime::errln!("wmr live: stack '{id}' stopped");
                     break Ok(());
                 }
             } else {
@@ -523,7 +523,7 @@ pub fn serve(opts: &LiveOptions, ready: impl FnOnce(SocketAddr)) -> Result<()> {
     .map(|(t, g)| format!("{t} {g}"))
     .collect();
     if !gaps.is_empty() {
-        crate::errln!(
+        wmr_runtime::errln!(
             "wmr live: samples the stack overwrote before this process read them: {}",
             gaps.join(", ")
         );

@@ -4,9 +4,9 @@
 //! The 1 kHz loop stays on the robot PC, over shared memory. The bridge is a process of
 //! its own that joins the running stack as one more subscriber (as the recorder does)
 //! and maps it to Zenoh key expressions under `wmr/<robot>/…`; goals and e-stops that
-//! come in as Zenoh queries go through [`crate::operator`], the one door, and are
+//! come in as Zenoh queries go through [`wmr_operator`], the one door, and are
 //! answered with the planner's or the controller's reply. Payloads are JSON with the
-//! recording's field names and encoding ([`crate::record::codec`]). The key expressions
+//! recording's field names and encoding ([`wmr_record::codec`]). The key expressions
 //! and payloads are listed in `shared-types/CONTRACT.md` ("Fleet").
 //!
 //! A command (`goal`, `estop/engage`, `estop/release`) is carried out only for a query
@@ -19,15 +19,12 @@
 //! summary and the plan's display path), so it is tested without Zenoh; the Zenoh
 //! parts ([`session`], [`bridge`], [`client`]) are behind the `fleet` cargo feature.
 
-#[cfg(feature = "fleet")]
 pub mod bridge;
-#[cfg(feature = "fleet")]
 pub mod client;
-#[cfg(feature = "fleet")]
 pub mod session;
 
-use crate::operator::{self, Door, Goal};
-use crate::record::codec;
+use wmr_operator::{self as operator, Door, Goal};
+use wmr_record::codec;
 use anyhow::{Result, anyhow, bail};
 use serde::{Deserialize, Serialize};
 use shared_types::messages::*;
@@ -391,7 +388,7 @@ pub struct EStopQuery {
     pub timeout_s: Option<f64>,
 }
 
-/// The reply to a goal: the operator door's [`crate::operator::GoalOutcome`].
+/// The reply to a goal: the operator door's [`wmr_operator::GoalOutcome`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct GoalReply {
     /// `accepted`, `refused` or `no_answer`.
@@ -408,7 +405,7 @@ pub struct GoalReply {
     pub reason: Option<String>,
 }
 
-/// The reply to an e-stop: the operator door's [`crate::operator::EStopOutcome`].
+/// The reply to an e-stop: the operator door's [`wmr_operator::EStopOutcome`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct EStopReply {
     /// `confirmed`, `no_controller` or `not_confirmed`.
@@ -431,7 +428,7 @@ pub struct ErrorReply {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::record::codec;
+    use wmr_record::codec;
 
     #[test]
     fn keys_sit_under_the_robot_and_name_it_back() {

@@ -1,5 +1,5 @@
 //! What a Foxglove client may publish to `wmr live --allow-commands`, and how each is
-//! answered. Every command goes through [`crate::operator`] (the one door), so it
+//! answered. Every command goes through [`wmr_operator`] (the one door), so it
 //! meets exactly the checks of `wmr goal` and `wmr estop`.
 //!
 //! - Topic `/goal`, a goal pose of P0 as Foxglove's 3D panel publishes it
@@ -13,7 +13,7 @@
 //! Each is answered on `/live/reply` ([`LiveReply`]) and with a status message to the
 //! client that sent it.
 
-use crate::operator::{self, Door, EStopOutcome, Goal, GoalOutcome, Operator, Uptake};
+use wmr_operator::{self as operator, Door, EStopOutcome, Goal, GoalOutcome, Operator, Uptake};
 use anyhow::{Result, bail};
 use schemars::JsonSchema;
 use serde::Serialize;

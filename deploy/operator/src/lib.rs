@@ -92,7 +92,7 @@ pub struct Refusal {
 const ECHO_CHARS: usize = 40;
 
 /// A sender's text for a one-line refusal: control characters escaped, cut short.
-pub(crate) fn echo(text: &str) -> String {
+pub fn echo(text: &str) -> String {
     let mut out: String = escape_controls(text).chars().take(ECHO_CHARS).collect();
     if text.chars().count() > ECHO_CHARS {
         out.push('…');

@@ -11,8 +11,8 @@
 //! gives the sender no reply at all: it ends as "no answer", exit 1.
 
 use super::*;
-use crate::record::codec;
-use crate::record::plan::PlanChunk;
+use wmr_record::codec;
+use wmr_record::plan::PlanChunk;
 use anyhow::{Result, anyhow, bail};
 use shared_types::Num;
 use wmr_runtime::{monotonic_now, rt};
@@ -138,7 +138,7 @@ pub fn alive(s: &Session, timeout: Duration) -> Result<Vec<String>> {
 }
 
 fn no_peer(timeout: f64) -> ExitCode {
-    crate::errln!(
+    wmr_runtime::errln!(
         "wmr fleet: no Zenoh peer reached within {timeout} s (check --connect or the \
          Zenoh config's endpoints, and that a bridge runs there)"
     );
@@ -162,10 +162,10 @@ pub fn list(c: zenoh::Config, timeout_s: f64) -> Result<ExitCode> {
         std::thread::sleep(Duration::from_millis(100));
     };
     for r in &robots {
-        crate::outln!("{r}");
+        wmr_runtime::outln!("{r}");
     }
     if robots.is_empty() {
-        crate::errln!("wmr fleet: no robot alive");
+        wmr_runtime::errln!("wmr fleet: no robot alive");
         return Ok(ExitCode::from(1));
     }
     Ok(ExitCode::SUCCESS)
@@ -208,21 +208,21 @@ pub fn status(c: zenoh::Config, robot: Option<&str>, timeout_s: f64) -> Result<E
                 Ok(m) => {
                     rows.insert(m.robot.clone(), m);
                 }
-                Err(e) => crate::errln!("wmr fleet: {key}: unreadable status: {e}"),
+                Err(e) => wmr_runtime::errln!("wmr fleet: {key}: unreadable status: {e}"),
             },
-            Err(p) => crate::errln!("wmr fleet: a robot answered: {}", error_text(&p)),
+            Err(p) => wmr_runtime::errln!("wmr fleet: a robot answered: {}", error_text(&p)),
         }
     }
     if rows.is_empty() {
-        crate::errln!(
+        wmr_runtime::errln!(
             "wmr fleet: no status from {} within {timeout_s} s",
             robot.map_or("any robot".to_string(), |r| format!("robot '{r}'"))
         );
         return Ok(ExitCode::from(1));
     }
-    crate::outln!("{STATUS_HEADER}");
+    wmr_runtime::outln!("{STATUS_HEADER}");
     for m in rows.values() {
-        crate::outln!("{}", status_line(m));
+        wmr_runtime::outln!("{}", status_line(m));
     }
     Ok(ExitCode::SUCCESS)
 }
@@ -251,7 +251,7 @@ fn command(
     )?;
     match replies.into_iter().next() {
         None => {
-            crate::errln!(
+            wmr_runtime::errln!(
                 "wmr fleet: no answer from robot '{robot}' within {} s (its access control \
                  refused the command, or it is not reachable)",
                 wait_s + timeout_s
@@ -259,7 +259,7 @@ fn command(
             Ok(Err(ExitCode::from(1)))
         }
         Some((_, Err(p))) => {
-            crate::errln!("wmr fleet: robot '{robot}' refused: {}", error_text(&p));
+            wmr_runtime::errln!("wmr fleet: robot '{robot}' refused: {}", error_text(&p));
             Ok(Err(ExitCode::from(1)))
         }
         Some((_, Ok(p))) => Ok(Ok(p)),
@@ -292,11 +292,11 @@ pub fn goal(
     };
     // The checks every door applies, here too: a bad goal sends nothing.
     let g = match (&q.pose, &q.stations) {
-        (Some(p), _) => crate::operator::Goal::Pose(*p),
-        (_, Some(s)) => crate::operator::Goal::Stations(s.clone()),
+        (Some(p), _) => wmr_operator::Goal::Pose(*p),
+        (_, Some(s)) => wmr_operator::Goal::Stations(s.clone()),
         _ => unreachable!("one of them is set above"),
     };
-    crate::operator::goal_request(crate::operator::Door::Cli, &g)?;
+    wmr_operator::goal_request(wmr_operator::Door::Cli, &g)?;
     let key = Keys::of(robot).goal();
     let p = match command(c, robot, &key, json(&q), timeout_s, timeout_s)? {
         Ok(p) => p,
@@ -306,7 +306,7 @@ pub fn goal(
     match r.outcome.as_str() {
         "accepted" => {
             let a = r.answer.unwrap_or_default();
-            crate::outln!(
+            wmr_runtime::outln!(
                 "wmr fleet: robot '{robot}' accepted: plan {} takes over at t = {:.3} s and \
                  ends at rest at t = {:.3} s",
                 a.plan_id,
@@ -315,7 +315,7 @@ pub fn goal(
             );
             match r.uptake.as_deref() {
                 Some("following") => {
-                    crate::outln!(
+                    wmr_runtime::outln!(
                         "wmr fleet: robot '{robot}' follows plan {} (t = {:.3} s)",
                         r.plan_id.unwrap_or_default(),
                         r.t.unwrap_or_default()
@@ -323,13 +323,13 @@ pub fn goal(
                     Ok(ExitCode::SUCCESS)
                 }
                 Some("not_cycling") => {
-                    crate::outln!(
+                    wmr_runtime::outln!(
                         "wmr fleet: robot '{robot}' is not cycling yet; it will start on the new plan"
                     );
                     Ok(ExitCode::SUCCESS)
                 }
                 other => {
-                    crate::errln!(
+                    wmr_runtime::errln!(
                         "wmr fleet: robot '{robot}' did not take plan {} up ({})",
                         a.plan_id,
                         other.unwrap_or("?")
@@ -339,14 +339,14 @@ pub fn goal(
             }
         }
         "refused" => {
-            crate::errln!(
+            wmr_runtime::errln!(
                 "wmr fleet: robot '{robot}' refused the goal: {}",
                 r.reason.unwrap_or_default()
             );
             Ok(ExitCode::from(1))
         }
         _ => {
-            crate::errln!(
+            wmr_runtime::errln!(
                 "wmr fleet: robot '{robot}': no answer from its planner within {timeout_s} s"
             );
             Ok(ExitCode::from(1))
@@ -382,7 +382,7 @@ pub fn estop(c: zenoh::Config, robot: &str, reset: bool, timeout_s: f64) -> Resu
     let what = if reset { "released" } else { "engaged" };
     match r.outcome.as_str() {
         "confirmed" => {
-            crate::outln!(
+            wmr_runtime::outln!(
                 "wmr fleet: robot '{robot}': {what} (controller at t = {:.3} s: {})",
                 r.t.unwrap_or_default(),
                 r.reason_text.unwrap_or_default()
@@ -390,13 +390,13 @@ pub fn estop(c: zenoh::Config, robot: &str, reset: bool, timeout_s: f64) -> Resu
             Ok(ExitCode::SUCCESS)
         }
         "no_controller" => {
-            crate::outln!(
+            wmr_runtime::outln!(
                 "wmr fleet: robot '{robot}': {what} (no controller is cycling; the plant obeys it)"
             );
             Ok(ExitCode::SUCCESS)
         }
         _ => {
-            crate::errln!(
+            wmr_runtime::errln!(
                 "wmr fleet: robot '{robot}': the controller did not confirm within {timeout_s} s"
             );
             Ok(ExitCode::from(1))
@@ -421,13 +421,13 @@ pub fn plan(c: zenoh::Config, robot: &str, out: &Path, timeout_s: f64) -> Result
                 chunks.push(chunk);
             }
             Err(p) => {
-                crate::errln!("wmr fleet: robot '{robot}': {}", error_text(&p));
+                wmr_runtime::errln!("wmr fleet: robot '{robot}': {}", error_text(&p));
                 return Ok(ExitCode::from(1));
             }
         }
     }
     let Some(first) = chunks.first() else {
-        crate::errln!("wmr fleet: no plan from robot '{robot}' within {timeout_s} s");
+        wmr_runtime::errln!("wmr fleet: no plan from robot '{robot}' within {timeout_s} s");
         return Ok(ExitCode::from(1));
     };
     let (id, count) = (first.header.plan_id, first.chunk_count as usize);
@@ -435,7 +435,7 @@ pub fn plan(c: zenoh::Config, robot: &str, out: &Path, timeout_s: f64) -> Result
     chunks.sort_by_key(|c| c.chunk_index);
     chunks.dedup_by_key(|c| c.chunk_index);
     if chunks.len() != count {
-        crate::errln!(
+        wmr_runtime::errln!(
             "wmr fleet: robot '{robot}': {} of the {count} chunks of plan {id} came",
             chunks.len()
         );
@@ -447,8 +447,8 @@ pub fn plan(c: zenoh::Config, robot: &str, out: &Path, timeout_s: f64) -> Result
         .collect();
     let mut text = String::new();
     write_csv(&samples, &mut text)?;
-    crate::files::write_atomic(out, text.as_bytes())?;
-    crate::outln!(
+    wmr_report::files::write_atomic(out, text.as_bytes())?;
+    wmr_runtime::outln!(
         "wmr fleet: robot '{robot}': plan {id}, {} points, written to {}",
         samples.len(),
         out.display()
@@ -484,7 +484,7 @@ pub fn watch(c: zenoh::Config, duration: Option<f64>, timeout_s: f64) -> Result<
     rt::install_stop_handler();
     let (s, reached) = connect(c, Duration::from_secs_f64(timeout_s))?;
     if !reached {
-        crate::errln!("wmr fleet: no Zenoh peer yet; watching anyway (Zenoh keeps trying)");
+        wmr_runtime::errln!("wmr fleet: no Zenoh peer yet; watching anyway (Zenoh keeps trying)");
     }
     let all = Keys::of("*");
     let live = s
