@@ -23,14 +23,13 @@
 //!
 //! A room uses only rooms below it.
 
-pub mod bench;
 pub mod cli;
 pub mod command;
-pub use wmr_runtime::console;
-pub use wmr_runtime::{errln, out, outln};
-pub use wmr_report::files;
 #[cfg(feature = "fleet")]
 pub use wmr_fleet as fleet;
+pub use wmr_report::files;
+pub use wmr_runtime::console;
+pub use wmr_runtime::{errln, out, outln};
 pub mod launch;
 #[cfg(feature = "live")]
 pub use wmr_live as live;
@@ -63,30 +62,7 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
         Command::Topic(args) => command::topic::run(&args),
         Command::Bridge(args) => command::fleet::bridge(&args),
         Command::Fleet(args) => command::fleet::fleet(&args),
-        Command::Bench(args) => {
-            if !(args.duration.is_finite() && (1.0..=3600.0).contains(&args.duration)) {
-                anyhow::bail!(
-                    "--duration {}: out of range (expected 1 to 3600 s)",
-                    args.duration
-                );
-            }
-            if !shared_types::services::valid_stack_id(&args.stack) || args.stack.len() > 16 {
-                anyhow::bail!(
-                    "--stack {}: must be 1-16 characters of [A-Za-z0-9_-]",
-                    args.stack
-                );
-            }
-            bench::bench_stack(
-                &args.stack,
-                args.duration,
-                args.runs,
-                args.with_rt,
-                args.with_odrive,
-                args.with_dma,
-                &args.out,
-            )?;
-            Ok(ExitCode::SUCCESS)
-        }
-        Command::BenchCore(args) => bench::bench_core(args.sim_runs),
+        Command::Bench(args) => command::bench::run(&args),
+        Command::BenchCore(args) => command::bench::bench_core(args.sim_runs),
     }
 }

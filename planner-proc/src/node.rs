@@ -15,14 +15,14 @@ use planner_proc::{Style, replan, replan_from_rest};
 use shared_types::messages::*;
 use shared_types::params::Params;
 use shared_types::reports::{GoalEvent, PlannerReport};
-use wmr_runtime::boot::{self, ProcArgs};
-use wmr_runtime::files::{self, write_report};
-use wmr_runtime::ipc::{Receiver, Sender, TrajectoryPublisher};
-use wmr_runtime::{monotonic_now, rt};
 use shared_types::services::Role;
 use shared_types::trajectory::{RefSample, Tabulated, Trajectory};
 use std::process::ExitCode;
 use std::time::Duration;
+use wmr_runtime::boot::{self, ProcArgs};
+use wmr_runtime::files::{self, write_report};
+use wmr_runtime::ipc::{Receiver, Sender, TrajectoryPublisher};
+use wmr_runtime::{monotonic_now, rt};
 
 /// The planner of a WMR stack: publishes the reference trajectory for Pc and answers
 /// goals; see shared-types/CONTRACT.md.

@@ -18,16 +18,16 @@ use shared_types::metrics::{CommandDigest, MetricsAccumulator};
 use shared_types::reports::{
     DriverReport, FinalState, PlantLatency, PlantReport, PlantSafety, RunModeName, Transition,
 };
+use shared_types::services::Role;
+use shared_types::time::Nanos;
+use std::process::ExitCode;
+use std::time::Duration;
 use wmr_runtime::boot::{self, DONE_LINE, ProcArgs};
 use wmr_runtime::files::write_report;
 use wmr_runtime::ipc::{IpcError, Receiver, Sender};
 use wmr_runtime::latency::LatencyHistogram;
 use wmr_runtime::plans::{ActivePlan, PlanFollower, Switch};
 use wmr_runtime::{monotonic_now, rt};
-use shared_types::services::Role;
-use shared_types::time::Nanos;
-use std::process::ExitCode;
-use std::time::Duration;
 
 /// The simulated robot of a WMR stack: applies torque commands, publishes what a motor
 /// driver reports and, separately, the ground truth; see shared-types/CONTRACT.md.

@@ -2,9 +2,9 @@
 
 mod node;
 
-use wmr_runtime::boot::parse_args;
 use shared_types::services::Role;
 use std::process::ExitCode;
+use wmr_runtime::boot::parse_args;
 
 fn main() -> ExitCode {
     match node::run(parse_args::<node::Cli>(Role::Sensor.binary())) {

@@ -7,15 +7,15 @@ use sensor_proc::drop::{DropLink, SensorDrop, parse_sensor_drop};
 use sensor_proc::{Output, Sensor, SensorCore, Tick};
 use shared_types::messages::*;
 use shared_types::reports::{RunModeName, SensorLatency, SensorReport};
+use shared_types::services::Role;
+use shared_types::time::Nanos;
+use std::process::ExitCode;
+use std::time::Duration;
 use wmr_runtime::boot::{self, ProcArgs};
 use wmr_runtime::files::write_report;
 use wmr_runtime::ipc::{IpcError, Receiver, Sender};
 use wmr_runtime::latency::LatencyHistogram;
 use wmr_runtime::{monotonic_now, rt, sleep_until};
-use shared_types::services::Role;
-use shared_types::time::Nanos;
-use std::process::ExitCode;
-use std::time::Duration;
 
 /// The sensor emulator of a WMR stack: reads the driver's reports and publishes what
 /// the controller may read; see shared-types/CONTRACT.md.

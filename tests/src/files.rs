@@ -30,7 +30,7 @@ impl TempDir {
     /// it. A machine that refuses SCHED_FIFO runs it under the normal scheduler.
     pub fn fifo_config(&self) -> PathBuf {
         let path = self.0.join("fifo.toml");
-        std::fs::write(&path, wmr::bench::RT_CONFIG).expect("write the SCHED_FIFO config");
+        std::fs::write(&path, wmr_bench::stack::RT_CONFIG).expect("write the SCHED_FIFO config");
         path
     }
 
@@ -45,7 +45,7 @@ impl TempDir {
         let path = self.0.join("fifo-tolerant.toml");
         let text = format!(
             "{}[safety]\nmax_outage_s = 5.0\nresume_error = 2.0\nmax_tracking_error = [5.0, 1.5]\n",
-            wmr::bench::RT_CONFIG
+            wmr_bench::stack::RT_CONFIG
         );
         std::fs::write(&path, text).expect("write the SCHED_FIFO config");
         path

@@ -27,15 +27,15 @@ pub mod prelude {
     pub use shared_types::Derived;
     pub use shared_types::messages::*;
     pub use shared_types::params::{Params, WmrParams};
+    pub use shared_types::trajectory::{
+        CSV_HEADER, Circle, Figure8, RefSample, Tabulated, Trajectory, parse_csv, write_csv,
+    };
     pub use wmr_runtime::boot::READY_LINE;
     pub use wmr_runtime::files::{MAX_MAP_BYTES, MAX_PARAMS_BYTES, MAX_TRAJECTORY_BYTES};
     pub use wmr_runtime::ipc::{
         Receiver, Sender, Stack, cleanup_dead_nodes, remove_stack_leftovers,
     };
     pub use wmr_runtime::monotonic_now;
-    pub use shared_types::trajectory::{
-        CSV_HEADER, Circle, Figure8, RefSample, Tabulated, Trajectory, parse_csv, write_csv,
-    };
 
     pub use planner_proc::Style;
     pub use wmr::cli::{CommonArgs, scenario as cli_scenario};
@@ -44,21 +44,6 @@ pub mod prelude {
     pub use wmr::sim::{Row, SAMPLES_HEADER, Safety, Scenario, SimResult, simulate};
 
     /// The paper's scenario: figure8 for 60 s under RMAC-PID with AFC and both
-    /// disturbances, default parameters (the tests' own, not the benchmark's).
-    pub fn paper_scenario() -> Scenario {
-        Scenario {
-            law: controller_proc::Law::RmacPid,
-            afc: true,
-            disturbance: plant_proc::DisturbancePreset::Both,
-            trajectory: Trajectory::Figure8(Figure8::default()),
-            trajectory_name: "figure8".into(),
-            duration: 60.0,
-            start_offset: [0.0; 3],
-            params: shared_types::params::Params::default(),
-            // The paper's study of the control law: RMAC-PID's integral winds up past
-            // the protective stop's limit at t = 23 s on figure8.
-            safety: Safety::default().without_tracking_limit(),
-            sensor_drops: Vec::new(),
-        }
-    }
+    /// disturbances, default parameters.
+    pub use wmr::sim::paper_scenario;
 }

@@ -3,7 +3,7 @@
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use std::path::PathBuf;
 use std::time::Duration;
-use wmr::bench::Transport;
+use wmr_bench::stack::Transport;
 
 /// Benchmarks of the WMR stack: bare iceoryx2 and UDP two-hop baselines for `wmr bench`,
 /// and the in-process core for `wmr bench-core`.
@@ -24,6 +24,9 @@ pub enum Command {
     /// Time one controller step and a 60 s in-process simulation with the benchmark
     /// harness, and print both (what `wmr bench-core` runs).
     Core(CoreArgs),
+    /// The realtime stack against bare iceoryx2 and UDP two-hop chains, interleaved
+    /// (what `wmr bench` runs, with its arguments).
+    Stack(wmr::cli::BenchArgs),
     /// One hop of a baseline chain (started by `wmr-bench baseline`).
     #[command(hide = true)]
     Hop(HopArgs),
@@ -147,7 +150,7 @@ mod tests {
     fn the_arguments_wmr_bench_passes_parse_to_the_run_it_asked_for() {
         let out = Path::new("runs/bench/x-udp-0");
         for transport in [Transport::Iceoryx2, Transport::Udp] {
-            let args = wmr::bench::baseline_args(transport, 2.5, "x-udp-0", out);
+            let args = wmr_bench::stack::baseline_args(transport, 2.5, "x-udp-0", out);
             let cli = Cli::try_parse_from(std::iter::once("wmr-bench".into()).chain(args))
                 .expect("wmr bench's arguments parse");
             let Command::Baseline(b) = cli.command else {

@@ -5,8 +5,11 @@
 //! harness takes the samples and reports fastest, slowest, median and mean of each.
 //! Figures are printed, never asserted.
 //!
-//! The transport baselines of `wmr bench` are the `baseline` command of the
-//! `wmr-bench` binary (`src/baseline/`).
+//! `wmr bench` itself (the stack against bare iceoryx2 and UDP chains) is [`stack`];
+//! its transport baselines are the `baseline` command of the `wmr-bench` binary
+//! (`src/baseline/`).
+
+pub mod stack;
 
 use controller_proc::{Controller, ControllerConfig, Law};
 use divan::counter::ItemsCount;
@@ -78,10 +81,10 @@ fn controller_step(bencher: Bencher) {
     });
 }
 
-/// The paper's scenario (`wmr::bench::paper_scenario`): 60 s at 1 kHz, recorded.
+/// The paper's scenario (`wmr::sim::paper_scenario`): 60 s at 1 kHz, recorded.
 #[divan::bench(name = "simulation_60s", sample_count = SIM_RUNS, sample_size = 1)]
 fn simulation_60s(bencher: Bencher) {
-    let scenario = wmr::bench::paper_scenario();
+    let scenario = wmr::sim::paper_scenario();
     bencher
         .counter(ItemsCount::new(SIM_CYCLES))
         .bench_local(|| wmr::sim::simulate(black_box(&scenario), true).metrics.x.rms);

@@ -14,6 +14,19 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             wmr_bench::run_core(args.sim_runs);
             Ok(ExitCode::SUCCESS)
         }
+        Command::Stack(args) => {
+            wmr::command::bench::check(&args)?;
+            wmr_bench::stack::bench_stack(
+                &args.stack,
+                args.duration,
+                args.runs,
+                args.with_rt,
+                args.with_odrive,
+                args.with_dma,
+                &args.out,
+            )?;
+            Ok(ExitCode::SUCCESS)
+        }
         Command::Hop(args) => baseline::hop::run(&args),
     }
 }

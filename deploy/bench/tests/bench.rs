@@ -4,7 +4,7 @@
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
-use wmr::bench::{BASELINE_FILE, BaselineReport, Transport};
+use wmr_bench::stack::{BASELINE_FILE, BaselineReport, Transport};
 
 const BENCH: &str = env!("CARGO_BIN_EXE_wmr-bench");
 
@@ -18,7 +18,7 @@ fn text(bytes: &[u8]) -> String {
 
 /// Runs one chain of `transport` for 0.3 s and returns its report.
 fn baseline(transport: Transport, tag: &str, out: &Path) -> BaselineReport {
-    let args = wmr::bench::baseline_args(transport, 0.3, tag, out);
+    let args = wmr_bench::stack::baseline_args(transport, 0.3, tag, out);
     let o = run(Command::new(BENCH).args(args));
     assert!(o.status.success(), "{}", text(&o.stderr));
     let stdout = text(&o.stdout);
@@ -92,7 +92,7 @@ fn an_output_dir_that_is_a_file_is_refused_in_one_line_before_any_run() {
     let dir = tempfile::tempdir().unwrap();
     let file = dir.path().join("taken");
     std::fs::write(&file, "").unwrap();
-    let o = run(Command::new(BENCH).args(wmr::bench::baseline_args(
+    let o = run(Command::new(BENCH).args(wmr_bench::stack::baseline_args(
         Transport::Udp,
         0.3,
         "refused",

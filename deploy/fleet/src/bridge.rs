@@ -31,16 +31,16 @@
 
 use super::session;
 use super::*;
-use wmr_operator::{Door, EStopOutcome, GoalOutcome, Operator, Uptake};
-use wmr_record::codec;
-use wmr_record::plan::{PlanChunk, plan_chunks};
 use anyhow::{Context, Result, anyhow, bail};
-use wmr_runtime::ipc::{self, Receiver, Stack};
-use wmr_runtime::{monotonic_now, rt};
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
+use wmr_operator::{Door, EStopOutcome, GoalOutcome, Operator, Uptake};
+use wmr_record::codec;
+use wmr_record::plan::{PlanChunk, plan_chunks};
+use wmr_runtime::ipc::{self, Receiver, Stack};
+use wmr_runtime::{monotonic_now, rt};
 use zenoh::Wait;
 use zenoh::query::Query;
 

@@ -11,17 +11,17 @@
 //! gives the sender no reply at all: it ends as "no answer", exit 1.
 
 use super::*;
-use wmr_record::codec;
-use wmr_record::plan::PlanChunk;
 use anyhow::{Result, anyhow, bail};
 use shared_types::Num;
-use wmr_runtime::{monotonic_now, rt};
 use shared_types::trajectory::{RefSample, write_csv};
 use std::collections::BTreeMap;
 use std::io::{IsTerminal, Write};
 use std::path::Path;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
+use wmr_record::codec;
+use wmr_record::plan::PlanChunk;
+use wmr_runtime::{monotonic_now, rt};
 use zenoh::Session;
 use zenoh::Wait;
 use zenoh::query::{ConsolidationMode, QueryTarget, Reply};

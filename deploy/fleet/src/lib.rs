@@ -23,11 +23,11 @@ pub mod bridge;
 pub mod client;
 pub mod session;
 
-use wmr_operator::{self as operator, Door, Goal};
-use wmr_record::codec;
 use anyhow::{Result, anyhow, bail};
 use serde::{Deserialize, Serialize};
 use shared_types::messages::*;
+use wmr_operator::{self as operator, Door, Goal};
+use wmr_record::codec;
 
 /// The first chunk of every key expression.
 pub const ROOT: &str = "wmr";

@@ -13,13 +13,13 @@
 //! Each is answered on `/live/reply` ([`LiveReply`]) and with a status message to the
 //! client that sent it.
 
-use wmr_operator::{self as operator, Door, EStopOutcome, Goal, GoalOutcome, Operator, Uptake};
 use anyhow::{Result, bail};
 use schemars::JsonSchema;
 use serde::Serialize;
 use serde_json::Value;
 use shared_types::messages::reason_text;
 use std::time::Duration;
+use wmr_operator::{self as operator, Door, EStopOutcome, Goal, GoalOutcome, Operator, Uptake};
 
 /// Topic of goals.
 pub const GOAL_TOPIC: &str = "/goal";

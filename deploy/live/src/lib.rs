@@ -25,15 +25,11 @@
 
 pub mod commands;
 
-use wmr_record::scene::{SceneChannel, SceneMessage, SceneSetup, SceneTracker};
-use wmr_record::{PLAN_CHUNK_SCHEMA, codec, plan::PlanChunk, plan_chunks, schema::schema_of};
 use anyhow::{Context as _, Result, bail};
 use commands::{Command, LiveReply};
 use foxglove::websocket::{Capability, ChannelView, Client, ClientChannel, ServerListener};
 use foxglove::{ChannelBuilder, ChannelId, Context, PartialMetadata, RawChannel, Schema};
 use shared_types::messages::*;
-use wmr_runtime::ipc::{self, Receiver, Stack, TrajectorySubscriber};
-use wmr_runtime::{monotonic_now, rt};
 use shared_types::services::Topic;
 use shared_types::topics::TopicMessage;
 use std::collections::HashMap;
@@ -41,6 +37,10 @@ use std::net::SocketAddr;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
+use wmr_record::scene::{SceneChannel, SceneMessage, SceneSetup, SceneTracker};
+use wmr_record::{PLAN_CHUNK_SCHEMA, codec, plan::PlanChunk, plan_chunks, schema::schema_of};
+use wmr_runtime::ipc::{self, Receiver, Stack, TrajectorySubscriber};
+use wmr_runtime::{monotonic_now, rt};
 
 /// How long the forwarding loop sleeps between drains (the stack's subscriber buffers
 /// hold 16 samples, 16 ms at 1 kHz).

@@ -11,10 +11,10 @@ use anyhow::Result;
 use shared_types::Num;
 use shared_types::messages::*;
 use shared_types::params::escape_controls;
-use wmr_runtime::ipc::{self, Receiver, Sender, Stack};
-use wmr_runtime::monotonic_now;
 use shared_types::services::{Role, valid_stack_id};
 use std::time::{Duration, Instant};
+use wmr_runtime::ipc::{self, Receiver, Sender, Stack};
+use wmr_runtime::monotonic_now;
 
 /// Longest wait an operator command may ask for (s).
 pub const MAX_TIMEOUT_S: f64 = 600.0;

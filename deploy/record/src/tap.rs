@@ -10,8 +10,6 @@ use super::error::RecordError;
 use super::info::{RunInfo, RunMode};
 use super::writer::{RecordStats, Recorder, RecorderUsage, TopicStats, channel_topic};
 use shared_types::messages::*;
-use wmr_runtime::ipc::{Message as IpcMessage, Receiver, Stack};
-use wmr_runtime::monotonic_now;
 use shared_types::services::Topic;
 use shared_types::topics::TopicMessage;
 use std::collections::VecDeque;
@@ -21,6 +19,8 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::thread::JoinHandle;
 use std::time::Duration;
+use wmr_runtime::ipc::{Message as IpcMessage, Receiver, Stack};
+use wmr_runtime::monotonic_now;
 
 /// Messages the lockstep drain loop may hold for the writer (about 4 MB; 3 s of the
 /// stack's per-cycle topics at 1 kHz).
@@ -135,8 +135,7 @@ fn ipc(e: impl fmt::Display) -> RecordError {
 impl Tap {
     fn new(stack: &Stack, lockstep: bool) -> Result<Self, RecordError> {
         let ack = if lockstep {
-            let tx: wmr_runtime::ipc::Sender<RecorderAck> =
-                stack.sender().map_err(ipc)?;
+            let tx: wmr_runtime::ipc::Sender<RecorderAck> = stack.sender().map_err(ipc)?;
             tx.send(RecorderAck::default()).map_err(ipc)?;
             Some(tx)
         } else {

@@ -238,8 +238,8 @@ fn table_report(dir: &Path, table: &TableView) -> Result<PathBuf> {
 mod tests {
     use super::*;
     use shared_types::messages::{ControllerStatus, PlantTruth, TrajectoryHeader, TrajectoryPoint};
-    use wmr_runtime::latency::LatencyHistogram;
     use wmr_record::{RecordedPlan, RunInfo};
+    use wmr_runtime::latency::LatencyHistogram;
 
     /// A realtime run of 2 s with a stall at 1 s, and its histograms.
     fn realtime_run(dir: &Path) -> Recording {

@@ -11,6 +11,9 @@
 //! the protective stop on path deviation). So the run equals the lockstep stack bit
 //! for bit, safety rules included: the same command digest, the same events.
 
+mod paper;
+pub use paper::paper_scenario;
+
 use controller_proc::cycle::{
     Counters, CycleConfig, CycleCore, DEFAULT_MAX_OUTAGE, DEFAULT_MAX_TRACKING_ERROR,
     DEFAULT_RESUME_ERROR, Event, Orders, Plan, PlanSwitch, Wake,

@@ -9,9 +9,9 @@ use controller_proc::Law;
 use planner_proc::{Layout, Plan, Style};
 use plant_proc::DisturbancePreset;
 use shared_types::params::{Params, SensingPreset};
-use wmr_runtime::files::{self, MAX_PARAMS_BYTES};
 use shared_types::trajectory::{Tabulated, Trajectory};
 use std::path::Path;
+use wmr_runtime::files::{self, MAX_PARAMS_BYTES};
 
 /// Largest run accepted (s).
 pub const MAX_DURATION: f64 = 3600.0;

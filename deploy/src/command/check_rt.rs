@@ -32,11 +32,11 @@ use crate::launch::cpu_latency::{self, CpuDmaLatencyReport};
 use anyhow::{Context, Result, bail};
 use rustix::process::{Resource, getrlimit};
 use serde::{Deserialize, Serialize};
-use wmr_runtime::latency::LatencyHistogram;
-use wmr_runtime::{monotonic_now, rt, sleep_until};
 use shared_types::time::Nanos;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use wmr_runtime::latency::LatencyHistogram;
+use wmr_runtime::{monotonic_now, rt, sleep_until};
 
 /// The histogram file in `--out`.
 pub const HGRM_FILE: &str = "wakeup.hgrm";

@@ -1,6 +1,7 @@
 //! One file per `wmr` verb: each turns its declared arguments into calls on the rooms
 //! below and prints what a person at the robot needs to see.
 
+pub mod bench;
 pub mod check_rt;
 pub mod estop;
 pub mod fleet;

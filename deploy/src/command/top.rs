@@ -7,12 +7,12 @@ use crate::watch::topics::POLL;
 use crate::watch::{self, view};
 use anyhow::{Context, Result, anyhow};
 use ratatui::crossterm::event::{self, Event, KeyCode, KeyEventKind, KeyModifiers};
-use wmr_runtime::rt;
 use std::io::Write;
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
+use wmr_runtime::rt;
 
 /// How long `--once` watches before it prints.
 const ONCE: Duration = Duration::from_secs(1);

@@ -5,9 +5,9 @@ use crate::record::codec;
 use crate::watch::topics::{self, EchoOptions, HzOptions};
 use crate::watch::{self, parse_topic};
 use anyhow::{Context, Result, bail};
-use wmr_runtime::rt;
 use std::io::Write;
 use std::process::ExitCode;
+use wmr_runtime::rt;
 
 /// Runs `wmr topic`.
 pub fn run(args: &TopicArgs) -> Result<ExitCode> {

@@ -9,9 +9,9 @@ use planner_proc::Style;
 use plant_proc::DisturbancePreset;
 use serde::Deserialize;
 use shared_types::Num;
+use std::path::{Path, PathBuf};
 use wmr_runtime::files::{MAX_PARAMS_BYTES, read_text};
 use wmr_runtime::rt;
-use std::path::{Path, PathBuf};
 
 /// The default stack configuration, also shipped as `deploy/stack.toml`.
 pub const DEFAULT_CONFIG: &str = include_str!("../../stack.toml");

@@ -37,14 +37,14 @@ use procs::Procs;
 use progress::Progress;
 use settings::RunSettings;
 use shared_types::messages::*;
-use wmr_runtime::boot::{DONE_LINE, READY_LINE};
-use wmr_runtime::ipc::{self, Receiver, Sender, Stack};
-use wmr_runtime::{monotonic_now, rt};
 use shared_types::services::Role;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 use supervise::{Action, Child, PlanKeeper, Supervisor};
+use wmr_runtime::boot::{DONE_LINE, READY_LINE};
+use wmr_runtime::ipc::{self, Receiver, Sender, Stack};
+use wmr_runtime::{monotonic_now, rt};
 
 /// The plan file the launcher writes for a planner it restarts (`--resume`).
 pub const RESUME_FILE: &str = "planner-resume.plan";

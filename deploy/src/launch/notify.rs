@@ -21,8 +21,8 @@ use shared_types::messages::{
     ControllerStatus, REASON_NONE, STATE_ESTOP, STATE_SAFE_STOP, STATE_STARTING, STATE_TRACKING,
     reason_text,
 };
-use wmr_runtime::ipc::{IpcError, Receiver, Stack};
 use std::time::{Duration, Instant};
+use wmr_runtime::ipc::{IpcError, Receiver, Stack};
 
 /// The watchdog interval systemd asks for, as `sd_watchdog_enabled(3)` reads it:
 /// `WATCHDOG_USEC` (µs, > 0), and `WATCHDOG_PID`, when set, naming this process.

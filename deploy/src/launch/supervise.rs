@@ -29,9 +29,9 @@ use super::config::{Policy, SuperviseSection};
 use crate::summary::{RestartEvent, Supervision};
 use shared_types::Num;
 use shared_types::messages::{TrajectoryHeader, TrajectoryPoint};
-use wmr_runtime::ipc::{IpcError, Stack, TrajectorySubscriber};
 use std::collections::VecDeque;
 use std::time::{Duration, Instant};
+use wmr_runtime::ipc::{IpcError, Stack, TrajectorySubscriber};
 
 /// A supervised process.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -31,15 +31,15 @@ use rustix::io::Errno;
 use serialport::SerialPort;
 use shared_types::messages::{PlantTruth, RUN_WAIT, RunControl};
 use shared_types::params::Params;
-use wmr_runtime::boot;
-use wmr_runtime::ipc::{Receiver, Sender, Stack, TrajectorySubscriber};
-use wmr_runtime::{files, monotonic_now, rt};
 use shared_types::trajectory::Trajectory;
 use std::io::Write;
 use std::os::fd::{AsRawFd, BorrowedFd};
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
+use wmr_runtime::boot;
+use wmr_runtime::ipc::{Receiver, Sender, Stack, TrajectorySubscriber};
+use wmr_runtime::{files, monotonic_now, rt};
 
 /// An emulated ODrive on a pseudo-terminal, with the plant model behind it.
 #[derive(Debug, Parser)]

@@ -2,8 +2,8 @@
 //! without allocation, the percentile summary every report carries, and HdrHistogram's
 //! percentile-distribution text format (`.hgrm`) that the usual plotting tools read.
 
-pub use shared_types::reports::LatencySummary;
 use hdrhistogram::Histogram;
+pub use shared_types::reports::LatencySummary;
 use std::fmt::Write;
 
 /// Largest value a histogram holds (ns); larger ones are clamped to it.

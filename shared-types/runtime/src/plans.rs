@@ -11,9 +11,9 @@
 //! stays on the plan it follows, without a jolt.
 
 use super::ipc::{IpcError, Stack};
+use crossbeam::channel::{Receiver, Sender, TrySendError, bounded};
 use shared_types::messages::{TRAJECTORY_MAX_SAMPLES, TrajectoryHeader, TrajectoryPoint};
 use shared_types::trajectory::Trajectory;
-use crossbeam::channel::{Receiver, Sender, TrySendError, bounded};
 use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};

@@ -6,15 +6,15 @@ use super::wire::{RelayMsg, STOP_SEQ, SourceMsg};
 use crate::cli::{HopArgs, Role};
 use anyhow::{Context, Result, ensure};
 use serde::{Deserialize, Serialize};
-use wmr_runtime::latency::{LatencyHistogram, LatencySummary};
-use wmr_runtime::rt::{self, RtSettings};
-use wmr_runtime::{monotonic_now, sleep_until};
 use shared_types::time::Nanos;
 use std::io::Write;
 use std::path::Path;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
-use wmr::bench::Transport;
+use wmr_bench::stack::Transport;
+use wmr_runtime::latency::{LatencyHistogram, LatencySummary};
+use wmr_runtime::rt::{self, RtSettings};
+use wmr_runtime::{monotonic_now, sleep_until};
 
 /// Tick period of the source: 1 kHz.
 const PERIOD: Nanos = Nanos::MILLI;

@@ -31,7 +31,7 @@ use std::process::{Child, Command, ExitCode, Stdio};
 use std::sync::mpsc;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
-use wmr::bench::{BASELINE_FILE, BaselineReport, Transport};
+use wmr_bench::stack::{BASELINE_FILE, BaselineReport, Transport};
 
 /// The parent kills the hops when they have not all exited this long after the run's
 /// length, counted from the start of the source; larger than [`hop::HOP_GRACE`] so the

@@ -64,13 +64,13 @@ use session::*;
 use shared_types::Num;
 use shared_types::messages::*;
 use shared_types::reports::DriverCounters;
-use wmr_runtime::latency::LatencyHistogram;
-use wmr_runtime::monotonic_now;
 use std::io::{self, Read, Write};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
+use wmr_runtime::latency::LatencyHistogram;
+use wmr_runtime::monotonic_now;
 
 /// Unreadable replies in a row tolerated before `DRIVER_FLAG_MALFORMED`.
 pub const MALFORMED_LIMIT: u32 = 3;

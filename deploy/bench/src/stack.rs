@@ -5,41 +5,15 @@
 //! binary's name, the arguments of `wmr-bench baseline` and the report it writes.
 //! Figures are printed, never asserted.
 
-use crate::sim::Scenario;
-use crate::summary::{RecorderCost, RecordingSummary, RunSummary};
 use anyhow::{Context, Result, bail};
-use controller_proc::Law;
-use plant_proc::DisturbancePreset;
 use serde::{Deserialize, Serialize};
-use shared_types::params::Params;
 use shared_types::reports::LatencySummary;
-use shared_types::trajectory::{Figure8, Trajectory};
 use std::ffi::OsString;
 use std::path::{Path, PathBuf};
-use std::process::{Command, ExitCode, Stdio};
+use std::process::{Command, Stdio};
+use wmr::summary::{RecorderCost, RecordingSummary, RunSummary};
 
-use crate::launch::cpu_latency::{self, DmaLatency};
-
-/// The paper's scenario: RMAC-PID + AFC, both disturbances, figure8, 60 s.
-pub fn paper_scenario() -> Scenario {
-    Scenario {
-        law: Law::RmacPid,
-        afc: true,
-        disturbance: DisturbancePreset::Both,
-        trajectory: Trajectory::Figure8(Figure8::default()),
-        trajectory_name: "figure8".into(),
-        duration: 60.0,
-        start_offset: [0.0; 3],
-        params: Params::default(),
-        // The paper's study of the control law: RMAC-PID's integral winds up past the
-        // protective stop's limit at t = 23 s on figure8, and the study is of the law.
-        safety: crate::sim::Safety::default().without_tracking_limit(),
-        sensor_drops: Vec::new(),
-    }
-}
-
-/// The benchmark binary, looked for beside the running `wmr`.
-pub const BENCH_BIN: &str = "wmr-bench";
+use wmr::launch::cpu_latency::{self, DmaLatency};
 
 /// The file `wmr-bench baseline --out DIR` writes: a [`BaselineReport`].
 pub const BASELINE_FILE: &str = "baseline.json";
@@ -99,38 +73,6 @@ pub fn baseline_args(transport: Transport, duration: f64, tag: &str, out: &Path)
     args.push("--out".into());
     args.push(out.into());
     args
-}
-
-/// The benchmark binary beside the running `wmr`.
-pub fn bench_binary() -> Result<PathBuf> {
-    let exe = std::env::current_exe().context("cannot locate the wmr binary")?;
-    let dir = exe
-        .parent()
-        .context("cannot locate the wmr binary's directory")?;
-    let bin = dir.join(BENCH_BIN);
-    if !bin.is_file() {
-        bail!(
-            "{BENCH_BIN} not found beside wmr in {} (build every binary: cargo build --release --workspace)",
-            dir.display()
-        );
-    }
-    Ok(bin)
-}
-
-/// `wmr bench-core`: runs `wmr-bench core --sim-runs N`, whose benchmark harness times
-/// one controller step and a 60 s in-process simulation (`sim_runs` samples of one run
-/// each) and prints median and spread. Its exit code is passed on.
-pub fn bench_core(sim_runs: u32) -> Result<ExitCode> {
-    let bin = bench_binary()?;
-    let status = Command::new(&bin)
-        .args(["core", "--sim-runs", &sim_runs.to_string()])
-        .status()
-        .with_context(|| format!("cannot start {}", bin.display()))?;
-    match status.code() {
-        Some(0) => Ok(ExitCode::SUCCESS),
-        Some(code) => Ok(ExitCode::from(u8::try_from(code).unwrap_or(1))),
-        None => bail!("{BENCH_BIN} core: {status}"),
-    }
 }
 
 /// One measured path of `wmr bench`: percentiles of one run (ns).
@@ -285,7 +227,7 @@ fn run_baseline(
         .with_context(|| format!("cannot start {}", bin.display()))?;
     if !status.success() {
         bail!(
-            "{BENCH_BIN} baseline --transport {} failed ({status})",
+            "wmr-bench baseline --transport {} failed ({status})",
             transport.name()
         );
     }
@@ -303,6 +245,21 @@ fn run_baseline(
         skipped: r.skipped_ticks,
         ..PathRun::default()
     })
+}
+
+/// The `wmr` binary beside `bench_bin`, which runs the stacks.
+fn wmr_binary(bench_bin: &Path) -> Result<PathBuf> {
+    let dir = bench_bin
+        .parent()
+        .context("cannot locate the wmr-bench binary's directory")?;
+    let exe = dir.join("wmr");
+    if !exe.is_file() {
+        bail!(
+            "wmr not found beside wmr-bench in {} (build every binary: cargo build --release --workspace)",
+            dir.display()
+        );
+    }
+    Ok(exe)
 }
 
 fn median_u64(mut v: Vec<u64>) -> u64 {
@@ -323,19 +280,19 @@ pub fn bench_stack(
     with_dma: bool,
     out: &Path,
 ) -> Result<()> {
-    let exe = std::env::current_exe().context("cannot locate the wmr binary")?;
     // Before any run, so a missing binary fails at once rather than after the stacks.
-    let bench_bin = bench_binary()?;
-    crate::files::create_out_dir(out)?;
+    let bench_bin = std::env::current_exe().context("cannot locate the wmr-bench binary")?;
+    let exe = wmr_binary(&bench_bin)?;
+    wmr::files::create_out_dir(out)?;
     let rt_config = out.join("stack-rt.toml");
-    crate::files::write_atomic(&rt_config, RT_CONFIG.as_bytes())?;
+    wmr::files::write_atomic(&rt_config, RT_CONFIG.as_bytes())?;
     let dma_off_config = out.join("stack-dma-off.toml");
-    crate::files::write_atomic(&dma_off_config, DMA_OFF_CONFIG.as_bytes())?;
+    wmr::files::write_atomic(&dma_off_config, DMA_OFF_CONFIG.as_bytes())?;
     // Said once: a host that refuses the hold measures every path without it.
     let (probe, held) = cpu_latency::hold(DmaLatency::Us(0), Path::new(cpu_latency::DEVICE));
     drop(probe);
     if let Some(why) = &held.refused {
-        crate::errln!("wmr bench: /dev/cpu_dma_latency cannot be held ({why}): no path holds it");
+        wmr::errln!("wmr bench: /dev/cpu_dma_latency cannot be held ({why}): no path holds it");
     }
     let mut variants = vec![
         Variant::Stack,
@@ -365,7 +322,7 @@ pub fn bench_stack(
         for i in 0..n {
             let v = variants[(i + round as usize) % n];
             let tag = format!("{stack}-{}-{round}", v.key());
-            crate::errln!("wmr bench: round {}/{runs}: {}", round + 1, v.name());
+            wmr::errln!("wmr bench: round {}/{runs}: {}", round + 1, v.name());
             let r = match v {
                 Variant::Stack => {
                     run_stack(&exe, &tag, duration, &out.join(&tag), None, false, &[])?
@@ -435,10 +392,10 @@ pub fn bench_stack(
         (median_u64(vals), lo, hi)
     };
     let us = |ns: u64| ns as f64 / 1000.0;
-    crate::outln!(
+    wmr::outln!(
         "\nmedian over {runs} interleaved runs of {duration} s each (µs; [min-max] over runs)"
     );
-    crate::outln!(
+    wmr::outln!(
         "{:<36} {:>22} {:>22} {:>22} {:>24} {:>8} {:>8}",
         "path",
         "p50",
@@ -461,7 +418,7 @@ pub fn bench_stack(
         let fmt = |c: (u64, u64, u64)| format!("{:.1} [{:.1}-{:.1}]", us(c.0), us(c.1), us(c.2));
         let misses: u64 = rs.iter().map(|r| r.deadline_misses).sum();
         let skipped: u64 = rs.iter().map(|r| r.skipped).sum();
-        crate::outln!(
+        wmr::outln!(
             "{:<36} {:>22} {:>22} {:>22} {:>24} {:>8} {:>8}",
             v.name(),
             fmt(cells[0]),
@@ -503,7 +460,7 @@ pub fn bench_stack(
         // The plant starts measuring 400 µs before the tick and the sensor waits 300 µs
         // past it: the serial requests of a tick have 700 µs.
         let budget_us = 700.0;
-        crate::outln!(
+        wmr::outln!(
             "emulated ODrive: serial round trip p50 {:.1} µs, p99 {:.1} µs; a common tick (two requests) leaves {:.0} µs of its {budget_us:.0} µs at p50, {:.0} µs at p99; stale ticks {:.1} %",
             us(rtt50.0),
             us(rtt99.0),
@@ -535,7 +492,7 @@ pub fn bench_stack(
         ] {
             let pair = |f: fn(&PathRun) -> u64| (median_of(off, f), median_of(on, f));
             let (p50, p99, p999) = (pair(|r| r.p50), pair(|r| r.p99), pair(|r| r.p999));
-            crate::outln!(
+            wmr::outln!(
                 "cpu_dma_latency off → held at 0, {what}: p50 {:.1} → {:.1} µs, p99 {:.1} → {:.1} µs, p99.9 {:.1} → {:.1} µs",
                 us(p50.0),
                 us(p50.1),
@@ -557,9 +514,9 @@ pub fn bench_stack(
     let r_iox = ratio("stack", "iceoryx2");
     let r_udp = ratio("stack", "udp");
     let r_rec = ratio("stack_recording", "stack");
-    crate::outln!("\np99 ratio, stack e2e / bare iceoryx2 2-hop: {r_iox:.2} (goal ≤ 1.5)");
-    crate::outln!("p99 ratio, stack e2e / UDP loopback 2-hop: {r_udp:.2}");
-    crate::outln!("p99 ratio, stack e2e recording / not recording: {r_rec:.2} (goal ≤ 1.10)");
+    wmr::outln!("\np99 ratio, stack e2e / bare iceoryx2 2-hop: {r_iox:.2} (goal ≤ 1.5)");
+    wmr::outln!("p99 ratio, stack e2e / UDP loopback 2-hop: {r_udp:.2}");
+    wmr::outln!("p99 ratio, stack e2e recording / not recording: {r_rec:.2} (goal ≤ 1.10)");
     let compute_of = |v: Variant| {
         results
             .iter()
@@ -571,7 +528,7 @@ pub fn bench_stack(
         compute_of(Variant::Stack),
     ) {
         (Some(a), Some(b)) => {
-            crate::outln!(
+            wmr::outln!(
                 "controller compute p99 (µs), not recording {:.1} [{:.1}-{:.1}], recording {:.1} [{:.1}-{:.1}]: ratio {:.2} (goal ≤ 1.10)",
                 us(b.0),
                 us(b.1),
@@ -600,7 +557,7 @@ pub fn bench_stack(
             (v[v.len() / 2], v[0], v[v.len() - 1])
         };
         let (c, e) = (ratios(|r| r.compute_p99), ratios(|r| r.p99));
-        crate::outln!(
+        wmr::outln!(
             "recording / not, round by round: compute p99 {:.2} [{:.2}-{:.2}], e2e p99 {:.2} [{:.2}-{:.2}]",
             c.0,
             c.1,
@@ -618,7 +575,7 @@ pub fn bench_stack(
             };
             let floor = |f: fn(&PathRun) -> u64| half(f, 0) / half(f, 1).max(1.0);
             let (fc, fe) = (floor(|r| r.compute_p99), floor(|r| r.p99));
-            crate::outln!(
+            wmr::outln!(
                 "noise floor (not recording, even rounds / odd rounds): compute p99 {fc:.2}, e2e p99 {fe:.2}"
             );
             paired["noise_floor"] = serde_json::json!({"compute_p99": fc, "e2e_p99": fe});
@@ -627,7 +584,7 @@ pub fn bench_stack(
     if let Some((_, rs)) = results.iter().find(|(k, _)| *k == Variant::StackRecording) {
         let cpu = summarise(rs, |r| r.recorder_cpu_us_per_s);
         let sw = summarise(rs, |r| r.recorder_switches_per_s);
-        crate::outln!(
+        wmr::outln!(
             "recorder: {:.1} ms CPU [{:.1}-{:.1}] and {} context switches [{}-{}] per second of run",
             cpu.0 as f64 / 1e3,
             cpu.1 as f64 / 1e3,
@@ -651,10 +608,10 @@ pub fn bench_stack(
         "cpu_dma_latency": {"held_us": held.held_us, "refused": held.refused},
         "cpu_dma_latency_effect": dma_effect,
     });
-    crate::files::write_atomic(
+    wmr::files::write_atomic(
         &out.join("bench.json"),
         serde_json::to_string_pretty(&doc)?.as_bytes(),
     )?;
-    crate::outln!("wrote {}", out.join("bench.json").display());
+    wmr::outln!("wrote {}", out.join("bench.json").display());
     Ok(())
 }
