@@ -16,15 +16,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         }
         Command::Stack(args) => {
             wmr::command::bench::check(&args)?;
-            wmr_bench::stack::bench_stack(
-                &args.stack,
-                args.duration,
-                args.runs,
-                args.with_rt,
-                args.with_odrive,
-                args.with_dma,
-                &args.out,
-            )?;
+            wmr_bench::stack::bench_stack(&wmr_bench::stack::Plan::of(&args))?;
             Ok(ExitCode::SUCCESS)
         }
         Command::Hop(args) => baseline::hop::run(&args),

@@ -99,7 +99,7 @@ struct PathRun {
 
 /// The variants `wmr bench` compares.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Variant {
+pub enum Variant {
     /// Our stack, sensor stamp → plant receipt, not recording.
     Stack,
     /// Our stack recording every topic to run.mcap.
@@ -119,7 +119,8 @@ enum Variant {
 }
 
 impl Variant {
-    fn name(self) -> &'static str {
+    /// The name in the printed table.
+    pub fn name(self) -> &'static str {
         match self {
             Variant::Stack => "stack e2e",
             Variant::StackRecording => "stack e2e (recording)",
@@ -131,7 +132,8 @@ impl Variant {
             Variant::Udp => "UDP loopback 2-hop",
         }
     }
-    fn key(self) -> &'static str {
+    /// The key in `bench.json` and in the runs' directory names.
+    pub fn key(self) -> &'static str {
         match self {
             Variant::Stack => "stack",
             Variant::StackRecording => "stack_recording",
@@ -267,22 +269,158 @@ fn median_u64(mut v: Vec<u64>) -> u64 {
     v[v.len() / 2]
 }
 
+/// What one `wmr bench` measures: the variants, how long and how often, and where the
+/// runs and `bench.json` go.
+#[derive(Debug, Clone)]
+pub struct Plan {
+    /// Prefix of the stack ids the runs use.
+    pub stack: String,
+    /// Length of each run (s).
+    pub duration: f64,
+    /// Runs of each variant, interleaved.
+    pub runs: u32,
+    /// The variants, in the order of the first round.
+    pub variants: Vec<Variant>,
+    /// Output directory.
+    pub out: PathBuf,
+}
+
+impl Plan {
+    /// The plan of `wmr bench`'s arguments: the stack (not recording and recording),
+    /// bare iceoryx2 and UDP always, and each variant a `--with-*` flag asks for.
+    pub fn of(args: &wmr::cli::BenchArgs) -> Plan {
+        let mut variants = vec![
+            Variant::Stack,
+            Variant::StackRecording,
+            Variant::Iceoryx2,
+            Variant::Udp,
+        ];
+        if args.with_rt {
+            variants.insert(1, Variant::StackRt);
+        }
+        if args.with_odrive {
+            variants.insert(1, Variant::StackODrive);
+        }
+        if args.with_dma {
+            variants.insert(1, Variant::StackDmaOff);
+            let iox = variants
+                .iter()
+                .position(|&v| v == Variant::Iceoryx2)
+                .unwrap_or(0);
+            variants.insert(iox + 1, Variant::Iceoryx2DmaOff);
+        }
+        Plan {
+            stack: args.stack.clone(),
+            duration: args.duration,
+            runs: args.runs,
+            variants,
+            out: args.out.clone(),
+        }
+    }
+
+    fn has(&self, v: Variant) -> bool {
+        self.variants.contains(&v)
+    }
+}
+
+/// What every run of one `wmr bench` shares: the binaries and the stack configs.
+struct Bench<'a> {
+    plan: &'a Plan,
+    /// `wmr`, which runs the stacks.
+    wmr: PathBuf,
+    /// `wmr-bench`, which runs the baselines.
+    bench_bin: PathBuf,
+    rt_config: PathBuf,
+    dma_off_config: PathBuf,
+}
+
+impl Bench<'_> {
+    /// One run of `v`, named `tag`.
+    fn run(&self, v: Variant, tag: &str) -> Result<PathRun> {
+        let (duration, out) = (self.plan.duration, self.plan.out.join(tag));
+        let stack = |config: Option<&Path>, record: bool, extra: &[&str]| {
+            run_stack(&self.wmr, tag, duration, &out, config, record, extra)
+        };
+        let baseline = |transport: Transport, dma: DmaLatency| {
+            run_baseline(&self.bench_bin, transport, duration, tag, &out, dma)
+        };
+        match v {
+            Variant::Stack => stack(None, false, &[]),
+            Variant::StackRecording => stack(None, true, &[]),
+            Variant::StackODrive => stack(None, false, &["--driver", "odrive", "--emulate"]),
+            Variant::StackRt => stack(Some(&self.rt_config), false, &[]),
+            Variant::StackDmaOff => stack(Some(&self.dma_off_config), false, &[]),
+            Variant::Iceoryx2 => baseline(Transport::Iceoryx2, DmaLatency::Us(0)),
+            Variant::Iceoryx2DmaOff => baseline(Transport::Iceoryx2, DmaLatency::Off),
+            Variant::Udp => baseline(Transport::Udp, DmaLatency::Us(0)),
+        }
+    }
+
+    /// Every variant `runs` times, the order rotated each round so slow drift of the
+    /// machine hits all alike.
+    fn rounds(&self) -> Result<Results> {
+        let (variants, runs) = (&self.plan.variants, self.plan.runs);
+        let mut results: Results = variants.iter().map(|&v| (v, Vec::new())).collect();
+        for round in 0..runs {
+            let n = variants.len();
+            for i in 0..n {
+                let v = variants[(i + round as usize) % n];
+                let tag = format!("{}-{}-{round}", self.plan.stack, v.key());
+                wmr::errln!("wmr bench: round {}/{runs}: {}", round + 1, v.name());
+                let r = self.run(v, &tag)?;
+                if let Some(entry) = results.iter_mut().find(|(k, _)| *k == v) {
+                    entry.1.push(r);
+                }
+            }
+        }
+        Ok(results)
+    }
+}
+
+/// The runs of each variant, in the plan's order.
+type Results = Vec<(Variant, Vec<PathRun>)>;
+
+/// The runs of `v`, if it was measured.
+fn runs_of(results: &Results, v: Variant) -> Option<&[PathRun]> {
+    results
+        .iter()
+        .find(|(k, _)| *k == v)
+        .map(|(_, rs)| rs.as_slice())
+}
+
+/// Median, minimum and maximum of one figure over runs.
+fn summarise(runs: &[PathRun], f: fn(&PathRun) -> u64) -> (u64, u64, u64) {
+    let vals: Vec<u64> = runs.iter().map(f).collect();
+    let (lo, hi) = (
+        *vals.iter().min().unwrap_or(&0),
+        *vals.iter().max().unwrap_or(&0),
+    );
+    (median_u64(vals), lo, hi)
+}
+
+/// The median of `f` over the runs of `v` (0 if it was not measured).
+fn median_of(results: &Results, v: Variant, f: fn(&PathRun) -> u64) -> u64 {
+    runs_of(results, v).map_or(0, |rs| summarise(rs, f).0)
+}
+
+fn us(ns: u64) -> f64 {
+    ns as f64 / 1000.0
+}
+
+/// `{"median", "min", "max"}` of a summarised figure.
+fn triple<T: Serialize>(c: (T, T, T)) -> serde_json::Value {
+    serde_json::json!({"median": c.0, "min": c.1, "max": c.2})
+}
+
 /// `wmr bench`: the stack in realtime mode against bare iceoryx2 and UDP two-hop chains
 /// at the same rate and message sizes, interleaved `runs` times; prints one table and
 /// the ratios, and writes `DIR/bench.json`. Every path holds `/dev/cpu_dma_latency` at 0
-/// as a stack's run does, except the `cpu_dma_latency off` variants (`with_dma`).
-pub fn bench_stack(
-    stack: &str,
-    duration: f64,
-    runs: u32,
-    with_rt: bool,
-    with_odrive: bool,
-    with_dma: bool,
-    out: &Path,
-) -> Result<()> {
+/// as a stack's run does, except the `cpu_dma_latency off` variants.
+pub fn bench_stack(plan: &Plan) -> Result<()> {
+    let out = &plan.out;
     // Before any run, so a missing binary fails at once rather than after the stacks.
     let bench_bin = std::env::current_exe().context("cannot locate the wmr-bench binary")?;
-    let exe = wmr_binary(&bench_bin)?;
+    let wmr = wmr_binary(&bench_bin)?;
     wmr::files::create_out_dir(out)?;
     let rt_config = out.join("stack-rt.toml");
     wmr::files::write_atomic(&rt_config, RT_CONFIG.as_bytes())?;
@@ -294,106 +432,66 @@ pub fn bench_stack(
     if let Some(why) = &held.refused {
         wmr::errln!("wmr bench: /dev/cpu_dma_latency cannot be held ({why}): no path holds it");
     }
-    let mut variants = vec![
-        Variant::Stack,
-        Variant::StackRecording,
-        Variant::Iceoryx2,
-        Variant::Udp,
-    ];
-    if with_rt {
-        variants.insert(1, Variant::StackRt);
-    }
-    if with_odrive {
-        variants.insert(1, Variant::StackODrive);
-    }
-    if with_dma {
-        variants.insert(1, Variant::StackDmaOff);
-        let iox = variants
-            .iter()
-            .position(|&v| v == Variant::Iceoryx2)
-            .unwrap_or(0);
-        variants.insert(iox + 1, Variant::Iceoryx2DmaOff);
-    }
-    let mut results: Vec<(Variant, Vec<PathRun>)> =
-        variants.iter().map(|&v| (v, Vec::new())).collect();
-    for round in 0..runs {
-        // Rotate the order each round so slow drift of the machine hits all alike.
-        let n = variants.len();
-        for i in 0..n {
-            let v = variants[(i + round as usize) % n];
-            let tag = format!("{stack}-{}-{round}", v.key());
-            wmr::errln!("wmr bench: round {}/{runs}: {}", round + 1, v.name());
-            let r = match v {
-                Variant::Stack => {
-                    run_stack(&exe, &tag, duration, &out.join(&tag), None, false, &[])?
-                }
-                Variant::StackRecording => {
-                    run_stack(&exe, &tag, duration, &out.join(&tag), None, true, &[])?
-                }
-                Variant::StackODrive => run_stack(
-                    &exe,
-                    &tag,
-                    duration,
-                    &out.join(&tag),
-                    None,
-                    false,
-                    &["--driver", "odrive", "--emulate"],
-                )?,
-                Variant::StackRt => run_stack(
-                    &exe,
-                    &tag,
-                    duration,
-                    &out.join(&tag),
-                    Some(&rt_config),
-                    false,
-                    &[],
-                )?,
-                Variant::StackDmaOff => run_stack(
-                    &exe,
-                    &tag,
-                    duration,
-                    &out.join(&tag),
-                    Some(&dma_off_config),
-                    false,
-                    &[],
-                )?,
-                Variant::Iceoryx2 | Variant::Iceoryx2DmaOff => run_baseline(
-                    &bench_bin,
-                    Transport::Iceoryx2,
-                    duration,
-                    &tag,
-                    &out.join(&tag),
-                    if v == Variant::Iceoryx2 {
-                        DmaLatency::Us(0)
-                    } else {
-                        DmaLatency::Off
-                    },
-                )?,
-                Variant::Udp => run_baseline(
-                    &bench_bin,
-                    Transport::Udp,
-                    duration,
-                    &tag,
-                    &out.join(&tag),
-                    DmaLatency::Us(0),
-                )?,
-            };
-            if let Some(entry) = results.iter_mut().find(|(k, _)| *k == v) {
-                entry.1.push(r);
-            }
-        }
-    }
-    let summarise = |runs: &[PathRun], f: fn(&PathRun) -> u64| {
-        let vals: Vec<u64> = runs.iter().map(f).collect();
-        let (lo, hi) = (
-            *vals.iter().min().unwrap_or(&0),
-            *vals.iter().max().unwrap_or(&0),
-        );
-        (median_u64(vals), lo, hi)
+    let bench = Bench {
+        plan,
+        wmr,
+        bench_bin,
+        rt_config,
+        dma_off_config,
     };
-    let us = |ns: u64| ns as f64 / 1000.0;
+    let results = bench.rounds()?;
+    let mut paths = print_table(plan, &results);
+    print_odrive(plan, &results, &mut paths);
+    let dma_effect = print_dma_effect(plan, &results);
+    let ratio = |a: Variant, b: Variant| {
+        let (x, y) = (
+            median_of(&results, a, |r| r.p99),
+            median_of(&results, b, |r| r.p99),
+        );
+        if runs_of(&results, a).is_some() && y > 0 {
+            x as f64 / y as f64
+        } else {
+            f64::NAN
+        }
+    };
+    let r_iox = ratio(Variant::Stack, Variant::Iceoryx2);
+    let r_udp = ratio(Variant::Stack, Variant::Udp);
+    let r_rec = ratio(Variant::StackRecording, Variant::Stack);
+    wmr::outln!("\np99 ratio, stack e2e / bare iceoryx2 2-hop: {r_iox:.2} (goal ≤ 1.5)");
+    wmr::outln!("p99 ratio, stack e2e / UDP loopback 2-hop: {r_udp:.2}");
+    wmr::outln!("p99 ratio, stack e2e recording / not recording: {r_rec:.2} (goal ≤ 1.10)");
+    let r_compute = print_compute_ratio(&results);
+    let paired = print_paired(&results);
+    print_recorder(&results);
+    let doc = serde_json::json!({
+        "duration_s": plan.duration,
+        "runs": plan.runs,
+        "rate_hz": 1000,
+        "message_bytes": {"hop1": 128, "hop2": 48},
+        "paths": paths,
+        "p99_ratio_stack_over_iceoryx2": r_iox,
+        "p99_ratio_stack_over_udp": r_udp,
+        "p99_ratio_recording_over_not": r_rec,
+        "compute_p99_ratio_recording_over_not": r_compute,
+        "recording_over_not_by_round": paired,
+        "cpu_dma_latency": {"held_us": held.held_us, "refused": held.refused},
+        "cpu_dma_latency_effect": dma_effect,
+    });
+    wmr::files::write_atomic(
+        &out.join("bench.json"),
+        serde_json::to_string_pretty(&doc)?.as_bytes(),
+    )?;
+    wmr::outln!("wrote {}", out.join("bench.json").display());
+    Ok(())
+}
+
+/// Prints the table of every variant (median [min-max] over runs) and returns the
+/// variants' entries of `bench.json`.
+fn print_table(plan: &Plan, results: &Results) -> serde_json::Map<String, serde_json::Value> {
     wmr::outln!(
-        "\nmedian over {runs} interleaved runs of {duration} s each (µs; [min-max] over runs)"
+        "\nmedian over {} interleaved runs of {} s each (µs; [min-max] over runs)",
+        plan.runs,
+        plan.duration
     );
     wmr::outln!(
         "{:<36} {:>22} {:>22} {:>22} {:>24} {:>8} {:>8}",
@@ -405,16 +503,14 @@ pub fn bench_stack(
         "misses",
         "skipped"
     );
-    let mut json_paths = serde_json::Map::new();
-    let mut p99_of = std::collections::HashMap::new();
-    for (v, rs) in &results {
-        let cells: Vec<(u64, u64, u64)> = [
+    let mut paths = serde_json::Map::new();
+    for (v, rs) in results {
+        let cells: [(u64, u64, u64); 4] = [
             summarise(rs, |r| r.p50),
             summarise(rs, |r| r.p99),
             summarise(rs, |r| r.p999),
             summarise(rs, |r| r.max),
-        ]
-        .to_vec();
+        ];
         let fmt = |c: (u64, u64, u64)| format!("{:.1} [{:.1}-{:.1}]", us(c.0), us(c.1), us(c.2));
         let misses: u64 = rs.iter().map(|r| r.deadline_misses).sum();
         let skipped: u64 = rs.iter().map(|r| r.skipped).sum();
@@ -428,10 +524,7 @@ pub fn bench_stack(
             misses,
             skipped
         );
-        p99_of.insert(v.key(), cells[1].0);
-        let triple =
-            |c: (u64, u64, u64)| serde_json::json!({"median": c.0, "min": c.1, "max": c.2});
-        json_paths.insert(
+        paths.insert(
             v.key().into(),
             serde_json::json!({
                 "name": v.name(),
@@ -448,170 +541,194 @@ pub fn bench_stack(
             }),
         );
     }
-    let ratio = |a: &str, b: &str| match (p99_of.get(a), p99_of.get(b)) {
-        (Some(&x), Some(&y)) if y > 0 => x as f64 / y as f64,
-        _ => f64::NAN,
+    paths
+}
+
+/// The emulated ODrive's serial round trip and the tick's budget it leaves, printed and
+/// added to its entry of `bench.json`.
+fn print_odrive(
+    plan: &Plan,
+    results: &Results,
+    paths: &mut serde_json::Map<String, serde_json::Value>,
+) {
+    let Some(rs) = runs_of(results, Variant::StackODrive) else {
+        return;
     };
-    if let Some((_, rs)) = results.iter().find(|(k, _)| *k == Variant::StackODrive) {
-        let rtt50 = summarise(rs, |r| r.drive_rtt_p50);
-        let rtt99 = summarise(rs, |r| r.drive_rtt_p99);
-        let stale = summarise(rs, |r| r.stale_reports);
-        let ticks = (duration * 1000.0).round().max(1.0);
-        // The plant starts measuring 400 µs before the tick and the sensor waits 300 µs
-        // past it: the serial requests of a tick have 700 µs.
-        let budget_us = 700.0;
-        wmr::outln!(
-            "emulated ODrive: serial round trip p50 {:.1} µs, p99 {:.1} µs; a common tick (two requests) leaves {:.0} µs of its {budget_us:.0} µs at p50, {:.0} µs at p99; stale ticks {:.1} %",
-            us(rtt50.0),
-            us(rtt99.0),
-            budget_us - 2.0 * us(rtt50.0),
-            budget_us - 2.0 * us(rtt99.0),
-            100.0 * stale.0 as f64 / ticks
+    let rtt50 = summarise(rs, |r| r.drive_rtt_p50);
+    let rtt99 = summarise(rs, |r| r.drive_rtt_p99);
+    let stale = summarise(rs, |r| r.stale_reports);
+    let ticks = (plan.duration * 1000.0).round().max(1.0);
+    // The plant starts measuring 400 µs before the tick and the sensor waits 300 µs
+    // past it: the serial requests of a tick have 700 µs.
+    let budget_us = 700.0;
+    wmr::outln!(
+        "emulated ODrive: serial round trip p50 {:.1} µs, p99 {:.1} µs; a common tick (two requests) leaves {:.0} µs of its {budget_us:.0} µs at p50, {:.0} µs at p99; stale ticks {:.1} %",
+        us(rtt50.0),
+        us(rtt99.0),
+        budget_us - 2.0 * us(rtt50.0),
+        budget_us - 2.0 * us(rtt99.0),
+        100.0 * stale.0 as f64 / ticks
+    );
+    if let Some(serde_json::Value::Object(m)) = paths.get_mut(Variant::StackODrive.key()) {
+        m.insert(
+            "drive_round_trip_ns".into(),
+            serde_json::json!({"p50": rtt50.0, "p99": rtt99.0}),
         );
-        if let Some(serde_json::Value::Object(m)) = json_paths.get_mut(Variant::StackODrive.key()) {
-            m.insert(
-                "drive_round_trip_ns".into(),
-                serde_json::json!({"p50": rtt50.0, "p99": rtt99.0}),
-            );
-            m.insert("stale_reports".into(), serde_json::json!(stale.0));
-        }
+        m.insert("stale_reports".into(), serde_json::json!(stale.0));
     }
-    let median_of = |v: Variant, f: fn(&PathRun) -> u64| {
-        results
-            .iter()
-            .find(|(k, _)| *k == v)
-            .map_or(0, |(_, rs)| summarise(rs, f).0)
-    };
-    let mut dma_effect = serde_json::Value::Null;
-    if with_dma {
-        // Left alone against held at 0, for the stack and for bare iceoryx2 alike.
-        let mut effect = serde_json::Map::new();
-        for (on, off, what) in [
-            (Variant::Stack, Variant::StackDmaOff, "stack e2e"),
-            (Variant::Iceoryx2, Variant::Iceoryx2DmaOff, "bare iceoryx2"),
-        ] {
-            let pair = |f: fn(&PathRun) -> u64| (median_of(off, f), median_of(on, f));
-            let (p50, p99, p999) = (pair(|r| r.p50), pair(|r| r.p99), pair(|r| r.p999));
-            wmr::outln!(
-                "cpu_dma_latency off → held at 0, {what}: p50 {:.1} → {:.1} µs, p99 {:.1} → {:.1} µs, p99.9 {:.1} → {:.1} µs",
-                us(p50.0),
-                us(p50.1),
-                us(p99.0),
-                us(p99.1),
-                us(p999.0),
-                us(p999.1)
-            );
-            effect.insert(
-                on.key().into(),
-                serde_json::json!({
-                    "off_ns": {"p50": p50.0, "p99": p99.0, "p999": p999.0},
-                    "held_ns": {"p50": p50.1, "p99": p99.1, "p999": p999.1},
-                }),
-            );
-        }
-        dma_effect = serde_json::Value::Object(effect);
+}
+
+/// `/dev/cpu_dma_latency` left alone against held at 0, for the stack and for bare
+/// iceoryx2 alike (null in `bench.json` unless measured).
+fn print_dma_effect(plan: &Plan, results: &Results) -> serde_json::Value {
+    if !plan.has(Variant::StackDmaOff) {
+        return serde_json::Value::Null;
     }
-    let r_iox = ratio("stack", "iceoryx2");
-    let r_udp = ratio("stack", "udp");
-    let r_rec = ratio("stack_recording", "stack");
-    wmr::outln!("\np99 ratio, stack e2e / bare iceoryx2 2-hop: {r_iox:.2} (goal ≤ 1.5)");
-    wmr::outln!("p99 ratio, stack e2e / UDP loopback 2-hop: {r_udp:.2}");
-    wmr::outln!("p99 ratio, stack e2e recording / not recording: {r_rec:.2} (goal ≤ 1.10)");
-    let compute_of = |v: Variant| {
-        results
-            .iter()
-            .find(|(k, _)| *k == v)
-            .map(|(_, rs)| summarise(rs, |r| r.compute_p99))
-    };
-    let r_compute = match (
+    let mut effect = serde_json::Map::new();
+    for (on, off, what) in [
+        (Variant::Stack, Variant::StackDmaOff, "stack e2e"),
+        (Variant::Iceoryx2, Variant::Iceoryx2DmaOff, "bare iceoryx2"),
+    ] {
+        let pair = |f: fn(&PathRun) -> u64| (median_of(results, off, f), median_of(results, on, f));
+        let (p50, p99, p999) = (pair(|r| r.p50), pair(|r| r.p99), pair(|r| r.p999));
+        wmr::outln!(
+            "cpu_dma_latency off → held at 0, {what}: p50 {:.1} → {:.1} µs, p99 {:.1} → {:.1} µs, p99.9 {:.1} → {:.1} µs",
+            us(p50.0),
+            us(p50.1),
+            us(p99.0),
+            us(p99.1),
+            us(p999.0),
+            us(p999.1)
+        );
+        effect.insert(
+            on.key().into(),
+            serde_json::json!({
+                "off_ns": {"p50": p50.0, "p99": p99.0, "p999": p999.0},
+                "held_ns": {"p50": p50.1, "p99": p99.1, "p999": p999.1},
+            }),
+        );
+    }
+    serde_json::Value::Object(effect)
+}
+
+/// The controller's compute p99 recording against not, printed; the ratio of medians.
+fn print_compute_ratio(results: &Results) -> f64 {
+    let compute_of = |v| runs_of(results, v).map(|rs| summarise(rs, |r| r.compute_p99));
+    let (Some(a), Some(b)) = (
         compute_of(Variant::StackRecording),
         compute_of(Variant::Stack),
-    ) {
-        (Some(a), Some(b)) => {
-            wmr::outln!(
-                "controller compute p99 (µs), not recording {:.1} [{:.1}-{:.1}], recording {:.1} [{:.1}-{:.1}]: ratio {:.2} (goal ≤ 1.10)",
-                us(b.0),
-                us(b.1),
-                us(b.2),
-                us(a.0),
-                us(a.1),
-                us(a.2),
-                a.0 as f64 / b.0.max(1) as f64
-            );
-            a.0 as f64 / b.0.max(1) as f64
-        }
-        _ => f64::NAN,
+    ) else {
+        return f64::NAN;
     };
-    // The same comparison round by round (each round runs both, one after the other):
-    // their spread shows how much of the ratio is the machine.
-    let runs_of = |v: Variant| results.iter().find(|(k, _)| *k == v).map(|(_, rs)| rs);
-    let mut paired = serde_json::Value::Null;
-    if let (Some(rec), Some(not)) = (runs_of(Variant::StackRecording), runs_of(Variant::Stack)) {
-        let ratios = |f: fn(&PathRun) -> u64| {
-            let mut v: Vec<f64> = rec
-                .iter()
-                .zip(not)
-                .map(|(a, b)| f(a) as f64 / f(b).max(1) as f64)
-                .collect();
-            v.sort_by(f64::total_cmp);
-            (v[v.len() / 2], v[0], v[v.len() - 1])
+    let ratio = a.0 as f64 / b.0.max(1) as f64;
+    wmr::outln!(
+        "controller compute p99 (µs), not recording {:.1} [{:.1}-{:.1}], recording {:.1} [{:.1}-{:.1}]: ratio {ratio:.2} (goal ≤ 1.10)",
+        us(b.0),
+        us(b.1),
+        us(b.2),
+        us(a.0),
+        us(a.1),
+        us(a.2),
+    );
+    ratio
+}
+
+/// Recording against not, round by round (each round runs both, one after the other):
+/// their spread shows how much of the ratio is the machine; with four rounds or more,
+/// the noise floor too (the runs without recording, even rounds against odd ones).
+fn print_paired(results: &Results) -> serde_json::Value {
+    let (Some(rec), Some(not)) = (
+        runs_of(results, Variant::StackRecording),
+        runs_of(results, Variant::Stack),
+    ) else {
+        return serde_json::Value::Null;
+    };
+    let ratios = |f: fn(&PathRun) -> u64| {
+        let mut v: Vec<f64> = rec
+            .iter()
+            .zip(not)
+            .map(|(a, b)| f(a) as f64 / f(b).max(1) as f64)
+            .collect();
+        v.sort_by(f64::total_cmp);
+        (v[v.len() / 2], v[0], v[v.len() - 1])
+    };
+    let (c, e) = (ratios(|r| r.compute_p99), ratios(|r| r.p99));
+    wmr::outln!(
+        "recording / not, round by round: compute p99 {:.2} [{:.2}-{:.2}], e2e p99 {:.2} [{:.2}-{:.2}]",
+        c.0,
+        c.1,
+        c.2,
+        e.0,
+        e.1,
+        e.2
+    );
+    let mut paired = serde_json::json!({"compute_p99": triple(c), "e2e_p99": triple(e)});
+    if not.len() >= 4 {
+        let half = |f: fn(&PathRun) -> u64, k: usize| {
+            median_u64(not.iter().skip(k).step_by(2).map(f).collect()) as f64
         };
-        let (c, e) = (ratios(|r| r.compute_p99), ratios(|r| r.p99));
+        let floor = |f: fn(&PathRun) -> u64| half(f, 0) / half(f, 1).max(1.0);
+        let (fc, fe) = (floor(|r| r.compute_p99), floor(|r| r.p99));
         wmr::outln!(
-            "recording / not, round by round: compute p99 {:.2} [{:.2}-{:.2}], e2e p99 {:.2} [{:.2}-{:.2}]",
-            c.0,
-            c.1,
-            c.2,
-            e.0,
-            e.1,
-            e.2
+            "noise floor (not recording, even rounds / odd rounds): compute p99 {fc:.2}, e2e p99 {fe:.2}"
         );
-        let t = |x: (f64, f64, f64)| serde_json::json!({"median": x.0, "min": x.1, "max": x.2});
-        paired = serde_json::json!({"compute_p99": t(c), "e2e_p99": t(e)});
-        // The noise floor: the runs without recording, even rounds against odd ones.
-        if not.len() >= 4 {
-            let half = |f: fn(&PathRun) -> u64, k: usize| {
-                median_u64(not.iter().skip(k).step_by(2).map(f).collect()) as f64
-            };
-            let floor = |f: fn(&PathRun) -> u64| half(f, 0) / half(f, 1).max(1.0);
-            let (fc, fe) = (floor(|r| r.compute_p99), floor(|r| r.p99));
-            wmr::outln!(
-                "noise floor (not recording, even rounds / odd rounds): compute p99 {fc:.2}, e2e p99 {fe:.2}"
-            );
-            paired["noise_floor"] = serde_json::json!({"compute_p99": fc, "e2e_p99": fe});
-        }
+        paired["noise_floor"] = serde_json::json!({"compute_p99": fc, "e2e_p99": fe});
     }
-    if let Some((_, rs)) = results.iter().find(|(k, _)| *k == Variant::StackRecording) {
-        let cpu = summarise(rs, |r| r.recorder_cpu_us_per_s);
-        let sw = summarise(rs, |r| r.recorder_switches_per_s);
-        wmr::outln!(
-            "recorder: {:.1} ms CPU [{:.1}-{:.1}] and {} context switches [{}-{}] per second of run",
-            cpu.0 as f64 / 1e3,
-            cpu.1 as f64 / 1e3,
-            cpu.2 as f64 / 1e3,
-            sw.0,
-            sw.1,
-            sw.2
+    paired
+}
+
+/// The recorder's own cost while recording, printed.
+fn print_recorder(results: &Results) {
+    let Some(rs) = runs_of(results, Variant::StackRecording) else {
+        return;
+    };
+    let cpu = summarise(rs, |r| r.recorder_cpu_us_per_s);
+    let sw = summarise(rs, |r| r.recorder_switches_per_s);
+    wmr::outln!(
+        "recorder: {:.1} ms CPU [{:.1}-{:.1}] and {} context switches [{}-{}] per second of run",
+        cpu.0 as f64 / 1e3,
+        cpu.1 as f64 / 1e3,
+        cpu.2 as f64 / 1e3,
+        sw.0,
+        sw.1,
+        sw.2
+    );
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Args {
+        #[command(flatten)]
+        bench: wmr::cli::BenchArgs,
+    }
+
+    fn plan(flags: &[&str]) -> Plan {
+        let args = Args::parse_from(std::iter::once("wmr-bench").chain(flags.iter().copied()));
+        Plan::of(&args.bench)
+    }
+
+    #[test]
+    fn each_with_flag_adds_its_variants_beside_the_ones_it_is_compared_with() {
+        use Variant::*;
+        assert_eq!(plan(&[]).variants, [Stack, StackRecording, Iceoryx2, Udp]);
+        assert_eq!(
+            plan(&["--with-rt", "--with-odrive"]).variants,
+            [Stack, StackODrive, StackRt, StackRecording, Iceoryx2, Udp]
+        );
+        assert_eq!(
+            plan(&["--with-dma"]).variants,
+            [
+                Stack,
+                StackDmaOff,
+                StackRecording,
+                Iceoryx2,
+                Iceoryx2DmaOff,
+                Udp
+            ]
         );
     }
-    let doc = serde_json::json!({
-        "duration_s": duration,
-        "runs": runs,
-        "rate_hz": 1000,
-        "message_bytes": {"hop1": 128, "hop2": 48},
-        "paths": json_paths,
-        "p99_ratio_stack_over_iceoryx2": r_iox,
-        "p99_ratio_stack_over_udp": r_udp,
-        "p99_ratio_recording_over_not": r_rec,
-        "compute_p99_ratio_recording_over_not": r_compute,
-        "recording_over_not_by_round": paired,
-        "cpu_dma_latency": {"held_us": held.held_us, "refused": held.refused},
-        "cpu_dma_latency_effect": dma_effect,
-    });
-    wmr::files::write_atomic(
-        &out.join("bench.json"),
-        serde_json::to_string_pretty(&doc)?.as_bytes(),
-    )?;
-    wmr::outln!("wrote {}", out.join("bench.json").display());
-    Ok(())
 }

@@ -94,3 +94,58 @@ pub fn bench_binary() -> Result<PathBuf> {
     }
     Ok(bin)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Args {
+        #[command(flatten)]
+        bench: BenchArgs,
+    }
+
+    fn parse<I: IntoIterator<Item = OsString>>(args: I) -> BenchArgs {
+        Args::parse_from(std::iter::once(OsString::from("wmr-bench")).chain(args)).bench
+    }
+
+    #[test]
+    fn wmr_bench_stack_gets_the_arguments_of_wmr_bench_as_they_are() {
+        let given = parse(
+            [
+                "--stack",
+                "b-1",
+                "--duration",
+                "2.5",
+                "--runs",
+                "3",
+                "--with-dma",
+                "--out",
+                "o/b",
+            ]
+            .map(OsString::from),
+        );
+        let passed = stack_args(&given);
+        assert_eq!(passed[0], "stack");
+        let back = parse(passed.into_iter().skip(1));
+        assert_eq!(back.stack, "b-1");
+        assert_eq!(back.duration, 2.5);
+        assert_eq!(back.runs, 3);
+        assert_eq!(
+            (back.with_rt, back.with_odrive, back.with_dma),
+            (false, false, true)
+        );
+        assert_eq!(back.out, PathBuf::from("o/b"));
+    }
+
+    #[test]
+    fn a_bad_duration_or_stack_is_refused_before_wmr_bench_starts() {
+        let args = |d: &str, s: &str| parse(["--duration", d, "--stack", s].map(OsString::from));
+        let e = check(&args("0.5", "b")).unwrap_err().to_string();
+        assert_eq!(e, "--duration 0.5: out of range (expected 1 to 3600 s)");
+        let e = check(&args("2", "a.b")).unwrap_err().to_string();
+        assert_eq!(e, "--stack a.b: must be 1-16 characters of [A-Za-z0-9_-]");
+        assert!(check(&args("2", "bench")).is_ok());
+    }
+}
