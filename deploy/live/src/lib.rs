@@ -312,6 +312,50 @@ fn log_sdk_refusals() {
 /// Serves stack `opts.stack` until SIGINT/SIGTERM or the stack stops; `ready` gets
 /// the address the server listens on once every topic is subscribed.
 pub fn serve(opts: &LiveOptions, ready: impl FnOnce(SocketAddr)) -> Result<()> {
+    check(opts)?;
+    rt::install_stop_handler();
+    log_sdk_refusals();
+    let id = opts.stack.as_str();
+    let stack = Stack::join(id, &format!("live-{}", std::process::id()))?;
+    let ctx = Context::new();
+    let mut ch = Channels::open(&stack, &ctx, id, opts.rate)?;
+    let (cmd_tx, cmd_rx) = crossbeam::channel::bounded(1);
+    let listener = Listener {
+        outs: ch
+            .outs()
+            .iter()
+            .map(|o| (o.channel.id(), (*o).clone()))
+            .collect(),
+        allow_commands: opts.allow_commands,
+        commands: cmd_tx,
+    };
+    let (server, bound) = start_server(opts, &ctx, listener)?;
+    let commands = spawn_commands(opts.stack.clone(), ch.reply.clone(), cmd_rx)?;
+    let mut fwd = Forward::new(opts);
+    ready(bound);
+    let mut alone = Alone::default();
+    let result = loop {
+        if rt::stop_requested() {
+            break Ok(());
+        }
+        if alone.stack_stopped(id) {
+            wmr_runtime::errln!("wmr live: stack '{id}' stopped");
+            break Ok(());
+        }
+        if let Err(e) = fwd.drain(&mut ch) {
+            break Err(e);
+        }
+        fwd.scene(&ch.scene_outs);
+        std::thread::sleep(POLL);
+    };
+    report_gaps(&ch);
+    server.stop().wait_blocking();
+    drop(commands);
+    result
+}
+
+/// The options' one-line refusals, and a stack of that id running.
+fn check(opts: &LiveOptions) -> Result<()> {
     if !(opts.rate.is_finite() && (0.1..=1000.0).contains(&opts.rate)) {
         bail!(
             "--rate {}: out of range (expected 0.1 to 1000 Hz)",
@@ -327,168 +371,230 @@ pub fn serve(opts: &LiveOptions, ready: impl FnOnce(SocketAddr)) -> Result<()> {
     if ipc::count_nodes(&opts.stack)? == 0 {
         bail!("--stack {}: no stack of that id is running", opts.stack);
     }
-    rt::install_stop_handler();
-    log_sdk_refusals();
-    let id = opts.stack.as_str();
-    let stack = Stack::join(id, &format!("live-{}", std::process::id()))?;
-    let ctx = Context::new();
-    let mut buf = Vec::with_capacity(4096);
+    Ok(())
+}
 
-    let mut sensor = Fast::<SensorSample>::new(&stack, &ctx, id, opts.rate)?;
-    let mut command = Fast::<TorqueCommand>::new(&stack, &ctx, id, opts.rate)?;
-    let mut driver = Fast::<DriverState>::new(&stack, &ctx, id, opts.rate)?;
-    let mut truth = Fast::<PlantTruth>::new(&stack, &ctx, id, opts.rate)?;
-    let mut status = Fast::<ControllerStatus>::new(&stack, &ctx, id, opts.rate)?;
-    let mut run_control = Slow::<RunControl>::new(&stack, &ctx, id)?;
-    let mut planner = Slow::<PlannerStatus>::new(&stack, &ctx, id)?;
-    let mut estop = Slow::<EStop>::new(&stack, &ctx, id)?;
-    let plans: TrajectorySubscriber = stack.trajectory_subscriber()?;
-    let trajectory = Out::new(
-        &ctx,
-        &wmr_record::channel_topic(Topic::Trajectory),
-        PLAN_CHUNK_SCHEMA,
-        schema_of::<PlanChunk<'static>>(PLAN_CHUNK_SCHEMA).to_string(),
-        Some(Topic::Trajectory.service_name(id)),
-    )?;
-    let scene_outs: Vec<Out> = SceneChannel::ALL
-        .iter()
-        .map(|c| Out::new(&ctx, c.topic(), c.schema_name(), c.schema().into(), None))
-        .collect::<Result<_>>()?;
-    let reply = Out::new(
-        &ctx,
-        REPLY_TOPIC,
-        LiveReply::SCHEMA_NAME,
-        schema_of::<LiveReply>(LiveReply::SCHEMA_NAME).to_string(),
-        None,
-    )?;
+/// Every topic subscribed and every channel the server offers.
+struct Channels {
+    sensor: Fast<SensorSample>,
+    command: Fast<TorqueCommand>,
+    driver: Fast<DriverState>,
+    truth: Fast<PlantTruth>,
+    status: Fast<ControllerStatus>,
+    run_control: Slow<RunControl>,
+    planner: Slow<PlannerStatus>,
+    estop: Slow<EStop>,
+    plans: TrajectorySubscriber,
+    trajectory: Out,
+    scene_outs: Vec<Out>,
+    reply: Out,
+}
 
-    let mut outs: Vec<&Out> = vec![
-        &sensor.every,
-        &sensor.full,
-        &command.every,
-        &command.full,
-        &driver.every,
-        &driver.full,
-        &truth.every,
-        &truth.full,
-        &status.every,
-        &status.full,
-        &run_control.out,
-        &planner.out,
-        &estop.out,
-        &trajectory,
-        &reply,
-    ];
-    outs.extend(scene_outs.iter());
-    let (cmd_tx, cmd_rx) = crossbeam::channel::bounded(1);
-    let listener = Listener {
-        outs: outs
+impl Channels {
+    fn open(stack: &Stack, ctx: &Arc<Context>, id: &str, rate: f64) -> Result<Self> {
+        let trajectory = Out::new(
+            ctx,
+            &wmr_record::channel_topic(Topic::Trajectory),
+            PLAN_CHUNK_SCHEMA,
+            schema_of::<PlanChunk<'static>>(PLAN_CHUNK_SCHEMA).to_string(),
+            Some(Topic::Trajectory.service_name(id)),
+        )?;
+        let scene_outs: Vec<Out> = SceneChannel::ALL
             .iter()
-            .map(|o| (o.channel.id(), (*o).clone()))
-            .collect(),
-        allow_commands: opts.allow_commands,
-        commands: cmd_tx,
-    };
+            .map(|c| Out::new(ctx, c.topic(), c.schema_name(), c.schema().into(), None))
+            .collect::<Result<_>>()?;
+        let reply = Out::new(
+            ctx,
+            REPLY_TOPIC,
+            LiveReply::SCHEMA_NAME,
+            schema_of::<LiveReply>(LiveReply::SCHEMA_NAME).to_string(),
+            None,
+        )?;
+        Ok(Self {
+            sensor: Fast::<SensorSample>::new(stack, ctx, id, rate)?,
+            command: Fast::<TorqueCommand>::new(stack, ctx, id, rate)?,
+            driver: Fast::<DriverState>::new(stack, ctx, id, rate)?,
+            truth: Fast::<PlantTruth>::new(stack, ctx, id, rate)?,
+            status: Fast::<ControllerStatus>::new(stack, ctx, id, rate)?,
+            run_control: Slow::<RunControl>::new(stack, ctx, id)?,
+            planner: Slow::<PlannerStatus>::new(stack, ctx, id)?,
+            estop: Slow::<EStop>::new(stack, ctx, id)?,
+            plans: stack.trajectory_subscriber()?,
+            trajectory,
+            scene_outs,
+            reply,
+        })
+    }
+
+    /// Every channel, for the listener to count its subscribers.
+    fn outs(&self) -> Vec<&Out> {
+        let mut outs: Vec<&Out> = vec![
+            &self.sensor.every,
+            &self.sensor.full,
+            &self.command.every,
+            &self.command.full,
+            &self.driver.every,
+            &self.driver.full,
+            &self.truth.every,
+            &self.truth.full,
+            &self.status.every,
+            &self.status.full,
+            &self.run_control.out,
+            &self.planner.out,
+            &self.estop.out,
+            &self.trajectory,
+            &self.reply,
+        ];
+        outs.extend(self.scene_outs.iter());
+        outs
+    }
+}
+
+/// Starts the WebSocket server on `opts.bind`; the address it listens on.
+fn start_server(
+    opts: &LiveOptions,
+    ctx: &Arc<Context>,
+    listener: Listener,
+) -> Result<(foxglove::WebSocketServerHandle, SocketAddr)> {
     let capabilities: Vec<Capability> = if opts.allow_commands {
         vec![Capability::ClientPublish]
     } else {
         vec![]
     };
     let server = foxglove::WebSocketServer::new()
-        .name(format!("wmr live ({id})"))
+        .name(format!("wmr live ({})", opts.stack))
         .bind(opts.bind.ip().to_string(), opts.bind.port())
-        .context(&ctx)
+        .context(ctx)
         .capabilities(capabilities)
         .supported_encodings(["json"])
         .listener(Arc::new(listener))
         .start_blocking()
         .map_err(|e| anyhow::anyhow!("--bind {}: {e}", opts.bind))?;
     let bound = SocketAddr::new(opts.bind.ip(), server.port());
+    Ok((server, bound))
+}
 
-    // Commands are answered on a thread of their own: a goal waits up to 10 s for the
-    // planner and the controller, and the forwarding goes on meanwhile.
-    let commands = {
-        let (stack_id, reply) = (opts.stack.clone(), reply.clone());
-        std::thread::Builder::new()
-            .name("live-commands".into())
-            .spawn(move || {
-                for (cmd, client) in cmd_rx {
-                    let r = commands::execute(&stack_id, &cmd, client.id().into());
-                    let line = format!("wmr live: client {}: {}", client.id(), r.text);
-                    wmr_runtime::errln!("{line}");
-                    let status = if r.accepted {
-                        foxglove::websocket::Status::info(r.text.clone())
-                    } else {
-                        foxglove::websocket::Status::error(r.text.clone())
-                    };
-                    client.send_status(status);
-                    if let Ok(json) = serde_json::to_vec(&r) {
-                        reply.log(&json, monotonic_now().0);
-                    }
+/// Commands are answered on a thread of their own: a goal waits up to 10 s for the
+/// planner and the controller, and the forwarding goes on meanwhile.
+fn spawn_commands(
+    stack_id: String,
+    reply: Out,
+    cmd_rx: crossbeam::channel::Receiver<(Command, Client)>,
+) -> Result<std::thread::JoinHandle<()>> {
+    std::thread::Builder::new()
+        .name("live-commands".into())
+        .spawn(move || {
+            for (cmd, client) in cmd_rx {
+                let r = commands::execute(&stack_id, &cmd, client.id().into());
+                let line = format!("wmr live: client {}: {}", client.id(), r.text);
+                wmr_runtime::errln!("{line}");
+                let status = if r.accepted {
+                    foxglove::websocket::Status::info(r.text.clone())
+                } else {
+                    foxglove::websocket::Status::error(r.text.clone())
+                };
+                client.send_status(status);
+                if let Ok(json) = serde_json::to_vec(&r) {
+                    reply.log(&json, monotonic_now().0);
                 }
-            })
-            .context("starting the command thread")?
-    };
+            }
+        })
+        .context("starting the command thread")
+}
 
-    let mut tracker = SceneTracker::new(opts.scene.clone(), opts.rate);
-    let mut scene = Vec::<SceneMessage>::new();
-    let mut newest_plan: Option<(TrajectoryHeader, Vec<TrajectoryPoint>)> = None;
-    let mut latched: [Option<SceneMessage>; 2] = [None, None];
-    tracker.start(monotonic_now().0, &mut scene);
-    ready(bound);
-    let mut last_check = Instant::now();
-    let mut alone_since: Option<Instant> = None;
-    let result = loop {
-        if rt::stop_requested() {
-            break Ok(());
+/// Whether the stack stopped: every node but this one gone for a second (looked at
+/// every 250 ms).
+struct Alone {
+    last_check: Instant,
+    since: Option<Instant>,
+}
+
+impl Default for Alone {
+    fn default() -> Self {
+        Self {
+            last_check: Instant::now(),
+            since: None,
         }
-        // The stack stopped: every node but this one has gone for a second.
-        if last_check.elapsed() > Duration::from_millis(250) {
-            last_check = Instant::now();
-            let others = ipc::count_nodes(id).unwrap_or(0).saturating_sub(1);
-            if others == 0 {
-                let since = *alone_since.get_or_insert_with(Instant::now);
-                if since.elapsed() > Duration::from_secs(1) {
-                    wmr_runtime::errln!("wmr live: stack '{id}' stopped");
-                    break Ok(());
-                }
-            } else {
-                alone_since = None;
+    }
+}
+
+impl Alone {
+    fn stack_stopped(&mut self, id: &str) -> bool {
+        if self.last_check.elapsed() <= Duration::from_millis(250) {
+            return false;
+        }
+        self.last_check = Instant::now();
+        let others = ipc::count_nodes(id).unwrap_or(0).saturating_sub(1);
+        if others > 0 {
+            self.since = None;
+            return false;
+        }
+        let since = *self.since.get_or_insert_with(Instant::now);
+        since.elapsed() > Duration::from_secs(1)
+    }
+}
+
+/// What the forwarding loop keeps between drains: the scene, the newest plan, and the
+/// floor and the plan's line latched for clients that subscribe later.
+struct Forward {
+    buf: Vec<u8>,
+    tracker: SceneTracker,
+    scene: Vec<SceneMessage>,
+    newest_plan: Option<(TrajectoryHeader, Vec<TrajectoryPoint>)>,
+    latched: [Option<SceneMessage>; 2],
+}
+
+impl Forward {
+    fn new(opts: &LiveOptions) -> Self {
+        let mut fwd = Self {
+            buf: Vec::with_capacity(4096),
+            tracker: SceneTracker::new(opts.scene.clone(), opts.rate),
+            scene: Vec::new(),
+            newest_plan: None,
+            latched: [None, None],
+        };
+        fwd.tracker.start(monotonic_now().0, &mut fwd.scene);
+        fwd
+    }
+
+    /// Forwards everything unread on every topic (a new plan in chunks, again to a new
+    /// subscriber), feeding the scene on the way.
+    fn drain(&mut self, ch: &mut Channels) -> Result<()> {
+        let (buf, tracker, scene) = (&mut self.buf, &mut self.tracker, &mut self.scene);
+        if let Some((header, points)) = ch.plans.receive()?
+            && self
+                .newest_plan
+                .as_ref()
+                .is_none_or(|(h, _)| header.plan_id > h.plan_id)
+        {
+            tracker.plan(&header, &points, scene);
+            ch.trajectory.fresh.store(true, Ordering::Relaxed);
+            self.newest_plan = Some((header, points));
+        }
+        if ch.trajectory.fresh.swap(false, Ordering::Relaxed)
+            && let Some((header, points)) = &self.newest_plan
+        {
+            for index in 0..plan_chunks(points.len()) {
+                buf.clear();
+                codec::to_writer(&mut *buf, &PlanChunk::of(header, points, index))?;
+                ch.trajectory.log(buf, header.stamp_ns);
             }
         }
-        let drained = (|| -> Result<()> {
-            if let Some((header, points)) = plans.receive()?
-                && newest_plan
-                    .as_ref()
-                    .is_none_or(|(h, _)| header.plan_id > h.plan_id)
-            {
-                tracker.plan(&header, &points, &mut scene);
-                trajectory.fresh.store(true, Ordering::Relaxed);
-                newest_plan = Some((header, points));
-            }
-            if trajectory.fresh.swap(false, Ordering::Relaxed)
-                && let Some((header, points)) = &newest_plan
-            {
-                for index in 0..plan_chunks(points.len()) {
-                    buf.clear();
-                    codec::to_writer(&mut buf, &PlanChunk::of(header, points, index))?;
-                    trajectory.log(&buf, header.stamp_ns);
-                }
-            }
-            status.drain(&mut buf, |s| tracker.status(s))?;
-            truth.drain(&mut buf, |t| tracker.truth(t, &mut scene))?;
-            sensor.drain(&mut buf, |_| {})?;
-            command.drain(&mut buf, |_| {})?;
-            driver.drain(&mut buf, |_| {})?;
-            run_control.drain(&mut buf)?;
-            planner.drain(&mut buf)?;
-            estop.drain(&mut buf)?;
-            Ok(())
-        })();
-        if let Err(e) = drained {
-            break Err(e);
-        }
-        for m in scene.drain(..) {
+        ch.status.drain(buf, |s| tracker.status(s))?;
+        ch.truth.drain(buf, |t| tracker.truth(t, scene))?;
+        ch.sensor.drain(buf, |_| {})?;
+        ch.command.drain(buf, |_| {})?;
+        ch.driver.drain(buf, |_| {})?;
+        ch.run_control.drain(buf)?;
+        ch.planner.drain(buf)?;
+        ch.estop.drain(buf)?;
+        Ok(())
+    }
+
+    /// Sends the scene's new messages to the channels anyone reads, and the floor and
+    /// the plan's line again for a client that just subscribed.
+    fn scene(&mut self, scene_outs: &[Out]) {
+        for m in self.scene.drain(..) {
             let out = &scene_outs[m.channel.index()];
             if out.wanted()
                 && let Ok(json) = serde_json::to_vec(&m.json)
@@ -497,11 +603,10 @@ pub fn serve(opts: &LiveOptions, ready: impl FnOnce(SocketAddr)) -> Result<()> {
             }
             if matches!(m.channel, SceneChannel::Floor | SceneChannel::Plan) {
                 let slot = m.channel.index();
-                latched[slot] = Some(m);
+                self.latched[slot] = Some(m);
             }
         }
-        // The floor and the plan's line again for a client that just subscribed.
-        for (k, m) in latched.iter().enumerate() {
+        for (k, m) in self.latched.iter().enumerate() {
             if scene_outs[k].fresh.swap(false, Ordering::Relaxed)
                 && let Some(m) = m
                 && let Ok(json) = serde_json::to_vec(&m.json)
@@ -509,14 +614,17 @@ pub fn serve(opts: &LiveOptions, ready: impl FnOnce(SocketAddr)) -> Result<()> {
                 scene_outs[k].log(&json, m.log_time);
             }
         }
-        std::thread::sleep(POLL);
-    };
+    }
+}
+
+/// Says which per-cycle topics lost samples to the stack before this process read them.
+fn report_gaps(ch: &Channels) {
     let gaps: Vec<String> = [
-        ("/sensor", sensor.gaps),
-        ("/command", command.gaps),
-        ("/driver_state", driver.gaps),
-        ("/truth", truth.gaps),
-        ("/controller_status", status.gaps),
+        ("/sensor", ch.sensor.gaps),
+        ("/command", ch.command.gaps),
+        ("/driver_state", ch.driver.gaps),
+        ("/truth", ch.truth.gaps),
+        ("/controller_status", ch.status.gaps),
     ]
     .iter()
     .filter(|(_, g)| *g > 0)
@@ -528,7 +636,4 @@ pub fn serve(opts: &LiveOptions, ready: impl FnOnce(SocketAddr)) -> Result<()> {
             gaps.join(", ")
         );
     }
-    server.stop().wait_blocking();
-    drop(commands);
-    result
 }
