@@ -1,25 +1,32 @@
 //! The `wmr` launcher and CLI, in rooms that read as the data flows. From the top:
 //!
-//! - [`command`]: one file per verb (`sim`, `table`, `plan`, `run`, `goal`, `estop`,
-//!   `report`, `replay`, `install`, `check-rt`); each turns its arguments into calls
-//!   on the rooms below.
+//! - [`command`]: one thin file per verb (`sim`, `table`, `plan`, `run`, `goal`, `estop`,
+//!   `report`, `replay`, `install`, `check-rt`, `live`, `bridge`, `fleet`, `bench`,
+//!   `bench-core`); each turns its arguments into calls on the rooms below. `bench` and
+//!   `bench-core` run the `wmr-bench` binary beside `wmr`, which holds the benchmarks.
 //! - [`launch`]: `wmr run`'s phases (preflight, spawn, connect, epoch, supervise, brake,
-//!   shutdown, summary) over the four process binaries.
-//! - `live` (cargo feature `live`): `wmr live`, the stack served to Foxglove.
-//! - [`fleet`]: the Zenoh bridge of a stack (`wmr bridge`) and the operator's side
-//!   (`wmr fleet`), behind the `fleet` feature.
-//! - [`operator`]: the one door for commands from outside the loop (goals, e-stop).
+//!   shutdown, summary) over the four process binaries, and the CPU wake-up latency hold.
+//! - [`watch`]: `wmr top` and `wmr topic`, watching a running stack from outside the loop.
+//! - [`cli`]: the command line declared, and the scenario flags resolved.
+//!
+//! And the crates below, re-exported under the paths they had:
+//!
+//! - `live` (cargo feature `live`, the `wmr-live` crate): `wmr live`, the stack served
+//!   to Foxglove.
+//! - `fleet` (cargo feature `fleet`, the `wmr-fleet` crate): the Zenoh bridge of a stack
+//!   (`wmr bridge`) and the operator's side (`wmr fleet`).
+//! - [`operator`] (`wmr-operator`): the one door for commands from outside the loop
+//!   (goals, e-stop), which `wmr goal`, `wmr estop`, the live view and the bridge use.
 //! - [`report`]: pictures and `report.md` from what a run left on disk, and the model of
 //!   the sensing study (the `wmr-report` crate).
-//! - [`cli`]: the command line declared, and the scenario flags resolved.
 //! - [`record`]: the MCAP recording, its writer, the tap that records a running stack,
 //!   and its reader (the `wmr-record` crate).
 //! - [`sim`]: the in-process simulation (the `wmr-sim` crate: the same libraries as the
 //!   stack, without iceoryx2).
 //! - [`summary`], [`files`]: what runs leave on disk, and how it is written (in
 //!   `wmr-report`, the lowest crate that reads them).
-//! - [`watch`]: `wmr top` and `wmr topic`, watching a running stack from outside the loop.
-//! - [`console`]: lines to the console that never end the process when it goes away.
+//! - [`console`]: lines to the console that never end the process when it goes away
+//!   (in `wmr-runtime`, with the macros `outln!`, `out!` and `errln!`).
 //!
 //! A room uses only rooms below it.
 

@@ -1,8 +1,7 @@
-//! `wmr bench`: the realtime stack against bare iceoryx2 and UDP two-hop chains, and
-//! `wmr bench-core`. Both chains and the core benchmarks live in the benchmark binary
-//! `wmr-bench` beside `wmr` (package `deploy/bench`), so `wmr` links no benchmark code;
-//! this module starts the stacks and that binary, and holds what both sides share: the
-//! binary's name, the arguments of `wmr-bench baseline` and the report it writes.
+//! `wmr bench`'s runs (`wmr-bench stack`, which `wmr bench` runs with its arguments):
+//! the realtime stack, started through the `wmr` binary beside this one, against bare
+//! iceoryx2 and UDP two-hop chains (`wmr-bench baseline`, this binary again), and what
+//! both sides share: the arguments of `wmr-bench baseline` and the report it writes.
 //! Figures are printed, never asserted.
 
 use anyhow::{Context, Result, bail};

@@ -15,9 +15,9 @@
 //! anyone exploring a Zenoh space sends) to every queryable it matches, and such a query
 //! must never move, stop or release a robot.
 //!
-//! What is here is built always (the key expressions, the payloads, the per-window
-//! summary and the plan's display path), so it is tested without Zenoh; the Zenoh
-//! parts ([`session`], [`bridge`], [`client`]) are behind the `fleet` cargo feature.
+//! Here: the key expressions, the payloads, the per-window summary and the plan's
+//! display path, tested without a Zenoh session; the Zenoh parts are [`session`],
+//! [`bridge`] and [`client`]. `deploy` turns this crate on with its `fleet` feature.
 
 pub mod bridge;
 pub mod client;
