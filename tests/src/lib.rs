@@ -37,7 +37,6 @@ pub mod prelude {
     };
     pub use wmr_runtime::monotonic_now;
 
-    pub use planner_proc::Style;
     pub use wmr::cli::{CommonArgs, scenario as cli_scenario};
     pub use wmr::record::{RunInfo, RunMode, StackRecorder, read as read_recording};
     pub use wmr::report::{ERRORS_SIZE, PATH_SIZE, TORQUES_SIZE};

@@ -1,6 +1,7 @@
 //! `wmr plan` and layout-driven runs as a user runs them.
 
 use controller_proc::Law;
+use planner_proc::Style;
 use plant_proc::DisturbancePreset;
 use wmr_tests::prelude::*;
 

@@ -5,6 +5,7 @@
 
 use controller_proc::Law;
 use controller_proc::cycle::DEFAULT_MAX_TRACKING_ERROR;
+use planner_proc::Style;
 use plant_proc::DisturbancePreset;
 use serde_json::Value;
 use wmr::cli::SensingArg;
