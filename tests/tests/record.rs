@@ -708,10 +708,13 @@ fn a_new_sim_recording_has_the_layout_of_one_from_before_the_serde_codec() {
         new.metadata.keys().collect::<Vec<_>>(),
         old.metadata.keys().collect::<Vec<_>>()
     );
-    assert_eq!(
-        new.metadata["wmr.run"].keys().collect::<Vec<_>>(),
-        old.metadata["wmr.run"].keys().collect::<Vec<_>>()
-    );
+    // The run's description gained one key since: the safety settings (`safety`).
+    let mut keys: Vec<&String> = old.metadata["wmr.run"].keys().collect();
+    let safety = "safety".to_string();
+    keys.push(&safety);
+    keys.sort();
+    assert_eq!(new.metadata["wmr.run"].keys().collect::<Vec<_>>(), keys);
+    assert_eq!(old.info.safety, None);
     assert_eq!(new.plans[0].points.len(), old.plans[0].points.len());
 }
 
