@@ -11,17 +11,17 @@ use controller_proc::watchdog::DEFAULT_TIMEOUT_PERIODS;
 use controller_proc::{ControllerConfig, DEFAULT_BRAKE_DECEL, Law, WatchdogConfig};
 use shared_types::messages::*;
 use shared_types::reports::{ControllerLatency, ControllerReport, StopEvent};
+use shared_types::services::Role;
+use shared_types::switch::OnOff;
+use shared_types::time::Nanos;
+use std::process::ExitCode;
+use std::time::Duration;
 use wmr_runtime::boot::{self, ProcArgs};
 use wmr_runtime::files::write_report;
 use wmr_runtime::ipc::{IpcError, Receiver, Sender};
 use wmr_runtime::latency::LatencyHistogram;
 use wmr_runtime::plans::{ActivePlan, PlanFollower, Switch};
 use wmr_runtime::{monotonic_now, rt};
-use shared_types::services::Role;
-use shared_types::switch::OnOff;
-use shared_types::time::Nanos;
-use std::process::ExitCode;
-use std::time::Duration;
 
 /// The 1 kHz controller of a WMR stack. It reads sensor samples and the plan, and
 /// publishes torque commands and telemetry; see shared-types/CONTRACT.md.

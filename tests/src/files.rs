@@ -4,6 +4,10 @@
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 
+/// The stack configs below follow figure8, which the tests that use them were written
+/// for (a config that names no trajectory runs the shop floor, as `wmr run` does).
+const FIGURE8_SCENARIO: &str = "[scenario]\ntrajectory = \"figure8\"\n";
+
 /// A fresh, empty directory under the system temp dir, removed when dropped.
 pub struct TempDir(pub PathBuf);
 
@@ -30,7 +34,8 @@ impl TempDir {
     /// it. A machine that refuses SCHED_FIFO runs it under the normal scheduler.
     pub fn fifo_config(&self) -> PathBuf {
         let path = self.0.join("fifo.toml");
-        std::fs::write(&path, wmr_bench::stack::RT_CONFIG).expect("write the SCHED_FIFO config");
+        let text = format!("{FIGURE8_SCENARIO}{}", wmr_bench::stack::RT_CONFIG);
+        std::fs::write(&path, text).expect("write the SCHED_FIFO config");
         path
     }
 
@@ -44,7 +49,7 @@ impl TempDir {
     pub fn fifo_tolerant_config(&self) -> PathBuf {
         let path = self.0.join("fifo-tolerant.toml");
         let text = format!(
-            "{}[safety]\nmax_outage_s = 5.0\nresume_error = 2.0\nmax_tracking_error = [5.0, 1.5]\n",
+            "{FIGURE8_SCENARIO}{}[safety]\nmax_outage_s = 5.0\nresume_error = 2.0\nmax_tracking_error = [5.0, 1.5]\n",
             wmr_bench::stack::RT_CONFIG
         );
         std::fs::write(&path, text).expect("write the SCHED_FIFO config");

@@ -2,6 +2,7 @@
 //! share is in the `wmr_tests` library (`tests/src`). The tests that start processes
 //! run the workspace's binaries, so build them first: `cargo build --workspace --bins`.
 
+mod architecture;
 mod cli;
 mod constrained_model;
 mod control;

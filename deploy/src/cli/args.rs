@@ -128,6 +128,20 @@ pub struct LiveArgs {
     pub scene: Option<PathBuf>,
 }
 
+/// The scenario's defaults, in one place: the flags of `wmr sim` and `wmr table` show
+/// them, and `wmr run` takes them for a key that neither a flag nor the stack config
+/// sets (the built-in config, `deploy/stack.toml`, names the same values).
+pub mod defaults {
+    use super::{DisturbancePreset, Law, OnOff, SensingArg, Style};
+    /// The shipped shop floor, planned.
+    pub const TRAJECTORY: &str = "layout:factory";
+    pub const STYLE: Style = Style::Smooth;
+    pub const SENSING: SensingArg = SensingArg::Ideal;
+    pub const LAW: Law = Law::RmacPid;
+    pub const AFC: OnOff = OnOff::On;
+    pub const DISTURBANCE: DisturbancePreset = DisturbancePreset::Both;
+}
+
 /// What every scenario-running command shares.
 #[derive(Debug, Clone, Args)]
 pub struct CommonArgs {
@@ -135,12 +149,12 @@ pub struct CommonArgs {
     /// (planned); layout:factory is the shipped shop floor (built in), as `wmr run` uses.
     #[arg(
         long,
-        default_value = "layout:factory",
+        default_value = defaults::TRAJECTORY,
         value_name = "figure8|circle|FILE.csv|layout:FILE"
     )]
     pub trajectory: String,
     /// Path style of a planned layout: smooth (corners of smooth curvature ramps), crisp (turn in place) or arcs (circular corners taken at speed).
-    #[arg(long, value_enum, default_value = "smooth")]
+    #[arg(long, value_enum, default_value_t = defaults::STYLE)]
     pub style: Style,
     /// Run length in seconds [default: the trajectory's end, 60 s for figure8 and circle].
     // Hyphen values, not just negative numbers: clap's numbers have no signed exponent
@@ -159,7 +173,7 @@ pub struct CommonArgs {
     /// Sensing and drive preset under --params: ideal (the paper's perfect measurements)
     /// or realistic (4096 counts/rev, 1 % current noise, 1 ms current loop, wheel
     /// friction; AFC through the estimator). Keys the params file sets win.
-    #[arg(long, value_enum, default_value = "ideal")]
+    #[arg(long, value_enum, default_value_t = defaults::SENSING)]
     pub sensing: SensingArg,
     /// Not a flag: a motor drive's encoder (counts per wheel revolution) that replaces
     /// the `--sensing` preset (`wmr run --driver odrive` without `--sensing`).
@@ -197,7 +211,7 @@ pub struct PlanArgs {
     #[arg(long, value_name = "FILE.toml")]
     pub layout: PathBuf,
     /// Path style.
-    #[arg(long, value_enum, default_value = "smooth")]
+    #[arg(long, value_enum, default_value_t = defaults::STYLE)]
     pub style: Style,
     /// Robot parameters (TOML; the footprint and wheel limits come from [robot]).
     #[arg(long, value_name = "FILE.toml")]
@@ -214,13 +228,13 @@ pub struct PlanArgs {
 #[derive(Debug, Clone, Args)]
 pub struct SimArgs {
     /// Tracking law.
-    #[arg(long, value_enum, default_value = "rmac-pid")]
+    #[arg(long, value_enum, default_value_t = defaults::LAW)]
     pub controller: Law,
     /// Active force control.
-    #[arg(long, value_enum, default_value = "on")]
+    #[arg(long, value_enum, default_value_t = defaults::AFC)]
     pub afc: OnOff,
     /// Disturbance torques at the wheels.
-    #[arg(long, value_enum, default_value = "both")]
+    #[arg(long, value_enum, default_value_t = defaults::DISTURBANCE)]
     pub disturbance: DisturbancePreset,
     /// Stack config whose [safety] (and [timing] brake_decel) the safety rules take, as
     /// `wmr run` does [default: the built-in one].

@@ -3,7 +3,7 @@
 
 use super::config::{DriverKind, ProcessSection, StackConfig, load_config};
 use crate::cli::scenario::LAYOUT_PREFIX;
-use crate::cli::{self, CommonArgs, ModeArg, OnOff, RunArgs, SensingArg};
+use crate::cli::{self, CommonArgs, ModeArg, RunArgs, SensingArg, defaults};
 use crate::sim::Scenario;
 use anyhow::{Result, bail};
 use controller_proc::Law;
@@ -96,8 +96,8 @@ pub fn merge(args: &RunArgs) -> Result<RunSettings> {
             .trajectory
             .clone()
             .or(sc.trajectory.as_deref().map(from_config))
-            .unwrap_or_else(|| "figure8".into()),
-        style: args.style.or(sc.style).unwrap_or(Style::Smooth),
+            .unwrap_or_else(|| defaults::TRAJECTORY.into()),
+        style: args.style.or(sc.style).unwrap_or(defaults::STYLE),
         duration: args.duration.or(sc.duration),
         start_offset: args.start_offset.or(sc.start_offset),
         alpha: args.alpha.or(sc.alpha),
@@ -105,7 +105,7 @@ pub fn merge(args: &RunArgs) -> Result<RunSettings> {
             .params
             .clone()
             .or(sc.params.as_ref().map(|p| cfg_dir.join(p))),
-        sensing: args.sensing.or(sc.sensing).unwrap_or(SensingArg::Ideal),
+        sensing: args.sensing.or(sc.sensing).unwrap_or(defaults::SENSING),
         // A motor drive reports its encoder's counts: unless a preset is named, AFC runs
         // through the estimator tuned to them (docs/afc-estimator.md).
         drive_encoder_counts: (args.sensing.or(sc.sensing).is_none()
@@ -113,12 +113,12 @@ pub fn merge(args: &RunArgs) -> Result<RunSettings> {
             .then(|| wheel_counts(cfg.driver.encoder_cpr, cfg.driver.gear)),
         out: out.clone(),
     };
-    let law = args.controller.or(sc.controller).unwrap_or(Law::RmacPid);
-    let afc = args.afc.or(sc.afc).unwrap_or(OnOff::On).is_on();
+    let law = args.controller.or(sc.controller).unwrap_or(defaults::LAW);
+    let afc = args.afc.or(sc.afc).unwrap_or(defaults::AFC).is_on();
     let dist = args
         .disturbance
         .or(sc.disturbance)
-        .unwrap_or(DisturbancePreset::Both);
+        .unwrap_or(defaults::DISTURBANCE);
     let defaults = cli::Sources::default();
     let pick = |from_flag: bool, in_config: bool, flag: String, name: &str| {
         if !from_flag && in_config {
@@ -454,6 +454,44 @@ mod tests {
             Command::Run(r) => merge(&r).unwrap(),
             _ => unreachable!(),
         }
+    }
+
+    /// A stack config that leaves the scenario out runs what `wmr run` without a config
+    /// runs, and what `wmr sim` runs without flags: one set of defaults.
+    #[test]
+    fn a_config_without_a_scenario_takes_the_same_defaults_as_the_flags() {
+        let dir = tempfile::tempdir().unwrap();
+        let config = dir.path().join("stack.toml");
+        std::fs::write(&config, "[safety]\nresume_error = 0.05\n").unwrap();
+        let run = |extra: &[&str]| {
+            let mut argv = vec!["wmr", "run", "--duration", "1"];
+            argv.extend_from_slice(extra);
+            match Cli::try_parse_from(argv).unwrap().command {
+                Command::Run(r) => merge(&r).unwrap().scenario,
+                _ => unreachable!(),
+            }
+        };
+        let from_config = run(&["--config", config.to_str().unwrap()]);
+        let built_in = run(&[]);
+        let sim = match Cli::try_parse_from(["wmr", "sim", "--out", "x"])
+            .unwrap()
+            .command
+        {
+            Command::Sim(s) => s,
+            _ => unreachable!(),
+        };
+        assert_eq!(sim.common.trajectory, defaults::TRAJECTORY);
+        for sc in [&from_config, &built_in] {
+            assert_eq!(sc.trajectory_name, built_in.trajectory_name);
+            assert_eq!(sc.law, sim.controller);
+            assert_eq!(sc.afc, sim.afc.is_on());
+            assert_eq!(sc.disturbance, sim.disturbance);
+        }
+        assert!(
+            from_config.trajectory_name.contains("factory"),
+            "{}",
+            from_config.trajectory_name
+        );
     }
 
     #[test]

@@ -4,8 +4,8 @@
 use super::procs::Procs;
 use super::settings::RunSettings;
 use crate::summary::{
-    BrakeOutcome, DriverSummary, EventKind, RunLatency, RunSummary, SafetyEvent, SafetySummary,
-    Samples, Stopped, TableStyle, RunOutcome, latency_table,
+    BrakeOutcome, DriverSummary, EventKind, RunLatency, RunOutcome, RunSummary, SafetyEvent,
+    SafetySummary, Samples, Stopped, TableStyle, latency_table,
 };
 use serde::de::DeserializeOwned;
 use shared_types::Num;

@@ -25,10 +25,10 @@ use iceoryx2::node::NodeView;
 use iceoryx2::prelude::*;
 use serde::Serialize;
 use shared_types::messages::*;
-use wmr_runtime::ipc::{self, Ipc, Stack};
-use wmr_runtime::latency::LatencyHistogram;
 use shared_types::services::{Topic, valid_stack_id};
 use shared_types::topics::TopicMessage;
+use wmr_runtime::ipc::{self, Ipc, Stack};
+use wmr_runtime::latency::LatencyHistogram;
 
 /// A stack joined by a watcher: its node, removed with the stack's leftovers when the
 /// watcher leaves (drop the receivers first).

@@ -43,11 +43,11 @@ use super::{
 use anyhow::Result;
 use serde::Serialize;
 use shared_types::messages::*;
-use wmr_runtime::ipc::{Message, Receiver, Stack, TrajectorySubscriber};
-use wmr_runtime::latency::LatencyHistogram;
 use shared_types::services::{Role, Topic};
 use std::collections::HashMap;
 use std::time::{Duration, Instant};
+use wmr_runtime::ipc::{Message, Receiver, Stack, TrajectorySubscriber};
+use wmr_runtime::latency::LatencyHistogram;
 
 /// Length of the "last second" window.
 pub const WINDOW: Duration = Duration::from_secs(1);

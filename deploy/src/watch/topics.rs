@@ -15,13 +15,13 @@ use serde::Serialize;
 use serde::de::{Deserializer, MapAccess, SeqAccess, Visitor};
 use shared_types::for_topic;
 use shared_types::messages::*;
-use wmr_runtime::ipc::{self, Ipc};
-use wmr_runtime::latency::LatencyHistogram;
-use wmr_runtime::monotonic_now;
 use shared_types::services::Topic;
 use std::collections::HashMap;
 use std::io::Write;
 use std::time::{Duration, Instant};
+use wmr_runtime::ipc::{self, Ipc};
+use wmr_runtime::latency::LatencyHistogram;
+use wmr_runtime::monotonic_now;
 
 /// How often a watcher drains its subscriptions: the cycle topics' buffers hold 16
 /// samples (16 ms at 1 kHz), so a few ms leaves room for a busy machine.

@@ -6,8 +6,6 @@
 //! stacks, or tests running in parallel, never see each other's services, and every
 //! cleanup of dead nodes stays inside that prefix.
 
-use shared_types::messages::{TRAJECTORY_MAX_SAMPLES, TrajectoryHeader, TrajectoryPoint};
-use shared_types::services::{Topic, valid_stack_id};
 use iceoryx2::node::NodeView;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
@@ -16,6 +14,8 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use rustix::event::{PollFd, PollFlags, Timespec};
+use shared_types::messages::{TRAJECTORY_MAX_SAMPLES, TrajectoryHeader, TrajectoryPoint};
+use shared_types::services::{Topic, valid_stack_id};
 use std::fmt;
 use std::os::fd::BorrowedFd;
 use std::time::Duration;
