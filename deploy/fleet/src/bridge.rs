@@ -110,9 +110,9 @@ fn error_reply(msg: impl Into<String>) -> Vec<u8> {
 /// a contended CPU, so a busy robot PC keeps its links up, and always yield to the
 /// stack's processes (nice 0 or `SCHED_FIFO`). Best effort.
 fn nice_thread() {
-    // SAFETY: on Linux, PRIO_PROCESS with who = 0 names the calling thread; threads
-    // created later inherit its nice value.
-    let _ = unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, 10) };
+    // On Linux the nice value is the calling thread's (no pid: the caller); threads
+    // created later inherit it.
+    let _ = rustix::process::setpriority_process(None, 10);
 }
 
 /// Runs the bridge until the run ends or a stop is asked for.
