@@ -77,6 +77,9 @@ fn stop_completed(stack: &mut RunningStack, dir: &std::path::Path) -> (String, V
 }
 
 /// Starts a figure8 stack under SCHED_FIFO.
+/// The default resume rule's bound on the growth of the error over an outage (m, rad).
+const RESUME_ERROR: f64 = 0.02;
+
 fn start_fifo(tag: &str, dir: &TempDir) -> RunningStack {
     let args = figure8_fifo(dir);
     let args: Vec<&str> = args.iter().map(String::as_str).collect();
@@ -106,7 +109,10 @@ fn a_short_sensor_stall_resumes_and_the_run_tracks_to_its_end() {
     assert!(out.contains("resumed after"), "{out}");
     assert!(out.contains("run completed with"), "{out}");
     // Tracking as good as an undisturbed run: the same scenario in process, over the
-    // same time, within twice its figures (figure8's heading mismatch dominates both).
+    // same time, within twice its figures (figure8's heading mismatch dominates both),
+    // plus what the resume rule lets an outage add before tracking resumes (the error
+    // may grow by `[safety] resume_error`, 0.02 m / 0.02 rad, over a resumed stall; a
+    // busy machine adds stalls of its own to the one made here).
     let sim_dir = dir.join("sim");
     let duration = s["cycles"].as_u64().unwrap() as f64 * 1e-3;
     let sim = wmr(&[
@@ -128,7 +134,7 @@ fn a_short_sensor_stall_resumes_and_the_run_tracks_to_its_end() {
             sim["tracking"][k]["max"].as_f64().unwrap(),
         );
         assert!(
-            run <= 2.0 * undisturbed + 0.005,
+            run <= 2.0 * undisturbed + RESUME_ERROR,
             "{k}: max |e| {run} against {undisturbed} undisturbed"
         );
     }
