@@ -57,6 +57,7 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
         Command::Sim(args) => command::sim::run(&args),
         Command::Table(args) => command::table::run(&args),
         Command::Plan(args) => command::plan::run(&args),
+        Command::Identify(args) => command::identify::run(&args),
         Command::Run(args) => command::run::run(&args),
         Command::Goal(args) => command::goal::run(&args),
         Command::Estop(args) => command::estop::run(&args),

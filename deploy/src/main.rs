@@ -8,6 +8,7 @@ fn main() -> ExitCode {
         Command::Sim(_)
             | Command::Table(_)
             | Command::Plan(_)
+            | Command::Identify(_)
             | Command::BenchCore(_)
             | Command::Report(_)
             | Command::Replay(_)

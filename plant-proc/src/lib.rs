@@ -15,10 +15,12 @@
 pub mod core;
 pub mod disturbance;
 pub mod drive;
+pub mod payload;
 pub mod safety;
 
 pub use crate::core::{PlantCore, PlantOrders};
 pub use disturbance::{Disturbance, DisturbancePreset, DisturbanceTerm};
+pub use payload::{Loads, PayloadError, PayloadEvent};
 
 use shared_types::messages::{DriverState, PlantTruth};
 use shared_types::model::{self, Derived};
@@ -46,6 +48,11 @@ pub struct Plant {
     drive: DriveParams,
     /// Current at the end of the last step (A): where the current loop's lag starts from.
     current_now: [f64; 2],
+    /// Distance of the control point ahead of P0 (m): the model's Pc, whose pose the
+    /// truth reports (the robot's own d until [`with_control_point`](Plant::with_control_point)).
+    control_point: f64,
+    /// The loads to take on during the run.
+    loads: Loads,
 }
 
 /// The holding brake: one friction brake per wheel, applied or released as a pair.
@@ -88,7 +95,73 @@ impl Plant {
             },
             drive: DriveParams::default(),
             current_now: [0.0; 2],
+            control_point: params.cg_offset,
+            loads: Loads::default(),
         }
+    }
+
+    /// The same robot, just made, with its truth reported for the point `d` ahead of P0
+    /// (the controller's model of Pc) rather than at its own centre of mass; P0 moves so
+    /// that this point starts where the robot's Pc was placed. Without it (or with the
+    /// robot's own `cg_offset`) nothing changes.
+    pub fn with_control_point(mut self, d: f64) -> Self {
+        let shift = self.params.cg_offset - d;
+        let (s, c) = self.state[2].sin_cos();
+        self.state[0] += shift * c;
+        self.state[1] += shift * s;
+        self.control_point = d;
+        self
+    }
+
+    /// The same robot with loads to take on during the run.
+    pub fn with_loads(mut self, loads: Loads) -> Self {
+        self.loads = loads;
+        self
+    }
+
+    /// The loads taken on so far.
+    pub fn payload_events(&self) -> impl Iterator<Item = PayloadEvent> + '_ {
+        self.loads.events()
+    }
+
+    /// Takes on the loads due now: the parameters and M̄, V̄ change, the state does not.
+    fn take_on_loads(&mut self) {
+        if self.loads.is_empty() {
+            return;
+        }
+        let (v, omega) = model::body_from_wheels(&self.params, self.wheel_rates());
+        if let Some(loaded) = self
+            .loads
+            .take_on(self.t, self.pose_p0(), v, omega, &self.params)
+        {
+            self.params = loaded;
+            self.model = Derived::new(&loaded);
+        }
+    }
+
+    /// The simulated robot of a run's `params`: the real robot (`[plant]`, or the model
+    /// when there is none) with its drive and its loads, the truth reported at the
+    /// model's Pc, which starts at `pose_pc` with body velocities `(v, ω)`. `params`
+    /// must have passed validation.
+    pub fn of_params(
+        params: &shared_types::params::Params,
+        disturbance: Disturbance,
+        pose_pc: [f64; 3],
+        v: f64,
+        omega: f64,
+    ) -> Result<Self, PayloadError> {
+        let loads = Loads::new(&params.payload)?;
+        Ok(Self::new(
+            params.plant_robot(),
+            params.loop_.plant_substeps,
+            disturbance,
+            pose_pc,
+            v,
+            omega,
+        )
+        .with_drive(params.plant_drive())
+        .with_control_point(params.robot.cg_offset)
+        .with_loads(loads))
     }
 
     /// The same robot with the drive and wheel imperfections of `drive` (wheel friction,
@@ -133,9 +206,18 @@ impl Plant {
         [self.state[0], self.state[1], self.state[2]]
     }
 
-    /// Pose of Pc `[x, y, φ]`.
+    /// Pose of Pc `[x, y, φ]`: the control point (see
+    /// [`with_control_point`](Self::with_control_point)).
     pub fn pose_pc(&self) -> [f64; 3] {
-        model::pc_from_p0(&self.params, self.pose_p0())
+        model::pc_from_p0(&self.control_geometry(), self.pose_p0())
+    }
+
+    /// The robot's parameters with the control point's `d`.
+    fn control_geometry(&self) -> WmrParams {
+        WmrParams {
+            cg_offset: self.control_point,
+            ..self.params
+        }
     }
 
     /// Wheel angles `[θ_r, θ_l]` (rad).
@@ -220,6 +302,7 @@ impl Plant {
     /// `τ_max / Ktn`; the motor applies `Kt I = β τ_cmd`. A non-finite command is
     /// treated as zero current.
     pub fn advance(&mut self, tau_cmd: [f64; 2], t_end: f64) {
+        self.take_on_loads();
         let p = &self.params;
         let i_max = p.torque_max / p.torque_constant_nominal;
         let mut i_cmd = [0.0; 2];
@@ -474,7 +557,7 @@ impl Plant {
             t: self.t,
             pose_p0,
             pose_pc: self.pose_pc(),
-            velocity_pc: model::pc_velocity(&self.params, pose_p0[2], v, omega),
+            velocity_pc: model::pc_velocity(&self.control_geometry(), pose_p0[2], v, omega),
             body_velocity: [v, omega],
             disturbance: self.disturbance.torque(self.t),
             motor_torque: self.motor_torque(),
@@ -786,5 +869,77 @@ mod tests {
         p.set_holding_brake(false);
         p.advance([1.0, 1.0], 0.3);
         assert!(p.wheel_rates().iter().all(|&w| w > 0.0));
+    }
+
+    #[test]
+    fn a_plant_equal_to_its_model_is_the_plant_bit_for_bit() {
+        let params = shared_types::params::Params {
+            plant: Some(shared_types::plant::PlantParams::default()),
+            ..Default::default()
+        };
+        let mk = |p: Plant| {
+            let mut p = p;
+            for k in 1..=500 {
+                p.advance([3.0, 1.0], f64::from(k) * 0.001);
+            }
+            (p.pose_pc(), p.wheel_rates())
+        };
+        let a =
+            mk(Plant::of_params(&params, Disturbance::none(), [1.0, 2.0, 0.3], 0.2, 0.1).unwrap());
+        let b = mk(Plant::new(
+            WmrParams::default(),
+            2,
+            Disturbance::none(),
+            [1.0, 2.0, 0.3],
+            0.2,
+            0.1,
+        ));
+        assert_eq!(a, b);
+    }
+
+    #[test]
+    fn a_payload_is_taken_on_at_its_time_and_slows_the_robot_under_the_same_torque() {
+        let params = shared_types::params::Params {
+            payload: vec![shared_types::plant::PayloadSpec {
+                t: Some(0.1),
+                mass: 40.0,
+                ..Default::default()
+            }],
+            ..Default::default()
+        };
+        let run = |params: &shared_types::params::Params| {
+            let mut p = Plant::of_params(params, Disturbance::none(), [0.0; 3], 0.0, 0.0).unwrap();
+            for k in 1..=300 {
+                p.advance([5.0, 5.0], f64::from(k) * 0.001);
+            }
+            p
+        };
+        let (loaded, bare) = (run(&params), run(&Default::default()));
+        let events: Vec<_> = loaded.payload_events().collect();
+        assert_eq!(events.len(), 1);
+        assert!((events[0].t - 0.1).abs() < 1e-9, "{:?}", events[0]);
+        assert_eq!(loaded.params().chassis_mass, 70.0);
+        assert!(loaded.wheel_rates()[0] < bare.wheel_rates()[0]);
+        // Up to the load, the same motion.
+        assert_eq!(bare.payload_events().count(), 0);
+    }
+
+    #[test]
+    fn the_truth_is_reported_at_the_control_point_the_model_places() {
+        let mut params = shared_types::params::Params::default();
+        let mut real = params.robot;
+        real.cg_offset = 0.25;
+        params.plant = Some(shared_types::plant::PlantParams {
+            robot: real,
+            drive: params.drive,
+        });
+        let p = Plant::of_params(&params, Disturbance::none(), [1.0, 2.0, 0.5], 0.0, 0.0).unwrap();
+        let pc = p.pose_pc();
+        assert!(
+            (pc[0] - 1.0).abs() < 1e-12 && (pc[1] - 2.0).abs() < 1e-12,
+            "{pc:?}"
+        );
+        let p0 = p.pose_p0();
+        assert!(((pc[0] - p0[0]).hypot(pc[1] - p0[1]) - 0.10).abs() < 1e-12);
     }
 }

@@ -437,15 +437,8 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             cli.disturbance,
             params.disturbance.iter().map(|&t| DisturbanceTerm::from(t)),
         );
-        let plant = Plant::new(
-            params.robot,
-            params.loop_.plant_substeps,
-            disturbance,
-            start,
-            v,
-            w,
-        )
-        .with_drive(params.drive);
+        let plant = Plant::of_params(&params, disturbance, start, v, w)
+            .map_err(|e| anyhow::anyhow!("--params: {e}"))?;
         execute(&cli, &params, ports, plan, follower, SimDrives::new(plant))
     } else {
         let cfg = cli.driver.odrive_config(params.robot.torque_constant);
@@ -533,6 +526,14 @@ fn execute<D: WheelDrives>(
         late_ticks: run.late_ticks,
         out_of_order_commands: run.out_of_order,
         plan_id: run.plan.plan_id,
+        payloads: drives
+            .payloads()
+            .iter()
+            .map(|e| shared_types::plant::PayloadTaken {
+                t: e.t,
+                load: params.payload[e.index].clone(),
+            })
+            .collect(),
         plans_adopted: run.plans_adopted,
         plans_late: run.plans_late,
         final_state,

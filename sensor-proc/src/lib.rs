@@ -33,6 +33,8 @@ pub struct Sensor {
     prev: Option<Previous>,
     rng: ChaCha8Rng,
     delayed: Option<SensorSample>,
+    /// Torque constant the motor current is read through (N m/A).
+    kt: f64,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -53,12 +55,30 @@ impl Sensor {
             prev: None,
             rng: ChaCha8Rng::seed_from_u64(opts.noise_seed),
             delayed: None,
+            kt: params.torque_constant,
         }
     }
 
-    /// Back to the state right after [`new`](Self::new).
+    /// The sensors of a run's `params`, odometry starting with Pc at `start_pc`: the
+    /// model's geometry (the odometry is the stack's software, it knows only the model),
+    /// the real robot's torque constant (the torque measured is the one applied).
+    pub fn of_params(params: &shared_types::params::Params, start_pc: [f64; 3]) -> Self {
+        Self::new(params.robot, params.sensor, start_pc)
+            .with_torque_constant(params.plant_robot().torque_constant)
+    }
+
+    /// The same sensor reading the motor current through `kt` (N m/A), the real motor's
+    /// torque constant, where it differs from the model's `torque_constant`: the torque
+    /// measured is the torque applied.
+    pub fn with_torque_constant(mut self, kt: f64) -> Self {
+        self.kt = kt;
+        self
+    }
+
+    /// Back to the state right after [`new`](Self::new) (and
+    /// [`with_torque_constant`](Self::with_torque_constant)).
     pub fn reset(&mut self) {
-        *self = Self::new(self.params, self.opts, self.start_pc);
+        *self = Self::new(self.params, self.opts, self.start_pc).with_torque_constant(self.kt);
     }
 
     fn quantise(&self, angle: [f64; 2]) -> [f64; 2] {
@@ -146,7 +166,7 @@ impl Sensor {
         let (v, omega) = model::body_from_wheels(&p, speed);
         let pose = model::pc_from_p0(&p, self.pose_p0);
         let velocity = model::pc_velocity(&p, pose[2], v, omega);
-        let kt = p.torque_constant;
+        let kt = self.kt;
         let o = self.opts;
         let mut sample = SensorSample {
             seq,

@@ -50,10 +50,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     for (s, o) in start.iter_mut().zip(cli.start_offset.unwrap_or([0.0; 3])) {
         *s += o;
     }
-    let mut core = SensorCore::new(
-        Sensor::new(params.robot, params.sensor, start),
-        params.loop_.dt,
-    );
+    let mut core = SensorCore::new(Sensor::of_params(&params, start), params.loop_.dt);
     let Some(rc) = boot::ready_and_wait_for_go(&run_control, args)? else {
         return Ok(ExitCode::SUCCESS);
     };

@@ -5,6 +5,7 @@
 //! [`Params::validate`] is the one place where ranges are checked, so code past
 //! that boundary may trust its inputs.
 
+use crate::plant::{PayloadSpec, PlantParams, complete_plant, merge_tables};
 use serde::{Deserialize, Serialize};
 use std::fmt;
 
@@ -358,6 +359,13 @@ pub struct Params {
     pub drive: DriveParams,
     /// `[[disturbance]]`: extra terms added on top of the scenario's disturbance.
     pub disturbance: Vec<DisturbanceTermSpec>,
+    /// `[plant]`: the real robot where it differs from the model (`[robot]`, `[drive]`);
+    /// None: the model is the truth.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub plant: Option<PlantParams>,
+    /// `[[payload]]`: loads the plant takes on during the run (the controller is not told).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub payload: Vec<PayloadSpec>,
 }
 
 /// A parameter outside its valid range, or a file that could not be read as parameters.
@@ -452,19 +460,104 @@ impl Checker {
     fn finite(&mut self, key: &str, v: f64) {
         self.check(key, v, true, "a finite value");
     }
+    fn robot(&mut self, section: &str, r: &WmrParams) {
+        let k = |f: &str| format!("{section}.{f}");
+        self.positive(&k("wheel_radius"), r.wheel_radius);
+        self.positive(&k("half_track"), r.half_track);
+        self.finite(&k("cg_offset"), r.cg_offset);
+        self.positive(&k("chassis_mass"), r.chassis_mass);
+        self.non_negative(&k("wheel_mass"), r.wheel_mass);
+        self.positive(&k("chassis_inertia"), r.chassis_inertia);
+        self.positive(&k("wheel_inertia"), r.wheel_inertia);
+        self.non_negative(&k("wheel_inertia_diameter"), r.wheel_inertia_diameter);
+        self.positive(&k("torque_constant"), r.torque_constant);
+        self.positive(&k("torque_constant_nominal"), r.torque_constant_nominal);
+        self.positive(&k("torque_max"), r.torque_max);
+        self.positive(&k("body_length"), r.body_length);
+        self.positive(&k("body_width"), r.body_width);
+    }
+    fn drive(&mut self, section: &str, d: &DriveParams) {
+        let k = |f: &str| format!("{section}.{f}");
+        self.non_negative(&k("friction_coulomb"), d.friction_coulomb);
+        self.non_negative(&k("friction_viscous"), d.friction_viscous);
+        self.positive(&k("friction_smoothing_speed"), d.friction_smoothing_speed);
+        self.non_negative(
+            &k("current_loop_time_constant"),
+            d.current_loop_time_constant,
+        );
+    }
+}
+
+/// The complete `[plant]` of `file` over `merged` (see [`complete_plant`]).
+fn plant_of(merged: &toml::Table, file: &toml::Table) -> Result<Option<PlantParams>, ParamError> {
+    complete_plant(merged, file)
+        .map(|t| {
+            t.try_into().map_err(|e: toml::de::Error| {
+                ParamError::Syntax(format!("[plant]: {}", e.message()))
+            })
+        })
+        .transpose()
 }
 
 impl Params {
     /// Parses a TOML parameter file; unknown keys and wrong types are errors.
     /// The result is validated.
     pub fn from_toml(text: &str) -> Result<Self, ParamError> {
-        let params: Params =
+        let mut params: Params =
             toml::from_str(text).map_err(|e| match toml_error_parts(text, &e) {
                 (Some(line), msg) => ParamError::Syntax(format!("line {line}: {msg}")),
                 (None, msg) => ParamError::Syntax(msg),
             })?;
+        if params.plant.is_some() {
+            // `[plant.robot]` names only where the robot differs from `[robot]`.
+            let file: toml::Table =
+                toml::from_str(text).map_err(|e| ParamError::Syntax(e.to_string()))?;
+            params.plant = plant_of(&file, &file)?;
+        }
         params.validate()?;
         Ok(params)
+    }
+
+    /// The parameters with the plant of `--plant-params` (`text`): its `[robot]`,
+    /// `[drive]` and `[sensor]` over these (the model), as the truth, and its
+    /// `[[payload]]` events. A `[controller]` or `[loop]` in it is an error: they are
+    /// the controller's, not the robot's.
+    pub fn with_plant_file(&self, text: &str) -> Result<Self, ParamError> {
+        let model = Params {
+            plant: None,
+            payload: Vec::new(),
+            ..self.clone()
+        };
+        let truth = Params::from_toml_over(&model, text)?;
+        let file: toml::Table =
+            toml::from_str(text).map_err(|e| ParamError::Syntax(e.to_string()))?;
+        for section in ["controller", "loop"] {
+            if file.contains_key(section) {
+                return Err(ParamError::Syntax(format!(
+                    "[{section}] is the controller's, not the plant's: put it in --params"
+                )));
+            }
+        }
+        let plant = truth.plant.unwrap_or(PlantParams {
+            robot: truth.robot,
+            drive: truth.drive,
+        });
+        let mut out = self.clone();
+        out.plant = Some(plant);
+        out.sensor = truth.sensor;
+        out.payload.extend(truth.payload);
+        out.validate()?;
+        Ok(out)
+    }
+
+    /// The real robot: `[plant.robot]`, or the model `[robot]` when there is no `[plant]`.
+    pub fn plant_robot(&self) -> WmrParams {
+        self.plant.map_or(self.robot, |p| p.robot)
+    }
+
+    /// The real drive: `[plant.drive]`, or the model `[drive]` when there is no `[plant]`.
+    pub fn plant_drive(&self) -> DriveParams {
+        self.plant.map_or(self.drive, |p| p.drive)
     }
 
     /// Parses a TOML parameter file over `base`: the keys the file names override
@@ -477,10 +570,16 @@ impl Params {
             toml::from_str(text).map_err(|e| ParamError::Syntax(e.to_string()))?;
         let mut merged =
             toml::Table::try_from(base).map_err(|e| ParamError::Syntax(e.to_string()))?;
-        merge_tables(&mut merged, file);
-        let params: Params = merged
+        let plant_over = file.contains_key("plant");
+        merge_tables(&mut merged, file.clone());
+        let mut params: Params = merged
             .try_into()
             .map_err(|e: toml::de::Error| ParamError::Syntax(e.message().to_string()))?;
+        if plant_over {
+            let merged =
+                toml::Table::try_from(&params).map_err(|e| ParamError::Syntax(e.to_string()))?;
+            params.plant = plant_of(&merged, &file)?;
+        }
         params.validate()?;
         Ok(params)
     }
@@ -488,20 +587,30 @@ impl Params {
     /// Checks every value against its range; returns the first violation.
     pub fn validate(&self) -> Result<(), ParamError> {
         let mut c = Checker { errors: None };
-        let r = &self.robot;
-        c.positive("robot.wheel_radius", r.wheel_radius);
-        c.positive("robot.half_track", r.half_track);
-        c.finite("robot.cg_offset", r.cg_offset);
-        c.positive("robot.chassis_mass", r.chassis_mass);
-        c.non_negative("robot.wheel_mass", r.wheel_mass);
-        c.positive("robot.chassis_inertia", r.chassis_inertia);
-        c.positive("robot.wheel_inertia", r.wheel_inertia);
-        c.non_negative("robot.wheel_inertia_diameter", r.wheel_inertia_diameter);
-        c.positive("robot.torque_constant", r.torque_constant);
-        c.positive("robot.torque_constant_nominal", r.torque_constant_nominal);
-        c.positive("robot.torque_max", r.torque_max);
-        c.positive("robot.body_length", r.body_length);
-        c.positive("robot.body_width", r.body_width);
+        c.robot("robot", &self.robot);
+        if let Some(plant) = &self.plant {
+            c.robot("plant.robot", &plant.robot);
+            c.drive("plant.drive", &plant.drive);
+        }
+        for (i, load) in self.payload.iter().enumerate() {
+            let key = |f: &str| format!("payload[{i}].{f}");
+            c.positive(&key("mass"), load.mass);
+            c.non_negative(&key("inertia"), load.inertia);
+            c.finite(&key("offset"), load.offset);
+            match (&load.at, load.t) {
+                (Some(_), None) => {}
+                (None, Some(t)) => c.non_negative(&key("t"), t),
+                _ => c.check(
+                    &key("at"),
+                    f64::NAN,
+                    false,
+                    "exactly one of at = \"<station>\" and t = <s>",
+                ),
+            }
+            if let Some(p) = load.position {
+                p.iter().for_each(|&v| c.finite(&key("position"), v));
+            }
+        }
 
         let k = &self.controller;
         for (name, gains) in [
@@ -563,14 +672,7 @@ impl Params {
         c.non_negative("sensor.current_noise", s.current_noise);
         c.finite("sensor.current_offset", s.current_offset);
 
-        let d = &self.drive;
-        c.non_negative("drive.friction_coulomb", d.friction_coulomb);
-        c.non_negative("drive.friction_viscous", d.friction_viscous);
-        c.positive("drive.friction_smoothing_speed", d.friction_smoothing_speed);
-        c.non_negative(
-            "drive.current_loop_time_constant",
-            d.current_loop_time_constant,
-        );
+        c.drive("drive", &self.drive);
 
         for (i, term) in self.disturbance.iter().enumerate() {
             let key = |f: &str| format!("disturbance[{i}].{f}");
@@ -602,18 +704,6 @@ impl Params {
         match c.errors {
             Some(e) => Err(e),
             None => Ok(()),
-        }
-    }
-}
-
-/// `over`'s keys into `base`, tables merged key by key, other values replaced.
-fn merge_tables(base: &mut toml::Table, over: toml::Table) {
-    for (key, value) in over {
-        match (base.get_mut(&key), value) {
-            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge_tables(b, o),
-            (_, v) => {
-                base.insert(key, v);
-            }
         }
     }
 }
@@ -705,6 +795,77 @@ mod tests {
                 other => panic!("{text}: expected a range error, got {other:?}"),
             }
         }
+    }
+
+    #[test]
+    fn a_plant_section_names_only_where_the_robot_differs_from_the_model() {
+        let p = Params::from_toml(
+            "[robot]\nchassis_mass = 40.0\n[plant.robot]\ntorque_constant = 0.4\n\
+             [plant.drive]\nfriction_coulomb = 0.5\n",
+        )
+        .unwrap();
+        let plant = p.plant_robot();
+        assert_eq!(p.robot.torque_constant, 0.5);
+        assert_eq!(plant.torque_constant, 0.4);
+        assert_eq!(
+            plant.chassis_mass, 40.0,
+            "the model's value where [plant] is silent"
+        );
+        assert_eq!(p.plant_drive().friction_coulomb, 0.5);
+        assert_eq!(p.drive.friction_coulomb, 0.0);
+        // Written out and read back (the launcher hands params.toml to the processes).
+        let again = Params::from_toml(&toml::to_string(&p).unwrap()).unwrap();
+        assert_eq!(again, p);
+        // Without [plant], the model is the truth.
+        let q = Params::default();
+        assert_eq!((q.plant_robot(), q.plant_drive()), (q.robot, q.drive));
+        assert!(!toml::to_string(&q).unwrap().contains("plant"));
+    }
+
+    #[test]
+    fn a_plant_file_is_the_truth_over_the_model_and_holds_no_controller_settings() {
+        let model = Params::from_toml("[robot]\nchassis_mass = 40.0\n").unwrap();
+        let p = model
+            .with_plant_file("[robot]\nchassis_inertia = 20.0\n[[payload]]\nt = 3.0\nmass = 10.0\n")
+            .unwrap();
+        assert_eq!(p.robot, model.robot);
+        assert_eq!(p.plant_robot().chassis_inertia, 20.0);
+        assert_eq!(p.plant_robot().chassis_mass, 40.0);
+        assert_eq!(p.payload.len(), 1);
+        let e = model
+            .with_plant_file("[controller]\nalpha = 0.5\n")
+            .unwrap_err();
+        assert!(
+            e.to_string().contains("[controller] is the controller's"),
+            "{e}"
+        );
+        let e = model
+            .with_plant_file("[robot]\nchassis_mass = -1.0\n")
+            .unwrap_err();
+        assert!(e.to_string().contains("chassis_mass"), "{e}");
+    }
+
+    #[test]
+    fn payloads_are_checked() {
+        for (text, key) in [
+            ("[[payload]]\nt = 1.0\nmass = 0.0\n", "payload[0].mass"),
+            ("[[payload]]\nmass = 5.0\n", "payload[0].at"),
+            (
+                "[[payload]]\nt = 1.0\nat = \"press\"\nmass = 5.0\n",
+                "payload[0].at",
+            ),
+            ("[[payload]]\nt = -1.0\nmass = 5.0\n", "payload[0].t"),
+            (
+                "[plant.robot]\nchassis_mass = -2.0\n",
+                "plant.robot.chassis_mass",
+            ),
+        ] {
+            match Params::from_toml(text) {
+                Err(ParamError::Range { key: k, .. }) => assert_eq!(k, key, "{text}"),
+                other => panic!("{text}: expected a range error, got {other:?}"),
+            }
+        }
+        assert!(Params::from_toml("[plant]\nmass = 3\n").is_err());
     }
 
     #[test]

@@ -341,6 +341,9 @@ pub struct PlantReport {
     pub out_of_order_commands: u64,
     /// The plan the metrics compared with at the end.
     pub plan_id: u64,
+    /// The loads the simulated robot took on (`[[payload]]`), in order.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub payloads: Vec<crate::plant::PayloadTaken>,
     /// New plans switched to.
     pub plans_adopted: u64,
     /// New plans refused as late.

@@ -11,6 +11,7 @@ mod drives;
 mod fleet;
 mod goals;
 mod hostile;
+mod identify;
 mod inject;
 #[cfg(feature = "live")]
 mod live;

@@ -47,6 +47,7 @@ fn common(trajectory: &str, sensing: SensingArg) -> CommonArgs {
         start_offset: Some(OFFSET),
         alpha: None,
         params: None,
+        plant_params: None,
         sensing,
         drive_encoder_counts: None,
         out: "unused".into(),

@@ -64,6 +64,9 @@ pub struct SimSummary {
     /// code): `events`, `verdict`, the controller's first stop, the plant's watch.
     #[serde(default)]
     pub safety: SafetySummary,
+    /// The loads the robot took on (`[[payload]]`), in order.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub payloads: Vec<shared_types::plant::PayloadTaken>,
     /// Every parameter.
     pub params: Params,
 }

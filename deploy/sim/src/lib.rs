@@ -11,6 +11,7 @@
 //! the protective stop on path deviation). So the run equals the lockstep stack bit
 //! for bit, safety rules included: the same command digest, the same events.
 
+pub mod identify;
 mod paper;
 pub use paper::paper_scenario;
 
@@ -232,6 +233,8 @@ pub struct SimResult {
     pub rows: Vec<Row>,
     /// What the safety rules did.
     pub safety: SimSafety,
+    /// The loads the robot took on (`[[payload]]`), in order.
+    pub payloads: Vec<shared_types::plant::PayloadTaken>,
 }
 
 /// A transition of the plant's command watch: scenario time (s), the phase codes it
@@ -410,6 +413,16 @@ pub fn simulate_observed(
         max_abs_torque,
         command_digest,
         rows,
+        payloads: cores
+            .plant
+            .drives()
+            .plant()
+            .payload_events()
+            .map(|e| shared_types::plant::PayloadTaken {
+                t: e.t,
+                load: s.params.payload[e.index].clone(),
+            })
+            .collect(),
         safety: SimSafety {
             counters: c,
             events: events.to_vec(),
@@ -455,15 +468,9 @@ impl Cores {
     fn new(s: &Scenario) -> Self {
         let dt = s.params.loop_.dt;
         let (pose, v, w) = s.start_state();
-        let plant = Plant::new(
-            s.params.robot,
-            s.params.loop_.plant_substeps,
-            s.disturbance_model(),
-            pose,
-            v,
-            w,
-        )
-        .with_drive(s.params.drive);
+        #[allow(clippy::expect_used)]
+        let plant = Plant::of_params(&s.params, s.disturbance_model(), pose, v, w)
+            .expect("payloads checked with the scenario");
         #[allow(clippy::expect_used)]
         let watch =
             CommandWatch::new(watch_config(s), &s.params.robot).expect("safety settings checked");
@@ -477,7 +484,7 @@ impl Cores {
         Self {
             // No clocks in lockstep: the watch runs on scenario time, with a zero epoch.
             plant: PlantCore::new(SimDrives::new(plant), watch, dt, 0),
-            sensor: SensorCore::new(Sensor::new(s.params.robot, s.params.sensor, pose), dt),
+            sensor: SensorCore::new(Sensor::of_params(&s.params, pose), dt),
             link: DropLink::new(&s.sensor_drops),
             controller,
         }

@@ -30,6 +30,10 @@ pub enum Command {
     Table(TableArgs),
     /// Plan a collision-free trajectory through a layout and write it as CSV (and a picture).
     Plan(PlanArgs),
+    /// Identify the robot's dynamics: drive an identification maneuver (on the simulated
+    /// robot, the emulated ODrive or a real drive), fit M̄/β, C/β and the friction, and
+    /// write DIR/identify.json and the profile DIR/robot.toml for --params.
+    Identify(IdentifyArgs),
     /// Launch the four-process stack (planner, controller, plant, sensor) over iceoryx2.
     /// A setting not given as a flag comes from the stack config (--config), and
     /// without one from the built-in config: the defaults shown.
@@ -170,6 +174,10 @@ pub struct CommonArgs {
     /// TOML file of robot, controller, loop and sensor parameters (keys in CONTRACT.md).
     #[arg(long, value_name = "FILE.toml")]
     pub params: Option<PathBuf>,
+    /// The real robot, where it differs from --params (the controller's model): the same
+    /// format, its values the truth (`[robot]`, `[drive]`, `[sensor]`, `[[payload]]`).
+    #[arg(long, value_name = "FILE.toml")]
+    pub plant_params: Option<PathBuf>,
     /// Sensing and drive preset under --params: ideal (the paper's perfect measurements)
     /// or realistic (4096 counts/rev, 1 % current noise, 1 ms current loop, wheel
     /// friction; AFC through the estimator). Keys the params file sets win.
@@ -247,6 +255,69 @@ pub struct SimArgs {
     /// Trajectory, duration, parameters and output.
     #[command(flatten)]
     pub common: CommonArgs,
+}
+
+/// Where `wmr identify` runs its maneuver.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum IdentifyDriver {
+    /// The simulated robot (its truth: --plant-params).
+    Sim,
+    /// An ODrive through `wmr run --driver odrive` (--port, or --emulate).
+    Odrive,
+}
+
+/// `wmr identify`.
+#[derive(Debug, Clone, Args)]
+pub struct IdentifyArgs {
+    /// Where the maneuver runs.
+    #[arg(long, value_enum, default_value_t = IdentifyDriver::Sim)]
+    pub driver: IdentifyDriver,
+    /// The ODrive's serial device (--driver odrive) [default: the stack config's].
+    #[arg(long, value_name = "PATH")]
+    pub port: Option<PathBuf>,
+    /// Run an emulated ODrive (odrive-emu, beside wmr) with the --plant-params robot.
+    #[arg(long)]
+    pub emulate: bool,
+    /// Stack config of the drive runs (--driver odrive) [default: the built-in one].
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// The free area the maneuver stays in, centred on the robot (m).
+    #[arg(long, value_name = "WxH", default_value = "4x4", value_parser = crate::command::identify::parse_area)]
+    pub area: [f64; 2],
+    /// A second run with this mass (kg) over the axle midpoint gives the torque gain β,
+    /// and with it the mass, the inertia and the torque constant.
+    #[arg(long, value_name = "KG", allow_hyphen_values = true)]
+    pub known_payload: Option<f64>,
+    /// The model (what the controller assumes while identifying; geometry, wheels).
+    #[arg(long, value_name = "FILE.toml")]
+    pub params: Option<PathBuf>,
+    /// The real robot (simulated or emulated), where it differs from --params.
+    #[arg(long, value_name = "FILE.toml")]
+    pub plant_params: Option<PathBuf>,
+    /// Sensing and drive preset under --params.
+    #[arg(long, value_enum, default_value_t = defaults::SENSING)]
+    pub sensing: SensingArg,
+    /// Output directory (created if missing).
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+}
+
+impl IdentifyArgs {
+    /// The settings as a scenario's, for the parameter loading they share.
+    pub fn common(&self) -> CommonArgs {
+        CommonArgs {
+            trajectory: "identify".into(),
+            style: defaults::STYLE,
+            duration: None,
+            start_offset: None,
+            alpha: None,
+            params: self.params.clone(),
+            plant_params: self.plant_params.clone(),
+            sensing: self.sensing,
+            drive_encoder_counts: None,
+            out: self.out.clone(),
+        }
+    }
 }
 
 /// `wmr table`.
@@ -368,6 +439,10 @@ pub struct RunArgs {
     /// Parameter file (TOML).
     #[arg(long, value_name = "FILE.toml")]
     pub params: Option<PathBuf>,
+    /// The simulated robot's real parameters, where they differ from --params (the same
+    /// format; [default: the config's scenario.plant_params, none: the model is the truth]).
+    #[arg(long, value_name = "FILE.toml")]
+    pub plant_params: Option<PathBuf>,
     /// Sensing and drive preset under the parameter file: ideal or realistic
     /// [default: the config's scenario.sensing, ideal].
     #[arg(long, value_enum)]

@@ -77,6 +77,8 @@ pub struct Sources {
     pub alpha: String,
     /// The parameter file's name, before its path.
     pub params: String,
+    /// The plant's parameter file's name, before its path.
+    pub plant_params: String,
 }
 
 impl Default for Sources {
@@ -87,6 +89,7 @@ impl Default for Sources {
             duration: "--duration".into(),
             alpha: "--alpha".into(),
             params: "--params".into(),
+            plant_params: "--plant-params".into(),
         }
     }
 }
@@ -115,7 +118,56 @@ pub fn load_params_from(common: &CommonArgs, sources: &Sources) -> Result<Params
         params.controller.alpha = alpha;
         params.validate().context(sources.alpha.clone())?;
     }
+    if let Some(path) = &common.plant_params {
+        let source = format!("{} {}", sources.plant_params, path.display());
+        let text = files::read_text(path, MAX_PARAMS_BYTES)
+            .map_err(|e| anyhow::anyhow!("{source}: {e}"))?;
+        params = params.with_plant_file(&text).context(source)?;
+    }
     Ok(params)
+}
+
+/// Places the `[[payload]]` loads taken on at a station (`at = "<station>"`) at that
+/// station of the run's layout; an `at` without a layout, or naming no station of it, is
+/// an error naming both.
+pub fn place_payloads(params: &mut Params, trajectory: &str, sources: &Sources) -> Result<()> {
+    let layout = match trajectory.strip_prefix(LAYOUT_PREFIX) {
+        Some(file) if params.payload.iter().any(|l| l.at.is_some()) => {
+            let path = Path::new(file);
+            let text = match planner_proc::builtin_layout(file) {
+                Some(text) => text.to_string(),
+                None => files::read_text(path, MAX_PARAMS_BYTES)
+                    .map_err(|e| anyhow!("{}: {e}", sources.trajectory))?,
+            };
+            Some(
+                planner_proc::layout_from_request(&text, files::request_loader(path))
+                    .map_err(|e| anyhow!("{} {trajectory}: {e}", sources.trajectory))?,
+            )
+        }
+        _ => None,
+    };
+    for (i, load) in params.payload.iter_mut().enumerate() {
+        let Some(name) = &load.at else { continue };
+        let Some(layout) = &layout else {
+            bail!(
+                "{}: payload[{i}] at '{}': the trajectory {trajectory} has no stations (use a layout:FILE, or t = <s>)",
+                sources.params,
+                shared_types::params::escape_controls(name)
+            );
+        };
+        let Some(station) = layout.stations.iter().find(|s| &s.name == name) else {
+            let names: Vec<&str> = layout.stations.iter().map(|s| s.name.as_str()).collect();
+            bail!(
+                "{}: payload[{i}] at '{}': no such station in {trajectory} (stations: {})",
+                sources.params,
+                shared_types::params::escape_controls(name),
+                names.join(", ")
+            );
+        };
+        load.position = Some([station.x, station.y]);
+    }
+    plant_proc::Loads::new(&params.payload).map_err(|e| anyhow!("{}: {e}", sources.params))?;
+    Ok(())
 }
 
 /// Resolves `--trajectory`: `figure8`, `circle`, or a CSV file.
@@ -141,7 +193,8 @@ pub fn scenario_from(
     disturbance: DisturbancePreset,
     sources: &Sources,
 ) -> Result<Scenario> {
-    let params = load_params_from(common, sources)?;
+    let mut params = load_params_from(common, sources)?;
+    place_payloads(&mut params, &common.trajectory, sources)?;
     let trajectory = resolve_trajectory_from(
         &common.trajectory,
         &sources.trajectory,
@@ -196,6 +249,44 @@ pub fn run_info(
     }
     Ok(info)
 }
+/// Where the real robot differs from the controller's model, in a line (`[plant]` or
+/// `--plant-params`), with the loads it will take on; None when the model is the truth.
+pub fn plant_line(p: &Params) -> Option<String> {
+    let mut diffs = Vec::new();
+    if let Some(plant) = &p.plant {
+        let (truth, model) = (
+            toml::Table::try_from(plant.robot).ok()?,
+            toml::Table::try_from(p.robot).ok()?,
+        );
+        let (td, md) = (
+            toml::Table::try_from(plant.drive).ok()?,
+            toml::Table::try_from(p.drive).ok()?,
+        );
+        for (section, t, m) in [("robot", &truth, &model), ("drive", &td, &md)] {
+            for (k, v) in t {
+                if m.get(k) != Some(v) {
+                    let model_v = m.get(k).map(|x| x.to_string()).unwrap_or_default();
+                    diffs.push(format!("{section}.{k} {v} (model {model_v})"));
+                }
+            }
+        }
+    }
+    let loads: Vec<String> = p.payload.iter().map(|l| l.describe()).collect();
+    if diffs.is_empty() && loads.is_empty() {
+        return None;
+    }
+    let mut line = String::from("plant:");
+    if diffs.is_empty() {
+        line.push_str(" as modelled");
+    } else {
+        line.push_str(&format!(" differs from the model in {}", diffs.join(", ")));
+    }
+    if !loads.is_empty() {
+        line.push_str(&format!("; payloads: {}", loads.join("; ")));
+    }
+    Some(line)
+}
+
 /// What the sensors and the drive model are, in a line, where they are not ideal.
 pub fn sensing_line(p: &shared_types::params::Params) -> Option<String> {
     let (sn, d, c) = (&p.sensor, &p.drive, &p.controller);

@@ -6,6 +6,7 @@ pub mod check_rt;
 pub mod estop;
 pub mod fleet;
 pub mod goal;
+pub mod identify;
 pub mod install;
 pub mod live;
 pub mod plan;

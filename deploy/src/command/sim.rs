@@ -47,6 +47,9 @@ pub fn run(args: &SimArgs) -> Result<ExitCode> {
     for e in &safety.events {
         crate::outln!("t = {:.3} s  {}", shared_types::Num(e.t), e.text);
     }
+    for p in &result.payloads {
+        crate::outln!("{}", p.line());
+    }
     crate::outln!("wrote {}", out.join(SUMMARY_FILE).display());
     crate::outln!("wrote {}", mcap.display());
     let mut code = ExitCode::SUCCESS;
@@ -154,6 +157,7 @@ pub fn summary(s: &Scenario, r: &SimResult) -> SimSummary {
         max_abs_torque: r.max_abs_torque,
         command_digest: r.command_digest.hex(),
         safety: safety_summary(s, r),
+        payloads: r.payloads.clone(),
         params: s.params.clone(),
     }
 }
@@ -181,6 +185,9 @@ fn print_result(s: &Scenario, r: &SimResult) {
         r.cycles
     );
     if let Some(line) = sensing_line(&s.params) {
+        crate::outln!("{line}");
+    }
+    if let Some(line) = crate::cli::scenario::plant_line(&s.params) {
         crate::outln!("{line}");
     }
     if r.afc_fallback_cycles > 0 {

@@ -90,6 +90,7 @@ mod tests {
             start_offset: None,
             alpha: None,
             params: None,
+            plant_params: None,
             sensing,
             drive_encoder_counts: None,
             out: "unused".into(),

@@ -40,6 +40,7 @@ pub struct ScenarioSection {
     pub start_offset: Option<[f64; 3]>,
     pub alpha: Option<f64>,
     pub params: Option<PathBuf>,
+    pub plant_params: Option<PathBuf>,
     pub sensing: Option<SensingArg>,
 }
 

@@ -102,6 +102,10 @@ pub fn merge(args: &RunArgs) -> Result<RunSettings> {
             .params
             .clone()
             .or(sc.params.as_ref().map(|p| cfg_dir.join(p))),
+        plant_params: args
+            .plant_params
+            .clone()
+            .or(sc.plant_params.as_ref().map(|p| cfg_dir.join(p))),
         sensing: args.sensing.or(sc.sensing).unwrap_or(defaults::SENSING),
         // A motor drive reports its encoder's counts: unless a preset is named, AFC runs
         // through the estimator tuned to them (docs/afc-estimator.md).
@@ -148,6 +152,12 @@ pub fn merge(args: &RunArgs) -> Result<RunSettings> {
             sc.params.is_some(),
             defaults.params,
             "scenario.params",
+        ),
+        plant_params: pick(
+            args.plant_params.is_some(),
+            sc.plant_params.is_some(),
+            defaults.plant_params,
+            "scenario.plant_params",
         ),
     };
     let mut scenario = cli::scenario_from(&common, law, afc, dist, &sources)?;

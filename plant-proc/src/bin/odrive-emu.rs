@@ -54,9 +54,13 @@ struct Cli {
     /// TOML parameter file (robot, loop, disturbance), as for plant-proc.
     #[arg(long, value_name = "FILE.toml")]
     params: Option<PathBuf>,
+    /// The real robot behind the emulated drive, where it differs from --params: the same
+    /// format, its values the truth (`[robot]`, `[drive]`, `[sensor]`, `[[payload]]`).
+    #[arg(long, value_name = "FILE.toml")]
+    plant_params: Option<PathBuf>,
     /// Disturbance torques at the wheels.
-    #[arg(long, default_value = "both", value_parser = ["none", "step", "harmonic", "both"])]
-    disturbance: String,
+    #[arg(long, value_enum, default_value_t = DisturbancePreset::Both)]
+    disturbance: DisturbancePreset,
     /// Offset of the start pose from the plan's first sample (m, m, rad).
     #[arg(long, value_name = "DX,DY,DPHI", value_parser = boot::parse_offset, allow_hyphen_values = true)]
     start_offset: Option<[f64; 3]>,
@@ -327,6 +331,9 @@ fn check(cli: &Cli) -> anyhow::Result<Checked> {
         Some(p) => files::load_params(Some(p.as_path())).map_err(|e| usage(e.to_string()))?,
         None => Params::default(),
     };
+    let params = files::load_plant_params(params, cli.plant_params.as_deref())
+        .map_err(|e| usage(e.to_string()))?;
+    plant_proc::Loads::new(&params.payload).map_err(|e| usage(format!("--params: {e}")))?;
     if let Some(dir) = &cli.out {
         std::fs::create_dir_all(dir).map_err(|e| usage(format!("--out {}: {e}", dir.display())))?;
     }
@@ -378,17 +385,12 @@ fn make_plant(cli: &Cli, params: &Params, trajectory: &Trajectory) -> Plant {
     for (s, o) in start.iter_mut().zip(cli.start_offset.unwrap_or([0.0; 3])) {
         *s += o;
     }
-    let preset = match cli.disturbance.as_str() {
-        "step" => DisturbancePreset::Step,
-        "harmonic" => DisturbancePreset::Harmonic,
-        "both" => DisturbancePreset::Both,
-        _ => DisturbancePreset::None,
-    };
     let d = Disturbance::new(
-        preset,
+        cli.disturbance,
         params.disturbance.iter().map(|&t| DisturbanceTerm::from(t)),
     );
-    Plant::new(params.robot, params.loop_.plant_substeps, d, start, v, w).with_drive(params.drive)
+    #[allow(clippy::expect_used)]
+    Plant::of_params(params, d, start, v, w).expect("payloads checked with the arguments")
 }
 
 /// The faults to inject, and those in force.

@@ -75,6 +75,10 @@ pub trait WheelDrives {
     fn shutdown(&mut self);
     /// Keeps an armed drive's watchdog fed while the stack waits to start.
     fn keep_alive(&mut self) {}
+    /// The loads a simulated robot took on so far (a real drive: none).
+    fn payloads(&self) -> Vec<crate::PayloadEvent> {
+        Vec::new()
+    }
 }
 
 /// The simulated robot as a pair of drives: [`Plant`] with a holding brake.
@@ -144,4 +148,7 @@ impl WheelDrives for SimDrives {
         None
     }
     fn shutdown(&mut self) {}
+    fn payloads(&self) -> Vec<crate::PayloadEvent> {
+        self.plant.payload_events().collect()
+    }
 }

@@ -127,6 +127,22 @@ pub fn load_params(path: Option<&Path>) -> Result<Params, InputError> {
     load_params_as(path, "--params")
 }
 
+/// `params` with the real robot of `--plant-params FILE` (see
+/// [`Params::with_plant_file`]); `params` unchanged without it.
+pub fn load_plant_params(params: Params, path: Option<&Path>) -> Result<Params, InputError> {
+    let Some(path) = path else {
+        return Ok(params);
+    };
+    let name = format!("--plant-params {}", path.display());
+    let text = read_text(path, MAX_PARAMS_BYTES).map_err(|cause| InputError::Read {
+        name: name.clone(),
+        cause,
+    })?;
+    params
+        .with_plant_file(&text)
+        .map_err(|cause| InputError::Params { name, cause })
+}
+
 /// Resolves a `--trajectory` value: `figure8`, `circle`, or a trajectory CSV file.
 pub fn load_trajectory(name: &str) -> Result<Trajectory, InputError> {
     load_trajectory_as(name, "--trajectory")

@@ -1,0 +1,273 @@
+//! `wmr identify`: an identification run (the maneuver of `wmr_sim::identify`, on the
+//! simulated robot, the emulated ODrive or a real drive), then the fit; writes
+//! `DIR/identify.json`, the profile `DIR/robot.toml` and `DIR/identify.md`.
+
+use crate::cli::args::{IdentifyArgs, IdentifyDriver};
+use crate::files::{create_out_dir, write_atomic};
+use crate::sim::identify::{self, Fit, Geometry, Identified, Limits, SampleBuilder, Samples};
+use anyhow::{Context, Result, anyhow, bail};
+use shared_types::messages::TorqueCommand;
+use shared_types::params::Params;
+use std::collections::HashMap;
+use std::path::Path;
+use std::process::ExitCode;
+
+/// Runs `wmr identify`.
+pub fn run(args: &IdentifyArgs) -> Result<ExitCode> {
+    let params = crate::cli::scenario::load_params(&args.common())?;
+    let limits = Limits {
+        v_max: planner_proc::layout::PlannerLimits::default().v_max,
+        wheel_speed_max: planner_proc::layout::PlannerLimits::default().wheel_speed_max,
+        area: args.area,
+    };
+    if let Some(kg) = args.known_payload
+        && !(kg.is_finite() && kg > 0.0)
+    {
+        bail!("--known-payload {kg}: must be a mass > 0 kg");
+    }
+    // The maneuver is checked (the area) before anything moves.
+    let base = identify::scenario(&params, &limits, 0.0).map_err(|e| anyhow!("--area: {e}"))?;
+    create_out_dir(&args.out)?;
+    let csv = args.out.join("maneuver.csv");
+    let mut text = String::new();
+    if let shared_types::trajectory::Trajectory::Tabulated(tab) = &base.trajectory {
+        shared_types::trajectory::write_csv(tab.samples(), &mut text).context("maneuver.csv")?;
+    }
+    write_atomic(&csv, text.as_bytes())?;
+    crate::outln!(
+        "maneuver: {:.1} s in {}x{} m (straight, turning in place, both), RMAC-PD, AFC off, no disturbance",
+        base.duration,
+        shared_types::Num(args.area[0]),
+        shared_types::Num(args.area[1])
+    );
+    let geometry = Geometry {
+        wheel_radius: params.robot.wheel_radius,
+        half_track: params.robot.half_track,
+        friction_smoothing_speed: params.drive.friction_smoothing_speed,
+        current_loop_time_constant: params.drive.current_loop_time_constant,
+    };
+    let first = samples_of(args, &params, &limits, 0.0, "run")?;
+    let base_fit = fit_of(&first, &geometry, "the maneuver")?;
+    let reference = match args.known_payload {
+        None => None,
+        Some(kg) => {
+            let s = samples_of(args, &params, &limits, kg, "reference")?;
+            Some((fit_of(&s, &geometry, "the run with the known payload")?, kg))
+        }
+    };
+    let found = identify::identified(&params, &base_fit, reference.as_ref().map(|(f, m)| (f, *m)));
+    found.profile.validate().map_err(|e| {
+        anyhow!("the identified profile is not a robot ({e}): the fit is not to be trusted")
+    })?;
+    write_outputs(&args.out, &found)?;
+    print(&found);
+    Ok(ExitCode::SUCCESS)
+}
+
+fn fit_of(s: &(Samples, f64), g: &Geometry, what: &str) -> Result<Fit> {
+    if s.1 < identify::NOT_MOVED {
+        bail!(
+            "unidentifiable: the wheels did not turn during {what} (peak {:.3} rad/s): friction \
+             larger than the torques the maneuver may command, or the drives are not \
+             moving the robot; nothing was fitted",
+            s.1
+        );
+    }
+    identify::fit::fit(&s.0, g).map_err(|e| anyhow!("{what}: {e}"))
+}
+
+/// The samples of one identification run, with `added_mass` kg over P0.
+fn samples_of(
+    args: &IdentifyArgs,
+    params: &Params,
+    limits: &Limits,
+    added_mass: f64,
+    name: &str,
+) -> Result<(Samples, f64)> {
+    match args.driver {
+        IdentifyDriver::Sim => {
+            let s = identify::scenario(params, limits, added_mass)
+                .map_err(|e| anyhow!("--area: {e}"))?;
+            crate::outln!("{name}: simulating {:.1} s", s.duration);
+            Ok(identify::simulate(&s))
+        }
+        IdentifyDriver::Odrive => {
+            if added_mass > 0.0 && !args.emulate {
+                ask_for_payload(added_mass)?;
+            }
+            stack_run(args, params, added_mass, name)
+        }
+    }
+}
+
+/// On a real robot the known mass is placed by hand.
+fn ask_for_payload(kg: f64) -> Result<()> {
+    crate::outln!(
+        "place {} kg over the axle midpoint (P0), keep the area clear, then press Enter",
+        shared_types::Num(kg)
+    );
+    let mut line = String::new();
+    std::io::stdin()
+        .read_line(&mut line)
+        .context("stdin: waiting for the payload")?;
+    Ok(())
+}
+
+/// Runs the maneuver on the stack (`wmr run --driver odrive`) and reads its recording.
+fn stack_run(
+    args: &IdentifyArgs,
+    params: &Params,
+    added_mass: f64,
+    name: &str,
+) -> Result<(Samples, f64)> {
+    let dir = args.out.join(name);
+    let mut cmd = std::process::Command::new(std::env::current_exe().context("wmr's own path")?);
+    cmd.args([
+        "run",
+        "--driver",
+        "odrive",
+        "--controller",
+        "rmac-pd",
+        "--afc",
+        "off",
+    ]);
+    cmd.args(["--disturbance", "none", "--trajectory"]);
+    cmd.arg(args.out.join("maneuver.csv"));
+    // The model the controller runs with, and (emulated) the robot behind the drive.
+    let model = args.out.join("model.toml");
+    let mut model_params = params.clone();
+    model_params.plant = None;
+    model_params.payload.clear();
+    write_atomic(
+        &model,
+        toml::to_string(&model_params)
+            .context("model.toml")?
+            .as_bytes(),
+    )?;
+    cmd.arg("--params").arg(&model);
+    if args.emulate {
+        cmd.arg("--emulate");
+        let mut truth = Params {
+            robot: params.plant_robot(),
+            drive: params.plant_drive(),
+            sensor: params.sensor,
+            payload: params.payload.clone(),
+            ..Params::default()
+        };
+        if added_mass > 0.0 {
+            truth.payload.push(shared_types::plant::PayloadSpec {
+                t: Some(0.0),
+                mass: added_mass,
+                ..Default::default()
+            });
+        }
+        let plant = args.out.join(format!("{name}-plant.toml"));
+        let text = toml::to_string(&truth).context("plant params")?;
+        // Only the robot's sections: a plant file holds no controller settings.
+        let text = strip_sections(&text, &["controller", "loop"]);
+        write_atomic(&plant, text.as_bytes())?;
+        cmd.arg("--plant-params").arg(&plant);
+    }
+    if let Some(port) = &args.port {
+        cmd.arg("--port").arg(port);
+    }
+    if let Some(config) = &args.config {
+        cmd.arg("--config").arg(config);
+    }
+    cmd.arg("--out").arg(&dir);
+    crate::outln!("{name}: wmr run on the drive ({})", dir.display());
+    let status = cmd.status().context("cannot start wmr run")?;
+    if !status.success() {
+        bail!(
+            "the identification run on the drive did not complete ({status}): see {}",
+            dir.display()
+        );
+    }
+    let rec =
+        crate::record::read(&dir.join(crate::record::RUN_FILE)).map_err(|e| anyhow!("{e}"))?;
+    let by_seq: HashMap<u64, TorqueCommand> = rec.commands.iter().map(|c| (c.seq, *c)).collect();
+    let mut b = SampleBuilder::new(
+        params.loop_.dt,
+        params.sensor.encoder_counts_per_rev,
+        params.robot.torque_max,
+    );
+    let mut states: Vec<_> = rec.driver_state.clone();
+    states.sort_by_key(|s| s.seq);
+    for s in &states {
+        // A tick without its command (a late one) is a gap: left out, as not applied.
+        let cmd = by_seq.get(&s.seq).copied().unwrap_or(TorqueCommand {
+            mode: u32::MAX,
+            ..Default::default()
+        });
+        b.push(s, &cmd);
+    }
+    let peak = b.peak_wheel_speed;
+    Ok((b.finish(), peak))
+}
+
+/// `text` (TOML) without the tables `names`.
+fn strip_sections(text: &str, names: &[&str]) -> String {
+    let Ok(mut table) = text.parse::<toml::Table>() else {
+        return text.to_string();
+    };
+    for n in names {
+        table.remove(*n);
+    }
+    table.to_string()
+}
+
+fn write_outputs(dir: &Path, found: &Identified) -> Result<()> {
+    let json = serde_json::to_string_pretty(found).context("identify.json")?;
+    write_atomic(&dir.join("identify.json"), json.as_bytes())?;
+    let mut profile = format!(
+        "# The robot as identified by wmr identify ({}); use it with --params.\n",
+        if found.params.contains_key("torque_constant") {
+            "with a known payload: the physical robot"
+        } else {
+            "without a reference: an equivalent robot, β = 1, in commanded units"
+        }
+    );
+    let mut t = toml::Table::new();
+    t.insert("robot".into(), toml::Value::try_from(found.profile.robot)?);
+    t.insert("drive".into(), toml::Value::try_from(found.profile.drive)?);
+    profile.push_str(&t.to_string());
+    write_atomic(&dir.join("robot.toml"), profile.as_bytes())?;
+    crate::outln!("wrote {}", dir.join("identify.json").display());
+    crate::outln!("wrote {}", dir.join("robot.toml").display());
+    Ok(())
+}
+
+fn print(found: &Identified) {
+    crate::outln!("parameter                         value          95 % interval");
+    for (name, e) in &found.params {
+        crate::outln!(
+            "{name:<28} {:>12.6}   [{:.6}, {:.6}]",
+            e.value,
+            e.ci95[0],
+            e.ci95[1]
+        );
+    }
+    crate::outln!(
+        "residual RMS {:.4} N m, condition number {:.1}",
+        found.residual_rms,
+        found.condition_number
+    );
+    for u in &found.unidentifiable {
+        crate::outln!("not identified: {u}");
+    }
+}
+
+/// A `WxH` area (m), each side > 0.
+pub fn parse_area(s: &str) -> Result<[f64; 2], String> {
+    let (w, h) = s
+        .split_once(['x', 'X'])
+        .ok_or_else(|| format!("'{s}': expected WxH in metres, e.g. 4x4"))?;
+    let side = |v: &str| -> Result<f64, String> {
+        v.trim()
+            .parse::<f64>()
+            .ok()
+            .filter(|x| x.is_finite() && *x > 0.0)
+            .ok_or_else(|| format!("'{s}': each side must be a length > 0 m"))
+    };
+    Ok([side(w)?, side(h)?])
+}
