@@ -63,6 +63,8 @@ pub struct PlantCore<D: WheelDrives> {
     cmd_seq: u64,
     /// Scenario time of the last state made (s).
     last_t: f64,
+    /// Every tick's angles and applied torque, when asked for.
+    log: Option<crate::ticklog::TickLog>,
 }
 
 impl<D: WheelDrives> PlantCore<D> {
@@ -80,7 +82,19 @@ impl<D: WheelDrives> PlantCore<D> {
             last_mode: MODE_TRACKING,
             cmd_seq: NO_COMMAND,
             last_t: 0.0,
+            log: None,
         }
+    }
+
+    /// The same core keeping a log of up to `capacity` ticks ([`crate::ticklog`]).
+    pub fn with_tick_log(mut self, capacity: usize) -> Self {
+        self.log = Some(crate::ticklog::TickLog::new(capacity));
+        self
+    }
+
+    /// The tick log, if kept.
+    pub fn tick_log(&self) -> Option<&crate::ticklog::TickLog> {
+        self.log.as_ref()
     }
 
     /// Takes the stack's orders.
@@ -113,6 +127,14 @@ impl<D: WheelDrives> PlantCore<D> {
             estop: self.estop,
         });
         self.drives.set_torque(out.torque, out.brake);
+        if let Some(log) = &mut self.log {
+            let t = now.0.saturating_sub(self.epoch) as f64 * 1e-9;
+            let tracking = !out.brake
+                && out.command_seq.is_some()
+                && self.last_mode == MODE_TRACKING
+                && out.state.phase() == Phase::Tracking;
+            log.torque(t, out.torque, tracking);
+        }
         if out.transitions > self.transitions_seen {
             self.transitions_seen = out.transitions;
             if let Some(tr) = out.last_transition
@@ -137,6 +159,9 @@ impl<D: WheelDrives> PlantCore<D> {
     pub fn state(&mut self, j: u64, stamp_ns: u64) -> (DriverState, Option<PlantTruth>) {
         let t = j as f64 * self.dt;
         let m = self.drives.measure(t);
+        if let Some(log) = &mut self.log {
+            log.tick(j, t, m.wheel_angle);
+        }
         let report = DriverState {
             seq: j,
             stamp_ns,

@@ -17,6 +17,7 @@ pub mod disturbance;
 pub mod drive;
 pub mod payload;
 pub mod safety;
+pub mod ticklog;
 
 pub use crate::core::{PlantCore, PlantOrders};
 pub use disturbance::{Disturbance, DisturbancePreset, DisturbanceTerm};

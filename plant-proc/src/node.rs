@@ -45,6 +45,10 @@ pub struct Cli {
     /// How long before each sensor tick the state is published (µs).
     #[arg(long, default_value_t = 100, value_parser = clap::value_parser!(u64).range(0..=500))]
     lead_us: u64,
+    /// Keep every tick's wheel angles and applied torque and write them to FILE (CSV) at
+    /// the end: the samples of an identification run (`wmr identify`).
+    #[arg(long, value_name = "FILE")]
+    tick_log: Option<std::path::PathBuf>,
     /// Brake on its own when no valid command comes for this long (ms).
     #[arg(long, default_value_t = 20, value_parser = clap::value_parser!(u64).range(1..=10_000))]
     command_timeout_ms: u64,
@@ -479,7 +483,12 @@ fn execute<D: WheelDrives>(
     let lockstep_mode = rc.mode == MODE_LOCKSTEP;
     // No clocks in lockstep: the watch runs on scenario time, with a zero epoch.
     let epoch = if lockstep_mode { 0 } else { rc.epoch_ns };
-    let core = PlantCore::new(drives, watch, params.loop_.dt, epoch);
+    let mut core = PlantCore::new(drives, watch, params.loop_.dt, epoch);
+    if cli.tick_log.is_some() {
+        // One record a tick, the run's (at most ten minutes of them until stopped).
+        let cap = if rc.cycles > 0 { rc.cycles } else { 600_000 };
+        core = core.with_tick_log(cap.min(3_600_000) as usize + 1);
+    }
     let mut run = Run::new(core, plan, Some(follower), rc.cycles);
     let result = if lockstep_mode && run.core.drives().truth(0).is_none() {
         Err(anyhow::anyhow!(
@@ -582,6 +591,10 @@ fn execute<D: WheelDrives>(
             hists.push(("drive_round_trip", h));
         }
         write_report(dir, Role::Plant, &report, &hists)?;
+        if let (Some(path), Some(log)) = (&cli.tick_log, run.core.tick_log()) {
+            std::fs::write(path, log.to_csv())
+                .with_context(|| format!("--tick-log {}", path.display()))?;
+        }
     }
     result?;
     if counters.flags_seen & DRIVER_FAULT_FLAGS != 0 {

@@ -819,7 +819,7 @@ mod tests {
         // Without [plant], the model is the truth.
         let q = Params::default();
         assert_eq!((q.plant_robot(), q.plant_drive()), (q.robot, q.drive));
-        assert!(!toml::to_string(&q).unwrap().contains("plant"));
+        assert!(!toml::to_string(&q).unwrap().contains("[plant"));
     }
 
     #[test]

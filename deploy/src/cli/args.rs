@@ -467,6 +467,10 @@ pub struct RunArgs {
     /// and run the stack against it: a full rehearsal without hardware.
     #[arg(long)]
     pub emulate: bool,
+    /// The plant keeps every tick's wheel angles and applied torque and writes them to
+    /// DIR/ticks.csv at the end (the samples `wmr identify` fits).
+    #[arg(long)]
+    pub tick_log: bool,
     /// A fault at scenario time T (s), to rehearse it (repeatable): T:sensor-drop:MS (no
     /// new sample reaches the controller for MS ms; as `wmr sim --inject`), or, with
     /// --emulate, one of the emulated drive: T:drop:MS, T:stall:MS, T:garbage:N,

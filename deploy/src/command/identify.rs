@@ -4,11 +4,9 @@
 
 use crate::cli::args::{IdentifyArgs, IdentifyDriver};
 use crate::files::{create_out_dir, write_atomic};
-use crate::sim::identify::{self, Fit, Geometry, Identified, Limits, SampleBuilder, Samples};
+use crate::sim::identify::{self, Fit, Geometry, Identified, Limits, Samples};
 use anyhow::{Context, Result, anyhow, bail};
-use shared_types::messages::TorqueCommand;
 use shared_types::params::Params;
-use std::collections::HashMap;
 use std::path::Path;
 use std::process::ExitCode;
 
@@ -174,7 +172,7 @@ fn stack_run(
     if let Some(config) = &args.config {
         cmd.arg("--config").arg(config);
     }
-    cmd.arg("--out").arg(&dir);
+    cmd.arg("--tick-log").arg("--out").arg(&dir);
     crate::outln!("{name}: wmr run on the drive ({})", dir.display());
     let status = cmd.status().context("cannot start wmr run")?;
     if !status.success() {
@@ -183,26 +181,53 @@ fn stack_run(
             dir.display()
         );
     }
-    let rec =
-        crate::record::read(&dir.join(crate::record::RUN_FILE)).map_err(|e| anyhow!("{e}"))?;
-    let by_seq: HashMap<u64, TorqueCommand> = rec.commands.iter().map(|c| (c.seq, *c)).collect();
-    let mut b = SampleBuilder::new(
-        params.loop_.dt,
-        params.sensor.encoder_counts_per_rev,
-        params.robot.torque_max,
-    );
-    let mut states: Vec<_> = rec.driver_state.clone();
-    states.sort_by_key(|s| s.seq);
-    for s in &states {
-        // A tick without its command (a late one) is a gap: left out, as not applied.
-        let cmd = by_seq.get(&s.seq).copied().unwrap_or(TorqueCommand {
-            mode: u32::MAX,
-            ..Default::default()
-        });
-        b.push(s, &cmd);
+    let path = dir.join(crate::launch::settings::TICK_LOG);
+    let text = std::fs::read_to_string(&path)
+        .with_context(|| format!("{}: the plant's tick log", path.display()))?;
+    let ticks =
+        plant_proc::ticklog::parse_csv(&text).map_err(|e| anyhow!("{}: {e}", path.display()))?;
+    Ok(samples_of_ticks(&ticks, params))
+}
+
+/// The samples of a plant's tick log: tick j's angles, and the torque over
+/// `[t_j, t_{j+1}]` (logged at tick j+1). A tick the plant passed late (not logged) is a
+/// gap: its angle interpolated, the samples next to it left out.
+pub fn samples_of_ticks(
+    ticks: &[plant_proc::ticklog::TickRecord],
+    params: &Params,
+) -> (Samples, f64) {
+    let q = match params.sensor.encoder_counts_per_rev {
+        0 => None,
+        cpr => Some(2.0 * std::f64::consts::PI / f64::from(cpr)),
+    };
+    let tau_max = identify::SATURATED * params.robot.torque_max;
+    let mut s = Samples {
+        dt: params.loop_.dt,
+        ..Samples::default()
+    };
+    let mut peak: f64 = 0.0;
+    for pair in ticks.windows(2) {
+        let (a, b) = (pair[0], pair[1]);
+        let gap = b.seq.saturating_sub(a.seq).max(1);
+        for i in 0..gap {
+            let f = i as f64 / gap as f64;
+            let angle: [f64; 2] = std::array::from_fn(|w| {
+                let v = a.wheel_angle[w] + f * (b.wheel_angle[w] - a.wheel_angle[w]);
+                q.map_or(v, |q| (v / q).round() * q)
+            });
+            let valid = gap == 1
+                && b.tracking
+                && b.torque.iter().all(|t| t.is_finite() && t.abs() < tau_max);
+            s.angle.push(angle);
+            s.torque.push(if valid { b.torque } else { [0.0; 2] });
+            s.valid.push(valid);
+        }
+        let dt = params.loop_.dt * gap as f64;
+        for w in 0..2 {
+            peak = peak.max(((b.wheel_angle[w] - a.wheel_angle[w]) / dt).abs());
+        }
     }
-    let peak = b.peak_wheel_speed;
-    Ok((b.finish(), peak))
+    (s, peak)
 }
 
 /// `text` (TOML) without the tables `names`.

@@ -112,6 +112,36 @@ mod tests {
     }
 
     #[test]
+    fn a_plant_equal_to_the_model_leaves_the_command_digest_unchanged() {
+        // Inline ([plant.robot] naming the model's own values) and as --plant-params.
+        let mut inline = factory(SensingArg::Ideal, Law::RmacPid, true);
+        inline.params = shared_types::params::Params::from_toml(
+            "[plant.robot]\nchassis_mass = 30.0\n[plant.drive]\nfriction_coulomb = 0.0\n",
+        )
+        .unwrap();
+        assert!(inline.params.plant.is_some());
+        let r = crate::sim::simulate(&inline, false);
+        assert_eq!(r.command_digest.hex(), IDEAL_DIGEST_BEFORE);
+        let mut file = factory(SensingArg::Ideal, Law::RmacPid, true);
+        file.params = file
+            .params
+            .with_plant_file("[robot]\ntorque_constant = 0.5\n")
+            .unwrap();
+        let r = crate::sim::simulate(&file, false);
+        assert_eq!(r.command_digest.hex(), IDEAL_DIGEST_BEFORE);
+        // And a plant that differs does change the commands.
+        let mut other = factory(SensingArg::Ideal, Law::RmacPid, true);
+        other.params = other
+            .params
+            .with_plant_file("[robot]\nchassis_mass = 33.0\n")
+            .unwrap();
+        assert_ne!(
+            crate::sim::simulate(&other, false).command_digest.hex(),
+            IDEAL_DIGEST_BEFORE
+        );
+    }
+
+    #[test]
     fn realistic_sensing_afc_with_the_estimator_beats_afc_off_on_the_factory_layout() {
         // Measured (RMAC-PID, both disturbances): x / y RMS 0.198 / 0.246 mm with the
         // estimator, 12.2 / 8.7 mm with AFC off, 0.144 / 0.234 mm with AFC on ideal

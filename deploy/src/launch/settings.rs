@@ -36,7 +36,12 @@ pub struct RunSettings {
     pub emulate: bool,
     /// Faults the emulated drive injects.
     pub inject: Vec<String>,
+    /// Whether the plant keeps every tick's angles and applied torque (`ticks.csv`).
+    pub tick_log: bool,
 }
+
+/// The plant's tick log in the output directory (`wmr run --tick-log`).
+pub const TICK_LOG: &str = "ticks.csv";
 
 /// Where the emulated drive's device link goes in the output directory.
 pub const EMULATOR_LINK: &str = "odrive.pty";
@@ -244,6 +249,7 @@ pub fn merge(args: &RunArgs) -> Result<RunSettings> {
         driver,
         port,
         emulate: args.emulate,
+        tick_log: args.tick_log,
         inject,
     })
 }
@@ -322,6 +328,10 @@ impl RunSettings {
                 ];
                 if real {
                     v.extend(self.driver_args());
+                }
+                if self.tick_log {
+                    v.push("--tick-log".into());
+                    v.push(self.out.join(TICK_LOG).display().to_string());
                 }
                 v
             }

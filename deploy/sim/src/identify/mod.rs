@@ -247,3 +247,50 @@ pub fn identified(model: &Params, base: &Fit, reference: Option<(&Fit, f64)>) ->
         profile,
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use shared_types::params::Params;
+
+    #[test]
+    fn the_maneuver_never_leaves_its_area_and_never_exceeds_the_torque_limit() {
+        // A robot heavier and slower to turn than its model, so the controller works.
+        let params = Params::default()
+            .with_plant_file(
+                "[robot]\nchassis_mass = 60.0\nchassis_inertia = 30.0\ntorque_constant = 0.4\n",
+            )
+            .unwrap();
+        let limits = Limits {
+            v_max: 0.5,
+            wheel_speed_max: 5.0,
+            area: [4.0, 3.5],
+        };
+        let s = scenario(&params, &limits, 40.0).unwrap();
+        let tau_max = params.robot.torque_max;
+        let r = params.robot;
+        let (hl, hw) = (r.body_length / 2.0, r.body_width / 2.0);
+        let mut peak_torque: f64 = 0.0;
+        let mut reach = [0.0f64; 2];
+        crate::simulate_observed(&s, false, |m| {
+            for t in m.command.torque {
+                peak_torque = peak_torque.max(t.abs());
+            }
+            let [x, y, phi] = m.truth.pose_p0;
+            let (sn, cs) = phi.sin_cos();
+            for (a, b) in [(hl, hw), (hl, -hw), (-hl, hw), (-hl, -hw)] {
+                reach[0] = reach[0].max((x + a * cs - b * sn).abs());
+                reach[1] = reach[1].max((y + a * sn + b * cs).abs());
+            }
+        });
+        assert!(peak_torque <= tau_max, "{peak_torque}");
+        assert!(
+            peak_torque > 0.3 * tau_max,
+            "the maneuver barely excites: {peak_torque}"
+        );
+        assert!(
+            reach[0] <= limits.area[0] / 2.0 && reach[1] <= limits.area[1] / 2.0,
+            "{reach:?}"
+        );
+    }
+}
