@@ -24,6 +24,7 @@ pub mod files;
 pub mod floorplan;
 pub mod hgrm;
 mod markdown;
+pub mod mismatch;
 pub mod sensing;
 mod series;
 pub mod study;

@@ -13,6 +13,7 @@
 
 pub mod identify;
 mod paper;
+pub mod stability;
 pub use paper::paper_scenario;
 
 use controller_proc::cycle::{

@@ -281,6 +281,9 @@ pub struct IdentifyArgs {
     /// Stack config of the drive runs (--driver odrive) [default: the built-in one].
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
+    /// Stack id of the drive runs (--driver odrive) [default: the config's, main].
+    #[arg(long, value_name = "ID")]
+    pub stack: Option<String>,
     /// The free area the maneuver stays in, centred on the robot (m).
     #[arg(long, value_name = "WxH", default_value = "4x4", value_parser = crate::command::identify::parse_area)]
     pub area: [f64; 2],
@@ -338,6 +341,9 @@ pub struct TableArgs {
 pub enum StudyArg {
     /// AFC on real sensors: encoders × current noise × AFC variants.
     Sensing,
+    /// A plant unlike its model: mass × inertia × β grids, a payload, an α sweep against
+    /// the AFC loop's stability bound (mismatch.md, mismatch.json, mismatch.png).
+    Mismatch,
 }
 
 /// `wmr bench-core`.

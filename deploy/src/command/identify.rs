@@ -172,6 +172,11 @@ fn stack_run(
     if let Some(config) = &args.config {
         cmd.arg("--config").arg(config);
     }
+    if let Some(stack) = &args.stack {
+        cmd.arg("--stack").arg(stack);
+    }
+    // The fit reads the plant's tick log; the recording would only cost the machine.
+    cmd.args(["--record", "off"]);
     cmd.arg("--tick-log").arg("--out").arg(&dir);
     crate::outln!("{name}: wmr run on the drive ({})", dir.display());
     let status = cmd.status().context("cannot start wmr run")?;

@@ -9,6 +9,7 @@ pub mod goal;
 pub mod identify;
 pub mod install;
 pub mod live;
+pub mod mismatch;
 pub mod plan;
 pub mod replay;
 pub mod report;

@@ -13,6 +13,9 @@ use std::process::ExitCode;
 
 /// Runs `wmr table`.
 pub fn run(args: &TableArgs) -> Result<ExitCode> {
+    if args.study == Some(crate::cli::StudyArg::Mismatch) {
+        return super::mismatch::run(args);
+    }
     if args.study == Some(crate::cli::StudyArg::Sensing) {
         return super::study::run(args);
     }

@@ -157,7 +157,7 @@ fn solve(x: &DMatrix<f64>, y: &DVector<f64>) -> Option<DVector<f64>> {
     let xs = scaled(x, &scale);
     let svd = xs.svd(true, true);
     let smax = svd.singular_values.max();
-    if !(smax > 0.0) || svd.singular_values.min() < 1e-10 * smax {
+    if smax.is_nan() || smax <= 0.0 || svd.singular_values.min() < 1e-10 * smax {
         return None;
     }
     let q = svd.solve(y, 1e-12 * smax).ok()?;
@@ -257,9 +257,8 @@ fn regression(
     let reach = (1.0 / (CUTOFF_HZ * dt)).ceil() as usize;
     let mut near_invalid = vec![false; n];
     for k in (0..n).filter(|&k| !s.valid[k]) {
-        for j in k.saturating_sub(reach)..(k + reach + 1).min(n) {
-            near_invalid[j] = true;
-        }
+        let end = (k + reach + 1).min(n);
+        near_invalid[k.saturating_sub(reach)..end].fill(true);
     }
     let mut rows = Vec::new();
     let mut out = Vec::new();
