@@ -875,7 +875,7 @@ mod tests {
     #[test]
     fn a_plant_equal_to_its_model_is_the_plant_bit_for_bit() {
         let params = shared_types::params::Params {
-            plant: Some(shared_types::plant::PlantParams::default()),
+            plant: Some(shared_types::params::plant::PlantParams::default()),
             ..Default::default()
         };
         let mk = |p: Plant| {
@@ -901,7 +901,7 @@ mod tests {
     #[test]
     fn a_payload_is_taken_on_at_its_time_and_slows_the_robot_under_the_same_torque() {
         let params = shared_types::params::Params {
-            payload: vec![shared_types::plant::PayloadSpec {
+            payload: vec![shared_types::params::plant::PayloadSpec {
                 t: Some(0.1),
                 mass: 40.0,
                 ..Default::default()
@@ -930,7 +930,7 @@ mod tests {
         let mut params = shared_types::params::Params::default();
         let mut real = params.robot;
         real.cg_offset = 0.25;
-        params.plant = Some(shared_types::plant::PlantParams {
+        params.plant = Some(shared_types::params::plant::PlantParams {
             robot: real,
             drive: params.drive,
         });

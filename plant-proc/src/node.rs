@@ -538,7 +538,7 @@ fn execute<D: WheelDrives>(
         payloads: drives
             .payloads()
             .iter()
-            .map(|e| shared_types::plant::PayloadTaken {
+            .map(|e| shared_types::params::plant::PayloadTaken {
                 t: e.t,
                 load: params.payload[e.index].clone(),
             })

@@ -3,7 +3,7 @@
 //! that moment ([`WmrParams::with_payload`]); nothing tells the controller.
 
 use shared_types::params::WmrParams;
-use shared_types::plant::{AT_REST_SPEED, AT_STATION_RADIUS, PayloadSpec};
+use shared_types::params::plant::{AT_REST_SPEED, AT_STATION_RADIUS, PayloadSpec};
 
 /// When a load is taken on.
 #[derive(Debug, Clone, Copy, PartialEq)]

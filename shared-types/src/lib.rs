@@ -17,7 +17,6 @@ pub mod messages;
 pub mod metrics;
 pub mod model;
 pub mod params;
-pub mod plant;
 pub mod reports;
 pub mod services;
 pub mod switch;

@@ -5,7 +5,9 @@
 //! [`Params::validate`] is the one place where ranges are checked, so code past
 //! that boundary may trust its inputs.
 
-use crate::plant::{PayloadSpec, PlantParams, complete_plant, merge_tables};
+pub mod plant;
+
+use plant::{PayloadSpec, PlantParams, complete_plant, merge_tables};
 use serde::{Deserialize, Serialize};
 use std::fmt;
 

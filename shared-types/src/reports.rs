@@ -343,7 +343,7 @@ pub struct PlantReport {
     pub plan_id: u64,
     /// The loads the simulated robot took on (`[[payload]]`), in order.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub payloads: Vec<crate::plant::PayloadTaken>,
+    pub payloads: Vec<crate::params::plant::PayloadTaken>,
     /// New plans switched to.
     pub plans_adopted: u64,
     /// New plans refused as late.

@@ -152,15 +152,27 @@ fn without_a_reference_the_profile_is_an_equivalent_robot_that_tracks_as_the_mat
 #[test]
 fn identify_through_the_emulated_odrive_recovers_the_same_dynamics() {
     let dir = TempDir::new("identify-odrive");
+    let stack = stack_id("idod");
     let (j, _) = identify(
         &dir,
-        &["--driver", "odrive", "--emulate", "--known-payload", "40"],
+        &[
+            "--driver",
+            "odrive",
+            "--emulate",
+            "--known-payload",
+            "40",
+            "--stack",
+            &stack,
+        ],
     );
     assert_dynamics_recovered(&j);
     let t = truth();
     assert_recovered(&j, "chassis_mass", t.chassis_mass, 0.05);
     assert_recovered(&j, "chassis_inertia", t.chassis_inertia, 0.05);
     assert_recovered(&j, "torque_constant", t.torque_constant, 0.03);
+    // The fit read the plant's tick log of each run.
+    assert!(dir.join("id/run/ticks.csv").is_file() && dir.join("id/reference/ticks.csv").is_file());
+    assert_clean(&stack);
 }
 
 #[test]

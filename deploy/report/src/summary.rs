@@ -66,7 +66,7 @@ pub struct SimSummary {
     pub safety: SafetySummary,
     /// The loads the robot took on (`[[payload]]`), in order.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub payloads: Vec<shared_types::plant::PayloadTaken>,
+    pub payloads: Vec<shared_types::params::plant::PayloadTaken>,
     /// Every parameter.
     pub params: Params,
 }

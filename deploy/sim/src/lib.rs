@@ -235,7 +235,7 @@ pub struct SimResult {
     /// What the safety rules did.
     pub safety: SimSafety,
     /// The loads the robot took on (`[[payload]]`), in order.
-    pub payloads: Vec<shared_types::plant::PayloadTaken>,
+    pub payloads: Vec<shared_types::params::plant::PayloadTaken>,
 }
 
 /// A transition of the plant's command watch: scenario time (s), the phase codes it
@@ -419,7 +419,7 @@ pub fn simulate_observed(
             .drives()
             .plant()
             .payload_events()
-            .map(|e| shared_types::plant::PayloadTaken {
+            .map(|e| shared_types::params::plant::PayloadTaken {
                 t: e.t,
                 load: s.params.payload[e.index].clone(),
             })

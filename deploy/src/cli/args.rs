@@ -285,7 +285,7 @@ pub struct IdentifyArgs {
     #[arg(long, value_name = "ID")]
     pub stack: Option<String>,
     /// The free area the maneuver stays in, centred on the robot (m).
-    #[arg(long, value_name = "WxH", default_value = "4x4", value_parser = crate::command::identify::parse_area)]
+    #[arg(long, value_name = "WxH", default_value = "4x4", value_parser = parse_area)]
     pub area: [f64; 2],
     /// A second run with this mass (kg) over the axle midpoint gives the torque gain β,
     /// and with it the mass, the inertia and the torque constant.
@@ -695,4 +695,19 @@ pub struct HzArgs {
 /// Parses `DX,DY,DPHI` (a clap value parser).
 pub fn parse_offset(s: &str) -> Result<[f64; 3], wmr_runtime::boot::OffsetError> {
     wmr_runtime::boot::parse_offset(s)
+}
+
+/// A `WxH` area (m), each side > 0.
+pub fn parse_area(s: &str) -> Result<[f64; 2], String> {
+    let (w, h) = s
+        .split_once(['x', 'X'])
+        .ok_or_else(|| format!("'{s}': expected WxH in metres, e.g. 4x4"))?;
+    let side = |v: &str| -> Result<f64, String> {
+        v.trim()
+            .parse::<f64>()
+            .ok()
+            .filter(|x| x.is_finite() && *x > 0.0)
+            .ok_or_else(|| format!("'{s}': each side must be a length > 0 m"))
+    };
+    Ok([side(w)?, side(h)?])
 }

@@ -153,11 +153,13 @@ fn stack_run(
             ..Params::default()
         };
         if added_mass > 0.0 {
-            truth.payload.push(shared_types::plant::PayloadSpec {
-                t: Some(0.0),
-                mass: added_mass,
-                ..Default::default()
-            });
+            truth
+                .payload
+                .push(shared_types::params::plant::PayloadSpec {
+                    t: Some(0.0),
+                    mass: added_mass,
+                    ..Default::default()
+                });
         }
         let plant = args.out.join(format!("{name}-plant.toml"));
         let text = toml::to_string(&truth).context("plant params")?;
@@ -285,19 +287,4 @@ fn print(found: &Identified) {
     for u in &found.unidentifiable {
         crate::outln!("not identified: {u}");
     }
-}
-
-/// A `WxH` area (m), each side > 0.
-pub fn parse_area(s: &str) -> Result<[f64; 2], String> {
-    let (w, h) = s
-        .split_once(['x', 'X'])
-        .ok_or_else(|| format!("'{s}': expected WxH in metres, e.g. 4x4"))?;
-    let side = |v: &str| -> Result<f64, String> {
-        v.trim()
-            .parse::<f64>()
-            .ok()
-            .filter(|x| x.is_finite() && *x > 0.0)
-            .ok_or_else(|| format!("'{s}': each side must be a length > 0 m"))
-    };
-    Ok([side(w)?, side(h)?])
 }

@@ -21,7 +21,7 @@ use controller_proc::Law;
 use plant_proc::DisturbancePreset;
 use serde::Serialize;
 use shared_types::params::WmrParams;
-use shared_types::plant::{PayloadSpec, PlantParams};
+use shared_types::params::plant::{PayloadSpec, PlantParams};
 use std::fmt::Write as _;
 use std::process::ExitCode;
 
@@ -248,7 +248,7 @@ fn markdown(base: &Scenario, rows: &[Row]) -> String {
          inertia and β = Kt/Ktn differ by the factors below. x / y RMS in mm; AFC's benefit \
          is AFC off ÷ AFC on (thin lines in the picture: AFC off). The protective stop is off, so every run goes to its end.\n",
         base.trajectory_name,
-        shared_types::Num(base.duration),
+        format!("{:.1}", base.duration),
         if base.params.sensor.encoder_counts_per_rev > 0 {
             "realistic"
         } else {

@@ -15,8 +15,8 @@ use controller_proc::Law;
 use plant_proc::DisturbancePreset;
 use serde::Serialize;
 use shared_types::messages::{DriverState, MODE_TRACKING, TorqueCommand};
+use shared_types::params::plant::PayloadSpec;
 use shared_types::params::{Params, WmrParams};
-use shared_types::plant::PayloadSpec;
 use shared_types::trajectory::{Tabulated, Trajectory};
 use std::collections::BTreeMap;
 

@@ -7,7 +7,7 @@
 //! is a load the robot takes on at a moment or a station: the plant's M̄ and V̄ change
 //! then, the controller is not told.
 
-use crate::params::{DriveParams, WmrParams};
+use super::{DriveParams, WmrParams};
 use serde::{Deserialize, Serialize};
 
 /// `[plant]`: the real robot's parameters, complete (the model's where the file named
@@ -76,7 +76,7 @@ impl PayloadSpec {
     /// `40 kg at t = 20 s`.
     pub fn describe(&self) -> String {
         let place = match (&self.at, self.t) {
-            (Some(name), _) => format!("at '{}'", crate::params::escape_controls(name)),
+            (Some(name), _) => format!("at '{}'", super::escape_controls(name)),
             (None, Some(t)) => format!("at t = {} s", crate::Num(t)),
             (None, None) => "nowhere".into(),
         };
