@@ -262,6 +262,15 @@ fn a_payload_changes_the_plant_not_the_controller_and_lockstep_equals_sim() {
     assert_eq!(run["command_digest"], sim["command_digest"]);
     assert_eq!(run["tracking"], sim["tracking"]);
     assert_eq!(sim["payloads"][0]["t"], 1.5);
+    assert_eq!(
+        run["payloads"][0]["t"], 1.5,
+        "the stack's summary lists the load too"
+    );
+    let report = std::fs::read_to_string(sim_dir.join("report.md")).unwrap();
+    assert!(
+        report.contains("## Payloads") && report.contains("40 kg"),
+        "{report}"
+    );
     // The controller's model is the paper's robot still.
     assert_eq!(sim["params"]["robot"]["chassis_mass"], 30.0);
     // And the load did change the robot: without it the commands differ.

@@ -59,6 +59,7 @@ pub(super) fn run_markdown(
     latency_section(&mut md, summary);
     safety_section(&mut md, summary);
     supervision_section(&mut md, summary);
+    payload_section(&mut md, summary);
     pictures_section(&mut md, pictures);
     md
 }
@@ -292,6 +293,25 @@ fn safety_section(md: &mut String, summary: Option<&SummaryView>) {
                 st.cycles
             );
         }
+    }
+}
+
+/// The loads the robot took on, which the controller was not told of.
+fn payload_section(md: &mut String, summary: Option<&SummaryView>) {
+    let Some(loads) = summary.map(|v| &v.payloads).filter(|l| !l.is_empty()) else {
+        return;
+    };
+    md.push_str(
+        "\n## Payloads\n\nTaken on by the robot; the controller's model was not changed.\n\n",
+    );
+    md.push_str("| t (s) | load |\n|---:|---|\n");
+    for p in loads {
+        let _ = writeln!(
+            md,
+            "| {:.3} | {} |",
+            p.t,
+            p.load.describe().replace('|', "\\|")
+        );
     }
 }
 

@@ -487,6 +487,9 @@ pub struct RunSummary {
     /// What the launcher's supervision did with processes that ended mid-run.
     #[serde(default)]
     pub supervision: Supervision,
+    /// The loads the simulated robot took on (`[[payload]]`), in order.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub payloads: Vec<shared_types::params::plant::PayloadTaken>,
     /// What ended the run early, if anything did.
     pub failure: Option<String>,
     /// Every parameter.
@@ -600,6 +603,9 @@ pub struct SummaryView {
     pub recording: Option<RecordingSummary>,
     /// What the supervision did (stack runs).
     pub supervision: Option<Supervision>,
+    /// The loads the robot took on.
+    #[serde(default)]
+    pub payloads: Vec<shared_types::params::plant::PayloadTaken>,
 }
 
 impl SummaryView {

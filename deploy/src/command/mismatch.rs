@@ -242,13 +242,13 @@ fn markdown(base: &Scenario, rows: &[Row]) -> String {
     );
     let _ = writeln!(
         md,
-        "`wmr table --study mismatch`: trajectory {}, both disturbances, {} s, {} sensing. \
+        "`wmr table --study mismatch`: trajectory {}, both disturbances, {:.1} s, {} sensing. \
          The controller keeps the model (the paper's robot unless `--params` says \
          otherwise: m_c = {} kg, I_c = {} kg m², β = 1); the plant's chassis mass, \
          inertia and β = Kt/Ktn differ by the factors below. x / y RMS in mm; AFC's benefit \
          is AFC off ÷ AFC on (thin lines in the picture: AFC off). The protective stop is off, so every run goes to its end.\n",
         base.trajectory_name,
-        format!("{:.1}", base.duration),
+        base.duration,
         if base.params.sensor.encoder_counts_per_rev > 0 {
             "realistic"
         } else {

@@ -698,6 +698,9 @@ fn finish(
     summary::print(summary, ran);
     summary::print_safety(summary);
     print_supervision(&summary.supervision);
+    for p in &summary.payloads {
+        crate::outln!("{}", p.line());
+    }
     crate::outln!("wrote {}", out.join(SUMMARY_FILE).display());
     for line in stop_notes {
         crate::errln!("wmr run: {line}");

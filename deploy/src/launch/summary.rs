@@ -108,6 +108,7 @@ pub fn merge(
         final_state: p.map(|p| p.final_state),
         processes: procs.exits(),
         supervision: Default::default(),
+        payloads: p.map(|p| p.payloads.clone()).unwrap_or_default(),
         failure: failure.map(str::to_string),
         params: s.params.clone(),
         recording: None,
