@@ -90,6 +90,18 @@ fn identify_recovers_the_dynamics_and_with_a_known_payload_the_mass_inertia_and_
     assert_recovered(&j, "torque_constant", t.torque_constant, 0.03);
     assert!(j["condition_number"].as_f64().unwrap() > 1.0);
     assert!(out.contains("not identified: wheel_radius"), "{out}");
+    // The report: the table and the fit's picture.
+    let md = std::fs::read_to_string(dir.join("id/identify.md")).unwrap();
+    assert!(
+        md.contains("| m11_over_beta |") && md.contains("identify.png"),
+        "{md}"
+    );
+    assert!(
+        std::fs::metadata(dir.join("id/identify.png"))
+            .unwrap()
+            .len()
+            > 10_000
+    );
     // The profile is the physical robot.
     let profile = Params::from_toml(&std::fs::read_to_string(dir.join("id/robot.toml")).unwrap())
         .expect("the profile is a params file");

@@ -23,6 +23,7 @@ mod figures;
 pub mod files;
 pub mod floorplan;
 pub mod hgrm;
+pub mod identify;
 mod markdown;
 pub mod mismatch;
 pub mod sensing;

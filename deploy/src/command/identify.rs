@@ -58,7 +58,14 @@ pub fn run(args: &IdentifyArgs) -> Result<ExitCode> {
         anyhow!("the identified profile is not a robot ({e}): the fit is not to be trusted")
     })?;
     write_outputs(&args.out, &found)?;
+    let png = crate::report::identify::draw(&args.out, &base_fit.series)?;
+    write_atomic(
+        &args.out.join("identify.md"),
+        report_markdown(&found).as_bytes(),
+    )?;
     print(&found);
+    crate::outln!("wrote {}", args.out.join("identify.md").display());
+    crate::outln!("wrote {}", png.display());
     Ok(ExitCode::SUCCESS)
 }
 
@@ -267,6 +274,27 @@ fn write_outputs(dir: &Path, found: &Identified) -> Result<()> {
     crate::outln!("wrote {}", dir.join("identify.json").display());
     crate::outln!("wrote {}", dir.join("robot.toml").display());
     Ok(())
+}
+
+/// `identify.md`: the table, what was not identified, the picture.
+fn report_markdown(found: &Identified) -> String {
+    let mut md =
+        String::from("# wmr identify\n\n| parameter | value | 95 % interval |\n|---|---:|---|\n");
+    for (name, e) in &found.params {
+        md.push_str(&format!(
+            "| {name} | {:.6} | [{:.6}, {:.6}] |\n",
+            e.value, e.ci95[0], e.ci95[1]
+        ));
+    }
+    md.push_str(&format!(
+        "\nResidual RMS {:.4} N m, condition number {:.1}.\n\n",
+        found.residual_rms, found.condition_number
+    ));
+    for u in &found.unidentifiable {
+        md.push_str(&format!("- Not identified: {u}\n"));
+    }
+    md.push_str("\n![the right wheel's torque and the fitted model's](identify.png)\n");
+    md
 }
 
 fn print(found: &Identified) {

@@ -80,6 +80,8 @@ pub struct Fit {
     /// The fit with the speeds smoothed at half the cut-off: the estimate of the
     /// smoothing's bias that the intervals add.
     pub alt: [f64; 7],
+    /// `[t, torque, fitted torque]` of the right wheel (s, N m, N m), every 20th sample.
+    pub series: Vec<[f64; 3]>,
 }
 
 /// Cut-off of the filter against the encoder's quantisation (Hz), before the columns
@@ -92,11 +94,17 @@ pub const CUTOFF_HZ: f64 = 4.0;
 
 /// The fit of `s`; Err names what is missing (too few valid samples, no excitation).
 pub fn fit(s: &Samples, g: &Geometry) -> Result<Fit, String> {
-    let (x, y) = regression(s, g, PRE_HZ)?;
+    let (x, y, times) = regression(s, g, PRE_HZ)?;
     let p =
         solve(&x, &y).ok_or("the regressor is singular: the run did not excite the dynamics")?;
     let resid = &x * &p - &y;
     let residual_rms = (resid.norm_squared() / y.len() as f64).sqrt();
+    // The right wheel's filtered torque and the fit's, every 20th sample, to draw.
+    let predicted = &x * &p;
+    let series = (0..times.len())
+        .step_by(20)
+        .map(|i| [times[i], y[2 * i], predicted[2 * i]])
+        .collect();
     let condition_number = condition(&x);
     // Delete-one-block jackknife over contiguous stretches of rows.
     let n = x.nrows();
@@ -112,12 +120,13 @@ pub fn fit(s: &Samples, g: &Geometry) -> Result<Fit, String> {
     let p = to_array(&p);
     // The bias of the speeds' smoothing falls with the square of its cut-off: the fit at
     // half of it is off by about four times as much, so their difference bounds it.
-    let (xa, ya) = regression(s, g, PRE_HZ / 2.0)?;
+    let (xa, ya, _) = regression(s, g, PRE_HZ / 2.0)?;
     let alt = solve(&xa, &ya).map(|v| to_array(&v)).unwrap_or(p);
     let ci95 = intervals(&p, &replicates, &alt);
     Ok(Fit {
         p,
         alt,
+        series,
         ci95,
         residual_rms,
         condition_number,
@@ -186,17 +195,16 @@ fn condition(x: &DMatrix<f64>) -> f64 {
     sv.max() / sv.min()
 }
 
+/// The regressor, the torques, and each row pair's time (s).
+type Regression = (DMatrix<f64>, DVector<f64>, Vec<f64>);
+
 /// The stacked rows (right then left wheel, per valid sample) and the torques.
 ///
 /// The regression is filtered as a whole: every column and the torque go through the
 /// same low-pass ([`CUTOFF_HZ`]), so the friction's turn at a reversal is smoothed alike
 /// on both sides of the equation; a sample is used only where the filter's reach holds
 /// no command that was not applied as commanded.
-fn regression(
-    s: &Samples,
-    g: &Geometry,
-    pre_hz: f64,
-) -> Result<(DMatrix<f64>, DVector<f64>), String> {
+fn regression(s: &Samples, g: &Geometry, pre_hz: f64) -> Result<Regression, String> {
     let n = s.angle.len();
     if s.torque.len() != n || s.valid.len() != n || n < 100 {
         return Err(format!(
@@ -262,10 +270,12 @@ fn regression(
     }
     let mut rows = Vec::new();
     let mut out = Vec::new();
+    let mut times = Vec::new();
     for k in reach..n.saturating_sub(reach) {
         if near_invalid[k] {
             continue;
         }
+        times.push(k as f64 * dt);
         for (w, bias) in [(0, [1.0, 0.0]), (1, [0.0, 1.0])] {
             let c = &filtered[w];
             rows.push([
@@ -281,7 +291,7 @@ fn regression(
         ));
     }
     let x = DMatrix::from_fn(rows.len(), 7, |i, j| rows[i][j]);
-    Ok((x, DVector::from_vec(out)))
+    Ok((x, DVector::from_vec(out), times))
 }
 
 /// The mean torque over each interval when the command reaches the motor through a
