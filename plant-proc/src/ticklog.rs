@@ -147,9 +147,9 @@ mod tests {
         let mut log = TickLog::new(4);
         log.tick(0, 0.0, [0.0; 2]);
         log.torque(0.0, [1.0, 2.0], true);
+        log.tick(1, 0.001, [0.1, 0.2]);
         // A command arriving 0.3 ms into the next interval.
         log.torque(0.0013, [3.0, 4.0], true);
-        log.tick(1, 0.001, [0.1, 0.2]);
         log.tick(2, 0.002, [0.2, 0.4]);
         let r = log.records();
         assert_eq!(r[1].torque, [1.0, 2.0]);
