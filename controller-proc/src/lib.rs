@@ -7,11 +7,13 @@
 
 pub mod afc;
 pub mod cycle;
+pub mod direction;
 pub mod estimator;
 pub mod watchdog;
 
 pub use afc::Afc;
 pub use cycle::{CycleConfig, CycleConfigError, CycleCore};
+pub use direction::Direction;
 pub use estimator::{EstimatorSettings, WheelEstimator};
 pub use watchdog::{Watchdog, WatchdogConfig, WatchdogVerdict};
 
@@ -144,6 +146,7 @@ pub struct Controller {
     inertia: [f64; 2],
     integral: [f64; 3],
     prev_cmd_vel: Option<(f64, f64)>,
+    direction: Direction,
     guard: Guard,
 }
 
@@ -220,6 +223,7 @@ impl Controller {
             cfg,
             integral: [0.0; 3],
             prev_cmd_vel: None,
+            direction: Direction::new(cfg.dt),
             guard: Guard {
                 limit: cfg.gains.afc_guard_ratio * cfg.robot.torque_max,
                 hold: (cfg.gains.afc_guard_hold / cfg.dt).round() as u64,
@@ -351,29 +355,72 @@ impl Controller {
         }
     }
 
+    /// Whether the reference drives backwards: RMAC then tracks the point behind the
+    /// axle ([`direction`]).
+    pub fn reversing(&self) -> bool {
+        self.direction.reversing()
+    }
+
     /// RMAC (eqs. 3–5): world-frame acceleration commands, rotated to the local frame,
-    /// then the converter with virtual radius ξ. Returns `(v̇, ω̇)`.
+    /// then the converter with virtual radius ξ. Returns `(v̇, ω̇)`. Forward it tracks
+    /// Pc; backward the point `d` behind the axle with ξ negated, blended over
+    /// [`direction::DIRECTION_BLEND`] at the switch ([`direction`]).
     fn rmac(&mut self, r: &RefSample, m: &SensorSample, integral: bool) -> (f64, f64) {
+        let d = self.cfg.robot.cg_offset;
+        let w = self.direction.update(r, d);
+        let forward = (w < 1.0).then(|| self.rmac_terms(r, m.pose, m.velocity));
+        let reverse = (w > 0.0).then(|| {
+            let (pose, vel) = direction::behind_measured(m, d);
+            self.rmac_terms(&direction::behind_reference(r, d), pose, vel)
+        });
+        let blend = |f: [f64; 3], b: [f64; 3]| std::array::from_fn(|i| (1.0 - w) * f[i] + w * b[i]);
+        let e = match (forward, reverse) {
+            (Some(f), Some(b)) => blend(f.0, b.0),
+            (Some(f), None) => f.0,
+            (None, Some(b)) => b.0,
+            (None, None) => unreachable!("the weight is in [0, 1]"),
+        };
         let g = &self.cfg.gains;
-        let dt = self.cfg.dt;
-        let e = [
-            r.pose[0] - m.pose[0],
-            r.pose[1] - m.pose[1],
-            (r.pose[2] - m.pose[2]).sin(),
-        ];
-        let mut acc = [0.0; 3];
-        for i in 0..3 {
-            acc[i] = r.acc[i] + g.kd[i] * (r.vel[i] - m.velocity[i]) + g.kp[i] * e[i];
-            if integral {
+        let mut shared = [0.0; 3];
+        if integral {
+            for i in 0..3 {
                 // Σ_{j≤k} e(j) dt, the current error included.
-                self.integral[i] += e[i] * dt;
-                acc[i] += g.ki[i] * self.integral[i];
+                self.integral[i] += e[i] * self.cfg.dt;
+                shared[i] = g.ki[i] * self.integral[i];
             }
         }
         let (s, c) = m.pose[2].sin_cos();
-        let x_l = c * acc[0] + s * acc[1];
-        let y_l = -s * acc[0] + c * acc[1];
-        (x_l, g.virtual_radius * y_l + acc[2])
+        let convert = |acc: [f64; 3], xi: f64| {
+            let acc: [f64; 3] = std::array::from_fn(|i| acc[i] + shared[i]);
+            let x_l = c * acc[0] + s * acc[1];
+            let y_l = -s * acc[0] + c * acc[1];
+            (x_l, xi * y_l + acc[2])
+        };
+        let xi = g.virtual_radius;
+        match (forward, reverse) {
+            (Some(f), Some(b)) => {
+                let (vf, wf) = convert(f.1, xi);
+                let (vb, wb) = convert(b.1, -xi);
+                ((1.0 - w) * vf + w * vb, (1.0 - w) * wf + w * wb)
+            }
+            (Some(f), None) => convert(f.1, xi),
+            (None, Some(b)) => convert(b.1, -xi),
+            (None, None) => unreachable!("the weight is in [0, 1]"),
+        }
+    }
+
+    /// The RMAC error `[x, y, sin φ]` and PD acceleration command (eq. 3, world frame)
+    /// of a tracked point: its reference `r` and measured pose and world velocity.
+    fn rmac_terms(&self, r: &RefSample, pose: [f64; 3], vel: [f64; 3]) -> ([f64; 3], [f64; 3]) {
+        let g = &self.cfg.gains;
+        let e = [
+            r.pose[0] - pose[0],
+            r.pose[1] - pose[1],
+            (r.pose[2] - pose[2]).sin(),
+        ];
+        let acc =
+            std::array::from_fn(|i| r.acc[i] + g.kd[i] * (r.vel[i] - vel[i]) + g.kp[i] * e[i]);
+        (e, acc)
     }
 
     /// Kanayama et al. (1990) on P0, then `v̇ = dv_c/dt + Kv (v_c − v)` and the same for ω.
@@ -396,8 +443,11 @@ impl Controller {
         let ex = c * (xr - p0[0]) + s * (yr - p0[1]);
         let ey = -s * (xr - p0[0]) + c * (yr - p0[1]);
         let ephi = model::wrap_angle(r.pose[2] - p0[2]);
+        // Reversing, the heading term takes |v_r|: the law of the reversed body frame
+        // (heading φ + π, speed −v; `docs/reversing.md`), continuous through v_r = 0.
+        self.direction.update(r, d);
         let v_c = v_r * ephi.cos() + g.kanayama_kx * ex;
-        let w_c = w_r + v_r * (g.kanayama_ky * ey + g.kanayama_kphi * ephi.sin());
+        let w_c = w_r + v_r * g.kanayama_ky * ey + v_r.abs() * g.kanayama_kphi * ephi.sin();
         let (dv, dw) = match self.prev_cmd_vel {
             Some((pv, pw)) => ((v_c - pv) / self.cfg.dt, (w_c - pw) / self.cfg.dt),
             None => (0.0, 0.0),

@@ -15,8 +15,9 @@
 
 use planner_proc::grid::Grid;
 use planner_proc::layout::{Floor, Obstacle, PlannerLimits, Pose, Route};
-use planner_proc::search::find_leg;
-use planner_proc::smooth::{Piece, leg_pieces_with};
+use planner_proc::reverse::leg_pieces;
+use planner_proc::search::{Reversing, find_leg};
+use planner_proc::smooth::Piece;
 use planner_proc::timing::{Limits, sample_pieces};
 use planner_proc::{Layout, Style, plan};
 use shared_types::WmrParams;
@@ -166,7 +167,16 @@ fn solvable_layout(size: f64, n: usize, base: u64, robot: &WmrParams) -> (u64, L
             .try_fold(
                 ([l.start.x, l.start.y], l.start.phi),
                 |(from, phi), (name, t)| {
-                    find_leg(&g, from, phi, [t.x, t.y], t.phi, name).map(|_| ([t.x, t.y], t.phi))
+                    find_leg(
+                        &g,
+                        from,
+                        phi,
+                        [t.x, t.y],
+                        t.phi,
+                        name,
+                        &Reversing::from(&l.planner),
+                    )
+                    .map(|_| ([t.x, t.y], t.phi))
                 },
             )
             .is_ok();
@@ -219,7 +229,16 @@ fn measure(layout: &Layout, robot: &WmrParams, style: Style, runs: usize) -> Tim
         let mut phi_from = layout.start.phi;
         for (name, target) in layout.targets() {
             let to = [target.x, target.y];
-            let line = find_leg(&grid, from, phi_from, to, target.phi, &name).expect("leg");
+            let line = find_leg(
+                &grid,
+                from,
+                phi_from,
+                to,
+                target.phi,
+                &name,
+                &Reversing::from(&layout.planner),
+            )
+            .expect("leg");
             legs.push((line, target.phi));
             from = to;
             phi_from = target.phi;
@@ -228,8 +247,7 @@ fn measure(layout: &Layout, robot: &WmrParams, style: Style, runs: usize) -> Tim
         let mut phi = layout.start.phi;
         let mut pieces = Vec::new();
         for (line, phi_end) in &legs {
-            let (leg, end) =
-                leg_pieces_with(&grid, &line.points, &line.fixed, phi, *phi_end, style);
+            let (leg, end) = leg_pieces(&grid, line, phi, *phi_end, style);
             phi = end;
             pieces.extend(leg);
         }
@@ -243,13 +261,7 @@ fn measure(layout: &Layout, robot: &WmrParams, style: Style, runs: usize) -> Tim
             DT,
         )
         .expect("the shipped layouts fit in a trajectory");
-        let len: f64 = pieces
-            .iter()
-            .map(|p| match p {
-                Piece::Drive(c) => c.length(),
-                _ => 0.0,
-            })
-            .sum();
+        let len: f64 = pieces.iter().map(Piece::length).sum();
         let t3 = Instant::now();
         assert_eq!(len.to_bits(), path_length.to_bits());
         assert_eq!(samples.len(), p.samples.len());

@@ -47,6 +47,9 @@
 //! a_lat_max = 0.3         # m/s², lateral (centripetal) acceleration of P0
 //! clearance = 0.2         # m, margin kept between the body footprint and obstacles/walls
 //! resolution = 0.05       # m, occupancy-grid cell size
+//! allow_reverse = true    # the robot may drive backwards (out of a dead end, into a bay)
+//! reverse_penalty = 2.0   # a metre driven backwards costs this many driven forwards (>= 1)
+//! max_reverse = 10.0      # m, longest stretch driven backwards
 //! ```
 //!
 //! The walls of the floor count as obstacles. The route runs from `start` to `goal`,
@@ -178,6 +181,13 @@ pub struct PlannerLimits {
     pub clearance: f64,
     /// Occupancy-grid cell size (m).
     pub resolution: f64,
+    /// Whether the robot may drive backwards: out of a place it cannot turn in or
+    /// leave ahead, into one it can only be reached in backwards (`docs/planning.md`).
+    pub allow_reverse: bool,
+    /// Cost of a metre driven backwards, in metres driven forwards (>= 1).
+    pub reverse_penalty: f64,
+    /// Longest stretch driven backwards (m).
+    pub max_reverse: f64,
 }
 
 impl Default for PlannerLimits {
@@ -190,6 +200,9 @@ impl Default for PlannerLimits {
             a_lat_max: 0.3,
             clearance: 0.2,
             resolution: 0.05,
+            allow_reverse: true,
+            reverse_penalty: 2.0,
+            max_reverse: 10.0,
         }
     }
 }
@@ -401,6 +414,14 @@ impl Layout {
             return Err(invalid("planner.clearance", "must be >= 0"));
         }
         positive("planner.resolution", p.resolution)?;
+        positive("planner.max_reverse", p.max_reverse)?;
+        finite("planner.reverse_penalty", p.reverse_penalty)?;
+        if p.reverse_penalty < 1.0 {
+            return Err(invalid(
+                "planner.reverse_penalty",
+                "must be >= 1 (a metre backwards costs at least a metre forwards)",
+            ));
+        }
         let cells = (w / p.resolution).ceil() * (h / p.resolution).ceil();
         if cells > 2.0e7 {
             return Err(invalid(

@@ -23,6 +23,7 @@ pub mod layout;
 pub mod mapserver;
 pub mod plan;
 pub mod replan;
+pub mod reverse;
 pub mod search;
 pub mod smooth;
 pub mod timing;

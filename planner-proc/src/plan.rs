@@ -3,8 +3,9 @@
 use crate::geom::Point;
 use crate::grid::Grid;
 use crate::layout::{Layout, Station};
-use crate::search::{SearchError, find_leg};
-use crate::smooth::{Piece, Style, leg_pieces_with};
+use crate::reverse::leg_pieces;
+use crate::search::{Reversing, SearchError, find_leg};
+use crate::smooth::{Piece, Style};
 use crate::timing::{Limits, SampleError, sample_pieces};
 use shared_types::{RefSample, WmrParams};
 
@@ -40,8 +41,12 @@ pub struct Plan {
     pub path_length: f64,
     /// The waypoint polyline of each leg (start → first target → …), after string pulling.
     pub waypoints: Vec<Vec<Point>>,
-    /// P0's path (drives only), every 5 cm.
+    /// P0's path (drives only, either way), every 5 cm.
     pub path: Vec<Point>,
+    /// The stretches of [`path`](Plan::path) driven backwards, each every 5 cm.
+    pub reverse: Vec<Vec<Point>>,
+    /// Where the driving direction changes (the robot comes to rest there).
+    pub cusps: Vec<Point>,
     /// The drives and in-place turns of P0's path.
     pub pieces: Vec<Piece>,
     /// Outlines of the (un-inflated) obstacles.
@@ -81,10 +86,11 @@ pub fn plan(layout: &Layout, robot: &WmrParams, style: Style, dt: f64) -> Result
     let mut phi = start.phi;
     let mut pieces = Vec::new();
     let mut waypoints = Vec::new();
+    let rev = Reversing::from(&layout.planner);
     for (name, target) in layout.targets() {
         let to = [target.x, target.y];
-        let line = find_leg(&grid, from, phi, to, target.phi, &name)?;
-        let (leg, end) = leg_pieces_with(&grid, &line.points, &line.fixed, phi, target.phi, style);
+        let line = find_leg(&grid, from, phi, to, target.phi, &name, &rev)?;
+        let (leg, end) = leg_pieces(&grid, &line, phi, target.phi, style);
         phi = end;
         pieces.extend(leg);
         waypoints.push(line.points);
@@ -102,11 +108,22 @@ pub fn plan(layout: &Layout, robot: &WmrParams, style: Style, dt: f64) -> Result
     .map_err(PlanError::TooLong)?;
     let mut path = Vec::new();
     let mut path_length = 0.0;
+    let mut reverse = Vec::new();
+    let mut cusps = Vec::new();
+    let mut last_way: Option<bool> = None;
     for p in &pieces {
-        if let Piece::Drive(c) = p {
-            path_length += c.length();
-            path.extend(c.polyline(0.05));
+        let Some(c) = p.curve() else { continue };
+        let backwards = matches!(p, Piece::Reverse(_));
+        if last_way.is_some_and(|w| w != backwards) {
+            cusps.push(c.polyline(0.05)[0]);
         }
+        last_way = Some(backwards);
+        path_length += c.length();
+        let line = c.polyline(0.05);
+        if backwards {
+            reverse.push(line.clone());
+        }
+        path.extend(line);
     }
     Ok(Plan {
         samples,
@@ -114,6 +131,8 @@ pub fn plan(layout: &Layout, robot: &WmrParams, style: Style, dt: f64) -> Result
         path_length,
         waypoints,
         path,
+        reverse,
+        cusps,
         pieces,
         obstacles: layout.obstacles.iter().map(|o| o.outline()).collect(),
         stations: layout.stations.clone(),
@@ -190,7 +209,7 @@ mod tests {
             .pieces
             .iter()
             .filter_map(|q| match q {
-                Piece::Drive(c) => Some(c.segments()),
+                Piece::Drive(c) | Piece::Reverse(c) => Some(c.segments()),
                 Piece::Turn { .. } => None,
             })
             .flatten()

@@ -16,8 +16,9 @@ use crate::geom::Point;
 use crate::grid::Grid;
 use crate::layout::{Layout, Pose, Route};
 use crate::plan::PlanError;
-use crate::search::{SearchError, find_leg};
-use crate::smooth::{Piece, Style, leg_pieces_with};
+use crate::reverse::leg_pieces;
+use crate::search::{Reversing, SearchError, find_leg};
+use crate::smooth::{Piece, Style};
 use crate::timing::{Limits, SampleError, sample_pieces_from};
 use crate::validate::{Violation, validate};
 use shared_types::{RefSample, WmrParams};
@@ -158,6 +159,7 @@ pub fn replan(
     let targets = target_layout.targets();
     let grid = Grid::new(layout, robot);
     let lim = Limits::new(&layout.planner, robot);
+    let rev = Reversing::from(&layout.planner);
     let d = robot.cg_offset;
     // The goal must be reachable at all: check its cells once, whatever the hand-over.
     for (name, t) in &targets {
@@ -201,7 +203,19 @@ pub fn replan(
             } else {
                 k * (v * v / (2.0 * lim.a_max) + v * lim.window()) + 2.0 * grid.resolution()
             };
-            match motion_from(&grid, &lim, style, p0, phi, [v, a], run_on, &targets, d, dt) {
+            match motion_from(
+                &grid,
+                &lim,
+                &rev,
+                style,
+                p0,
+                phi,
+                [v, a],
+                run_on,
+                &targets,
+                d,
+                dt,
+            ) {
                 Ok((motion, length, pieces)) => {
                     let join_t = i as f64 * dt;
                     let mut samples = Vec::with_capacity(i + motion.len());
@@ -248,6 +262,7 @@ pub fn replan(
 fn motion_from(
     grid: &Grid,
     lim: &Limits,
+    rev: &Reversing,
     style: Style,
     p0: Point,
     phi: f64,
@@ -267,17 +282,21 @@ fn motion_from(
     let mut heading = phi;
     for (n, (name, t)) in targets.iter().enumerate() {
         let to = [t.x, t.y];
-        let mut line = find_leg(grid, from, heading, to, t.phi, name).map_err(|e| match e {
-            SearchError::StartBlocked { .. } => None,
-            other => Some(ReplanError::Search(other)),
-        })?;
+        let mut line =
+            find_leg(grid, from, heading, to, t.phi, name, rev).map_err(|e| match e {
+                SearchError::StartBlocked { .. } => None,
+                other => Some(ReplanError::Search(other)),
+            })?;
         if n == 0 && run_on > 0.0 {
             line.points.insert(0, p0);
             if !line.fixed.is_empty() {
                 line.fixed.insert(0, None);
             }
+            if !line.reverse.is_empty() {
+                line.reverse.insert(0, false);
+            }
         }
-        let (leg, end) = leg_pieces_with(grid, &line.points, &line.fixed, heading, t.phi, style);
+        let (leg, end) = leg_pieces(grid, &line, heading, t.phi, style);
         heading = end;
         pieces.extend(leg);
         from = to;
@@ -285,13 +304,7 @@ fn motion_from(
     if entry[0] > 0.0 && !matches!(pieces.first(), Some(Piece::Drive(_))) {
         return Err(None);
     }
-    let length = pieces
-        .iter()
-        .map(|p| match p {
-            Piece::Drive(c) => c.length(),
-            Piece::Turn { .. } => 0.0,
-        })
-        .sum();
+    let length = pieces.iter().map(Piece::length).sum();
     let (samples, _) =
         sample_pieces_from(&pieces, p0, phi, entry, lim, d, dt).map_err(|e| match e {
             SampleError::EntrySpeed(_) => None,

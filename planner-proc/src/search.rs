@@ -27,6 +27,7 @@ use pathfinding::prelude::astar;
 use shared_types::Num;
 use std::cell::RefCell;
 use std::collections::{BinaryHeap, HashMap};
+use std::f64::consts::PI;
 
 /// One leg's waypoints: a polyline of P0 from the start to the target, both included,
 /// and the corners the search fixed.
@@ -38,6 +39,9 @@ pub struct Leg {
     /// smooth ramps of tangent length `t`, swept footprint checked; the robot may not
     /// turn in place there); empty or `None` elsewhere.
     pub fixed: Vec<Option<f64>>,
+    /// Per segment (from `points[i]` to `points[i + 1]`), `true` where the robot drives
+    /// it backwards, its body facing against the segment; empty or `false` elsewhere.
+    pub reverse: Vec<bool>,
 }
 
 impl Leg {
@@ -46,6 +50,43 @@ impl Leg {
         Self {
             points,
             fixed: Vec::new(),
+            reverse: Vec::new(),
+        }
+    }
+
+    /// Whether segment `i` is driven backwards.
+    pub fn is_reverse(&self, i: usize) -> bool {
+        self.reverse.get(i).copied().unwrap_or(false)
+    }
+}
+
+/// When the robot may drive backwards (`[planner] allow_reverse`, `reverse_penalty`,
+/// `max_reverse`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Reversing {
+    /// Whether it may at all.
+    pub allow: bool,
+    /// Cost of a metre backwards in metres forwards.
+    pub penalty: f64,
+    /// Longest stretch backwards (m).
+    pub max: f64,
+}
+
+impl Reversing {
+    /// Forward only.
+    pub const NEVER: Reversing = Reversing {
+        allow: false,
+        penalty: 1.0,
+        max: 0.0,
+    };
+}
+
+impl From<&crate::layout::PlannerLimits> for Reversing {
+    fn from(p: &crate::layout::PlannerLimits) -> Self {
+        Self {
+            allow: p.allow_reverse,
+            penalty: p.reverse_penalty,
+            max: p.max_reverse,
         }
     }
 }
@@ -103,6 +144,44 @@ pub enum SearchError {
         from: Point,
         /// Which target the leg goes to.
         to: String,
+    },
+    /// An end where the robot can neither turn nor drive on ahead, and reversing is off.
+    #[error(
+        "{name} ({:.3}, {:.3}) is in a dead end that cannot be {} without reversing \
+         (allow_reverse = false)",
+        Num(at[0]),
+        Num(at[1]),
+        if *leave { "left" } else { "reached" }
+    )]
+    DeadEnd {
+        /// Which end (`start`, `goal`, `station 'press'`).
+        name: String,
+        /// Its point.
+        at: Point,
+        /// Whether the robot must leave it (the start) or reach it (a target).
+        leave: bool,
+    },
+    /// The only way out of (or into) an end is backwards, longer than allowed.
+    #[error(
+        "{name} ({:.3}, {:.3}) can only be {} by reversing {:.2} m, more than \
+         max_reverse = {} m",
+        Num(at[0]),
+        Num(at[1]),
+        if *leave { "left" } else { "reached" },
+        Num(*needed),
+        Num(*max)
+    )]
+    ReverseTooLong {
+        /// Which end.
+        name: String,
+        /// Its point.
+        at: Point,
+        /// Whether the robot must leave it (the start) or reach it (a target).
+        leave: bool,
+        /// Length of the reverse drive (m).
+        needed: f64,
+        /// `max_reverse` (m).
+        max: f64,
     },
     /// Every way to the target passes a gap narrower than the footprint needs.
     #[error(
@@ -201,7 +280,8 @@ pub fn off_floor(grid: &Grid, name: &str, p: Point) -> SearchError {
 /// none, then heading-aware (see the module documentation), and last with corners
 /// taken while driving ([`corners`](crate::corners)). Every corner of the result
 /// that is not fixed is a point where the robot may turn in place; a start or target
-/// where it may not is left or reached along its own heading.
+/// where it may not is left or reached along its own heading, ahead or, as `rev`
+/// allows, backwards (whichever way is cheaper).
 pub fn find_leg(
     grid: &Grid,
     from: Point,
@@ -209,6 +289,7 @@ pub fn find_leg(
     to: Point,
     phi_to: f64,
     to_name: &str,
+    rev: &Reversing,
 ) -> Result<Leg, SearchError> {
     for (name, p) in [("start", from), (to_name, to)] {
         if grid.cell_of(p).is_none() {
@@ -246,11 +327,60 @@ pub fn find_leg(
         }
     }
     for turn_corners in [false, true] {
-        if let Some(leg) = heading_aware(grid, from, phi_from, to, phi_to, turn_corners) {
+        if let Some(leg) = heading_aware(grid, from, phi_from, to, phi_to, turn_corners, rev) {
             return Ok(leg);
         }
     }
+    // An end that only a reverse drive leaves or reaches, and it may not (or not so far).
+    let ends = [
+        ("start", from, phi_from + PI, true),
+        (to_name, to, phi_to, false),
+    ];
+    for (name, p, back, leave) in ends {
+        let Some(cell) = grid.cell_of(p) else {
+            continue;
+        };
+        let ahead = if leave { back - PI } else { back + PI };
+        if landing(grid, cell) || cast(grid, p, ahead, false, None).is_some() {
+            continue;
+        }
+        if let Some((q, _)) = cast(grid, p, back, false, None) {
+            let needed = dist(p, q);
+            if !rev.allow {
+                return Err(SearchError::DeadEnd {
+                    name: name.to_string(),
+                    at: p,
+                    leave,
+                });
+            }
+            if needed > rev.max {
+                return Err(SearchError::ReverseTooLong {
+                    name: name.to_string(),
+                    at: p,
+                    leave,
+                    needed,
+                    max: rev.max,
+                });
+            }
+        }
+    }
     Err(refusal(grid, start, goal, from, to_name))
+}
+
+fn dist(a: Point, b: Point) -> f64 {
+    (b[0] - a[0]).hypot(b[1] - a[1])
+}
+
+/// One way out of the start (or into the target) of the heading-aware search: the
+/// points from the end to the landing, the landing's cell, and whether it is driven
+/// backwards.
+#[derive(Debug, Clone)]
+struct Way {
+    points: Vec<Point>,
+    cell: (usize, usize),
+    reverse: bool,
+    /// Its cost (m, backwards weighted by the penalty).
+    cost: f64,
 }
 
 /// Follows the ray from `p` at heading `phi` while the footprint stays clear, until it
@@ -299,7 +429,9 @@ const GOAL_NODE: u32 = u32::MAX;
 
 /// The heading-aware search (see the module documentation); with `turn_corners`, the
 /// way between the landings is searched with corners taken while driving
-/// ([`corners::search`]).
+/// ([`corners::search`]). Each end is left (or reached) from its own cell where the
+/// robot may turn there, else straight along its heading ahead or, as `rev` allows,
+/// backwards; of the ways that connect, the cheapest.
 fn heading_aware(
     grid: &Grid,
     from: Point,
@@ -307,38 +439,113 @@ fn heading_aware(
     to: Point,
     phi_to: f64,
     turn_corners: bool,
+    rev: &Reversing,
 ) -> Option<Leg> {
-    let back = phi_to + std::f64::consts::PI;
-    // The way out of the start: from its own cell, or straight ahead to a landing.
-    let mut head: Vec<Point> = vec![from];
+    let same_heading = (phi_to - phi_from).sin().abs() < 1e-9 && (phi_to - phi_from).cos() > 0.0;
+    // The ways out of the start: from its own cell, or straight ahead (or back) to a landing.
     let start_cell = grid.cell_of(from)?;
-    let first = if landing(grid, start_cell) {
-        start_cell
+    let mut heads: Vec<Way> = Vec::new();
+    if landing(grid, start_cell) {
+        heads.push(Way {
+            points: vec![from],
+            cell: start_cell,
+            reverse: false,
+            cost: 0.0,
+        });
     } else {
-        let (q, c) = cast(grid, from, phi_from, false, Some(to))?;
-        if q == to {
-            // The target lies straight ahead at the start's heading.
-            return ((phi_to - phi_from).sin().abs() < 1e-9 && (phi_to - phi_from).cos() > 0.0)
-                .then(|| Leg::free(vec![from, to]));
+        for reverse in [false, true] {
+            if reverse && !rev.allow {
+                continue;
+            }
+            let phi = if reverse { phi_from + PI } else { phi_from };
+            let Some((q, c)) = cast(grid, from, phi, false, Some(to)) else {
+                continue;
+            };
+            let len = dist(from, q);
+            if reverse && len > rev.max {
+                continue;
+            }
+            if q == to {
+                // The target lies straight ahead (or behind) at the start's heading.
+                if same_heading {
+                    return Some(Leg {
+                        points: vec![from, to],
+                        fixed: Vec::new(),
+                        reverse: if reverse { vec![true] } else { Vec::new() },
+                    });
+                }
+                continue;
+            }
+            heads.push(Way {
+                points: vec![from, q],
+                cell: c,
+                reverse,
+                cost: if reverse { len * rev.penalty } else { len },
+            });
         }
-        head.push(q);
-        c
-    };
-    // The way into the target: into its own cell, or straight back to a landing.
+    }
+    // The ways into the target: into its own cell, or straight in from a landing
+    // behind it (or, backwards, ahead of it). Points from the target outwards.
     let goal_cell = grid.cell_of(to)?;
-    let mut tail: Vec<Point> = vec![to];
-    let last = if landing(grid, goal_cell) {
-        goal_cell
+    let mut tails: Vec<Way> = Vec::new();
+    if landing(grid, goal_cell) {
+        tails.push(Way {
+            points: vec![to],
+            cell: goal_cell,
+            reverse: false,
+            cost: 0.0,
+        });
     } else {
-        let (q, c) = cast(grid, to, back, false, None)?;
-        tail.push(q);
-        c
-    };
-    let middle = if turn_corners {
-        corners::search(grid, first, last)?
-    } else {
-        rays(grid, first, last)?
-    };
+        for reverse in [false, true] {
+            if reverse && !rev.allow {
+                continue;
+            }
+            let phi = if reverse { phi_to } else { phi_to + PI };
+            let Some((q, c)) = cast(grid, to, phi, false, None) else {
+                continue;
+            };
+            let len = dist(to, q);
+            if reverse && len > rev.max {
+                continue;
+            }
+            tails.push(Way {
+                points: vec![to, q],
+                cell: c,
+                reverse,
+                cost: if reverse { len * rev.penalty } else { len },
+            });
+        }
+    }
+    // (cost, head, tail, the way between their landings)
+    type Way3 = (f64, usize, usize, Vec<(Point, Option<f64>)>);
+    let mut best: Option<Way3> = None;
+    for (i, h) in heads.iter().enumerate() {
+        for (j, t) in tails.iter().enumerate() {
+            let Some(middle) = (if turn_corners {
+                corners::search(grid, h.cell, t.cell)
+            } else {
+                rays(grid, h.cell, t.cell)
+            }) else {
+                continue;
+            };
+            let cost =
+                h.cost + t.cost + middle.windows(2).map(|w| dist(w[0].0, w[1].0)).sum::<f64>();
+            if best.as_ref().is_none_or(|b| cost < b.0) {
+                best = Some((cost, i, j, middle));
+            }
+        }
+    }
+    let (_, i, j, middle) = best?;
+    let Way {
+        points: head,
+        reverse: head_reverse,
+        ..
+    } = heads.swap_remove(i);
+    let Way {
+        points: tail,
+        reverse: tail_reverse,
+        ..
+    } = tails.swap_remove(j);
     let mut pts: Vec<Point> = head.clone();
     let mut fixed: Vec<Option<f64>> = vec![None; head.len()];
     for (q, f) in middle
@@ -383,6 +590,7 @@ fn heading_aware(
     let mut leg = Leg {
         points: Vec::with_capacity(line.len()),
         fixed: Vec::with_capacity(line.len()),
+        reverse: Vec::new(),
     };
     for (q, f) in line.into_iter().zip(line_fixed) {
         if let Some(last_pt) = leg.points.last()
@@ -397,6 +605,12 @@ fn heading_aware(
     }
     if leg.fixed.iter().all(Option::is_none) {
         leg.fixed.clear();
+    }
+    if head_reverse || tail_reverse {
+        let n = leg.points.len() - 1;
+        leg.reverse = (0..n)
+            .map(|i| (i == 0 && head_reverse) || (i + 1 == n && tail_reverse))
+            .collect();
     }
     Some(leg)
 }
@@ -599,7 +813,16 @@ mod tests {
     #[test]
     fn open_floor_gives_a_straight_line() {
         let g = grid("");
-        let p = find_leg(&g, [2.0, 4.0], 0.0, [10.0, 4.0], 0.0, "goal").unwrap();
+        let p = find_leg(
+            &g,
+            [2.0, 4.0],
+            0.0,
+            [10.0, 4.0],
+            0.0,
+            "goal",
+            &Reversing::NEVER,
+        )
+        .unwrap();
         assert_eq!(p.points, vec![[2.0, 4.0], [10.0, 4.0]]);
         assert!(p.fixed.is_empty());
     }
@@ -607,9 +830,17 @@ mod tests {
     #[test]
     fn path_goes_around_an_obstacle_and_every_segment_is_free() {
         let g = grid(WALL);
-        let p = find_leg(&g, [2.0, 3.0], 0.0, [10.0, 3.0], 0.0, "goal")
-            .unwrap()
-            .points;
+        let p = find_leg(
+            &g,
+            [2.0, 3.0],
+            0.0,
+            [10.0, 3.0],
+            0.0,
+            "goal",
+            &Reversing::NEVER,
+        )
+        .unwrap()
+        .points;
         assert!(p.len() >= 3, "{p:?}");
         assert!(p.windows(2).all(|w| g.segment_free(w[0], w[1], 0.0)));
         assert!(p.iter().any(|q| q[1] > 6.0), "{p:?}");
@@ -618,16 +849,43 @@ mod tests {
     #[test]
     fn blocked_ends_and_disconnected_floor_are_reported() {
         let g = grid(WALL);
-        let e = find_leg(&g, [6.0, 2.0], 0.0, [10.0, 3.0], 0.0, "goal").unwrap_err();
+        let e = find_leg(
+            &g,
+            [6.0, 2.0],
+            0.0,
+            [10.0, 3.0],
+            0.0,
+            "goal",
+            &Reversing::NEVER,
+        )
+        .unwrap_err();
         assert!(matches!(e, SearchError::StartBlocked { .. }), "{e}");
-        let e = find_leg(&g, [2.0, 3.0], 0.0, [6.0, 2.0], 0.0, "station 'x'").unwrap_err();
+        let e = find_leg(
+            &g,
+            [2.0, 3.0],
+            0.0,
+            [6.0, 2.0],
+            0.0,
+            "station 'x'",
+            &Reversing::NEVER,
+        )
+        .unwrap_err();
         assert_eq!(
             e.to_string(),
             "station 'x' (6.000, 2.000) is too close to an obstacle or wall for the robot"
         );
         let g =
             grid("[[obstacle]]\nkind = \"rect\"\nx = 5.5\ny = 0.0\nwidth = 1.0\nheight = 8.0\n");
-        let e = find_leg(&g, [2.0, 3.0], 0.0, [10.0, 3.0], 0.0, "goal").unwrap_err();
+        let e = find_leg(
+            &g,
+            [2.0, 3.0],
+            0.0,
+            [10.0, 3.0],
+            0.0,
+            "goal",
+            &Reversing::NEVER,
+        )
+        .unwrap_err();
         assert!(matches!(e, SearchError::NoPath { .. }), "{e}");
         assert!(!e.to_string().contains('\n'));
     }

@@ -437,6 +437,24 @@ pub enum Piece {
     },
     /// Drive along a curve from rest to rest.
     Drive(Curve),
+    /// Drive along a curve from rest to rest backwards: the body faces against the
+    /// curve's direction (heading = tangent + π), P0's speed is negative.
+    Reverse(Curve),
+}
+
+impl Piece {
+    /// The curve of a drive either way.
+    pub fn curve(&self) -> Option<&Curve> {
+        match self {
+            Piece::Drive(c) | Piece::Reverse(c) => Some(c),
+            Piece::Turn { .. } => None,
+        }
+    }
+
+    /// Length of P0's path along the piece (m; 0 for a turn in place).
+    pub fn length(&self) -> f64 {
+        self.curve().map_or(0.0, Curve::length)
+    }
 }
 
 /// Tangent length of a unit-length symmetric pair of smooth ramps turning by |θ|:
@@ -767,7 +785,7 @@ mod tests {
         let drives: Vec<&Curve> = pieces
             .iter()
             .filter_map(|p| match p {
-                Piece::Drive(c) => Some(c),
+                Piece::Drive(c) | Piece::Reverse(c) => Some(c),
                 Piece::Turn { .. } => None,
             })
             .collect();
@@ -833,7 +851,7 @@ mod tests {
         let drives: Vec<&Curve> = pieces
             .iter()
             .filter_map(|p| match p {
-                Piece::Drive(c) => Some(c),
+                Piece::Drive(c) | Piece::Reverse(c) => Some(c),
                 Piece::Turn { .. } => None,
             })
             .collect();
@@ -872,6 +890,7 @@ mod tests {
             .iter()
             .map(|p| match p {
                 Piece::Drive(_) => 'D',
+                Piece::Reverse(_) => 'R',
                 Piece::Turn { .. } => 'T',
             })
             .collect();
@@ -890,7 +909,7 @@ mod tests {
             let drives: Vec<&Curve> = pieces
                 .iter()
                 .filter_map(|p| match p {
-                    Piece::Drive(c) => Some(c),
+                    Piece::Drive(c) | Piece::Reverse(c) => Some(c),
                     Piece::Turn { .. } => None,
                 })
                 .collect();
@@ -920,6 +939,7 @@ mod tests {
             .iter()
             .map(|p| match p {
                 Piece::Drive(_) => 'D',
+                Piece::Reverse(_) => 'R',
                 Piece::Turn { .. } => 'T',
             })
             .collect();

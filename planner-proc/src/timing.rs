@@ -142,10 +142,7 @@ pub fn yaw_jerk_bound(pieces: &[Piece], lim: &Limits) -> f64 {
 fn peaks(pieces: &[Piece]) -> (f64, f64) {
     pieces
         .iter()
-        .filter_map(|p| match p {
-            Piece::Drive(c) => Some((c.peak_kappa(), c.peak_sharpness())),
-            Piece::Turn { .. } => None,
-        })
+        .filter_map(|p| p.curve().map(|c| (c.peak_kappa(), c.peak_sharpness())))
         .fold((0.0f64, 0.0f64), |(k, c), (k1, c1)| (k.max(k1), c.max(c1)))
 }
 
@@ -452,14 +449,15 @@ impl TurnProfile {
 }
 
 enum Profile<'a> {
-    Drive(DriveProfile<'a>),
+    /// A drive; `true` backwards.
+    Drive(DriveProfile<'a>, bool),
     Turn(TurnProfile),
 }
 
 impl Profile<'_> {
     fn duration(&self) -> f64 {
         match self {
-            Profile::Drive(d) => d.duration(),
+            Profile::Drive(d, _) => d.duration(),
             Profile::Turn(t) => t.duration(),
         }
     }
@@ -477,6 +475,17 @@ fn pc_sample(t: f64, s: &State, d: f64) -> RefSample {
             a * sn + v * w * cs + d * wd * cs - d * w * w * sn,
             wd,
         ],
+    }
+}
+
+/// The state of P0 driving its curve backwards: the body faces against the tangent,
+/// the speed and tangential acceleration change sign, ω and ω̇ do not.
+fn backwards(s: State) -> State {
+    State {
+        phi: s.phi + std::f64::consts::PI,
+        v: -s.v,
+        a: -s.a,
+        ..s
     }
 }
 
@@ -561,8 +570,12 @@ pub fn sample_pieces_from(
                 if prof.v[0] < u * (1.0 - 1e-9) || u < 0.0 || history_back < -1e-9 {
                     return Err(SampleError::EntrySpeed(prof.v[0]));
                 }
-                Profile::Drive(prof)
+                Profile::Drive(prof, false)
             }
+            Piece::Reverse(_) if v0 != 0.0 || a0 != 0.0 => {
+                return Err(SampleError::EntrySpeed(0.0));
+            }
+            Piece::Reverse(c) => Profile::Drive(drive_profile_from(c, lim, 0.0, 0.0).0, true),
             Piece::Turn { .. } if v0 > 0.0 || a0 != 0.0 => {
                 return Err(SampleError::EntrySpeed(0.0));
             }
@@ -601,7 +614,8 @@ pub fn sample_pieces_from(
         }
         let state = match profiles.get(piece) {
             None => rest,
-            Some(Profile::Drive(d)) => d.state(t - starts[piece]),
+            Some(Profile::Drive(d, false)) => d.state(t - starts[piece]),
+            Some(Profile::Drive(d, true)) => backwards(d.state(t - starts[piece])),
             Some(Profile::Turn(tp)) => tp.state(t - starts[piece]),
         };
         out.push(pc_sample(t, &state, d));

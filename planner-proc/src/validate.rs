@@ -14,7 +14,8 @@
 //! integrate ω̇; curvature continuity is a property of the smooth style, not a rule
 //! here);
 //! lateral velocity of P0 ≈ 0 (the nonholonomic constraint: φ is the direction of
-//! motion) and forward speed ≥ 0; `v ≤ v_max`, each wheel `|v ± b ω|/r ≤ w_max`,
+//! motion) and forward speed ≥ 0 unless `allow_reverse`, no stretch backwards longer
+//! than `max_reverse`; `|v| ≤ v_max`, each wheel `|v ± b ω|/r ≤ w_max`,
 //! `|a_t| ≤ a_max`, lateral acceleration `|v ω| ≤ a_lat`, and `|ω̇| ≤ a_max / b` while
 //! turning in place (relative tolerance 1e-6); the first and last samples are at rest;
 //! and the footprint (body_length × body_width centred on P0) keeps at least the
@@ -46,8 +47,12 @@ pub struct Report {
     pub path_length: f64,
     /// Smallest footprint clearance to an obstacle or wall over the checked samples (m).
     pub min_clearance: f64,
-    /// Largest forward speed of P0 (m/s).
+    /// Largest speed of P0 either way (m/s).
     pub max_speed: f64,
+    /// Length of P0's path driven backwards (m).
+    pub reverse_length: f64,
+    /// Changes of the driving direction.
+    pub cusps: usize,
 }
 
 /// The body footprint at P0 `p` with heading `phi`.
@@ -87,11 +92,15 @@ pub fn validate(
         path_length: 0.0,
         min_clearance: f64::INFINITY,
         max_speed: 0.0,
+        reverse_length: 0.0,
+        cusps: 0,
     };
     let mut last_checked: Option<(Point, f64)> = None;
     let mut prev_p0: Option<Point> = None;
     let mut prev_at = 0.0;
     let mut prev_v = 0.0;
+    let mut reverse_run = 0.0;
+    let mut last_way: Option<bool> = None;
     for (k, s) in samples.iter().enumerate() {
         let phi = s.pose[2];
         let (sn, cs) = phi.sin_cos();
@@ -123,13 +132,16 @@ pub fn validate(
                 ),
             ));
         }
-        if v < -1e-9 {
-            return Err(fail(k, format!("drives backwards at {v} m/s")));
-        }
-        if v > lim.v_max * tol {
+        if v < -1e-9 && !lim.allow_reverse {
             return Err(fail(
                 k,
-                format!("speed {v:.6} m/s above v_max {}", lim.v_max),
+                format!("drives backwards at {v} m/s (allow_reverse = false)"),
+            ));
+        }
+        if v.abs() > lim.v_max * tol {
+            return Err(fail(
+                k,
+                format!("speed {:.6} m/s above v_max {}", v.abs(), lim.v_max),
             ));
         }
         for (side, ws) in [("right", (v + b * w) / r), ("left", (v - b * w) / r)] {
@@ -180,7 +192,7 @@ pub fn validate(
             // The part of ω's change that ω̇ does not explain: a curvature step taken at
             // speed (zero but for the trapezoidal error when ω is continuous). Only
             // while driving; at rest or turning in place ω must integrate ω̇.
-            let w_step = if v > 1e-9 && prev_v > 1e-9 {
+            let w_step = if v * prev_v > 1e-18 {
                 w - p.vel[2] - 0.5 * h * (wd + p.acc[2])
             } else {
                 0.0
@@ -217,11 +229,34 @@ pub fn validate(
         }
         prev_at = a_t;
         prev_v = v;
-        if let Some(q) = prev_p0 {
-            report.path_length += (p0[0] - q[0]).hypot(p0[1] - q[1]);
-        }
+        let step = prev_p0.map_or(0.0, |q: Point| (p0[0] - q[0]).hypot(p0[1] - q[1]));
+        report.path_length += step;
         prev_p0 = Some(p0);
-        report.max_speed = report.max_speed.max(v);
+        report.max_speed = report.max_speed.max(v.abs());
+        if v < -1e-9 {
+            report.reverse_length += step;
+            reverse_run += step;
+            if reverse_run > lim.max_reverse * tol + 1e-6 {
+                return Err(fail(
+                    k,
+                    format!(
+                        "drives backwards {reverse_run:.3} m in one stretch, more than max_reverse = {} m",
+                        lim.max_reverse
+                    ),
+                ));
+            }
+        } else if v > 1e-9 {
+            reverse_run = 0.0;
+        }
+        // A cusp: the speed changes sign, through rest (the integration checks above
+        // see to it that it passes through zero continuously).
+        if v.abs() > 1e-9 {
+            let way = v > 0.0;
+            if last_way.is_some_and(|w| w != way) {
+                report.cusps += 1;
+            }
+            last_way = Some(way);
+        }
         let due = match last_checked {
             None => true,
             Some((q, f)) => (p0[0] - q[0]).hypot(p0[1] - q[1]) >= 0.01 || (phi - f).abs() >= 0.01,

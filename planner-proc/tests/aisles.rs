@@ -27,7 +27,12 @@ fn polygon(points: &[Point]) -> String {
 /// A layout from rectangles `[x0, x1] × [y0, y1]` in local coordinates, rotated by
 /// `angle` about the origin and moved into a floor that holds the local box
 /// `[-1, 15] × [-4, 13]`; start and goal poses in local coordinates.
-fn rotated_layout(angle: f64, rects: &[[f64; 4]], start: [f64; 3], goal: [f64; 3]) -> String {
+pub(crate) fn rotated_layout(
+    angle: f64,
+    rects: &[[f64; 4]],
+    start: [f64; 3],
+    goal: [f64; 3],
+) -> String {
     let (s, c) = angle.sin_cos();
     let rot = |p: Point| [c * p[0] - s * p[1], s * p[0] + c * p[1]];
     let corners = [[-1.0, -4.0], [15.0, -4.0], [15.0, 13.0], [-1.0, 13.0]].map(rot);
@@ -147,7 +152,7 @@ fn assert_turns_only_where_the_circle_fits(layout: &Layout, robot: &WmrParams, p
 }
 
 /// Checks a plan's footprint clearance and turns; returns the smallest clearance.
-fn check_plan(layout: &Layout, robot: &WmrParams, p: &Plan) -> f64 {
+pub(crate) fn check_plan(layout: &Layout, robot: &WmrParams, p: &Plan) -> f64 {
     let report = validate(&p.samples, layout, robot).expect("the plan passes the check");
     let margin = layout.planner.clearance;
     assert!(
@@ -303,12 +308,9 @@ const L_CORNER: f64 = 2.095;
 
 /// Whether some drive of the plan turns by at least `angle` (rad).
 fn turns_while_driving(p: &Plan, angle: f64) -> bool {
-    p.pieces.iter().any(|q| match q {
-        Piece::Drive(c) => {
-            let (a, b) = (c.eval(0.0).heading, c.eval(c.length()).heading);
-            (b - a).abs() >= angle
-        }
-        Piece::Turn { .. } => false,
+    p.pieces.iter().filter_map(Piece::curve).any(|c| {
+        let (a, b) = (c.eval(0.0).heading, c.eval(c.length()).heading);
+        (b - a).abs() >= angle
     })
 }
 

@@ -5,4 +5,5 @@ mod aisles;
 mod factory;
 mod mapserver;
 mod properties;
+mod reverse;
 mod torque;

@@ -74,10 +74,7 @@ fn assert_footprint_clear(layout: &Layout, robot: &WmrParams, p: &Plan) {
 fn max_sharpness(p: &Plan) -> f64 {
     p.pieces
         .iter()
-        .filter_map(|q| match q {
-            Piece::Drive(c) => Some(c.peak_sharpness()),
-            Piece::Turn { .. } => None,
-        })
+        .filter_map(|q| q.curve().map(|c| c.peak_sharpness()))
         .fold(0.0, f64::max)
 }
 

@@ -239,3 +239,81 @@ fn factory_run_commanded_torques_have_no_step_larger_than_the_jerk_bound() {
         "the commanded torque steps by {step} N m at t = {at:.3} s (bound {bound} N m)"
     );
 }
+
+/// A dead end 2.1 m wide and 5 m deep off a room: the robot starts at its end facing
+/// it, reverses out, turns in the room and drives on to the goal.
+const CUSP_LAYOUT: &str = "[floor]\nwidth = 12.0\nheight = 8.0\n\
+[[obstacle]]\nkind = \"rect\"\nx = 7.0\ny = 0.0\nwidth = 5.0\nheight = 2.95\n\
+[[obstacle]]\nkind = \"rect\"\nx = 7.0\ny = 5.05\nwidth = 5.0\nheight = 2.95\n\
+[start]\nx = 11.1\ny = 4.0\nphi = 0.0\n\
+[goal]\nx = 3.0\ny = 4.0\nphi = 3.141592653589793\n";
+
+#[test]
+fn a_plan_with_a_cusp_runs_on_the_stack_without_a_latch_or_a_torque_step() {
+    use planner_proc::timing::{Limits, torque_rate_bound};
+    let dir = TempDir::new("cusp");
+    let file = dir.join("cusp.toml");
+    std::fs::write(&file, CUSP_LAYOUT).unwrap();
+    let traj = format!("layout:{}", file.to_str().unwrap());
+    let scenario = ["--trajectory", traj.as_str(), "--disturbance", "harmonic"];
+    // The plan reverses: the same one the runs follow.
+    let layout = planner_proc::Layout::from_toml(CUSP_LAYOUT).unwrap();
+    let robot = shared_types::WmrParams::default();
+    let planned = planner_proc::plan(&layout, &robot, Style::Smooth, 0.001).unwrap();
+    assert_eq!(planned.cusps.len(), 1, "{:?}", planned.pieces);
+    let stack = stack_id("cusp");
+    let (run_dir, sim_dir) = (dir.join("run"), dir.join("sim"));
+    let mut args = vec!["run", "--mode", "lockstep", "--quiet", "--stack", &stack];
+    args.extend(["--out", run_dir.to_str().unwrap()]);
+    args.extend(scenario);
+    let o = wmr(&args);
+    assert!(o.status.success(), "wmr run: {}", stderr(&o));
+    let mut args = vec!["sim", "--out", sim_dir.to_str().unwrap()];
+    args.extend(scenario);
+    let o = wmr(&args);
+    assert!(o.status.success(), "wmr sim: {}", stderr(&o));
+    let (run, sim) = (summary(&run_dir), summary(&sim_dir));
+    // Lockstep equals sim, bit for bit; neither stopped.
+    assert_eq!(run["cycles"], sim["cycles"]);
+    assert_eq!(run["tracking"], sim["tracking"]);
+    assert_eq!(run["command_digest"], sim["command_digest"]);
+    for s in [&run, &sim] {
+        assert_eq!(
+            s["safety"]["verdict"]["outcome"], "completed",
+            "{}",
+            s["safety"]
+        );
+        assert!(s["safety"]["events"].as_array().unwrap().is_empty());
+    }
+    // Tracking as forward driving does (mm, rad): the figures of a forward plan of this
+    // length are a fraction of a millimetre and a few mrad.
+    let max = |k: &str| sim["tracking"][k]["max"].as_f64().unwrap();
+    assert!(
+        max("x") < 0.005 && max("y") < 0.005 && max("phi") < 0.02,
+        "{}",
+        sim["tracking"]
+    );
+    // Round the cusp (from the last cycle driving backwards to the first driving
+    // forwards, half a second either side) the commanded torque changes per cycle by
+    // no more than the plan's own torque-rate bound allows, plus the harmonic
+    // disturbance's rate (3 · 0.4 N m/s) that AFC follows.
+    let csv = std::fs::read_to_string(sim_dir.join("samples.csv")).unwrap();
+    let rows: Vec<Vec<f64>> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(|x| x.parse().unwrap()).collect())
+        .collect();
+    let (v, tau) = (16, [10, 11]);
+    let last_back = rows.iter().rposition(|r| r[v] < -1e-3).unwrap();
+    let first_on = last_back + rows[last_back..].iter().position(|r| r[v] > 1e-3).unwrap();
+    let step = (last_back - 500..first_on + 500)
+        .flat_map(|k| tau.map(|i| (rows[k][i] - rows[k - 1][i]).abs()))
+        .fold(0.0, f64::max);
+    let lim = Limits::new(&layout.planner, &robot);
+    let bound = (torque_rate_bound(&planned.pieces, &lim, &robot) + 1.2) * 0.001;
+    assert!(
+        step <= bound,
+        "torque step {step} N m at the cusp, bound {bound}"
+    );
+    assert_clean(&stack);
+}

@@ -29,6 +29,10 @@ pub const WAYPOINT: RGBColor = RGBColor(240, 150, 40);
 pub const STATION: RGBColor = chart::GREEN;
 /// P0's start.
 pub const START: RGBColor = chart::INK;
+/// A cusp of the path.
+pub const CUSP: RGBColor = chart::RED;
+/// P0's path where it is driven backwards.
+pub const REVERSE: RGBColor = chart::PURPLE;
 
 /// A path on the floor plan: one or more polylines under one legend entry.
 #[derive(Debug, Clone, PartialEq)]
@@ -64,6 +68,8 @@ pub struct FloorPlan<'a> {
     pub stations: Vec<(&'a str, [f64; 2])>,
     /// P0's start (m).
     pub start: Option<[f64; 2]>,
+    /// Where the driving direction changes (m).
+    pub cusps: Vec<[f64; 2]>,
 }
 
 impl FloorPlan<'_> {
@@ -88,6 +94,9 @@ impl FloorPlan<'_> {
         }
         if self.start.is_some() {
             l.add("start of P0", Key::Dot(START));
+        }
+        if !self.cusps.is_empty() {
+            l.add("cusp (rest, then the other way)", Key::Dot(CUSP));
         }
         l
     }
@@ -214,6 +223,11 @@ impl FloorPlan<'_> {
         c.draw_series(
             self.start
                 .map(|s| Circle::new((s[0], s[1]), 8, START.filled())),
+        )?;
+        c.draw_series(
+            self.cusps
+                .iter()
+                .map(|s| Circle::new((s[0], s[1]), 6, CUSP.filled())),
         )?;
         // The legend's top level with the plot's.
         legend.draw(&column, MARGIN as i32)

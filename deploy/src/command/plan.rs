@@ -45,18 +45,26 @@ pub fn write_plot(layout: &Layout, planned: &Plan, path: &Path) -> Result<()> {
         obstacles: &planned.obstacles,
         inflated: Some(&planned.grid),
         waypoints: &planned.waypoints,
-        tracks: vec![Track {
+        tracks: std::iter::once(Track {
             label: "path of P0".into(),
             lines: vec![planned.path.clone()],
             color: crate::report::chart::BLUE,
             width: 3,
-        }],
+        })
+        .chain((!planned.reverse.is_empty()).then(|| Track {
+            label: "driven backwards".into(),
+            lines: planned.reverse.clone(),
+            color: crate::report::floorplan::REVERSE,
+            width: 3,
+        }))
+        .collect(),
         stations: planned
             .stations
             .iter()
             .map(|s| (s.name.as_str(), [s.x, s.y]))
             .collect(),
         start: Some([layout.start.x, layout.start.y]),
+        cusps: planned.cusps.clone(),
     };
     let draw = || -> std::result::Result<(), Box<dyn std::error::Error>> {
         let size = plan.picture_size(1200)?;
