@@ -9,9 +9,10 @@
 //! grows with area and with obstacle count, split into grid building, search and
 //! smoothing + timing, as markdown tables, and (d) how the heading-aware search grows
 //! with the number of aisles narrower than the enclosing circle on the way, and (e)
-//! L-shaped aisles whose corner is turned while driving. Times are medians; the random
+//! L-shaped aisles whose corner is turned while driving, and (f) a dead-end bay driven
+//! into, left backwards and entered backwards. Times are medians; the random
 //! layouts are deterministic (fixed seeds, a tiny inline RNG). With the argument
-//! `quick`, only (a) and (e) run.
+//! `quick`, only (a), (e) and (f) run.
 
 use planner_proc::grid::Grid;
 use planner_proc::layout::{Floor, Obstacle, PlannerLimits, Pose, Route};
@@ -321,6 +322,7 @@ fn main() {
         }
     );
 
+    dead_ends(&robot);
     if std::env::args().nth(1).as_deref() == Some("quick") {
         l_aisles(&robot);
         return;
@@ -459,4 +461,45 @@ fn l_aisles(robot: &WmrParams) {
             )
         );
     }
+}
+
+/// A dead-end bay 2.1 m wide and 6 m deep off a 20 × 14 m floor; `start` and `goal`
+/// poses of P0 (x, y, φ).
+fn bay_layout(start: [f64; 3], goal: [f64; 3]) -> Layout {
+    let text = format!(
+        "[floor]\nwidth = 20.0\nheight = 14.0\n\
+         [[obstacle]]\nkind = \"rect\"\nx = 8.65\ny = 8.0\nwidth = 0.3\nheight = 6.0\n\
+         [[obstacle]]\nkind = \"rect\"\nx = 11.05\ny = 8.0\nwidth = 0.3\nheight = 6.0\n\
+         [start]\nx = {}\ny = {}\nphi = {}\n[goal]\nx = {}\ny = {}\nphi = {}\n",
+        start[0], start[1], start[2], goal[0], goal[1], goal[2]
+    );
+    Layout::from_toml(&text).expect("the bay layout parses")
+}
+
+/// (f): planning into, out of and backwards into a dead-end bay.
+fn dead_ends(robot: &WmrParams) {
+    use std::f64::consts::{FRAC_PI_2, PI};
+    println!("## (f) a dead-end bay 2.1 m × 6 m, 20 × 14 m floor, median of {RUNS} runs\n");
+    println!("{HEADER}");
+    let end = [10.0, 13.0, FRAC_PI_2];
+    let cases = [
+        (
+            "into the bay forwards",
+            [4.0, 4.0, 0.0],
+            [10.0, 13.0, FRAC_PI_2],
+        ),
+        ("out, reversing, to heading 0", end, [4.0, 4.0, 0.0]),
+        ("out, reversing, to heading π", end, [16.0, 4.0, PI]),
+        (
+            "into it backwards",
+            [4.0, 4.0, 0.0],
+            [10.0, 13.0, -FRAC_PI_2],
+        ),
+    ];
+    for (name, start, goal) in cases {
+        let layout = bay_layout(start, goal);
+        let t = measure(&layout, robot, Style::Smooth, RUNS);
+        println!("{}", row(name, layout.obstacles.len(), Style::Smooth, &t));
+    }
+    println!();
 }

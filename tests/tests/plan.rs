@@ -317,3 +317,37 @@ fn a_plan_with_a_cusp_runs_on_the_stack_without_a_latch_or_a_torque_step() {
     );
     assert_clean(&stack);
 }
+
+#[test]
+fn wmr_plan_refuses_a_dead_end_without_reversing_in_one_line_with_exit_code_2() {
+    let dir = TempDir::new("deadend");
+    let csv = dir.join("traj.csv");
+    for (extra, says) in [
+        (
+            "[planner]\nallow_reverse = false\n",
+            "start (11.100, 4.000) is in a dead end that cannot be left without reversing (allow_reverse = false)",
+        ),
+        (
+            "[planner]\nmax_reverse = 2.0\n",
+            "more than max_reverse = 2 m",
+        ),
+    ] {
+        let file = dir.join("layout.toml");
+        std::fs::write(&file, format!("{CUSP_LAYOUT}{extra}")).unwrap();
+        let o = wmr(&[
+            "plan",
+            "--layout",
+            file.to_str().unwrap(),
+            "--out",
+            csv.to_str().unwrap(),
+        ]);
+        let err = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{err}");
+        assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+        assert!(
+            err.contains(file.to_str().unwrap()) && err.contains(says),
+            "{err}"
+        );
+        assert!(!csv.exists(), "nothing is written");
+    }
+}
