@@ -391,7 +391,11 @@ impl Controller {
         }
         let (s, c) = m.pose[2].sin_cos();
         let convert = |acc: [f64; 3], xi: f64| {
-            let acc: [f64; 3] = std::array::from_fn(|i| acc[i] + shared[i]);
+            let acc: [f64; 3] = if integral {
+                std::array::from_fn(|i| acc[i] + shared[i])
+            } else {
+                acc
+            };
             let x_l = c * acc[0] + s * acc[1];
             let y_l = -s * acc[0] + c * acc[1];
             (x_l, xi * y_l + acc[2])
@@ -447,7 +451,11 @@ impl Controller {
         // (heading φ + π, speed −v; `docs/reversing.md`), continuous through v_r = 0.
         self.direction.update(r, d);
         let v_c = v_r * ephi.cos() + g.kanayama_kx * ex;
-        let w_c = w_r + v_r * g.kanayama_ky * ey + v_r.abs() * g.kanayama_kphi * ephi.sin();
+        let w_c = if v_r >= 0.0 {
+            w_r + v_r * (g.kanayama_ky * ey + g.kanayama_kphi * ephi.sin())
+        } else {
+            w_r + v_r * (g.kanayama_ky * ey - g.kanayama_kphi * ephi.sin())
+        };
         let (dv, dw) = match self.prev_cmd_vel {
             Some((pv, pw)) => ((v_c - pv) / self.cfg.dt, (w_c - pw) / self.cfg.dt),
             None => (0.0, 0.0),
