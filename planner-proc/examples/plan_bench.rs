@@ -418,6 +418,16 @@ fn main() {
 /// The L-shaped aisle of `planner-proc/tests/aisles.rs` (at 0°), `width` wide: along x
 /// from a bay round the start to a corner, then up along y to a bay round the goal.
 fn l_layout(width: f64) -> Layout {
+    l_layout_between(
+        width,
+        [2.0, 0.0, 0.0],
+        [10.0, 10.0, std::f64::consts::FRAC_PI_2],
+    )
+}
+
+/// The L-shaped aisle with the start and goal poses of P0 given in its local frame
+/// (the corner at x = 10, the aisle along x at y = 0).
+fn l_layout_between(width: f64, start: [f64; 3], goal: [f64; 3]) -> Layout {
     let h = width / 2.0;
     let rects = [
         [4.0, 15.0, -4.0, -h],
@@ -439,7 +449,14 @@ fn l_layout(width: f64) -> Layout {
             r[3] - r[2]
         );
     }
-    text += "[start]\nx = 3.0\ny = 4.0\nphi = 0.0\n[goal]\nx = 11.0\ny = 14.0\nphi = 1.5707963\n";
+    for (key, p) in [("start", start), ("goal", goal)] {
+        text += &format!(
+            "[{key}]\nx = {}\ny = {}\nphi = {}\n",
+            p[0] + 1.0,
+            p[1] + 4.0,
+            p[2]
+        );
+    }
     Layout::from_toml(&text).expect("L layout parses")
 }
 
@@ -455,6 +472,26 @@ fn l_aisles(robot: &WmrParams) {
             "{}",
             row(
                 &format!("L aisle {width} m wide"),
+                l.obstacles.len(),
+                Style::Smooth,
+                &t
+            )
+        );
+    }
+    // Ends inside the aisles, where the robot cannot turn: the search starts from the
+    // start pose itself and joins the goal's approach line with one corner.
+    let up = std::f64::consts::FRAC_PI_2;
+    for (what, start, goal) in [
+        ("start inside", [6.0, 0.0, 0.0], [10.0, 10.0, up]),
+        ("goal inside", [2.0, 0.0, 0.0], [10.0, 5.5, up]),
+        ("both inside", [6.0, 0.0, 0.0], [10.0, 5.5, up]),
+    ] {
+        let l = l_layout_between(2.2, start, goal);
+        let t = measure(&l, robot, Style::Smooth, TABLE_RUNS);
+        println!(
+            "{}",
+            row(
+                &format!("L aisle 2.2 m, {what}"),
                 l.obstacles.len(),
                 Style::Smooth,
                 &t

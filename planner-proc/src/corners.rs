@@ -102,6 +102,8 @@ struct Node {
     cell: (usize, usize),
     narrow: bool,
     parent: u32,
+    /// Which start the node was reached from.
+    origin: u32,
     via: Via,
 }
 
@@ -117,16 +119,140 @@ fn dist(a: Point, b: Point) -> f64 {
     (b[0] - a[0]).hypot(b[1] - a[1])
 }
 
-/// The way from turnable cell `first` to turnable cell `last`: the points from the
-/// centre of `first` to the centre of `last`, each with the tangent length of the
-/// corner the search took there (`None`: a free point, turnable or on a straight run).
-pub(crate) fn search(
+/// Where the corner search starts: a turnable cell (its centre, heading free) or an
+/// exact pose of P0 where the robot cannot turn, driving on ahead.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) enum From {
+    /// A turnable cell.
+    Cell((usize, usize)),
+    /// P0 at a point, heading `phi`.
+    Pose(Point, f64),
+}
+
+/// Where the corner search ends: a turnable cell's centre, or an exact pose of P0
+/// reached driving straight in along its heading (the analytic expansion of Smac: a
+/// narrow state whose line meets the goal's approach line joins it with one corner).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) enum To {
+    /// A turnable cell.
+    Cell((usize, usize)),
+    /// P0 at a point, heading `phi`.
+    Pose(Point, f64),
+}
+
+/// How far back from `g` along heading `phi` the straight drive into `g` is clear (m),
+/// to within a quarter cell, up to 30 m.
+fn approach(grid: &Grid, g: Point, phi: f64) -> f64 {
+    let step = grid.resolution() / 4.0;
+    let mut s = 0.0;
+    while s < 30.0 {
+        let q = along(g, phi + std::f64::consts::PI, s + step);
+        if grid.cell_of(q).is_none() || !grid.sweep_clear(q, g) {
+            break;
+        }
+        s += step;
+    }
+    s
+}
+
+/// The analytic expansion: from P0 at `p` driving at `phi`, one corner onto the line
+/// into `g` at `phi_g` (clear for `room` m back from `g`), then straight into `g`. The
+/// corner's vertex and tangent length (`None` for a straight drive in), if the swept
+/// footprint clears.
+fn join(
     grid: &Grid,
-    first: (usize, usize),
-    last: (usize, usize),
-) -> Option<Vec<(Point, Option<f64>)>> {
+    p: Point,
+    phi: f64,
+    g: Point,
+    phi_g: f64,
+    room: f64,
+) -> Option<Option<(Point, f64)>> {
+    let (u, w) = ([phi.cos(), phi.sin()], [phi_g.cos(), phi_g.sin()]);
+    let r = [g[0] - p[0], g[1] - p[1]];
+    let cross = |a: [f64; 2], b: [f64; 2]| a[0] * b[1] - a[1] * b[0];
+    let det = cross(u, w);
+    if det.abs() < 1e-9 {
+        // Parallel: straight in if `g` lies ahead on the line.
+        let ahead = r[0] * u[0] + r[1] * u[1];
+        let ok = u[0] * w[0] + u[1] * w[1] > 0.0
+            && cross(u, r).abs() < 1e-6
+            && ahead > 0.0
+            && grid.sweep_clear(p, g);
+        return ok.then_some(None);
+    }
+    let delta = shared_types::wrap_angle(phi_g - phi);
+    if delta.abs() > std::f64::consts::FRAC_PI_2 + 1e-9 {
+        return None;
+    }
+    let a = cross(r, w) / det;
+    let b = -cross(r, u) / det;
+    if a <= 0.0 || b <= 0.0 || b > room {
+        return None;
+    }
+    let v = along(p, phi, a);
+    let longest = a.min(b);
+    let mut tangents: Vec<f64> = TANGENTS.iter().copied().filter(|&t| t <= longest).collect();
+    if longest <= TANGENTS[TANGENTS.len() - 1] && longest >= TANGENTS[0] {
+        tangents.push(longest);
+    }
+    tangents.sort_by(|x, y| y.total_cmp(x));
+    for t in tangents {
+        let start = along(v, phi + std::f64::consts::PI, t);
+        let segs = corner(v, phi, delta, t);
+        let mid = segs[1].point(0.0);
+        if !grid.footprint_clear(mid, phi + delta / 2.0, 0.0) {
+            continue;
+        }
+        if (a - t < 1e-9 || grid.sweep_clear(p, start))
+            && curve_free(grid, &segs, grid.body_reach())
+        {
+            return Some(Some((v, t)));
+        }
+    }
+    None
+}
+
+/// What the corner search found: which start and which end it joined, and the way
+/// between them.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct Found {
+    /// Index of the start in `firsts`.
+    pub first: usize,
+    /// Index of the end in `lasts`.
+    pub last: usize,
+    /// The points from the start (a turnable cell's centre or the start pose's point)
+    /// to the end (a turnable cell's centre or the target pose's point), each with the
+    /// tangent length of the corner the search took there (`None`: a free point,
+    /// turnable or on a straight run).
+    pub points: Vec<(Point, Option<f64>)>,
+}
+
+/// One search from any of `firsts` to any of `lasts`, each with a cost (mm) to add
+/// (the ways into and out of them): the first end reached.
+pub(crate) fn search(grid: &Grid, firsts: &[(From, u64)], lasts: &[(To, u64)]) -> Option<Found> {
     let cols = grid.cols();
-    let target = grid.centre(last);
+    let mut cell_targets: HashMap<(usize, usize), (usize, u64)> = HashMap::new();
+    let mut lines: Vec<(usize, Point, f64, f64)> = Vec::new();
+    let mut target_cells = Vec::new();
+    let mut target_points = Vec::new();
+    for (i, &(to, _)) in lasts.iter().enumerate() {
+        match to {
+            To::Cell(c) => {
+                let cost = lasts[i].1;
+                let e = cell_targets.entry(c).or_insert((i, cost));
+                if cost < e.1 {
+                    *e = (i, cost);
+                }
+                target_cells.push(c);
+                target_points.push(grid.centre(c));
+            }
+            To::Pose(g, phi) => {
+                lines.push((i, g, phi, approach(grid, g, phi)));
+                target_cells.push(grid.cell_of(g)?);
+                target_points.push(g);
+            }
+        }
+    }
     let prims = primitives();
     let bin_of = |phi: f64| {
         let b = (phi / std::f64::consts::TAU * HEADINGS as f64).round() as i64;
@@ -140,7 +266,7 @@ pub(crate) fn search(
             c
         }
     };
-    let to_go = distances_to(grid, last);
+    let to_go = distances_to(grid, &target_cells);
     let slack = mm(grid.resolution() * std::f64::consts::SQRT_2);
     // None where the target cannot be reached from.
     let h = |p: Point| {
@@ -148,35 +274,59 @@ pub(crate) fn search(
             .cell_of(p)
             .map(|c| to_go[c.1 * cols + c.0])
             .filter(|&d| d != u64::MAX)?;
-        Some(
-            by_grid
-                .saturating_sub(slack)
-                .max(mm(dist(p, target)) * 999 / 1000),
-        )
+        let straight = target_points
+            .iter()
+            .map(|&t| mm(dist(p, t)))
+            .min()
+            .unwrap_or(0);
+        Some(by_grid.saturating_sub(slack).max(straight * 999 / 1000))
     };
     // Candidates (a node reached from a parent by a motion) wait in the heap; a node
     // is made, and closed, when its key is first popped. A corner's full check is
     // lazy: it runs when its candidate is popped, so corners never popped cost only
     // their probes.
-    let mut cands: Vec<Cand> = vec![Cand {
-        node: Node {
-            p: grid.centre(first),
-            phi: 0.0,
-            cell: first,
-            narrow: false,
-            parent: u32::MAX,
-            via: Via::Start,
-        },
-        g: 0,
-        lazy: None,
-    }];
+    let mut cands: Vec<Cand> = Vec::new();
+    let mut heap = BinaryHeap::new();
+    for (i, &(first, cost)) in firsts.iter().enumerate() {
+        let node = match first {
+            From::Cell(c) => Node {
+                p: grid.centre(c),
+                phi: 0.0,
+                cell: c,
+                narrow: false,
+                parent: u32::MAX,
+                origin: i as u32,
+                via: Via::Start,
+            },
+            From::Pose(p, phi) => Node {
+                p,
+                phi,
+                cell: grid.cell_of(p)?,
+                narrow: true,
+                parent: u32::MAX,
+                origin: i as u32,
+                via: Via::Start,
+            },
+        };
+        let Some(hq) = h(node.p) else { continue };
+        heap.push(Reverse((cost + hq, cands.len() as u32)));
+        cands.push(Cand {
+            node,
+            g: cost,
+            lazy: None,
+        });
+    }
     let mut nodes: Vec<Node> = Vec::new();
     let mut closed: HashSet<u64> = HashSet::new();
     let mut best: HashMap<u64, u64> = HashMap::new();
-    let mut heap = BinaryHeap::new();
-    heap.push(Reverse((h(cands[0].node.p)?, 0u32)));
     let mut expanded = 0usize;
-    while let Some(Reverse((_, c))) = heap.pop() {
+    // The cheapest end found so far, with its total cost (the way in added): it is
+    // taken once nothing left in the heap can beat it.
+    let mut done: Option<(u64, Found)> = None;
+    while let Some(Reverse((f, c))) = heap.pop() {
+        if done.as_ref().is_some_and(|d| d.0 <= f) {
+            break;
+        }
         let cand = &cands[c as usize];
         let k = key(cand.node.cell, cand.node.narrow, cand.node.phi);
         if closed.contains(&k) {
@@ -194,12 +344,50 @@ pub(crate) fn search(
             phi,
             cell,
             narrow,
+            origin,
             ..
         } = cand.node;
         let i = nodes.len() as u32;
         nodes.push(cand.node);
-        if !narrow && cell == last {
-            return Some(reconstruct(grid, &nodes, i));
+        if !narrow && let Some(&(last, way_in)) = cell_targets.get(&cell) {
+            let total = g + way_in;
+            if done.as_ref().is_none_or(|d| total < d.0) {
+                let points = reconstruct(grid, &nodes, i);
+                done = Some((
+                    total,
+                    Found {
+                        first: origin as usize,
+                        last,
+                        points,
+                    },
+                ));
+            }
+        }
+        if narrow {
+            for &(last, target, phi_g, room) in &lines {
+                if let Some(corner) = join(grid, p, phi, target, phi_g, room) {
+                    let mut points = reconstruct(grid, &nodes, i);
+                    let length = match corner {
+                        Some((v, t)) => {
+                            points.push((v, Some(t)));
+                            dist(p, v) + dist(v, target)
+                        }
+                        None => dist(p, target),
+                    };
+                    points.push((target, None));
+                    let total = g + mm(length);
+                    if done.as_ref().is_none_or(|d| total < d.0) {
+                        done = Some((
+                            total,
+                            Found {
+                                first: origin as usize,
+                                last,
+                                points,
+                            },
+                        ));
+                    }
+                }
+            }
         }
         let mut push = |q: Point,
                         phi_q: f64,
@@ -225,6 +413,7 @@ pub(crate) fn search(
                     cell: cq,
                     narrow: narrow_q,
                     parent: i,
+                    origin,
                     via,
                 },
                 g: gq,
@@ -250,7 +439,7 @@ pub(crate) fn search(
         }
         expanded += 1;
         if expanded > BUDGET {
-            return None;
+            break;
         }
         let q = along(p, phi, STEP);
         if let Some(cq) = grid.cell_of(q)
@@ -295,7 +484,7 @@ pub(crate) fn search(
             }
         }
     }
-    None
+    done.map(|d| d.1)
 }
 
 /// A node reached from its parent, waiting in the heap.
@@ -307,18 +496,20 @@ struct Cand {
 }
 
 /// The obstacle-aware heuristic (as Smac's): the 8-connected grid distance (mm) from
-/// every cell to `last` over the cells where the footprint fits at some heading (the
-/// centre at least the inscribed half-size plus the margin, less a cell, from
-/// everything); `u64::MAX` where that cannot reach.
-fn distances_to(grid: &Grid, last: (usize, usize)) -> Vec<u64> {
+/// every cell to the nearest of `lasts` over the cells where the footprint fits at
+/// some heading (the centre at least the inscribed half-size plus the margin, less a
+/// cell, from everything); `u64::MAX` where that cannot reach.
+fn distances_to(grid: &Grid, lasts: &[(usize, usize)]) -> Vec<u64> {
     let (cols, rows) = (grid.cols(), grid.rows());
     let floor = grid.inscribed() + grid.margin() - grid.resolution();
     let res = grid.resolution();
     let (ortho, diag) = (mm(res), mm(res * std::f64::consts::SQRT_2));
     let mut d = vec![u64::MAX; cols * rows];
     let mut heap = BinaryHeap::new();
-    d[last.1 * cols + last.0] = 0;
-    heap.push(Reverse((0u64, last.1 * cols + last.0)));
+    for last in lasts {
+        d[last.1 * cols + last.0] = 0;
+        heap.push(Reverse((0u64, last.1 * cols + last.0)));
+    }
     while let Some(Reverse((dc, i))) = heap.pop() {
         if dc > d[i] {
             continue;

@@ -381,6 +381,9 @@ struct Way {
     reverse: bool,
     /// Its cost (m, backwards weighted by the penalty).
     cost: f64,
+    /// The end itself, where the robot cannot turn: the corner search starts (or
+    /// ends) at its exact pose.
+    pose: bool,
 }
 
 /// Follows the ray from `p` at heading `phi` while the footprint stays clear, until it
@@ -451,6 +454,7 @@ fn heading_aware(
             cell: start_cell,
             reverse: false,
             cost: 0.0,
+            pose: false,
         });
     } else {
         for reverse in [false, true] {
@@ -481,8 +485,18 @@ fn heading_aware(
                 cell: c,
                 reverse,
                 cost: if reverse { len * rev.penalty } else { len },
+                pose: false,
             });
         }
+    }
+    if turn_corners && !landing(grid, start_cell) {
+        heads.push(Way {
+            points: vec![from],
+            cell: start_cell,
+            reverse: false,
+            cost: 0.0,
+            pose: true,
+        });
     }
     // The ways into the target: into its own cell, or straight in from a landing
     // behind it (or, backwards, ahead of it). Points from the target outwards.
@@ -494,6 +508,7 @@ fn heading_aware(
             cell: goal_cell,
             reverse: false,
             cost: 0.0,
+            pose: false,
         });
     } else {
         for reverse in [false, true] {
@@ -513,25 +528,61 @@ fn heading_aware(
                 cell: c,
                 reverse,
                 cost: if reverse { len * rev.penalty } else { len },
+                pose: false,
             });
         }
+    }
+    if turn_corners && !landing(grid, goal_cell) {
+        tails.push(Way {
+            points: vec![to],
+            cell: goal_cell,
+            reverse: false,
+            cost: 0.0,
+            pose: true,
+        });
     }
     // (cost, head, tail, the way between their landings)
     type Way3 = (f64, usize, usize, Vec<(Point, Option<f64>)>);
     let mut best: Option<Way3> = None;
-    for (i, h) in heads.iter().enumerate() {
-        for (j, t) in tails.iter().enumerate() {
-            let Some(middle) = (if turn_corners {
-                corners::search(grid, h.cell, t.cell)
-            } else {
-                rays(grid, h.cell, t.cell)
-            }) else {
-                continue;
-            };
-            let cost =
-                h.cost + t.cost + middle.windows(2).map(|w| dist(w[0].0, w[1].0)).sum::<f64>();
-            if best.as_ref().is_none_or(|b| cost < b.0) {
-                best = Some((cost, i, j, middle));
+    if turn_corners {
+        // One search from every way out to every way in.
+        let mm = |m: f64| (m * 1000.0).round() as u64;
+        let firsts: Vec<(corners::From, u64)> = heads
+            .iter()
+            .map(|h| {
+                let from_here = if h.pose {
+                    corners::From::Pose(from, phi_from)
+                } else {
+                    corners::From::Cell(h.cell)
+                };
+                (from_here, mm(h.cost))
+            })
+            .collect();
+        let lasts: Vec<(corners::To, u64)> = tails
+            .iter()
+            .map(|t| {
+                let to_here = if t.pose {
+                    corners::To::Pose(to, phi_to)
+                } else {
+                    corners::To::Cell(t.cell)
+                };
+                (to_here, mm(t.cost))
+            })
+            .collect();
+        if !firsts.is_empty() && !lasts.is_empty() {
+            best = corners::search(grid, &firsts, &lasts).map(|f| (0.0, f.first, f.last, f.points));
+        }
+    } else {
+        for (i, h) in heads.iter().enumerate() {
+            for (j, t) in tails.iter().enumerate() {
+                let Some(middle) = rays(grid, h.cell, t.cell) else {
+                    continue;
+                };
+                let cost =
+                    h.cost + t.cost + middle.windows(2).map(|w| dist(w[0].0, w[1].0)).sum::<f64>();
+                if best.as_ref().is_none_or(|b| cost < b.0) {
+                    best = Some((cost, i, j, middle));
+                }
             }
         }
     }

@@ -128,3 +128,98 @@ fn a_reverse_drive_longer_than_allowed_is_refused_saying_how_long() {
     assert!(needed > 5.1 && max == 3.0, "{needed} {max}");
     assert!(e.to_string().contains("more than max_reverse = 3 m"), "{e}");
 }
+
+/// The L-shaped corridor of `aisles.rs` (`width` wide, a corner at x = 10 from an
+/// aisle along x into one along y), with the start and goal poses given.
+fn l_corridor(width: f64, start: [f64; 3], goal: [f64; 3]) -> Layout {
+    let h = width / 2.0;
+    let rects = [
+        [4.0, 15.0, -4.0, -h],
+        [-1.0, 4.0, -4.0, -2.5],
+        [-1.0, 4.0, 2.5, 13.0],
+        [4.0, 10.0 - h, h, 8.0],
+        [4.0, 7.5, 8.0, 13.0],
+        [10.0 + h, 15.0, -4.0, 8.0],
+        [12.5, 15.0, 8.0, 13.0],
+        [-1.0, 15.0, 12.0, 13.0],
+    ];
+    Layout::from_toml(&rotated_layout(0.0, &rects, start, goal)).unwrap()
+}
+
+#[test]
+fn an_l_corridor_plans_with_the_start_or_the_goal_or_both_inside_it() {
+    let robot = WmrParams::default();
+    let up = std::f64::consts::FRAC_PI_2;
+    let (bay_start, bay_goal) = ([2.0, 0.0, 0.0], [10.0, 10.0, up]);
+    let (inner_start, inner_goal) = ([6.0, 0.0, 0.0], [10.0, 5.5, up]);
+    for width in [2.2, 2.3] {
+        for (what, start, goal) in [
+            ("start inside", inner_start, bay_goal),
+            ("goal inside", bay_start, inner_goal),
+            ("both inside", inner_start, inner_goal),
+        ] {
+            let layout = l_corridor(width, start, goal);
+            let p = plan(&layout, &robot, Style::Smooth, DT)
+                .unwrap_or_else(|e| panic!("{width} m, {what}: {e}"));
+            assert_from_start_to_goal(&layout, &p, &format!("{width} m, {what}"));
+            let clear = check_plan(&layout, &robot, &p);
+            assert!(
+                clear >= layout.planner.clearance - 1e-9,
+                "{width} m, {what}: {clear}"
+            );
+        }
+    }
+}
+
+#[test]
+fn a_t_junction_of_narrow_corridors_plans_between_its_arms() {
+    // A corridor along x, 2.2 m wide and closed at both ends, with a branch up at
+    // x = 7; the ends lie inside the arms, where the robot cannot turn.
+    let robot = WmrParams::default();
+    let h = 1.1;
+    let rects = [
+        [-1.0, 15.0, -4.0, -h],
+        [-1.0, 7.0 - h, h, 13.0],
+        [7.0 + h, 15.0, h, 13.0],
+    ];
+    let up = std::f64::consts::FRAC_PI_2;
+    for (what, start, goal) in [
+        ("left arm into the branch", [2.0, 0.0, 0.0], [7.0, 8.0, up]),
+        (
+            "branch into the right arm",
+            [7.0, 8.0, -up],
+            [12.0, 0.0, 0.0],
+        ),
+        (
+            "left arm to the right arm",
+            [2.0, 0.0, 0.0],
+            [12.0, 0.0, 0.0],
+        ),
+    ] {
+        let layout = Layout::from_toml(&rotated_layout(0.0, &rects, start, goal)).unwrap();
+        let p = plan(&layout, &robot, Style::Smooth, DT).unwrap_or_else(|e| panic!("{what}: {e}"));
+        assert_from_start_to_goal(&layout, &p, what);
+        let clear = check_plan(&layout, &robot, &p);
+        assert!(clear >= layout.planner.clearance - 1e-9, "{what}: {clear}");
+    }
+}
+
+/// The plan starts at the layout's start and ends at its goal (P0's pose, to 1 mm and
+/// 1 mrad).
+fn assert_from_start_to_goal(layout: &Layout, p: &Plan, what: &str) {
+    let robot = WmrParams::default();
+    let ends = [p.samples[0].pose, p.samples[p.samples.len() - 1].pose];
+    let planner_proc::layout::Route::Goal(goal) = layout.route else {
+        panic!("{what}: the layout has one goal");
+    };
+    let wants = [layout.start, goal].map(|q| [q.x, q.y, q.phi]);
+    for (pc, want) in ends.into_iter().zip(wants) {
+        let at = shared_types::model::p0_from_pc(&robot, pc);
+        let off = (at[0] - want[0]).hypot(at[1] - want[1]);
+        let turn = shared_types::wrap_angle(at[2] - want[2]).abs();
+        assert!(
+            off < 1e-3 && turn < 1e-3,
+            "{what}: at {at:?}, want {want:?}"
+        );
+    }
+}
