@@ -22,6 +22,7 @@ pub mod headings;
 pub mod layout;
 pub mod mapserver;
 pub mod plan;
+pub mod refusal;
 pub mod replan;
 pub mod reverse;
 pub mod search;

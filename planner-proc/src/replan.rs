@@ -248,9 +248,11 @@ pub fn replan(
         }
     }
     Err(match last_search_error {
-        Some(e @ (SearchError::GoalBlocked { .. } | SearchError::NoPath { .. })) => {
-            ReplanError::Search(e)
-        }
+        Some(
+            e @ (SearchError::GoalBlocked { .. }
+            | SearchError::NoPath { .. }
+            | SearchError::CornerTooTight { .. }),
+        ) => ReplanError::Search(e),
         _ => ReplanError::NoHandover { earliest },
     })
 }

@@ -23,10 +23,11 @@ use crate::geom::Point;
 use crate::grid::{COMFORT_SLACK, Grid};
 pub use crate::headings::HEADINGS;
 use crate::headings::landing;
+use crate::refusal::{DIAG, ORTHO, refusal};
+pub use crate::refusal::{SearchError, off_floor};
 use pathfinding::prelude::astar;
-use shared_types::Num;
 use std::cell::RefCell;
-use std::collections::{BinaryHeap, HashMap};
+use std::collections::HashMap;
 use std::f64::consts::PI;
 
 /// One leg's waypoints: a polyline of P0 from the start to the target, both included,
@@ -91,122 +92,6 @@ impl From<&crate::layout::PlannerLimits> for Reversing {
     }
 }
 
-/// Why no path was found.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum SearchError {
-    /// The footprint at the start pose is closer than the margin to an obstacle or wall.
-    #[error(
-        "start ({:.3}, {:.3}) is too close to an obstacle or wall for the robot",
-        Num(at[0]),
-        Num(at[1])
-    )]
-    StartBlocked {
-        /// The start point.
-        at: Point,
-    },
-    /// The footprint at a target's pose (its point and heading) is closer than the
-    /// margin to an obstacle or wall; `name` says which target.
-    #[error(
-        "{name} ({:.3}, {:.3}) is too close to an obstacle or wall for the robot",
-        Num(at[0]),
-        Num(at[1])
-    )]
-    GoalBlocked {
-        /// Which target (e.g. `goal`, `station 'press'`).
-        name: String,
-        /// The target point.
-        at: Point,
-    },
-    /// A target (or the start) lies outside the floor.
-    #[error(
-        "{name} ({:.3}, {:.3}) is outside the floor ({} × {} m)",
-        Num(at[0]),
-        Num(at[1]),
-        Num(size[0]),
-        Num(size[1])
-    )]
-    OffFloor {
-        /// Which point (`start`, `goal`, `station 'press'`).
-        name: String,
-        /// The point.
-        at: Point,
-        /// The floor's width and height (m).
-        size: [f64; 2],
-    },
-    /// The free space does not connect the two points.
-    #[error(
-        "no collision-free path from ({:.3}, {:.3}) to {to}",
-        Num(from[0]),
-        Num(from[1])
-    )]
-    NoPath {
-        /// Where the leg starts.
-        from: Point,
-        /// Which target the leg goes to.
-        to: String,
-    },
-    /// An end where the robot can neither turn nor drive on ahead, and reversing is off.
-    #[error(
-        "{name} ({:.3}, {:.3}) is in a dead end that cannot be {} without reversing \
-         (allow_reverse = false)",
-        Num(at[0]),
-        Num(at[1]),
-        if *leave { "left" } else { "reached" }
-    )]
-    DeadEnd {
-        /// Which end (`start`, `goal`, `station 'press'`).
-        name: String,
-        /// Its point.
-        at: Point,
-        /// Whether the robot must leave it (the start) or reach it (a target).
-        leave: bool,
-    },
-    /// The only way out of (or into) an end is backwards, longer than allowed.
-    #[error(
-        "{name} ({:.3}, {:.3}) can only be {} by reversing {:.2} m, more than \
-         max_reverse = {} m",
-        Num(at[0]),
-        Num(at[1]),
-        if *leave { "left" } else { "reached" },
-        Num(*needed),
-        Num(*max)
-    )]
-    ReverseTooLong {
-        /// Which end.
-        name: String,
-        /// Its point.
-        at: Point,
-        /// Whether the robot must leave it (the start) or reach it (a target).
-        leave: bool,
-        /// Length of the reverse drive (m).
-        needed: f64,
-        /// `max_reverse` (m).
-        max: f64,
-    },
-    /// Every way to the target passes a gap narrower than the footprint needs.
-    #[error(
-        "no collision-free path to {to}: the aisle at ({:.2}, {:.2}) is {:.2} m wide, \
-         the robot needs {:.2} m (body width plus the clearance on both sides)",
-        Num(at[0]),
-        Num(at[1]),
-        Num(*width),
-        Num(*needed)
-    )]
-    NarrowAisle {
-        /// Which target the leg goes to.
-        to: String,
-        /// The middle of the narrowest gap on the widest way (m).
-        at: Point,
-        /// Its width (m), to within a grid cell.
-        width: f64,
-        /// The width the footprint needs (m).
-        needed: f64,
-    },
-}
-
-const ORTHO: u64 = 1000;
-const DIAG: u64 = 1414;
-
 fn octile(a: (usize, usize), b: (usize, usize)) -> u64 {
     let dx = a.0.abs_diff(b.0) as u64;
     let dy = a.1.abs_diff(b.1) as u64;
@@ -262,16 +147,6 @@ fn shorten(grid: &Grid, points: &[Point], extra: f64) -> Vec<Point> {
         anchor = next;
     }
     out
-}
-
-/// The refusal of a point `p` off the grid's floor.
-pub fn off_floor(grid: &Grid, name: &str, p: Point) -> SearchError {
-    let res = grid.resolution();
-    SearchError::OffFloor {
-        name: name.to_string(),
-        at: p,
-        size: [grid.cols() as f64 * res, grid.rows() as f64 * res],
-    }
 }
 
 /// One leg's collision-free polyline from `from` (P0 at rest, heading `phi_from`) to
@@ -722,125 +597,6 @@ fn rays(
         prev = Some(n);
     }
     Some(pts)
-}
-
-/// Why no path exists: the narrowest gap on the widest way between the two cells (a
-/// maximin path over the clearance field, ignoring the cells within the enclosing
-/// circle of either end) if the footprint does not fit through it, else no path.
-fn refusal(
-    grid: &Grid,
-    start: (usize, usize),
-    goal: (usize, usize),
-    from: Point,
-    to_name: &str,
-) -> SearchError {
-    let (cols, rows) = (grid.cols(), grid.rows());
-    let (ps, pg) = (grid.centre(start), grid.centre(goal));
-    let r = grid.radius();
-    let value = |c: (usize, usize)| {
-        let p = grid.centre(c);
-        let near = |q: Point| (p[0] - q[0]).hypot(p[1] - q[1]) < r;
-        if near(ps) || near(pg) {
-            f32::INFINITY
-        } else {
-            grid.clearance_at(c) as f32
-        }
-    };
-    let n = cols * rows;
-    let mut best = vec![f32::NEG_INFINITY; n];
-    let mut parent = vec![u32::MAX; n];
-    let mut heap = BinaryHeap::new();
-    let si = start.1 * cols + start.0;
-    best[si] = value(start);
-    heap.push((OrdF32(best[si]), si as u32));
-    let gi = goal.1 * cols + goal.0;
-    while let Some((OrdF32(b), i)) = heap.pop() {
-        let i = i as usize;
-        if b < best[i] {
-            continue;
-        }
-        if i == gi {
-            break;
-        }
-        grid.for_each_neighbour((i % cols, i / cols), |nc, _| {
-            let m = nc.1 * cols + nc.0;
-            let nb = b.min(value(nc));
-            if nb > best[m] {
-                best[m] = nb;
-                parent[m] = i as u32;
-                heap.push((OrdF32(nb), m as u32));
-            }
-        });
-    }
-    let no_path = SearchError::NoPath {
-        from,
-        to: to_name.to_string(),
-    };
-    let needed = grid.needed_width();
-    let coarse = 2.0 * f64::from(best[gi]);
-    if !(coarse > 0.0 && coarse < needed + grid.resolution()) {
-        return no_path;
-    }
-    // The bottleneck: of the cells on the way at (about) that value, the one whose gap
-    // is narrowest. A gap's middle lies within a cell of such a cell's centre: its
-    // width is twice the largest exact clearance there.
-    let res = grid.resolution();
-    let refine = |centre: Point| {
-        let mut best_here = (0.0f64, centre);
-        for a in -5..=5 {
-            for b in -5..=5 {
-                let q = [
-                    centre[0] + a as f64 * res / 10.0,
-                    centre[1] + b as f64 * res / 10.0,
-                ];
-                let c = 2.0 * grid.point_clearance(q, needed);
-                if c > best_here.0 {
-                    best_here = (c, q);
-                }
-            }
-        }
-        best_here
-    };
-    let mut i = gi;
-    let (mut width, mut middle) = (f64::INFINITY, grid.centre(goal));
-    while i != si && parent[i] != u32::MAX {
-        let c = (i % cols, i / cols);
-        if f64::from(value(c)) <= f64::from(best[gi]) + res / 2.0 {
-            let (w, q) = refine(grid.centre(c));
-            if w < width {
-                (width, middle) = (w, q);
-            }
-        }
-        i = parent[i] as usize;
-    }
-    if width >= needed {
-        return no_path;
-    }
-    let at = middle;
-    SearchError::NarrowAisle {
-        to: to_name.to_string(),
-        at,
-        width,
-        needed,
-    }
-}
-
-/// An `f32` ordered by [`f32::total_cmp`], for the heap.
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct OrdF32(f32);
-
-impl Eq for OrdF32 {}
-
-impl PartialOrd for OrdF32 {
-    fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
-        Some(self.cmp(other))
-    }
-}
-
-impl Ord for OrdF32 {
-    fn cmp(&self, other: &Self) -> std::cmp::Ordering {
-        self.0.total_cmp(&other.0)
-    }
 }
 
 #[cfg(test)]

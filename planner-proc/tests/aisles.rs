@@ -27,6 +27,27 @@ fn polygon(points: &[Point]) -> String {
 /// A layout from rectangles `[x0, x1] × [y0, y1]` in local coordinates, rotated by
 /// `angle` about the origin and moved into a floor that holds the local box
 /// `[-1, 15] × [-4, 13]`; start and goal poses in local coordinates.
+/// Where the local origin's box corner lands: the local box (−1…15 × −4…13) rotated by
+/// `angle` has its lower-left bound here, which becomes the floor's origin.
+fn floor_origin(angle: f64) -> Point {
+    let (s, c) = angle.sin_cos();
+    let rot = |p: Point| [c * p[0] - s * p[1], s * p[0] + c * p[1]];
+    let corners = [[-1.0, -4.0], [15.0, -4.0], [15.0, 13.0], [-1.0, 13.0]].map(rot);
+    [
+        corners.iter().map(|p| p[0]).fold(f64::INFINITY, f64::min),
+        corners.iter().map(|p| p[1]).fold(f64::INFINITY, f64::min),
+    ]
+}
+
+/// A floor point of a layout made by [`rotated_layout`] with `angle`, back in the local
+/// frame.
+fn unrotate(q: Point, angle: f64) -> Point {
+    let lo = floor_origin(angle);
+    let p = [q[0] + lo[0], q[1] + lo[1]];
+    let (s, c) = angle.sin_cos();
+    [c * p[0] + s * p[1], -s * p[0] + c * p[1]]
+}
+
 pub(crate) fn rotated_layout(
     angle: f64,
     rects: &[[f64; 4]],
@@ -36,10 +57,7 @@ pub(crate) fn rotated_layout(
     let (s, c) = angle.sin_cos();
     let rot = |p: Point| [c * p[0] - s * p[1], s * p[0] + c * p[1]];
     let corners = [[-1.0, -4.0], [15.0, -4.0], [15.0, 13.0], [-1.0, 13.0]].map(rot);
-    let lo = [
-        corners.iter().map(|p| p[0]).fold(f64::INFINITY, f64::min),
-        corners.iter().map(|p| p[1]).fold(f64::INFINITY, f64::min),
-    ];
+    let lo = floor_origin(angle);
     let hi = [
         corners
             .iter()
@@ -349,10 +367,24 @@ fn l_shaped_aisles_plan_where_the_footprint_can_be_driven_round_the_corner() {
                     );
                     assert!((w - width).abs() <= res + 1e-9, "{case}: said {w} m wide");
                 }
-                // Wide enough to drive straight, too narrow to drive round the corner.
-                Err(PlanError::Search(SearchError::NoPath { .. })) => {
-                    assert!(width >= needed - res, "{case}: no reason given");
+                // Wide enough to drive straight, too narrow to drive round the corner:
+                // the refusal names the corner (within half the aisle and 0.5 m of
+                // where the centrelines cross, x = 10, y = 0 in the local frame), the
+                // width and what turning in place needs.
+                Err(PlanError::Search(
+                    e @ SearchError::CornerTooTight {
+                        at, width: w, turn, ..
+                    },
+                )) => {
+                    assert!(width >= needed - res, "{case}: {e}");
                     assert!(width < L_CORNER + res, "{case}: the corner can be driven");
+                    let local = unrotate(at, angle);
+                    let corner = [10.0, 0.0];
+                    let off = (local[0] - corner[0]).hypot(local[1] - corner[1]);
+                    assert!(off < width / 2.0 + 0.5, "{case}: corner at {local:?}: {e}");
+                    assert!((w - width).abs() <= res + 1e-9, "{case}: said {w} m wide");
+                    assert!((turn - 2.0 * 1.2).abs() < 1e-9, "{case}: {e}");
+                    assert!(!e.to_string().contains('\n'), "{case}: {e}");
                 }
                 Err(e) => panic!("{case}: {e}"),
             }

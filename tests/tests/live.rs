@@ -436,7 +436,7 @@ fn live_serves_every_topic_and_the_scene_and_refuses_commands_by_default() {
         .iter()
         .map(|e| e["id"].as_str().unwrap())
         .collect();
-    assert_eq!(ids, ["robot", "robot_measured", "reference"]);
+    assert_eq!(ids, ["robot", "robot_measured", "reference", "direction"]);
     assert!(robot.len() >= 10, "{} robot updates", robot.len());
     let mut poses = Vec::new();
     for (_, r) in &robot {

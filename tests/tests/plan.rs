@@ -351,3 +351,74 @@ fn wmr_plan_refuses_a_dead_end_without_reversing_in_one_line_with_exit_code_2() 
         assert!(!csv.exists(), "nothing is written");
     }
 }
+
+/// An L-shaped aisle `width` wide on a 16 × 17 m floor: along x from a bay round the
+/// start (3, 4) to a corner at x = 11, then up along y to a bay round the goal
+/// (11, 14).
+fn l_aisle_layout(width: f64) -> String {
+    let h = width / 2.0;
+    let rects = [
+        [4.0, 15.0, -4.0, -h],
+        [-1.0, 4.0, -4.0, -2.5],
+        [-1.0, 4.0, 2.5, 13.0],
+        [4.0, 10.0 - h, h, 8.0],
+        [4.0, 7.5, 8.0, 13.0],
+        [10.0 + h, 15.0, -4.0, 8.0],
+        [12.5, 15.0, 8.0, 13.0],
+        [-1.0, 15.0, 12.0, 13.0],
+    ];
+    let mut text = String::from("[floor]\nwidth = 16.0\nheight = 17.0\n");
+    for r in rects {
+        text += &format!(
+            "[[obstacle]]\nkind = \"rect\"\nx = {}\ny = {}\nwidth = {}\nheight = {}\n",
+            r[0] + 1.0,
+            r[2] + 4.0,
+            r[1] - r[0],
+            r[3] - r[2]
+        );
+    }
+    text + "[start]\nx = 3.0\ny = 4.0\nphi = 0.0\n[goal]\nx = 11.0\ny = 14.0\nphi = 1.5707963\n"
+}
+
+#[test]
+fn wmr_plan_names_a_corner_too_tight_and_an_aisle_too_narrow_in_one_line_with_exit_code_2() {
+    let dir = TempDir::new("tight");
+    let csv = dir.join("traj.csv");
+    for (width, says) in [
+        // Wide enough to drive straight (2.0 m), too tight round the corner at
+        // (11, 4), where the aisles' centrelines cross.
+        (
+            2.1,
+            vec![
+                "no collision-free path to goal: the corner at (1",
+                "is too tight to drive round in a way 2.10 m wide at its narrowest, \
+                 and turning in place there needs 2.40 m clear all round",
+            ],
+        ),
+        (
+            1.9,
+            vec![
+                "no collision-free path to goal: the aisle at (",
+                "is 1.90 m wide, the robot needs 2.00 m",
+            ],
+        ),
+    ] {
+        let file = dir.join("layout.toml");
+        std::fs::write(&file, l_aisle_layout(width)).unwrap();
+        let o = wmr(&[
+            "plan",
+            "--layout",
+            file.to_str().unwrap(),
+            "--out",
+            csv.to_str().unwrap(),
+        ]);
+        let err = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{width} m: {err}");
+        assert_eq!(err.trim_end().lines().count(), 1, "{width} m: {err}");
+        assert!(err.contains(file.to_str().unwrap()), "{err}");
+        for s in says {
+            assert!(err.contains(s), "{width} m: {err}");
+        }
+        assert!(!csv.exists(), "nothing is written");
+    }
+}

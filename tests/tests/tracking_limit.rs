@@ -168,13 +168,14 @@ fn tracking_error_events(controller: &Value) -> Vec<Value> {
 }
 
 #[test]
-fn a_reverse_drive_that_leaves_its_path_latches_at_the_limit_names_it_and_exits_1() {
-    let dir = TempDir::new("reverse");
-    let csv = reverse_csv(&dir);
+fn a_run_that_leaves_its_path_latches_at_the_limit_names_it_and_exits_1() {
+    // RMAC-PID on figure8 winds up past the limit in its first lap (the test above,
+    // in process); on the stack the protective stop ends it.
+    let dir = TempDir::new("windup");
     let (console, s, c, code) = lockstep(
-        "rev",
+        "f8pid",
         &dir,
-        &["--trajectory", &csv, "--start-offset", OFFSET_ARG],
+        &["--trajectory", "figure8", "--controller", "rmac-pid"],
     );
     assert_eq!(code, Some(1), "{console}");
     let reason = reason_text(REASON_TRACKING_ERROR);

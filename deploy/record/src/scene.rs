@@ -10,12 +10,15 @@
 //!   station's pose and its name as text). Written once at the start and again with
 //!   every plan, so a viewer that opens the file (or connects) later still has it.
 //! - `/scene/plan` (`foxglove.SceneUpdate`): entity `plan`, the path of Pc of the plan
-//!   being followed as a line strip (at most [`PLAN_LINE_POINTS`] points), with its
-//!   `plan_id` in the entity's metadata; written with every new plan.
+//!   being followed as a line strip (at most [`PLAN_LINE_POINTS`] points; then one
+//!   purple strip over each stretch driven backwards, and a red sphere at each cusp),
+//!   with its `plan_id` in the entity's metadata; written with every new plan.
 //! - `/scene/robot` (`foxglove.SceneUpdate`): entity `robot` (the chassis footprint
 //!   `body_length × body_width`, centred on P0, as a cube at the true pose), entity
 //!   `robot_measured` (the same footprint as an outline at the controller's measured
-//!   pose) and entity `reference` (a sphere at the reference point of Pc).
+//!   pose), entity `reference` (a sphere at the reference point of Pc) and entity
+//!   `direction` (an arrow from P0 the way the robot drives, green ahead and purple
+//!   backwards, none at rest; metadata `direction`: `forward`, `backwards`, `at rest`).
 //! - `/tf` (`foxglove.FrameTransform`): `world` → `base_link` (the true pose of P0) and
 //!   `world` → `base_link_measured` (P0 as the controller measures it).
 //!
@@ -190,6 +193,7 @@ impl SceneTracker {
             json: robot_update(
                 &self.setup,
                 t.pose_p0,
+                t.body_velocity[0],
                 measured,
                 self.status.map(|s| s.reference),
                 time,
@@ -363,21 +367,91 @@ pub fn plan_update(header: &TrajectoryHeader, points: &[TrajectoryPoint]) -> Val
         {"key": "plan_id", "value": header.plan_id.to_string()},
         {"key": "goal_id", "value": header.goal_id.to_string()},
     ]);
-    let lines = vec![line(0, pts, 0.03, color(0.2, 0.9, 0.3, 1.0))];
+    let mut lines = vec![line(0, pts, 0.03, color(0.2, 0.9, 0.3, 1.0))];
+    let (backwards, cusps) = direction_of(points);
+    lines.extend(backwards.into_iter().map(|(a, b)| {
+        let step = (b - a).div_ceil(PLAN_LINE_POINTS).max(1);
+        let mut pts: Vec<Value> = (a..=b)
+            .step_by(step)
+            .map(|k| point(points[k].v[1], points[k].v[2], 0.02))
+            .collect();
+        if !(b - a).is_multiple_of(step) {
+            pts.push(point(points[b].v[1], points[b].v[2], 0.02));
+        }
+        line(0, pts, 0.05, reverse_color())
+    }));
+    let spheres: Vec<Value> = cusps
+        .iter()
+        .map(|&k| {
+            json!({
+                "pose": pose(points[k].v[1], points[k].v[2], 0.05, 0.0),
+                "size": {"x": 0.2, "y": 0.2, "z": 0.2},
+                "color": color(0.9, 0.15, 0.15, 1.0),
+            })
+        })
+        .collect();
     update(vec![entity(
         "plan",
         WORLD_FRAME,
         header.stamp_ns,
         meta,
-        json!({"lines": lines}),
+        json!({"lines": lines, "spheres": spheres}),
     )])
 }
 
-/// The robot at its true pose of P0 `truth`, and where the controller measures it
-/// (`measured`, P0) and its reference point of Pc.
+/// The colour of what is driven backwards: the plan's reverse stretches, the arrow of
+/// a robot reversing.
+fn reverse_color() -> Value {
+    color(0.6, 0.3, 0.9, 1.0)
+}
+
+/// Speeds (m/s) below this count as at rest.
+const AT_REST: f64 = 1e-6;
+
+/// The plan's stretches driven backwards (first and last sample index, inclusive) and
+/// its cusps (the samples where the direction changes, at rest). A sample's direction
+/// is the sign of Pc's velocity along the heading, which is P0's speed; samples at
+/// rest belong to the stretch they end.
+fn direction_of(points: &[TrajectoryPoint]) -> (Vec<(usize, usize)>, Vec<usize>) {
+    let mut backwards = Vec::new();
+    let mut cusps = Vec::new();
+    let mut current: Option<bool> = None;
+    let mut run_start = 0;
+    for (k, p) in points.iter().enumerate() {
+        let (phi, vx, vy) = (p.v[3], p.v[4], p.v[5]);
+        let v = vx * phi.cos() + vy * phi.sin();
+        if v.abs() < AT_REST {
+            continue;
+        }
+        let reverse = v < 0.0;
+        match current {
+            Some(r) if r == reverse => {}
+            Some(r) => {
+                // The cusp: the last sample at rest before the new direction.
+                let cusp = k - 1;
+                if r {
+                    backwards.push((run_start, cusp));
+                }
+                cusps.push(cusp);
+                run_start = cusp;
+            }
+            None => run_start = 0,
+        }
+        current = Some(reverse);
+    }
+    if current == Some(true) {
+        backwards.push((run_start, points.len() - 1));
+    }
+    (backwards, cusps)
+}
+
+/// The robot at its true pose of P0 `truth`, driving at P0's speed `speed` (m/s,
+/// negative backwards), and where the controller measures it (`measured`, P0) and its
+/// reference point of Pc.
 pub fn robot_update(
     setup: &SceneSetup,
     truth: [f64; 3],
+    speed: f64,
     measured: Option<[f64; 3]>,
     reference: Option<[f64; 3]>,
     ns: u64,
@@ -427,8 +501,43 @@ pub fn robot_update(
             json!({"spheres": [sphere]}),
         ));
     }
+    // The driving direction: an arrow from P0 along the way it moves (green ahead,
+    // purple backwards), none at rest; the entity's metadata says which.
+    let moving = speed.abs() >= DRIVING;
+    let (towards, arrow_color, says) = if !moving {
+        (truth[2], color(0.2, 0.9, 0.3, 1.0), "at rest")
+    } else if speed > 0.0 {
+        (truth[2], color(0.2, 0.9, 0.3, 1.0), "forward")
+    } else {
+        (
+            truth[2] + std::f64::consts::PI,
+            reverse_color(),
+            "backwards",
+        )
+    };
+    let arrows: Vec<Value> = if moving {
+        vec![json!({
+            "pose": pose(truth[0], truth[1], 0.4, towards),
+            "shaft_length": 0.6 * l, "shaft_diameter": 0.08,
+            "head_length": 0.25, "head_diameter": 0.2,
+            "color": arrow_color,
+        })]
+    } else {
+        Vec::new()
+    };
+    entities.push(entity(
+        "direction",
+        WORLD_FRAME,
+        ns,
+        json!([{"key": "direction", "value": says}]),
+        json!({"arrows": arrows}),
+    ));
     update(entities)
 }
+
+/// P0's speed (m/s) from which the robot counts as driving, for its arrow: the
+/// controller's direction hysteresis.
+const DRIVING: f64 = 1e-3;
 
 /// `world` → `child` at P0's pose `p`.
 pub fn transform(child: &str, p: [f64; 3], ns: u64) -> Value {
@@ -578,6 +687,98 @@ mod tests {
             (x - (1.0 - d * 0.5f64.cos())).abs() < 1e-12,
             "P0 from Pc: {x}"
         );
+    }
+
+    /// A plan along x: forward from x = 0 to 2, at rest at the cusp, backwards to
+    /// x = 1 (heading 0 throughout), sampled every 1 ms at speeds up to 0.5 m/s.
+    fn forward_then_back() -> Vec<TrajectoryPoint> {
+        let mut points = Vec::new();
+        let mut push = |x: f64, v: f64| {
+            let mut s = [0.0; 10];
+            s[0] = points.len() as f64 * 1e-3;
+            (s[1], s[2], s[4]) = (x, 1.0, v);
+            points.push(TrajectoryPoint { v: s });
+        };
+        // Speed ramps (a half sine) over each stretch, at rest at the ends.
+        let stretch = |len: f64, n: usize, k: usize| {
+            let u = k as f64 / n as f64;
+            let x = len * (u - (std::f64::consts::TAU * u).sin() / std::f64::consts::TAU);
+            let v = len * (1.0 - (std::f64::consts::TAU * u).cos()) / (n as f64 * 1e-3);
+            (x, v)
+        };
+        for k in 0..=8000 {
+            let (x, v) = stretch(2.0, 8000, k);
+            push(x, v);
+        }
+        for k in 1..=4000 {
+            let (x, v) = stretch(1.0, 4000, k);
+            push(2.0 - x, -v);
+        }
+        points
+    }
+
+    #[test]
+    fn the_plan_shows_its_backwards_stretches_and_cusps_and_the_robot_its_direction() {
+        let points = forward_then_back();
+        let header = TrajectoryHeader {
+            plan_id: 1,
+            sample_count: points.len() as u64,
+            ..TrajectoryHeader::default()
+        };
+        let plan = plan_update(&header, &points);
+        conforms(&plan, &schema(SceneChannel::Plan), "plan");
+        let e = &plan["entities"][0];
+        let lines = e["lines"].as_array().unwrap();
+        assert_eq!(lines.len(), 2, "the whole path and one backwards stretch");
+        let back = lines[1]["points"].as_array().unwrap();
+        let x = |p: &Value| p["x"].as_f64().unwrap();
+        assert!(
+            (x(&back[0]) - 2.0).abs() < 1e-6,
+            "from the cusp: {}",
+            back[0]
+        );
+        assert_eq!(x(back.last().unwrap()), 1.0, "to the end");
+        assert!(back.iter().all(|p| (1.0..=2.0 + 1e-9).contains(&x(p))));
+        assert_ne!(lines[1]["color"], lines[0]["color"]);
+        let cusps = e["spheres"].as_array().unwrap();
+        assert_eq!(cusps.len(), 1);
+        assert!((x(&cusps[0]["pose"]["position"]) - 2.0).abs() < 1e-6);
+        // Forward only: no backwards stretch, no cusp.
+        let ahead = plan_update(&header, &points[..8001]);
+        assert_eq!(ahead["entities"][0]["lines"].as_array().unwrap().len(), 1);
+        assert!(
+            ahead["entities"][0]["spheres"]
+                .as_array()
+                .unwrap()
+                .is_empty()
+        );
+
+        let setup = SceneSetup::new(&Params::default(), None);
+        let arrow_heading = |speed: f64| {
+            let r = robot_update(&setup, [1.0, 1.0, 0.3], speed, None, None, 0);
+            conforms(&r, &schema(SceneChannel::Robot), "robot");
+            let d = r["entities"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .find(|e| e["id"] == "direction")
+                .unwrap()
+                .clone();
+            let says = d["metadata"][0]["value"].as_str().unwrap().to_string();
+            let heading = d["arrows"].as_array().unwrap().first().map(|a| {
+                let q = &a["pose"]["orientation"];
+                2.0 * q["z"].as_f64().unwrap().atan2(q["w"].as_f64().unwrap())
+            });
+            (says, heading)
+        };
+        let (says, h) = arrow_heading(0.4);
+        assert_eq!(says, "forward");
+        assert!((h.unwrap() - 0.3).abs() < 1e-12);
+        let (says, h) = arrow_heading(-0.4);
+        assert_eq!(says, "backwards");
+        let h = h.unwrap();
+        assert!((shared_types::wrap_angle(h - 0.3 - std::f64::consts::PI)).abs() < 1e-12);
+        assert_eq!(arrow_heading(0.0), ("at rest".to_string(), None));
     }
 
     #[test]
