@@ -111,8 +111,16 @@ fn straight_aisle(width: f64, angle: f64) -> String {
 /// An L-shaped aisle `width` wide: from a bay round the start along x to a corner at
 /// x = 10, then up along y to a bay round the goal.
 fn l_aisle(width: f64, angle: f64) -> String {
+    let up = std::f64::consts::FRAC_PI_2;
+    rotated_layout(angle, &l_rects(width), [2.0, 0.0, 0.0], [10.0, 10.0, up])
+}
+
+/// The rectangles of the L-shaped aisle `width` wide (local frame): the aisle along x
+/// at y = 0 from the start bay (x < 4) to the corner at x = 10, up along x = 10 to the
+/// goal bay (y > 8).
+pub(crate) fn l_rects(width: f64) -> [[f64; 4]; 8] {
     let h = width / 2.0;
-    let rects = [
+    [
         [4.0, 15.0, -4.0, -h],
         [-1.0, 4.0, -4.0, -2.5],
         [-1.0, 4.0, 2.5, 13.0],
@@ -121,9 +129,7 @@ fn l_aisle(width: f64, angle: f64) -> String {
         [10.0 + h, 15.0, -4.0, 8.0],
         [12.5, 15.0, 8.0, 13.0],
         [-1.0, 15.0, 12.0, 13.0],
-    ];
-    let up = std::f64::consts::FRAC_PI_2;
-    rotated_layout(angle, &rects, [2.0, 0.0, 0.0], [10.0, 10.0, up])
+    ]
 }
 
 /// Exact distance from P0 to the nearest obstacle outline or wall.

@@ -3,7 +3,7 @@
 //! independent check with the clearance asserted; without reversing (or with too short
 //! a reverse allowance) the refusal says why in one line.
 
-use crate::aisles::{check_plan, rotated_layout};
+use crate::aisles::{check_plan, l_rects, rotated_layout};
 use planner_proc::search::SearchError;
 use planner_proc::smooth::Piece;
 use planner_proc::{Layout, Plan, PlanError, Style, plan, validate};
@@ -132,18 +132,7 @@ fn a_reverse_drive_longer_than_allowed_is_refused_saying_how_long() {
 /// The L-shaped corridor of `aisles.rs` (`width` wide, a corner at x = 10 from an
 /// aisle along x into one along y), with the start and goal poses given.
 fn l_corridor(width: f64, start: [f64; 3], goal: [f64; 3]) -> Layout {
-    let h = width / 2.0;
-    let rects = [
-        [4.0, 15.0, -4.0, -h],
-        [-1.0, 4.0, -4.0, -2.5],
-        [-1.0, 4.0, 2.5, 13.0],
-        [4.0, 10.0 - h, h, 8.0],
-        [4.0, 7.5, 8.0, 13.0],
-        [10.0 + h, 15.0, -4.0, 8.0],
-        [12.5, 15.0, 8.0, 13.0],
-        [-1.0, 15.0, 12.0, 13.0],
-    ];
-    Layout::from_toml(&rotated_layout(0.0, &rects, start, goal)).unwrap()
+    Layout::from_toml(&rotated_layout(0.0, &l_rects(width), start, goal)).unwrap()
 }
 
 #[test]
