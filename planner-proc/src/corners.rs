@@ -353,14 +353,7 @@ pub(crate) fn search(grid: &Grid, firsts: &[(From, u64)], lasts: &[(To, u64)]) -
             let total = g + way_in;
             if done.as_ref().is_none_or(|d| total < d.0) {
                 let points = reconstruct(grid, &nodes, i);
-                done = Some((
-                    total,
-                    Found {
-                        first: origin as usize,
-                        last,
-                        points,
-                    },
-                ));
+                keep(&mut done, total, origin, last, points);
             }
         }
         if narrow {
@@ -375,17 +368,7 @@ pub(crate) fn search(grid: &Grid, firsts: &[(From, u64)], lasts: &[(To, u64)]) -
                         None => dist(p, target),
                     };
                     points.push((target, None));
-                    let total = g + mm(length);
-                    if done.as_ref().is_none_or(|d| total < d.0) {
-                        done = Some((
-                            total,
-                            Found {
-                                first: origin as usize,
-                                last,
-                                points,
-                            },
-                        ));
-                    }
+                    keep(&mut done, g + mm(length), origin, last, points);
                 }
             }
         }
@@ -485,6 +468,27 @@ pub(crate) fn search(grid: &Grid, firsts: &[(From, u64)], lasts: &[(To, u64)]) -
         }
     }
     done.map(|d| d.1)
+}
+
+/// Keeps the end reached from start `origin` at end `last` along `points` if its
+/// total cost beats the one kept so far.
+fn keep(
+    done: &mut Option<(u64, Found)>,
+    total: u64,
+    origin: u32,
+    last: usize,
+    points: Vec<(Point, Option<f64>)>,
+) {
+    if done.as_ref().is_none_or(|d| total < d.0) {
+        *done = Some((
+            total,
+            Found {
+                first: origin as usize,
+                last,
+                points,
+            },
+        ));
+    }
 }
 
 /// A node reached from its parent, waiting in the heap.

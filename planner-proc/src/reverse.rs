@@ -11,8 +11,7 @@
 use crate::geom::Point;
 use crate::grid::Grid;
 use crate::search::Leg;
-use crate::smooth::{Curve, Piece, Segment, Style, leg_pieces_with};
-use shared_types::wrap_angle;
+use crate::smooth::{Curve, Piece, Segment, Style, leg_pieces_with, turn_to};
 use std::f64::consts::PI;
 
 fn dir(a: Point, b: Point) -> f64 {
@@ -35,17 +34,6 @@ pub fn leg_pieces(
     }
     let mut pieces = Vec::new();
     let mut heading = phi_start;
-    let turn = |pieces: &mut Vec<Piece>, at: Point, heading: &mut f64, target: f64| {
-        let delta = wrap_angle(target - *heading);
-        if delta.abs() > 1e-9 {
-            pieces.push(Piece::Turn {
-                at,
-                from: *heading,
-                delta,
-            });
-        }
-        *heading += delta;
-    };
     let mut a = 0;
     while a + 1 < n {
         let backwards = leg.is_reverse(a);
@@ -57,13 +45,13 @@ pub fn leg_pieces(
         if backwards {
             for i in a..b {
                 let (p, q) = (leg.points[i], leg.points[i + 1]);
-                turn(&mut pieces, p, &mut heading, dir(p, q) + PI);
+                turn_to(&mut pieces, p, &mut heading, dir(p, q) + PI);
                 let length = (q[0] - p[0]).hypot(q[1] - p[1]);
                 let line = Segment::line(p, heading - PI, length);
                 pieces.push(Piece::Reverse(Curve::new(vec![line])));
             }
             if last {
-                turn(&mut pieces, leg.points[b], &mut heading, phi_end);
+                turn_to(&mut pieces, leg.points[b], &mut heading, phi_end);
             }
         } else {
             let end = if last {

@@ -545,6 +545,20 @@ pub fn leg_pieces(
     leg_pieces_with(grid, points, &[], phi_start, phi_end, style)
 }
 
+/// Appends to `pieces` the turn in place at `at` from `heading` to `target` (the
+/// shorter way round; none within 1e-9 rad), and moves `heading` on by it (unwrapped).
+pub(crate) fn turn_to(pieces: &mut Vec<Piece>, at: Point, heading: &mut f64, target: f64) {
+    let delta = wrap_angle(target - *heading);
+    if delta.abs() > 1e-9 {
+        pieces.push(Piece::Turn {
+            at,
+            from: *heading,
+            delta,
+        });
+    }
+    *heading += delta;
+}
+
 /// [`leg_pieces`] with corners fixed by the search: `fixed[k] = Some(t)` makes the
 /// corner at `points[k]` the pair of smooth ramps of tangent length `t` in every style
 /// (the search checked its swept footprint; it lies where the robot may not turn in
@@ -561,17 +575,6 @@ pub fn leg_pieces_with(
     let fixed_at = |k: usize| fixed.get(k).copied().flatten();
     let mut pieces = Vec::new();
     let mut heading = phi_start;
-    let turn = |pieces: &mut Vec<Piece>, at: Point, heading: &mut f64, target: f64| {
-        let delta = wrap_angle(target - *heading);
-        if delta.abs() > 1e-9 {
-            pieces.push(Piece::Turn {
-                at,
-                from: *heading,
-                delta,
-            });
-        }
-        *heading += delta;
-    };
     let n = points.len();
     if n >= 2 {
         // Unwrapped headings of the segments.
@@ -632,7 +635,7 @@ pub fn leg_pieces_with(
         }
         let mut segs: Vec<Segment> = Vec::new();
         let mut cursor = points[0];
-        turn(&mut pieces, cursor, &mut heading, hs[0]);
+        turn_to(&mut pieces, cursor, &mut heading, hs[0]);
         for k in 1..n {
             let h_in = hs[k - 1];
             let t_here = if k < n - 1 {
@@ -662,7 +665,7 @@ pub fn leg_pieces_with(
                     }
                     heading = h_in;
                     cursor = points[k];
-                    turn(&mut pieces, cursor, &mut heading, hs[k]);
+                    turn_to(&mut pieces, cursor, &mut heading, hs[k]);
                 }
             }
         }
@@ -672,7 +675,7 @@ pub fn leg_pieces_with(
         heading = hs[n - 2];
     }
     let last = points[n - 1];
-    turn(&mut pieces, last, &mut heading, phi_end);
+    turn_to(&mut pieces, last, &mut heading, phi_end);
     (pieces, heading)
 }
 
