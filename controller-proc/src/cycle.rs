@@ -81,13 +81,15 @@ mod events;
 pub use config::*;
 pub use events::*;
 
+use crate::teleop::{Teleop, TeleopConfig, TeleopEvent, TeleopInput};
 use crate::watchdog::{Watchdog, WatchdogConfig, WatchdogVerdict};
 use crate::{Controller, ControllerConfig, DEFAULT_BRAKE_DECEL};
 use shared_types::messages::{
     ControllerStatus, ESTOP_ENGAGED, EStop, MODE_ESTOP, MODE_LOCKSTEP, MODE_SAFE_STOP,
     MODE_TRACKING, REASON_ESTOP, REASON_ESTOP_RELEASED, REASON_NONE, REASON_RUN_BRAKE,
     REASON_SENSOR_TIMEOUT, REASON_TRACKING_ERROR, RUN_BRAKE, RunControl, STATE_ESTOP,
-    STATE_SAFE_STOP, STATE_TRACKING, SensorSample, TorqueCommand, reason_text,
+    STATE_SAFE_STOP, STATE_TRACKING, SceneHeader, SceneSegment, SensorSample, TorqueCommand,
+    TwistCommand, reason_text,
 };
 use shared_types::metrics::{MetricsAccumulator, TrackingMetrics, tracking_error};
 use shared_types::reports::ControllerEvent;
@@ -102,6 +104,8 @@ pub struct Orders {
     pub run_control: Option<RunControl>,
     /// The operators' e-stop.
     pub estop: Option<EStop>,
+    /// The operators' newest twist (teleop).
+    pub twist: Option<TwistCommand>,
 }
 
 /// The plan a cycle follows.
@@ -281,6 +285,10 @@ pub struct CycleCore {
     /// The tracking error as measured (the sample against the reference) over the
     /// samples used while tracking: the run's figures where no ground truth exists.
     measured: MetricsAccumulator,
+    /// Driving by hand: the twists' reference and the guard.
+    teleop: Teleop,
+    /// Cycles left in which a hand-over's torque steps are measured.
+    switch_window: u32,
 }
 
 impl CycleCore {
@@ -323,6 +331,8 @@ impl CycleCore {
             events: Vec::with_capacity(EVENT_CAPACITY),
             events_dropped: 0,
             measured: MetricsAccumulator::new(cfg.controller.dt),
+            teleop: Teleop::new(cfg.teleop, &cfg.controller.robot),
+            switch_window: 0,
         };
         core.mode = core.current_mode();
         Ok(core)
@@ -346,6 +356,17 @@ impl CycleCore {
     /// The controller (the law and its state).
     pub fn controller(&self) -> &Controller {
         &self.controller
+    }
+
+    /// Teleop: its counters, limits and guard.
+    pub fn teleop(&self) -> &Teleop {
+        &self.teleop
+    }
+
+    /// Takes the layout's scene (the twists' limits and the guard's edges); whether it
+    /// was usable. Not on the cycle's path: the node reads it before the loop.
+    pub fn set_scene(&mut self, header: &SceneHeader, segments: &[SceneSegment]) -> bool {
+        self.teleop.set_scene(header, segments)
     }
 
     /// Whether the run is in lockstep (the launcher's run control said so).
@@ -395,6 +416,9 @@ impl CycleCore {
                 });
             }
             self.on_estop(engaged);
+        }
+        if let Some(tw) = orders.twist {
+            self.teleop.offer(tw);
         }
     }
 
@@ -447,7 +471,7 @@ impl CycleCore {
             PlanSwitch::None => {}
         }
         self.last_t = s.t;
-        let reference = wake.plan.trajectory.sample(s.t);
+        let reference = self.reference(wake, s);
         if verdict == WatchdogVerdict::Use && self.dog.timed_out() {
             self.after_outage(&reference, s);
         }
@@ -502,6 +526,14 @@ impl CycleCore {
             }
         };
         let command = out.map(|out| {
+            if self.switch_window > 0 {
+                self.switch_window -= 1;
+                let last = self.status.torque;
+                let step = (out.torque[0] - last[0])
+                    .abs()
+                    .max((out.torque[1] - last[1]).abs());
+                self.teleop.note_switch_step(step);
+            }
             self.counters.saturated_cycles += u64::from(out.saturated);
             self.counters.afc_fallback_cycles += u64::from(out.afc_fallback);
             self.status.error = out.error;
@@ -528,6 +560,10 @@ impl CycleCore {
             samples_missed: self.counters.samples_missed,
             plan_id: wake.plan.id,
             measured: s.pose,
+            drive: u32::from(self.teleop.active()),
+            guard: self.teleop.status().2,
+            twist: self.teleop.status().0,
+            twist_target: self.teleop.status().1,
             ..self.status
         };
         Cycle {
@@ -551,6 +587,36 @@ impl CycleCore {
             ..self.status
         };
         self.status
+    }
+
+    /// The reference of this cycle: the plan's, or the twists' while driven by hand
+    /// (which a twist takes over and a plan starting where it stands hands back).
+    fn reference(&mut self, wake: &Wake<'_>, s: &SensorSample) -> RefSample {
+        let plan = wake.plan.trajectory.sample(s.t);
+        let mode = self.current_mode();
+        let out = self.teleop.cycle(&TeleopInput {
+            t: s.t,
+            plan: &plan,
+            adopted: wake.switch == PlanSwitch::Adopted,
+            measured: s.pose,
+            tracking: mode.state == STATE_TRACKING,
+            released: mode.reason == REASON_ESTOP_RELEASED,
+        });
+        if out.restarted {
+            // A twist after an e-stop's release starts from rest, as a new plan does.
+            self.released = false;
+            self.controller.reset();
+        }
+        for e in out.events.into_iter().flatten() {
+            if matches!(e, TeleopEvent::Started { .. } | TeleopEvent::Ended { .. })
+                && !out.restarted
+            {
+                self.switch_window = crate::teleop::SWITCH_WINDOW;
+            }
+            // Logged in time order, as every event.
+            self.push(Event::Teleop(e.not_before(self.mode_t)));
+        }
+        out.reference.unwrap_or(plan)
     }
 
     /// Enters `mode` at scenario time `t`: logs it, and marks the start of an outage.
@@ -1126,7 +1192,7 @@ mod tests {
                 Event::Resumed { .. } => Some('R'),
                 Event::Latched { .. } => Some('L'),
                 Event::TrackingError { .. } => Some('E'),
-                Event::EStop { .. } => None,
+                Event::EStop { .. } | Event::Teleop(_) => None,
             })
             .collect()
     }

@@ -9,6 +9,7 @@ pub mod afc;
 pub mod cycle;
 pub mod direction;
 pub mod estimator;
+pub mod teleop;
 pub mod watchdog;
 
 pub use afc::Afc;

@@ -7,6 +7,8 @@ use controller_proc::cycle::{
     CycleConfig, CycleCore, DEFAULT_MAX_OUTAGE, DEFAULT_MAX_TRACKING_ERROR, DEFAULT_RESUME_ERROR,
     Orders, Plan, PlanSwitch, Wake,
 };
+use controller_proc::teleop::TeleopConfig;
+use controller_proc::teleop::hold::{self, TwistHold};
 use controller_proc::watchdog::DEFAULT_TIMEOUT_PERIODS;
 use controller_proc::{ControllerConfig, DEFAULT_BRAKE_DECEL, Law, WatchdogConfig};
 use shared_types::messages::*;
@@ -56,6 +58,18 @@ pub struct Cli {
     #[arg(long, default_value_t = DEFAULT_TIMEOUT_PERIODS,
           value_parser = clap::value_parser!(u32).range(1..=1000))]
     watchdog_periods: u32,
+    /// How long a twist (teleop) stays valid (ms); then the reference comes to rest.
+    #[arg(long, default_value_t = 500, value_name = "MS",
+          value_parser = clap::value_parser!(u64).range(1..=60_000))]
+    twist_timeout_ms: u64,
+    /// The collision guard of teleop.
+    #[arg(long, value_enum, default_value = "on")]
+    guard: OnOff,
+    /// A rehearsal: an operator holds the twist (V m/s, W rad/s) from scenario time T
+    /// for S seconds, sent every 50 ms by this process's cycle count, as `wmr sim
+    /// --inject` does (repeatable).
+    #[arg(long, value_name = "T:twist:V,W:S", value_parser = controller_proc::teleop::hold::parse_twist_hold)]
+    inject: Vec<TwistHold>,
 }
 
 /// Two limits, `M,RAD`.
@@ -94,6 +108,9 @@ struct Ports {
     status: Sender<ControllerStatus>,
     run_control: Receiver<RunControl>,
     estop: Receiver<EStop>,
+    twist: Receiver<TwistCommand>,
+    /// Rehearsed twists go out here (only with `--inject T:twist`).
+    rehearsed: Option<Sender<TwistCommand>>,
     follower: PlanFollower,
     /// How long to poll for a sample before blocking.
     spin: Duration,
@@ -119,6 +136,9 @@ trait Io {
     fn send(&self, command: TorqueCommand) -> Result<(), IpcError>;
     /// Publishes a status (for monitors only: a failure costs nothing).
     fn publish(&self, status: ControllerStatus);
+    /// Publishes a rehearsed twist (`--inject`), so recorders and replays see it as
+    /// any operator's; this process ignores its own twists on the topic.
+    fn rehearse(&self, twist: TwistCommand);
     /// Whether the process was asked to stop.
     fn stop_requested(&self) -> bool;
 }
@@ -141,6 +161,12 @@ impl Io for Ports {
         Ok(Orders {
             run_control: self.run_control.receive_latest()?.0,
             estop: self.estop.receive_latest()?.0,
+            // A rehearsal's own twists were taken when they were sent.
+            twist: self
+                .twist
+                .receive_latest()?
+                .0
+                .filter(|t| t.sender_pid != std::process::id()),
         })
     }
     fn poll_plan(&self, t: f64, plan: &mut Box<ActivePlan>) -> PlanSwitch {
@@ -155,6 +181,11 @@ impl Io for Ports {
     }
     fn publish(&self, status: ControllerStatus) {
         let _ = self.status.publish(status);
+    }
+    fn rehearse(&self, twist: TwistCommand) {
+        if let Some(tx) = &self.rehearsed {
+            let _ = tx.send(twist);
+        }
     }
     fn stop_requested(&self) -> bool {
         rt::stop_requested()
@@ -186,6 +217,8 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     let stack = &booted.stack;
     let (sensor, commands, status) = (stack.receiver()?, stack.sender()?, stack.sender()?);
     let (run_control, estop) = (stack.receiver()?, stack.receiver()?);
+    let twist = stack.receiver()?;
+    let scenes = stack.scene_subscriber()?;
     let Some(plan) = booted.first_plan(args)? else {
         return Ok(ExitCode::SUCCESS);
     };
@@ -195,6 +228,12 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         status,
         run_control,
         estop,
+        twist,
+        rehearsed: if cli.inject.is_empty() {
+            None
+        } else {
+            Some(stack.sender()?)
+        },
         follower: PlanFollower::spawn(&args.stack, "controller-plans", plan.plan_id)?,
         spin: args.spin(),
     };
@@ -216,7 +255,25 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         max_outage: cli.max_outage,
         max_tracking_error: cli.max_tracking_error.0,
         brake_decel: cli.brake_decel,
+        teleop: TeleopConfig {
+            timeout: cli.twist_timeout_ms as f64 / 1e3,
+            guard: cli.guard.is_on(),
+        },
     })?;
+    // The planner publishes the layout's scene before its first plan: it is here now.
+    // Twists are ignored (and counted) without one.
+    match first_scene(&scenes)? {
+        Some((header, segments)) if core.set_scene(&header, &segments) => tracing::info!(
+            "controller-proc: teleop with the layout's scene ({} edges, clearance {} m), guard {}",
+            segments.len(),
+            header.clearance,
+            cli.guard
+        ),
+        Some(_) => tracing::warn!(
+            "controller-proc: the layout's scene has unusable limits: twists are ignored"
+        ),
+        None => tracing::warn!("controller-proc: no scene from the planner: twists are ignored"),
+    }
     tracing::info!(
         "controller-proc: stack '{}', {} with AFC {}, plan of {:.1} s",
         args.stack,
@@ -231,7 +288,12 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         compute: LatencyHistogram::new(),
         sensor_to_controller: LatencyHistogram::new(),
     };
-    let result = control_loop(&ports, &mut core, &mut plan, &mut hist);
+    let rehearsal = Rehearsal {
+        holds: &cli.inject,
+        dt: params.loop_.dt,
+        seq: 0,
+    };
+    let result = control_loop(&ports, &mut core, &mut plan, &mut hist, rehearsal);
     let n = core.counters();
     let (events, events_dropped) = core.events();
     let report = ControllerReport {
@@ -264,6 +326,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         events_dropped,
         measured_cycles: core.measured_tracking_cycles(),
         measured_tracking: core.measured_tracking(),
+        teleop: core.teleop().counters().report(),
         latency_ns: ControllerLatency {
             period: hist.period.summary(),
             compute: hist.compute.summary(),
@@ -286,12 +349,36 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
+/// The scene, waiting a little for iceoryx2 to deliver its history.
+fn first_scene(
+    scenes: &wmr_runtime::ipc::SceneSubscriber,
+) -> Result<Option<(SceneHeader, Vec<SceneSegment>)>, IpcError> {
+    for _ in 0..100 {
+        if let Some(scene) = scenes.receive()? {
+            return Ok(Some(scene));
+        }
+        if rt::stop_requested() {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    Ok(None)
+}
+
+/// Twists held as a rehearsal (`--inject T:twist:V,W:S`), sent by the sample's `seq`.
+struct Rehearsal<'a> {
+    holds: &'a [TwistHold],
+    dt: f64,
+    seq: u64,
+}
+
 /// The per-cycle path: one blocking wait, shared-memory reads and writes, one notify.
 fn control_loop(
     io: &impl Io,
     core: &mut CycleCore,
     plan: &mut Box<ActivePlan>,
     hist: &mut Histograms,
+    mut rehearsal: Rehearsal<'_>,
 ) -> Result<(), IpcError> {
     while !io.stop_requested() {
         // Armed, the wait ends at the watchdog's deadline; in lockstep there is no clock.
@@ -308,6 +395,24 @@ fn control_loop(
         let Some((sample, read)) = io.sample()? else {
             continue;
         };
+        if let Some(twist) = hold::twist_at(
+            rehearsal.holds,
+            sample.seq,
+            rehearsal.dt,
+            &mut rehearsal.seq,
+        ) {
+            // Stamped as its sample: a replay hands it to the core at this cycle.
+            let twist = TwistCommand {
+                stamp_ns: sample.stamp_ns,
+                sender_pid: std::process::id(),
+                ..twist
+            };
+            io.rehearse(twist);
+            core.orders(Orders {
+                twist: Some(twist),
+                ..Orders::default()
+            });
+        }
         let switch = io.poll_plan(sample.t, plan);
         let cycle = core.step(&Wake {
             now: wake,
@@ -423,6 +528,7 @@ mod tests {
         fn publish(&self, status: ControllerStatus) {
             self.published.borrow_mut().push(status);
         }
+        fn rehearse(&self, _twist: TwistCommand) {}
         fn stop_requested(&self) -> bool {
             self.stop.get()
         }
@@ -473,7 +579,12 @@ mod tests {
             compute: LatencyHistogram::new(),
             sensor_to_controller: LatencyHistogram::new(),
         };
-        control_loop(&io, &mut core, &mut plan, &mut hist).unwrap();
+        let rehearsal = Rehearsal {
+            holds: &[],
+            dt: 1e-3,
+            seq: 0,
+        };
+        control_loop(&io, &mut core, &mut plan, &mut hist, rehearsal).unwrap();
 
         let sent = io.sent.borrow();
         assert_eq!(sent.len(), 5);

@@ -67,6 +67,7 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
         Command::CheckRt(args) => command::check_rt::run(&args),
         Command::Live(args) => command::live::run(&args),
         Command::Top(args) => command::top::run(&args),
+        Command::Teleop(args) => command::teleop::run(&args),
         Command::Topic(args) => command::topic::run(&args),
         Command::Bridge(args) => command::fleet::bridge(&args),
         Command::Fleet(args) => command::fleet::fleet(&args),

@@ -25,6 +25,7 @@ pub mod plan;
 pub mod refusal;
 pub mod replan;
 pub mod reverse;
+pub mod scene;
 pub mod search;
 pub mod smooth;
 pub mod timing;

@@ -191,8 +191,42 @@ impl Planner {
         let mut retried = false;
         let dt = self.params.loop_.dt;
         let (state, reason) = robot.map_or((STATE_TRACKING, REASON_NONE), |s| (s.state, s.reason));
+        let by_hand = robot.filter(|s| s.drive == DRIVE_TELEOP);
+        if let Some(s) = by_hand
+            && state == STATE_TRACKING
+            && (s.twist != [0.0; 2] || s.twist_target != [0.0; 2])
+        {
+            return refused(
+                goal.id,
+                self.plan_id,
+                &format!(
+                    "the robot is driven by hand (v = {:.2} m/s, ω = {:.2} rad/s): let go of the controls, and send the goal once it is at rest",
+                    s.twist[0], s.twist[1]
+                ),
+            );
+        }
         let r = loop {
             let planned = match (state, reason) {
+                (STATE_TRACKING, _) if by_hand.is_some() => {
+                    // Driven by hand and at rest: start exactly where the twists'
+                    // reference stands, so the plan takes over without a jump.
+                    let pc = robot.map_or([0.0; 3], |s| s.reference);
+                    let d = self.params.robot.cg_offset;
+                    let start = Pose {
+                        x: pc[0] - d * pc[2].cos(),
+                        y: pc[1] - d * pc[2].sin(),
+                        phi: pc[2],
+                    };
+                    replan_from_rest(
+                        layout,
+                        &self.params.robot,
+                        self.style,
+                        dt,
+                        start,
+                        earliest,
+                        &route,
+                    )
+                }
                 (STATE_TRACKING, _) | (STATE_STARTING, _) => replan(
                     layout,
                     &self.params.robot,
@@ -357,6 +391,11 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     let booted = boot::join(Role::Planner, args, params)?;
     let (params, stack) = (booted.params, booted.stack);
     let publisher = stack.trajectory_publisher(samples.len())?;
+    // The layout's scene first (the controller reads it once it has its first plan).
+    let (scene_header, segments) =
+        planner_proc::scene::scene(layout.as_ref(), &params.robot, monotonic_now().0)?;
+    let scenes = stack.scene_publisher(segments.len())?;
+    scenes.publish(scene_header, &segments)?;
     let goals: Receiver<GoalRequest> = stack.receiver()?;
     let status: Sender<PlannerStatus> = stack.sender()?;
     let robot: Receiver<ControllerStatus> = stack.receiver()?;
@@ -402,6 +441,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     // publisher updates its connections, so the planner stays up and does that every 10 ms.
     while !rt::stop_requested() {
         publisher.update_connections();
+        scenes.update_connections();
         status.update_connections();
         if let (Some(s), _) = robot.receive_latest()? {
             planner.robot = Some(s);

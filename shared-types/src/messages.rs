@@ -277,7 +277,7 @@ pub fn reason_text(code: u32) -> &'static str {
 #[cfg_attr(
     feature = "zero-copy",
     derive(ZeroCopySend),
-    type_name("WmrControllerStatusV2")
+    type_name("WmrControllerStatusV3")
 )]
 #[repr(C)]
 pub struct ControllerStatus {
@@ -313,6 +313,152 @@ pub struct ControllerStatus {
     pub plan_id: u64,
     /// Measured pose of Pc this cycle `[x, y, φ]` (m, m, rad).
     pub measured: [f64; 3],
+    /// What the reference comes from, one of `DRIVE_*`: 0 the plan, 1 twists (teleop).
+    /// (This and the next three are new in V3; a V2 recording reads with them 0.)
+    #[serde(default)]
+    pub drive: u32,
+    /// The collision guard in teleop, one of `GUARD_*`: 0 off (following a plan, or
+    /// `[teleop] guard = false`), 1 clear, 2 slowing the twist, 3 stopped short.
+    #[serde(default)]
+    pub guard: u32,
+    /// Body twist `[v, ω]` of P0 the reference moves with this cycle (m/s, rad/s).
+    #[serde(default)]
+    pub twist: [f64; 2],
+    /// The twist the reference is heading for in teleop `[v, ω]` (m/s, rad/s): the
+    /// newest command, clipped to the limits and scaled by the guard; 0 after a timeout.
+    #[serde(default)]
+    pub twist_target: [f64; 2],
+}
+
+/// The type name of the controller status before teleop (V3 added `drive`, `guard`,
+/// `twist`, `twist_target` at its end): recordings of it still read.
+pub const CONTROLLER_STATUS_V2: &str = "WmrControllerStatusV2";
+
+/// `ControllerStatus::drive`: the reference is the plan's.
+pub const DRIVE_PLAN: u32 = 0;
+/// `ControllerStatus::drive`: the reference follows the operators' twists (teleop).
+pub const DRIVE_TELEOP: u32 = 1;
+
+/// `ControllerStatus::guard`: not running (a plan is followed, or the guard is off).
+pub const GUARD_OFF: u32 = 0;
+/// `ControllerStatus::guard`: the twist passes unchanged.
+pub const GUARD_CLEAR: u32 = 1;
+/// `ControllerStatus::guard`: the twist is scaled down: the robot could not stop short
+/// of an obstacle at the commanded speed.
+pub const GUARD_SLOWING: u32 = 2;
+/// `ControllerStatus::guard`: the twist is zeroed: the footprint is at the clearance.
+pub const GUARD_STOPPED: u32 = 3;
+
+/// What a `ControllerStatus::guard` code means.
+pub fn guard_text(code: u32) -> &'static str {
+    match code {
+        GUARD_OFF => "off",
+        GUARD_CLEAR => "clear",
+        GUARD_SLOWING => "slowing",
+        GUARD_STOPPED => "stopped short",
+        _ => "unknown",
+    }
+}
+
+/// `TwistCommand::source`: sent by a program of its own (`wmr topic`-like clients).
+pub const TWIST_SOURCE_OTHER: u32 = 0;
+/// `TwistCommand::source`: the terminal (`wmr teleop`).
+pub const TWIST_SOURCE_TERMINAL: u32 = 1;
+/// `TwistCommand::source`: a gamepad (`wmr teleop --gamepad`).
+pub const TWIST_SOURCE_GAMEPAD: u32 = 2;
+/// `TwistCommand::source`: a Foxglove client of `wmr live` (`/cmd_vel`).
+pub const TWIST_SOURCE_LIVE: u32 = 3;
+/// `TwistCommand::source`: the fleet bridge (`wmr fleet teleop`).
+pub const TWIST_SOURCE_FLEET: u32 = 4;
+/// `TwistCommand::source`: the ROS 2 bridge (`cmd_vel`).
+pub const TWIST_SOURCE_ROS2: u32 = 5;
+
+/// What a `TwistCommand::source` code names.
+pub fn twist_source_text(code: u32) -> &'static str {
+    match code {
+        TWIST_SOURCE_TERMINAL => "terminal",
+        TWIST_SOURCE_GAMEPAD => "gamepad",
+        TWIST_SOURCE_LIVE => "live view",
+        TWIST_SOURCE_FLEET => "fleet",
+        TWIST_SOURCE_ROS2 => "ROS 2",
+        _ => "other",
+    }
+}
+
+/// A velocity command for the base from an operator (teleop, `cmd_vel`): the body
+/// twist of P0. The newest one counts; it is valid for `[teleop] timeout_ms` after the
+/// cycle that read it, then the reference decelerates to rest.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, JsonSchema)]
+#[cfg_attr(
+    feature = "zero-copy",
+    derive(ZeroCopySend),
+    type_name("WmrTwistCommandV1")
+)]
+#[repr(C)]
+pub struct TwistCommand {
+    /// Counted by the sender from 0, one per twist sent.
+    pub seq: u64,
+    /// Monotonic time of sending (ns).
+    pub stamp_ns: u64,
+    /// Forward speed of P0 (m/s; negative: backwards).
+    pub v: f64,
+    /// Yaw rate (rad/s, counter-clockwise positive).
+    pub omega: f64,
+    /// Who sent it, one of `TWIST_SOURCE_*`.
+    pub source: u32,
+    /// The sender's process id.
+    pub sender_pid: u32,
+}
+
+/// Largest scene the scene service carries, in segments.
+pub const SCENE_MAX_SEGMENTS: u64 = 4096;
+
+/// The user header of the layout's scene (`wmr/<stack>/scene`): what the collision
+/// guard and the twists' reference generator need of the layout, published by the
+/// planner once at start (history 1). The payload is `segment_count`
+/// [`SceneSegment`]s: every edge of every obstacle and of the floor's walls.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, JsonSchema)]
+#[cfg_attr(
+    feature = "zero-copy",
+    derive(ZeroCopySend),
+    type_name("WmrSceneHeaderV1")
+)]
+#[repr(C)]
+pub struct SceneHeader {
+    /// Monotonic time of publication (ns).
+    pub stamp_ns: u64,
+    /// Segments in the payload.
+    pub segment_count: u64,
+    /// Speed limit of P0 (m/s), the layout's `[planner] v_max`.
+    pub v_max: f64,
+    /// Tangential acceleration limit of P0 (m/s²).
+    pub a_max: f64,
+    /// Jerk limit of P0 (m/s³).
+    pub j_max: f64,
+    /// Speed limit of each wheel (rad/s).
+    pub wheel_speed_max: f64,
+    /// Lateral acceleration limit of P0 (m/s²).
+    pub a_lat_max: f64,
+    /// Margin kept between the body footprint and obstacles or walls (m).
+    pub clearance: f64,
+    /// Yaw-rate limit of a turn in place `r · wheel_speed_max / b` of the planner's
+    /// robot (rad/s): for front ends to show (the controller computes its own).
+    pub omega_max: f64,
+}
+
+/// One edge of the scene: a segment from `a` to `b` (m, world frame).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, JsonSchema)]
+#[cfg_attr(
+    feature = "zero-copy",
+    derive(ZeroCopySend),
+    type_name("WmrSceneSegmentV1")
+)]
+#[repr(C)]
+pub struct SceneSegment {
+    /// One end `[x, y]` (m).
+    pub a: [f64; 2],
+    /// The other end `[x, y]` (m).
+    pub b: [f64; 2],
 }
 
 /// Largest plan the trajectory topic carries, in samples (1 200 s at 1 kHz).
@@ -600,7 +746,7 @@ named! {
     TorqueCommand = "WmrTorqueCommandV1" on Command;
     DriverState = "WmrDriverStateV1" on DriverState;
     PlantTruth = "WmrPlantTruthV1" on Truth;
-    ControllerStatus = "WmrControllerStatusV2" on ControllerStatus;
+    ControllerStatus = "WmrControllerStatusV3" on ControllerStatus;
     TrajectoryPoint = "WmrTrajectoryPointV1";
     TrajectoryHeader = "WmrTrajectoryHeaderV2";
     GoalRequest = "WmrGoalRequestV1" on Goal;
@@ -608,6 +754,9 @@ named! {
     EStop = "WmrEStopV1" on EStop;
     RecorderAck = "WmrRecorderAckV1" on RecorderAck;
     RunControl = "WmrRunControlV1" on RunControl;
+    TwistCommand = "WmrTwistCommandV1" on Twist;
+    SceneHeader = "WmrSceneHeaderV1";
+    SceneSegment = "WmrSceneSegmentV1";
 }
 
 #[cfg(test)]
@@ -696,7 +845,11 @@ mod tests {
                 deadline_misses,
                 samples_missed,
                 plan_id,
-                measured
+                measured,
+                drive,
+                guard,
+                twist,
+                twist_target
             ),
             layout!(TrajectoryPoint, v),
             layout!(
@@ -730,6 +883,20 @@ mod tests {
             layout!(RunControl, seq, epoch_ns, cycles, period_ns, state, mode),
             layout!(EStop, seq, stamp_ns, state, sender_pid),
             layout!(RecorderAck, seq, stamp_ns, commands),
+            layout!(TwistCommand, seq, stamp_ns, v, omega, source, sender_pid),
+            layout!(
+                SceneHeader,
+                stamp_ns,
+                segment_count,
+                v_max,
+                a_max,
+                j_max,
+                wheel_speed_max,
+                a_lat_max,
+                clearance,
+                omega_max
+            ),
+            layout!(SceneSegment, a, b),
         ]
     }
 

@@ -131,6 +131,48 @@ pub enum ControllerEvent {
         /// The sender's PID.
         sender_pid: u32,
     },
+    /// Twists took over the reference (driving by hand), the first from `source`.
+    TeleopStarted {
+        /// Scenario time (s).
+        #[serde(deserialize_with = "f64_or_nan")]
+        t: f64,
+        /// `terminal`, `gamepad`, `live view`, `fleet`, `ROS 2` or `other`.
+        source: String,
+        /// The reference pose of Pc it took over at `[x, y, φ]` (m, m, rad).
+        pose: [f64; 3],
+    },
+    /// A plan took over from the twists.
+    TeleopEnded {
+        /// Scenario time (s).
+        #[serde(deserialize_with = "f64_or_nan")]
+        t: f64,
+    },
+    /// No fresh twist within `[teleop] timeout_ms`: the reference came to rest.
+    TwistTimeout {
+        /// Scenario time (s).
+        #[serde(deserialize_with = "f64_or_nan")]
+        t: f64,
+    },
+    /// The collision guard changed state: `clear`, `slowing` or `stopped short`.
+    Guard {
+        /// Scenario time (s).
+        #[serde(deserialize_with = "f64_or_nan")]
+        t: f64,
+        /// The guard's state.
+        state: String,
+        /// The free distance along the twist's path (m, rad for a turn in place; null
+        /// beyond the search's horizon).
+        free: Option<f64>,
+        /// The reference pose of P0 `[x, y, φ]` (m, m, rad).
+        pose: [f64; 3],
+    },
+    /// A plan came while driven by hand and did not start where the twists' reference
+    /// stood at rest: teleop went on.
+    PlanRefusedInTeleop {
+        /// Scenario time (s).
+        #[serde(deserialize_with = "f64_or_nan")]
+        t: f64,
+    },
 }
 
 impl ControllerEvent {
@@ -141,9 +183,41 @@ impl ControllerEvent {
             | ControllerEvent::Resumed { t, .. }
             | ControllerEvent::Latched { t, .. }
             | ControllerEvent::TrackingError { t, .. }
-            | ControllerEvent::EStop { t, .. } => *t,
+            | ControllerEvent::EStop { t, .. }
+            | ControllerEvent::TeleopStarted { t, .. }
+            | ControllerEvent::TeleopEnded { t }
+            | ControllerEvent::TwistTimeout { t }
+            | ControllerEvent::Guard { t, .. }
+            | ControllerEvent::PlanRefusedInTeleop { t } => *t,
         }
     }
+}
+
+/// What driving by hand did over a run (`controller.json`'s `teleop`).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct TeleopReport {
+    /// Twists read.
+    pub twists: u64,
+    /// Twists clipped into the limits.
+    pub clipped: u64,
+    /// Twists refused (a value not finite).
+    pub refused: u64,
+    /// Twists ignored while the robot was held (or before the layout's scene came).
+    pub ignored: u64,
+    /// Lapses of the twists' timeout.
+    pub timeouts: u64,
+    /// Times the guard began to slow a twist.
+    pub guard_slowed: u64,
+    /// Times the guard stopped the robot short of an obstacle.
+    pub guard_stopped: u64,
+    /// Plans refused while driven by hand (not starting where the robot stood at rest).
+    pub plans_refused: u64,
+    /// Cycles driven by twists.
+    pub cycles: u64,
+    /// The largest step of either commanded torque between two cycles within 50 cycles
+    /// of a hand-over between a plan and the twists (N m).
+    #[serde(default)]
+    pub switch_torque_step_nm: f64,
 }
 
 /// The controller's histograms.
@@ -211,6 +285,9 @@ pub struct ControllerReport {
     /// those cycles: the run's figures where no ground truth exists (a real drive).
     #[serde(default)]
     pub measured_tracking: TrackingMetrics,
+    /// Driving by hand: what the twists and the guard did.
+    #[serde(default)]
+    pub teleop: TeleopReport,
     /// Histograms (ns).
     pub latency_ns: ControllerLatency,
 }

@@ -26,11 +26,13 @@ pub enum Topic {
     EStop,
     /// `RecorderAck`, recorder → plant (lockstep flow control).
     RecorderAck,
+    /// `TwistCommand`, operators (teleop, `cmd_vel`) → controller.
+    Twist,
 }
 
 impl Topic {
     /// Every topic.
-    pub const ALL: [Topic; 11] = [
+    pub const ALL: [Topic; 12] = [
         Topic::Trajectory,
         Topic::Sensor,
         Topic::Command,
@@ -42,6 +44,7 @@ impl Topic {
         Topic::PlannerStatus,
         Topic::EStop,
         Topic::RecorderAck,
+        Topic::Twist,
     ];
 
     /// The last component of the service name.
@@ -58,6 +61,7 @@ impl Topic {
             Topic::PlannerStatus => "planner_status",
             Topic::EStop => "estop",
             Topic::RecorderAck => "recorder_ack",
+            Topic::Twist => "twist",
         }
     }
 
@@ -65,6 +69,13 @@ impl Topic {
     pub fn service_name(self, stack: &str) -> String {
         format!("wmr/{stack}/{}", self.suffix())
     }
+}
+
+/// The service of the layout's scene (a [`crate::messages::SceneHeader`] and its
+/// segments; not a topic of the table: it is published once, by the planner):
+/// `wmr/<stack>/scene`.
+pub fn scene_service_name(stack: &str) -> String {
+    format!("wmr/{stack}/scene")
 }
 
 /// The four processes of a stack. Each has one name everywhere: its binary

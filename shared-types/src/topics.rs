@@ -18,7 +18,7 @@
 //!   disagreed here (the recorder counted its gaps and repeats, `wmr topic` did not):
 //!   the controller's cycle core (`controller_proc::cycle`) settles it, the status is
 //!   not a counted sequence.
-//! - `RunControl`, `EStop`, `RecorderAck`: the sender changes it with every publication
+//! - `RunControl`, `EStop`, `RecorderAck`, `TwistCommand`: the sender changes it with every publication
 //!   by a rule of its own (an order's count, acknowledged commands) ([`SeqRule::Order`]).
 //! - `GoalRequest`, `PlannerStatus`, the trajectory: no `seq` ([`SeqRule::Absent`]).
 
@@ -93,6 +93,7 @@ macro_rules! topic_rows {
             PlannerStatus: PlannerStatus, stamp [stamp_ns], seq [] Absent;
             EStop: EStop, stamp [stamp_ns], seq [seq] Order;
             RecorderAck: RecorderAck, stamp [stamp_ns], seq [seq] Order;
+            Twist: TwistCommand, stamp [stamp_ns], seq [seq] Order;
         }
     };
 }
@@ -111,7 +112,7 @@ macro_rules! impl_topic_messages {
         })*
 
         /// The table: every topic of [`Topic::ALL`], in its order.
-        pub const TOPICS: [TopicInfo; 11] = [
+        pub const TOPICS: [TopicInfo; 12] = [
             TopicInfo {
                 topic: Topic::Trajectory,
                 type_name: TrajectoryPoint::TYPE_NAME,

@@ -22,6 +22,7 @@ fn scenario(law: Law, afc: bool, d: DisturbancePreset, tr: Trajectory, duration:
         // would end RMAC-PID's figure8 at t = 23 s.
         safety: Safety::default().without_tracking_limit(),
         sensor_drops: Vec::new(),
+        teleop: Default::default(),
     }
 }
 

@@ -22,5 +22,6 @@ mod safety;
 mod stack;
 mod stops;
 mod supervise;
+mod teleop;
 mod tracking_limit;
 mod watch;

@@ -18,7 +18,8 @@ use plant_proc::{Disturbance, DisturbancePreset, Plant, PlantCore, PlantOrders};
 use sensor_proc::{Output, Sensor, SensorCore, Tick};
 use shared_types::messages::{
     DRIVER_FLAG_AXIS_ERROR, DRIVER_FLAG_STALE, DriverState, ESTOP_ENGAGED, ESTOP_RELEASED, EStop,
-    MODE_TRACKING, RUN_GO, RunControl, SENSOR_FLAG_STALE, SensorSample, TorqueCommand,
+    MODE_TRACKING, RUN_GO, RunControl, SENSOR_FLAG_STALE, SceneSegment, SensorSample,
+    TorqueCommand, TwistCommand,
 };
 use shared_types::model;
 use shared_types::params::{AfcSource, ControllerParams, SensingPreset, WmrParams};
@@ -139,6 +140,26 @@ fn the_controller_cycle_core_does_not_allocate_through_a_run_with_stops() {
         (1, Trajectory::Figure8(Figure8::default())),
         (2, Trajectory::Figure8(Figure8::default())),
     ];
+    // Walls round the figure of eight, for the guard of the twists below.
+    let (scene, walls) = planner_proc::scene::scene(
+        Some(
+            &planner_proc::Layout::from_toml(
+                "[floor]\nwidth = 20.0\nheight = 20.0\n[start]\nx = 1.0\ny = 1.0\nphi = 0.0\n[goal]\nx = 2.0\ny = 2.0\nphi = 0.0\n",
+            )
+            .unwrap(),
+        ),
+        &WmrParams::default(),
+        0,
+    )
+    .unwrap();
+    let shifted: Vec<SceneSegment> = walls
+        .iter()
+        .map(|s| SceneSegment {
+            a: [s.a[0] - 10.0, s.a[1] - 10.0],
+            b: [s.b[0] - 10.0, s.b[1] - 10.0],
+        })
+        .collect();
+    assert!(core.set_scene(&scene, &shifted));
     let mut statuses = 0u64;
     let mut commands = 0u64;
     let n = allocations_in(|| {
@@ -148,6 +169,7 @@ fn the_controller_cycle_core_does_not_allocate_through_a_run_with_stops() {
                 ..RunControl::default()
             }),
             estop: None,
+            twist: None,
         });
         let mut plan = 0;
         for k in 0..1200u64 {
@@ -165,6 +187,18 @@ fn the_controller_cycle_core_does_not_allocate_through_a_run_with_stops() {
                         },
                         ..EStop::default()
                     }),
+                    twist: None,
+                }),
+                // Twists take over from the plan (and the guard runs), time out, and
+                // after the e-stop's release start again from rest.
+                200..300 | 860..900 if k % 20 == 0 => core.orders(Orders {
+                    twist: Some(TwistCommand {
+                        seq: k,
+                        v: 0.3,
+                        omega: 0.2,
+                        ..TwistCommand::default()
+                    }),
+                    ..Orders::default()
                 }),
                 800 => {
                     plan = 1;
@@ -200,6 +234,9 @@ fn the_controller_cycle_core_does_not_allocate_through_a_run_with_stops() {
         }
     });
     assert_eq!(n, 0, "allocations in 1200 wake-ups");
+    let t = core.teleop().counters();
+    assert_eq!(t.twists, 7, "{t:?}");
+    assert!(t.cycles > 100 && t.timeouts >= 1, "teleop drove: {t:?}");
     let c = core.counters();
     assert!(statuses > 0, "no timeout published while idle");
     // The stall, and the ten stale samples (stale samples time the watchdog out too).

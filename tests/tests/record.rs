@@ -5,7 +5,7 @@
 //! records a live stack and counts gaps; every recording carries the 3D scene in Foxglove's well-known types, which the
 //! Python `mcap` reader opens.
 
-use serde_json::Value;
+use serde_json::{Value, json};
 use std::borrow::Cow;
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
@@ -70,7 +70,7 @@ fn sim_recording_has_one_channel_per_topic_and_a_sample_and_command_per_cycle() 
     );
     let expected = [
         ("/command", "WmrTorqueCommandV1"),
-        ("/controller_status", "WmrControllerStatusV2"),
+        ("/controller_status", "WmrControllerStatusV3"),
         ("/driver_state", "WmrDriverStateV1"),
         ("/scene/floor", "foxglove.SceneUpdate"),
         ("/scene/plan", "foxglove.SceneUpdate"),
@@ -646,7 +646,9 @@ fn recordings_from_before_the_serde_codec_read_the_same_and_are_written_the_same
         }
         assert_eq!(new, old, "{name}: the messages read back differ");
 
-        // Byte for byte the same JSON on the same channels, schema names unchanged.
+        // Byte for byte the same JSON on the same channels, schema names unchanged; but
+        // the controller's status, recorded as V2 before teleop, is written as V3 (its
+        // four teleop fields, 0 in a V2 recording, added at the end).
         let (before, after) = (channels(&old_file), channels(&new_file));
         assert_eq!(
             before.keys().collect::<Vec<_>>(),
@@ -655,8 +657,22 @@ fn recordings_from_before_the_serde_codec_read_the_same_and_are_written_the_same
         );
         for (topic, (key, messages)) in &before {
             let (new_key, new_messages) = &after[topic];
-            assert_eq!(new_key, key, "{name} {topic}: schema, encodings, metadata");
             assert_eq!(new_messages.len(), messages.len(), "{name} {topic}");
+            if key.0 == CONTROLLER_STATUS_V2 {
+                assert_eq!(new_key.0, ControllerStatus::TYPE_NAME, "{name} {topic}");
+                assert_eq!(
+                    (&new_key.1, &new_key.2, &new_key.3),
+                    (&key.1, &key.2, &key.3),
+                    "{name} {topic}"
+                );
+                for (a, b) in messages.iter().zip(new_messages) {
+                    let decode =
+                        |j: &[u8]| wmr::record::codec::from_slice::<ControllerStatus>(j).unwrap();
+                    assert_eq!((a.0, decode(&a.1)), (b.0, decode(&b.1)), "{name} {topic}");
+                }
+                continue;
+            }
+            assert_eq!(new_key, key, "{name} {topic}: schema, encodings, metadata");
             for (k, (a, b)) in messages.iter().zip(new_messages).enumerate() {
                 assert!(
                     a == b,
@@ -694,9 +710,17 @@ fn a_new_sim_recording_has_the_layout_of_one_from_before_the_serde_codec() {
         channels(&fixture("sim.mcap")),
         channels(&out.join("run.mcap")),
     );
+    // The status is V3 since teleop (V2 before).
     let layout = |c: &Channels| -> Vec<(String, String, usize)> {
         c.iter()
-            .map(|(topic, ((schema, ..), m))| (topic.clone(), schema.clone(), m.len()))
+            .map(|(topic, ((schema, ..), m))| {
+                let schema = if schema == CONTROLLER_STATUS_V2 {
+                    ControllerStatus::TYPE_NAME
+                } else {
+                    schema
+                };
+                (topic.clone(), schema.to_string(), m.len())
+            })
             .collect()
     };
     assert_eq!(layout(&after), layout(&before));
@@ -708,10 +732,12 @@ fn a_new_sim_recording_has_the_layout_of_one_from_before_the_serde_codec() {
         new.metadata.keys().collect::<Vec<_>>(),
         old.metadata.keys().collect::<Vec<_>>()
     );
-    // The run's description gained one key since: the safety settings (`safety`).
+    // The run's description gained two keys since: the safety settings (`safety`) and
+    // the layout's scene the controller drives twists in (`scene`).
     let mut keys: Vec<&String> = old.metadata["wmr.run"].keys().collect();
-    let safety = "safety".to_string();
+    let (safety, scene) = ("safety".to_string(), "scene".to_string());
     keys.push(&safety);
+    keys.push(&scene);
     keys.sort();
     assert_eq!(new.metadata["wmr.run"].keys().collect::<Vec<_>>(), keys);
     assert_eq!(old.info.safety, None);
@@ -772,7 +798,23 @@ fn the_python_mcap_reader_reads_old_and_new_recordings_to_the_same_messages() {
             "{name}: {}",
             String::from_utf8_lossy(&o.stderr)
         );
-        let files: Vec<Vec<Value>> = serde_json::from_slice(&o.stdout).unwrap();
+        let mut files: Vec<Vec<Value>> = serde_json::from_slice(&o.stdout).unwrap();
+        // A V2 status is written again as V3, with its teleop fields at their defaults.
+        for m in files[1]
+            .iter_mut()
+            .filter(|m| m[1] == ControllerStatus::TYPE_NAME)
+        {
+            m[1] = Value::from(CONTROLLER_STATUS_V2);
+            let fields = m[3].as_object_mut().unwrap();
+            for (k, zero) in [
+                ("drive", json!(0)),
+                ("guard", json!(0)),
+                ("twist", json!([0.0, 0.0])),
+                ("twist_target", json!([0.0, 0.0])),
+            ] {
+                assert_eq!(fields.remove(k), Some(zero), "{name}: {k}");
+            }
+        }
         let (before, after) = (&files[0], &files[1]);
         assert_eq!(after, before, "{name}: Python reads different messages");
         // What Python read is what the Rust reader read.

@@ -42,6 +42,8 @@ pub struct CycleConfig {
     pub max_tracking_error: [f64; 2],
     /// Braking deceleration at the wheel rim in safe stop and e-stop (m/s²).
     pub brake_decel: f64,
+    /// Driving by hand: the twists' timeout and the guard.
+    pub teleop: TeleopConfig,
 }
 
 impl CycleConfig {
@@ -55,6 +57,7 @@ impl CycleConfig {
             max_outage: DEFAULT_MAX_OUTAGE,
             max_tracking_error: DEFAULT_MAX_TRACKING_ERROR,
             brake_decel: DEFAULT_BRAKE_DECEL,
+            teleop: TeleopConfig::default(),
         }
     }
 
@@ -75,6 +78,10 @@ impl CycleConfig {
         }
         if !(self.brake_decel.is_finite() && self.brake_decel > 0.0) {
             return Err(CycleConfigError::BrakeDecel(self.brake_decel));
+        }
+        let timeout = self.teleop.timeout;
+        if !(timeout.is_finite() && timeout > 0.0) {
+            return Err(CycleConfigError::TwistTimeout(timeout));
         }
         if let Some(&v) = self
             .max_tracking_error
@@ -105,6 +112,9 @@ pub enum CycleConfigError {
     /// The braking deceleration is not positive or not finite.
     #[error("brake deceleration {0}: must be a finite value > 0")]
     BrakeDecel(f64),
+    /// The twists' timeout is not positive or not finite.
+    #[error("twist timeout {0} s: must be a finite value > 0")]
+    TwistTimeout(f64),
     /// A tracking error limit is not positive or not finite.
     #[error("tracking error limit {0}: must be a finite value > 0")]
     MaxTrackingError(f64),

@@ -2,6 +2,7 @@
 //! controller's report.
 
 use super::*;
+use shared_types::messages::{guard_text, twist_source_text};
 
 /// Something the safety logic did, at scenario time `t`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -50,6 +51,8 @@ pub enum Event {
         /// The sender's PID.
         sender_pid: u32,
     },
+    /// Something teleop did.
+    Teleop(TeleopEvent),
 }
 
 impl Event {
@@ -104,6 +107,27 @@ impl Event {
                 t,
                 engaged,
                 sender_pid,
+            },
+            Event::Teleop(e) => match e {
+                TeleopEvent::Started { t, source, pose } => ControllerEvent::TeleopStarted {
+                    t,
+                    source: twist_source_text(source).to_string(),
+                    pose,
+                },
+                TeleopEvent::Ended { t } => ControllerEvent::TeleopEnded { t },
+                TeleopEvent::Timeout { t } => ControllerEvent::TwistTimeout { t },
+                TeleopEvent::Guard {
+                    t,
+                    state,
+                    free,
+                    pose,
+                } => ControllerEvent::Guard {
+                    t,
+                    state: guard_text(state).to_string(),
+                    free: free.is_finite().then_some(free),
+                    pose,
+                },
+                TeleopEvent::PlanRefused { t } => ControllerEvent::PlanRefusedInTeleop { t },
             },
         }
     }

@@ -1,5 +1,6 @@
 //! The one door for commands that enter a running stack from outside the loop: goals
-//! for the planner and the emergency stop. `wmr goal` and `wmr estop` go through it,
+//! for the planner, the emergency stop and twists (driving by hand). `wmr goal`,
+//! `wmr estop` and `wmr teleop` go through it,
 //! and so does every other front end, so each command meets exactly one set of checks
 //! whichever way it came in.
 //!
@@ -43,6 +44,8 @@ pub enum Field {
     Pose,
     /// A goal's stations.
     Stations,
+    /// A twist `(v, ω)`.
+    Twist,
 }
 
 impl Door {
@@ -53,6 +56,9 @@ impl Door {
             (Door::Cli, Field::Timeout) => "--timeout",
             (Door::Cli, Field::Pose) => "goal pose",
             (Door::Cli, Field::Stations) => "--station",
+            (Door::Cli, Field::Twist) => "twist",
+            (Door::Fleet, Field::Twist) => "\"twist\"",
+            (Door::Live, Field::Twist) => "/cmd_vel",
             // The bridge's and the live view's stack is their own, never the sender's.
             (Door::Fleet | Door::Live, Field::Stack) => "stack",
             (Door::Fleet | Door::Live, Field::Timeout) => "\"timeout_s\"",
@@ -77,6 +83,8 @@ pub enum Problem {
     StationCount(usize),
     /// A station name that does not fit the planner's topic.
     StationName(String),
+    /// A twist with a value that is not finite.
+    TwistNotFinite([f64; 2]),
 }
 
 /// A command the checks refused: its problem, named as the door's sender wrote it.
@@ -140,6 +148,13 @@ impl std::fmt::Display for Refusal {
                 "{} '{}': a name of 1 to {GOAL_NAME_LEN} bytes",
                 name(Field::Stations),
                 echo(s)
+            ),
+            Problem::TwistNotFinite([v, w]) => write!(
+                f,
+                "{} ({} m/s, {} rad/s): every value must be finite",
+                name(Field::Twist),
+                Num(*v),
+                Num(*w)
             ),
         }
     }
@@ -274,6 +289,72 @@ fn planner_down(stack: &str) -> Option<String> {
     })
 }
 
+/// Checks a twist `(v, ω)` (m/s, rad/s): its values must be finite. Its size is the
+/// controller's to judge (it clips a twist past the layout's limits, and counts it).
+pub fn check_twist(door: Door, v: f64, omega: f64) -> Result<(), Refusal> {
+    if v.is_finite() && omega.is_finite() {
+        Ok(())
+    } else {
+        Err(Refusal {
+            door,
+            problem: Problem::TwistNotFinite([v, omega]),
+        })
+    }
+}
+
+/// Sends twists to a stack's controller, counted, from one source.
+pub struct TwistSender {
+    tx: Sender<TwistCommand>,
+    door: Door,
+    source: u32,
+    seq: u64,
+}
+
+impl std::fmt::Debug for TwistSender {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("TwistSender")
+            .field("source", &self.source)
+            .field("seq", &self.seq)
+            .finish_non_exhaustive()
+    }
+}
+
+impl TwistSender {
+    /// A sender on `stack`'s twist topic, from `source` (`TWIST_SOURCE_*`) through
+    /// `door`. It takes one of the topic's four publisher slots.
+    pub fn new(stack: &Stack, door: Door, source: u32) -> Result<Self> {
+        Ok(Self {
+            tx: stack.sender().map_err(|e| {
+                anyhow::anyhow!("{e} (four twist senders are connected to this stack already?)")
+            })?,
+            door,
+            source,
+            seq: 0,
+        })
+    }
+
+    /// Sends the twist `(v, ω)` (m/s, rad/s) after [`check_twist`]; returns it as sent.
+    pub fn send(&mut self, v: f64, omega: f64) -> Result<TwistCommand> {
+        check_twist(self.door, v, omega)?;
+        let twist = TwistCommand {
+            seq: self.seq,
+            stamp_ns: monotonic_now().0,
+            v,
+            omega,
+            source: self.source,
+            sender_pid: std::process::id(),
+        };
+        self.tx.send(twist)?;
+        self.seq += 1;
+        Ok(twist)
+    }
+
+    /// Twists sent so far.
+    pub fn sent(&self) -> u64 {
+        self.seq
+    }
+}
+
 /// An operator's membership of a running stack.
 pub struct Operator {
     goals: Sender<GoalRequest>,
@@ -377,6 +458,18 @@ impl Operator {
             answer: Box::new(answer),
             uptake,
         })
+    }
+
+    /// A sender of twists from `source` (`TWIST_SOURCE_*`) through `door`: it takes one
+    /// of the topic's publisher slots (four: a terminal, a gamepad, the live view and a
+    /// bridge may drive at once), so only a front end that drives makes one.
+    pub fn twists(&self, door: Door, source: u32) -> Result<TwistSender> {
+        TwistSender::new(&self._stack, door, source)
+    }
+
+    /// The newest controller status received since the last call, if any.
+    pub fn latest_status(&self) -> Result<Option<ControllerStatus>> {
+        Ok(self.robot.receive_latest()?.0)
     }
 
     /// Engages (`engage`) or releases the emergency stop and waits up to `timeout` for

@@ -154,6 +154,19 @@ pub struct RunInfo {
     pub params: Params,
     /// The floor plan, on a layout.
     pub layout: Option<LayoutGeometry>,
+    /// The layout's scene the controller took (the twists' limits and the guard's
+    /// edges): what a replay of a run driven by hand gives its controller again.
+    pub scene: Option<SceneRecord>,
+}
+
+/// The `scene` value of `wmr.run`: the scene's header and segments.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SceneRecord {
+    /// The header (limits, clearance).
+    pub header: shared_types::messages::SceneHeader,
+    /// The edges.
+    pub segments: Vec<shared_types::messages::SceneSegment>,
 }
 
 impl RunInfo {
@@ -175,6 +188,14 @@ impl RunInfo {
             brake_decel: s.safety.brake_decel,
             params: s.params.clone(),
             layout: None,
+            scene: s
+                .teleop
+                .scene
+                .as_ref()
+                .map(|(header, segments)| SceneRecord {
+                    header: *header,
+                    segments: segments.clone(),
+                }),
         }
     }
 
@@ -225,6 +246,9 @@ impl RunInfo {
         }
         if let Some(safety) = &self.safety {
             m.insert("safety", SafetyRecord::from(safety).to_json());
+        }
+        if let Some(scene) = &self.scene {
+            m.insert("scene", serde_json::to_string(scene).unwrap_or_default());
         }
         m.into_iter().map(|(k, v)| (k.to_string(), v)).collect()
     }
@@ -282,6 +306,10 @@ impl RunInfo {
             brake_decel,
             params,
             layout: None,
+            scene: match m.get("scene") {
+                None => None,
+                Some(text) => Some(serde_json::from_str(text).map_err(|e| bad("scene", &e))?),
+            },
         })
     }
 }
@@ -296,6 +324,20 @@ struct SafetyRecord {
     resume_error: f64,
     max_outage: f64,
     max_tracking_error: [f64; 2],
+    /// `[teleop] timeout_ms` (absent in recordings older than teleop: the default).
+    #[serde(default = "default_twist_timeout_ms")]
+    twist_timeout_ms: u64,
+    /// `[teleop] guard`.
+    #[serde(default = "default_guard")]
+    guard: bool,
+}
+
+fn default_twist_timeout_ms() -> u64 {
+    (controller_proc::teleop::DEFAULT_TWIST_TIMEOUT * 1e3).round() as u64
+}
+
+fn default_guard() -> bool {
+    true
 }
 
 impl From<&Safety> for SafetyRecord {
@@ -306,6 +348,8 @@ impl From<&Safety> for SafetyRecord {
             resume_error: s.resume_error,
             max_outage: s.max_outage,
             max_tracking_error: s.max_tracking_error,
+            twist_timeout_ms: (s.teleop.timeout * 1e3).round() as u64,
+            guard: s.teleop.guard,
         }
     }
 }
@@ -323,6 +367,10 @@ impl SafetyRecord {
             max_outage: self.max_outage,
             max_tracking_error: self.max_tracking_error,
             brake_decel,
+            teleop: controller_proc::teleop::TeleopConfig {
+                timeout: self.twist_timeout_ms as f64 / 1e3,
+                guard: self.guard,
+            },
         }
     }
 }
@@ -345,6 +393,7 @@ mod tests {
             params: Params::default(),
             safety: wmr_sim::Safety::default(),
             sensor_drops: Vec::new(),
+            teleop: Default::default(),
         };
         let mut info = RunInfo::new(&s, RunMode::Sim, "sim", "wmr sim");
         info.style = Some("smooth".into());

@@ -36,6 +36,8 @@ pub struct Recording {
     pub planner_status: Vec<PlannerStatus>,
     /// `/estop`.
     pub estop: Vec<EStop>,
+    /// `/twist`.
+    pub twist: Vec<TwistCommand>,
     /// Every metadata record by name (`wmr.run` and `wmr.layout` included).
     pub metadata: BTreeMap<String, BTreeMap<String, String>>,
     /// Whether the recording was cut short (it stopped before its run's end, a disk
@@ -70,10 +72,11 @@ impl Recording {
             TorqueCommand::TYPE_NAME => push(&mut self.commands, data)?,
             DriverState::TYPE_NAME => push(&mut self.driver_state, data)?,
             PlantTruth::TYPE_NAME => push(&mut self.truth, data)?,
-            ControllerStatus::TYPE_NAME => push(&mut self.status, data)?,
+            ControllerStatus::TYPE_NAME | CONTROLLER_STATUS_V2 => push(&mut self.status, data)?,
             RunControl::TYPE_NAME => self.run_control.push((decode(data)?, log_time)),
             PlannerStatus::TYPE_NAME => push(&mut self.planner_status, data)?,
             EStop::TYPE_NAME => push(&mut self.estop, data)?,
+            TwistCommand::TYPE_NAME => push(&mut self.twist, data)?,
             _ => {}
         }
         Ok(())
@@ -149,6 +152,7 @@ pub fn read(path: &Path) -> Result<Recording, RecordError> {
         run_control: Vec::new(),
         planner_status: Vec::new(),
         estop: Vec::new(),
+        twist: Vec::new(),
         cut: without_summary(&bytes),
         metadata,
     };

@@ -118,6 +118,7 @@ struct Tap {
     run_control: Lane<RunControl>,
     planner_status: Lane<PlannerStatus>,
     estop: Lane<EStop>,
+    twist: Lane<TwistCommand>,
     plans: wmr_runtime::ipc::TrajectorySubscriber,
     newest_plan: Option<u64>,
     /// The run's epoch and period, from the newest run-control order that has them.
@@ -158,6 +159,7 @@ impl Tap {
             run_control: Lane::quiet(stack)?,
             planner_status: Lane::quiet(stack)?,
             estop: Lane::quiet(stack)?,
+            twist: Lane::quiet(stack)?,
             plans: stack.trajectory_subscriber().map_err(ipc)?,
             newest_plan: None,
             schedule: None,
@@ -198,7 +200,8 @@ impl Tap {
                     }
                 })?)
                 + usize::from(self.planner_status.take_one(sink, |_| {})?)
-                + usize::from(self.estop.take_one(sink, |_| {})?);
+                + usize::from(self.estop.take_one(sink, |_| {})?)
+                + usize::from(self.twist.take_one(sink, |_| {})?);
             if moved == 0 {
                 break;
             }
@@ -230,6 +233,7 @@ impl Tap {
             self.run_control.figures(),
             self.planner_status.figures(),
             self.estop.figures(),
+            self.twist.figures(),
         ];
         let lanes = all.into_iter().filter(|(_, t)| t.gaps + t.out_of_order > 0);
         std::iter::once((channel_topic(Topic::Trajectory), TopicStats::default()))

@@ -506,6 +506,9 @@ impl Recorder {
         self.record(&c.truth, c.truth.stamp_ns)?;
         self.record(&c.sensor, c.sensor.stamp_ns)?;
         self.record(&c.command, c.command.sent_ns)?;
+        if let Some(tw) = &c.twist {
+            self.record(tw, tw.stamp_ns)?;
+        }
         self.record(&c.status, c.status.stamp_ns)
     }
 

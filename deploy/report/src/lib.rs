@@ -30,6 +30,7 @@ pub mod sensing;
 mod series;
 pub mod study;
 pub mod summary;
+pub mod teleop;
 
 pub use self::hgrm::{Hgrm, parse_hgrm};
 
@@ -257,6 +258,7 @@ mod tests {
             params: Default::default(),
             safety: wmr_sim::Safety::default(),
             sensor_drops: Vec::new(),
+            teleop: Default::default(),
         };
         scenario.duration = 2.0;
         let info = RunInfo::new(&scenario, RunMode::Realtime, "t", "test");
@@ -334,6 +336,7 @@ mod tests {
             run_control: Vec::new(),
             planner_status: Vec::new(),
             estop: Vec::new(),
+            twist: Vec::new(),
             cut: false,
             metadata: Default::default(),
         }

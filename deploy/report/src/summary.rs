@@ -67,6 +67,9 @@ pub struct SimSummary {
     /// The loads the robot took on (`[[payload]]`), in order.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub payloads: Vec<shared_types::params::plant::PayloadTaken>,
+    /// Driving by hand, when twists came (`--inject T:twist:V,W:S`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub teleop: Option<shared_types::reports::TeleopReport>,
     /// Every parameter.
     pub params: Params,
 }
@@ -191,6 +194,10 @@ pub enum EventKind {
     Process,
     /// The launcher's brake order at the run's end, and whether the robot came to rest.
     Brake,
+    /// Driving by hand: twists took over the reference, or a plan took it back.
+    Teleop,
+    /// The collision guard of teleop slowed a twist or stopped the robot short.
+    Guard,
 }
 
 /// One safety event of a run, in the run's time order.
@@ -490,6 +497,9 @@ pub struct RunSummary {
     /// The loads the simulated robot took on (`[[payload]]`), in order.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub payloads: Vec<shared_types::params::plant::PayloadTaken>,
+    /// Driving by hand, when twists came: what they and the guard did.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub teleop: Option<shared_types::reports::TeleopReport>,
     /// What ended the run early, if anything did.
     pub failure: Option<String>,
     /// Every parameter.

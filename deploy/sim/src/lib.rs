@@ -14,12 +14,15 @@
 pub mod identify;
 mod paper;
 pub mod stability;
+pub mod teleop;
 pub use paper::paper_scenario;
+pub use teleop::{TeleopScript, TwistHold};
 
 use controller_proc::cycle::{
     Counters, CycleConfig, CycleCore, DEFAULT_MAX_OUTAGE, DEFAULT_MAX_TRACKING_ERROR,
     DEFAULT_RESUME_ERROR, Event, Orders, Plan, PlanSwitch, Wake,
 };
+use controller_proc::teleop::{TeleopConfig, TeleopCounters};
 use controller_proc::watchdog::{DEFAULT_TIMEOUT_PERIODS, WatchdogConfig};
 use controller_proc::{ControllerConfig, Law};
 use plant_proc::drive::SimDrives;
@@ -30,8 +33,9 @@ use plant_proc::{Disturbance, DisturbancePreset, DisturbanceTerm, Plant, PlantCo
 use sensor_proc::drop::{DropLink, SensorDrop};
 use sensor_proc::{Sensor, SensorCore};
 use shared_types::messages::{
-    ControllerStatus, DriverState, MODE_LOCKSTEP, MODE_NO_COMMAND, PlantTruth, RUN_GO, RunControl,
-    SensorSample, TorqueCommand, TrajectoryHeader, TrajectoryPoint,
+    ControllerStatus, DRIVE_TELEOP, DriverState, MODE_LOCKSTEP, MODE_NO_COMMAND, PlantTruth,
+    RUN_GO, RunControl, SensorSample, TorqueCommand, TrajectoryHeader, TrajectoryPoint,
+    TwistCommand,
 };
 use shared_types::metrics::{CommandDigest, MetricsAccumulator, TrackingMetrics, tracking_error};
 use shared_types::params::Params;
@@ -61,6 +65,8 @@ pub struct Safety {
     pub max_tracking_error: [f64; 2],
     /// Braking deceleration of the controller's and the plant's stops (m/s²).
     pub brake_decel: f64,
+    /// Driving by hand: the twists' timeout and the guard (`[teleop]`).
+    pub teleop: TeleopConfig,
 }
 
 impl Default for Safety {
@@ -73,6 +79,7 @@ impl Default for Safety {
             max_outage: DEFAULT_MAX_OUTAGE,
             max_tracking_error: DEFAULT_MAX_TRACKING_ERROR,
             brake_decel: controller_proc::DEFAULT_BRAKE_DECEL,
+            teleop: TeleopConfig::default(),
         }
     }
 }
@@ -91,6 +98,7 @@ impl Safety {
             max_outage: self.max_outage,
             max_tracking_error: self.max_tracking_error,
             brake_decel: self.brake_decel,
+            teleop: self.teleop,
         }
     }
 
@@ -137,6 +145,8 @@ pub struct Scenario {
     pub safety: Safety,
     /// Rehearsed sensor outages (`--inject T:sensor-drop:MS`).
     pub sensor_drops: Vec<SensorDrop>,
+    /// Driving by hand: twists held (`--inject T:twist:V,W:S`) and the layout's scene.
+    pub teleop: TeleopScript,
 }
 
 /// Cycles of a run of `duration` seconds: `round(duration / dt)`.
@@ -271,6 +281,8 @@ pub struct SimSafety {
     pub transitions: Vec<PlantTransition>,
     /// Samples lost to injected drops.
     pub samples_dropped: u64,
+    /// What the twists and the guard did.
+    pub teleop: TeleopCounters,
 }
 
 /// What one cycle puts on the stack's topics: the messages the lockstep stack publishes
@@ -288,6 +300,8 @@ pub struct CycleMessages {
     pub command: TorqueCommand,
     /// The controller's telemetry of the cycle (compute time 0, period dt after the first).
     pub status: ControllerStatus,
+    /// The operator's twist read at the cycle's wake-up, if one came.
+    pub twist: Option<TwistCommand>,
 }
 
 /// The plan the stack's planner publishes for this scenario: plan 1 of the launch, the
@@ -374,8 +388,14 @@ pub fn simulate_observed(
     let mut command_digest = CommandDigest::default();
     for k in 0..n {
         let t = k as f64 * dt;
-        let reference = s.trajectory.sample(t).pose;
-        let m = cores.cycle(k, plan);
+        let twist = s.teleop.twist_at(k, dt, &mut cores.twist_seq);
+        let m = cores.cycle(k, plan, twist);
+        // Driven by hand, the reference is the twists', which the status carries.
+        let reference = if m.cycle.status.drive == DRIVE_TELEOP {
+            m.cycle.status.reference
+        } else {
+            s.trajectory.sample(t).pose
+        };
         // The plant's figures: the cycles tracking (the watch and the last command),
         // and the others.
         let error = if m.tracking {
@@ -443,6 +463,7 @@ pub fn simulate_observed(
                 })
                 .collect(),
             samples_dropped: cores.link.dropped(),
+            teleop: *cores.controller.teleop().counters(),
         },
     }
 }
@@ -453,6 +474,8 @@ struct Cores {
     sensor: SensorCore,
     link: DropLink,
     controller: CycleCore,
+    /// The operator's twists sent so far.
+    twist_seq: u64,
 }
 
 /// One cycle's messages, and what the plant made of the command.
@@ -481,24 +504,36 @@ impl Cores {
         controller.orders(Orders {
             run_control: Some(lockstep_order(s.cycles(), dt)),
             estop: None,
+            twist: None,
         });
+        if let Some((header, segments)) = &s.teleop.scene {
+            controller.set_scene(header, segments);
+        }
         Self {
             // No clocks in lockstep: the watch runs on scenario time, with a zero epoch.
             plant: PlantCore::new(SimDrives::new(plant), watch, dt, 0),
             sensor: SensorCore::new(Sensor::of_params(&s.params, pose), dt),
             link: DropLink::new(&s.sensor_drops),
             controller,
+            twist_seq: 0,
         }
     }
 
     /// Cycle `k` against `plan`, every stamp `round(t_k · 1e9)` ns.
-    fn cycle(&mut self, k: u64, plan: Plan<'_>) -> Stepped {
+    fn cycle(&mut self, k: u64, plan: Plan<'_>, twist: Option<TwistCommand>) -> Stepped {
         let dt = self.plant.dt();
         let stamp = (k as f64 * dt * 1e9).round() as u64;
         let (report, truth) = self.plant.state(k, stamp);
         let measured = self.sensor.answer(&report);
         // A drop starts after the first sample (its parser says so): there is always one.
         let sample = self.link.deliver(measured).unwrap_or(measured);
+        if twist.is_some() {
+            // The operator's twist, read at the wake-up before the step.
+            self.controller.orders(Orders {
+                twist,
+                ..Orders::default()
+            });
+        }
         let cycle = self.controller.step(&Wake {
             now: Nanos(stamp),
             sample: &sample,
@@ -538,6 +573,7 @@ impl Cores {
                 sensor: sample,
                 command,
                 status,
+                twist,
             },
             applied: out.torque,
             tracking,

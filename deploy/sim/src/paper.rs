@@ -21,5 +21,6 @@ pub fn paper_scenario() -> Scenario {
         // protective stop's limit at t = 23 s on figure8, and the study is of the law.
         safety: Safety::default().without_tracking_limit(),
         sensor_drops: Vec::new(),
+        teleop: Default::default(),
     }
 }

@@ -83,6 +83,7 @@ fn run(law: Law, afc: bool, kappa: f64, backwards: bool) -> Figures {
         params,
         safety: Safety::default(),
         sensor_drops: Vec::new(),
+        teleop: Default::default(),
     };
     let r = simulate(&s, true);
     assert_eq!(

@@ -95,6 +95,11 @@ pub enum Command {
     ///                  newest estop order, or the controller in its emergency stop
     #[command(verbatim_doc_comment)]
     Top(TopArgs),
+    /// Drive a running stack by hand from the terminal (over SSH too): arrow keys or
+    /// WASD step the speed and the turn, space stops, q quits. Hold or repeat a key to
+    /// drive; let go and the robot comes to rest. Twists go through RMAC + AFC with the
+    /// planner's limits and the collision guard (docs/teleop.md).
+    Teleop(TeleopArgs),
     /// Inspect a running stack's topics (read-only): list them with their types,
     /// publishers and subscribers; echo their samples decoded; measure their rate.
     Topic(TopicArgs),
@@ -248,10 +253,12 @@ pub struct SimArgs {
     /// `wmr run` does [default: the built-in one].
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
-    /// A sensor outage to rehearse: from scenario time T (s) for MS ms no new sample
-    /// reaches the controller, as `wmr run --mode lockstep --inject` (repeatable).
-    #[arg(long, value_name = "T:sensor-drop:MS", value_parser = sensor_proc::drop::parse_sensor_drop)]
-    pub inject: Vec<sensor_proc::drop::SensorDrop>,
+    /// What to rehearse, as `wmr run --mode lockstep --inject` (repeatable):
+    /// T:sensor-drop:MS, from scenario time T (s) for MS ms no new sample reaches the
+    /// controller; T:twist:V,W:S, an operator holds the twist (V m/s, W rad/s) from T
+    /// for S seconds (sent every 50 ms), then lets go.
+    #[arg(long, value_name = "T:sensor-drop:MS|T:twist:V,W:S", value_parser = crate::cli::values::parse_rehearsal)]
+    pub inject: Vec<crate::cli::values::Rehearsal>,
     /// Trajectory, duration, parameters and output.
     #[command(flatten)]
     pub common: CommonArgs,
@@ -621,6 +628,22 @@ pub struct TopArgs {
     /// With --once: the snapshot as one JSON object.
     #[arg(long, requires = "once")]
     pub json: bool,
+}
+
+/// `wmr teleop`.
+#[derive(Debug, Clone, Args)]
+pub struct TeleopArgs {
+    /// The stack to drive.
+    #[arg(long, default_value = "main", value_name = "ID")]
+    pub stack: String,
+    /// Largest forward speed the keys step to (m/s); the layout's v_max narrows it.
+    #[arg(long, default_value_t = 0.5, value_name = "M_PER_S",
+          value_parser = crate::cli::values::positive_f64)]
+    pub max_speed: f64,
+    /// Largest yaw rate the keys step to (rad/s); the layout's in-place limit narrows it.
+    #[arg(long, default_value_t = 1.0, value_name = "RAD_PER_S",
+          value_parser = crate::cli::values::positive_f64)]
+    pub max_turn: f64,
 }
 
 /// `wmr topic`.

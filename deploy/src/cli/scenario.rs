@@ -54,14 +54,24 @@ pub fn resolve_trajectory_from(
     style: Style,
     params: &Params,
 ) -> Result<Trajectory> {
+    Ok(resolve_with_layout(name, label, style, params)?.0)
+}
+
+/// [`resolve_trajectory_from`], with the layout it was planned on (if any).
+fn resolve_with_layout(
+    name: &str,
+    label: &str,
+    style: Style,
+    params: &Params,
+) -> Result<(Trajectory, Option<Layout>)> {
     let source = format!("{label} {name}");
     match name.strip_prefix(LAYOUT_PREFIX) {
         Some(file) => {
-            let (_, planned) = plan_layout(file, style, params, &source)?;
+            let (layout, planned) = plan_layout(file, style, params, &source)?;
             let tab = Tabulated::new(planned.samples).map_err(|e| anyhow!("{source}: {e}"))?;
-            Ok(Trajectory::Tabulated(tab))
+            Ok((Trajectory::Tabulated(tab), Some(layout)))
         }
-        None => Ok(files::load_trajectory_as(name, label)?),
+        None => Ok((files::load_trajectory_as(name, label)?, None)),
     }
 }
 
@@ -195,12 +205,15 @@ pub fn scenario_from(
 ) -> Result<Scenario> {
     let mut params = load_params_from(common, sources)?;
     place_payloads(&mut params, &common.trajectory, sources)?;
-    let trajectory = resolve_trajectory_from(
+    let (trajectory, layout) = resolve_with_layout(
         &common.trajectory,
         &sources.trajectory,
         common.style,
         &params,
     )?;
+    // The scene the stack's planner publishes for the twists and their guard.
+    let scene = planner_proc::scene::scene(layout.as_ref(), &params.robot, 0)
+        .map_err(|e| anyhow!("{} {}: {e}", sources.trajectory, common.trajectory))?;
     let duration = common
         .duration
         .unwrap_or_else(|| trajectory.default_duration());
@@ -228,6 +241,10 @@ pub fn scenario_from(
         params,
         safety: crate::sim::Safety::default(),
         sensor_drops: Vec::new(),
+        teleop: crate::sim::TeleopScript {
+            holds: Vec::new(),
+            scene: Some(scene),
+        },
     })
 }
 

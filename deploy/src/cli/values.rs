@@ -126,3 +126,36 @@ mod tests {
         assert!(toml::from_str::<T>("v = \"no\"").is_err());
     }
 }
+
+/// A flag's value that must be a finite number > 0.
+pub fn positive_f64(s: &str) -> Result<f64, String> {
+    match s.trim().parse::<f64>() {
+        Ok(x) if x.is_finite() && x > 0.0 => Ok(x),
+        _ => Err(format!("{s:?} is not a finite number > 0")),
+    }
+}
+
+/// A rehearsal of `--inject` that runs without an emulated drive.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Rehearsal {
+    /// `T:sensor-drop:MS`.
+    SensorDrop(sensor_proc::drop::SensorDrop),
+    /// `T:twist:V,W:S`.
+    Twist(controller_proc::teleop::hold::TwistHold),
+}
+
+/// Parses `T:sensor-drop:MS` or `T:twist:V,W:S`.
+pub fn parse_rehearsal(s: &str) -> Result<Rehearsal, String> {
+    use controller_proc::teleop::hold;
+    if hold::is_twist_hold(s) {
+        hold::parse_twist_hold(s)
+            .map(Rehearsal::Twist)
+            .map_err(|e| e.problem.to_string())
+    } else if !sensor_proc::drop::is_sensor_drop(s) {
+        Err("expected T:sensor-drop:MS or T:twist:V,W:S (the emulated drive's faults are for wmr run --emulate)".into())
+    } else {
+        sensor_proc::drop::parse_sensor_drop(s)
+            .map(Rehearsal::SensorDrop)
+            .map_err(|e| e.problem.to_string())
+    }
+}

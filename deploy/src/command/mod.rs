@@ -17,5 +17,6 @@ pub mod run;
 pub mod sim;
 pub mod study;
 pub mod table;
+pub mod teleop;
 pub mod top;
 pub mod topic;

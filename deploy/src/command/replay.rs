@@ -40,6 +40,7 @@ use anyhow::Result;
 use controller_proc::cycle::{CycleCore, Orders, Plan, PlanSwitch, Wake};
 use shared_types::messages::{
     ControllerStatus, EStop, MODE_NO_COMMAND, MODE_TRACKING, RunControl, TorqueCommand,
+    TwistCommand,
 };
 use shared_types::time::Nanos;
 use shared_types::trajectory::Trajectory;
@@ -111,19 +112,25 @@ fn describe(c: &TorqueCommand) -> String {
 struct OrderFeed<'a> {
     run_control: &'a [(RunControl, u64)],
     estop: Vec<&'a EStop>,
+    twist: Vec<&'a TwistCommand>,
     next_rc: usize,
     next_estop: usize,
+    next_twist: usize,
 }
 
 impl<'a> OrderFeed<'a> {
     fn new(rec: &'a Recording) -> Self {
         let mut estop: Vec<&EStop> = rec.estop.iter().collect();
         estop.sort_by_key(|e| e.stamp_ns);
+        let mut twist: Vec<&TwistCommand> = rec.twist.iter().collect();
+        twist.sort_by_key(|t| t.stamp_ns);
         Self {
             run_control: &rec.run_control,
             estop,
+            twist,
             next_rc: 0,
             next_estop: 0,
+            next_twist: 0,
         }
     }
 
@@ -142,6 +149,12 @@ impl<'a> OrderFeed<'a> {
         {
             orders.estop = Some(e);
             self.next_estop += 1;
+        }
+        while let Some(&&t) = self.twist.get(self.next_twist)
+            && t.stamp_ns <= now.0
+        {
+            orders.twist = Some(t);
+            self.next_twist += 1;
         }
         orders
     }
@@ -177,6 +190,14 @@ pub fn replay(rec: &Recording) -> std::result::Result<Outcome, String> {
     }
     let mut core = CycleCore::new(safety.cycle_config(info.controller_config()))
         .map_err(|e| format!("{}.safety: {e}", record::RUN_METADATA))?;
+    if let Some(scene) = &info.scene {
+        core.set_scene(&scene.header, &scene.segments);
+    } else if !rec.twist.is_empty() {
+        return Err(format!(
+            "{}.scene is missing (the recording holds twists but not the layout's scene they were driven in): record the run again",
+            record::RUN_METADATA
+        ));
+    }
     if info.mode == RunMode::Sim {
         // `wmr sim` gives its core the launcher's lockstep order; no run control is recorded.
         core.orders(Orders {
@@ -185,6 +206,7 @@ pub fn replay(rec: &Recording) -> std::result::Result<Outcome, String> {
                 info.params.loop_.dt,
             )),
             estop: None,
+            twist: None,
         });
     }
     let every_sample = info.mode != RunMode::Realtime;
@@ -211,7 +233,12 @@ pub fn replay(rec: &Recording) -> std::result::Result<Outcome, String> {
         if !every_sample && st.is_none() && recorded.is_none() {
             continue;
         }
-        let wake = Nanos(st.map_or(sample.stamp_ns, |s| s.stamp_ns.saturating_sub(s.compute_ns)));
+        // The node woke after the sample was stamped; its status's stamp less the compute
+        // time can land before that when sending the command took long (the compute time
+        // is measured after it).
+        let wake = Nanos(st.map_or(sample.stamp_ns, |s| {
+            s.stamp_ns.saturating_sub(s.compute_ns).max(sample.stamp_ns)
+        }));
         // The watchdog's deadlines that passed before the wake-up woke the node idle.
         while let Some(d) = core.deadline()
             && d < wake
@@ -372,6 +399,7 @@ mod tests {
                 at: 1.0,
                 duration_ms: 400,
             }],
+            teleop: Default::default(),
         };
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("run.mcap");

@@ -26,7 +26,12 @@ pub fn run(args: &SimArgs) -> Result<ExitCode> {
     // The safety rules' settings come from where the stack's do: its config.
     let (cfg, _) = crate::launch::config::load_config(args.config.as_deref())?;
     scenario.safety = cfg.sim_safety();
-    scenario.sensor_drops = args.inject.clone();
+    for r in &args.inject {
+        match *r {
+            crate::cli::values::Rehearsal::SensorDrop(d) => scenario.sensor_drops.push(d),
+            crate::cli::values::Rehearsal::Twist(h) => scenario.teleop.holds.push(h),
+        }
+    }
     let out = &args.common.out;
     let info = crate::cli::scenario::run_info(
         &scenario,
@@ -49,6 +54,10 @@ pub fn run(args: &SimArgs) -> Result<ExitCode> {
     }
     for p in &result.payloads {
         crate::outln!("{}", p.line());
+    }
+    if result.safety.teleop.twists > 0 {
+        let t = result.safety.teleop.report();
+        crate::outln!("{}", crate::report::teleop::console_line(&t));
     }
     crate::outln!("wrote {}", out.join(SUMMARY_FILE).display());
     crate::outln!("wrote {}", mcap.display());
@@ -158,6 +167,7 @@ pub fn summary(s: &Scenario, r: &SimResult) -> SimSummary {
         command_digest: r.command_digest.hex(),
         safety: safety_summary(s, r),
         payloads: r.payloads.clone(),
+        teleop: (r.safety.teleop.twists > 0).then(|| r.safety.teleop.report()),
         params: s.params.clone(),
     }
 }

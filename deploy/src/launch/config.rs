@@ -101,6 +101,25 @@ impl Default for SafetySection {
     }
 }
 
+/// Driving by hand: `[teleop]` of the stack config (`docs/teleop.md`).
+#[derive(Debug, Clone, Copy, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TeleopSection {
+    /// How long a twist stays valid (ms); then the reference comes to rest.
+    pub timeout_ms: u64,
+    /// The collision guard.
+    pub guard: bool,
+}
+
+impl Default for TeleopSection {
+    fn default() -> Self {
+        Self {
+            timeout_ms: 500,
+            guard: true,
+        }
+    }
+}
+
 /// Real-time settings of one process: `[process.<role>]`.
 #[derive(Debug, Clone, Copy, Default, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -308,6 +327,7 @@ pub struct StackConfig {
     pub rt: RtSection,
     pub bridge: BridgeSection,
     pub supervise: SuperviseSection,
+    pub teleop: TeleopSection,
 }
 
 impl StackConfig {
@@ -321,6 +341,10 @@ impl StackConfig {
             max_outage: self.safety.max_outage_s,
             max_tracking_error: self.safety.max_tracking_error,
             brake_decel: self.timing.brake_decel,
+            teleop: controller_proc::teleop::TeleopConfig {
+                timeout: self.teleop.timeout_ms as f64 / 1e3,
+                guard: self.teleop.guard,
+            },
         }
     }
 }
@@ -390,6 +414,12 @@ pub fn load_config(path: Option<&Path>) -> Result<(StackConfig, String)> {
         bail!(
             "{source}: timing.plant_lead_us {}: must be at most 500",
             t.plant_lead_us
+        );
+    }
+    if !(1..=60_000).contains(&cfg.teleop.timeout_ms) {
+        bail!(
+            "{source}: [teleop] timeout_ms {}: must be 1-60000",
+            cfg.teleop.timeout_ms
         );
     }
     let sf = &cfg.safety;

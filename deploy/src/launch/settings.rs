@@ -174,11 +174,16 @@ pub fn merge(args: &RunArgs) -> Result<RunSettings> {
             scenario
                 .sensor_drops
                 .push(sensor_proc::drop::parse_sensor_drop(i).map_err(|e| anyhow::anyhow!("{e}"))?);
+        } else if controller_proc::teleop::hold::is_twist_hold(i) {
+            scenario.teleop.holds.push(
+                controller_proc::teleop::hold::parse_twist_hold(i)
+                    .map_err(|e| anyhow::anyhow!("{e}"))?,
+            );
         } else if args.emulate {
             inject.push(i.clone());
         } else {
             bail!(
-                "--inject {i}: a fault of the emulated drive needs --emulate (only T:sensor-drop:MS runs without)"
+                "--inject {i}: a fault of the emulated drive needs --emulate (only T:sensor-drop:MS and T:twist:V,W:S run without)"
             );
         }
     }
@@ -342,25 +347,37 @@ impl RunSettings {
                 }
                 v
             }
-            Role::Controller => vec![
-                "--controller".into(),
-                s.law.name().into(),
-                "--afc".into(),
-                if s.afc { "on" } else { "off" }.into(),
-                "--brake-decel".into(),
-                format!("{}", timing.brake_decel),
-                "--watchdog-periods".into(),
-                self.cfg.safety.watchdog_periods.to_string(),
-                "--resume-error".into(),
-                format!("{}", self.cfg.safety.resume_error),
-                "--max-outage".into(),
-                format!("{}", self.cfg.safety.max_outage_s),
-                "--max-tracking-error".into(),
-                format!(
-                    "{},{}",
-                    self.cfg.safety.max_tracking_error[0], self.cfg.safety.max_tracking_error[1]
-                ),
-            ],
+            Role::Controller => {
+                let mut v: Vec<String> = vec![
+                    "--controller".into(),
+                    s.law.name().into(),
+                    "--afc".into(),
+                    if s.afc { "on" } else { "off" }.into(),
+                    "--brake-decel".into(),
+                    format!("{}", timing.brake_decel),
+                    "--watchdog-periods".into(),
+                    self.cfg.safety.watchdog_periods.to_string(),
+                    "--resume-error".into(),
+                    format!("{}", self.cfg.safety.resume_error),
+                    "--max-outage".into(),
+                    format!("{}", self.cfg.safety.max_outage_s),
+                    "--max-tracking-error".into(),
+                    format!(
+                        "{},{}",
+                        self.cfg.safety.max_tracking_error[0],
+                        self.cfg.safety.max_tracking_error[1]
+                    ),
+                    "--twist-timeout-ms".into(),
+                    self.cfg.teleop.timeout_ms.to_string(),
+                    "--guard".into(),
+                    if self.cfg.teleop.guard { "on" } else { "off" }.into(),
+                ];
+                // Twists held are the controller's to rehearse (its cycles count them).
+                for h in &s.teleop.holds {
+                    v.extend(["--inject".into(), h.arg()]);
+                }
+                v
+            }
         };
         a.extend(own);
         a

@@ -42,8 +42,11 @@ pub fn merge(
     let sensor: Option<SensorReport> = read_report(&settings.out, Role::Sensor);
     let (p, c, n) = (plant.as_ref(), controller.as_ref(), sensor.as_ref());
     let (events, verdict) = safety_events(c, p, failure, brake, ran);
-    // A real drive has no ground truth: its run's figures are the controller's.
-    let truth = settings.driver == super::config::DriverKind::Sim;
+    // A real drive has no ground truth: its run's figures are the controller's. So are
+    // those of a run driven by hand, whose reference only the controller knows.
+    let teleop = c.map(|c| c.teleop).filter(|t| t.twists > 0);
+    let truth =
+        settings.driver == super::config::DriverKind::Sim && teleop.is_none_or(|t| t.cycles == 0);
     RunSummary {
         controller: s.law.name().to_string(),
         afc: s.afc,
@@ -109,6 +112,7 @@ pub fn merge(
         processes: procs.exits(),
         supervision: Default::default(),
         payloads: p.map(|p| p.payloads.clone()).unwrap_or_default(),
+        teleop,
         failure: failure.map(str::to_string),
         params: s.params.clone(),
         recording: None,
@@ -314,6 +318,8 @@ impl<'a> EventLog<'a> {
                     ));
                 }
                 ControllerEvent::Resumed { .. } => {}
+                // Driving by hand.
+                _ => self.events.extend(crate::report::teleop::safety_event(e)),
             }
         }
     }
@@ -507,13 +513,7 @@ fn push_other_events(
     }
     let dropped = src.events_dropped;
     if dropped > 0 {
-        let t = src.events.last().map(|e| match e {
-            ControllerEvent::Mode { t, .. }
-            | ControllerEvent::Resumed { t, .. }
-            | ControllerEvent::Latched { t, .. }
-            | ControllerEvent::TrackingError { t, .. }
-            | ControllerEvent::EStop { t, .. } => *t,
-        });
+        let t = src.events.last().map(ControllerEvent::t);
         events.push(instant(
             t.unwrap_or(0.0),
             EventKind::Process,
@@ -729,7 +729,8 @@ pub fn print(v: &RunSummary, ran: bool) {
     }
     if v.tracking_of == "measured" {
         crate::outln!(
-            "tracking (reference - measured at Pc, the controller's samples: no ground truth with a real drive{tracked})"
+            "tracking (reference - measured at Pc, the controller's samples: {}{tracked})",
+            crate::report::teleop::why_measured(v.teleop.as_ref())
         );
     } else {
         crate::outln!("tracking (reference - actual at Pc{tracked})");
@@ -746,6 +747,9 @@ pub fn print(v: &RunSummary, ran: bool) {
             f(m.max),
             shared_types::PctDev(f(m.pct_dev))
         );
+    }
+    if let Some(t) = &v.teleop {
+        crate::outln!("{}", crate::report::teleop::console_line(t));
     }
     if let Some(st) = v.stopped.filter(|s| s.cycles > 0) {
         if v.tracking_of == "measured" {

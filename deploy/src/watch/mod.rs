@@ -16,6 +16,7 @@
 //! controller's status). The help of `wmr top` and the README say which figure comes
 //! from where.
 
+pub mod teleop;
 pub mod top;
 pub mod topics;
 pub mod view;

@@ -14,8 +14,11 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use rustix::event::{PollFd, PollFlags, Timespec};
-use shared_types::messages::{TRAJECTORY_MAX_SAMPLES, TrajectoryHeader, TrajectoryPoint};
-use shared_types::services::{Topic, valid_stack_id};
+use shared_types::messages::{
+    SCENE_MAX_SEGMENTS, SceneHeader, SceneSegment, TRAJECTORY_MAX_SAMPLES, TrajectoryHeader,
+    TrajectoryPoint,
+};
+use shared_types::services::{Topic, scene_service_name, valid_stack_id};
 use std::fmt;
 use std::os::fd::BorrowedFd;
 use std::time::Duration;
@@ -38,11 +41,15 @@ pub enum IpcError {
     /// The stack id cannot name iceoryx2 resources.
     #[error("stack id '{0}' is not 1-32 characters of [A-Za-z0-9_-]")]
     StackId(String),
-    /// A plan longer than the topic carries.
-    #[error("plan of {len} samples exceeds the maximum of {TRAJECTORY_MAX_SAMPLES}")]
-    PlanTooLong {
-        /// Its samples.
+    /// A plan (or scene) longer than its service carries.
+    #[error("{what} of {len} points exceeds the maximum of {max}")]
+    TooLong {
+        /// What was published (`trajectory`, `scene`).
+        what: &'static str,
+        /// Its points.
         len: usize,
+        /// The most its service carries.
+        max: u64,
     },
 }
 
@@ -103,6 +110,14 @@ pub fn topic_settings(topic: Topic) -> TopicSettings {
             buffer: 4,
             max_publishers: 4,
             max_subscribers: 16,
+        },
+        // A twist counts only fresh (no history); a terminal, a gamepad, the live view
+        // and a bridge may drive at once, the newest twist wins.
+        Topic::Twist => TopicSettings {
+            history: 0,
+            buffer: 8,
+            max_publishers: 4,
+            max_subscribers: 8,
         },
         Topic::PlannerStatus => TopicSettings {
             history: 1,
@@ -360,21 +375,23 @@ impl Stack {
         })
     }
 
-    fn trajectory_service(
+    fn slice_service<H: SliceHeader, P: SlicePoint>(
         &self,
     ) -> Result<
-        iceoryx2::service::port_factory::publish_subscribe::PortFactory<
-            Ipc,
-            [TrajectoryPoint],
-            TrajectoryHeader,
-        >,
+        iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, [P], H>,
         IpcError,
     > {
+        let name = H::service_name(&self.id);
+        // Plans and scenes are large, and iceoryx2 reserves room for one per history
+        // slot, subscriber buffer and borrow: keep these small.
         let s = topic_settings(Topic::Trajectory);
         self.node
-            .service_builder(&self.service_name(Topic::Trajectory, "")?)
-            .publish_subscribe::<[TrajectoryPoint]>()
-            .user_header::<TrajectoryHeader>()
+            .service_builder(
+                &ServiceName::new(&name)
+                    .map_err(|e| err(format_args!("service name {name}"), e))?,
+            )
+            .publish_subscribe::<[P]>()
+            .user_header::<H>()
             .history_size(s.history)
             .subscriber_max_buffer_size(s.buffer)
             .subscriber_max_borrowed_samples(1)
@@ -382,36 +399,62 @@ impl Stack {
             .max_subscribers(s.max_subscribers)
             .enable_safe_overflow(true)
             .open_or_create()
-            .map_err(|e| err("trajectory service", e))
+            .map_err(|e| err(format_args!("service {name}"), e))
     }
 
-    /// The trajectory publisher, sized for plans of `samples` points (it grows, in
-    /// powers of two, for larger ones up to [`TRAJECTORY_MAX_SAMPLES`]).
-    pub fn trajectory_publisher(&self, samples: usize) -> Result<TrajectoryPublisher, IpcError> {
+    fn slice_publisher<H: SliceHeader, P: SlicePoint>(
+        &self,
+        len: usize,
+    ) -> Result<SlicePublisher<H, P>, IpcError> {
         let publisher = self
-            .trajectory_service()?
+            .slice_service::<H, P>()?
             .publisher_builder()
-            .initial_max_slice_len(samples.max(1))
+            .initial_max_slice_len(len.max(1))
             .allocation_strategy(AllocationStrategy::PowerOfTwo)
             .max_loaned_samples(1)
             .create()
             .map_err(|e| {
                 err(
-                    "trajectory publisher (is another planner running on this stack?)",
+                    format_args!(
+                        "{} publisher (is another planner running on this stack?)",
+                        H::WHAT
+                    ),
                     e,
                 )
             })?;
-        Ok(TrajectoryPublisher { publisher })
+        Ok(SlicePublisher { publisher })
+    }
+
+    fn slice_subscriber<H: SliceHeader, P: SlicePoint>(
+        &self,
+    ) -> Result<SliceSubscriber<H, P>, IpcError> {
+        let subscriber = self
+            .slice_service::<H, P>()?
+            .subscriber_builder()
+            .create()
+            .map_err(|e| err(format_args!("{} subscriber", H::WHAT), e))?;
+        Ok(SliceSubscriber { subscriber })
+    }
+
+    /// The trajectory publisher, sized for plans of `samples` points (it grows, in
+    /// powers of two, for larger ones up to [`TRAJECTORY_MAX_SAMPLES`]).
+    pub fn trajectory_publisher(&self, samples: usize) -> Result<TrajectoryPublisher, IpcError> {
+        self.slice_publisher(samples)
     }
 
     /// A trajectory subscriber; it receives the newest plan on connecting.
     pub fn trajectory_subscriber(&self) -> Result<TrajectorySubscriber, IpcError> {
-        let subscriber = self
-            .trajectory_service()?
-            .subscriber_builder()
-            .create()
-            .map_err(|e| err("trajectory subscriber", e))?;
-        Ok(TrajectorySubscriber { subscriber })
+        self.slice_subscriber()
+    }
+
+    /// The scene publisher (the planner's), sized for `segments` segments.
+    pub fn scene_publisher(&self, segments: usize) -> Result<ScenePublisher, IpcError> {
+        self.slice_publisher(segments)
+    }
+
+    /// A scene subscriber; it receives the scene on connecting.
+    pub fn scene_subscriber(&self) -> Result<SceneSubscriber, IpcError> {
+        self.slice_subscriber()
     }
 }
 
@@ -534,45 +577,89 @@ impl<T: Message> Receiver<T> {
     }
 }
 
-/// Publishes plans on the trajectory topic.
-pub struct TrajectoryPublisher {
-    publisher: Publisher<Ipc, [TrajectoryPoint], TrajectoryHeader>,
+/// The header of a slice service (a plan, the scene): its service, its largest
+/// payload, and what to call it in errors.
+pub trait SliceHeader: ZeroCopySend + Copy + Default + std::fmt::Debug + 'static {
+    /// What the service carries, for messages (`trajectory`).
+    const WHAT: &'static str;
+    /// Most points a message carries.
+    const MAX_LEN: u64;
+    /// The service's name in stack `stack`.
+    fn service_name(stack: &str) -> String;
 }
 
-impl TrajectoryPublisher {
-    /// Publishes a plan; it stays available to late subscribers while this publisher lives.
-    pub fn publish(
-        &self,
-        header: TrajectoryHeader,
-        points: &[TrajectoryPoint],
-    ) -> Result<(), IpcError> {
-        if points.len() as u64 > TRAJECTORY_MAX_SAMPLES {
-            return Err(IpcError::PlanTooLong { len: points.len() });
+/// A point of a slice service's payload.
+pub trait SlicePoint: ZeroCopySend + Copy + std::fmt::Debug + 'static {}
+impl<T: ZeroCopySend + Copy + std::fmt::Debug + 'static> SlicePoint for T {}
+
+impl SliceHeader for TrajectoryHeader {
+    const WHAT: &'static str = "trajectory";
+    const MAX_LEN: u64 = TRAJECTORY_MAX_SAMPLES;
+    fn service_name(stack: &str) -> String {
+        Topic::Trajectory.service_name(stack)
+    }
+}
+
+impl SliceHeader for SceneHeader {
+    const WHAT: &'static str = "scene";
+    const MAX_LEN: u64 = SCENE_MAX_SEGMENTS;
+    fn service_name(stack: &str) -> String {
+        scene_service_name(stack)
+    }
+}
+
+/// Publishes a header and a slice (a plan, the scene); the newest stays available to
+/// late subscribers while the publisher lives.
+pub struct SlicePublisher<H: SliceHeader, P: SlicePoint> {
+    publisher: Publisher<Ipc, [P], H>,
+}
+
+/// Publishes plans on the trajectory topic.
+pub type TrajectoryPublisher = SlicePublisher<TrajectoryHeader, TrajectoryPoint>;
+/// Publishes the layout's scene.
+pub type ScenePublisher = SlicePublisher<SceneHeader, SceneSegment>;
+
+impl<H: SliceHeader, P: SlicePoint> SlicePublisher<H, P> {
+    /// Publishes a header and its points.
+    pub fn publish(&self, header: H, points: &[P]) -> Result<(), IpcError> {
+        if points.len() as u64 > H::MAX_LEN {
+            return Err(IpcError::TooLong {
+                what: H::WHAT,
+                len: points.len(),
+                max: H::MAX_LEN,
+            });
         }
         let mut sample = self
             .publisher
             .loan_slice_uninit(points.len())
-            .map_err(|e| err("loan trajectory", e))?;
+            .map_err(|e| err(format_args!("loan {}", H::WHAT), e))?;
         *sample.user_header_mut() = header;
         let sample = sample.write_from_fn(|i| points[i]);
-        sample.send().map_err(|e| err("send trajectory", e))?;
+        sample
+            .send()
+            .map_err(|e| err(format_args!("send {}", H::WHAT), e))?;
         Ok(())
     }
 
-    /// Delivers the plan to subscribers that joined since the last call.
+    /// Delivers the newest message to subscribers that joined since the last call.
     pub fn update_connections(&self) {
         let _ = self.publisher.update_connections();
     }
 }
 
-/// Receives plans from the trajectory topic.
-pub struct TrajectorySubscriber {
-    subscriber: Subscriber<Ipc, [TrajectoryPoint], TrajectoryHeader>,
+/// Receives a slice service's messages.
+pub struct SliceSubscriber<H: SliceHeader, P: SlicePoint> {
+    subscriber: Subscriber<Ipc, [P], H>,
 }
 
-impl TrajectorySubscriber {
-    /// The newest plan received since the last call, copied out.
-    pub fn receive(&self) -> Result<Option<(TrajectoryHeader, Vec<TrajectoryPoint>)>, IpcError> {
+/// Receives plans from the trajectory topic.
+pub type TrajectorySubscriber = SliceSubscriber<TrajectoryHeader, TrajectoryPoint>;
+/// Receives the layout's scene.
+pub type SceneSubscriber = SliceSubscriber<SceneHeader, SceneSegment>;
+
+impl<H: SliceHeader, P: SlicePoint> SliceSubscriber<H, P> {
+    /// The newest message received since the last call, copied out.
+    pub fn receive(&self) -> Result<Option<(H, Vec<P>)>, IpcError> {
         let mut latest = None;
         loop {
             match self.subscriber.receive() {
@@ -580,7 +667,7 @@ impl TrajectorySubscriber {
                     latest = Some((*sample.user_header(), sample.payload().to_vec()))
                 }
                 Ok(None) => return Ok(latest),
-                Err(e) => return Err(err("receive trajectory", e)),
+                Err(e) => return Err(err(format_args!("receive {}", H::WHAT), e)),
             }
         }
     }

@@ -52,6 +52,7 @@ pub fn scenario(params: &Params, limits: &Limits, added_mass: f64) -> Result<Sce
         params,
         safety: Safety::default(),
         sensor_drops: Vec::new(),
+        teleop: Default::default(),
     })
 }
 
