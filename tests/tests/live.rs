@@ -292,6 +292,13 @@ fn check_layout(channels: &BTreeMap<String, Value>) {
         if let Some(t) = panel["topicPath"].as_str() {
             topics.push(t.to_string());
         }
+        if id.starts_with("Teleop!") {
+            assert_eq!(panel["topic"], "/cmd_vel", "the Teleop panel drives");
+            assert!(
+                panel["publishRate"].as_f64().unwrap() >= 4.0,
+                "a Teleop panel slower than the twists' 500 ms timeout stutters: {panel}"
+            );
+        }
         if id.starts_with("3D!") {
             assert_eq!(
                 panel["publish"]["poseTopic"], "/goal",
@@ -359,8 +366,8 @@ fn live_serves_every_topic_and_the_scene_and_refuses_commands_by_default() {
         ("/driver_state", "WmrDriverStateV1"),
         ("/truth", "WmrPlantTruthV1"),
         ("/truth/full", "WmrPlantTruthV1"),
-        ("/controller_status", "WmrControllerStatusV2"),
-        ("/controller_status/full", "WmrControllerStatusV2"),
+        ("/controller_status", "WmrControllerStatusV3"),
+        ("/controller_status/full", "WmrControllerStatusV3"),
         ("/run_control", "WmrRunControlV1"),
         ("/planner_status", "WmrPlannerStatusV1"),
         ("/estop", "WmrEStopV1"),
@@ -436,7 +443,10 @@ fn live_serves_every_topic_and_the_scene_and_refuses_commands_by_default() {
         .iter()
         .map(|e| e["id"].as_str().unwrap())
         .collect();
-    assert_eq!(ids, ["robot", "robot_measured", "reference", "direction"]);
+    assert_eq!(
+        ids,
+        ["robot", "robot_measured", "reference", "direction", "twist"]
+    );
     assert!(robot.len() >= 10, "{} robot updates", robot.len());
     let mut poses = Vec::new();
     for (_, r) in &robot {
@@ -483,6 +493,23 @@ fn live_serves_every_topic_and_the_scene_and_refuses_commands_by_default() {
         answers.receive().unwrap().is_none(),
         "the planner heard a goal"
     );
+    // A Teleop panel's twist: refused alike, and no twist reaches the stack.
+    let twists: Receiver<TwistCommand> = stack.node().quiet_receiver().expect("subscribe");
+    let before = c.statuses.len();
+    c.publish(
+        2,
+        "/cmd_vel",
+        "geometry_msgs/Twist",
+        &json!({"linear": {"x": 0.3}, "angular": {"z": 0.0}}),
+    );
+    let _ = c.collect(Duration::from_secs(1));
+    assert!(
+        c.statuses[before..].iter().any(|s| s["level"] == 2),
+        "no refusal of /cmd_vel: {:?}",
+        &c.statuses[before..]
+    );
+    assert!(twists.receive().unwrap().is_none(), "a twist got through");
+    drop(twists);
     let last = topics(&after, "/controller_status");
     assert_eq!(
         last.last().unwrap().1["plan_id"].as_u64(),
@@ -601,6 +628,41 @@ fn with_allow_commands_a_client_sends_goals_and_the_estop_through_the_operator()
         log.contains("goal accepted") && log.contains("e-stop engaged"),
         "{log}"
     );
+
+    // Foxglove's Teleop panel, held at 10 Hz: geometry_msgs/Twist on /cmd_vel drives the
+    // robot by hand from where the released e-stop held it.
+    let twists: Receiver<TwistCommand> = stack.node().quiet_receiver().expect("subscribe");
+    let twist = json!({"linear": {"x": 0.3, "y": 0.0, "z": 0.0}, "angular": {"x": 0.0, "y": 0.0, "z": 0.0}});
+    c.publish(3, "/cmd_vel", "geometry_msgs/Twist", &twist);
+    let mut sent = Vec::new();
+    for _ in 0..30 {
+        let mut frame = vec![1u8];
+        frame.extend_from_slice(&3u32.to_le_bytes());
+        frame.extend_from_slice(twist.to_string().as_bytes());
+        c.ws.send(Message::Binary(frame.into())).unwrap();
+        let _ = c.collect(Duration::from_millis(100));
+        while let Some(t) = twists.receive().unwrap() {
+            sent.push(t);
+        }
+    }
+    assert!(sent.len() >= 20, "{} twists reached the stack", sent.len());
+    assert!(
+        sent.iter()
+            .all(|t| t.source == TWIST_SOURCE_LIVE && t.v == 0.3)
+    );
+    let driven = c.wait_for("/controller_status", Duration::from_secs(5), |s| {
+        s["drive"] == DRIVE_TELEOP && f(&s["twist"][0]) > 0.1
+    });
+    assert_eq!(driven["state"], STATE_TRACKING, "{driven}");
+    let moving = wait_until(Duration::from_secs(5), || {
+        let mut v = 0.0;
+        while let Ok(Some(t)) = stack.truth().receive() {
+            v = t.body_velocity[0];
+        }
+        v > 0.1
+    });
+    assert!(moving, "the robot did not move");
+    drop(twists);
 }
 
 /// The controller's compute p99 (µs) and its deadline misses over `d`, from the test's

@@ -9,6 +9,12 @@
 //!   stations to visit in order, `{"stations": ["press", "dock"]}`.
 //! - Topic `/estop`: `{"engage": true}` engages the emergency stop, `{"engage":
 //!   false}` releases it (`{"data": true|false}`, as `std_msgs/Bool`, the same).
+//! - Topic `/cmd_vel`: a twist of the base, as Foxglove's Teleop panel publishes it
+//!   (`geometry_msgs/Twist`: `{"linear": {"x", ...}, "angular": {"z", ...}}`, or a
+//!   `TwistStamped` `{"twist": {...}}`): `linear.x` is v (m/s), `angular.z` is ω
+//!   (rad/s); the other components do not move a differential drive and are ignored.
+//!   Twists are not answered on `/live/reply` (a panel sends them at its publish rate);
+//!   a malformed one gets an error status.
 //!
 //! Each is answered on `/live/reply` ([`LiveReply`]) and with a status message to the
 //! client that sent it.
@@ -25,6 +31,8 @@ use wmr_operator::{self as operator, Door, EStopOutcome, Goal, GoalOutcome, Oper
 pub const GOAL_TOPIC: &str = "/goal";
 /// Topic of the e-stop.
 pub const ESTOP_TOPIC: &str = "/estop";
+/// Topic of twists (driving by hand).
+pub const CMD_VEL_TOPIC: &str = "/cmd_vel";
 /// How long a goal waits for the planner and the controller (as `wmr goal`'s default).
 pub const GOAL_TIMEOUT: Duration = Duration::from_secs(10);
 /// How long an e-stop waits for the controller (as `wmr estop`'s default).
@@ -39,6 +47,8 @@ pub enum Command {
     Goal(Goal),
     /// Engage (`true`) or release the emergency stop.
     EStop(bool),
+    /// A twist `[v, ω]` (m/s, rad/s).
+    Twist([f64; 2]),
 }
 
 /// The answer to a client's command, on `/live/reply`.
@@ -112,8 +122,25 @@ pub fn parse(topic: &str, payload: &[u8]) -> Result<Command> {
             Some(Value::Bool(b)) => Ok(Command::EStop(*b)),
             _ => bail!("an e-stop is {{\"engage\": true}} or {{\"engage\": false}}"),
         },
+        CMD_VEL_TOPIC => {
+            let twist = v.get("twist").unwrap_or(&v);
+            let part = |outer: &str, inner: &str| {
+                twist
+                    .get(outer)
+                    .and_then(|o| o.get(inner))
+                    .and_then(Value::as_f64)
+                    .ok_or_else(|| {
+                        anyhow::anyhow!(
+                            "a twist is {{\"linear\": {{\"x\": V}}, \"angular\": {{\"z\": W}}}} (geometry_msgs/Twist): {outer}.{inner} is not a number"
+                        )
+                    })
+            };
+            let (lin, ang) = (part("linear", "x")?, part("angular", "z")?);
+            operator::check_twist(Door::Live, lin, ang)?;
+            Ok(Command::Twist([lin, ang]))
+        }
         other => bail!(
-            "no command is published on {} (only {GOAL_TOPIC} and {ESTOP_TOPIC})",
+            "no command is published on {} (only {GOAL_TOPIC}, {ESTOP_TOPIC} and {CMD_VEL_TOPIC})",
             operator::echo(other)
         ),
     }
@@ -124,6 +151,10 @@ pub fn execute(stack: &str, cmd: &Command, client: u32) -> LiveReply {
     let (topic, result) = match cmd {
         Command::Goal(goal) => (GOAL_TOPIC, goal_answer(stack, goal)),
         Command::EStop(engage) => (ESTOP_TOPIC, estop_answer(stack, *engage)),
+        Command::Twist(_) => (
+            CMD_VEL_TOPIC,
+            Err(anyhow::anyhow!("twists go to the twist sender, not here")),
+        ),
     };
     let (accepted, text, plan_id) = result.unwrap_or_else(|e| (false, format!("{e:#}"), 0));
     LiveReply {
@@ -273,5 +304,27 @@ mod tests {
         }
         let big = vec![b' '; MAX_COMMAND_BYTES + 1];
         assert!(parse("/goal", &big).is_err());
+    }
+
+    #[test]
+    fn a_teleop_panels_twist_is_its_forward_speed_and_yaw_rate() {
+        let twist =
+            br#"{"linear": {"x": 0.3, "y": 0.1, "z": 0}, "angular": {"x": 0, "y": 0, "z": -0.5}}"#;
+        assert_eq!(
+            parse("/cmd_vel", twist).unwrap(),
+            Command::Twist([0.3, -0.5])
+        );
+        let stamped = br#"{"header": {}, "twist": {"linear": {"x": -0.2}, "angular": {"z": 0}}}"#;
+        assert_eq!(
+            parse("/cmd_vel", stamped).unwrap(),
+            Command::Twist([-0.2, 0.0])
+        );
+        let e = parse(
+            "/cmd_vel",
+            br#"{"linear": {"x": "fast"}, "angular": {"z": 0}}"#,
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("linear.x is not a number"), "{e}");
     }
 }

@@ -37,6 +37,7 @@ use std::net::SocketAddr;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
+use wmr_operator::Door;
 use wmr_record::scene::{SceneChannel, SceneMessage, SceneSetup, SceneTracker};
 use wmr_record::{PLAN_CHUNK_SCHEMA, codec, plan::PlanChunk, plan_chunks, schema::schema_of};
 use wmr_runtime::ipc::{self, Receiver, Stack, TrajectorySubscriber};
@@ -232,6 +233,9 @@ struct Listener {
     outs: HashMap<ChannelId, Out>,
     allow_commands: bool,
     commands: crossbeam::channel::Sender<(Command, Client)>,
+    /// Twists go to a sender of their own: they come at a panel's publish rate, and
+    /// must not wait behind a goal.
+    twists: crossbeam::channel::Sender<[f64; 2]>,
 }
 
 impl ServerListener for Listener {
@@ -271,6 +275,10 @@ impl ServerListener for Listener {
             return;
         }
         match commands::parse(&channel.topic, payload) {
+            Ok(Command::Twist(tw)) => {
+                // A full queue drops this one: the next comes within the panel's period.
+                let _ = self.twists.try_send(tw);
+            }
             Ok(cmd) => {
                 if self.commands.try_send((cmd, client.clone())).is_err() {
                     let msg = "busy: another command is being answered";
@@ -320,6 +328,7 @@ pub fn serve(opts: &LiveOptions, ready: impl FnOnce(SocketAddr)) -> Result<()> {
     let ctx = Context::new();
     let mut ch = Channels::open(&stack, &ctx, id, opts.rate)?;
     let (cmd_tx, cmd_rx) = crossbeam::channel::bounded(1);
+    let (twist_tx, twist_rx) = crossbeam::channel::bounded(8);
     let listener = Listener {
         outs: ch
             .outs()
@@ -328,9 +337,12 @@ pub fn serve(opts: &LiveOptions, ready: impl FnOnce(SocketAddr)) -> Result<()> {
             .collect(),
         allow_commands: opts.allow_commands,
         commands: cmd_tx,
+        twists: twist_tx,
     };
     let (server, bound) = start_server(opts, &ctx, listener)?;
     let commands = spawn_commands(opts.stack.clone(), ch.reply.clone(), cmd_rx)?;
+    let twists_done = Arc::new(AtomicBool::new(false));
+    let twists = spawn_twists(opts.stack.clone(), twist_rx, twists_done.clone())?;
     let mut fwd = Forward::new(opts);
     ready(bound);
     let mut alone = Alone::default();
@@ -351,6 +363,9 @@ pub fn serve(opts: &LiveOptions, ready: impl FnOnce(SocketAddr)) -> Result<()> {
     report_gaps(&ch);
     server.stop().wait_blocking();
     drop(commands);
+    // The twist sender's node leaves before this process's.
+    twists_done.store(true, Ordering::Relaxed);
+    let _ = twists.join();
     result
 }
 
@@ -500,6 +515,60 @@ fn spawn_commands(
             }
         })
         .context("starting the command thread")
+}
+
+/// Twists from the clients go out on a thread with its own node and twist sender
+/// (made at the first twist: a publisher slot is taken only by a live view that drives).
+/// It ends once `done` is set.
+fn spawn_twists(
+    stack_id: String,
+    rx: crossbeam::channel::Receiver<[f64; 2]>,
+    done: Arc<AtomicBool>,
+) -> Result<std::thread::JoinHandle<()>> {
+    std::thread::Builder::new()
+        .name("live-twists".into())
+        .spawn(move || {
+            let mut sender: Option<(wmr_operator::TwistSender, Stack)> = None;
+            loop {
+                let [v, w] = match rx.recv_timeout(Duration::from_millis(100)) {
+                    Ok(tw) => tw,
+                    Err(crossbeam::channel::RecvTimeoutError::Timeout)
+                        if !done.load(Ordering::Relaxed) =>
+                    {
+                        continue;
+                    }
+                    Err(_) => break,
+                };
+                if sender.is_none() {
+                    let made =
+                        Stack::join(&stack_id, &format!("live-twist-{}", std::process::id()))
+                            .map_err(anyhow::Error::from)
+                            .and_then(|node| {
+                                let tx = wmr_operator::TwistSender::new(
+                                    &node,
+                                    Door::Live,
+                                    shared_types::messages::TWIST_SOURCE_LIVE,
+                                )?;
+                                Ok((tx, node))
+                            });
+                    match made {
+                        Ok(s) => sender = Some(s),
+                        Err(e) => {
+                            wmr_runtime::errln!(
+                                "wmr live: twists from clients cannot be sent: {e:#}"
+                            );
+                            continue;
+                        }
+                    }
+                }
+                if let Some((tx, _)) = sender.as_mut()
+                    && let Err(e) = tx.send(v, w)
+                {
+                    wmr_runtime::errln!("wmr live: a twist was not sent: {e:#}");
+                }
+            }
+        })
+        .context("starting the twist thread")
 }
 
 /// Whether the stack stopped: every node but this one gone for a second (looked at

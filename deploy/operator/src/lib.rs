@@ -569,5 +569,20 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.starts_with("\"stations\" 'bad\\u{0}name'"), "{e}");
+        let e = check_twist(Door::Live, f64::INFINITY, 0.5)
+            .unwrap_err()
+            .to_string();
+        assert_eq!(
+            e,
+            "/cmd_vel (inf m/s, 0.5 rad/s): every value must be finite"
+        );
+        let e = check_twist(Door::Cli, 0.2, f64::NAN)
+            .unwrap_err()
+            .to_string();
+        assert_eq!(e, "twist (0.2 m/s, NaN rad/s): every value must be finite");
+        assert!(
+            check_twist(Door::Fleet, 3.0, -9.0).is_ok(),
+            "clipped by the controller"
+        );
     }
 }

@@ -28,7 +28,9 @@
 
 use super::info::LayoutGeometry;
 use serde_json::{Value, json};
-use shared_types::messages::{ControllerStatus, PlantTruth, TrajectoryHeader, TrajectoryPoint};
+use shared_types::messages::{
+    ControllerStatus, DRIVE_TELEOP, PlantTruth, TrajectoryHeader, TrajectoryPoint,
+};
 use shared_types::params::Params;
 
 /// Most updates of the robot and its transforms per second of stack time.
@@ -196,6 +198,9 @@ impl SceneTracker {
                 t.body_velocity[0],
                 measured,
                 self.status.map(|s| s.reference),
+                self.status
+                    .filter(|s| s.drive == DRIVE_TELEOP)
+                    .map(|s| s.twist_target),
                 time,
             ),
             log_time: time,
@@ -454,6 +459,7 @@ pub fn robot_update(
     speed: f64,
     measured: Option<[f64; 3]>,
     reference: Option<[f64; 3]>,
+    twist: Option<[f64; 2]>,
     ns: u64,
 ) -> Value {
     let (l, w) = (setup.body_length, setup.body_width);
@@ -532,7 +538,37 @@ pub fn robot_update(
         json!([{"key": "direction", "value": says}]),
         json!({"arrows": arrows}),
     ));
+    entities.push(twist_entity(truth, twist, ns));
     update(entities)
+}
+
+/// The operators' twist while driven by hand (`twist`: the target `[v, ω]` the
+/// controller heads for): an orange arrow from P0 whose length is the distance `v`
+/// drives in 2 s (0.2 m at least), pointing where the heading will be in 0.5 s
+/// (backwards for `v < 0`); none following a plan or at a zero twist. Its metadata
+/// says the twist.
+fn twist_entity(truth: [f64; 3], twist: Option<[f64; 2]>, ns: u64) -> Value {
+    let (arrows, says) = match twist {
+        Some([v, w]) if v != 0.0 || w != 0.0 => {
+            let ahead = if v < 0.0 { std::f64::consts::PI } else { 0.0 };
+            let arrow = json!({
+                "pose": pose(truth[0], truth[1], 0.55, truth[2] + ahead + 0.5 * w),
+                "shaft_length": (2.0 * v.abs()).max(0.2), "shaft_diameter": 0.05,
+                "head_length": 0.15, "head_diameter": 0.14,
+                "color": color(1.0, 0.5, 0.0, 1.0),
+            });
+            (vec![arrow], format!("v = {v:.2} m/s, ω = {w:.2} rad/s"))
+        }
+        Some(_) => (Vec::new(), "driven by hand, at rest".to_string()),
+        None => (Vec::new(), "following the plan".to_string()),
+    };
+    entity(
+        "twist",
+        WORLD_FRAME,
+        ns,
+        json!([{"key": "twist", "value": says}]),
+        json!({"arrows": arrows}),
+    )
 }
 
 /// P0's speed (m/s) from which the robot counts as driving, for its arrow: the
@@ -755,7 +791,7 @@ mod tests {
 
         let setup = SceneSetup::new(&Params::default(), None);
         let arrow_heading = |speed: f64| {
-            let r = robot_update(&setup, [1.0, 1.0, 0.3], speed, None, None, 0);
+            let r = robot_update(&setup, [1.0, 1.0, 0.3], speed, None, None, None, 0);
             conforms(&r, &schema(SceneChannel::Robot), "robot");
             let d = r["entities"]
                 .as_array()
@@ -779,6 +815,33 @@ mod tests {
         let h = h.unwrap();
         assert!((shared_types::wrap_angle(h - 0.3 - std::f64::consts::PI)).abs() < 1e-12);
         assert_eq!(arrow_heading(0.0), ("at rest".to_string(), None));
+
+        // Driven by hand: the twist's arrow, orange, as long as 2 s of it, and what it is.
+        let twist_of = |twist| {
+            let r = robot_update(&setup, [1.0, 1.0, 0.3], 0.3, None, None, twist, 0);
+            conforms(&r, &schema(SceneChannel::Robot), "robot");
+            r["entities"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .find(|e| e["id"] == "twist")
+                .unwrap()
+                .clone()
+        };
+        let e = twist_of(Some([0.3, 0.0]));
+        assert_eq!(e["metadata"][0]["value"], "v = 0.30 m/s, ω = 0.00 rad/s");
+        let a = &e["arrows"][0];
+        assert!((a["shaft_length"].as_f64().unwrap() - 0.6).abs() < 1e-12);
+        let q = &a["pose"]["orientation"];
+        let h = 2.0 * q["z"].as_f64().unwrap().atan2(q["w"].as_f64().unwrap());
+        assert!((h - 0.3).abs() < 1e-12, "{h}");
+        assert!(
+            twist_of(Some([0.0, 0.0]))["arrows"]
+                .as_array()
+                .unwrap()
+                .is_empty()
+        );
+        assert_eq!(twist_of(None)["metadata"][0]["value"], "following the plan");
     }
 
     #[test]

@@ -653,7 +653,7 @@ pub struct RunView {
 pub struct ControllerView {
     /// Its state in words.
     pub state: &'static str,
-    /// The state code (`WmrControllerStatusV2.state`).
+    /// The state code (`WmrControllerStatusV3.state`).
     pub state_code: u32,
     /// Why not tracking, in words.
     pub reason: &'static str,
