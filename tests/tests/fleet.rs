@@ -633,11 +633,12 @@ fn commands_come_only_from_queries_of_exactly_their_key_with_a_payload_that_says
     // nothing is done, whatever the payload says.
     let rule = "only for a query of exactly its key";
     for (selector, payload, commands) in [
-        ("wmr/r1/**", "{}", 3),
-        ("wmr/r1/**", r#"{"release": true}"#, 3),
+        ("wmr/r1/**", "{}", 4),
+        ("wmr/r1/**", r#"{"release": true}"#, 4),
         ("wmr/*/estop/engage", r#"{"engage": true}"#, 1),
         ("wmr/r1/estop/*", r#"{"release": true}"#, 2),
-        ("wmr/r1/*", r#"{"stations": ["press"]}"#, 1),
+        ("wmr/r1/*", r#"{"stations": ["press"]}"#, 2),
+        ("wmr/r1/tw$*", r#"{"v": 0.3, "omega": 0}"#, 1),
     ] {
         let replies = ask(&session, selector, payload);
         let errors: Vec<&String> = replies.iter().filter_map(|r| r.as_ref().err()).collect();
@@ -650,7 +651,7 @@ fn commands_come_only_from_queries_of_exactly_their_key_with_a_payload_that_says
         // No reply carries a command's answer.
         for (key, _) in replies.iter().flatten() {
             assert!(
-                !key.ends_with("/goal") && !key.contains("/estop/"),
+                !key.ends_with("/goal") && !key.contains("/estop/") && !key.ends_with("/twist"),
                 "{selector}: {key} answered"
             );
         }
@@ -718,6 +719,87 @@ fn commands_come_only_from_queries_of_exactly_their_key_with_a_payload_that_says
     assert_eq!(r["outcome"], "confirmed", "{r}");
     assert_ne!(newest(&status_rx).state, STATE_ESTOP);
 
+    // Driving by hand through the fleet: from where the released e-stop holds the robot,
+    // the held twist reaches its controller, and letting go sends a zero twist.
+    let twists: Receiver<TwistCommand> = stack.node().quiet_receiver().expect("subscribe");
+    let mut got = Vec::new();
+    let take = |got: &mut Vec<TwistCommand>| {
+        while let Ok(Some(t)) = twists.receive() {
+            got.push(t);
+        }
+    };
+    // Read while it drives: the topic keeps the newest 8 for a reader that lags.
+    let mut teleop = Command::new(bin("wmr"))
+        .args([
+            "fleet",
+            "--connect",
+            &endpoint,
+            "teleop",
+            "r1",
+            "--twist",
+            "0.3,0.2",
+            "--for",
+            "1.5",
+        ])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    while teleop.try_wait().unwrap().is_none() {
+        take(&mut got);
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let o = teleop.wait_with_output().unwrap();
+    assert_eq!(o.status.code(), Some(0), "{}{}", stdout(&o), stderr(&o));
+    assert!(
+        stdout(&o).contains("twists of (0.3, 0.2)"),
+        "{}",
+        stdout(&o)
+    );
+    take(&mut got);
+    assert!(got.len() >= 10, "{} twists arrived", got.len());
+    assert!(
+        got.iter().all(|t| t.source == TWIST_SOURCE_FLEET),
+        "{got:?}"
+    );
+    assert_eq!(
+        (got.last().unwrap().v, got.last().unwrap().omega),
+        (0.0, 0.0)
+    );
+    // Faster than 20 a second: refused in part, naming the limit.
+    let burst: Vec<Answer> = (0..10)
+        .map(|_| ask_one(&session, "wmr/r1/twist", r#"{"v": 0.1, "omega": 0}"#))
+        .collect();
+    let limited = burst
+        .iter()
+        .filter(|r| {
+            r.as_ref()
+                .is_err_and(|e| e.contains("at most 20 twists a second"))
+        })
+        .count();
+    assert!(limited > 0, "{burst:?}");
+    // A lost link (the operator's twists stop mid-drive): the bridge sends the robot a
+    // zero twist 0.3 s after the last one, before the controller's own timeout.
+    std::thread::sleep(Duration::from_millis(200));
+    take(&mut got);
+    let before = got.len();
+    ask_one(&session, "wmr/r1/twist", r#"{"v": 0.2, "omega": 0}"#).expect("a twist");
+    assert!(wait_until(Duration::from_secs(5), || {
+        take(&mut got);
+        got.len() >= before + 2
+    }));
+    let (last, stop) = (got[before], got[before + 1]);
+    assert_eq!(
+        (last.v, stop.v, stop.omega, stop.source),
+        (0.2, 0.0, 0.0, TWIST_SOURCE_FLEET)
+    );
+    let after = (stop.stamp_ns - last.stamp_ns) as f64 * 1e-9;
+    assert!(
+        (0.3..0.5).contains(&after),
+        "the zero twist came {after} s after the last"
+    );
+    drop(twists);
+
     drop(session);
     drop(status_rx);
     let o = bridge.stop(libc::SIGINT);
@@ -739,6 +821,18 @@ fn commands_come_only_from_queries_of_exactly_their_key_with_a_payload_that_says
         .filter(|k| k.starts_with("estop_"))
         .collect();
     assert_eq!(kinds, ["estop_engaged", "estop_released"], "{summary}");
+    let texts: Vec<&str> = summary["safety"]["events"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(|e| e["text"].as_str())
+        .collect();
+    assert!(
+        texts
+            .iter()
+            .any(|t| t.starts_with("driven by hand (fleet)")),
+        "{texts:?}"
+    );
 }
 
 #[test]

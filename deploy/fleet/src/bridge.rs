@@ -169,8 +169,35 @@ pub fn run(opts: Options) -> Result<ExitCode> {
         .callback(queue(keys.estop_release(), |q| Command::EStop(q, false)))
         .wait()
         .map_err(zerr("declaring the e-stop release queryable"))?;
+    // Twists: on a thread of their own (they come at a sender's rate, and must not wait
+    // behind a goal), exactly addressed like every command.
+    let (twist_tx, twist_rx) = crossbeam::channel::bounded::<Query>(COMMAND_QUEUE);
+    let _twist = zsession
+        .declare_queryable(keys.twist())
+        .callback({
+            let (key, bad_tx, dropped) = (keys.twist(), bad_tx.clone(), dropped.clone());
+            move |q: Query| {
+                let sent =
+                    match check_addressed(q.key_expr().as_str(), q.parameters().as_str(), &key) {
+                        Ok(()) => twist_tx.try_send(q).is_ok(),
+                        Err(e) => bad_tx.try_send((q, format!("{e:#}"))).is_ok(),
+                    };
+                if !sent {
+                    dropped.fetch_add(1, Ordering::Relaxed);
+                }
+            }
+        })
+        .wait()
+        .map_err(zerr("declaring the twist queryable"))?;
     drop(cmd_tx);
     drop(bad_tx);
+    let twists = {
+        let (stack, stop, enabled) = (opts.stack.clone(), stop.clone(), opts.commands);
+        std::thread::Builder::new()
+            .name("bridge-twists".into())
+            .spawn(move || serve_twists(&stack, enabled, &twist_rx, &stop))
+            .context("starting the bridge's twists thread")?
+    };
     let commands = {
         let (stack, stop, enabled) = (opts.stack.clone(), stop.clone(), opts.commands);
         std::thread::Builder::new()
@@ -274,6 +301,7 @@ pub fn run(opts: Options) -> Result<ExitCode> {
     drop(pubs);
     let _ = zsession.close().wait();
     let _ = commands.join();
+    let _ = twists.join();
     let _ = plans.join();
     drop(tap);
     drop(node);
@@ -529,6 +557,68 @@ fn serve_commands(
             Ok(reply) => q.reply(q.key_expr().clone(), reply).wait(),
             Err(e) => q.reply_err(error_reply(format!("{e:#}"))).wait(),
         };
+    }
+}
+
+/// Passes the fleet's twist queries on to the stack, at most [`MAX_TWIST_RATE`] a
+/// second; when the twists of an operator who is driving stop for
+/// [`BRIDGE_TWIST_TIMEOUT_S`] (a lost link), sends a zero twist at once.
+fn serve_twists(
+    stack: &str,
+    enabled: bool,
+    rx: &crossbeam::channel::Receiver<Query>,
+    stop: &AtomicBool,
+) {
+    let start = Instant::now();
+    let mut gate = TwistGate::default();
+    let mut sender: Option<(wmr_operator::TwistSender, Stack)> = None;
+    let mut driving: Option<Instant> = None;
+    while !stop.load(Ordering::Relaxed) {
+        if let Ok(q) = rx.recv_timeout(Duration::from_millis(20)) {
+            let now = start.elapsed().as_secs_f64();
+            let result = if !enabled {
+                Err(disabled())
+            } else if !gate.admit(now) {
+                Err(anyhow!(
+                    "twist refused: at most {MAX_TWIST_RATE} twists a second; nothing was done"
+                ))
+            } else {
+                read_twist(&payload(&q)).and_then(|[v, w]| {
+                    if sender.is_none() {
+                        let node = Stack::join(
+                            stack,
+                            &format!("wmr-bridge-twist-{}", std::process::id()),
+                        )?;
+                        let tx = wmr_operator::TwistSender::new(
+                            &node,
+                            Door::Fleet,
+                            shared_types::messages::TWIST_SOURCE_FLEET,
+                        )?;
+                        sender = Some((tx, node));
+                    }
+                    let (tx, _) = sender.as_mut().ok_or_else(|| anyhow!("no twist sender"))?;
+                    let sent = tx.send(v, w)?;
+                    driving = (v != 0.0 || w != 0.0).then(Instant::now);
+                    Ok(json(&TwistReply {
+                        outcome: "sent".into(),
+                        seq: sent.seq,
+                    }))
+                })
+            };
+            let _ = match result {
+                Ok(reply) => q.reply(q.key_expr().clone(), reply).wait(),
+                Err(e) => q.reply_err(error_reply(format!("{e:#}"))).wait(),
+            };
+        }
+        if driving.is_some_and(|t| t.elapsed().as_secs_f64() > BRIDGE_TWIST_TIMEOUT_S)
+            && let Some((tx, _)) = sender.as_mut()
+        {
+            driving = None;
+            let _ = tx.send(0.0, 0.0);
+            wmr_runtime::errln!(
+                "wmr bridge: no twist from the fleet for {BRIDGE_TWIST_TIMEOUT_S} s while driving (the link is lost?): sent the robot a zero twist"
+            );
+        }
     }
 }
 

@@ -404,6 +404,78 @@ pub fn estop(c: zenoh::Config, robot: &str, reset: bool, timeout_s: f64) -> Resu
     }
 }
 
+/// How often `wmr fleet teleop` sends the held twist.
+pub const TELEOP_PERIOD: Duration = Duration::from_millis(100);
+
+/// `wmr fleet teleop ROBOT --twist V,W --for SECONDS`: the twist held, sent every
+/// [`TELEOP_PERIOD`], then a zero twist.
+pub fn teleop(
+    c: zenoh::Config,
+    robot: &str,
+    twist: [f64; 2],
+    seconds: f64,
+    timeout_s: f64,
+) -> Result<ExitCode> {
+    check_robot("ROBOT", robot)?;
+    operator::check_twist(Door::Fleet, twist[0], twist[1])?;
+    rt::install_stop_handler();
+    let (s, reached) = connect(c, Duration::from_secs_f64(timeout_s))?;
+    if !reached {
+        return Ok(no_peer(timeout_s));
+    }
+    let key = Keys::of(robot).twist();
+    let send = |[v, omega]: [f64; 2]| -> std::result::Result<u64, String> {
+        let q = TwistQuery { v, omega };
+        let replies = ask(&s, &key, Some(json(&q)), Duration::from_secs_f64(timeout_s))
+            .map_err(|e| format!("{e:#}"))?;
+        match replies.into_iter().next() {
+            None => Err(format!("no answer within {timeout_s} s")),
+            Some((_, Err(p))) => Err(error_text(&p)),
+            Some((_, Ok(p))) => codec::from_slice::<TwistReply>(&p)
+                .map(|r| r.seq)
+                .map_err(|e| format!("{key}: reply: {e}")),
+        }
+    };
+    let start = Instant::now();
+    let mut sent = 0u64;
+    let mut refused = None;
+    while start.elapsed().as_secs_f64() < seconds && !rt::stop_requested() {
+        let tick = Instant::now();
+        match send(twist) {
+            Ok(_) => sent += 1,
+            Err(e) => {
+                refused = Some(e);
+                break;
+            }
+        }
+        std::thread::sleep(TELEOP_PERIOD.saturating_sub(tick.elapsed()));
+    }
+    // Let go: the robot comes to rest now, not only after its controller's timeout.
+    let stopped = send([0.0, 0.0]);
+    let _ = s.close().wait();
+    if let Some(e) = refused {
+        wmr_runtime::errln!("wmr fleet: robot '{robot}' refused a twist after {sent}: {e}");
+        return Ok(ExitCode::from(1));
+    }
+    match stopped {
+        Ok(_) => {
+            wmr_runtime::outln!(
+                "wmr fleet: robot '{robot}': {sent} twists of ({}, {}) over {:.1} s, then a zero twist",
+                Num(twist[0]),
+                Num(twist[1]),
+                start.elapsed().as_secs_f64()
+            );
+            Ok(ExitCode::SUCCESS)
+        }
+        Err(e) => {
+            wmr_runtime::errln!(
+                "wmr fleet: robot '{robot}': {sent} twists sent, but the zero twist was not ({e}); its bridge and controller stop the twists on their timeouts"
+            );
+            Ok(ExitCode::from(1))
+        }
+    }
+}
+
 /// `wmr fleet plan ROBOT --out FILE`.
 pub fn plan(c: zenoh::Config, robot: &str, out: &Path, timeout_s: f64) -> Result<ExitCode> {
     check_robot("ROBOT", robot)?;

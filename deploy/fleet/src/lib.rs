@@ -106,6 +106,10 @@ impl Keys {
     pub fn estop_release(&self) -> String {
         self.key("estop/release")
     }
+    /// Queryable: a twist, driving by hand ([`TwistQuery`] in, [`TwistReply`] out).
+    pub fn twist(&self) -> String {
+        self.key("twist")
+    }
 }
 
 /// The robot's name in a key expression `wmr/<robot>/…`.
@@ -304,6 +308,60 @@ pub fn check_addressed(key_expr: &str, parameters: &str, key: &str) -> Result<()
     Ok(())
 }
 
+/// Most twists a second the bridge passes on (a faster sender is refused, in part).
+pub const MAX_TWIST_RATE: f64 = 20.0;
+
+/// How long the bridge waits for the next twist of a fleet operator who is driving
+/// (s): past it, the link is taken for lost and the bridge sends the robot a zero
+/// twist at once (the controller would stop the twists after its own timeout anyway).
+pub const BRIDGE_TWIST_TIMEOUT_S: f64 = 0.3;
+
+/// A twist query's payload: the body twist of P0.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TwistQuery {
+    /// Forward speed of P0 (m/s).
+    pub v: f64,
+    /// Yaw rate (rad/s).
+    pub omega: f64,
+}
+
+/// The answer to a twist query.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TwistReply {
+    /// `sent`: the twist went to the controller (which clips it to its limits).
+    pub outcome: String,
+    /// Its `seq` on the robot's twist topic.
+    pub seq: u64,
+}
+
+/// Reads a twist query's payload through the operator door's checks.
+pub fn read_twist(body: &[u8]) -> Result<[f64; 2]> {
+    let q: TwistQuery = codec::from_slice(body).map_err(|e| anyhow!("twist payload: {e}"))?;
+    operator::check_twist(Door::Fleet, q.v, q.omega)?;
+    Ok([q.v, q.omega])
+}
+
+/// The bridge's rate limit of twists: at most [`MAX_TWIST_RATE`] a second, spaced by
+/// at least 80 % of its period (a sender at exactly the rate, with network jitter,
+/// passes).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct TwistGate {
+    last: Option<f64>,
+}
+
+impl TwistGate {
+    /// Whether a twist arriving at `now` (s) passes.
+    pub fn admit(&mut self, now: f64) -> bool {
+        let spacing = 0.8 / MAX_TWIST_RATE;
+        if self.last.is_some_and(|t| now - t < spacing) {
+            return false;
+        }
+        self.last = Some(now);
+        true
+    }
+}
+
 /// Default wait of a goal query for the planner and the controller (s).
 pub const DEFAULT_GOAL_TIMEOUT_S: f64 = 10.0;
 /// Default wait of an e-stop query for the controller (s).
@@ -429,6 +487,36 @@ pub struct ErrorReply {
 mod tests {
     use super::*;
     use wmr_record::codec;
+
+    #[test]
+    fn twists_are_rate_limited_and_checked_at_the_door() {
+        let mut g = TwistGate::default();
+        let admitted = (0..100).filter(|&i| g.admit(i as f64 * 0.01)).count();
+        // One a 40 ms at most: 20 to 25 of a second's 100.
+        assert!((20..=25).contains(&admitted), "{admitted} of 100 Hz passed");
+        let mut g = TwistGate::default();
+        assert!(
+            (0..20).all(|i| g.admit(i as f64 * 0.05)),
+            "20 Hz passes whole"
+        );
+        assert_eq!(
+            read_twist(br#"{"v": 0.3, "omega": -0.1}"#).unwrap(),
+            [0.3, -0.1]
+        );
+        let e = read_twist(br#"{"v": "NaN", "omega": 0}"#)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("\"twist\" (NaN m/s, 0 rad/s): every value must be finite"),
+            "{e}"
+        );
+        assert!(
+            read_twist(br#"{"v": 0.3}"#)
+                .unwrap_err()
+                .to_string()
+                .contains("omega")
+        );
+    }
 
     #[test]
     fn keys_sit_under_the_robot_and_name_it_back() {

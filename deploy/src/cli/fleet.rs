@@ -86,6 +86,23 @@ pub enum FleetAction {
         #[arg(long)]
         reset: bool,
     },
+    /// Drive a robot by hand: hold the twist V,W (m/s, rad/s) for SECONDS, sent 10 times
+    /// a second through its bridge (which passes at most 20 a second), then let go (a
+    /// zero twist). If the link is lost meanwhile, the bridge stops the robot's twists
+    /// after 0.3 s, and its controller after its own timeout. Exit 1 if a twist is
+    /// refused.
+    Teleop {
+        /// The robot.
+        robot: String,
+        /// The twist: forward speed (m/s) and yaw rate (rad/s) of the base.
+        #[arg(long, value_name = "V,W", allow_hyphen_values = true,
+              value_parser = crate::cli::values::parse_twist)]
+        twist: [f64; 2],
+        /// How long to hold it (s).
+        #[arg(long = "for", value_name = "SECONDS", default_value_t = 2.0,
+              value_parser = crate::cli::values::positive_f64)]
+        seconds: f64,
+    },
     /// A live table of the robots, with their safety events and liveliness as they come.
     Watch {
         /// End after this many seconds and print each robot's update figures

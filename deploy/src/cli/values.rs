@@ -159,3 +159,15 @@ pub fn parse_rehearsal(s: &str) -> Result<Rehearsal, String> {
             .map_err(|e| e.problem.to_string())
     }
 }
+
+/// A twist `V,W`: two finite numbers (m/s, rad/s).
+pub fn parse_twist(s: &str) -> Result<[f64; 2], String> {
+    let parts: Vec<Option<f64>> = s
+        .split(',')
+        .map(|p| p.trim().parse::<f64>().ok().filter(|x| x.is_finite()))
+        .collect();
+    match parts[..] {
+        [Some(v), Some(w)] => Ok([v, w]),
+        _ => Err("two finite numbers V,W (m/s, rad/s) are needed".into()),
+    }
+}

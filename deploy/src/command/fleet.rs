@@ -87,6 +87,11 @@ pub fn fleet(args: &FleetArgs) -> Result<ExitCode> {
             station,
         } => client::goal(c, robot, pose, station, t),
         FleetAction::Estop { robot, reset } => client::estop(c, robot, *reset, t),
+        FleetAction::Teleop {
+            robot,
+            twist,
+            seconds,
+        } => client::teleop(c, robot, *twist, *seconds, t),
         FleetAction::Watch { duration } => client::watch(c, *duration, t),
         FleetAction::Plan { robot, out } => client::plan(c, robot, out, t),
     }
