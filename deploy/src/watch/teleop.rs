@@ -109,6 +109,67 @@ impl Stick {
     }
 }
 
+/// A gamepad's state as a front end reads it (gilrs's names): the sticks in [-1, 1]
+/// (up and right positive) and the buttons held.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Pad {
+    /// Left stick, `[x, y]`.
+    pub left: [f64; 2],
+    /// Right stick, `[x, y]`.
+    pub right: [f64; 2],
+    /// The left shoulder button (LB / L1) is held: the deadman.
+    pub deadman: bool,
+    /// The right shoulder button (RB / R1) is held: full speed instead of half.
+    pub turbo: bool,
+}
+
+/// The gamepad's mapping, as ROS's `teleop_twist_joy` has it: the left stick's y is the
+/// forward speed, the right stick's x the turn (right is clockwise), both through a
+/// dead zone; nothing moves unless the deadman button is held, and letting go of it
+/// stops the twists (a zero twist, then none).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PadMap {
+    /// Largest |v| (m/s) and |ω| (rad/s) at full stick with turbo; half without.
+    pub max: [f64; 2],
+    /// Stick travel ignored round the centre (a worn stick does not creep).
+    pub dead_zone: f64,
+}
+
+impl Default for PadMap {
+    fn default() -> Self {
+        Self {
+            max: [0.5, 1.0],
+            dead_zone: 0.1,
+        }
+    }
+}
+
+impl PadMap {
+    /// The twist the pad asks for; `None` while the deadman is not held.
+    pub fn twist(&self, pad: &Pad) -> Option<[f64; 2]> {
+        if !pad.deadman {
+            return None;
+        }
+        let shape = |x: f64| {
+            let x = if x.is_finite() {
+                x.clamp(-1.0, 1.0)
+            } else {
+                0.0
+            };
+            if x.abs() <= self.dead_zone {
+                0.0
+            } else {
+                x.signum() * (x.abs() - self.dead_zone) / (1.0 - self.dead_zone)
+            }
+        };
+        let scale = if pad.turbo { 1.0 } else { 0.5 };
+        Some([
+            scale * self.max[0] * shape(pad.left[1]),
+            -scale * self.max[1] * shape(pad.right[0]),
+        ])
+    }
+}
+
 /// Everything the view shows.
 #[derive(Debug, Clone, Default)]
 pub struct View {
@@ -231,6 +292,45 @@ pub fn render(frame: &mut Frame, v: &View) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_gamepad_drives_only_with_the_deadman_held_through_a_dead_zone() {
+        // This machine has no input device: the mapping is tested as a unit.
+        let m = PadMap::default();
+        let mut pad = Pad {
+            left: [0.0, 1.0],
+            right: [0.5, 0.0],
+            ..Pad::default()
+        };
+        assert_eq!(m.twist(&pad), None, "no deadman, no twist");
+        pad.deadman = true;
+        let [v, w] = m.twist(&pad).unwrap();
+        assert!((v - 0.25).abs() < 1e-12, "half speed without turbo: {v}");
+        assert!(
+            (w - -0.5 * (0.4 / 0.9)).abs() < 1e-12,
+            "right is clockwise: {w}"
+        );
+        pad.turbo = true;
+        pad.left = [0.3, -1.0];
+        assert_eq!(
+            m.twist(&pad).unwrap()[0],
+            -0.5,
+            "full stick back with turbo"
+        );
+        pad.left = [0.0, 0.08];
+        pad.right = [-0.05, 0.9];
+        assert_eq!(
+            m.twist(&pad),
+            Some([0.0, 0.0]),
+            "inside the dead zone: held still"
+        );
+        pad.left = [0.0, f64::NAN];
+        assert_eq!(
+            m.twist(&pad).unwrap()[0],
+            0.0,
+            "a broken axis reads as centred"
+        );
+    }
 
     #[test]
     fn keys_step_the_twist_within_the_limits_and_letting_go_stops_it() {
