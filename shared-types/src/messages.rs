@@ -315,18 +315,14 @@ pub struct ControllerStatus {
     pub measured: [f64; 3],
     /// What the reference comes from, one of `DRIVE_*`: 0 the plan, 1 twists (teleop).
     /// (This and the next three are new in V3; a V2 recording reads with them 0.)
-    #[serde(default)]
     pub drive: u32,
     /// The collision guard in teleop, one of `GUARD_*`: 0 off (following a plan, or
     /// `[teleop] guard = false`), 1 clear, 2 slowing the twist, 3 stopped short.
-    #[serde(default)]
     pub guard: u32,
     /// Body twist `[v, ω]` of P0 the reference moves with this cycle (m/s, rad/s).
-    #[serde(default)]
     pub twist: [f64; 2],
     /// The twist the reference is heading for in teleop `[v, ω]` (m/s, rad/s): the
     /// newest command, clipped to the limits and scaled by the guard; 0 after a timeout.
-    #[serde(default)]
     pub twist_target: [f64; 2],
 }
 

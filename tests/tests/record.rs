@@ -666,9 +666,9 @@ fn recordings_from_before_the_serde_codec_read_the_same_and_are_written_the_same
                     "{name} {topic}"
                 );
                 for (a, b) in messages.iter().zip(new_messages) {
-                    let decode =
-                        |j: &[u8]| wmr::record::codec::from_slice::<ControllerStatus>(j).unwrap();
-                    assert_eq!((a.0, decode(&a.1)), (b.0, decode(&b.1)), "{name} {topic}");
+                    let old = wmr::record::reader::status_v2(&a.1).unwrap();
+                    let new = wmr::record::codec::from_slice::<ControllerStatus>(&b.1).unwrap();
+                    assert_eq!((a.0, old), (b.0, new), "{name} {topic}");
                 }
                 continue;
             }

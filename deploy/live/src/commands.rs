@@ -296,7 +296,7 @@ mod tests {
                 "position.y",
             ),
             ("/goal", br#"{"stations": [3]}"#, "not a name"),
-            ("/cmd_vel", br#"{}"#, "no command is published on /cmd_vel"),
+            ("/teleport", br#"{}"#, "no command is published on /teleport"),
         ] {
             let e = parse(topic, payload).unwrap_err().to_string();
             assert!(e.contains(says), "{topic} {e}");

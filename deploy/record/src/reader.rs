@@ -72,7 +72,8 @@ impl Recording {
             TorqueCommand::TYPE_NAME => push(&mut self.commands, data)?,
             DriverState::TYPE_NAME => push(&mut self.driver_state, data)?,
             PlantTruth::TYPE_NAME => push(&mut self.truth, data)?,
-            ControllerStatus::TYPE_NAME | CONTROLLER_STATUS_V2 => push(&mut self.status, data)?,
+            ControllerStatus::TYPE_NAME => push(&mut self.status, data)?,
+            CONTROLLER_STATUS_V2 => self.status.push(status_v2(data)?),
             RunControl::TYPE_NAME => self.run_control.push((decode(data)?, log_time)),
             PlannerStatus::TYPE_NAME => push(&mut self.planner_status, data)?,
             EStop::TYPE_NAME => push(&mut self.estop, data)?,
@@ -81,6 +82,22 @@ impl Recording {
         }
         Ok(())
     }
+}
+
+/// A `WmrControllerStatusV2` message (before teleop): V3's fields, the four teleop ones
+/// at the end 0 (following the plan, guard off).
+pub fn status_v2(data: &[u8]) -> Result<ControllerStatus, String> {
+    let mut v: serde_json::Map<String, serde_json::Value> = decode(data)?;
+    for (k, zero) in [
+        ("drive", serde_json::json!(0)),
+        ("guard", serde_json::json!(0)),
+        ("twist", serde_json::json!([0.0, 0.0])),
+        ("twist_target", serde_json::json!([0.0, 0.0])),
+    ] {
+        v.entry(k).or_insert(zero);
+    }
+    let bytes = serde_json::to_vec(&v).map_err(|e| format!("invalid message: {e}"))?;
+    decode(&bytes)
 }
 
 /// Whether the file's footer says it has no summary section: a recording the writer
