@@ -247,6 +247,17 @@ fn bad_twists_and_teleop_settings_are_refused_in_one_line() {
     }
 }
 
+/// Kills the process of its PID when dropped (a test that fails half-way).
+struct Reap(u32);
+
+impl Drop for Reap {
+    fn drop(&mut self) {
+        if std::thread::panicking() {
+            signal(self.0, libc::SIGKILL);
+        }
+    }
+}
+
 /// The last 2000 bytes of a terminal's output, for a failure's message.
 fn tail(out: &[u8]) -> String {
     String::from_utf8_lossy(&out[out.len().saturating_sub(2000)..]).into_owned()
@@ -273,6 +284,9 @@ fn wmr_teleop_on_a_terminal_sends_twists_while_a_key_is_held_and_stops_when_let_
         .stderr(Stdio::from(slave.try_clone().unwrap()))
         .spawn()
         .unwrap();
+    // A failed assertion below must not leave the view running.
+    let pid = child.id();
+    let _reap = Reap(pid);
     let mut reader = std::fs::File::from(master.try_clone().unwrap());
     let (tx, rx) = std::sync::mpsc::channel::<Vec<u8>>();
     let reading = std::thread::spawn(move || {
@@ -369,6 +383,32 @@ fn wmr_teleop_on_a_terminal_sends_twists_while_a_key_is_held_and_stops_when_let_
     );
     drop((master, slave));
     let _ = reading.join();
+
+    // The terminal hangs up under it (an SSH session that drops): the view ends, it
+    // does not spin on reads that fail.
+    let (master, slave) = pty();
+    let mut child = Command::new(bin("wmr"))
+        .args(["teleop", "--stack", stack.id()])
+        .env("TERM", "xterm-256color")
+        .stdin(Stdio::from(slave.try_clone().unwrap()))
+        .stdout(Stdio::from(slave.try_clone().unwrap()))
+        .stderr(Stdio::from(slave.try_clone().unwrap()))
+        .spawn()
+        .unwrap();
+    let _reap_again = Reap(child.id());
+    let mut reader = std::fs::File::from(master.try_clone().unwrap());
+    let mut buf = [0u8; 4096];
+    let mut seen = Vec::new();
+    while !String::from_utf8_lossy(&seen).contains("commanded") {
+        let n = reader.read(&mut buf).unwrap();
+        assert!(n > 0, "the view never drew");
+        seen.extend_from_slice(&buf[..n]);
+    }
+    drop((reader, master, slave));
+    let ended = wait_until(Duration::from_secs(20), || {
+        child.try_wait().ok().flatten().is_some()
+    });
+    assert!(ended, "wmr teleop went on after its terminal hung up");
     drop(twists);
     let o = stack.stop();
     assert!(o.status.success(), "{}", stderr(&o));

@@ -10,8 +10,9 @@ use crate::cli::TeleopArgs;
 use crate::watch::teleop::{Key, Stick, View, render};
 use crate::watch::{self};
 use anyhow::{Context, Result, anyhow};
-use ratatui::crossterm::event::{self, Event, KeyCode, KeyEventKind, KeyModifiers};
+use ratatui::crossterm::event::{Event, KeyCode, KeyEventKind, KeyModifiers};
 use shared_types::messages::*;
+use shared_types::services::Role;
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
@@ -23,6 +24,8 @@ use wmr_runtime::rt;
 pub const PERIOD: Duration = Duration::from_millis(50);
 /// How often the view is drawn.
 const REFRESH: Duration = Duration::from_millis(50);
+/// How long the stack's controller may be gone before the view leaves the stack.
+const STACK_GONE: Duration = Duration::from_secs(3);
 
 /// Runs `wmr teleop`.
 pub fn run(args: &TeleopArgs) -> Result<ExitCode> {
@@ -107,7 +110,21 @@ fn link(
     let _ = ready.send(Ok(()));
     let mut driving = false;
     let mut result = Ok(());
+    // The controller last seen alive: a stack that stopped is left, not driven on.
+    let mut alive_at = Instant::now();
+    let mut checked = Instant::now();
     loop {
+        if checked.elapsed() >= Duration::from_secs(1) {
+            checked = Instant::now();
+            if wmr_runtime::ipc::node_alive(stack, Role::Controller.name()).unwrap_or(true) {
+                alive_at = checked;
+            } else if alive_at.elapsed() >= STACK_GONE {
+                result = Err(anyhow!(
+                    "--stack {stack}: its controller is gone (the stack stopped)"
+                ));
+                break;
+            }
+        }
         let now = start.elapsed().as_secs_f64();
         let stopping = quit.load(Ordering::Relaxed);
         let command = if stopping {
@@ -207,8 +224,8 @@ fn draw_loop(
         }
         let shown = view.lock().ok().map(|v| v.clone()).unwrap_or_default();
         terminal.draw(|f| render(f, &shown)).context("drawing")?;
-        if event::poll(REFRESH).context("reading the keyboard")?
-            && let Event::Key(k) = event::read().context("reading the keyboard")?
+        if let Some(Event::Key(k)) =
+            watch::next_terminal_event(REFRESH).context("reading the keyboard")?
             && k.kind != KeyEventKind::Release
             && let Some(key) = key_of(k.code, k.modifiers)
         {

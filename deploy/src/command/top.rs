@@ -6,7 +6,7 @@ use crate::watch::top::{Collector, Snapshot, collect_for};
 use crate::watch::topics::POLL;
 use crate::watch::{self, view};
 use anyhow::{Context, Result, anyhow};
-use ratatui::crossterm::event::{self, Event, KeyCode, KeyEventKind, KeyModifiers};
+use ratatui::crossterm::event::{Event, KeyCode, KeyEventKind, KeyModifiers};
 use std::io::Write;
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -142,8 +142,8 @@ fn draw_loop(
                 ),
             })
             .context("drawing")?;
-        if event::poll(REFRESH).context("reading the keyboard")?
-            && let Event::Key(k) = event::read().context("reading the keyboard")?
+        if let Some(Event::Key(k)) =
+            watch::next_terminal_event(REFRESH).context("reading the keyboard")?
             && k.kind == KeyEventKind::Press
         {
             let ctrl_c =

@@ -28,6 +28,7 @@ use serde::Serialize;
 use shared_types::messages::*;
 use shared_types::services::{Topic, valid_stack_id};
 use shared_types::topics::TopicMessage;
+use std::time::Duration;
 use wmr_runtime::ipc::{self, Ipc, Stack};
 use wmr_runtime::latency::LatencyHistogram;
 
@@ -255,6 +256,35 @@ pub fn human_us(us: f64) -> String {
 pub fn background_thread() {
     // On Linux the nice value is the calling thread's (no pid: the caller).
     let _ = rustix::process::setpriority_process(None, 10);
+}
+
+/// The next key (or other terminal event) within `timeout`, for the terminal views
+/// (`wmr top`, `wmr teleop`): `Ok(None)` when none came. A terminal that hung up (an
+/// SSH session that dropped, a closed pseudo-terminal) is an error, so a view ends
+/// instead of spinning on reads that fail at once (crossterm's own wait does, there).
+pub fn next_terminal_event(timeout: Duration) -> Result<Option<ratatui::crossterm::event::Event>> {
+    use ratatui::crossterm::event;
+    use rustix::event::{PollFd, PollFlags, Timespec};
+    // Events crossterm has already read and queued come first.
+    if event::poll(Duration::ZERO)? {
+        return Ok(Some(event::read()?));
+    }
+    let stdin = std::io::stdin();
+    let mut fds = [PollFd::new(&stdin, PollFlags::IN)];
+    let ts = Timespec {
+        tv_sec: timeout.as_secs() as i64,
+        tv_nsec: i64::from(timeout.subsec_nanos()),
+    };
+    // Interrupted by a signal: no event; the caller checks for a stop request.
+    let ready = rustix::event::poll(&mut fds, Some(&ts)).unwrap_or(0);
+    let revents = fds[0].revents();
+    if revents.intersects(PollFlags::HUP | PollFlags::ERR | PollFlags::NVAL) {
+        bail!("the terminal hung up");
+    }
+    if ready > 0 && event::poll(Duration::ZERO)? {
+        return Ok(Some(event::read()?));
+    }
+    Ok(None)
 }
 
 /// The words for a controller state.
