@@ -326,7 +326,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         events_dropped,
         measured_cycles: core.measured_tracking_cycles(),
         measured_tracking: core.measured_tracking(),
-        teleop: core.teleop().counters().report(),
+        teleop: *core.teleop().counters(),
         latency_ns: ControllerLatency {
             period: hist.period.summary(),
             compute: hist.compute.summary(),

@@ -64,54 +64,11 @@ impl Default for TeleopConfig {
 }
 
 /// Cycles after a hand-over (plan → twists, twists → plan) over which the commanded
-/// torque's steps are measured ([`TeleopCounters::switch_torque_step`]).
+/// torque's steps are measured (`TeleopCounters::switch_torque_step_nm`).
 pub const SWITCH_WINDOW: u32 = 50;
 
-/// What teleop counted over a run (the controller report's `teleop`).
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct TeleopCounters {
-    /// Twists read.
-    pub twists: u64,
-    /// Twists clipped into the limits.
-    pub clipped: u64,
-    /// Twists refused: a value not finite.
-    pub refused: u64,
-    /// Twists ignored: the robot was held (e-stop, a safe stop, the brake order), or
-    /// no scene had come.
-    pub ignored: u64,
-    /// Lapses of the twists' timeout (each brought the reference to rest).
-    pub timeouts: u64,
-    /// Times the guard began to slow a twist.
-    pub guard_slowed: u64,
-    /// Times the guard stopped the robot short.
-    pub guard_stopped: u64,
-    /// Plans that came while the robot was driven by hand and did not start where its
-    /// reference stood at rest (teleop went on).
-    pub plans_refused: u64,
-    /// Cycles driven by twists.
-    pub cycles: u64,
-    /// The largest step of either commanded torque between two cycles within
-    /// [`SWITCH_WINDOW`] cycles of a hand-over (N m): whether the switches were bumpless.
-    pub switch_torque_step: f64,
-}
-
-impl TeleopCounters {
-    /// The counters as the controller's report has them.
-    pub fn report(&self) -> shared_types::reports::TeleopReport {
-        shared_types::reports::TeleopReport {
-            twists: self.twists,
-            clipped: self.clipped,
-            refused: self.refused,
-            ignored: self.ignored,
-            timeouts: self.timeouts,
-            guard_slowed: self.guard_slowed,
-            guard_stopped: self.guard_stopped,
-            plans_refused: self.plans_refused,
-            cycles: self.cycles,
-            switch_torque_step_nm: self.switch_torque_step,
-        }
-    }
-}
+/// What teleop counted over a run: the controller report's `teleop`, counted in place.
+pub use shared_types::reports::TeleopReport as TeleopCounters;
 
 /// Something teleop did, at scenario time `t`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -302,7 +259,7 @@ impl Teleop {
     /// A commanded torque step `step` (N m) of a cycle within [`SWITCH_WINDOW`] of a
     /// hand-over.
     pub fn note_switch_step(&mut self, step: f64) {
-        self.counters.switch_torque_step = self.counters.switch_torque_step.max(step);
+        self.counters.switch_torque_step_nm = self.counters.switch_torque_step_nm.max(step);
     }
 
     /// A twist read at a wake-up: it counts from the next cycle. One with a value that
@@ -737,10 +694,11 @@ impl TwistProfile {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
-    fn limits() -> TeleopLimits {
+    /// The planner's default limits for the default robot.
+    pub(crate) fn limits() -> TeleopLimits {
         TeleopLimits {
             v_max: 0.5,
             a_max: 0.3,

@@ -205,27 +205,30 @@ impl Planner {
                 ),
             );
         }
+        // A plan from rest with Pc at `pc` (P0 = Pc − d (cos φ, sin φ)), joining at `join`.
+        let from_rest = |pc: [f64; 3], join: f64| {
+            let d = self.params.robot.cg_offset;
+            let start = Pose {
+                x: pc[0] - d * pc[2].cos(),
+                y: pc[1] - d * pc[2].sin(),
+                phi: pc[2],
+            };
+            replan_from_rest(
+                layout,
+                &self.params.robot,
+                self.style,
+                dt,
+                start,
+                join,
+                &route,
+            )
+        };
         let r = loop {
             let planned = match (state, reason) {
+                // Driven by hand and at rest: start exactly where the twists' reference
+                // stands, so the plan takes over without a jump.
                 (STATE_TRACKING, _) if by_hand.is_some() => {
-                    // Driven by hand and at rest: start exactly where the twists'
-                    // reference stands, so the plan takes over without a jump.
-                    let pc = robot.map_or([0.0; 3], |s| s.reference);
-                    let d = self.params.robot.cg_offset;
-                    let start = Pose {
-                        x: pc[0] - d * pc[2].cos(),
-                        y: pc[1] - d * pc[2].sin(),
-                        phi: pc[2],
-                    };
-                    replan_from_rest(
-                        layout,
-                        &self.params.robot,
-                        self.style,
-                        dt,
-                        start,
-                        earliest,
-                        &route,
-                    )
+                    from_rest(robot.map_or([0.0; 3], |s| s.reference), earliest)
                 }
                 (STATE_TRACKING, _) | (STATE_STARTING, _) => replan(
                     layout,
@@ -243,24 +246,9 @@ impl Planner {
                         "the emergency stop is engaged (release it with wmr estop --reset first)",
                     );
                 }
+                // Held at rest off the reference: start where the robot stands.
                 (STATE_SAFE_STOP, REASON_ESTOP_RELEASED) => {
-                    // Held at rest off the reference: start where the robot stands.
-                    let m = robot.map_or([0.0; 3], |s| s.measured);
-                    let d = self.params.robot.cg_offset;
-                    let start = Pose {
-                        x: m[0] - d * m[2].cos(),
-                        y: m[1] - d * m[2].sin(),
-                        phi: m[2],
-                    };
-                    replan_from_rest(
-                        layout,
-                        &self.params.robot,
-                        self.style,
-                        dt,
-                        start,
-                        earliest,
-                        &route,
-                    )
+                    from_rest(robot.map_or([0.0; 3], |s| s.measured), earliest)
                 }
                 (_, r) => {
                     return refused(

@@ -282,19 +282,8 @@ fn segment_meets_box(a: [f64; 2], b: [f64; 2], half: [f64; 2]) -> bool {
 #[cfg(test)]
 mod tests {
     use super::super::TwistProfile;
+    use super::super::tests::limits;
     use super::*;
-
-    fn limits() -> TeleopLimits {
-        TeleopLimits {
-            v_max: 0.5,
-            a_max: 0.3,
-            j_max: 1.0,
-            wheel_speed_max: 5.0,
-            a_lat_max: 0.3,
-            wheel_radius: 0.15,
-            half_track: 0.75,
-        }
-    }
 
     /// A 10 m × 10 m floor's walls.
     fn walls() -> Guard {

@@ -56,7 +56,7 @@ pub fn run(args: &SimArgs) -> Result<ExitCode> {
         crate::outln!("{}", p.line());
     }
     if result.safety.teleop.twists > 0 {
-        let t = result.safety.teleop.report();
+        let t = result.safety.teleop;
         crate::outln!("{}", crate::report::teleop::console_line(&t));
     }
     crate::outln!("wrote {}", out.join(SUMMARY_FILE).display());
@@ -167,7 +167,7 @@ pub fn summary(s: &Scenario, r: &SimResult) -> SimSummary {
         command_digest: r.command_digest.hex(),
         safety: safety_summary(s, r),
         payloads: r.payloads.clone(),
-        teleop: (r.safety.teleop.twists > 0).then(|| r.safety.teleop.report()),
+        teleop: (r.safety.teleop.twists > 0).then_some(r.safety.teleop),
         params: s.params.clone(),
     }
 }
