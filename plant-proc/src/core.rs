@@ -24,7 +24,9 @@
 use crate::NO_COMMAND;
 use crate::drive::WheelDrives;
 use crate::safety::{CommandWatch, Phase, Transition, WatchInput, WatchOutput};
-use shared_types::messages::{DriverState, MODE_TRACKING, PlantTruth, TorqueCommand};
+use shared_types::messages::{
+    DRIVER_FLAG_STALE, DriverState, MODE_TRACKING, PlantTruth, TorqueCommand,
+};
 use shared_types::time::Nanos;
 
 /// How many of the watch's transitions the core keeps for the report.
@@ -160,7 +162,15 @@ impl<D: WheelDrives> PlantCore<D> {
         let t = j as f64 * self.dt;
         let m = self.drives.measure(t);
         if let Some(log) = &mut self.log {
-            log.tick(j, t, m.wheel_angle);
+            // A drive read over a link took its angles when it answered, not at `t`.
+            let read_at = match self.drives.read_at() {
+                Some(at) if self.epoch != 0 => {
+                    at.map(|n| n.saturating_sub(self.epoch) as f64 * 1e-9)
+                }
+                _ => [t; 2],
+            };
+            let fresh = m.flags & DRIVER_FLAG_STALE == 0;
+            log.tick(j, t, m.wheel_angle, read_at, fresh);
         }
         let report = DriverState {
             seq: j,

@@ -203,42 +203,82 @@ fn stack_run(
     Ok(samples_of_ticks(&ticks, params))
 }
 
-/// The samples of a plant's tick log: tick j's angles, and the torque over
-/// `[t_j, t_{j+1}]` (logged at tick j+1). A tick the plant passed late (not logged) is a
-/// gap: its angle interpolated, the samples next to it left out.
+/// How far apart (in ticks) the two fresh readings an angle is interpolated between may
+/// be: a drive that answered nothing fresh for longer leaves the ticks between unused.
+pub const READ_REACH_TICKS: f64 = 5.0;
+
+/// The samples of a plant's tick log on the ticks' grid `t_j = j·dt`: the angles at
+/// `t_j`, interpolated between the fresh readings around it by the times the drive took
+/// them (a drive read over a link answers after `t_j`, later on a loaded machine; a
+/// stale reading repeats an older one and is passed over), and the torque over
+/// `[t_j, t_{j+1}]` (logged at tick j+1). A tick the plant passed late (not logged)
+/// leaves its torque unknown: its samples are left out, as are those no two fresh
+/// readings within [`READ_REACH_TICKS`] bracket. Also the peak wheel speed (rad/s).
 pub fn samples_of_ticks(
     ticks: &[plant_proc::ticklog::TickRecord],
     params: &Params,
 ) -> (Samples, f64) {
+    let dt = params.loop_.dt;
     let q = match params.sensor.encoder_counts_per_rev {
         0 => None,
         cpr => Some(2.0 * std::f64::consts::PI / f64::from(cpr)),
     };
     let tau_max = identify::SATURATED * params.robot.torque_max;
+    // Each wheel's fresh readings, in the order taken: (time, angle).
+    let reads: [Vec<(f64, f64)>; 2] = std::array::from_fn(|w| {
+        ticks
+            .iter()
+            .filter(|r| r.fresh)
+            .map(|r| (r.read_at[w], r.wheel_angle[w]))
+            .collect()
+    });
+    let mut at = [0usize; 2];
+    let mut angle_at = |w: usize, t: f64| -> Option<f64> {
+        let r = &reads[w];
+        while at[w] + 1 < r.len() && r[at[w] + 1].0 <= t {
+            at[w] += 1;
+        }
+        let (t0, a0) = *r.get(at[w])?;
+        if t == t0 {
+            return Some(a0);
+        }
+        let (t1, a1) = *r.get(at[w] + 1)?;
+        if t < t0 || t > t1 || t1 - t0 > READ_REACH_TICKS * dt {
+            return None;
+        }
+        Some(a0 + (t - t0) / (t1 - t0) * (a1 - a0))
+    };
     let mut s = Samples {
-        dt: params.loop_.dt,
+        dt,
         ..Samples::default()
     };
-    let mut peak: f64 = 0.0;
+    let (mut peak, mut prev): (f64, Option<[f64; 2]>) = (0.0, None);
     for pair in ticks.windows(2) {
         let (a, b) = (pair[0], pair[1]);
         let gap = b.seq.saturating_sub(a.seq).max(1);
         for i in 0..gap {
+            let t = (a.seq + i) as f64 * dt;
+            let read = [angle_at(0, t), angle_at(1, t)];
+            // Unbracketed: the tick's own report, in place, left out of the fit.
             let f = i as f64 / gap as f64;
-            let angle: [f64; 2] = std::array::from_fn(|w| {
-                let v = a.wheel_angle[w] + f * (b.wheel_angle[w] - a.wheel_angle[w]);
-                q.map_or(v, |q| (v / q).round() * q)
+            let raw: [f64; 2] = std::array::from_fn(|w| {
+                read[w]
+                    .unwrap_or_else(|| a.wheel_angle[w] + f * (b.wheel_angle[w] - a.wheel_angle[w]))
             });
+            if let Some(p) = prev {
+                for w in 0..2 {
+                    peak = peak.max(((raw[w] - p[w]) / dt).abs());
+                }
+            }
+            prev = Some(raw);
+            let angle = raw.map(|v| q.map_or(v, |q| (v / q).round() * q));
             let valid = gap == 1
+                && read.iter().all(Option::is_some)
                 && b.tracking
                 && b.torque.iter().all(|t| t.is_finite() && t.abs() < tau_max);
             s.angle.push(angle);
             s.torque.push(if valid { b.torque } else { [0.0; 2] });
             s.valid.push(valid);
-        }
-        let dt = params.loop_.dt * gap as f64;
-        for w in 0..2 {
-            peak = peak.max(((b.wheel_angle[w] - a.wheel_angle[w]) / dt).abs());
         }
     }
     (s, peak)
@@ -314,5 +354,78 @@ fn print(found: &Identified) {
     );
     for u in &found.unidentifiable {
         crate::outln!("not identified: {u}");
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use plant_proc::ticklog::TickRecord;
+
+    /// Wheel angles `ω t` on both wheels, read `late` s after each tick, torque 1 N m.
+    fn ticks(n: u64, omega: f64, late: impl Fn(u64) -> f64) -> Vec<TickRecord> {
+        (0..n)
+            .map(|j| {
+                let t = j as f64 * 1e-3 + late(j);
+                TickRecord {
+                    seq: j,
+                    wheel_angle: [omega * t; 2],
+                    read_at: [t; 2],
+                    fresh: true,
+                    torque: [1.0; 2],
+                    tracking: true,
+                }
+            })
+            .collect()
+    }
+
+    fn params() -> Params {
+        let mut p = Params::default();
+        p.sensor.encoder_counts_per_rev = 0;
+        p
+    }
+
+    #[test]
+    fn late_readings_are_taken_back_to_the_ticks_and_stale_ones_passed_over() {
+        // Read late by 0 to 0.9 ms, in turn: the angles on the grid are ω t_j exactly.
+        let mut log = ticks(40, 2.0, |j| (j % 10) as f64 * 1e-4);
+        // Two stale ticks repeat the reading before them.
+        for j in [17, 18] {
+            log[j as usize] = TickRecord {
+                fresh: false,
+                wheel_angle: log[16].wheel_angle,
+                read_at: log[16].read_at,
+                ..log[j as usize]
+            };
+        }
+        let (s, peak) = samples_of_ticks(&log, &params());
+        assert_eq!(s.angle.len(), 39);
+        for (j, a) in s.angle.iter().enumerate() {
+            let want = 2.0 * j as f64 * 1e-3;
+            assert!(
+                (a[0] - want).abs() < 1e-12,
+                "tick {j}: {} against {want}",
+                a[0]
+            );
+        }
+        assert!(s.valid.iter().all(|&v| v), "{:?}", s.valid);
+        assert!((peak - 2.0).abs() < 1e-9, "{peak}");
+    }
+
+    #[test]
+    fn a_tick_passed_late_or_unbracketed_by_fresh_readings_is_left_out() {
+        let mut log = ticks(40, 1.0, |_| 0.0);
+        // Tick 10 passed (not logged); ticks 20..=27 stale: more than the reach.
+        log.remove(10);
+        for r in log.iter_mut().filter(|r| (20..=27).contains(&r.seq)) {
+            r.fresh = false;
+        }
+        let (s, _) = samples_of_ticks(&log, &params());
+        let invalid: Vec<usize> = (0..s.valid.len()).filter(|&k| !s.valid[k]).collect();
+        // Tick 9's and 10's torques are the mean over both: unknown each.
+        assert_eq!(&invalid[..2], &[9, 10]);
+        // Between the fresh readings of ticks 19 and 28 (9 ticks apart): 20..=27.
+        assert_eq!(&invalid[2..], &(20..=27).collect::<Vec<_>>()[..]);
+        assert!(s.torque[9] == [0.0; 2] && s.torque[11] == [1.0; 2]);
     }
 }

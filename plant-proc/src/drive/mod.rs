@@ -62,6 +62,12 @@ pub trait WheelDrives {
     fn measure(&mut self, t: f64) -> Measurement;
     /// The `seq` of the command in force (reported back in `DriverState::cmd_seq`).
     fn set_command_seq(&mut self, seq: u64);
+    /// When each wheel's newest reading was taken (monotonic ns), for a drive read over
+    /// a link at a time of its own; `None` when a reading is of the tick's own time (a
+    /// simulation).
+    fn read_at(&self) -> Option<[u64; 2]> {
+        None
+    }
     /// The simulation's ground truth, if the drive is a simulation.
     fn truth(&self, stamp_ns: u64) -> Option<PlantTruth>;
     /// The true pose of Pc (simulation only): what the run's figures compare.

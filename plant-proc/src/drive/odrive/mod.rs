@@ -218,6 +218,9 @@ pub struct ODrive<L: Link> {
     /// Motor torque constant per wheel (N m/A).
     kt: [f64; 2],
     last: Measurement,
+    /// When each wheel's newest angle was taken: the middle of its request's round trip
+    /// (monotonic ns), where the drive read its position estimate.
+    read_at: [u64; 2],
     faults: u32,
     malformed_run: u32,
     /// A reply went missing: drop what is still arriving, up to the marker's answer,
@@ -279,6 +282,7 @@ impl<L: Link + 'static> ODrive<L> {
             link: Some(link),
             reconnect,
             last: Measurement::default(),
+            read_at: [0; 2],
             faults: 0,
             malformed_run: 0,
             resync: false,
@@ -560,13 +564,17 @@ impl<L: Link> ODrive<L> {
     fn poll(&mut self) -> Option<Measurement> {
         let ck = self.ck();
         let mut m = self.last;
-        for w in 0..2 {
+        let mut read_at = self.read_at;
+        for (w, read_at) in read_at.iter_mut().enumerate() {
             let a = self.cfg.axis[w];
             let r = protocol::feedback(a, ck).ok()?;
+            let asked = monotonic_now().0;
             if let Ok((pos, vel)) = self.read_value(r, protocol::parse_feedback)? {
                 let k = self.cfg.sign[w] * std::f64::consts::TAU / self.cfg.gear;
                 m.wheel_angle[w] = k * pos;
                 m.wheel_speed[w] = k * vel;
+                let answered = monotonic_now().0;
+                *read_at = asked + answered.saturating_sub(asked) / 2;
             }
         }
         if self.tick.is_multiple_of(u64::from(self.cfg.current_every)) {
@@ -582,6 +590,7 @@ impl<L: Link> ODrive<L> {
             }
         }
         self.slow_poll()?;
+        self.read_at = read_at;
         Some(m)
     }
 }
@@ -700,6 +709,9 @@ impl<L: Link> WheelDrives for ODrive<L> {
         m
     }
     fn set_command_seq(&mut self, _seq: u64) {}
+    fn read_at(&self) -> Option<[u64; 2]> {
+        Some(self.read_at)
+    }
     fn truth(&self, _stamp_ns: u64) -> Option<PlantTruth> {
         None
     }
