@@ -44,6 +44,8 @@ pub use wmr_operator as operator;
 pub use wmr_record as record;
 pub use wmr_report as report;
 pub use wmr_report::summary;
+#[cfg(feature = "ros2")]
+pub use wmr_ros2 as ros2;
 pub use wmr_sim as sim;
 pub mod watch;
 
@@ -66,6 +68,7 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
         Command::Install(args) => command::install::run(&args),
         Command::CheckRt(args) => command::check_rt::run(&args),
         Command::Live(args) => command::live::run(&args),
+        Command::Ros2(args) => command::ros2::run(&args),
         Command::Top(args) => command::top::run(&args),
         Command::Teleop(args) => command::teleop::run(&args),
         Command::Topic(args) => command::topic::run(&args),

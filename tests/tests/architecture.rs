@@ -22,7 +22,7 @@ const LAYERS: &[&[&str]] = &[
     &["wmr-sim"],
     &["wmr-record", "wmr-operator"],
     &["wmr-report"],
-    &["wmr-live", "wmr-fleet"],
+    &["wmr-live", "wmr-fleet", "wmr-ros2"],
     &["deploy"],
     &["wmr-bench"],
     &["wmr-tests"],

@@ -26,18 +26,6 @@ struct Netns {
     veth: String,
 }
 
-fn ip(args: &[&str]) -> Result<(), String> {
-    let o = Command::new("ip")
-        .args(args)
-        .output()
-        .map_err(|e| format!("ip: {e}"))?;
-    if o.status.success() {
-        Ok(())
-    } else {
-        Err(format!("ip {}: {}", args.join(" "), stderr(&o).trim()))
-    }
-}
-
 impl Netns {
     /// Creates the pair, or says why it cannot.
     fn create() -> Result<Self, String> {
@@ -470,7 +458,8 @@ fn wmr_run_starts_the_bridge_of_its_config_which_redials_its_operator_and_ends_w
     let config =
         std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/stack.toml"))
             .unwrap()
-            .replace("\nenabled = false", "\nenabled = true")
+            // [bridge]'s, the first `enabled` of the file.
+            .replacen("\nenabled = false", "\nenabled = true", 1)
             .replace("robot = \"robot-1\"", "robot = \"cell-7\"")
             .replace("\nlisten = []", &format!("\nlisten = [\"{endpoint}\"]"))
             .replace("\nconnect = []", &format!("\nconnect = [\"{operator}\"]"));

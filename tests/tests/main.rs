@@ -18,6 +18,8 @@ mod live;
 mod plan;
 mod record;
 mod robotpc;
+#[cfg(feature = "ros2")]
+mod ros2;
 mod safety;
 mod stack;
 mod stops;

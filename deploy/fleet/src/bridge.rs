@@ -105,23 +105,14 @@ fn error_reply(msg: impl Into<String>) -> Vec<u8> {
     json(&ErrorReply { error: msg.into() })
 }
 
-/// Puts the calling thread, and every thread it starts afterwards, at nice 10: Zenoh's
-/// threads (links, keep-alives, replies) and the command and plan threads get a tenth of
-/// a contended CPU, so a busy robot PC keeps its links up, and always yield to the
-/// stack's processes (nice 0 or `SCHED_FIFO`). Best effort.
-fn nice_thread() {
-    // On Linux the nice value is the calling thread's (no pid: the caller); threads
-    // created later inherit it.
-    let _ = rustix::process::setpriority_process(None, 10);
-}
-
 /// Runs the bridge until the run ends or a stop is asked for.
 pub fn run(opts: Options) -> Result<ExitCode> {
     if ipc::count_nodes(&opts.stack)? == 0 {
         bail!("--stack {}: no stack of that id is running", opts.stack);
     }
     rt::install_stop_handler();
-    nice_thread();
+    // Zenoh's threads (links, keep-alives, replies), the command and plan threads.
+    rt::nice_thread();
     let keys = Keys::of(&opts.robot);
     // The tap joins first: a stack that refuses it is refused before the network.
     let node = Stack::join(&opts.stack, &format!("wmr-bridge-{}", std::process::id()))?;

@@ -23,9 +23,8 @@ use anyhow::{Result, bail};
 use schemars::JsonSchema;
 use serde::Serialize;
 use serde_json::Value;
-use shared_types::messages::reason_text;
-use std::time::Duration;
-use wmr_operator::{self as operator, Door, EStopOutcome, Goal, GoalOutcome, Operator, Uptake};
+use wmr_operator::answer::{self, Answer};
+use wmr_operator::{self as operator, Door, Goal};
 
 /// Topic of goals.
 pub const GOAL_TOPIC: &str = "/goal";
@@ -33,10 +32,6 @@ pub const GOAL_TOPIC: &str = "/goal";
 pub const ESTOP_TOPIC: &str = "/estop";
 /// Topic of twists (driving by hand).
 pub const CMD_VEL_TOPIC: &str = "/cmd_vel";
-/// How long a goal waits for the planner and the controller (as `wmr goal`'s default).
-pub const GOAL_TIMEOUT: Duration = Duration::from_secs(10);
-/// How long an e-stop waits for the controller (as `wmr estop`'s default).
-pub const ESTOP_TIMEOUT: Duration = Duration::from_secs(5);
 /// Largest command accepted (bytes).
 pub const MAX_COMMAND_BYTES: usize = 4096;
 
@@ -79,8 +74,12 @@ fn yaw_of(q: &Value) -> Result<f64> {
             .and_then(Value::as_f64)
             .ok_or_else(|| anyhow::anyhow!("orientation.{k}: a number is needed"))
     };
-    let (x, y, z, w) = (c("x")?, c("y")?, c("z")?, c("w")?);
-    Ok((2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z)))
+    Ok(answer::yaw_of_quaternion(
+        c("x")?,
+        c("y")?,
+        c("z")?,
+        c("w")?,
+    ))
 }
 
 /// Reads a command published on `topic`; `Err` says what is wrong with it.
@@ -148,98 +147,31 @@ pub fn parse(topic: &str, payload: &[u8]) -> Result<Command> {
 
 /// Carries out `cmd` on stack `stack` through the operator door and says how it went.
 pub fn execute(stack: &str, cmd: &Command, client: u32) -> LiveReply {
-    let (topic, result) = match cmd {
-        Command::Goal(goal) => (GOAL_TOPIC, goal_answer(stack, goal)),
-        Command::EStop(engage) => (ESTOP_TOPIC, estop_answer(stack, *engage)),
+    let (topic, a) = match cmd {
+        Command::Goal(goal) => (
+            GOAL_TOPIC,
+            answer::goal(Door::Live, stack, "live-goal", goal),
+        ),
+        Command::EStop(engage) => (
+            ESTOP_TOPIC,
+            answer::estop(Door::Live, stack, "live-estop", *engage),
+        ),
         Command::Twist(_) => (
             CMD_VEL_TOPIC,
-            Err(anyhow::anyhow!("twists go to the twist sender, not here")),
+            Answer {
+                accepted: false,
+                text: "twists go to the twist sender, not here".into(),
+                plan_id: 0,
+            },
         ),
     };
-    let (accepted, text, plan_id) = result.unwrap_or_else(|e| (false, format!("{e:#}"), 0));
     LiveReply {
         command: topic.to_string(),
         client,
-        accepted,
-        text,
-        plan_id,
+        accepted: a.accepted,
+        text: a.text,
+        plan_id: a.plan_id,
     }
-}
-
-fn goal_answer(stack: &str, goal: &Goal) -> Result<(bool, String, u64)> {
-    // Checked before the stack is joined: a bad goal touches nothing.
-    let request = operator::goal_request(Door::Live, goal)?;
-    let op = Operator::join(Door::Live, stack, "live-goal")?;
-    Ok(match op.send_goal(request, GOAL_TIMEOUT)? {
-        GoalOutcome::NoAnswer => (
-            false,
-            format!(
-                "goal: no answer from the planner within {} s",
-                GOAL_TIMEOUT.as_secs()
-            ),
-            0,
-        ),
-        GoalOutcome::Refused { reason } => (false, format!("goal refused: {reason}"), 0),
-        GoalOutcome::Accepted { answer, uptake } => {
-            let head = format!(
-                "goal accepted: plan {} takes over at t = {:.3} s and ends at rest at t = {:.3} s",
-                answer.plan_id, answer.join_t, answer.end_t
-            );
-            let (ok, tail) = match uptake {
-                Uptake::Following { plan_id, t } => (
-                    true,
-                    format!("the controller follows plan {plan_id} (t = {t:.3} s)"),
-                ),
-                Uptake::NotCycling => (
-                    true,
-                    "the controller is not cycling yet; it will start on the new plan".into(),
-                ),
-                Uptake::Late => (
-                    false,
-                    format!(
-                        "the controller did not take plan {} before t = {:.3} s (it arrived late)",
-                        answer.plan_id, answer.join_t
-                    ),
-                ),
-                Uptake::TimedOut => (
-                    false,
-                    format!(
-                        "the controller did not switch within {} s",
-                        GOAL_TIMEOUT.as_secs()
-                    ),
-                ),
-            };
-            (ok, format!("{head}; {tail}"), answer.plan_id)
-        }
-    })
-}
-
-fn estop_answer(stack: &str, engage: bool) -> Result<(bool, String, u64)> {
-    let op = Operator::join(Door::Live, stack, "live-estop")?;
-    let what = if engage { "engaged" } else { "released" };
-    Ok(match op.set_estop(engage, ESTOP_TIMEOUT)? {
-        EStopOutcome::Confirmed { t, reason } => (
-            true,
-            format!(
-                "e-stop {what} (controller at t = {t:.3} s: {})",
-                reason_text(reason)
-            ),
-            0,
-        ),
-        EStopOutcome::NoController => (
-            true,
-            format!("e-stop {what} (no controller is cycling; the plant obeys it)"),
-            0,
-        ),
-        EStopOutcome::NotConfirmed => (
-            false,
-            format!(
-                "e-stop {what}, but the controller did not confirm within {} s",
-                ESTOP_TIMEOUT.as_secs()
-            ),
-            0,
-        ),
-    })
 }
 
 #[cfg(test)]

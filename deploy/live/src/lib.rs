@@ -36,7 +36,7 @@ use std::collections::HashMap;
 use std::net::SocketAddr;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 use wmr_operator::Door;
 use wmr_record::scene::{SceneChannel, SceneMessage, SceneSetup, SceneTracker};
 use wmr_record::{PLAN_CHUNK_SCHEMA, codec, plan::PlanChunk, plan_chunks, schema::schema_of};
@@ -345,7 +345,7 @@ pub fn serve(opts: &LiveOptions, ready: impl FnOnce(SocketAddr)) -> Result<()> {
     let twists = spawn_twists(opts.stack.clone(), twist_rx, twists_done.clone())?;
     let mut fwd = Forward::new(opts);
     ready(bound);
-    let mut alone = Alone::default();
+    let mut alone = wmr_operator::alone::Alone::default();
     let result = loop {
         if rt::stop_requested() {
             break Ok(());
@@ -569,38 +569,6 @@ fn spawn_twists(
             }
         })
         .context("starting the twist thread")
-}
-
-/// Whether the stack stopped: every node but this one gone for a second (looked at
-/// every 250 ms).
-struct Alone {
-    last_check: Instant,
-    since: Option<Instant>,
-}
-
-impl Default for Alone {
-    fn default() -> Self {
-        Self {
-            last_check: Instant::now(),
-            since: None,
-        }
-    }
-}
-
-impl Alone {
-    fn stack_stopped(&mut self, id: &str) -> bool {
-        if self.last_check.elapsed() <= Duration::from_millis(250) {
-            return false;
-        }
-        self.last_check = Instant::now();
-        let others = ipc::count_nodes(id).unwrap_or(0).saturating_sub(1);
-        if others > 0 {
-            self.since = None;
-            return false;
-        }
-        let since = *self.since.get_or_insert_with(Instant::now);
-        since.elapsed() > Duration::from_secs(1)
-    }
 }
 
 /// What the forwarding loop keeps between drains: the scene, the newest plan, and the

@@ -8,6 +8,9 @@
 //! stack of that id is running (opening a topic of a stack that is not would create
 //! it), and waits for the answers on the planner-status and controller-status topics.
 
+pub mod alone;
+pub mod answer;
+
 use anyhow::Result;
 use shared_types::Num;
 use shared_types::messages::*;
@@ -31,6 +34,8 @@ pub enum Door {
     Fleet,
     /// A Foxglove client's message to `wmr live` (the message's fields).
     Live,
+    /// A ROS 2 message or service call to `wmr ros2` (its topic or its fields).
+    Ros2,
 }
 
 /// A value of an operator command, as [`Door::name`] names it.
@@ -58,12 +63,13 @@ impl Door {
             (Door::Cli, Field::Stations) => "--station",
             (Door::Cli, Field::Twist) => "twist",
             (Door::Fleet, Field::Twist) => "\"twist\"",
-            (Door::Live, Field::Twist) => "/cmd_vel",
-            // The bridge's and the live view's stack is their own, never the sender's.
-            (Door::Fleet | Door::Live, Field::Stack) => "stack",
-            (Door::Fleet | Door::Live, Field::Timeout) => "\"timeout_s\"",
+            (Door::Live | Door::Ros2, Field::Twist) => "/cmd_vel",
+            (Door::Ros2, Field::Pose) => "/goal_pose",
+            // The bridges' and the live view's stack is their own, never the sender's.
+            (Door::Fleet | Door::Live | Door::Ros2, Field::Stack) => "stack",
+            (Door::Fleet | Door::Live | Door::Ros2, Field::Timeout) => "\"timeout_s\"",
             (Door::Fleet | Door::Live, Field::Pose) => "\"pose\"",
-            (Door::Fleet | Door::Live, Field::Stations) => "\"stations\"",
+            (Door::Fleet | Door::Live | Door::Ros2, Field::Stations) => "\"stations\"",
         }
     }
 }

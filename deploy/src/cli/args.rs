@@ -107,6 +107,65 @@ pub enum Command {
     /// the 3D scene, and with --allow-commands goals and the e-stop from the client
     /// (built with the `live` feature).
     Live(LiveArgs),
+    /// Serve a running stack to ROS 2 over DDS, with no ROS installation: odom, tf,
+    /// joint_states, the plan, the map, diagnostics; with --commands goals (RViz's 2D
+    /// Goal Pose), cmd_vel and the e-stop services (built with the `ros2` feature).
+    Ros2(Ros2Args),
+}
+
+/// `wmr ros2`.
+#[derive(Debug, Clone, Args)]
+pub struct Ros2Args {
+    /// The stack to serve.
+    #[arg(long, default_value = "main", value_name = "ID")]
+    pub stack: String,
+    /// The DDS domain (ROS_DOMAIN_ID), 0 to 232.
+    #[arg(long, default_value_t = 0, value_name = "N")]
+    pub domain: u16,
+    /// The namespace of the node and its topics (`/tf` and `/tf_static` stay global).
+    #[arg(long, default_value = "/", value_name = "NS")]
+    pub namespace: String,
+    /// Take goals (goal_pose), twists (cmd_vel) and the e-stop services from ROS 2.
+    #[arg(long)]
+    pub commands: bool,
+    /// Messages a second on odom, /tf and joint_states.
+    #[arg(
+        long,
+        default_value_t = 50.0,
+        value_name = "HZ",
+        allow_hyphen_values = true
+    )]
+    pub rate: f64,
+    /// cmd_vel carries geometry_msgs/TwistStamped (as Jazzy's diff_drive_controller).
+    #[arg(long)]
+    pub stamped: bool,
+    /// How the services' requests and replies are matched: `enhanced` (Fast DDS, ROS 2's
+    /// default middleware), `cyclone` (rmw_cyclonedds), `basic` (Connext).
+    #[arg(long, value_enum, default_value_t = ServiceMappingArg::Enhanced)]
+    pub service_mapping: ServiceMappingArg,
+    /// Cell size of the map (m).
+    #[arg(
+        long,
+        default_value_t = 0.05,
+        value_name = "M",
+        allow_hyphen_values = true
+    )]
+    pub map_resolution: f64,
+    /// The robot's parameters (its wheels and the centre of mass): `params.toml` of a
+    /// `wmr run` run [default: the paper's robot].
+    #[arg(long, value_name = "FILE.toml")]
+    pub params: Option<PathBuf>,
+}
+
+/// `wmr ros2 --service-mapping`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ServiceMappingArg {
+    /// RPC over DDS, enhanced (Fast DDS).
+    Enhanced,
+    /// rmw_cyclonedds's.
+    Cyclone,
+    /// RPC over DDS, basic (Connext).
+    Basic,
 }
 
 /// `wmr live`.

@@ -13,6 +13,7 @@ pub mod mismatch;
 pub mod plan;
 pub mod replay;
 pub mod report;
+pub mod ros2;
 pub mod run;
 pub mod sim;
 pub mod study;

@@ -1,8 +1,9 @@
-//! The Zenoh bridge the launcher starts when `[bridge] enabled` (`wmr bridge`, a
-//! process of its own beside the stack's four): started once the stack runs, ended
-//! after the brake. One that ends mid-run is the launcher's supervision's to answer
-//! (`[supervise] bridge`: by default started again, and only a crash loop ends the
-//! run); the robot goes on tracking meanwhile.
+//! The bridges the launcher starts: the Zenoh bridge when `[bridge] enabled` (`wmr
+//! bridge`) and the ROS 2 bridge when `[ros2] enabled` (`wmr ros2`), each a process of
+//! its own beside the stack's four: started once the stack runs, ended after the brake.
+//! One that ends mid-run is the launcher's supervision's to answer (`[supervise]
+//! bridge`, `ros2`: by default started again, and only a crash loop ends the run); the
+//! robot goes on tracking meanwhile.
 
 use super::settings::RunSettings;
 use rustix::process::{Pid, Signal, kill_process};
@@ -17,6 +18,8 @@ const LEAVE: Duration = Duration::from_secs(5);
 /// A running bridge.
 #[derive(Debug)]
 pub struct Bridge {
+    /// What it is, on the console.
+    what: &'static str,
     child: Child,
     /// Its command line, for a restart.
     args: Vec<std::ffi::OsString>,
@@ -52,15 +55,51 @@ pub fn spawn(settings: &RunSettings, dir: &Path) -> Option<Bridge> {
     for e in &b.connect {
         args.extend(["--connect".into(), e.into()]);
     }
+    launch("the Zenoh bridge", dir, args)
+}
+
+/// Starts `dir/wmr ros2` on the stack as `[ros2]` says, with the run's robot (`params`);
+/// `None` when it is off. One that cannot be started is said and the run goes on.
+pub fn spawn_ros2(settings: &RunSettings, dir: &Path, params: &Path) -> Option<Bridge> {
+    let r = &settings.cfg.ros2;
+    if !r.enabled {
+        return None;
+    }
+    let mut args: Vec<std::ffi::OsString> = vec![
+        "ros2".into(),
+        "--stack".into(),
+        settings.stack.clone().into(),
+        "--domain".into(),
+        r.domain.to_string().into(),
+        "--namespace".into(),
+        r.namespace.clone().into(),
+        "--rate".into(),
+        r.rate_hz.to_string().into(),
+        "--service-mapping".into(),
+        r.service_mapping.clone().into(),
+        "--params".into(),
+        params.into(),
+    ];
+    if r.commands {
+        args.push("--commands".into());
+    }
+    if r.stamped {
+        args.push("--stamped".into());
+    }
+    launch("the ROS 2 bridge", dir, args)
+}
+
+fn launch(what: &'static str, dir: &Path, args: Vec<std::ffi::OsString>) -> Option<Bridge> {
     let program = dir.join("wmr");
     match start(&program, &args) {
         Ok(child) => Some(Bridge {
+            what,
             child,
             args,
             program,
         }),
         Err(e) => {
-            crate::errln!("wmr run: the Zenoh bridge did not start: {e}");
+            crate::errln!("wmr run: {what} did not start: {e}");
             None
         }
     }
@@ -98,7 +137,7 @@ impl Bridge {
             match self.child.try_wait() {
                 Ok(Some(status)) => {
                     if !status.success() {
-                        crate::errln!("wmr run: the Zenoh bridge ended with {status}");
+                        crate::errln!("wmr run: {} ended with {status}", self.what);
                     }
                     return;
                 }
@@ -109,7 +148,7 @@ impl Bridge {
                 if signalled {
                     let _ = self.child.kill();
                     let _ = self.child.wait();
-                    crate::errln!("wmr run: the Zenoh bridge did not stop; killed");
+                    crate::errln!("wmr run: {} did not stop; killed", self.what);
                     return;
                 }
                 // Our own child's PID, which is not yet reaped.

@@ -246,6 +246,40 @@ impl Default for BridgeSection {
     }
 }
 
+/// `[ros2]`: the ROS 2 bridge the launcher starts once the stack runs (`wmr ros2`, in a
+/// wmr built with the `ros2` feature). Off by default.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Ros2Section {
+    pub enabled: bool,
+    /// The DDS domain (`ROS_DOMAIN_ID`).
+    pub domain: u16,
+    /// The namespace of its node and topics.
+    pub namespace: String,
+    /// Whether goals, twists and e-stops from ROS 2 are taken.
+    pub commands: bool,
+    /// Messages a second on odom, /tf and joint_states.
+    pub rate_hz: f64,
+    /// `cmd_vel` as `TwistStamped`.
+    pub stamped: bool,
+    /// `enhanced`, `cyclone` or `basic`.
+    pub service_mapping: String,
+}
+
+impl Default for Ros2Section {
+    fn default() -> Self {
+        Self {
+            enabled: false,
+            domain: 0,
+            namespace: "/".into(),
+            commands: false,
+            rate_hz: 50.0,
+            stamped: false,
+            service_mapping: "enhanced".into(),
+        }
+    }
+}
+
 /// What the launcher does when one of its processes ends while the stack runs: a
 /// value of `[supervise]`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
@@ -284,6 +318,8 @@ pub struct SuperviseSection {
     pub live: Policy,
     /// The Zenoh bridge of `[bridge]`.
     pub bridge: Policy,
+    /// The ROS 2 bridge of `[ros2]`.
+    pub ros2: Policy,
     pub sensor: Policy,
     pub controller: Policy,
     pub plant: Policy,
@@ -303,6 +339,7 @@ impl Default for SuperviseSection {
             planner: Policy::Restart,
             live: Policy::Restart,
             bridge: Policy::Restart,
+            ros2: Policy::Restart,
             sensor: Policy::Stop,
             controller: Policy::Stop,
             plant: Policy::Stop,
@@ -326,6 +363,7 @@ pub struct StackConfig {
     pub driver: DriverSection,
     pub rt: RtSection,
     pub bridge: BridgeSection,
+    pub ros2: Ros2Section,
     pub supervise: SuperviseSection,
     pub teleop: TeleopSection,
 }
@@ -513,6 +551,31 @@ pub fn load_config(path: Option<&Path>) -> Result<(StackConfig, String)> {
         bail!(
             "{source}: bridge.enabled: this wmr was built without Zenoh; build it with \
              `cargo build --release -p deploy --features fleet`"
+        );
+    }
+    let r = &cfg.ros2;
+    if r.domain > 232 {
+        bail!(
+            "{source}: ros2.domain {}: out of range (a DDS domain id is 0 to 232)",
+            r.domain
+        );
+    }
+    if !(r.rate_hz.is_finite() && (0.1..=1000.0).contains(&r.rate_hz)) {
+        bail!(
+            "{source}: ros2.rate_hz {}: out of range (expected 0.1 to 1000 Hz)",
+            Num(r.rate_hz)
+        );
+    }
+    if !["enhanced", "cyclone", "basic"].contains(&r.service_mapping.as_str()) {
+        bail!(
+            "{source}: ros2.service_mapping {:?}: expected \"enhanced\", \"cyclone\" or \"basic\"",
+            r.service_mapping
+        );
+    }
+    if r.enabled && !cfg!(feature = "ros2") {
+        bail!(
+            "{source}: ros2.enabled: this wmr was built without ROS 2; build it with \
+             `cargo build --release -p deploy --features ros2`"
         );
     }
     Ok((cfg, source))

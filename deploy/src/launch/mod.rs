@@ -67,6 +67,7 @@ struct Launcher {
 struct Outside<'a> {
     live: &'a mut Option<live_view::LiveView>,
     bridge: &'a mut Option<bridge::Bridge>,
+    ros2: &'a mut Option<bridge::Bridge>,
     sup: &'a mut Supervisor,
     dir: &'a Path,
     params: &'a Path,
@@ -121,6 +122,7 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
     }
     let started = Instant::now();
     let mut bridge = None;
+    let mut ros2 = None;
     let mut sup = Supervisor::new(&settings.cfg.supervise);
     if failure.is_none() {
         give_epoch(&settings, &mut launcher, &console)?;
@@ -131,6 +133,7 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
             settings.scenario.law.name()
         ));
         bridge = bridge::spawn(&settings, &dir);
+        ros2 = bridge::spawn_ros2(&settings, &dir, &params);
         // From the epoch on, the planner's end is the supervision's to answer (before
         // it, the stack did not start, and nothing is restarted).
         if sup.policy(Child::Planner) != config::Policy::Stop {
@@ -139,6 +142,7 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
         let mut outside = Outside {
             live: &mut live,
             bridge: &mut bridge,
+            ros2: &mut ros2,
             sup: &mut sup,
             dir: &dir,
             params: &params,
@@ -166,7 +170,7 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
     if let Some(note) = live.and_then(live_view::LiveView::stop) {
         crate::errln!("wmr run: warning: {note}");
     }
-    if let Some(b) = bridge {
+    for b in [bridge, ros2].into_iter().flatten() {
         b.stop();
     }
     let stop_notes = procs.stop_all();
@@ -491,17 +495,22 @@ fn supervise_outside(
             Action::RestartAt(_) => {}
         }
     }
-    if let Some(b) = outside.bridge.as_mut()
-        && !outside.sup.is_pending(Child::Bridge)
-        && let Some(status) = b.try_wait()
-    {
-        match outside
-            .sup
-            .ended(Child::Bridge, b.pid(), &procs::describe(status), t, now)
+    for (child, slot) in [
+        (Child::Bridge, &mut *outside.bridge),
+        (Child::Ros2, &mut *outside.ros2),
+    ] {
+        if let Some(b) = slot.as_mut()
+            && !outside.sup.is_pending(child)
+            && let Some(status) = b.try_wait()
         {
-            Action::EndRun(msg) => return Some(msg),
-            Action::RunOn => *outside.bridge = None,
-            Action::RestartAt(_) => {}
+            match outside
+                .sup
+                .ended(child, b.pid(), &procs::describe(status), t, now)
+            {
+                Action::EndRun(msg) => return Some(msg),
+                Action::RunOn => *slot = None,
+                Action::RestartAt(_) => {}
+            }
         }
     }
     for child in outside.sup.due(now) {
@@ -515,6 +524,10 @@ fn supervise_outside(
                 None => Err(anyhow::anyhow!("it is gone")),
             },
             Child::Bridge => match outside.bridge.as_mut() {
+                Some(b) => b.respawn().map_err(anyhow::Error::from),
+                None => Err(anyhow::anyhow!("it is gone")),
+            },
+            Child::Ros2 => match outside.ros2.as_mut() {
                 Some(b) => b.respawn().map_err(anyhow::Error::from),
                 None => Err(anyhow::anyhow!("it is gone")),
             },

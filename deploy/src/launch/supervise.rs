@@ -42,11 +42,13 @@ pub enum Child {
     Live,
     /// `wmr bridge` of `[bridge]`.
     Bridge,
+    /// `wmr ros2` of `[ros2]`.
+    Ros2,
 }
 
 impl Child {
     /// Every supervised process.
-    pub const ALL: [Child; 3] = [Child::Planner, Child::Live, Child::Bridge];
+    pub const ALL: [Child; 4] = [Child::Planner, Child::Live, Child::Bridge, Child::Ros2];
 
     /// Its name on the console and in `summary.json`.
     pub fn name(self) -> &'static str {
@@ -54,6 +56,7 @@ impl Child {
             Child::Planner => "planner-proc",
             Child::Live => "wmr live",
             Child::Bridge => "wmr bridge",
+            Child::Ros2 => "wmr ros2",
         }
     }
 
@@ -63,6 +66,7 @@ impl Child {
             Child::Planner => "planner",
             Child::Live => "live",
             Child::Bridge => "bridge",
+            Child::Ros2 => "ros2",
         }
     }
 
@@ -146,9 +150,9 @@ pub enum Action {
 #[derive(Debug)]
 pub struct Supervisor {
     cfg: SuperviseSection,
-    windows: [CrashWindow; 3],
+    windows: [CrashWindow; Child::ALL.len()],
     /// Per process: when it is due to start again, and its event.
-    pending: [Option<(Instant, usize)>; 3],
+    pending: [Option<(Instant, usize)>; Child::ALL.len()],
     events: Vec<RestartEvent>,
     crash_loop: Option<String>,
 }
@@ -159,7 +163,7 @@ impl Supervisor {
         Self {
             cfg: cfg.clone(),
             windows: std::array::from_fn(|_| CrashWindow::new(cfg)),
-            pending: [None; 3],
+            pending: [None; Child::ALL.len()],
             events: Vec::new(),
             crash_loop: None,
         }
@@ -171,6 +175,7 @@ impl Supervisor {
             Child::Planner => self.cfg.planner,
             Child::Live => self.cfg.live,
             Child::Bridge => self.cfg.bridge,
+            Child::Ros2 => self.cfg.ros2,
         }
     }
 

@@ -89,6 +89,16 @@ fn stop_flag() -> &'static Arc<AtomicBool> {
     STOP.get_or_init(|| Arc::new(AtomicBool::new(false)))
 }
 
+/// Puts the calling thread, and every thread it starts afterwards, at nice 10: a
+/// bridge's network threads get a tenth of a contended CPU, so a busy robot PC keeps its
+/// links up, and always yield to the stack's processes (nice 0 or `SCHED_FIFO`). Best
+/// effort.
+pub fn nice_thread() {
+    // On Linux the nice value is the calling thread's (no pid: the caller); threads
+    // created later inherit it.
+    let _ = rustix::process::setpriority_process(None, 10);
+}
+
 /// Turns SIGINT, SIGTERM and SIGHUP into [`stop_requested`] (through `signal-hook`,
 /// whose handler only stores to the flag). SIGHUP is a terminal or an SSH session that
 /// went away: a stop in order, like Ctrl-C, not a kill. Blocking waits in the stack use timeouts, and a
