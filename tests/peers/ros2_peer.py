@@ -190,14 +190,14 @@ class TriggerResponse(IdlStruct, typename="std_srvs::srv::dds_::Trigger_Response
     message: str = ""
 
 
-def qos(latched=False, reliable=True):
+def qos(latched=False, reliable=True, depth=10):
     """ROS 2's QoS: reliable keep-last 10, or a latched topic's transient local keep-last 1."""
     policies = [
         Policy.Reliability.Reliable(duration(seconds=1))
         if reliable
         else Policy.Reliability.BestEffort,
         Policy.Durability.TransientLocal if latched else Policy.Durability.Volatile,
-        Policy.History.KeepLast(1 if latched else 10),
+        Policy.History.KeepLast(1 if latched else depth),
         # ROS 2 encodes XCDR1.
         Policy.DataRepresentation(use_cdrv0_representation=True),
     ]
@@ -231,7 +231,8 @@ class Peer:
             ("wmr/events", String, False, False),
         ]:
             topic = Topic(self.dp, self.dds(name, glob), ty)
-            self.readers.append((name, DataReader(self.dp, topic, qos=qos(latched))))
+            depth = 100 if name == "wmr/events" else 10
+            self.readers.append((name, DataReader(self.dp, topic, qos=qos(latched, depth=depth))))
         self.writers = {}
         self.stop = False
         self.thread = threading.Thread(target=self.poll, daemon=True)

@@ -2,8 +2,10 @@
 //! [`RunningStack`], a `wmr run --until-stopped` that is always stopped and leaves
 //! nothing behind.
 
+use crate::files::{TempDir, read_json};
 use crate::prelude::{PlantTruth, Receiver, Stack, cleanup_dead_nodes, remove_stack_leftovers};
-use crate::run::{EXIT_TIMEOUT, GRACE, Proc, bin, signal, wait_until};
+use crate::run::{EXIT_TIMEOUT, GRACE, Proc, bin, signal, stderr, stdout, wait_until, wmr};
+use serde_json::Value;
 use std::cell::{Cell, RefCell};
 use std::path::Path;
 use std::process::{Command, Output};
@@ -391,4 +393,36 @@ impl Drop for RunningStack {
             assert_clean(&self.id);
         }
     }
+}
+
+/// `wmr bench FLAG --duration 1 --runs 1` into a fresh directory: what it printed,
+/// `bench.json`, the stack-id prefix its runs used and its output directory (kept
+/// alive with `tmp`). Asserts it succeeded and that each of `paths` was measured.
+pub fn one_bench_round(
+    tmp: &TempDir,
+    tag: &str,
+    flag: &str,
+    paths: &[&str],
+) -> (String, Value, String) {
+    let prefix = stack_id(tag);
+    let out = tmp.join("bench");
+    let o = wmr(&[
+        "bench",
+        flag,
+        "--duration",
+        "1",
+        "--runs",
+        "1",
+        "--stack",
+        &prefix,
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}\n{}", stdout(&o), stderr(&o));
+    let doc = read_json(&out.join("bench.json"));
+    for key in paths {
+        let p50 = doc["paths"][key]["p50_ns"]["median"].as_u64();
+        assert!(p50.is_some_and(|p| p > 0), "{key}: {}", doc["paths"][key]);
+    }
+    (stdout(&o), doc, prefix)
 }

@@ -519,39 +519,21 @@ fn a_run_where_the_cpus_cannot_be_held_awake_runs_normally() {
 #[test]
 fn wmr_bench_measures_the_stack_and_bare_iceoryx2_with_and_without_the_cpus_held_awake() {
     let tmp = TempDir::new("benchdma");
-    let prefix = stack_id("bd");
-    let out = tmp.join("bench");
-    let o = wmr(&[
-        "bench",
-        "--with-dma",
-        "--duration",
-        "1",
-        "--runs",
-        "1",
-        "--stack",
-        &prefix,
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}\n{}", stdout(&o), stderr(&o));
-    let text = stdout(&o);
-    for line in [
-        "cpu_dma_latency off → held at 0, stack e2e: p50",
-        "cpu_dma_latency off → held at 0, bare iceoryx2: p50",
-    ] {
-        assert!(text.contains(line), "{line} not printed:\n{text}");
-    }
-    let doc = read_json(&out.join("bench.json"));
-    for key in [
+    let paths = [
         "stack",
         "stack_dma_off",
         "stack_recording",
         "iceoryx2",
         "iceoryx2_dma_off",
         "udp",
+    ];
+    let (text, doc, prefix) = one_bench_round(&tmp, "bd", "--with-dma", &paths);
+    let out = tmp.join("bench");
+    for line in [
+        "cpu_dma_latency off → held at 0, stack e2e: p50",
+        "cpu_dma_latency off → held at 0, bare iceoryx2: p50",
     ] {
-        let p50 = doc["paths"][key]["p50_ns"]["median"].as_u64();
-        assert!(p50.is_some_and(|p| p > 0), "{key}: {}", doc["paths"][key]);
+        assert!(text.contains(line), "{line} not printed:\n{text}");
     }
     for key in ["stack", "iceoryx2"] {
         let e = &doc["cpu_dma_latency_effect"][key];

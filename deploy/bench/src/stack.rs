@@ -14,6 +14,10 @@ use wmr::summary::{RecorderCost, RecordingSummary, RunSummary};
 
 use wmr::launch::cpu_latency::{self, DmaLatency};
 
+/// How to get the DDS and Zenoh chains (`--with-peers`, `--transport dds|zenoh`).
+pub const PEERS_HINT: &str = "this wmr-bench was built without the DDS and Zenoh chains: \
+cargo build --release --workspace --features wmr-bench/peers";
+
 /// The file `wmr-bench baseline --out DIR` writes: a [`BaselineReport`].
 pub const BASELINE_FILE: &str = "baseline.json";
 
@@ -25,14 +29,20 @@ pub enum Transport {
     Iceoryx2,
     /// UDP over loopback (127.0.0.1), one socket pair per hop.
     Udp,
+    /// DDS (RustDDS), reliable, over loopback (the `peers` feature).
+    Dds,
+    /// Zenoh peers over TCP on loopback (the `peers` feature).
+    Zenoh,
 }
 
 impl Transport {
-    /// The name on the command line and in reports: `iceoryx2` or `udp`.
+    /// The name on the command line and in reports.
     pub fn name(self) -> &'static str {
         match self {
             Transport::Iceoryx2 => "iceoryx2",
             Transport::Udp => "udp",
+            Transport::Dds => "dds",
+            Transport::Zenoh => "zenoh",
         }
     }
 }
@@ -115,6 +125,10 @@ pub enum Variant {
     Iceoryx2DmaOff,
     /// UDP over loopback, two hops.
     Udp,
+    /// DDS (RustDDS, reliable) over loopback, two hops.
+    Dds,
+    /// Zenoh peers over loopback TCP, two hops.
+    Zenoh,
 }
 
 impl Variant {
@@ -129,6 +143,8 @@ impl Variant {
             Variant::Iceoryx2 => "bare iceoryx2 2-hop",
             Variant::Iceoryx2DmaOff => "bare iceoryx2 (cpu_dma_latency off)",
             Variant::Udp => "UDP loopback 2-hop",
+            Variant::Dds => "DDS (RustDDS) 2-hop",
+            Variant::Zenoh => "Zenoh peers 2-hop",
         }
     }
     /// The key in `bench.json` and in the runs' directory names.
@@ -142,6 +158,8 @@ impl Variant {
             Variant::Iceoryx2 => "iceoryx2",
             Variant::Iceoryx2DmaOff => "iceoryx2_dma_off",
             Variant::Udp => "udp",
+            Variant::Dds => "dds",
+            Variant::Zenoh => "zenoh",
         }
     }
 }
@@ -300,6 +318,9 @@ impl Plan {
         if args.with_odrive {
             variants.insert(1, Variant::StackODrive);
         }
+        if args.with_peers {
+            variants.extend([Variant::Dds, Variant::Zenoh]);
+        }
         if args.with_dma {
             variants.insert(1, Variant::StackDmaOff);
             let iox = variants
@@ -352,6 +373,8 @@ impl Bench<'_> {
             Variant::Iceoryx2 => baseline(Transport::Iceoryx2, DmaLatency::Us(0)),
             Variant::Iceoryx2DmaOff => baseline(Transport::Iceoryx2, DmaLatency::Off),
             Variant::Udp => baseline(Transport::Udp, DmaLatency::Us(0)),
+            Variant::Dds => baseline(Transport::Dds, DmaLatency::Us(0)),
+            Variant::Zenoh => baseline(Transport::Zenoh, DmaLatency::Us(0)),
         }
     }
 
@@ -420,6 +443,9 @@ pub fn bench_stack(plan: &Plan) -> Result<()> {
     // Before any run, so a missing binary fails at once rather than after the stacks.
     let bench_bin = std::env::current_exe().context("cannot locate the wmr-bench binary")?;
     let wmr = wmr_binary(&bench_bin)?;
+    if plan.has(Variant::Dds) && !cfg!(feature = "peers") {
+        bail!("--with-peers: {PEERS_HINT}");
+    }
     wmr::files::create_out_dir(out)?;
     let rt_config = out.join("stack-rt.toml");
     wmr::files::write_atomic(&rt_config, RT_CONFIG.as_bytes())?;
@@ -458,6 +484,7 @@ pub fn bench_stack(plan: &Plan) -> Result<()> {
     let r_rec = ratio(Variant::StackRecording, Variant::Stack);
     wmr::outln!("\np99 ratio, stack e2e / bare iceoryx2 2-hop: {r_iox:.2} (goal ≤ 1.5)");
     wmr::outln!("p99 ratio, stack e2e / UDP loopback 2-hop: {r_udp:.2}");
+    let peers = print_peers(plan, &results);
     wmr::outln!("p99 ratio, stack e2e recording / not recording: {r_rec:.2} (goal ≤ 1.10)");
     let r_compute = print_compute_ratio(&results);
     let paired = print_paired(&results);
@@ -471,6 +498,7 @@ pub fn bench_stack(plan: &Plan) -> Result<()> {
         "p99_ratio_stack_over_iceoryx2": r_iox,
         "p99_ratio_stack_over_udp": r_udp,
         "p99_ratio_recording_over_not": r_rec,
+        "peers": peers,
         "compute_p99_ratio_recording_over_not": r_compute,
         "recording_over_not_by_round": paired,
         "cpu_dma_latency": {"held_us": held.held_us, "refused": held.refused},
@@ -694,6 +722,31 @@ fn print_recorder(results: &Results) {
     );
 }
 
+/// With `--with-peers`: the stack's p50 and p99 against the DDS and Zenoh chains' (the
+/// transports a ROS 2 user's stack would ride on); `{key: {p50, p99}}` of the ratios.
+fn print_peers(plan: &Plan, results: &Results) -> serde_json::Value {
+    let mut out = serde_json::Map::new();
+    for v in [Variant::Dds, Variant::Zenoh] {
+        if !plan.has(v) {
+            continue;
+        }
+        let r = |f: fn(&PathRun) -> u64| {
+            let (x, y) = (
+                median_of(results, Variant::Stack, f),
+                median_of(results, v, f),
+            );
+            if y > 0 { x as f64 / y as f64 } else { f64::NAN }
+        };
+        let (p50, p99) = (r(|r| r.p50), r(|r| r.p99));
+        wmr::outln!(
+            "p50 / p99 ratio, stack e2e / {}: {p50:.2} / {p99:.2}",
+            v.name()
+        );
+        out.insert(v.key().into(), serde_json::json!({"p50": p50, "p99": p99}));
+    }
+    serde_json::Value::Object(out)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -717,6 +770,10 @@ mod tests {
         assert_eq!(
             plan(&["--with-rt", "--with-odrive"]).variants,
             [Stack, StackODrive, StackRt, StackRecording, Iceoryx2, Udp]
+        );
+        assert_eq!(
+            plan(&["--with-peers"]).variants,
+            [Stack, StackRecording, Iceoryx2, Udp, Dds, Zenoh]
         );
         assert_eq!(
             plan(&["--with-dma"]).variants,

@@ -87,6 +87,38 @@ fn a_udp_chain_accounts_for_every_message() {
     assert_consistent(&r, Transport::Udp);
 }
 
+#[cfg(feature = "peers")]
+#[test]
+fn a_dds_chain_accounts_for_every_message() {
+    let dir = tempfile::tempdir().unwrap();
+    let tag = format!("t{}d", std::process::id());
+    let r = baseline(Transport::Dds, &tag, dir.path());
+    assert_consistent(&r, Transport::Dds);
+}
+
+#[cfg(feature = "peers")]
+#[test]
+fn a_zenoh_chain_accounts_for_every_message() {
+    let dir = tempfile::tempdir().unwrap();
+    let tag = format!("t{}z", std::process::id());
+    let r = baseline(Transport::Zenoh, &tag, dir.path());
+    assert_consistent(&r, Transport::Zenoh);
+}
+
+#[cfg(not(feature = "peers"))]
+#[test]
+fn without_the_peers_feature_a_dds_chain_says_what_to_build() {
+    let dir = tempfile::tempdir().unwrap();
+    let args = wmr_bench::stack::baseline_args(Transport::Dds, 0.3, "tnod", dir.path());
+    let o = run(Command::new(BENCH).args(args));
+    assert!(!o.status.success());
+    assert!(
+        text(&o.stderr).contains("--features wmr-bench/peers"),
+        "{}",
+        text(&o.stderr)
+    );
+}
+
 #[test]
 fn an_output_dir_that_is_a_file_is_refused_in_one_line_before_any_run() {
     let dir = tempfile::tempdir().unwrap();

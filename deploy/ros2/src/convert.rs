@@ -43,6 +43,17 @@ pub struct Geometry {
     pub cg_offset: f64,
 }
 
+impl Geometry {
+    /// The geometry of `robot`.
+    pub fn of(robot: &shared_types::params::WmrParams) -> Self {
+        Self {
+            wheel_radius: robot.wheel_radius,
+            half_track: robot.half_track,
+            cg_offset: robot.cg_offset,
+        }
+    }
+}
+
 fn header(stamp: Time, frame: &str) -> Header {
     Header {
         stamp,

@@ -15,7 +15,7 @@
 //! - `plan` (`nav_msgs/Path` of Pc, on every new plan; transient local);
 //! - `map` (`nav_msgs/OccupancyGrid` of the layout; transient local);
 //! - `diagnostics` (`diagnostic_msgs/DiagnosticArray`, 1 Hz, [`diag`]);
-//! - `wmr/events` (`std_msgs/String`, one JSON object each, [`events`]).
+//! - `wmr/events` (`std_msgs/String`, one JSON object each, keep last 100, [`events`]).
 //!
 //! With `--commands` ([`commands`]): `goal_pose`, `cmd_vel`, the services
 //! `wmr/estop` and `wmr/estop_reset` (`std_srvs/srv/Trigger`), each through
@@ -41,9 +41,11 @@ use std::time::{Duration, Instant};
 use wmr_runtime::ipc::{self, Receiver, SceneSubscriber, Stack, TrajectorySubscriber};
 use wmr_runtime::{monotonic_now, rt};
 
-/// How long the loop sleeps between drains (the stack's subscriber buffers hold 16
-/// samples, 16 ms at 1 kHz).
-const POLL: Duration = Duration::from_millis(2);
+/// How long the loop sleeps between drains: a third of what the stack's subscriber
+/// buffers hold (16 samples, 16 ms at 1 kHz), so none is lost, and few wake-ups on a
+/// robot PC whose cores the loop needs (200 a second; at 2 ms the loop's deadline
+/// misses were measurably more).
+const POLL: Duration = Duration::from_millis(5);
 /// Largest DDS domain id (the RTPS port mapping's limit on Linux).
 pub const MAX_DOMAIN: u16 = 232;
 
@@ -61,6 +63,19 @@ pub enum Mapping {
 }
 
 impl Mapping {
+    /// The mapping named `name` (`enhanced`, `cyclone`, `basic`).
+    pub fn of(name: &str) -> Result<Self> {
+        Ok(match name {
+            "enhanced" => Mapping::Enhanced,
+            "cyclone" => Mapping::Cyclone,
+            "basic" => Mapping::Basic,
+            other => bail!(
+                "--service-mapping {}: expected enhanced, cyclone or basic",
+                wmr_operator::echo(other)
+            ),
+        })
+    }
+
     fn dds(self) -> ros2_client::ServiceMapping {
         match self {
             Mapping::Enhanced => ros2_client::ServiceMapping::Enhanced,
@@ -249,7 +264,14 @@ impl Outs {
                 ("diagnostic_msgs", "DiagnosticArray"),
                 &q,
             )?,
-            events: publisher(node, (ns, "wmr/events"), ("std_msgs", "String"), &q)?,
+            // A stall on a loaded machine can flap the controller's state a hundred
+            // times a second: deep enough that a reader keeps up with the answers.
+            events: publisher(
+                node,
+                (ns, "wmr/events"),
+                ("std_msgs", "String"),
+                &q.clone().history(History::KeepLast { depth: 100 }),
+            )?,
         })
     }
 }

@@ -141,8 +141,8 @@ pub struct Ros2Args {
     pub stamped: bool,
     /// How the services' requests and replies are matched: `enhanced` (Fast DDS, ROS 2's
     /// default middleware), `cyclone` (rmw_cyclonedds), `basic` (Connext).
-    #[arg(long, value_enum, default_value_t = ServiceMappingArg::Enhanced)]
-    pub service_mapping: ServiceMappingArg,
+    #[arg(long, default_value = "enhanced", value_parser = ["enhanced", "cyclone", "basic"])]
+    pub service_mapping: String,
     /// Cell size of the map (m).
     #[arg(
         long,
@@ -155,17 +155,6 @@ pub struct Ros2Args {
     /// `wmr run` run [default: the paper's robot].
     #[arg(long, value_name = "FILE.toml")]
     pub params: Option<PathBuf>,
-}
-
-/// `wmr ros2 --service-mapping`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum ServiceMappingArg {
-    /// RPC over DDS, enhanced (Fast DDS).
-    Enhanced,
-    /// rmw_cyclonedds's.
-    Cyclone,
-    /// RPC over DDS, basic (Connext).
-    Basic,
 }
 
 /// `wmr live`.
@@ -448,6 +437,11 @@ pub struct BenchArgs {
     /// other path holds it at 0, as a run does), so its effect is measured side by side.
     #[arg(long)]
     pub with_dma: bool,
+    /// Also run DDS (RustDDS, reliable) and Zenoh (peers over TCP) two-hop chains on
+    /// loopback, the transports a ROS 2 stack rides on (a wmr-bench built with the
+    /// `peers` feature).
+    #[arg(long)]
+    pub with_peers: bool,
     /// Output directory.
     #[arg(long, default_value = "runs/bench", value_name = "DIR")]
     pub out: PathBuf,

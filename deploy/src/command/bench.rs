@@ -38,6 +38,7 @@ pub fn stack_args(args: &BenchArgs) -> Vec<OsString> {
         (args.with_rt, "--with-rt"),
         (args.with_odrive, "--with-odrive"),
         (args.with_dma, "--with-dma"),
+        (args.with_peers, "--with-peers"),
     ] {
         if on {
             v.push(flag.into());
@@ -121,6 +122,7 @@ mod tests {
                 "--runs",
                 "3",
                 "--with-dma",
+                "--with-peers",
                 "--out",
                 "o/b",
             ]
@@ -133,8 +135,13 @@ mod tests {
         assert_eq!(back.duration, 2.5);
         assert_eq!(back.runs, 3);
         assert_eq!(
-            (back.with_rt, back.with_odrive, back.with_dma),
-            (false, false, true)
+            (
+                back.with_rt,
+                back.with_odrive,
+                back.with_dma,
+                back.with_peers
+            ),
+            (false, false, true, true)
         );
         assert_eq!(back.out, PathBuf::from("o/b"));
     }

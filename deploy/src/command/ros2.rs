@@ -12,7 +12,6 @@ pub const BUILD_HINT: &str =
 /// Runs `wmr ros2`.
 #[cfg(feature = "ros2")]
 pub fn run(args: &Ros2Args) -> Result<ExitCode> {
-    use crate::cli::ServiceMappingArg;
     use crate::ros2::{Mapping, Ros2Options, convert::Geometry};
     use anyhow::Context;
     let params = match &args.params {
@@ -24,7 +23,6 @@ pub fn run(args: &Ros2Args) -> Result<ExitCode> {
         }
         None => shared_types::params::Params::default(),
     };
-    let r = &params.robot;
     let opts = Ros2Options {
         stack: args.stack.clone(),
         domain: args.domain,
@@ -32,17 +30,9 @@ pub fn run(args: &Ros2Args) -> Result<ExitCode> {
         commands: args.commands,
         rate: args.rate,
         stamped: args.stamped,
-        mapping: match args.service_mapping {
-            ServiceMappingArg::Enhanced => Mapping::Enhanced,
-            ServiceMappingArg::Cyclone => Mapping::Cyclone,
-            ServiceMappingArg::Basic => Mapping::Basic,
-        },
+        mapping: Mapping::of(&args.service_mapping)?,
         map_resolution: args.map_resolution,
-        geometry: Geometry {
-            wheel_radius: r.wheel_radius,
-            half_track: r.half_track,
-            cg_offset: r.cg_offset,
-        },
+        geometry: Geometry::of(&params.robot),
     };
     crate::ros2::serve(&opts, |line| crate::outln!("{line}"))?;
     Ok(ExitCode::SUCCESS)

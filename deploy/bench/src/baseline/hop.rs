@@ -297,8 +297,13 @@ pub fn run(args: &HopArgs) -> Result<ExitCode> {
 fn hop(args: &HopArgs) -> Result<()> {
     let duration = Duration::from_millis(args.duration_ms);
     let peer_port = || {
-        args.peer_port
-            .with_context(|| format!("--peer-port is required for the udp {}", args.role.name()))
+        args.peer_port.with_context(|| {
+            format!(
+                "--peer-port is required for the {} {}",
+                args.transport.name(),
+                args.role.name()
+            )
+        })
     };
     let report = &args.report;
     match (args.transport, args.role) {
@@ -359,5 +364,77 @@ fn hop(args: &HopArgs) -> Result<()> {
                 },
             )
         }
+        #[cfg(feature = "peers")]
+        (Transport::Dds, role) => {
+            use super::peers::{dds_participant, dds_rx, dds_tx};
+            let dp = dds_participant(&args.tag)?;
+            match role {
+                Role::Source => {
+                    let mut tx = dds_tx::<SourceMsg>(&dp, transport::HOP1)?;
+                    signal_ready(None)?;
+                    write_report(report, &run_source(&mut tx, duration)?)
+                }
+                Role::Relay => {
+                    let mut rx = dds_rx::<SourceMsg>(&dp, transport::HOP1)?;
+                    let mut tx = dds_tx::<RelayMsg>(&dp, transport::HOP2)?;
+                    signal_ready(None)?;
+                    let (forwarded, stopped_by) = run_relay(&mut rx, &mut tx, duration)?;
+                    let r = RelayReport {
+                        forwarded,
+                        malformed: 0,
+                        stopped_by,
+                    };
+                    write_report(report, &r)
+                }
+                Role::Sink => {
+                    let mut rx = dds_rx::<RelayMsg>(&dp, transport::HOP2)?;
+                    signal_ready(None)?;
+                    write_report(report, &run_sink(&mut rx, duration)?)
+                }
+            }
+        }
+        #[cfg(feature = "peers")]
+        (Transport::Zenoh, role) => {
+            use super::peers::{free_port, zenoh_rx, zenoh_session, zenoh_tx};
+            let tag = &args.tag;
+            match role {
+                Role::Source => {
+                    let session = zenoh_session(None, Some(peer_port()?))?;
+                    let mut tx = zenoh_tx(&session, tag, transport::HOP1)?;
+                    signal_ready(None)?;
+                    write_report(report, &run_source(&mut tx, duration)?)
+                }
+                Role::Relay => {
+                    let port = free_port()?;
+                    let session = zenoh_session(Some(port), Some(peer_port()?))?;
+                    let mut rx = zenoh_rx(&session, tag, transport::HOP1)?;
+                    let mut tx = zenoh_tx(&session, tag, transport::HOP2)?;
+                    signal_ready(Some(port))?;
+                    let (forwarded, stopped_by) = run_relay(&mut rx, &mut tx, duration)?;
+                    let r = RelayReport {
+                        forwarded,
+                        malformed: rx.malformed,
+                        stopped_by,
+                    };
+                    write_report(report, &r)
+                }
+                Role::Sink => {
+                    let port = free_port()?;
+                    let session = zenoh_session(Some(port), None)?;
+                    let mut rx = zenoh_rx(&session, tag, transport::HOP2)?;
+                    signal_ready(Some(port))?;
+                    let r = run_sink(&mut rx, duration)?;
+                    write_report(
+                        report,
+                        &SinkReport {
+                            malformed: rx.malformed,
+                            ..r
+                        },
+                    )
+                }
+            }
+        }
+        #[cfg(not(feature = "peers"))]
+        (Transport::Dds | Transport::Zenoh, _) => anyhow::bail!("{}", wmr_bench::stack::PEERS_HINT),
     }
 }

@@ -19,6 +19,8 @@
 //! A run takes about its length plus 0.4 s (start-up and the source's settling pause).
 
 pub mod hop;
+#[cfg(feature = "peers")]
+mod peers;
 mod transport;
 mod wire;
 
@@ -294,7 +296,7 @@ fn run_chain(transport: Transport, duration: Duration, tag: &str) -> Result<Base
     // Normally nothing is left; after a killed hop this removes its shared memory.
     let cleanup = match transport {
         Transport::Iceoryx2 => transport::iox_cleanup(tag),
-        Transport::Udp => Ok(()),
+        Transport::Udp | Transport::Dds | Transport::Zenoh => Ok(()),
     };
     match (result, cleanup) {
         (Ok(r), Ok(())) => Ok(r),

@@ -1,5 +1,6 @@
 //! The two messages of a baseline chain, sized like the stack's own, and their
-//! little-endian encoding for UDP (iceoryx2 moves the structs as they are).
+//! little-endian encoding for UDP and Zenoh (iceoryx2 moves the structs as they are,
+//! DDS encodes them as CDR).
 
 use iceoryx2::prelude::*;
 
@@ -10,7 +11,7 @@ pub const STOP_SEQ: u64 = u64::MAX;
 pub const MAX_WIRE: usize = 128;
 
 /// Source -> relay message: 128 bytes, the size of the stack's sensor sample.
-#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, ZeroCopySend, serde::Serialize, serde::Deserialize)]
 #[repr(C)]
 #[type_name("WmrBaselineSourceV1")]
 pub struct SourceMsg {
@@ -21,7 +22,7 @@ pub struct SourceMsg {
 }
 
 /// Relay -> sink message: 48 bytes, the size of the stack's torque command.
-#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, ZeroCopySend, serde::Serialize, serde::Deserialize)]
 #[repr(C)]
 #[type_name("WmrBaselineRelayV1")]
 pub struct RelayMsg {
